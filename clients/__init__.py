@@ -1,0 +1,1 @@
+"""Typed HTTP client of the planning service. Arrives with issue 5."""

@@ -1,0 +1,1 @@
+"""Learned models (diffusion planner, SAC follower, costmaps): built on ``sim``. Arrives with issues 4 and 6."""

@@ -1,0 +1,1 @@
+"""The planning service (FastAPI): built on ``models``. Arrives with issue 5."""

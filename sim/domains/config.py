@@ -1,0 +1,203 @@
+"""Domain configuration objects.
+
+A domain is pure data: the engine reads these fields and never branches on a domain's name.
+Every value documented as [F] in ``shared/spec`` is faithful to the reference benchmark; [O] values are
+the project's choices and are configurable here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class PursuerType:
+    """One mobile pursuer unit (helicopter, search party, plane, boat)."""
+
+    name: str
+    max_speed: float
+    beta: float
+    # The evader's own detection of this unit (local view): d <= gain * (evader_beta * c_v(evader) * evader_speed + eta).
+    evader_beta: float
+    evader_speed: float
+    avoids_land: bool = True
+    destinations: Literal["free", "anywhere"] = "free"
+    spawn: Literal["free", "anywhere"] = "anywhere"
+    # Battery: operates while (t mod (battery + recharge)) < battery; None means always operating.
+    battery: int | None = None
+    recharge: int = 0
+    can_capture: bool = False
+
+
+@dataclass(frozen=True)
+class CircleObstacle:
+    """A circular obstacle with the reference's radii (the Prisoner mountain).
+
+    ``deflect_inner``/``deflect_outer`` drive the motion rule, ``redraw`` the pursuers' target re-draw,
+    ``spiral`` the spiral test, ``penalty`` the 'rl' reward term.
+    """
+
+    center: Point
+    deflect_inner: float = 140.0
+    deflect_outer: float = 160.0
+    redraw: float = 161.0
+    spiral: float = 170.0
+    penalty: float = 150.0
+
+
+@dataclass(frozen=True)
+class HeuristicConfig:
+    """Pursuit heuristic constants (prisoner_escape.md §11); Narco scales distances and speeds by 2."""
+
+    arrival_radius: float = 10.0
+    redraw_box: int = 200
+    spiral_unit: float = 44.0
+    spiral_corners: int = 14
+    spiral_speed_cap: float = 30.0
+    chase_speed: float = 22.0
+    meet_speed: float = 8.0
+    chase_margin: float = 30.0
+    meet_margin: float = 200.0
+    land_margin: float = 40.0
+    # [Q] reference quirks, reproduced by default.
+    inverted_spiral_condition: bool = True
+    x_only_ahead_test: bool = True
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """How the visibility (and, for sea domains, land/wave) layers are made.
+
+    kind: ``value_noise`` (Prisoner's synthesized map), ``sea`` (Narco's land + waves), ``uniform`` (all ``value``)
+    or ``fallback`` (1.0 except a centred square of ``value``, the reference's fallback map).
+    """
+
+    kind: Literal["value_noise", "sea", "uniform", "fallback"] = "value_noise"
+    map_seed: int = 0
+    value: float = 1.0
+    fallback_square: int = 728
+    # value_noise: octave lattice spacings and amplitudes; then v = lo + (1 - lo) * u, v := dark below threshold.
+    spacings: tuple[int, ...] = (1200, 600, 300)
+    amplitudes: tuple[float, ...] = (1.0, 0.5, 0.25)
+    low: float = 0.3
+    dark_threshold: float = 0.45
+    dark_value: float = 0.2
+    # sea: coast polyline (land on the side of the map's top-right corner), noise, islands, hideout water discs.
+    coast: tuple[Point, ...] = ()
+    coast_amplitude: float = 80.0
+    coast_correlation: float = 400.0
+    islands: int = 3
+    island_radius: tuple[float, float] = (80.0, 200.0)
+    island_clearance: tuple[float, float, float] = (800.0, 600.0, 400.0)  # from start box, hideouts, coast
+    hideout_water_radius: float = 150.0
+    wave_range: tuple[float, float] = (0.5, 5.0)
+    cv_from_waves: tuple[float, float] = (1.0, 0.8)  # c_v = a - b * (h - h_min) / (h_max - h_min)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward constants for the 'rl' and 'piece' schemes (prisoner_escape.md §14)."""
+
+    goal_bonus: float = 50.0
+    detection_penalty: float = 1.0
+    obstacle_penalty: float = 1.0
+    land_penalty: float = 0.0
+    timeout_penalty: float = 50.0
+    # [Q] the 'rl' reward pays the goal bonus on every near step (latch and final), reproduced by default.
+    bonus_on_every_near_step: bool = True
+    waypoint_threshold: float = 10.0
+    waypoint_reward: float = 13.0
+    distance_scale: float = 2.5
+    distance_norm: float = 2428.0
+
+
+@dataclass(frozen=True)
+class Camera:
+    x: float
+    y: float
+    known: bool = False
+
+
+@dataclass(frozen=True)
+class SeededCameras:
+    """[O] a seeded camera/sensor layout, generated once per world (all unknown to the evader).
+
+    ``near_coast`` of them are drawn on free cells within ``coast_distance`` of land, the rest uniformly over
+    free cells; all at least ``min_spacing`` apart and ``clearance`` from the obstacle centres and hideouts.
+    """
+
+    seed: int = 1
+    count: int = 49
+    near_coast: int = 0
+    coast_distance: float = 1500.0
+    min_spacing: float = 150.0
+    clearance: float = 200.0
+
+
+@dataclass(frozen=True)
+class DomainConfig:
+    """Everything the engine needs to run one domain."""
+
+    name: str
+    width: int
+    height: int
+    horizon: int
+    terrain: TerrainConfig
+    hideouts_known: tuple[Point, ...]
+    hideouts_unknown: tuple[Point, ...]
+    cameras: tuple[Camera, ...]
+    pursuers: tuple[PursuerType, ...]
+    evader_speed: float
+    spawn_box: tuple[int, int, int, int]  # x0, x1, y0, y1 inclusive
+    n_known_drawn: int = 1
+    n_unknown_drawn: int = 2
+    reach_radius: float = 61.0
+    hideout_latch: bool = True
+    camera_beta: float = 0.5
+    start_camera: bool = True
+    seeded_cameras: SeededCameras | None = None  # added to ``cameras`` when the world is built
+    circles: tuple[CircleObstacle, ...] = ()
+    evader_avoids_land: bool = True
+    capture_radius: float = 0.0  # 0 = capture off
+    # Detection: r0 = gain * beta * c_v * s + offset (reference: 3 * (4 beta c_v s + 1)).
+    detection_gain: float = 12.0
+    detection_offset: float = 3.0
+    cv_at_detector: bool = True
+    local_eta: float = 0.5
+    obs_scale: tuple[float, float] = (2428.0, 2428.0)
+    land_rays: int = 0
+    land_ray_cap: float = 1000.0
+    num_waypoints: int = 10
+    heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    version: str = "1"
+
+    def with_options(self, **changes: object) -> DomainConfig:
+        """A copy with some top-level fields changed (e.g. ``hideout_latch=False``)."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+    @property
+    def num_pursuers(self) -> int:
+        return len(self.pursuers)
+
+    @property
+    def cameras_known(self) -> tuple[Camera, ...]:
+        return tuple(c for c in self.cameras if c.known)
+
+    @property
+    def obs_size(self) -> int:
+        """Global-view observation size without the waypoint entries."""
+        return (
+            1
+            + 2 * len(self.cameras_known)
+            + 3 * (self.n_known_drawn + self.n_unknown_drawn)
+            + 2 * len(self.circles)
+            + 2
+            + 2
+            + 4 * self.num_pursuers
+            + 1
+            + self.land_rays
+        )

@@ -1,0 +1,159 @@
+"""The static world of a domain: terrain layers and the camera layout, built once and cached on disk."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..domains.config import Camera, DomainConfig, SeededCameras
+from . import terrain
+
+TERRAIN_VERSION = "1"
+
+
+def cache_dir() -> Path:
+    """Where built terrains are kept: ``$DRP_CACHE_DIR`` or ``~/.cache/diffusion-rl-planner``."""
+    root = os.environ.get("DRP_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "diffusion-rl-planner")
+    return Path(root) / "terrain"
+
+
+@dataclass(frozen=True)
+class World:
+    """Static layers, indexed [x, y].
+
+    ``visibility`` is c_v in [0, 1]; ``blocked`` marks cells pursuers never pick as destinations (the mountain mask,
+    or land); ``land`` marks impassable cells (all zero when the domain has none) and ``land_distance`` is the
+    Euclidean distance to the nearest land cell (None without land).
+    """
+
+    config: DomainConfig
+    visibility: np.ndarray
+    blocked: np.ndarray
+    land: np.ndarray | None
+    land_distance: np.ndarray | None
+    cameras: tuple[Camera, ...]
+
+    @property
+    def has_land(self) -> bool:
+        return self.land is not None
+
+    def wave_height(self) -> np.ndarray | None:
+        """Wave height in metres on water (sea domains), NaN on land; inverts the c_v mapping."""
+        if self.land is None:
+            return None
+        cfg = self.config.terrain
+        a, b = cfg.cv_from_waves
+        lo, hi = cfg.wave_range
+        h = lo + (a - self.visibility.astype(np.float64)) / b * (hi - lo)
+        h[self.land == 1] = np.nan
+        return h
+
+    def checksum(self) -> str:
+        """sha256 of the visibility bytes (and land, when present): pins the map in tests."""
+        digest = hashlib.sha256(self.visibility.tobytes())
+        if self.land is not None:
+            digest.update(self.land.tobytes())
+        return digest.hexdigest()
+
+
+def _terrain_key(cfg: DomainConfig) -> str:
+    parts = [TERRAIN_VERSION, repr(cfg.terrain), str(cfg.width), str(cfg.height)]
+    if cfg.terrain.kind == "sea":
+        parts += [repr(cfg.spawn_box), repr(cfg.hideouts_known), repr(cfg.hideouts_unknown)]
+    return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
+
+
+def _mask_from_circles_rule(cfg: DomainConfig) -> np.ndarray:
+    """The plus-shaped mountain mask of each circle obstacle (prisoner_escape.md §3), [x, y] uint8."""
+    mask = np.zeros((cfg.width, cfg.height), dtype=np.uint8)
+    for circle in cfg.circles:
+        cx, cy = int(circle.center[0]), int(circle.center[1])
+        mask[cx - 48:cx + 49, cy - 97:cy + 98] = 1
+        mask[cx - 96:cx + 98, cy - 48:cy + 49] = 1
+    return mask
+
+
+def _build_layers(cfg: DomainConfig) -> dict[str, np.ndarray]:
+    t = cfg.terrain
+    if t.kind == "sea":
+        hideouts = np.asarray(cfg.hideouts_known + cfg.hideouts_unknown, dtype=np.float64)
+        land, cv = terrain.sea_layers(cfg.width, cfg.height, t, cfg.spawn_box, hideouts)
+        return {"visibility": cv, "land": land, "land_distance": terrain.distance_to(land)}
+    builders = {
+        "value_noise": terrain.visibility_value_noise,
+        "uniform": terrain.visibility_uniform,
+        "fallback": terrain.visibility_fallback,
+    }
+    return {"visibility": builders[t.kind](cfg.width, cfg.height, t)}
+
+
+def load_layers(cfg: DomainConfig, use_cache: bool = True) -> dict[str, np.ndarray]:
+    """Build (or read from the on-disk cache) the terrain layers of a domain."""
+    if cfg.terrain.kind in ("uniform", "fallback"):
+        return _build_layers(cfg)  # cheaper to build than to read
+    path = cache_dir() / f"{cfg.terrain.kind}_{_terrain_key(cfg)}.npz"
+    if use_cache and path.exists():
+        try:
+            with np.load(path) as data:
+                return {k: data[k] for k in data.files}
+        except (OSError, ValueError):
+            pass  # a torn or foreign file: rebuild it
+    layers = _build_layers(cfg)
+    if use_cache:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
+        np.savez(tmp, **layers)
+        os.replace(tmp, path)
+    return layers
+
+
+def seeded_cameras(cfg: DomainConfig, spec: SeededCameras, blocked: np.ndarray,
+                   land_distance: np.ndarray | None) -> tuple[Camera, ...]:
+    """Draw a seeded camera layout on free cells (narco_interdiction.md §3.2, prisoner_escape.md §8)."""
+    rng = np.random.default_rng(spec.seed)
+    avoid = [c.center for c in cfg.circles] + list(cfg.hideouts_known + cfg.hideouts_unknown)
+    chosen: list[tuple[float, float]] = []
+    for _ in range(1_000_000):
+        if len(chosen) >= spec.count:
+            break
+        x = int(rng.integers(0, cfg.width))
+        y = int(rng.integers(0, cfg.height))
+        if blocked[x, y]:
+            continue
+        if len(chosen) < spec.near_coast and (land_distance is None or land_distance[x, y] > spec.coast_distance):
+            continue
+        if spec.clearance > 0 and any(math.hypot(x - ax, y - ay) < spec.clearance for ax, ay in avoid):
+            continue
+        if any(math.hypot(x - cx, y - cy) < spec.min_spacing for cx, cy in chosen):
+            continue
+        chosen.append((float(x), float(y)))
+    if len(chosen) < spec.count:
+        raise ValueError(f"could not place {spec.count} seeded cameras with the given spacing")
+    return tuple(Camera(x, y, known=False) for x, y in chosen)
+
+
+def build_world(cfg: DomainConfig, use_cache: bool = True) -> World:
+    layers = load_layers(cfg, use_cache)
+    land = layers.get("land")
+    land_distance = layers.get("land_distance")
+    blocked = land.copy() if land is not None else _mask_from_circles_rule(cfg)
+    cameras = cfg.cameras
+    if cfg.seeded_cameras is not None:
+        cameras = cameras + seeded_cameras(cfg, cfg.seeded_cameras, blocked, land_distance)
+    return World(cfg, layers["visibility"], blocked, land, land_distance, cameras)
+
+
+_WORLDS: dict[DomainConfig, World] = {}
+
+
+def get_world(cfg: DomainConfig) -> World:
+    """The world of a domain, built once per process."""
+    world = _WORLDS.get(cfg)
+    if world is None:
+        world = _WORLDS[cfg] = build_world(cfg)
+    return world

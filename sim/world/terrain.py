@@ -1,0 +1,199 @@
+"""Seeded terrain synthesis.
+
+Everything here is built from numpy's PCG64 streams and element-wise float64 arithmetic (no BLAS, no
+library resampling), so the same seed gives the same bytes on every machine. Arrays are indexed [x, y].
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from ..domains.config import TerrainConfig
+
+Array = np.ndarray
+
+
+def _cubic_weights(frac: Array) -> Array:
+    """Keys cubic-convolution weights (a = -0.5, the usual 'bicubic') for offsets -1, 0, 1, 2."""
+    a = -0.5
+    t = frac
+    w = np.empty(t.shape + (4,), dtype=np.float64)
+    d = 1.0 + t
+    w[..., 0] = ((a * d - 5 * a) * d + 8 * a) * d - 4 * a
+    d = t
+    w[..., 1] = ((a + 2) * d - (a + 3)) * d * d + 1
+    d = 1.0 - t
+    w[..., 2] = ((a + 2) * d - (a + 3)) * d * d + 1
+    d = 2.0 - t
+    w[..., 3] = ((a * d - 5 * a) * d + 8 * a) * d - 4 * a
+    return w
+
+
+def _axis_interpolation(n: int, spacing: float) -> tuple[Array, Array]:
+    """Lattice indices (n, 4) and weights (n, 4) for cells 0..n-1 on a lattice of the given spacing."""
+    return _lattice_interpolation(np.arange(n, dtype=np.float64) / spacing)
+
+
+def _lattice_interpolation(pos: Array) -> tuple[Array, Array]:
+    """Indices into a lattice padded by one node, and cubic weights, for positions in lattice units."""
+    base = np.floor(pos).astype(np.int64)
+    idx = base[:, None] + np.arange(-1, 3)[None, :] + 1  # +1: the lattice is padded by one node
+    return idx, _cubic_weights(pos - base)
+
+
+def _upsample_axis0(lattice: Array, n: int, spacing: float) -> Array:
+    """Bicubic upsampling along axis 0 to ``n`` cells; rows in one lattice interval share their 4 nodes."""
+    out = np.empty((n,) + lattice.shape[1:], dtype=np.float64)
+    idx, w = _axis_interpolation(n, spacing)
+    base = idx[:, 0]
+    for b in np.unique(base):
+        rows = np.nonzero(base == b)[0]
+        lo, hi = rows[0], rows[-1] + 1
+        acc = lattice[b] * w[lo:hi, 0, None]
+        for k in range(1, 4):
+            acc += lattice[b + k] * w[lo:hi, k, None]
+        out[lo:hi] = acc
+    return out
+
+
+def value_noise(shape: tuple[int, int], spacings: tuple[int, ...], amplitudes: tuple[float, ...],
+                rng: np.random.Generator) -> Array:
+    """Sum of octaves of white noise on lattices, bicubically upsampled; float64 of ``shape``."""
+    width, height = shape
+    field = np.zeros(shape, dtype=np.float64)
+    for spacing, amplitude in zip(spacings, amplitudes, strict=True):
+        nx = int(math.ceil((width - 1) / spacing)) + 4
+        ny = int(math.ceil((height - 1) / spacing)) + 4
+        lattice = rng.standard_normal((nx, ny))
+        along_y = _upsample_axis0(lattice.T, height, spacing).T  # (nx, height), small
+        octave = _upsample_axis0(along_y, width, spacing)
+        octave *= amplitude
+        field += octave
+    return field
+
+
+def equalize(field: Array) -> Array:
+    """Histogram equalisation: rank / (N - 1).
+
+    Ranks come from one integer sort of order-preserving keys whose low bits hold the cell index, so ties
+    (values equal to about 1e-8 relative) are broken by position and the result does not depend on the sort
+    algorithm; this is several times faster than ``argsort`` on tens of millions of cells.
+    """
+    flat = np.ascontiguousarray(field.ravel(), dtype=np.float64)
+    n = flat.size
+    index_bits = max(1, int(n - 1).bit_length())
+    bits = flat.view(np.int64)
+    key = bits ^ ((bits >> np.int64(63)) & np.int64(0x7FFFFFFFFFFFFFFF))  # order-preserving for IEEE doubles
+    key = ((key >> np.int64(index_bits)) << np.int64(index_bits)) | np.arange(n, dtype=np.int64)
+    key.sort()
+    order = key & np.int64((1 << index_bits) - 1)
+    ranks = np.empty(n, dtype=np.float64)
+    ranks[order] = np.arange(n, dtype=np.float64)
+    ranks /= n - 1
+    return ranks.reshape(field.shape)
+
+
+def visibility_value_noise(width: int, height: int, cfg: TerrainConfig) -> Array:
+    """Prisoner's synthesized visibility map (prisoner_escape.md §4): {dark} ∪ [threshold, 1]."""
+    rng = np.random.default_rng(cfg.map_seed)
+    u = equalize(value_noise((width, height), cfg.spacings, cfg.amplitudes, rng))
+    v = cfg.low + (1.0 - cfg.low) * u
+    v[v < cfg.dark_threshold] = cfg.dark_value
+    return v.astype(np.float32)
+
+
+def visibility_uniform(width: int, height: int, cfg: TerrainConfig) -> Array:
+    return np.full((width, height), cfg.value, dtype=np.float32)
+
+
+def visibility_fallback(width: int, height: int, cfg: TerrainConfig) -> Array:
+    """The reference's fallback map: 1.0 except a centred square of ``cfg.value``."""
+    v = np.ones((width, height), dtype=np.float32)
+    half = cfg.fallback_square // 2
+    cx, cy = width // 2, height // 2
+    v[cx - half:cx + half, cy - half:cy + half] = cfg.value
+    return v
+
+
+def _densify_polyline(points: Array, spacing: float) -> tuple[Array, Array, Array]:
+    """Points every ``spacing`` along a polyline, their arc length and unit normals."""
+    seg = np.diff(points, axis=0)
+    seg_len = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+    s = np.arange(0.0, cum[-1], spacing)
+    s = np.append(s, cum[-1])
+    k = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    frac = (s - cum[k]) / seg_len[k]
+    pts = points[k] + frac[:, None] * seg[k]
+    tangent = seg[k] / seg_len[k, None]
+    normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)  # right-hand normal
+    return pts, s, normal
+
+
+def coast_polygon(width: int, height: int, cfg: TerrainConfig, rng: np.random.Generator) -> Array:
+    """The displaced coast closed around the land side (the map's top-right corner)."""
+    base = np.asarray(cfg.coast, dtype=np.float64)
+    pts, s, normal = _densify_polyline(base, 10.0)
+    # Orient the normal toward the land corner.
+    corner = np.array([width - 1.0, height - 1.0])
+    mid = len(pts) // 2
+    if np.dot(corner - pts[mid], normal[mid]) < 0:
+        normal = -normal
+    n_lat = int(math.ceil(s[-1] / cfg.coast_correlation)) + 4
+    lattice = rng.uniform(-1.0, 1.0, size=n_lat)
+    idx, w = _lattice_interpolation(s / cfg.coast_correlation)
+    noise = np.zeros(len(s))
+    for k in range(4):
+        noise += lattice[idx[:, k]] * w[:, k]
+    disp = np.clip(noise * cfg.coast_amplitude, -cfg.coast_amplitude, cfg.coast_amplitude)
+    shore = pts + disp[:, None] * normal
+    # Close the polygon along the map's right and top edges (the endpoints sit on the top and bottom edges).
+    closing = np.array([[width - 1.0, shore[-1, 1]], [width - 1.0, height - 1.0], [shore[0, 0], height - 1.0]])
+    return np.concatenate([shore, closing])
+
+
+def sea_layers(width: int, height: int, cfg: TerrainConfig, spawn_box: tuple[int, int, int, int],
+               hideouts: Array) -> tuple[Array, Array]:
+    """Narco's land mask (uint8, 1 = land) and visibility from a static wave field (narco_interdiction.md §3.1)."""
+    rng = np.random.default_rng(cfg.map_seed)
+    poly = coast_polygon(width, height, cfg, rng)
+    land_hw = np.zeros((height, width), dtype=np.uint8)  # cv2 works in (row = y, col = x)
+    cv2.fillPoly(land_hw, [np.rint(poly).astype(np.int32).reshape(-1, 1, 2)], 1)
+    # Islands: discs away from the start box, the hideouts and the coast.
+    coast_dist = cv2.distanceTransform((1 - land_hw).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    x0, x1, y0, y1 = spawn_box
+    d_start, d_hide, d_coast = cfg.island_clearance
+    placed = 0
+    for _ in range(100_000):
+        if placed >= cfg.islands:
+            break
+        cx, cy = rng.uniform(0, width - 1), rng.uniform(0, height - 1)
+        r = rng.uniform(*cfg.island_radius)
+        dx = max(x0 - cx, 0.0, cx - x1)
+        dy = max(y0 - cy, 0.0, cy - y1)
+        if math.hypot(dx, dy) < d_start + r:
+            continue
+        if np.min(np.hypot(hideouts[:, 0] - cx, hideouts[:, 1] - cy)) < d_hide + r:
+            continue
+        if coast_dist[int(cy), int(cx)] < d_coast + r:
+            continue
+        cv2.circle(land_hw, (int(round(cx)), int(round(cy))), int(round(r)), 1, thickness=-1)
+        placed += 1
+    for hx, hy in hideouts:
+        cv2.circle(land_hw, (int(round(hx)), int(round(hy))), int(round(cfg.hideout_water_radius)), 0, thickness=-1)
+    land = np.ascontiguousarray(land_hw.T)
+    u = equalize(value_noise((width, height), cfg.spacings, cfg.amplitudes, rng))
+    a, b = cfg.cv_from_waves
+    cv = (a - b * u).astype(np.float32)
+    cv[land == 1] = 1.0
+    return land, cv
+
+
+def distance_to(mask: Array) -> Array:
+    """Exact Euclidean distance (cells, float32, [x, y]) from every cell to the nearest cell where mask is set."""
+    free = (mask == 0).astype(np.uint8).T  # cv2: distance to the nearest zero pixel
+    dist = cv2.distanceTransform(np.ascontiguousarray(free), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return np.ascontiguousarray(dist.T)
