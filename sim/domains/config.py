@@ -20,7 +20,8 @@ class PursuerType:
     name: str
     max_speed: float
     beta: float
-    # The evader's own detection of this unit (local view): d <= gain * (evader_beta * c_v(evader) * evader_speed + eta).
+    # The evader's own detection of this unit (local view):
+    # d <= gain * (evader_beta * c_v(evader) * evader_speed + eta).
     evader_beta: float
     evader_speed: float
     avoids_land: bool = True

@@ -139,9 +139,7 @@ def target_clear(W, H, avoids_land, gx, gy):
     for k in range(W.circles.shape[0]):
         if math.hypot(gx - W.circles[k, 0], gy - W.circles[k, 1]) <= W.circles[k, 4]:
             return False
-    if avoids_land and W.has_land and W.land_distance[int(gx), int(gy)] <= H.land_margin:
-        return False
-    return True
+    return not (avoids_land and W.has_land and W.land_distance[int(gx), int(gy)] <= H.land_margin)
 
 
 @njit(cache=True, _nrt=False)
@@ -263,10 +261,8 @@ def plan_intercept(W, P, H, S, b, u, px, py, v, phi):
         fx, fy = px + s * ux, py + s * uy
     fx = float(round(fx))
     fy = float(round(fy))
-    if H.x_only_ahead:
-        ahead = (fx - px) * ux > 0.0  # [Q] only the x component is tested
-    else:
-        ahead = (fx - px) * ux + (fy - py) * uy > 0.0
+    # [Q] the reference tests only the x component of "F ahead of P"
+    ahead = (fx - px) * ux > 0.0 if H.x_only_ahead else (fx - px) * ux + (fy - py) * uy > 0.0
     slow_ok = vmax - v > 1e-6
     if ahead:
         if fx < 0.0 or fy < 0.0 or fx > W.width - 1.0 or fy > W.height - 1.0:

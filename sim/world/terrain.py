@@ -20,7 +20,7 @@ def _cubic_weights(frac: Array) -> Array:
     """Keys cubic-convolution weights (a = -0.5, the usual 'bicubic') for offsets -1, 0, 1, 2."""
     a = -0.5
     t = frac
-    w = np.empty(t.shape + (4,), dtype=np.float64)
+    w = np.empty((*t.shape, 4), dtype=np.float64)
     d = 1.0 + t
     w[..., 0] = ((a * d - 5 * a) * d + 8 * a) * d - 4 * a
     d = t
@@ -46,7 +46,7 @@ def _lattice_interpolation(pos: Array) -> tuple[Array, Array]:
 
 def _upsample_axis0(lattice: Array, n: int, spacing: float) -> Array:
     """Bicubic upsampling along axis 0 to ``n`` cells; rows in one lattice interval share their 4 nodes."""
-    out = np.empty((n,) + lattice.shape[1:], dtype=np.float64)
+    out = np.empty((n, *lattice.shape[1:]), dtype=np.float64)
     idx, w = _axis_interpolation(n, spacing)
     base = idx[:, 0]
     for b in np.unique(base):

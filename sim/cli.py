@@ -1,0 +1,80 @@
+"""``python -m sim run``: play episodes with a built-in evader, print the metrics, write renders."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .domains import DOMAINS, get_domain
+from .engine import BatchedEngine
+from .metrics import format_table, summarize
+from .policies import make_policy, policy_names
+from .render import draw_state, write_png, write_video
+
+
+def play(domain: str, policy_name: str, seeds: list[int], view: str = "global") -> list[dict[str, float]]:
+    """Play one batch of episodes (one per seed) to the end; returns each episode's metrics."""
+    engine = BatchedEngine(get_domain(domain), len(seeds), view=view)  # type: ignore[arg-type]
+    policy = make_policy(policy_name, engine)
+    engine.reset(seeds=seeds)
+    policy.reset(engine, np.arange(len(seeds)))
+    with tqdm(total=engine.config.horizon, desc=f"{domain}/{policy_name}", unit="step", leave=False,
+              disable=None) as bar:
+        while not engine.state.done.all():
+            engine.step_live(policy.act(engine.obs))
+            bar.update(1)
+    return [engine.metrics(i) for i in range(len(seeds))]
+
+
+def render_episode(domain: str, policy_name: str, seed: int, out: Path, view: str = "global",
+                   fps: int = 20) -> dict[str, float]:
+    """Replay one episode alone (same seed, so the same episode) and write its final PNG and an MP4."""
+    engine = BatchedEngine(get_domain(domain), 1, view=view)  # type: ignore[arg-type]
+    policy = make_policy(policy_name, engine)
+    engine.reset(seeds=[seed])
+    policy.reset(engine, np.arange(1))
+    trail = [engine.state.evader_pos[0].copy()]
+    frames = [draw_state(engine, 0, trail=np.asarray(trail))]
+    while not engine.state.done[0]:
+        engine.step(policy.act(engine.obs))
+        trail.append(engine.state.evader_pos[0].copy())
+        frames.append(draw_state(engine, 0, trail=np.asarray(trail)))
+    stem = out / f"{domain}_{policy_name}_{seed}"
+    write_png(stem.with_suffix(".png"), frames[-1])
+    write_video(stem.with_suffix(".mp4"), frames, fps=fps)
+    return engine.metrics(0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sim", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="play episodes with a built-in evader policy")
+    run.add_argument("--domain", default="prisoner_escape", choices=sorted(DOMAINS))
+    run.add_argument("--policy", default="straight", choices=policy_names())
+    run.add_argument("--view", default="global", choices=["global", "local"])
+    run.add_argument("--episodes", type=int, default=5)
+    run.add_argument("--first-seed", type=int, default=1_000_001)
+    run.add_argument("--render", type=Path, default=None, help="folder for a PNG and an MP4 per episode")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error("--episodes must be >= 1")
+    seeds = list(range(args.first_seed, args.first_seed + args.episodes))
+    episodes = play(args.domain, args.policy, seeds, args.view)
+    print(f"{args.domain} ({args.view} view), policy {args.policy}, seeds {seeds[0]}..{seeds[-1]}\n")
+    print("| seed | " + " | ".join(episodes[0]) + " |")
+    print("|---" * (len(episodes[0]) + 1) + "|")
+    for seed, m in zip(seeds, episodes, strict=True):
+        print(f"| {seed} | " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v) for v in m.values()) + " |")
+    print()
+    print(format_table({args.policy: summarize(episodes)}))
+    if args.render is not None:
+        for seed, m in tqdm(list(zip(seeds, episodes, strict=True)), desc="rendering", unit="episode"):
+            replay = render_episode(args.domain, args.policy, seed, args.render, args.view)
+            if replay != m:  # the engine promises per-seed determinism; say so loudly if it ever breaks
+                print(f"warning: replay of seed {seed} differs: {replay} vs {m}", file=sys.stderr)
+        print(f"\nrenders written to {args.render}/")
+    return 0
