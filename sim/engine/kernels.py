@@ -249,7 +249,7 @@ def plan_intercept(W, P, H, S, b, u, px, py, v, phi):
     bx = S.pursuer_pos[b, u, 0]
     by = S.pursuer_pos[b, u, 1]
     vmax = P.max_speed[u]
-    if v < 1e-6 or math.hypot(bx - px, by - py) < vmax:
+    if v < 1e-6 or vmax <= 0.0 or math.hypot(bx - px, by - py) < vmax:
         push_goto(W, P, H, S, b, u, px, py, LEG_GOTO)
         return
     ux = math.cos(phi)
