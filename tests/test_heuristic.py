@@ -65,7 +65,7 @@ def test_intercept_pursuer_first_meets_head_on() -> None:
     # Evader at P = (500, 1000) heading +x at 15; search party (V = 20) at (1500, 1300): F = (1500, 1000) ahead.
     q = _intercept(engine, (1500.0, 1300.0), (500.0, 1000.0), 15.0, 0.0)
     d_pf, t_b = 1000.0, 300.0 / 20.0
-    assert 1000.0 / 15.0 >= t_b  # the pursuer gets there first
+    assert t_b <= 1000.0 / 15.0  # the pursuer gets there first
     qq = (d_pf - 15.0 * t_b - 200.0) / (20.0 + 15.0)
     assert q[0][:3] == (kernels.LEG_GOTO, 1500.0, 1000.0)
     assert q[1][0] == kernels.LEG_DIRECTION

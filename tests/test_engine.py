@@ -1,0 +1,140 @@
+"""Batching, seeding, bad input and the Narco Interdiction domain."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE
+from sim.engine import BatchedEngine
+from sim.world import get_world
+
+from .conftest import polar, stage
+
+
+def _policy(obs_t: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """Actions that depend only on the episode (its seed) and its time: comparable across batch positions."""
+    heading = -math.pi / 2 - (seeds % 7) * 0.2 + 0.5 * np.sin(obs_t * 40)
+    return np.stack([np.full(len(seeds), 15.0), heading], axis=1)
+
+
+def _trajectory(cfg, seeds: np.ndarray, steps: int, b: int) -> list[np.ndarray]:
+    engine = BatchedEngine(cfg, len(seeds))
+    engine.reset(seeds=seeds)
+    out = [engine.obs[b].copy()]
+    for _ in range(steps):
+        engine.step_live(_policy(engine.obs[:, 0], seeds))
+        out.append(np.concatenate([engine.obs[b], engine.state.pursuer_pos[b].ravel(), [engine.state.score[b]]]))
+    return out
+
+
+@pytest.mark.parametrize("cfg", [PRISONER_ESCAPE, NARCO_INTERDICTION], ids=lambda c: c.name)
+def test_episode_depends_only_on_its_seed(cfg) -> None:
+    seed = 1_000_017
+    alone = _trajectory(cfg, np.array([seed]), 150, 0)  # B = 1: the serial kernel
+    seeds = np.arange(1_000_000, 1_000_000 + 64)  # B = 64: the parallel kernel, seed at position 17
+    batched = _trajectory(cfg, seeds, 150, 17)
+    for a, b in zip(alone, batched, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_same_seed_same_episode_and_different_seeds_differ() -> None:
+    a = _trajectory(PRISONER_ESCAPE, np.array([5, 6]), 50, 0)
+    b = _trajectory(PRISONER_ESCAPE, np.array([5, 9]), 50, 0)
+    c = _trajectory(PRISONER_ESCAPE, np.array([6, 5]), 50, 0)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c, strict=True))
+
+
+@pytest.fixture(scope="module")
+def engine() -> BatchedEngine:
+    e = BatchedEngine(PRISONER_ESCAPE, 2)
+    e.reset(seeds=[1, 2])
+    return e
+
+
+@pytest.mark.parametrize(("actions", "message"), [
+    (np.array([[np.nan, 0.0], [1.0, 0.0]]), "finite"),
+    (np.array([[np.inf, 0.0], [1.0, 0.0]]), "finite"),
+    (np.array([[1.0, -np.inf], [1.0, 0.0]]), "finite"),
+    (np.array([[-1.0, 0.0], [1.0, 0.0]]), "speed must be >= 0"),
+    (np.zeros((3, 2)), "shape"),
+    (np.zeros(2), "shape"),
+])
+def test_bad_actions_are_refused(engine: BatchedEngine, actions, message) -> None:
+    before = engine.state.evader_pos.copy()
+    with pytest.raises(ValueError, match=message):
+        engine.step(actions)
+    np.testing.assert_array_equal(engine.state.evader_pos, before)  # nothing moved
+
+
+def test_overspeed_is_clipped_and_headings_wrapped() -> None:
+    e = BatchedEngine(PRISONER_ESCAPE, 1)
+    e.reset(seeds=[3])
+    stage(e, (1000.0, 1000.0))
+    e.step(np.array([[100.0, 2 * math.pi]]))
+    assert e.state.evader_pos[0].tolist() == [1015.0, 1000.0]
+    assert e.state.last_action[0].tolist() == pytest.approx([15.0, 0.0])
+
+
+def test_narco_land_is_impassable_for_the_smuggler_and_the_boats() -> None:
+    world = get_world(NARCO_INTERDICTION)
+    assert world.land is not None and 0.05 < world.land.mean() < 0.4
+    e = BatchedEngine(NARCO_INTERDICTION, 32, reward="rl")
+    e.reset(seeds=np.arange(32))
+    rng = np.random.default_rng(0)
+    blocked_seen = False
+    for _ in range(400):
+        # Head north-east toward the coast, with jitter, so the land rule is exercised.
+        e.step_live(np.stack([np.full(32, 30.0), rng.uniform(0.2, 1.2, 32)], axis=1))
+        ex, ey = e.state.evader_pos[:, 0].astype(int), e.state.evader_pos[:, 1].astype(int)
+        assert not world.land[ex, ey].any()
+        for u in (1, 2):  # boats
+            bx, by = e.state.pursuer_pos[:, u, 0].astype(int), e.state.pursuer_pos[:, u, 1].astype(int)
+            assert not world.land[bx, by].any()
+        blocked_seen |= bool(e.state.land_hit.any())
+        if e.state.done.all():
+            break
+    assert blocked_seen
+
+
+def test_narco_observation_layout() -> None:
+    e = BatchedEngine(NARCO_INTERDICTION, 1, waypoints=True)
+    assert BatchedEngine(NARCO_INTERDICTION, 1).layout.size == 35 and e.layout.size == 37
+    e.reset(seeds=[0])
+    rays = e.obs[0][e.layout.slice("land_rays")]
+    assert ((rays >= 0) & (rays <= 1)).all()
+    assert rays.tolist() == [1.0] * 8  # the south-west start box is far from any land
+
+
+def test_narco_capture_rule() -> None:
+    cfg = NARCO_INTERDICTION.with_options(
+        capture_radius=100.0,
+        pursuers=tuple(p if p.name == "plane" else p.__class__(**{**p.__dict__, "can_capture": True})
+                       for p in NARCO_INTERDICTION.pursuers),
+    )
+    e = BatchedEngine(cfg, 1)
+    e.reset(seeds=[1])
+    stage(e, (1000.0, 1000.0), [(3000.0, 3000.0), (1000.0, 1080.0), (2000.0, 300.0)])
+    e.step(polar(0.0, 0.0))
+    s = e.state
+    assert s.done[0] and s.terminated[0] and s.captured[0] and not s.success[0]
+    assert e.metrics(0)["score"] == -50.0 - s.detections[0]
+    # Off by default: the same situation goes on.
+    e2 = BatchedEngine(NARCO_INTERDICTION, 1)
+    e2.reset(seeds=[1])
+    stage(e2, (1000.0, 1000.0), [(3000.0, 3000.0), (1000.0, 1080.0), (2000.0, 300.0)])
+    e2.step(polar(0.0, 0.0))
+    assert not e2.state.done[0]
+
+
+def test_narco_spawn_box_and_boats_on_water() -> None:
+    world = get_world(NARCO_INTERDICTION)
+    e = BatchedEngine(NARCO_INTERDICTION, 128)
+    e.reset(seeds=np.arange(128))
+    assert e.state.evader_pos.min() >= 0 and e.state.evader_pos.max() <= 349
+    boats = e.state.pursuer_pos[:, 1:].reshape(-1, 2).astype(int)
+    assert not world.land[boats[:, 0], boats[:, 1]].any()
+    assert len(world.cameras) == 40

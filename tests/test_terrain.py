@@ -1,0 +1,64 @@
+"""Terrain synthesis (prisoner_escape.md §4, narco_interdiction.md §3.1)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE, TerrainConfig
+from sim.domains.prisoner_escape import mountain_mask_rule
+from sim.world import build_world, get_world
+
+PRISONER_SHA256 = "6044726c1aee33077bd0f2824fbf9736485e5e347f56fe04344f1594486351bf"
+NARCO_SHA256 = "310c60f8297ac9b058c5aac9cf3c770f46c03e3a797d5254b182fe90ecb7adf7"
+
+
+def test_prisoner_map_is_pinned_and_rebuilds_to_the_same_bytes() -> None:
+    fresh = build_world(PRISONER_ESCAPE, use_cache=False)
+    assert fresh.checksum() == PRISONER_SHA256
+    assert get_world(PRISONER_ESCAPE).checksum() == PRISONER_SHA256  # the cached copy too
+
+
+def test_prisoner_map_values_follow_the_recipe() -> None:
+    v = get_world(PRISONER_ESCAPE).visibility
+    assert v.shape == (2428, 2428) and v.dtype == np.float32
+    dark = v == np.float32(0.2)
+    assert abs(dark.mean() - 0.15 / 0.7) < 1e-3  # about 21.4 % become 0.2
+    rest = v[~dark]
+    assert rest.min() >= 0.45 and rest.max() <= 1.0
+    hist, _ = np.histogram(rest, bins=11, range=(0.45, 1.0))
+    assert hist.min() / hist.max() > 0.95  # uniform on [0.45, 1]
+    # Smooth value noise, not white noise: neighbouring cells almost never differ by much.
+    assert np.median(np.abs(np.diff(v, axis=0))) < 1e-3
+
+
+def test_another_seed_gives_another_map() -> None:
+    other = PRISONER_ESCAPE.with_options(terrain=TerrainConfig(kind="value_noise", map_seed=1))
+    assert build_world(other, use_cache=False).checksum() != PRISONER_SHA256
+
+
+def test_test_maps() -> None:
+    uni = build_world(PRISONER_ESCAPE.with_options(terrain=TerrainConfig(kind="uniform", value=1.0)))
+    assert (uni.visibility == 1.0).all()
+    fb = build_world(PRISONER_ESCAPE.with_options(terrain=TerrainConfig(kind="fallback", value=0.5))).visibility
+    assert (fb == 0.5).sum() == 728 * 728 and fb[1214, 1214] == 0.5 and fb[0, 0] == 1.0
+
+
+def test_mountain_mask_matches_the_rule() -> None:
+    mask = get_world(PRISONER_ESCAPE).blocked
+    xs, ys = np.nonzero(mask)
+    assert all(mountain_mask_rule(int(x), int(y)) for x, y in zip(xs[::97], ys[::97], strict=True))
+    assert mask.sum() == sum(mountain_mask_rule(x, y) for x in range(1500, 1701) for y in range(1700, 1901))
+
+
+def test_narco_world() -> None:
+    w = get_world(NARCO_INTERDICTION)
+    assert w.checksum() == NARCO_SHA256
+    assert w.land is not None and w.land_distance is not None
+    assert w.land[7883, 3537] == 1 and w.land[0, 0] == 0  # land in the north-east, sea at the start
+    for hx, hy in NARCO_INTERDICTION.hideouts_known + NARCO_INTERDICTION.hideouts_unknown:
+        assert w.land_distance[int(hx), int(hy)] >= 150  # a water disc around every hideout
+    water = w.land == 0
+    assert w.visibility[water].min() >= 0.2 - 1e-6 and w.visibility[water].max() <= 1.0
+    assert (w.visibility[~water] == 1.0).all()
+    h = w.wave_height()
+    assert np.nanmin(h) >= 0.5 - 1e-4 and np.nanmax(h) <= 5.0 + 1e-4
