@@ -50,6 +50,20 @@ def bench_vector_env(domain: str, batch: int, steps: int) -> float:
     return n * batch / (time.perf_counter() - t0)
 
 
+def bench_single_env(domain: str, steps: int) -> float:
+    """Microseconds per step of the one-episode gymnasium.Env (info dict and copies included)."""
+    env = sim.make(domain, reward="rl")
+    env.reset(seed=0)
+    action = np.array([env.config.evader_speed, -2.3])
+    n = min(steps, 20_000)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        _, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            env.reset()
+    return (time.perf_counter() - t0) / n * 1e6
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=200_000, help="env-steps per measurement")
@@ -64,6 +78,9 @@ def main() -> None:
             e = bench_engine(domain, b, args.steps)
             v = bench_vector_env(domain, b, args.steps)
             print(f"| {domain} | {b} | {e:,.0f} | {b / e * 1e6:,.1f} | {v:,.0f} |", flush=True)
+    print("\n| domain | gymnasium.Env µs/step (B = 1) |\n|---|---|")
+    for domain in ("prisoner_escape", "narco_interdiction"):
+        print(f"| {domain} | {bench_single_env(domain, args.steps):.1f} |", flush=True)
 
 
 if __name__ == "__main__":
