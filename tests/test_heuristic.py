@@ -160,3 +160,13 @@ def test_arrival_pops_the_leg_and_starts_a_spiral() -> None:
     assert engine.state.pursuer_pos[0, SP].tolist() == [500.0, 500.0]  # zero speed on the arrival step
     q = _queue(engine, SP)
     assert q[0][0] == kernels.LEG_GOTO and q[1][0] == kernels.LEG_SPIRAL  # far from the mountain: random leg first
+
+
+def test_without_latency_pursuers_act_on_this_steps_detection() -> None:
+    engine = _engine(start_camera=False, pursuer_latency=False)
+    engine.reset(seeds=[8])
+    stage(engine, (1000.0, 600.0), [(2300.0, 100.0), (1000.0, 640.0)])
+    engine.step(polar(15.0, -math.pi / 2))
+    seen_at = engine.state.evader_pos[0].copy()
+    assert engine.state.hist_n[0] == 1 and engine.state.hist[0, 1].tolist() == [*seen_at.tolist(), 1.0]
+    assert _queue(engine, HELI)[0][1:3] == tuple(seen_at)

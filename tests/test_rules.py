@@ -214,3 +214,22 @@ def test_score_identity_over_random_episodes() -> None:
         assert m["score"] == 50 * m["success"] - 50 * (1 - m["success"]) - m["detections"]
         assert m["time"] <= 400 and (m["success"] == 1.0) == (m["time"] < 400)
         assert m["detections"] <= m["time"] - 1
+
+
+def test_mask_motion_instead_of_circle_deflection() -> None:
+    engine = BatchedEngine(frozen_pursuers(uniform_prisoner(start_camera=False, circle_deflection=False)), 1)
+    # Heading into the mask's west arm from 5 cells outside: the move is turned aside (no cell of the mask entered);
+    # with circle deflection the same move would be pushed back out of the 140-cell circle instead.
+    p = (1498.0, 1800.0)
+    nx, ny, _, _, hit = kernels.move(engine.W, p[0], p[1], 1.0, 0.0, 15.0, 15.0, True)
+    assert hit and engine.world.blocked[int(nx), int(ny)] == 0
+    # Off the mask, moves are exact even inside the circle, where deflection would push the mover away.
+    nx, ny, _, _, hit = kernels.move(engine.W, 1700.0, 1700.0, 0.0, 1.0, 15.0, 15.0, True)
+    assert (nx, ny, hit) == (1700.0, 1715.0, False)
+    circle = BatchedEngine(frozen_pursuers(uniform_prisoner(start_camera=False)), 1)
+    assert kernels.move(circle.W, 1700.0, 1700.0, 0.0, 1.0, 15.0, 15.0, True)[:2] == (1711.0, 1689.0)
+
+
+def test_detection_offset_quirk() -> None:
+    paper = BatchedEngine(uniform_prisoner(detection_offset=12.0), 1)  # alpha (beta c_v s + eta), alpha 12, eta 1
+    assert kernels.detection_radius(paper.W, 0.75, 1.0, 15.0) == pytest.approx(147.0)

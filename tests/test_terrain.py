@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE, TerrainConfig
 from sim.domains.prisoner_escape import mountain_mask_rule
@@ -62,3 +63,24 @@ def test_narco_world() -> None:
     assert (w.visibility[~water] == 1.0).all()
     h = w.wave_height()
     assert np.nanmin(h) >= 0.5 - 1e-4 and np.nanmax(h) <= 5.0 + 1e-4
+
+
+def test_camera_layouts_from_text_and_the_seeded_alternative(tmp_path) -> None:
+    import math
+
+    from sim.domains import PRISONER_ESCAPE_NEW_CAMERAS, format_cameras, load_cameras, parse_cameras
+
+    cams = parse_cameras(["# layout", "k,100,200", "u, 300.5 ,400", ""])
+    assert [(c.x, c.y, c.known) for c in cams] == [(100, 200, True), (300.5, 400, False)]
+    path = tmp_path / "cams.txt"
+    path.write_text(format_cameras(cams))
+    assert load_cameras(path) == cams
+    for bad in ["x,1,2", "k,1", "k,one,2"]:
+        with pytest.raises(ValueError, match="camera line 1"):
+            parse_cameras([bad])
+    world = get_world(PRISONER_ESCAPE_NEW_CAMERAS)
+    assert len(world.cameras) == 49
+    pts = [(c.x, c.y) for c in world.cameras]
+    avoid = [(1600, 1800), *PRISONER_ESCAPE.hideouts_known, *PRISONER_ESCAPE.hideouts_unknown]
+    assert all(math.dist(p, a) >= 200 for p in pts for a in avoid)
+    assert all(math.dist(p, q) >= 150 for i, p in enumerate(pts) for q in pts[:i])

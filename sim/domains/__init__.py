@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .cameras import format_cameras, load_cameras, parse_cameras
 from .config import (
     Camera,
     CircleObstacle,
@@ -13,11 +14,12 @@ from .config import (
     TerrainConfig,
 )
 from .narco_interdiction import NARCO_INTERDICTION
-from .prisoner_escape import PRISONER_ESCAPE
+from .prisoner_escape import PRISONER_ESCAPE, PRISONER_ESCAPE_NEW_CAMERAS
 
 DOMAINS: dict[str, DomainConfig] = {
     PRISONER_ESCAPE.name: PRISONER_ESCAPE,
     NARCO_INTERDICTION.name: NARCO_INTERDICTION,
+    PRISONER_ESCAPE_NEW_CAMERAS.name: PRISONER_ESCAPE_NEW_CAMERAS,
 }
 
 
@@ -32,6 +34,7 @@ def get_domain(name: str | DomainConfig) -> DomainConfig:
 
 
 __all__ = [
-    "DOMAINS", "Camera", "CircleObstacle", "DomainConfig", "HeuristicConfig", "PursuerType", "RewardConfig",
-    "SeededCameras", "TerrainConfig", "get_domain",
+    "DOMAINS", "NARCO_INTERDICTION", "PRISONER_ESCAPE", "PRISONER_ESCAPE_NEW_CAMERAS", "Camera", "CircleObstacle",
+    "DomainConfig", "HeuristicConfig", "PursuerType", "RewardConfig",
+    "SeededCameras", "TerrainConfig", "format_cameras", "get_domain", "load_cameras", "parse_cameras",
 ]

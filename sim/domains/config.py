@@ -157,6 +157,12 @@ class DomainConfig:
     n_unknown_drawn: int = 2
     reach_radius: float = 61.0
     hideout_latch: bool = True
+    # [Q] reproduced by default: pursuers act on the previous step's detection; False = on this step's (taken
+    # after the evader's move, before theirs).
+    pursuer_latency: bool = True
+    # [Q] reproduced by default: movers slide around each circle obstacle's radii; False = its raster mask is
+    # impassable for every mover (the heading search used for land).
+    circle_deflection: bool = True
     camera_beta: float = 0.5
     start_camera: bool = True
     seeded_cameras: SeededCameras | None = None  # added to ``cameras`` when the world is built

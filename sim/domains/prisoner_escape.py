@@ -2,7 +2,16 @@
 
 from __future__ import annotations
 
-from .config import Camera, CircleObstacle, DomainConfig, HeuristicConfig, PursuerType, RewardConfig, TerrainConfig
+from .config import (
+    Camera,
+    CircleObstacle,
+    DomainConfig,
+    HeuristicConfig,
+    PursuerType,
+    RewardConfig,
+    SeededCameras,
+    TerrainConfig,
+)
 
 MAP_SIZE = 2428
 MOUNTAIN_CENTER = (1600.0, 1800.0)
@@ -56,4 +65,12 @@ PRISONER_ESCAPE = DomainConfig(
     obs_scale=(2428.0, 2428.0),
     heuristic=HeuristicConfig(),
     reward=RewardConfig(),
+)
+
+# [O] The generalisation study's new layout (results.md §3; unpublished): 49 seeded uniform cameras, >= 200 from the
+# mountain centre and every hideout candidate, pairwise >= 150 apart.
+PRISONER_ESCAPE_NEW_CAMERAS = PRISONER_ESCAPE.with_options(
+    name="prisoner_escape_new_cameras",
+    cameras=(),
+    seeded_cameras=SeededCameras(seed=1, count=49, near_coast=0, min_spacing=150.0, clearance=200.0),
 )

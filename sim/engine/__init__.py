@@ -28,7 +28,7 @@ WorldArrays = namedtuple("WorldArrays", [
     "camera_cv", "camera_beta", "start_camera", "cv_at_detector", "known_cameras", "known_hideouts",
     "unknown_hideouts", "n_known_drawn", "n_unknown_drawn", "spawn_box", "evader_speed", "horizon", "reach_radius",
     "hideout_latch", "capture_radius", "det_gain", "det_offset", "local_eta", "local_view", "with_waypoints",
-    "obs_scale", "land_rays", "land_ray_cap", "evader_avoids_land",
+    "obs_scale", "land_rays", "land_ray_cap", "evader_avoids_land", "latency", "circle_deflection",
 ])
 PursuerArrays = namedtuple("PursuerArrays", [
     "max_speed", "beta", "evader_beta", "evader_speed", "avoids_land", "dest_anywhere", "spawn_anywhere",
@@ -63,11 +63,15 @@ def world_arrays(world: World, local_view: bool, with_waypoints: bool) -> WorldA
     known = _f64([(c.x, c.y) for c in world.cameras if c.known], (-1, 2))
     circles = _f64([(c.center[0], c.center[1], c.deflect_inner, c.deflect_outer, c.redraw, c.spiral, c.penalty)
                     for c in cfg.circles], (-1, 7))
-    land = world.land if world.land is not None else np.zeros((1, 1), dtype=np.uint8)
-    land_distance = world.land_distance if world.land_distance is not None else np.zeros((1, 1), dtype=np.float32)
+    land, land_distance = world.land, world.land_distance
+    if land is None and not cfg.circle_deflection and cfg.circles:
+        land, land_distance = world.blocked, world.blocked_distance  # the mask itself becomes impassable
+    has_land = land is not None
+    if land is None or land_distance is None:
+        land, land_distance = np.zeros((1, 1), dtype=np.uint8), np.zeros((1, 1), dtype=np.float32)
     return WorldArrays(
         visibility=world.visibility, blocked=world.blocked, land=land, land_distance=land_distance,
-        has_land=world.has_land, width=float(cfg.width), height=float(cfg.height), circles=circles, cameras=cams,
+        has_land=has_land, width=float(cfg.width), height=float(cfg.height), circles=circles, cameras=cams,
         camera_cv=cam_cv, camera_beta=float(cfg.camera_beta), start_camera=bool(cfg.start_camera),
         cv_at_detector=bool(cfg.cv_at_detector), known_cameras=known,
         known_hideouts=_f64(cfg.hideouts_known, (-1, 2)), unknown_hideouts=_f64(cfg.hideouts_unknown, (-1, 2)),
@@ -78,6 +82,7 @@ def world_arrays(world: World, local_view: bool, with_waypoints: bool) -> WorldA
         det_offset=float(cfg.detection_offset), local_eta=float(cfg.local_eta), local_view=bool(local_view),
         with_waypoints=bool(with_waypoints), obs_scale=_f64(cfg.obs_scale), land_rays=int(cfg.land_rays),
         land_ray_cap=float(cfg.land_ray_cap), evader_avoids_land=bool(cfg.evader_avoids_land),
+        latency=bool(cfg.pursuer_latency), circle_deflection=bool(cfg.circle_deflection),
     )
 
 

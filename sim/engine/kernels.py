@@ -102,7 +102,7 @@ def move(W, px, py, dx, dy, speed, vmax, avoids_land):
     theta = math.atan2(dy, dx)
     vx = step * math.cos(theta)
     vy = step * math.sin(theta)
-    for k in range(W.circles.shape[0]):
+    for k in range(W.circles.shape[0] if W.circle_deflection else 0):
         mx, my = W.circles[k, 0], W.circles[k, 1]
         inner, outer = W.circles[k, 2], W.circles[k, 3]
         qx = px + step * math.cos(theta)
@@ -563,7 +563,9 @@ def _step_one(W, P, H, R, S, b, speed, heading, reward_kind, distance_coef):
     S.last_action[b, 0] = speed
     S.last_action[b, 1] = heading
     S.land_hit[b] = hit
-    # 3. pursuers act on last step's observation (one step of latency)
+    # 3. pursuers act on last step's observation (one step of latency), or on this one's with the quirk off
+    if not W.latency:
+        detect(W, P, S, b, speed)
     if S.pobs_has[b]:
         S.hist[b, 0, 0] = S.hist[b, 1, 0]
         S.hist[b, 0, 1] = S.hist[b, 1, 1]

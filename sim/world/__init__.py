@@ -6,6 +6,7 @@ import hashlib
 import math
 import os
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -52,6 +53,11 @@ class World:
         h = lo + (a - self.visibility.astype(np.float64)) / b * (hi - lo)
         h[self.land == 1] = np.nan
         return h
+
+    @cached_property
+    def blocked_distance(self) -> np.ndarray:
+        """Distance from every cell to the nearest blocked cell (computed on first use)."""
+        return terrain.distance_to(self.blocked)
 
     def checksum(self) -> str:
         """sha256 of the visibility bytes (and land, when present): pins the map in tests."""
