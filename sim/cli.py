@@ -9,34 +9,22 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .domains import DOMAINS, get_domain
-from .engine import BatchedEngine
+from .domains import DOMAINS
 from .metrics import format_table, summarize
-from .policies import make_policy, policy_names
+from .policies import policy_names
 from .render import draw_state, write_png, write_video
+from .runner import prepare, run_episodes
 
 
 def play(domain: str, policy_name: str, seeds: list[int], view: str = "global") -> list[dict[str, float]]:
     """Play one batch of episodes (one per seed) to the end; returns each episode's metrics."""
-    engine = BatchedEngine(get_domain(domain), len(seeds), view=view)  # type: ignore[arg-type]
-    policy = make_policy(policy_name, engine)
-    engine.reset(seeds=seeds)
-    policy.reset(engine, np.arange(len(seeds)))
-    with tqdm(total=engine.config.horizon, desc=f"{domain}/{policy_name}", unit="step", leave=False,
-              disable=None) as bar:
-        while not engine.state.done.all():
-            engine.step_live(policy.act(engine.obs))
-            bar.update(1)
-    return [engine.metrics(i) for i in range(len(seeds))]
+    return [{k: v for k, v in e.items() if k != "seed"} for e in run_episodes(domain, view, policy_name, seeds)]
 
 
 def render_episode(domain: str, policy_name: str, seed: int, out: Path, view: str = "global",
                    fps: int = 20) -> dict[str, float]:
     """Replay one episode alone (same seed, so the same episode) and write its final PNG and an MP4."""
-    engine = BatchedEngine(get_domain(domain), 1, view=view)  # type: ignore[arg-type]
-    policy = make_policy(policy_name, engine)
-    engine.reset(seeds=[seed])
-    policy.reset(engine, np.arange(1))
+    engine, policy = prepare(domain, view, policy_name, [seed])
     trail = [engine.state.evader_pos[0].copy()]
     frames = [draw_state(engine, 0, trail=np.asarray(trail))]
     while not engine.state.done[0]:

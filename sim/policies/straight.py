@@ -17,7 +17,7 @@ class StraightToNearestHideout:
         n = cfg.n_known_drawn + cfg.n_unknown_drawn
         self.slices = [engine.layout.slice(f"hideout_{h}") for h in range(n)]
 
-    def reset(self, engine: BatchedEngine, indices: np.ndarray) -> None:
+    def reset(self, engine: BatchedEngine, indices: np.ndarray, seeds: np.ndarray | None = None) -> None:
         pass
 
     def act(self, obs: np.ndarray) -> np.ndarray:

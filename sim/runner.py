@@ -1,0 +1,42 @@
+"""Playing a method on a batch of seeded episodes: the one code path of the CLI, the benchmark and the tests."""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from .domains import DomainConfig, get_domain
+from .engine import BatchedEngine
+from .policies import Policy, get_method
+
+
+def prepare(domain: str | DomainConfig, view: str, method: str, seeds: Sequence[int],
+            plugins: Sequence[str] = ()) -> tuple[BatchedEngine, Policy]:
+    """An engine with one freshly reset episode per seed (waypoints set if the method uses them), and the policy."""
+    for plugin in plugins:
+        importlib.import_module(plugin)
+    spec = get_method(method)
+    engine = BatchedEngine(get_domain(domain), len(seeds), view=view,  # type: ignore[arg-type]
+                           waypoints=spec.waypoints is not None)
+    seed_arr = np.asarray(seeds, dtype=np.int64)
+    engine.reset(seeds=seed_arr)
+    if spec.waypoints is not None:
+        provider = spec.waypoints(engine)
+        s = engine.state
+        paths = [provider(s.evader_pos[i].copy(), s.hideouts[i].copy(), int(seed)) for i, seed in enumerate(seeds)]
+        engine.set_waypoints(np.arange(len(seeds)), np.stack(paths))
+    policy = spec.factory(engine)
+    policy.reset(engine, np.arange(len(seeds)), seed_arr)
+    return engine, policy
+
+
+def run_episodes(domain: str | DomainConfig, view: str, method: str, seeds: Sequence[int],
+                 plugins: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """Play one batch of episodes of a method to the end; one dict of metrics (and the seed) per episode."""
+    engine, policy = prepare(domain, view, method, seeds, plugins)
+    while not engine.state.done.all():
+        engine.step_live(policy.act(engine.obs))
+    return [{"seed": int(seed), **engine.metrics(i)} for i, seed in enumerate(seeds)]

@@ -1,0 +1,118 @@
+"""Scripted evaders (baselines.md) and the benchmark's bookkeeping."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import sim
+from sim.bench import normalise, pooled_ranges
+from sim.domains import PRISONER_ESCAPE
+from sim.engine import kernels
+from sim.policies.astar import AStarGrid, plan_astar, walk_actions
+from sim.policies.common import window_counts
+from sim.policies.straight import StraightToNearestHideout
+from sim.runner import prepare, run_episodes
+from sim.world import get_world
+
+SEEDS = [1_000_001, 1_000_002, 1_000_003, 1_000_004]
+
+
+def _no_pursuers_near():
+    """Pursuers that never move, parked in the south-west corner (far from the north-east start), no start camera."""
+    cfg = PRISONER_ESCAPE.with_options(start_camera=False,
+                                       pursuers=tuple(replace(p, max_speed=0.0, spawn="anywhere")
+                                                      for p in PRISONER_ESCAPE.pursuers))
+    return cfg
+
+
+@pytest.mark.parametrize("method", ["a_star", "rrt_star", "vo", "straight", "waypoint_follower"])
+def test_each_baseline_reaches_a_hideout_when_no_pursuer_is_near(method: str) -> None:
+    engine, policy = prepare(_no_pursuers_near(), "global", method, SEEDS)
+    engine.state.pursuer_pos[:] = [(2427.0, 0.0), (2427.0, 10.0)]  # parked in a corner >= 400 from any hideout
+    kernels.refresh_obs(engine.W, engine.P, engine.state, np.arange(len(SEEDS)))
+    while not engine.state.done.all():
+        engine.step_live(policy.act(engine.obs))
+    assert engine.state.success.all()
+    assert engine.state.detections.max() == 0
+
+
+def test_astar_grid_and_path() -> None:
+    world = get_world(PRISONER_ESCAPE)
+    grid = AStarGrid.from_world(world)
+    assert grid.value.shape == (122, 122)
+    assert (grid.value <= 0).sum() > 0  # the mountain blocks nodes
+    start, goal = np.array([2300.0, 2300.0]), np.array([323.0, 1623.0])
+    path = plan_astar(grid, start, goal)
+    assert path[0].tolist() == start.tolist() and path[-1].tolist() == goal.tolist()
+    for x, y in path[1:-1]:
+        i, j = grid.node_of(np.array([x, y]))
+        assert grid.value[i, j] > 0
+    # Centres are (20 i + 10, 20 j + 10).
+    assert all(x in (20 * i + 10, 2427) and y in (20 * j + 10, 2427)
+               for (x, y), (i, j) in zip(path[1:-1], map(grid.node_of, path[1:-1]), strict=True))
+    # The 1000 x c_v term makes the path darker than the straight segment.
+    def mean_cv(points):
+        dense = np.concatenate([np.linspace(a, b, 20) for a, b in zip(points[:-1], points[1:], strict=True)])
+        return world.visibility[dense[:, 0].astype(int), dense[:, 1].astype(int)].mean()
+    assert mean_cv(path) < mean_cv(np.stack([start, goal]))
+    with pytest.raises(ValueError, match="blocked"):
+        plan_astar(grid, start, np.array([1600.0, 1800.0]))
+
+
+def test_walk_actions_lands_on_every_waypoint() -> None:
+    path = np.array([[0.0, 0.0], [40.0, 3.0], [40.0, 50.0]])
+    acts = walk_actions(path, path[0], 15.0)
+    p = np.zeros(2)
+    visited = []
+    for speed, heading in acts:
+        assert 0 < speed <= 15
+        p = np.rint(p + speed * np.array([math.cos(heading), math.sin(heading)]))
+        visited.append(tuple(p))
+    assert (40.0, 3.0) in visited and visited[-1] == (40.0, 50.0)
+
+
+def test_window_counts_match_brute_force() -> None:
+    world = get_world(PRISONER_ESCAPE)
+    counts = window_counts(world)
+    dark = world.visibility < 0.4
+    rng = np.random.default_rng(0)
+    for x, y in rng.integers(3, 2420, size=(50, 2)):
+        assert counts[x, y] == dark[x - 3:x + 3, y - 3:y + 3].sum()
+    assert counts[0, 0] == dark[0:3, 0:3].sum()
+
+
+def test_benchmark_metrics_agree_with_the_engine_info() -> None:
+    bench = run_episodes("prisoner_escape", "global", "straight", SEEDS)
+    for seed, row in zip(SEEDS, bench, strict=True):
+        env = sim.make("prisoner_escape", reward="rl")
+        policy = StraightToNearestHideout(env.engine)
+        obs, info = env.reset(seed=seed)
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(policy.act(obs[None])[0])
+            done = term or trunc
+        assert info["episode"] == {k: v for k, v in row.items() if k != "seed"}
+
+
+def test_normalisation_on_a_hand_made_example() -> None:
+    def ep(score, det, success, time, closest):
+        return {"score": score, "detections": det, "success": success, "time": time, "closest_distance": closest}
+
+    results = {"a": [ep(50, 0, 1, 100, 10), ep(-50, 100, 0, 400, 30)], "b": [ep(0, 50, 1, 250, 20)]}
+    assert pooled_ranges(results)["score"] == (-50, 50)
+    n = normalise(results)
+    assert n["a"]["score"] == pytest.approx((0.5, 0.5))
+    assert n["b"]["score"] == pytest.approx((0.5, 0.0))
+    assert n["a"]["detections"] == pytest.approx((0.5, 0.5)) and n["b"]["detections"] == pytest.approx((0.5, 0.0))
+    assert n["b"]["time"] == pytest.approx((0.5, 0.0))
+
+
+def test_benchmark_is_reproducible_and_independent_of_batching() -> None:
+    a = run_episodes("prisoner_escape", "global", "vo", SEEDS)
+    b = run_episodes("prisoner_escape", "global", "vo", SEEDS[:2]) + run_episodes("prisoner_escape", "global", "vo",
+                                                                                  SEEDS[2:])
+    assert a == b
