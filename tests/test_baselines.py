@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -56,7 +57,7 @@ def test_astar_grid_and_path() -> None:
                for (x, y), (i, j) in zip(path[1:-1], map(grid.node_of, path[1:-1]), strict=True))
     # The 1000 x c_v term makes the path darker than the straight segment.
     def mean_cv(points):
-        dense = np.concatenate([np.linspace(a, b, 20) for a, b in zip(points[:-1], points[1:], strict=True)])
+        dense = np.concatenate([np.linspace(a, b, 20) for a, b in itertools.pairwise(points)])
         return world.visibility[dense[:, 0].astype(int), dense[:, 1].astype(int)].mean()
     assert mean_cv(path) < mean_cv(np.stack([start, goal]))
     with pytest.raises(ValueError, match="blocked"):
