@@ -68,11 +68,12 @@ def run_benchmark(domain: str, view: str, methods: Sequence[str], seeds: Sequenc
 
 
 def pooled_ranges(results: dict[str, list[dict[str, Any]]]) -> dict[str, tuple[float, float]]:
-    """Min and max of each metric over all episodes of all methods (results.md §1)."""
+    """Min and max of each metric over all episodes of all methods (results.md §1). Success is already a rate:
+    its range is always [0, 1], so a run where every episode succeeds reads 1.0, not 0/0."""
     out = {}
     for metric in METRICS:
         values = [e[metric] for eps in results.values() for e in eps]
-        out[metric] = (float(min(values)), float(max(values)))
+        out[metric] = (0.0, 1.0) if metric == "success" else (float(min(values)), float(max(values)))
     return out
 
 

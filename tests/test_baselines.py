@@ -110,6 +110,7 @@ def test_normalisation_on_a_hand_made_example() -> None:
     assert n["b"]["score"] == pytest.approx((0.5, 0.0))
     assert n["a"]["detections"] == pytest.approx((0.5, 0.5)) and n["b"]["detections"] == pytest.approx((0.5, 0.0))
     assert n["b"]["time"] == pytest.approx((0.5, 0.0))
+    assert normalise({"a": [ep(50, 0, 1, 100, 10)], "b": [ep(40, 10, 1, 110, 10)]})["a"]["success"] == (1.0, 0.0)
 
 
 def test_benchmark_is_reproducible_and_independent_of_batching() -> None:

@@ -31,6 +31,7 @@ class RRTStarSettings:
     obstacle_center: tuple[float, float] = (1600.0, 1800.0)
     obstacle_radius: float = 150.0
     bounds: tuple[float, float, float, float] = (0.0, 2427.0, 0.0, 2427.0)  # x0, x1, y0, y1
+    land_clearance: float = 20.0  # with a land-distance field: states and edges keep more than this from land
 
 
 def segment_clearance(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) -> float:
@@ -47,13 +48,34 @@ class _DiscMotionValidator(ob.MotionValidator):
     The box is convex and RRT* only connects states it sampled inside it, so the segment test is the whole check.
     """
 
-    def __init__(self, si: ob.SpaceInformation, center: tuple[float, float], radius: float) -> None:
+    def __init__(self, si: ob.SpaceInformation, center: tuple[float, float], radius: float,
+                 land_distance: np.ndarray | None = None, clearance: float = 0.0) -> None:
         super().__init__(si)
         self.cx, self.cy = center
         self.radius = radius
+        self.land = memoryview(np.ascontiguousarray(land_distance, dtype=np.float32)) if land_distance is not None \
+            else None
+        self.clearance = clearance
 
     def checkMotion(self, s1: ob.State, s2: ob.State) -> bool:  # noqa: N802 (OMPL's name)
-        return segment_clearance(s1[0], s1[1], s2[0], s2[1], self.cx, self.cy) > self.radius
+        if self.radius > 0 and segment_clearance(s1[0], s1[1], s2[0], s2[1], self.cx, self.cy) <= self.radius:
+            return False
+        return self.land is None or self.clear_of_land(s1[0], s1[1], s2[0], s2[1])
+
+    def clear_of_land(self, ax: float, ay: float, bx: float, by: float) -> bool:
+        """March along the segment by the distance field: no land cell is closer than the step just taken."""
+        land = self.land
+        assert land is not None
+        length = math.hypot(bx - ax, by - ay)
+        t = 0.0
+        while True:
+            f = t / length if length > 0 else 0.0
+            d = land[int(round(ax + f * (bx - ax))), int(round(ay + f * (by - ay)))] - self.clearance
+            if d <= 0:
+                return False
+            if t >= length:
+                return True
+            t = min(t + max(d, 1.0), length)
 
 
 class _TerrainObjective(ob.OptimizationObjective):
@@ -107,26 +129,35 @@ def _state(space: ob.RealVectorStateSpace, xy: Sequence[float]) -> ob.State:
 
 
 def plan_rrt_star(start: Sequence[float], goal: Sequence[float], settings: RRTStarSettings,
-                  visibility: np.ndarray | None = None, seed: int = 0) -> np.ndarray | None:
+                  visibility: np.ndarray | None = None, seed: int = 0,
+                  land_distance: np.ndarray | None = None) -> np.ndarray | None:
     """(k, 2) float64 path from exactly `start` to exactly `goal` (cells), or None if no solution within max_iterations.
 
     The path is RRT*'s solution (its first state is `start`, its last within `goal_tolerance` of `goal`) with `goal`
     appended when the last edge to it is valid; if that edge crosses the obstacle the path ends at the solution's last
     state instead. `visibility` is indexed [x, y] and is needed unless `settings.terrain_weight` is 0. The same
     arguments give the same path within one process (OMPL's global seed is set to `seed + 1` before planning).
+    With `land_distance` (distance to the nearest land cell, [x, y]) states and edges also keep more than
+    `settings.land_clearance` from land; an `obstacle_radius` of 0 means no disc.
     """
     s = settings
     x0, x1, y0, y1 = s.bounds
     cx, cy = s.obstacle_center
     radius = s.obstacle_radius
 
+    land = memoryview(np.ascontiguousarray(land_distance, dtype=np.float32)) if land_distance is not None else None
+
     def is_valid(xy: Sequence[float]) -> bool:
-        return x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1 and math.hypot(xy[0] - cx, xy[1] - cy) > radius
+        if not (x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1):
+            return False
+        if radius > 0 and math.hypot(xy[0] - cx, xy[1] - cy) <= radius:
+            return False
+        return land is None or land[int(round(xy[0])), int(round(xy[1]))] > s.land_clearance
 
     for name, xy in (("start", start), ("goal", goal)):
         if not is_valid(xy):
             raise ValueError(f"{name} {tuple(map(float, xy))} is not valid: it must lie within bounds {s.bounds} and "
-                             f"farther than {radius} from the obstacle centre {s.obstacle_center}")
+                             f"farther than {radius} from the obstacle centre {s.obstacle_center} (and clear of land)")
     if s.terrain_weight != 0 and visibility is None:
         raise ValueError("terrain_weight != 0 needs a visibility map")
     if s.chunk_iterations < 1:
@@ -151,7 +182,7 @@ def plan_rrt_star(start: Sequence[float], goal: Sequence[float], settings: RRTSt
 
         si = ob.SpaceInformation(space)
         si.setStateValidityChecker(is_valid)
-        validator = _DiscMotionValidator(si, s.obstacle_center, radius)
+        validator = _DiscMotionValidator(si, s.obstacle_center, radius, land_distance, s.land_clearance)
         si.setMotionValidator(validator)
         si.setup()
 
