@@ -21,6 +21,7 @@ import sys
 import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import replace
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from .domains import DOMAINS
+from .domains import DOMAINS, DomainConfig, get_domain
 from .metrics import METRICS, summarize
 from .policies import policy_names
 from .runner import run_episodes
@@ -41,13 +42,14 @@ def _worker_init() -> None:
     os.environ["NUMBA_NUM_THREADS"] = "1"  # processes, not threads, share the cores
 
 
-def run_benchmark(domain: str, view: str, methods: Sequence[str], seeds: Sequence[int], workers: int = 1,
+def run_benchmark(domain: str | DomainConfig, view: str, methods: Sequence[str], seeds: Sequence[int], workers: int = 1,
                   batch: int = 25, plugins: Sequence[str] = (), progress: bool = True,
                   ) -> dict[str, list[dict[str, Any]]]:
     """Every method on every seed; per method the episodes in seed order."""
     tasks = [(m, list(seeds[k:k + batch])) for m in methods for k in range(0, len(seeds), batch)]
     results: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
-    bar = tqdm(total=len(seeds) * len(methods), desc=f"{domain}/{view}", unit="episode", disable=not progress)
+    name = domain if isinstance(domain, str) else domain.name
+    bar = tqdm(total=len(seeds) * len(methods), desc=f"{name}/{view}", unit="episode", disable=not progress)
     if workers <= 1:
         for m, chunk in tasks:
             results[m] += run_episodes(domain, view, m, chunk, plugins)
@@ -146,6 +148,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--batch", type=int, default=25, help="episodes per engine (and per worker task)")
     parser.add_argument("--out", type=Path, default=None, help="folder for JSON, markdown and the box plot")
+    parser.add_argument("--map-seed", type=int, default=None, help="synthesize the map from this seed instead")
     parser.add_argument("--plugin", action="append", default=[], help="module that registers more methods")
     parser.add_argument("--server", default=None, help="measure methods served by the API (arrives with issue 5)")
     args = parser.parse_args(argv)
@@ -160,17 +163,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.episodes < 1 or args.batch < 1 or args.workers < 1:
         parser.error("--episodes, --batch and --workers must be >= 1")
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
+    domain: str | DomainConfig = args.domain
+    if args.map_seed is not None:
+        cfg = get_domain(args.domain)
+        domain = cfg.with_options(terrain=replace(cfg.terrain, map_seed=args.map_seed))
     t0 = time.perf_counter()
-    results = run_benchmark(args.domain, args.view, methods, seeds, args.workers, args.batch, args.plugin)
+    results = run_benchmark(domain, args.view, methods, seeds, args.workers, args.batch, args.plugin)
     elapsed = time.perf_counter() - t0
     title = f"{args.domain}, {args.view} view, {args.episodes} episodes from seed {args.first_seed}"
+    if args.map_seed is not None:
+        title += f", map_seed {args.map_seed}"
     table = markdown(results, title)
     print(table)
     print(f"({elapsed:.1f} s with {args.workers} worker(s))")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         command = "python -m sim.bench " + " ".join(sys.argv[1:] if argv is None else argv)
-        meta = {"command": command, "git_commit": git_commit(), "domain": args.domain, "view": args.view,
+        meta = {"command": command, "git_commit": git_commit(), "domain": args.domain, "map_seed": args.map_seed,
+                "view": args.view,
                 "seeds": seeds, "methods": methods, "elapsed_s": elapsed}
         (args.out / "episodes.json").write_text(json.dumps({**meta, "episodes": results}, indent=1))
         summary = {m: {k: {"mean": v[0], "std": v[1]} for k, v in summarize(eps).items()}

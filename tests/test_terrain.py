@@ -9,11 +9,12 @@ from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE, TerrainConfig
 from sim.domains.prisoner_escape import mountain_mask_rule
 from sim.world import build_world, get_world
 
-PRISONER_SHA256 = "6044726c1aee33077bd0f2824fbf9736485e5e347f56fe04344f1594486351bf"
+PRISONER_SHA256 = "935f286f4553d388930fad88f52e64a3b851bff1a45b5cd7360749b44a800ce1"  # map_seed 1
 NARCO_SHA256 = "310c60f8297ac9b058c5aac9cf3c770f46c03e3a797d5254b182fe90ecb7adf7"
 
 
 def test_prisoner_map_is_pinned_and_rebuilds_to_the_same_bytes() -> None:
+    assert PRISONER_ESCAPE.terrain.map_seed == 1
     fresh = build_world(PRISONER_ESCAPE, use_cache=False)
     assert fresh.checksum() == PRISONER_SHA256
     assert get_world(PRISONER_ESCAPE).checksum() == PRISONER_SHA256  # the cached copy too
@@ -33,7 +34,7 @@ def test_prisoner_map_values_follow_the_recipe() -> None:
 
 
 def test_another_seed_gives_another_map() -> None:
-    other = PRISONER_ESCAPE.with_options(terrain=TerrainConfig(kind="value_noise", map_seed=1))
+    other = PRISONER_ESCAPE.with_options(terrain=TerrainConfig(kind="value_noise", map_seed=0))
     assert build_world(other, use_cache=False).checksum() != PRISONER_SHA256
 
 

@@ -46,7 +46,11 @@ PRISONER_ESCAPE = DomainConfig(
     width=MAP_SIZE,
     height=MAP_SIZE,
     horizon=400,
-    terrain=TerrainConfig(kind="value_noise", map_seed=0),
+    # [O] map_seed 1, not the spec's suggested 0: seed 0 puts the whole spawn corner on bright cells (mean c_v 0.90,
+    # no dark cell), which hands the pursuers the evader from the first steps and gives every scripted baseline
+    # ~1.7x the reference's logged detections; seed 1 reproduces the reference's baseline regime
+    # (benchmarks/RESULTS.md, "map seed").
+    terrain=TerrainConfig(kind="value_noise", map_seed=1),
     hideouts_known=tuple((float(x), float(y)) for x, y in KNOWN_HIDEOUTS),
     hideouts_unknown=tuple((float(x), float(y)) for x, y in UNKNOWN_HIDEOUTS),
     cameras=tuple(Camera(float(x), float(y), known=False) for x, y in FIXED_CAMERAS),
