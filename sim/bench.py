@@ -4,7 +4,8 @@
 
 Episode e uses seed first_seed + e (1,000,001 onward, as the paper). Each method runs its episodes in batches
 (one engine per batch); ``--workers`` spreads (method, batch) tasks over processes. Outputs in ``--out``:
-``episodes.json`` (every episode's figures and seed, the command, the git commit), ``summary.json`` (per method:
+``episodes.json`` (every episode's figures and seed, the command, the git commit), ``episodes.csv`` (the same
+figures as a table), ``summary.json`` (per method:
 mean and std of each metric), ``table.md`` (raw, then min-max normalised across the methods of the run) and
 ``boxplot.png``. Learned methods come from higher layers through ``--plugin MODULE`` (a module that calls
 ``sim.policies.register``); this module imports none of them itself.
@@ -187,6 +188,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                    for m, eps in results.items()}
         (args.out / "summary.json").write_text(json.dumps(summary, indent=1))
         (args.out / "table.md").write_text(table)
+        rows = ["method,seed," + ",".join(METRICS)]
+        rows += [f"{m},{e['seed']}," + ",".join(str(e[k]) for k in METRICS) for m, eps in results.items() for e in eps]
+        (args.out / "episodes.csv").write_text("\n".join(rows) + "\n")
         boxplot(results, args.out / "boxplot.png", title)
         print(f"written to {args.out}/")
     return 0

@@ -118,3 +118,23 @@ def test_benchmark_is_reproducible_and_independent_of_batching() -> None:
     b = run_episodes("prisoner_escape", "global", "vo", SEEDS[:2]) + run_episodes("prisoner_escape", "global", "vo",
                                                                                   SEEDS[2:])
     assert a == b
+
+
+def test_bench_cli_writes_its_outputs(tmp_path) -> None:
+    import json
+
+    from sim.bench import main
+
+    out = tmp_path / "run"
+    assert main(["--methods", "vo,straight", "--episodes", "3", "--batch", "2", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["boxplot.png", "episodes.csv", "episodes.json", "summary.json",
+                                                     "table.md"]
+    data = json.loads((out / "episodes.json").read_text())
+    assert data["seeds"] == [1_000_001, 1_000_002, 1_000_003]
+    assert [e["seed"] for e in data["episodes"]["vo"]] == data["seeds"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) == {"vo", "straight"}
+    assert set(summary["vo"]) == {"score", "detections", "success", "time", "closest_distance"}
+    scores = [e["score"] for e in data["episodes"]["straight"]]
+    assert summary["straight"]["score"]["mean"] == pytest.approx(np.mean(scores))
+    assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 6
