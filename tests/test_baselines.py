@@ -138,3 +138,54 @@ def test_bench_cli_writes_its_outputs(tmp_path) -> None:
     scores = [e["score"] for e in data["episodes"]["straight"]]
     assert summary["straight"]["score"]["mean"] == pytest.approx(np.mean(scores))
     assert len((out / "episodes.csv").read_text().splitlines()) == 1 + 6
+
+
+def _seen(position, pursuers, velocities, last_speed=15.0, last_heading=0.0):
+    from sim.policies.common import Seen
+
+    return Seen(np.asarray(position, float), np.array([[300.0, 300.0], [400.0, 300.0], [500.0, 300.0]]),
+                np.array([True, False, False]), last_speed, last_heading, np.asarray(pursuers, float),
+                np.asarray(velocities, float))
+
+
+def test_velocity_obstacle_cones() -> None:
+    from sim.policies.vo import VelocityObstaclePolicy
+
+    engine = sim.BatchedEngine(PRISONER_ESCAPE, 1)
+    vo = VelocityObstaclePolicy(engine)
+    # A search party 600 cells east, closing head-on at 35 cells/step: tau = 17 steps > 15, no cone yet.
+    far = vo.cones(_seen((1000, 1000), [(100, 100), (1600, 1000)], [(0, 0), (-20, 0)]))
+    assert far == []
+    # 400 cells east at 35 cells/step: collision in ~11 steps, miss 0: a cone around east, half-width asin(300/400)
+    cones = vo.cones(_seen((1000, 1000), [(100, 100), (1400, 1000)], [(0, 0), (-20, 0)]))
+    assert cones == [pytest.approx((0.0, math.asin(0.75)))]
+    # Passing well to the side (miss >= 300): no cone.
+    assert vo.cones(_seen((1000, 1000), [(100, 100), (1400, 1400)], [(0, 0), (-20, 0)])) == []
+    # Already within 300: the cone set is emptied (follow A*).
+    assert vo.cones(_seen((1000, 1000), [(100, 100), (1200, 1000)], [(0, 0), (-20, 0)])) is None
+
+
+def test_escape_tree_starts_evading_toward_a_dark_patch() -> None:
+    from sim.policies.escape import astar_escape
+
+    engine = sim.BatchedEngine(PRISONER_ESCAPE, 1)
+    engine.reset(seeds=[1])
+    policy = astar_escape(engine)
+    policy.reset(engine, np.array([0]), np.array([1]))
+    ep = policy.episodes[0]
+    p = np.array([1200.0, 1200.0])
+    assert not policy.dense[1200, 1200]  # open ground here on the default map
+    heli_close = _seen(p, [(1260, 1200), (100, 2300)], [(0, 0), (0, 0)])
+    for _ in range(6):  # not yet tracked 7 of the last 10 steps: follow the planner
+        policy._act_one(ep, heli_close)
+        assert not ep.evading
+    speed, heading = policy._act_one(ep, heli_close)
+    assert ep.evading and speed == 5.0
+    from sim.policies.common import nearest_in_box
+
+    patch = nearest_in_box(policy.patch, p, 250)
+    target = patch + 3.0 if patch is not None else np.array([1500.0, 1500.0])
+    assert heading == pytest.approx(math.atan2(target[1] - p[1], target[0] - p[0]))
+    # Once evading, later steps keep the remembered heading at 7.5.
+    speed, heading2 = policy._act_one(ep, heli_close)
+    assert speed == 7.5 and heading2 == pytest.approx(heading)
