@@ -55,6 +55,14 @@ class World:
         return h
 
     @cached_property
+    def signed_land_distance(self) -> np.ndarray | None:
+        """Distance to land on water, minus the distance to water on land (so its gradient points out of land
+        everywhere); None without land."""
+        if self.land is None or self.land_distance is None:
+            return None
+        return self.land_distance - terrain.distance_to(1 - self.land)
+
+    @cached_property
     def blocked_distance(self) -> np.ndarray:
         """Distance from every cell to the nearest blocked cell (computed on first use)."""
         return terrain.distance_to(self.blocked)

@@ -1,0 +1,87 @@
+"""Checkpoints: safetensors weights plus a JSON manifest beside them (never pickle).
+
+The manifest holds the model config, the command line, the data and its seeds, training time, metrics and the
+sha256 of the weights file. Loading checks the hash, the kind and the domain, and that the weights fit the config
+exactly; any mismatch raises ``CheckpointError`` naming what is wrong.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, corrupted or does not match what was asked for."""
+
+
+def sha256_file(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def manifest_path(weights: str | Path) -> Path:
+    return Path(weights).with_suffix(".json")
+
+
+def save_checkpoint(weights: str | Path, model: torch.nn.Module, manifest: dict[str, Any]) -> dict[str, Any]:
+    """Write ``weights`` (.safetensors) and its manifest; returns the manifest with the sha256 filled in."""
+    weights = Path(weights)
+    weights.parent.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}
+    header = {"kind": str(manifest.get("kind")), "domain": str(manifest.get("domain"))}
+    save_file(tensors, str(weights), metadata=header)
+    manifest = {**manifest, "weights": weights.name, "sha256": sha256_file(weights),
+                "parameters": int(sum(t.numel() for t in tensors.values()))}
+    manifest_path(weights).write_text(json.dumps(manifest, indent=2) + "\n")
+    return manifest
+
+
+def read_manifest(weights: str | Path) -> dict[str, Any]:
+    path = manifest_path(weights)
+    if not path.exists():
+        raise CheckpointError(f"no manifest beside {weights} (expected {path.name})")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"manifest {path} is not valid JSON: {exc}") from None
+
+
+def load_weights(weights: str | Path, kind: str, domain: str) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """Verified tensors and manifest of a checkpoint of the given kind and domain."""
+    weights = Path(weights)
+    if not weights.exists():
+        raise CheckpointError(f"checkpoint {weights} does not exist")
+    manifest = read_manifest(weights)
+    digest = sha256_file(weights)
+    if digest != manifest.get("sha256"):
+        raise CheckpointError(f"checkpoint {weights.name} is corrupted: sha256 {digest[:12]}… does not match the "
+                              f"manifest's {str(manifest.get('sha256'))[:12]}…")
+    if manifest.get("kind") != kind:
+        raise CheckpointError(f"checkpoint {weights.name} is a {manifest.get('kind')!r} model, not {kind!r}")
+    if manifest.get("domain") != domain:
+        raise CheckpointError(f"checkpoint {weights.name} was trained for {manifest.get('domain')!r}, not {domain!r}")
+    try:
+        tensors = load_file(str(weights))
+    except (SafetensorError, OSError) as exc:
+        raise CheckpointError(f"checkpoint {weights.name} cannot be read as safetensors: {exc}") from None
+    return tensors, manifest
+
+
+def load_into(model: torch.nn.Module, tensors: dict[str, torch.Tensor], name: str) -> None:
+    try:
+        model.load_state_dict(tensors, strict=True)
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0]
+        raise CheckpointError(f"checkpoint {name} does not fit its model config: {first}") from None

@@ -1,0 +1,178 @@
+"""RRT* path dataset for the diffusion planner (method.md §1).
+
+    python -m models.dataset --domain prisoner_escape --train 10000 --val 1000 [--out data] [--workers 2]
+
+One path per seed (train: seeds 0 … train-1, validation: the next val seeds): the episode's start and hideouts come
+from the simulator's own reset for that seed, the target is one of its hideouts drawn uniformly, OMPL RRT* (path
+length cost, the dataset column of baselines.md §2) plans the path, and it is down-sampled to the waypoint count
+(every 4th node, cubic spline by chord length, equal arc-length spacing, integer cells, exact endpoints).
+
+Work is done in shards of ``--shard`` seeds under ``OUT/<domain>_shards/``; a finished shard is never redone, so an
+interrupted run resumes where it stopped. The result is one compressed ``OUT/<domain>_paths.npz``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from tqdm import tqdm
+
+from sim.domains import DOMAINS, DomainConfig, get_domain
+from sim.engine import BatchedEngine
+from sim.policies.rrt_star import RRTStarSettings, plan_rrt_star
+from sim.world import get_world
+
+DATASET_VERSION = "1"
+
+
+def planner_settings(cfg: DomainConfig) -> RRTStarSettings:
+    """The dataset's RRT* (baselines.md §2, 'diffusion dataset'; Narco: narco_interdiction.md §3.7)."""
+    if cfg.circles:
+        c = cfg.circles[0]
+        return RRTStarSettings(range=50.0, goal_bias=0.1, goal_tolerance=50.0, terrain_weight=0.0,
+                               obstacle_center=c.center, obstacle_radius=150.0,
+                               bounds=(0.0, cfg.width - 1.0, 0.0, cfg.height - 1.0))
+    return RRTStarSettings(range=100.0, goal_bias=0.1, goal_tolerance=100.0, terrain_weight=0.0,
+                           obstacle_center=(0.0, 0.0), obstacle_radius=0.0,
+                           bounds=(0.0, cfg.width - 1.0, 0.0, cfg.height - 1.0), land_clearance=20.0)
+
+
+def downsample(path: np.ndarray, count: int = 10) -> np.ndarray:
+    """RRT* nodes -> ``count`` integer waypoints (method.md §1)."""
+    path = np.asarray(path, dtype=np.float64)
+    start, goal = path[0].copy(), path[-1].copy()
+    kept = path[::4].copy() if len(path) >= count else path.copy()
+    kept[-1] = goal  # the last kept node becomes the exact goal
+    chord = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(kept, axis=0).T))])
+    keep = np.concatenate([[True], np.diff(chord) > 1e-9])  # a spline needs strictly increasing knots
+    kept, chord = kept[keep], chord[keep]
+    if len(kept) < 2:
+        return np.repeat(np.trunc(start)[None], count, axis=0)
+    if len(kept) == 2:
+        dense_s = np.linspace(0.0, 1.0, 1000)
+        dense = kept[0] + dense_s[:, None] * (kept[1] - kept[0])
+    else:
+        spline = CubicSpline(chord, kept, axis=0)
+        dense = spline(np.linspace(0.0, chord[-1], 2000))
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(dense, axis=0).T))])
+    s = np.linspace(0.0, arc[-1], count)
+    out = np.stack([np.interp(s, arc, dense[:, 0]), np.interp(s, arc, dense[:, 1])], axis=1)
+    out = np.trunc(out)
+    out[0] = np.trunc(start)
+    out[-1] = np.trunc(goal)
+    return out
+
+
+def episode_conditions(cfg: DomainConfig, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Start (n, 2), hideouts (n, 3, 2) (known first) from the simulator's reset, and a uniform target index."""
+    engine = BatchedEngine(cfg, len(seeds))
+    engine.reset(seeds=seeds)
+    k = engine.state.hideouts.shape[1]
+    targets = np.array([np.random.default_rng([int(s), 7]).integers(k) for s in seeds], dtype=np.int64)
+    return engine.state.evader_pos.copy(), engine.state.hideouts.copy(), targets
+
+
+def make_shard(domain: str, seeds: list[int], path: str) -> int:
+    """Plan and down-sample one path per seed; write them to ``path`` (npz). Returns the number of paths."""
+    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+    cfg = get_domain(domain)
+    world = get_world(cfg)
+    settings = planner_settings(cfg)
+    seed_arr = np.asarray(seeds, dtype=np.int64)
+    starts, hideouts, targets = episode_conditions(cfg, seed_arr)
+    waypoints = np.zeros((len(seeds), cfg.num_waypoints, 2), dtype=np.int32)
+    nodes = np.zeros(len(seeds), dtype=np.int32)
+    for i, seed in enumerate(seeds):
+        goal = hideouts[i, targets[i]]
+        raw = plan_rrt_star(starts[i], goal, settings, seed=int(seed) % (2**32 - 1),
+                            land_distance=world.land_distance)
+        if raw is None:
+            raise RuntimeError(f"RRT* found no path for seed {seed} within {settings.max_iterations} iterations")
+        waypoints[i] = downsample(raw, cfg.num_waypoints).astype(np.int32)
+        nodes[i] = len(raw)
+    tmp = path + ".tmp.npz"
+    np.savez(tmp, seeds=seed_arr, start=starts.astype(np.int32), hideouts=hideouts.astype(np.int32),
+             target=targets, waypoints=waypoints, rrt_nodes=nodes)
+    os.replace(tmp, path)
+    return len(seeds)
+
+
+def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard: int = 250,
+          first_seed: int = 0) -> Path:
+    cfg = get_domain(domain)
+    shard_dir = out / f"{domain}_shards"
+    shard_dir.mkdir(parents=True, exist_ok=True)
+    total = train + val
+    jobs = []
+    for k in range(0, total, shard):
+        seeds = list(range(first_seed + k, first_seed + min(k + shard, total)))
+        file = shard_dir / f"{seeds[0]:07d}_{seeds[-1]:07d}.npz"
+        if not file.exists():
+            jobs.append((seeds, file))
+    bar = tqdm(total=total, initial=total - sum(len(s) for s, _ in jobs), desc=f"RRT* {domain}", unit="path")
+    t0 = time.perf_counter()
+    if workers <= 1:
+        for seeds, file in jobs:
+            bar.update(make_shard(domain, seeds, str(file)))
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(make_shard, domain, seeds, str(file)) for seeds, file in jobs]
+            for fut in as_completed(futures):
+                bar.update(fut.result())
+    bar.close()
+    parts = [np.load(shard_dir / f"{first_seed + k:07d}_{first_seed + min(k + shard, total) - 1:07d}.npz")
+             for k in range(0, total, shard)]
+    data = {key: np.concatenate([p[key] for p in parts]) for key in parts[0].files}
+    split = np.array(["train"] * train + ["val"] * val)
+    world = get_world(cfg)
+    meta = {
+        "dataset_version": DATASET_VERSION, "domain": domain, "domain_version": cfg.version,
+        "terrain_sha256": world.checksum(), "train": train, "val": val, "first_seed": first_seed,
+        "seeds": "train: first_seed .. first_seed+train-1, val: the next val seeds",
+        "planner": {"library": "ompl", "algorithm": "RRTstar", **asdict(planner_settings(cfg))},
+        "downsampling": "every 4th node, cubic spline by chord length, equal arc length, trunc, exact endpoints",
+        "command": "python -m models.dataset " + " ".join(sys.argv[1:]), "build_seconds": time.perf_counter() - t0,
+    }
+    target = out / f"{domain}_paths.npz"
+    np.savez_compressed(target, split=split, meta=np.array(json.dumps(meta)), **data)
+    return target
+
+
+def load_dataset(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
+    """Arrays and metadata of a dataset file."""
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files if k != "meta"}
+        meta = json.loads(str(f["meta"]))
+    return arrays, meta
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m models.dataset", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--domain", default="prisoner_escape", choices=sorted(DOMAINS))
+    parser.add_argument("--train", type=int, default=10_000)
+    parser.add_argument("--val", type=int, default=1_000)
+    parser.add_argument("--out", type=Path, default=Path("data"))
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--shard", type=int, default=250)
+    parser.add_argument("--first-seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.train < 1 or args.val < 0 or args.shard < 1:
+        parser.error("--train and --shard must be >= 1, --val >= 0")
+    path = build(args.domain, args.train, args.val, args.out, args.workers, args.shard, args.first_seed)
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,232 @@
+"""Path geometry of a domain for the diffusion planner: normalisation, inpainting, constraints and validity.
+
+A path is W waypoints (x, y) in cells; the model works in [-1, 1] per axis (v / size * 2 - 1). Validity
+(method.md §2, narco_interdiction.md §3.7): densify to 100 points uniform in waypoint index; every dense point must
+lie on the map, more than ``obstacle_clearance`` (140) from every circle obstacle and, with land, more than
+``land_clearance`` (20) from land; and the endpoints must be the start and the target.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from numba import njit
+
+from sim.domains import DomainConfig
+from sim.world import World
+
+DENSE_POINTS = 100
+
+
+@njit(cache=True)
+def _repair_segments(x, centres, half_size, radius, iterations, upper):
+    """In place on normalised paths (B, W, 2): every dense point (100, linear in waypoint index) closer than
+    ``radius`` cells to a centre moves the two waypoints it interpolates outward by its deficit, split by the
+    interpolation weights; the endpoints stay fixed. Repeats until clear or ``iterations``; cheap enough to run on
+    every sample (numba, no allocation per point)."""
+    b_n, w, _ = x.shape
+    move = np.zeros((w, 2))
+    weight = np.zeros(w)
+    for b in range(b_n):
+        for _ in range(iterations):
+            move[:] = 0.0
+            weight[:] = 0.0
+            clear = True
+            for j in range(DENSE_POINTS):
+                s = j * (w - 1.0) / (DENSE_POINTS - 1)
+                i = min(int(s), w - 2)
+                f = s - i
+                px = x[b, i, 0] * (1 - f) + x[b, i + 1, 0] * f
+                py = x[b, i, 1] * (1 - f) + x[b, i + 1, 1] * f
+                for c in range(centres.shape[0]):
+                    dx = (px - centres[c, 0]) * half_size[0]
+                    dy = (py - centres[c, 1]) * half_size[1]
+                    r = math.sqrt(dx * dx + dy * dy)
+                    if r < radius:
+                        clear = False
+                        k = (radius - r) / max(r, 1e-6)
+                        mx, my = dx * k / half_size[0], dy * k / half_size[1]
+                        move[i, 0] += (1 - f) * mx
+                        move[i, 1] += (1 - f) * my
+                        move[i + 1, 0] += f * mx
+                        move[i + 1, 1] += f * my
+                        weight[i] += (1 - f) * (1 - f)
+                        weight[i + 1] += f * f
+            if clear:
+                break
+            for k in range(1, w - 1):
+                if weight[k] > 0:
+                    x[b, k, 0] = min(max(x[b, k, 0] + move[k, 0] / weight[k] * 0.5, -1.0), upper[0])
+                    x[b, k, 1] = min(max(x[b, k, 1] + move[k, 1] / weight[k] * 0.5, -1.0), upper[1])
+
+
+@njit(cache=True)
+def _repair_land(x, land_distance, half_size, target, iterations, upper):
+    """Like ``_repair_segments`` for land: a dense point nearer than ``target`` cells to land moves its two
+    waypoints up the distance field's gradient by its deficit."""
+    b_n, w, _ = x.shape
+    nx, ny = land_distance.shape
+    move = np.zeros((w, 2))
+    weight = np.zeros(w)
+    for b in range(b_n):
+        for _ in range(iterations):
+            move[:] = 0.0
+            weight[:] = 0.0
+            clear = True
+            for j in range(DENSE_POINTS):
+                s = j * (w - 1.0) / (DENSE_POINTS - 1)
+                i = min(int(s), w - 2)
+                f = s - i
+                cx = ((x[b, i, 0] * (1 - f) + x[b, i + 1, 0] * f) + 1.0) * half_size[0]
+                cy = ((x[b, i, 1] * (1 - f) + x[b, i + 1, 1] * f) + 1.0) * half_size[1]
+                xi = min(max(int(round(cx)), 0), nx - 1)
+                yi = min(max(int(round(cy)), 0), ny - 1)
+                d = land_distance[xi, yi]
+                if d >= target:
+                    continue
+                clear = False
+                gx = land_distance[min(xi + 3, nx - 1), yi] - land_distance[max(xi - 3, 0), yi]
+                gy = land_distance[xi, min(yi + 3, ny - 1)] - land_distance[xi, max(yi - 3, 0)]
+                g = math.sqrt(gx * gx + gy * gy)
+                if g < 1e-6:
+                    continue
+                mx = gx / g * (target - d) / half_size[0]
+                my = gy / g * (target - d) / half_size[1]
+                move[i, 0] += (1 - f) * mx
+                move[i, 1] += (1 - f) * my
+                move[i + 1, 0] += f * mx
+                move[i + 1, 1] += f * my
+                weight[i] += (1 - f) * (1 - f)
+                weight[i + 1] += f * f
+            if clear:
+                break
+            for k in range(1, w - 1):
+                if weight[k] > 0:
+                    x[b, k, 0] = min(max(x[b, k, 0] + move[k, 0] / weight[k] * 0.5, -1.0), upper[0])
+                    x[b, k, 1] = min(max(x[b, k, 1] + move[k, 1] / weight[k] * 0.5, -1.0), upper[1])
+
+
+@dataclass
+class PathGeometry:
+    width: float
+    height: float
+    circles: np.ndarray  # (k, 2) centres, cells
+    obstacle_clearance: float  # validity: dense points farther than this from a centre
+    projection_radius: float  # constraint during sampling: waypoints pushed out to this radius
+    land_distance: np.ndarray | None  # signed: negative on land (World.signed_land_distance)
+    land_clearance: float
+    land_projection: float
+    snap_radius: float = 0.1  # normalised: waypoints this close to the target are snapped onto it
+
+    @classmethod
+    def for_domain(cls, cfg: DomainConfig, world: World) -> PathGeometry:
+        circles = np.array([c.center for c in cfg.circles], dtype=np.float64).reshape(-1, 2)
+        return cls(float(cfg.width), float(cfg.height), circles, 140.0, 150.0, world.signed_land_distance, 20.0, 40.0)
+
+    @property
+    def scale(self) -> np.ndarray:
+        return np.array([self.width, self.height])
+
+    @property
+    def upper(self) -> np.ndarray:
+        """Normalised coordinates of the last cell on each axis (the map is [0, size - 1])."""
+        return self.normalise(self.scale - 1.0)
+
+    # ------------------------------------------------------------------ normalisation
+    def normalise(self, cells: np.ndarray) -> np.ndarray:
+        return np.asarray(cells, dtype=np.float64) / self.scale * 2.0 - 1.0
+
+    def cells(self, normalised: np.ndarray) -> np.ndarray:
+        return (np.asarray(normalised, dtype=np.float64) + 1.0) / 2.0 * self.scale
+
+    # ------------------------------------------------------------------ inpainting and constraints (torch, in place)
+    def inpaint(self, x: torch.Tensor, start: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Waypoint 0 := start, last := target; snap waypoints near the target onto it (method.md §2)."""
+        x[:, 0] = start
+        x[:, -1] = target
+        near = (x - target[:, None]).norm(dim=2) < self.snap_radius
+        x[near] = target[:, None].expand_as(x)[near]
+        x[:, 0] = start
+        return x
+
+    def project(self, x: torch.Tensor) -> torch.Tensor:
+        """Constraints applied at every denoising step: inside the map, waypoints out of the obstacle discs and off
+        land. (Cheaper than the reference's 10 Adam steps of guidance per step, and exact for waypoints.)"""
+        upper = torch.from_numpy(self.upper).to(x.dtype)
+        torch.maximum(torch.minimum(x, upper), torch.tensor(-1.0, dtype=x.dtype), out=x)
+        if len(self.circles):
+            scale = torch.tensor(self.scale / 2.0, dtype=x.dtype)
+            for cx, cy in self.circles:
+                centre = torch.tensor([cx, cy], dtype=x.dtype) / (scale * 2.0) * 2.0 - 1.0
+                d = (x - centre) * scale  # cells
+                r = d.norm(dim=2, keepdim=True)
+                inside = r < self.projection_radius
+                if inside.any():
+                    pushed = centre + d / r.clamp_min(1e-6) * self.projection_radius / scale
+                    x.copy_(torch.where(inside, pushed, x))
+        if self.land_distance is not None:
+            self._push_off_land(x)
+        return x
+
+    def repair(self, x: torch.Tensor, iterations: int = 30) -> torch.Tensor:
+        """Push whole segments, not just waypoints, out of the obstacle discs and off land (see
+        ``_repair_segments``)."""
+        arr = x.numpy()  # shares memory with x
+        if len(self.circles):
+            _repair_segments(arr, self.normalise(self.circles), self.scale / 2.0, self.projection_radius, iterations,
+                             self.upper)
+        if self.land_distance is not None:
+            _repair_land(arr, self.land_distance, self.scale / 2.0, self.land_projection, iterations, self.upper)
+        return x
+
+    def _push_off_land(self, x: torch.Tensor) -> None:
+        cells = self.cells(x.detach().numpy().reshape(-1, 2))
+        xi = np.clip(np.rint(cells[:, 0]).astype(int), 0, int(self.width) - 1)
+        yi = np.clip(np.rint(cells[:, 1]).astype(int), 0, int(self.height) - 1)
+        d = self.land_distance[xi, yi]
+        close = d < self.land_projection
+        if not close.any():
+            return
+        grad = self._land_gradient(xi[close], yi[close])
+        cells[close] += grad * (self.land_projection - d[close])[:, None]
+        cells = np.clip(cells, 0.0, self.scale - 1.0)
+        x.copy_(torch.from_numpy(self.normalise(cells).reshape(x.shape)).to(x.dtype))
+
+    def _land_gradient(self, xi: np.ndarray, yi: np.ndarray) -> np.ndarray:
+        ld = self.land_distance
+        assert ld is not None
+        gx = ld[np.minimum(xi + 2, ld.shape[0] - 1), yi] - ld[np.maximum(xi - 2, 0), yi]
+        gy = ld[xi, np.minimum(yi + 2, ld.shape[1] - 1)] - ld[xi, np.maximum(yi - 2, 0)]
+        g = np.stack([gx, gy], axis=1).astype(np.float64)
+        return g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-6)
+
+    # ------------------------------------------------------------------ validity (numpy, cells)
+    def densify(self, paths: np.ndarray) -> np.ndarray:
+        """(N, W, 2) -> (N, 100, 2): linear interpolation at 100 equally spaced parameters on [0, W-1]."""
+        w = paths.shape[1]
+        s = np.linspace(0.0, w - 1.0, DENSE_POINTS)
+        i = np.minimum(np.floor(s).astype(int), w - 2)
+        f = (s - i)[None, :, None]
+        return paths[:, i] * (1 - f) + paths[:, i + 1] * f
+
+    def clearance(self, paths: np.ndarray) -> np.ndarray:
+        """Per path: the smallest margin (cells) by which a dense point clears a constraint (negative = violated)."""
+        dense = self.densify(paths)
+        margin = np.full(len(paths), np.inf)
+        for cx, cy in self.circles:
+            d = np.hypot(dense[..., 0] - cx, dense[..., 1] - cy).min(axis=1)
+            margin = np.minimum(margin, d - self.obstacle_clearance)
+        if self.land_distance is not None:
+            xi = np.clip(np.rint(dense[..., 0]).astype(int), 0, int(self.width) - 1)
+            yi = np.clip(np.rint(dense[..., 1]).astype(int), 0, int(self.height) - 1)
+            margin = np.minimum(margin, self.land_distance[xi, yi].min(axis=1) - self.land_clearance)
+        inside = (dense[..., 0] >= 0) & (dense[..., 0] <= self.width - 1) & (dense[..., 1] >= 0) & (
+            dense[..., 1] <= self.height - 1)
+        return np.where(inside.all(axis=1), margin, -np.inf)
+
+    def valid(self, paths: np.ndarray, start: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        ends = (np.abs(paths[:, 0] - start).max(axis=1) <= 0.5) & (np.abs(paths[:, -1] - targets).max(axis=1) <= 0.5)
+        return ends & (self.clearance(paths) > 0)

@@ -1,0 +1,81 @@
+"""The conditional denoiser: predicts the clean waypoint path x0 from a noisy one.
+
+Why an MLP and not the paper's 2.55 M-parameter 1-D U-Net: a path is only 10 × 2 numbers, and the sampler has to
+return 50 paths in a few milliseconds on a CPU, where every layer costs a fixed overhead. A residual MLP with FiLM
+conditioning on (start, hideouts, time) reaches the quality targets at a fraction of the cost
+(benchmarks/RESULTS.md lists what was tried).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class DenoiserConfig:
+    num_waypoints: int = 10
+    cond_dim: int = 8  # start (2) + 3 hideouts (6), normalised
+    hidden: int = 128
+    blocks: int = 3
+    time_dim: int = 32
+    num_train_timesteps: int = 10
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
+    half = dim // 2
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32) / max(half - 1, 1))
+    args = t.float()[:, None] * freqs[None, :]
+    return torch.cat([torch.sin(args), torch.cos(args)], dim=1)
+
+
+class _Block(nn.Module):
+    """LayerNorm -> FiLM(scale, shift from the condition) -> Linear -> SiLU -> Linear, residual."""
+
+    def __init__(self, hidden: int, cond: int) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(hidden)
+        self.film = nn.Linear(cond, 2 * hidden)
+        self.fc1 = nn.Linear(hidden, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+
+    def forward(self, h: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        scale, shift = self.film(c).chunk(2, dim=1)
+        z = self.norm(h) * (1 + scale) + shift
+        return h + self.fc2(torch.nn.functional.silu(self.fc1(z)))
+
+
+class PathDenoiser(nn.Module):
+    """Everything that depends only on (condition, timestep) -- the FiLM parameters and the condition's share of the
+    input layer -- is computed per distinct condition: a sampling batch shares one start, one set of hideouts and
+    one timestep, so passing ``cond`` and ``t`` with a single row makes those layers cost one row, not N."""
+
+    def __init__(self, config: DenoiserConfig) -> None:
+        super().__init__()
+        self.config = config
+        n = config.num_waypoints * 2
+        cond = config.cond_dim + config.time_dim
+        self.cond_mlp = nn.Sequential(nn.Linear(cond, config.hidden), nn.SiLU())
+        self.inp_x = nn.Linear(n, config.hidden)
+        self.inp_c = nn.Linear(config.cond_dim, config.hidden, bias=False)
+        self.blocks = nn.ModuleList(_Block(config.hidden, config.hidden) for _ in range(config.blocks))
+        self.out = nn.Sequential(nn.LayerNorm(config.hidden), nn.Linear(config.hidden, n))
+
+    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        """x (B, W, 2) noisy path, t (B,) or (1,) timesteps, cond (B, cond_dim) or (1, cond_dim) -> x0 (B, W, 2)."""
+        b = x.shape[0]
+        c = self.cond_mlp(torch.cat([cond, timestep_embedding(t, self.config.time_dim)], dim=1))
+        h = self.inp_x(x.reshape(b, -1)) + self.inp_c(cond)
+        for block in self.blocks:
+            h = block(h, c)
+        return self.out(h).view_as(x)
+
+
+def parameter_count(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

@@ -1,0 +1,63 @@
+"""Noise schedule and ancestral sampler for x0-predicting diffusion (diffusers-style: ``set_timesteps`` / ``step``).
+
+Training uses all ``num_train_timesteps``; sampling may use any decreasing subset of them: the step from t to the
+previous kept timestep s uses the exact DDPM posterior q(x_s | x_t, x0) for that pair, so fewer steps need no
+retraining.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def cosine_alphas_cumprod(num_timesteps: int, s: float = 0.008, max_beta: float = 0.999) -> torch.Tensor:
+    """ᾱ_t for t = 0 … T-1 from the cosine schedule (method.md §2: β = 0.0279 … 0.9990 for T = 10)."""
+    def f(k: float) -> float:
+        return math.cos(((k / num_timesteps) + s) / (1 + s) * math.pi / 2) ** 2
+
+    betas = [min(1 - f(t + 1) / f(t), max_beta) for t in range(num_timesteps)]
+    return torch.cumprod(1 - torch.tensor(betas, dtype=torch.float64), dim=0)
+
+
+class DiffusionScheduler:
+    def __init__(self, num_train_timesteps: int = 10) -> None:
+        self.num_train_timesteps = num_train_timesteps
+        self.alphas_cumprod = cosine_alphas_cumprod(num_train_timesteps)
+        self.set_timesteps(num_train_timesteps)
+
+    # ------------------------------------------------------------------ training
+    def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        a = self.alphas_cumprod.to(x0.dtype)[t].view(-1, *([1] * (x0.dim() - 1)))
+        return a.sqrt() * x0 + (1 - a).sqrt() * noise
+
+    # ------------------------------------------------------------------ sampling
+    def set_timesteps(self, num_inference_steps: int) -> None:
+        """Keep ``num_inference_steps`` evenly spread training timesteps, always including the last one."""
+        if not 1 <= num_inference_steps <= self.num_train_timesteps:
+            raise ValueError(f"num_inference_steps must be in [1, {self.num_train_timesteps}], "
+                             f"got {num_inference_steps}")
+        t_max = self.num_train_timesteps - 1
+        keep = sorted({round(t_max - k * t_max / max(num_inference_steps - 1, 1)) for k in range(num_inference_steps)},
+                      reverse=True)
+        self.timesteps = torch.tensor(keep, dtype=torch.long)
+        # Per kept step t -> previous kept s (or "clean" after the last): posterior coefficients.
+        c0, ct, sigma = [], [], []
+        for i, t in enumerate(keep):
+            a_t = float(self.alphas_cumprod[t])
+            a_s = float(self.alphas_cumprod[keep[i + 1]]) if i + 1 < len(keep) else 1.0
+            beta = 1 - a_t / a_s
+            c0.append(math.sqrt(a_s) * beta / (1 - a_t))
+            ct.append(math.sqrt(a_t / a_s) * (1 - a_s) / (1 - a_t))
+            sigma.append(math.sqrt(max((1 - a_s) / (1 - a_t) * beta, 0.0)))
+        self._c0, self._ct, self._sigma = c0, ct, sigma
+
+    def step(self, x0_pred: torch.Tensor, index: int, x: torch.Tensor,
+             generator: torch.Generator | None = None) -> torch.Tensor:
+        """x at kept timestep ``timesteps[index]`` -> x at the next kept timestep (or the clean sample)."""
+        mean = self._c0[index] * x0_pred + self._ct[index] * x
+        if self._sigma[index] == 0.0:
+            return mean
+        noise = torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
+        return mean + self._sigma[index] * noise
