@@ -57,12 +57,17 @@ def main() -> None:
     parser.add_argument("--conditions", type=int, default=1000)
     parser.add_argument("--rrt-conditions", type=int, default=100)
     parser.add_argument("--samples", type=int, default=50)
+    parser.add_argument("--steps", type=int, default=None, help="denoising steps (default: the checkpoint's)")
+    parser.add_argument("--checkpoint", default=None, help="weights file (default: the shipped one)")
+    parser.add_argument("--noise-scale", type=float, default=None, help="sampler noise scale (default: planner's)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     cfg = get_domain(args.domain)
     world = get_world(cfg)
-    planner = models.load_planner(args.domain)
+    planner = models.load_planner(args.domain, checkpoint=args.checkpoint, num_inference_steps=args.steps)
     planner.max_resample = 0
+    if args.noise_scale is not None:
+        planner.scheduler.noise_scale = args.noise_scale
     arrays, _ = load_dataset(args.data or f"data/{args.domain}_paths.npz")
     held = np.flatnonzero(arrays["split"] == "val")[: args.conditions]
     circles = [c.center for c in cfg.circles]
@@ -95,7 +100,7 @@ def main() -> None:
         rrt_cov.append(pointwise(p, arrays["waypoints"][i][None].astype(float)).min() <= 100.0)
     fv = np.concatenate(first_valid)
     print(f"\n{args.domain}: {len(held)} held-out conditions (dataset validation seeds), {args.samples} paths each, "
-          f"{planner.scheduler.timesteps.numel()} denoising steps\n")
+          f"{planner.scheduler.timesteps.numel()} denoising steps, noise scale {planner.scheduler.noise_scale}\n")
     print("| figure | diffusion | OMPL RRT* |")
     print("|---|---|---|")
     print(f"| valid on the first round (planner's check) | {fv.mean():.4%} ({(~fv).sum()} of {fv.size} invalid) | "
@@ -103,10 +108,10 @@ def main() -> None:
     if exact_ok:
         ev = np.concatenate(exact_ok)
         print(f"| valid by exact segment distance > 140 | {ev.mean():.4%} | by construction (> 150) |")
-    print(f"| mean pairwise distance, same hideout (cells) | {np.nanmean(div):.1f} | {np.nanmean(rrt_div):.1f} "
-          f"({len(rrt_div)} conditions) |")
-    print(f"| held-out RRT* paths covered within 100 cells | {np.mean(covered):.3f} | {np.mean(rrt_cov):.3f} "
-          f"({len(rrt_cov)} conditions) |")
+    rrt_d = f"{np.nanmean(rrt_div):.1f} ({len(rrt_div)} conditions)" if rrt_div else "not run"
+    rrt_c = f"{np.mean(rrt_cov):.3f} ({len(rrt_cov)} conditions)" if rrt_cov else "not run"
+    print(f"| mean pairwise distance, same hideout (cells) | {np.nanmean(div):.1f} | {rrt_d} |")
+    print(f"| held-out RRT* paths covered within 100 cells | {np.mean(covered):.3f} | {rrt_c} |")
     print(f"\n({elapsed:.1f} s for the diffusion side)")
 
 

@@ -34,7 +34,9 @@ def load_planner(domain: str, checkpoint: str | Path | None = None, num_inferenc
     load_into(model, tensors, path.name)
     cfg = get_domain(domain)
     steps = num_inference_steps or int(manifest.get("inference_steps", config.num_train_timesteps))
-    return DiffusionPlanner(model, PathGeometry.for_domain(cfg, get_world(cfg)), steps, max_resample, domain)
+    noise_scale = float(manifest.get("noise_scale", 1.0))
+    return DiffusionPlanner(model, PathGeometry.for_domain(cfg, get_world(cfg)), steps, max_resample, domain,
+                            noise_scale)
 
 
 @lru_cache(maxsize=8)

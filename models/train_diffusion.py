@@ -37,7 +37,7 @@ from .diffusion.schedule import DiffusionScheduler
 class Args:
     domain: str = "prisoner_escape"
     data: str = ""  # default: data/<domain>_paths.npz
-    out: str = str(CHECKPOINT_DIR)
+    out: str = ""  # default: the package's models/checkpoints
     seed: int = 0
     epochs: int = 300
     batch_size: int = 256
@@ -51,6 +51,8 @@ class Args:
     patience: int = 15  # validations without improvement before stopping
     threads: int = 2
     max_minutes: float = 60.0
+    loss: str = "l1"  # "l1" (the reference) or "mse" (what the DDPM posterior assumes: E[x0 | x_t])
+    noise_scale: float = 3.0  # shipped sampler temperature: RRT*-level diversity (benchmarks/RESULTS.md)
     inference_steps: int = 5  # shipped default (benchmarks/RESULTS.md: validity and speed by step count)
 
 
@@ -64,13 +66,14 @@ def tensors_of(arrays: dict[str, np.ndarray], mask: np.ndarray, geometry: PathGe
 
 
 def loss_on(model: PathDenoiser, scheduler: DiffusionScheduler, geometry: PathGeometry, x0: torch.Tensor,
-            cond: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+            cond: torch.Tensor, generator: torch.Generator, kind: str = "l1") -> torch.Tensor:
     t = torch.randint(0, scheduler.num_train_timesteps, (len(x0),), generator=generator)
     noise = torch.randn(x0.shape, generator=generator)
     start, target = x0[:, 0].clone(), x0[:, -1].clone()
     xt = geometry.inpaint(scheduler.add_noise(x0, noise, t), start, target)
     pred = geometry.inpaint(model(xt, t, cond).clone(), start, target)
-    return (pred - x0).abs().mean()
+    err = pred - x0
+    return err.abs().mean() if kind == "l1" else err.pow(2).mean()
 
 
 def sample_validity(planner: DiffusionPlanner, arrays: dict[str, np.ndarray], mask: np.ndarray, n: int = 100,
@@ -105,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     model = PathDenoiser(config)
     scheduler = DiffusionScheduler(args.num_train_timesteps)
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
-    out = Path(args.out)
+    out = Path(args.out) if args.out else CHECKPOINT_DIR
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / f"{args.domain}_diffusion_log.csv"
     gen = torch.Generator().manual_seed(args.seed)
@@ -119,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         total = 0.0
         for k in range(0, len(perm), args.batch_size):
             b = perm[k:k + args.batch_size]
-            loss = loss_on(model, scheduler, geometry, train_x[b], train_c[b], gen)
+            loss = loss_on(model, scheduler, geometry, train_x[b], train_c[b], gen, args.loss)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), args.grad_clip)
@@ -129,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         if epoch % args.val_every == 0 or epoch == args.epochs:
             model.eval()
             with torch.no_grad():
-                val_loss = float(loss_on(model, scheduler, geometry, val_x, val_c, torch.Generator().manual_seed(1)))
+                val_loss = float(loss_on(model, scheduler, geometry, val_x, val_c, torch.Generator().manual_seed(1),
+                                         args.loss))
             history.append({"epoch": epoch, "train_loss": train_loss, "val_loss": val_loss})
             if val_loss < best:
                 best, best_epoch, stale = val_loss, epoch, 0
@@ -146,11 +150,12 @@ def main(argv: list[str] | None = None) -> int:
         writer = csv.DictWriter(f, fieldnames=["epoch", "train_loss", "val_loss"])
         writer.writeheader()
         writer.writerows(history)
-    planner = DiffusionPlanner(model, geometry, num_inference_steps=args.inference_steps, domain=args.domain)
+    planner = DiffusionPlanner(model, geometry, num_inference_steps=args.inference_steps, domain=args.domain,
+                               noise_scale=args.noise_scale)
     validity = sample_validity(planner, arrays, arrays["split"] == "val")
     manifest = {
         "kind": "diffusion", "domain": args.domain, "format": "safetensors", "model": config.to_dict(),
-        "inference_steps": args.inference_steps,
+        "inference_steps": args.inference_steps, "noise_scale": args.noise_scale,
         "geometry": {"obstacle_clearance": geometry.obstacle_clearance, "projection_radius": geometry.projection_radius,
                      "land_clearance": geometry.land_clearance},
         "train_args": dataclasses.asdict(args),

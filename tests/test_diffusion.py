@@ -196,3 +196,17 @@ def test_dataset_is_deterministic_and_resumes(tmp_path) -> None:
     stamp = shard.stat().st_mtime_ns
     build("prisoner_escape", 6, 2, tmp_path / "a", workers=1, shard=4)  # resumes: finished shards are kept
     assert shard.stat().st_mtime_ns == stamp
+
+
+def test_diffusion_only_method_through_the_benchmark_plugin() -> None:
+    from sim.runner import prepare, run_episodes
+
+    seeds = [1_000_001, 1_000_002, 1_000_003]
+    episodes = run_episodes("prisoner_escape", "global", "diffusion_only", seeds, plugins=["models.bench_methods"])
+    assert all(e["success"] == 1.0 for e in episodes)
+    engine, _ = prepare("prisoner_escape", "global", "diffusion_only", seeds[:1], plugins=["models.bench_methods"])
+    planner = models.shipped_planner("prisoner_escape")
+    s = engine.state
+    target = s.hideouts[0][np.random.default_rng(seeds[0]).integers(3)]
+    expected = planner.sample(s.evader_pos[0], target[None], 1, seed=seeds[0]).paths[0]
+    np.testing.assert_array_equal(s.waypoints[0], expected)  # the episode follows its seeded diffusion path

@@ -30,10 +30,10 @@ class PlanSamples:
 
 class DiffusionPlanner:
     def __init__(self, model: PathDenoiser, geometry: PathGeometry, num_inference_steps: int = 10,
-                 max_resample: int = 10, domain: str = "") -> None:
+                 max_resample: int = 10, domain: str = "", noise_scale: float = 1.0) -> None:
         self.model = model.eval()
         self.geometry = geometry
-        self.scheduler = DiffusionScheduler(model.config.num_train_timesteps)
+        self.scheduler = DiffusionScheduler(model.config.num_train_timesteps, noise_scale)
         self.scheduler.set_timesteps(num_inference_steps)
         self.max_resample = max_resample
         self.domain = domain

@@ -22,8 +22,9 @@ def cosine_alphas_cumprod(num_timesteps: int, s: float = 0.008, max_beta: float 
 
 
 class DiffusionScheduler:
-    def __init__(self, num_train_timesteps: int = 10) -> None:
+    def __init__(self, num_train_timesteps: int = 10, noise_scale: float = 1.0) -> None:
         self.num_train_timesteps = num_train_timesteps
+        self.noise_scale = noise_scale  # > 1 widens each reverse step's noise: more diverse samples
         self.alphas_cumprod = cosine_alphas_cumprod(num_train_timesteps)
         self.set_timesteps(num_train_timesteps)
 
@@ -60,4 +61,4 @@ class DiffusionScheduler:
         if self._sigma[index] == 0.0:
             return mean
         noise = torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
-        return mean + self._sigma[index] * noise
+        return mean + self.noise_scale * self._sigma[index] * noise
