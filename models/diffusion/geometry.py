@@ -22,6 +22,26 @@ DENSE_POINTS = 100
 
 
 @njit(cache=True)
+def _accumulate(move, weight, i, f, mx, my):
+    """A dense point at fraction f between waypoints i and i + 1 asks to move by (mx, my): share it out."""
+    move[i, 0] += (1 - f) * mx
+    move[i, 1] += (1 - f) * my
+    move[i + 1, 0] += f * mx
+    move[i + 1, 1] += f * my
+    weight[i] += (1 - f) * (1 - f)
+    weight[i + 1] += f * f
+
+
+@njit(cache=True)
+def _apply(x, b, move, weight, upper):
+    """Move the interior waypoints of path b by their (damped, least-squares) share; endpoints stay fixed."""
+    for k in range(1, x.shape[1] - 1):
+        if weight[k] > 0:
+            x[b, k, 0] = min(max(x[b, k, 0] + move[k, 0] / weight[k] * 0.5, -1.0), upper[0])
+            x[b, k, 1] = min(max(x[b, k, 1] + move[k, 1] / weight[k] * 0.5, -1.0), upper[1])
+
+
+@njit(cache=True)
 def _repair_segments(x, centres, half_size, radius, iterations, upper):
     """In place on normalised paths (B, W, 2): every dense point (100, linear in waypoint index) closer than
     ``radius`` cells to a centre moves the two waypoints it interpolates outward by its deficit, split by the
@@ -48,19 +68,39 @@ def _repair_segments(x, centres, half_size, radius, iterations, upper):
                     if r < radius:
                         clear = False
                         k = (radius - r) / max(r, 1e-6)
-                        mx, my = dx * k / half_size[0], dy * k / half_size[1]
-                        move[i, 0] += (1 - f) * mx
-                        move[i, 1] += (1 - f) * my
-                        move[i + 1, 0] += f * mx
-                        move[i + 1, 1] += f * my
-                        weight[i] += (1 - f) * (1 - f)
-                        weight[i + 1] += f * f
+                        _accumulate(move, weight, i, f, dx * k / half_size[0], dy * k / half_size[1])
             if clear:
                 break
-            for k in range(1, w - 1):
-                if weight[k] > 0:
-                    x[b, k, 0] = min(max(x[b, k, 0] + move[k, 0] / weight[k] * 0.5, -1.0), upper[0])
-                    x[b, k, 1] = min(max(x[b, k, 1] + move[k, 1] / weight[k] * 0.5, -1.0), upper[1])
+            _apply(x, b, move, weight, upper)
+
+
+@njit(cache=True)
+def _land_step(land_distance, cx, cy, target):
+    """(dx, dy) in cells that moves (cx, cy) up the signed distance field to ``target``; (0, 0) if clear."""
+    nx, ny = land_distance.shape
+    xi = min(max(int(round(cx)), 0), nx - 1)
+    yi = min(max(int(round(cy)), 0), ny - 1)
+    d = land_distance[xi, yi]
+    if d >= target:
+        return 0.0, 0.0
+    gx = land_distance[min(xi + 3, nx - 1), yi] - land_distance[max(xi - 3, 0), yi]
+    gy = land_distance[xi, min(yi + 3, ny - 1)] - land_distance[xi, max(yi - 3, 0)]
+    g = math.sqrt(gx * gx + gy * gy)
+    if g < 1e-6:
+        return 0.0, 0.0
+    return gx / g * (target - d), gy / g * (target - d)
+
+
+@njit(cache=True)
+def _project_land(x, land_distance, half_size, target, upper):
+    """In place on normalised paths: waypoints nearer than ``target`` cells to land step out along the field."""
+    for b in range(x.shape[0]):
+        for k in range(x.shape[1]):
+            dx, dy = _land_step(land_distance, (x[b, k, 0] + 1.0) * half_size[0], (x[b, k, 1] + 1.0) * half_size[1],
+                                target)
+            if dx != 0.0 or dy != 0.0:
+                x[b, k, 0] = min(max(x[b, k, 0] + dx / half_size[0], -1.0), upper[0])
+                x[b, k, 1] = min(max(x[b, k, 1] + dy / half_size[1], -1.0), upper[1])
 
 
 @njit(cache=True)
@@ -68,7 +108,6 @@ def _repair_land(x, land_distance, half_size, target, iterations, upper):
     """Like ``_repair_segments`` for land: a dense point nearer than ``target`` cells to land moves its two
     waypoints up the distance field's gradient by its deficit."""
     b_n, w, _ = x.shape
-    nx, ny = land_distance.shape
     move = np.zeros((w, 2))
     weight = np.zeros(w)
     for b in range(b_n):
@@ -82,31 +121,14 @@ def _repair_land(x, land_distance, half_size, target, iterations, upper):
                 f = s - i
                 cx = ((x[b, i, 0] * (1 - f) + x[b, i + 1, 0] * f) + 1.0) * half_size[0]
                 cy = ((x[b, i, 1] * (1 - f) + x[b, i + 1, 1] * f) + 1.0) * half_size[1]
-                xi = min(max(int(round(cx)), 0), nx - 1)
-                yi = min(max(int(round(cy)), 0), ny - 1)
-                d = land_distance[xi, yi]
-                if d >= target:
+                dx, dy = _land_step(land_distance, cx, cy, target)
+                if dx == 0.0 and dy == 0.0:
                     continue
                 clear = False
-                gx = land_distance[min(xi + 3, nx - 1), yi] - land_distance[max(xi - 3, 0), yi]
-                gy = land_distance[xi, min(yi + 3, ny - 1)] - land_distance[xi, max(yi - 3, 0)]
-                g = math.sqrt(gx * gx + gy * gy)
-                if g < 1e-6:
-                    continue
-                mx = gx / g * (target - d) / half_size[0]
-                my = gy / g * (target - d) / half_size[1]
-                move[i, 0] += (1 - f) * mx
-                move[i, 1] += (1 - f) * my
-                move[i + 1, 0] += f * mx
-                move[i + 1, 1] += f * my
-                weight[i] += (1 - f) * (1 - f)
-                weight[i + 1] += f * f
+                _accumulate(move, weight, i, f, dx / half_size[0], dy / half_size[1])
             if clear:
                 break
-            for k in range(1, w - 1):
-                if weight[k] > 0:
-                    x[b, k, 0] = min(max(x[b, k, 0] + move[k, 0] / weight[k] * 0.5, -1.0), upper[0])
-                    x[b, k, 1] = min(max(x[b, k, 1] + move[k, 1] / weight[k] * 0.5, -1.0), upper[1])
+            _apply(x, b, move, weight, upper)
 
 
 @dataclass
@@ -168,7 +190,7 @@ class PathGeometry:
                     pushed = centre + d / r.clamp_min(1e-6) * self.projection_radius / scale
                     x.copy_(torch.where(inside, pushed, x))
         if self.land_distance is not None:
-            self._push_off_land(x)
+            _project_land(x.numpy(), self.land_distance, self.scale / 2.0, self.land_projection, self.upper)
         return x
 
     def repair(self, x: torch.Tensor, iterations: int = 30) -> torch.Tensor:
@@ -181,27 +203,6 @@ class PathGeometry:
         if self.land_distance is not None:
             _repair_land(arr, self.land_distance, self.scale / 2.0, self.land_projection, iterations, self.upper)
         return x
-
-    def _push_off_land(self, x: torch.Tensor) -> None:
-        cells = self.cells(x.detach().numpy().reshape(-1, 2))
-        xi = np.clip(np.rint(cells[:, 0]).astype(int), 0, int(self.width) - 1)
-        yi = np.clip(np.rint(cells[:, 1]).astype(int), 0, int(self.height) - 1)
-        d = self.land_distance[xi, yi]
-        close = d < self.land_projection
-        if not close.any():
-            return
-        grad = self._land_gradient(xi[close], yi[close])
-        cells[close] += grad * (self.land_projection - d[close])[:, None]
-        cells = np.clip(cells, 0.0, self.scale - 1.0)
-        x.copy_(torch.from_numpy(self.normalise(cells).reshape(x.shape)).to(x.dtype))
-
-    def _land_gradient(self, xi: np.ndarray, yi: np.ndarray) -> np.ndarray:
-        ld = self.land_distance
-        assert ld is not None
-        gx = ld[np.minimum(xi + 2, ld.shape[0] - 1), yi] - ld[np.maximum(xi - 2, 0), yi]
-        gy = ld[xi, np.minimum(yi + 2, ld.shape[1] - 1)] - ld[xi, np.maximum(yi - 2, 0)]
-        g = np.stack([gx, gy], axis=1).astype(np.float64)
-        return g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-6)
 
     # ------------------------------------------------------------------ validity (numpy, cells)
     def densify(self, paths: np.ndarray) -> np.ndarray:
