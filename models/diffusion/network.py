@@ -67,11 +67,16 @@ class PathDenoiser(nn.Module):
         self.blocks = nn.ModuleList(_Block(config.hidden, config.hidden) for _ in range(config.blocks))
         self.out = nn.Sequential(nn.LayerNorm(config.hidden), nn.Linear(config.hidden, n))
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
-        """x (B, W, 2) noisy path, t (B,) or (1,) timesteps, cond (B, cond_dim) or (1, cond_dim) -> x0 (B, W, 2)."""
+    def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor,
+                groups: torch.Tensor | None = None) -> torch.Tensor:
+        """x (B, W, 2) noisy path -> predicted x0 (B, W, 2). ``cond`` (G, cond_dim) and ``t`` (G,) hold one row per
+        distinct condition; ``groups`` (B,) says which row each sample uses (None: G == B, or G == 1 for all)."""
         b = x.shape[0]
         c = self.cond_mlp(torch.cat([cond, timestep_embedding(t, self.config.time_dim)], dim=1))
-        h = self.inp_x(x.reshape(b, -1)) + self.inp_c(cond)
+        cin = self.inp_c(cond)
+        if groups is not None:
+            c, cin = c[groups], cin[groups]
+        h = self.inp_x(x.reshape(b, -1)) + cin
         for block in self.blocks:
             h = block(h, c)
         return self.out(h).view_as(x)

@@ -48,22 +48,79 @@ class DiffusionPlanner:
         return self.geometry.normalise(np.concatenate([np.asarray(start, dtype=np.float64)[None], h])).ravel()
 
     @torch.inference_mode()
-    def denoise(self, cond: torch.Tensor, start: torch.Tensor, target: torch.Tensor,
-                generator: torch.Generator) -> torch.Tensor:
-        """One batched reverse pass; all tensors normalised: cond (1, 8) shared by the batch (or (B, 8)),
-        start and target (B, 2)."""
+    def denoise(self, cond: torch.Tensor, groups: torch.Tensor | None, start: torch.Tensor, target: torch.Tensor,
+                generators: list[torch.Generator], sizes: list[int]) -> torch.Tensor:
+        """One batched reverse pass over several requests; all tensors normalised. cond (G, 8) one row per
+        condition, groups (B,) the row of each sample (None: one row for all); start and target (B, 2). Request r
+        owns ``sizes[r]`` consecutive samples and draws all their noise from ``generators[r]``, so its result does
+        not depend on what it was batched with."""
         g = self.geometry
-        x = torch.randn((start.shape[0], self.num_waypoints, 2), generator=generator, dtype=torch.float32)
-        g.inpaint(x, start, target)
+
+        def noise() -> torch.Tensor:
+            return torch.cat([torch.randn((n, self.num_waypoints, 2), generator=gen, dtype=torch.float32)
+                              for gen, n in zip(generators, sizes, strict=True)])
+
+        x = g.inpaint(noise(), start, target)
         for i, t in enumerate(self.scheduler.timesteps.tolist()):
             tt = torch.full((cond.shape[0],), t, dtype=torch.long)
-            x0 = g.inpaint(self.model(x, tt, cond), start, target)
-            x = self.scheduler.step(x0, i, x, generator)
+            x0 = g.inpaint(self.model(x, tt, cond, groups), start, target)
+            x = self.scheduler.step(x0, i, x, noise=noise() if self.scheduler.needs_noise(i) else None)
             g.project(g.inpaint(x, start, target))
         return g.repair(x)
 
     def sample(self, start: np.ndarray, hideouts: np.ndarray, num_samples: int, seed: int | None = None,
                ) -> PlanSamples:
+        return self.sample_many([(start, hideouts, num_samples, seed)])[0]
+
+    def sample_many(self, requests: list[tuple[np.ndarray, np.ndarray, int, int | None]]) -> list[PlanSamples]:
+        """Several (start, hideouts, num_samples, seed) requests in one batched pass per sampling round."""
+        jobs = [_Job.build(self, *r) for r in requests]
+        for rounds in range(self.max_resample + 1):
+            active = [j for j in jobs if j.todo.size]
+            if not active:
+                break
+            conds, groups, starts, targets = [], [], [], []
+            for j in active:
+                groups.append(j.group[j.todo] + sum(len(c) for c in conds))
+                conds.append(j.cond)
+                starts.append(np.repeat(j.start_n[None], j.todo.size, 0))
+                targets.append(j.target_n[j.todo])
+            single = len(active) == 1 and len(active[0].cond) == 1
+            x = self.denoise(torch.from_numpy(np.concatenate(conds)).float(),
+                             None if single else torch.from_numpy(np.concatenate(groups)),
+                             torch.from_numpy(np.concatenate(starts)).float(),
+                             torch.from_numpy(np.concatenate(targets)).float(),
+                             [j.generator for j in active], [int(j.todo.size) for j in active])
+            offset = 0
+            for j in active:
+                n = j.todo.size
+                j.update(self.geometry, x[offset:offset + n].numpy(), rounds)
+                offset += n
+        return [PlanSamples(j.paths, j.index, j.valid, j.rounds, self.geometry.clearance(j.paths), j.first)
+                for j in jobs]
+
+
+@dataclass
+class _Job:
+    """One request's samples while they are being drawn."""
+
+    start: np.ndarray
+    hideouts: np.ndarray
+    index: np.ndarray  # target hideout per sample
+    group: np.ndarray  # condition row per sample (hideouts beyond the model's condition size come in groups)
+    cond: np.ndarray  # (G, 8)
+    start_n: np.ndarray
+    target_n: np.ndarray
+    generator: torch.Generator
+    paths: np.ndarray
+    valid: np.ndarray
+    first: np.ndarray
+    todo: np.ndarray
+    rounds: int = 0
+
+    @classmethod
+    def build(cls, planner: DiffusionPlanner, start: np.ndarray, hideouts: np.ndarray, num_samples: int,
+              seed: int | None) -> _Job:
         start = np.asarray(start, dtype=np.float64).reshape(2)
         hideouts = np.asarray(hideouts, dtype=np.float64).reshape(-1, 2)
         k = len(hideouts)
@@ -74,29 +131,22 @@ class DiffusionPlanner:
         counts = [num_samples // k] * k
         counts[-1] += num_samples - sum(counts)
         index = np.repeat(np.arange(k), counts)
-        generator = torch.Generator().manual_seed(int(seed) if seed is not None else int(torch.seed() % 2**63))
-        # The model is conditioned on up to max_hideouts hideouts: more are taken in groups of that size, each
-        # sample conditioned on its target's group (one shared condition row when they all fit in one).
-        m = self.max_hideouts
-        groups = np.stack([self.condition(start, hideouts[g:g + m]) for g in range(0, k, m)])
-        cond_all = torch.from_numpy(groups[index // m] if len(groups) > 1 else groups).float()
-        start_n = torch.from_numpy(np.repeat(self.geometry.normalise(start)[None], num_samples, 0)).float()
-        target_n = torch.from_numpy(self.geometry.normalise(hideouts[index])).float()
-        paths = np.empty((num_samples, self.num_waypoints, 2))
-        todo = np.arange(num_samples)
-        rounds = 0
+        m = planner.max_hideouts
+        cond = np.stack([planner.condition(start, hideouts[g:g + m]) for g in range(0, k, m)])
+        gen = torch.Generator().manual_seed(int(seed) if seed is not None else int(torch.seed() % 2**63))
+        g = planner.geometry
         valid = np.zeros(num_samples, dtype=bool)
-        first = valid
-        while todo.size and rounds <= self.max_resample:
-            x = self.denoise(cond_all[todo] if len(groups) > 1 else cond_all, start_n[todo], target_n[todo], generator)
-            cells = self.geometry.cells(x.numpy())
-            cells[:, 0] = start
-            cells[:, -1] = hideouts[index[todo]]
-            paths[todo] = cells
-            ok = self.geometry.valid(cells, start, hideouts[index[todo]])
-            valid[todo] = ok
-            if rounds == 0:
-                first = valid.copy()
-            todo = todo[~ok]
-            rounds += 1
-        return PlanSamples(paths, index, valid, rounds, self.geometry.clearance(paths), first)
+        return cls(start, hideouts, index, index // m, cond, g.normalise(start), g.normalise(hideouts[index]), gen,
+                   np.empty((num_samples, planner.num_waypoints, 2)), valid, valid.copy(), np.arange(num_samples))
+
+    def update(self, geometry: PathGeometry, x: np.ndarray, round_index: int) -> None:
+        cells = geometry.cells(x)
+        cells[:, 0] = self.start
+        cells[:, -1] = self.hideouts[self.index[self.todo]]
+        self.paths[self.todo] = cells
+        ok = geometry.valid(cells, self.start, self.hideouts[self.index[self.todo]])
+        self.valid[self.todo] = ok
+        if round_index == 0:
+            self.first = self.valid.copy()
+        self.todo = self.todo[~ok]
+        self.rounds = round_index + 1

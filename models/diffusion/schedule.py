@@ -54,11 +54,16 @@ class DiffusionScheduler:
             sigma.append(math.sqrt(max((1 - a_s) / (1 - a_t) * beta, 0.0)))
         self._c0, self._ct, self._sigma = c0, ct, sigma
 
+    def needs_noise(self, index: int) -> bool:
+        return self._sigma[index] != 0.0
+
     def step(self, x0_pred: torch.Tensor, index: int, x: torch.Tensor,
-             generator: torch.Generator | None = None) -> torch.Tensor:
-        """x at kept timestep ``timesteps[index]`` -> x at the next kept timestep (or the clean sample)."""
+             generator: torch.Generator | None = None, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """x at kept timestep ``timesteps[index]`` -> x at the next kept timestep (or the clean sample). The
+        noise is drawn from ``generator`` unless given."""
         mean = self._c0[index] * x0_pred + self._ct[index] * x
-        if self._sigma[index] == 0.0:
+        if not self.needs_noise(index):
             return mean
-        noise = torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
+        if noise is None:
+            noise = torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
         return mean + self.noise_scale * self._sigma[index] * noise

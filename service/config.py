@@ -1,0 +1,35 @@
+"""Service settings, from environment variables prefixed ``DRP_`` (e.g. ``DRP_API_KEY``, ``DRP_DATA_DIR``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="DRP_", extra="ignore")
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    data_dir: Path = Field(Path("var"), description="where the SQLite store lives (relative to the working folder)")
+    api_key: str | None = Field(None, description="when set, every write needs it in the X-API-Key header")
+    domains: tuple[str, ...] = ("prisoner_escape", "narco_interdiction")
+    default_samples: int = 30
+    max_samples: int = 200
+    max_hideouts: int = 12
+    max_body_bytes: int = 8 * 1024 * 1024
+    max_costmap_cells: int = 1_000_000
+    max_zones: int = 100
+    max_polygon_vertices: int = 64
+    batching: bool = True
+    plan_batch_size: int = 16
+    plan_batch_wait_ms: float = 2.0
+    step_batch_size: int = 256
+    step_batch_wait_ms: float = 1.0
+    torch_threads: int = 1
+
+    @property
+    def db_path(self) -> Path:
+        return self.data_dir / "service.sqlite3"

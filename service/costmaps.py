@@ -1,0 +1,115 @@
+"""Costmaps: grids of detection risk in [0, 1] (row 0 = top of the map), zones on top, and path scoring.
+
+Effective map = max(base grid, rasterised active zones) (method.md §7). Scoring (method.md §6): a candidate's 100
+dense points, truncated to cells, read pixel (col = x // res, row = rows - 1 - y // res, clipped); cost = sum of
+the pixel values × the dense path's length; lowest wins among valid candidates. Impassable zones also invalidate
+any candidate with a dense point inside.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+
+import cv2
+import numpy as np
+
+from sim.domains import DomainConfig
+from sim.world import World
+
+from .schemas.costmap import Zone
+
+DENSE = 100
+
+
+@dataclass
+class Costmap:
+    id: str
+    domain: str
+    grid: np.ndarray  # float64 (rows, cols), row 0 = top
+    resolution: float
+    version: int = 1
+    source: str = "uploaded"
+    zones: list[Zone] = field(default_factory=list)
+    updated_at: datetime = field(default_factory=lambda: datetime.now(UTC))
+
+    @property
+    def etag(self) -> str:
+        return f'"{self.id}-v{self.version}"'
+
+
+def default_grid(cfg: DomainConfig, world: World, resolution: float = 10.0) -> np.ndarray:
+    """The obstacle-only stand-in until a learned costmap is shipped: 0 everywhere, 1 on the mountain pixels
+    (method.md §5's pixel rule, generalised to circle obstacles) and on land pixels."""
+    cols = math.ceil(cfg.width / resolution)
+    rows = math.ceil(cfg.height / resolution)
+    grid = np.zeros((rows, cols))
+    i = np.arange(cols)[None, :]
+    j = (rows - 1 - np.arange(rows))[:, None]  # y-pixel of each row
+    for c in cfg.circles:
+        ci, cj = c.center[0] / resolution - 0.5, c.center[1] / resolution - 0.5
+        plus = ((np.abs(i - ci) <= 7) & (np.abs(j - cj) <= 14)) | ((np.abs(i - ci) <= 14) & (np.abs(j - cj) <= 7))
+        grid[plus] = 1.0
+    if world.land is not None:
+        land = cv2.resize(world.land.T[::-1].astype(np.float32), (cols, rows), interpolation=cv2.INTER_AREA)
+        grid[land > 0] = 1.0
+    return grid
+
+
+def zone_mask(zone: Zone, rows: int, cols: int, resolution: float) -> np.ndarray:
+    """Pixels whose centre lies inside the zone (world cells, y up)."""
+    xs = (np.arange(cols) + 0.5) * resolution
+    ys = (rows - 1 - np.arange(rows) + 0.5) * resolution
+    if zone.shape == "circle":
+        assert zone.center is not None and zone.radius is not None
+        return np.hypot(xs[None, :] - zone.center[0], ys[:, None] - zone.center[1]) <= zone.radius
+    assert zone.points is not None
+    pts = np.array([(x / resolution, rows - y / resolution) for x, y in zone.points], dtype=np.float64)
+    mask = np.zeros((rows, cols), dtype=np.uint8)
+    cv2.fillPoly(mask, [np.rint(pts * 16).astype(np.int32).reshape(-1, 1, 2)], 1, shift=4)
+    return mask.astype(bool)
+
+
+def active_zones(zones: list[Zone], now: datetime | None = None) -> list[Zone]:
+    now = now or datetime.now(UTC)
+    return [z for z in zones if z.expires_at is None or _aware(z.expires_at) > now]
+
+
+def _aware(t: datetime) -> datetime:
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
+
+
+def effective_grid(cm: Costmap, now: datetime | None = None) -> tuple[np.ndarray, list[Zone]]:
+    grid = cm.grid.copy()
+    live = active_zones(cm.zones, now)
+    rows, cols = grid.shape
+    for z in live:
+        m = zone_mask(z, rows, cols, cm.resolution)
+        grid[m] = np.maximum(grid[m], 1.0 if z.impassable else z.cost)
+    return grid, live
+
+
+def densify(paths: np.ndarray) -> np.ndarray:
+    w = paths.shape[1]
+    s = np.linspace(0.0, w - 1.0, DENSE)
+    i = np.minimum(np.floor(s).astype(int), w - 2)
+    f = (s - i)[None, :, None]
+    return paths[:, i] * (1 - f) + paths[:, i + 1] * f
+
+
+def score_paths(paths: np.ndarray, grid: np.ndarray, resolution: float, hard: list[Zone],
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per path: (cost, length, blocked by an impassable zone)."""
+    dense = densify(np.asarray(paths, dtype=np.float64))
+    cells = np.trunc(dense)
+    rows, cols = grid.shape
+    col = np.clip((cells[..., 0] // resolution).astype(int), 0, cols - 1)
+    row = np.clip(rows - 1 - (cells[..., 1] // resolution).astype(int), 0, rows - 1)
+    length = np.hypot(*np.diff(cells, axis=1).transpose(2, 0, 1)).sum(axis=1)
+    cost = grid[row, col].sum(axis=1) * length
+    blocked = np.zeros(len(paths), dtype=bool)
+    for z in hard:
+        m = zone_mask(z, rows, cols, resolution)
+        blocked |= m[row, col].any(axis=1)
+    return cost, length, blocked

@@ -1,0 +1,37 @@
+"""Typed API errors: every 4xx answers {"error": {"code", "message", "field"}}."""
+
+from __future__ import annotations
+
+from fastapi import Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+
+class ApiError(Exception):
+    def __init__(self, status: int, code: str, message: str, field: str | None = None,
+                 headers: dict[str, str] | None = None) -> None:
+        super().__init__(message)
+        self.status, self.code, self.message, self.field, self.headers = status, code, message, field, headers
+
+
+def invalid(code: str, message: str, field: str | None = None) -> ApiError:
+    return ApiError(422, code, message, field)
+
+
+def not_found(what: str, ident: str) -> ApiError:
+    return ApiError(404, "not_found", f"{what} {ident!r} does not exist", None)
+
+
+async def api_error_handler(_: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, ApiError)
+    return JSONResponse({"error": {"code": exc.code, "message": exc.message, "field": exc.field}},
+                        status_code=exc.status, headers=exc.headers)
+
+
+async def validation_handler(_: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    first = exc.errors()[0] if exc.errors() else {"loc": (), "msg": "invalid request"}
+    loc = [str(p) for p in first.get("loc", ()) if p != "body"]
+    field = ".".join(loc) or None
+    return JSONResponse({"error": {"code": "invalid_request", "message": f"{field or 'body'}: {first.get('msg')}",
+                                   "field": field}}, status_code=422)

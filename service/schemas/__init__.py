@@ -1,0 +1,1 @@
+"""Request and response schemas of the API (pydantic only: the client imports these, nothing heavier)."""

@@ -1,0 +1,36 @@
+from __future__ import annotations
+
+from pydantic import BaseModel, Field
+
+Point = tuple[float, float]
+
+
+class ErrorBody(BaseModel):
+    code: str = Field(examples=["off_map"])
+    message: str = Field(examples=["start (9000, 10) lies outside the 2428 x 2428 map"])
+    field: str | None = Field(None, examples=["start"])
+
+
+class ErrorResponse(BaseModel):
+    error: ErrorBody
+
+
+class Health(BaseModel):
+    status: str = Field(examples=["ok"])
+
+
+class Ready(BaseModel):
+    ready: bool
+    models: list[str]
+    store: str
+
+
+class ModelInfo(BaseModel):
+    name: str = Field(examples=["prisoner_escape_diffusion"])
+    domain: str
+    kind: str = Field(examples=["diffusion"])
+    version: str = Field(description="sha256 prefix of the weights", examples=["45c0569b0bc7"])
+    sha256: str
+    parameters: int
+    trained: bool = Field(description="false for labelled stand-ins that are not trained models")
+    summary: dict = Field(default_factory=dict, description="training manifest summary (metrics, data, command)")

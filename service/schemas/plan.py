@@ -1,0 +1,44 @@
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from .common import Point
+
+
+class PlanRequest(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],
+        "num_samples": 30, "seed": 0, "return_candidates": False}]})
+
+    domain: str = Field(examples=["prisoner_escape"])
+    start: Point
+    hideouts: list[Point] = Field(min_length=1)
+    num_samples: int | None = Field(None, ge=1, description="default 30, capped by the server (DRP_MAX_SAMPLES)")
+    costmap_id: str | None = Field(None, description="default: the domain's default costmap")
+    seed: int | None = Field(None, ge=0, le=2**63 - 1)
+    return_candidates: bool = False
+
+
+class Candidate(BaseModel):
+    waypoints: list[Point]
+    hideout_index: int
+    cost: float | None = Field(description="costmap cost (sum along the densified path × length); null if invalid")
+    length: float = Field(description="path length in cells")
+    valid: bool
+
+
+class Timings(BaseModel):
+    sample_ms: float
+    score_ms: float
+    total_ms: float
+    batch_size: int = Field(description="requests that shared this diffusion pass")
+
+
+class PlanResponse(BaseModel):
+    plan_id: str
+    domain: str
+    best: Candidate
+    candidates: list[Candidate] | None = None
+    costmap_id: str
+    costmap_version: int
+    timings: Timings

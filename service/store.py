@@ -1,0 +1,121 @@
+"""SQLite store (one file, WAL, synchronous=FULL): costmaps with their zones, plans and episodes.
+
+Every acknowledged write is committed before the response leaves, so a restart, even after kill -9, keeps it.
+Costmap writes are compare-and-swap on the version, which is what the API's If-Match/ETag exposes.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .costmaps import Costmap
+from .schemas.costmap import Zone
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS costmaps (
+    id TEXT PRIMARY KEY, domain TEXT NOT NULL, version INTEGER NOT NULL, source TEXT NOT NULL,
+    resolution REAL NOT NULL, rows INTEGER NOT NULL, cols INTEGER NOT NULL, grid BLOB NOT NULL,
+    zones TEXT NOT NULL, updated_at TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS plans (id TEXT PRIMARY KEY, domain TEXT NOT NULL, body TEXT NOT NULL,
+    created_at TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL);
+"""
+
+
+class VersionConflict(Exception):
+    def __init__(self, current: int) -> None:
+        super().__init__(f"current version is {current}")
+        self.current = current
+
+
+class Store:
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.executescript(SCHEMA)
+        self._lock = threading.Lock()
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    def ping(self) -> bool:
+        with self._lock:
+            return self._db.execute("SELECT 1").fetchone() == (1,)
+
+    # ------------------------------------------------------------------ costmaps
+    def _row_to_costmap(self, row: tuple) -> Costmap:
+        cid, domain, version, source, res, rows, cols, grid, zones, updated = row
+        return Costmap(cid, domain, np.frombuffer(grid, dtype=np.float64).reshape(rows, cols).copy(), res, version,
+                       source, [Zone.model_validate(z) for z in json.loads(zones)], datetime.fromisoformat(updated))
+
+    def get_costmap(self, cid: str) -> Costmap | None:
+        with self._lock:
+            row = self._db.execute("SELECT * FROM costmaps WHERE id = ?", (cid,)).fetchone()
+        return self._row_to_costmap(row) if row else None
+
+    def list_costmaps(self) -> list[Costmap]:
+        with self._lock:
+            rows = self._db.execute("SELECT * FROM costmaps ORDER BY id").fetchall()
+        return [self._row_to_costmap(r) for r in rows]
+
+    def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
+        """Insert, or replace when ``expected_version`` matches (None: unconditional). Returns what was stored."""
+        now = datetime.now(UTC)
+        zones = json.dumps([z.model_dump(mode="json") for z in cm.zones])
+        grid = np.ascontiguousarray(cm.grid, dtype=np.float64)
+        with self._lock:
+            cur = self._db.execute("SELECT version FROM costmaps WHERE id = ?", (cm.id,)).fetchone()
+            if cur is None:
+                version = 1
+                self._db.execute("INSERT INTO costmaps VALUES (?,?,?,?,?,?,?,?,?,?)",
+                                 (cm.id, cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(),
+                                  zones, now.isoformat()))
+            else:
+                if create_only:
+                    return self._row_to_costmap(self._db.execute("SELECT * FROM costmaps WHERE id = ?",
+                                                                 (cm.id,)).fetchone())
+                if expected_version is not None and cur[0] != expected_version:
+                    raise VersionConflict(cur[0])
+                version = cur[0] + 1
+                self._db.execute(
+                    "UPDATE costmaps SET domain=?, version=?, source=?, resolution=?, rows=?, cols=?, grid=?, "
+                    "zones=?, updated_at=? WHERE id=? AND version=?",
+                    (cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
+                     now.isoformat(), cm.id, cur[0]))
+        return Costmap(cm.id, cm.domain, grid, cm.resolution, version, cm.source, cm.zones, now)
+
+    # ------------------------------------------------------------------ plans and episodes
+    def put_plan(self, pid: str, domain: str, body: dict[str, Any]) -> None:
+        with self._lock:
+            self._db.execute("INSERT INTO plans VALUES (?,?,?,?)",
+                             (pid, domain, json.dumps(body), datetime.now(UTC).isoformat()))
+
+    def get_plan(self, pid: str) -> dict[str, Any] | None:
+        with self._lock:
+            row = self._db.execute("SELECT body FROM plans WHERE id = ?", (pid,)).fetchone()
+        return json.loads(row[0]) if row else None
+
+    def put_episode(self, eid: str, body: dict[str, Any]) -> None:
+        with self._lock:
+            self._db.execute("INSERT OR REPLACE INTO episodes VALUES (?,?,?)",
+                             (eid, json.dumps(body), datetime.now(UTC).isoformat()))
+
+    def get_episode(self, eid: str) -> dict[str, Any] | None:
+        with self._lock:
+            row = self._db.execute("SELECT body FROM episodes WHERE id = ?", (eid,)).fetchone()
+        return json.loads(row[0]) if row else None
+
+    def delete_episode(self, eid: str) -> bool:
+        with self._lock:
+            return self._db.execute("DELETE FROM episodes WHERE id = ?", (eid,)).rowcount > 0
