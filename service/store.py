@@ -29,7 +29,7 @@ CREATE TABLE IF NOT EXISTS episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, up
 """
 
 
-class VersionConflict(Exception):
+class VersionConflictError(Exception):
     def __init__(self, current: int) -> None:
         super().__init__(f"current version is {current}")
         self.current = current
@@ -86,7 +86,7 @@ class Store:
                     return self._row_to_costmap(self._db.execute("SELECT * FROM costmaps WHERE id = ?",
                                                                  (cm.id,)).fetchone())
                 if expected_version is not None and cur[0] != expected_version:
-                    raise VersionConflict(cur[0])
+                    raise VersionConflictError(cur[0])
                 version = cur[0] + 1
                 self._db.execute(
                     "UPDATE costmaps SET domain=?, version=?, source=?, resolution=?, rows=?, cols=?, grid=?, "

@@ -215,11 +215,11 @@ def test_diffusion_only_method_through_the_benchmark_plugin() -> None:
 def test_batched_requests_match_single_requests() -> None:
     planner = models.load_planner("prisoner_escape")
     reqs = [((2300.0, 2200.0), np.array([(323.0, 1623.0), (376.0, 1190.0), (909.0, 510.0)]), 30, 1),
-            ((2100.0, 2400.0), np.array([(1145.0, 182.0)]), 5, 2),
+            ((2100.0, 2400.0), np.array([(1145.0, 182.0)]), 1, 2),
             ((2400.0, 2100.0), np.array([(80.0, 2274.0), (279.0, 477.0)]), 12, 3)]
     together = planner.sample_many(reqs)
     for (start, hideouts, n, seed), got in zip(reqs, together, strict=True):
         alone = planner.sample(start, hideouts, n, seed=seed)
         np.testing.assert_array_equal(got.hideout_index, alone.hideout_index)
-        np.testing.assert_allclose(got.paths, alone.paths, atol=0.05)  # float rounding of a different batch only
+        np.testing.assert_array_equal(got.paths, alone.paths)  # bit for bit: batching changes nothing
         assert got.valid.all() and alone.valid.all()

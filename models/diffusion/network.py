@@ -14,6 +14,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+MIN_ROWS = 16
+
 
 @dataclass(frozen=True)
 class DenoiserConfig:
@@ -45,8 +47,8 @@ class _Block(nn.Module):
         self.fc1 = nn.Linear(hidden, hidden)
         self.fc2 = nn.Linear(hidden, hidden)
 
-    def forward(self, h: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
-        scale, shift = self.film(c).chunk(2, dim=1)
+    def forward(self, h: torch.Tensor, film: torch.Tensor) -> torch.Tensor:
+        scale, shift = film.chunk(2, dim=1)
         z = self.norm(h) * (1 + scale) + shift
         return h + self.fc2(torch.nn.functional.silu(self.fc1(z)))
 
@@ -72,14 +74,28 @@ class PathDenoiser(nn.Module):
         """x (B, W, 2) noisy path -> predicted x0 (B, W, 2). ``cond`` (G, cond_dim) and ``t`` (G,) hold one row per
         distinct condition; ``groups`` (B,) says which row each sample uses (None: G == B, or G == 1 for all)."""
         b = x.shape[0]
-        c = self.cond_mlp(torch.cat([cond, timestep_embedding(t, self.config.time_dim)], dim=1))
-        cin = self.inp_c(cond)
-        if groups is not None:
-            c, cin = c[groups], cin[groups]
+        if b < MIN_ROWS:  # small products take other kernel paths: pad so few samples compute as in a batch
+            reps = -(-MIN_ROWS // b)
+            return self.forward(x.repeat(reps, 1, 1), t, cond, None if groups is None else groups.repeat(reps))[:b]
+        rows = torch.cat([cond, timestep_embedding(t, self.config.time_dim)], dim=1)
+        if groups is None:
+            c = self.cond_mlp(rows)
+            cin = self.inp_c(cond)
+            films = [block.film(c) for block in self.blocks]
+        else:
+            # Each condition row on its own (the same matrix shapes as a lone request), so a request's result does
+            # not depend on what it was batched with.
+            per = [self._condition_row(rows[i:i + 1], cond[i:i + 1]) for i in range(len(cond))]
+            cin = torch.cat([p[0] for p in per])[groups]
+            films = [torch.cat([p[1][k] for p in per])[groups] for k in range(len(self.blocks))]
         h = self.inp_x(x.reshape(b, -1)) + cin
-        for block in self.blocks:
-            h = block(h, c)
+        for block, film in zip(self.blocks, films, strict=True):
+            h = block(h, film)
         return self.out(h).view_as(x)
+
+    def _condition_row(self, row: torch.Tensor, cond: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        c = self.cond_mlp(row)
+        return self.inp_c(cond), [block.film(c) for block in self.blocks]
 
 
 def parameter_count(model: nn.Module) -> int:
