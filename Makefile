@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: serve test test-all lint bench clean
+.PHONY: serve demo test test-all lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -12,8 +12,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# For now the product is the simulator: play and render a few episodes (later: serve the API).
+# The API on 127.0.0.1:8000 with the shipped checkpoints and the SQLite store under var/ (DRP_* to configure).
 serve: $(STAMP)
+	$(PY) -m service --host 127.0.0.1 --port 8000
+
+demo: $(STAMP)
 	$(PY) -m sim run --domain prisoner_escape --policy straight --episodes 5 --render out/demo
 
 test: $(STAMP)

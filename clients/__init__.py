@@ -1,1 +1,15 @@
-"""Typed HTTP client of the planning service. Arrives with issue 5."""
+"""Typed HTTP client of the planning service (sync and async); shares only the service's schemas."""
+
+from .client import (
+    ApiError,
+    AsyncPlannerClient,
+    AuthError,
+    NotFoundError,
+    PlannerClient,
+    PreconditionFailedError,
+    ServiceUnavailableError,
+    ValidationError,
+)
+
+__all__ = ["ApiError", "AsyncPlannerClient", "AuthError", "NotFoundError", "PlannerClient", "PreconditionFailedError",
+           "ServiceUnavailableError", "ValidationError"]

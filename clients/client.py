@@ -1,0 +1,244 @@
+"""Typed HTTP client of the planning service, sync and async, on httpx.
+
+    from clients import PlannerClient
+    with PlannerClient("http://127.0.0.1:8000", api_key=None) as c:
+        plan = c.plan("prisoner_escape", start=(2300, 2200), hideouts=[(323, 1623), (376, 1190)], seed=0)
+        ep = c.create_episode("prisoner_escape", plan_id=plan.plan_id)
+        step = c.step(ep.episode_id, observation)
+
+Responses are the service's own pydantic schemas (the only thing shared with it). 4xx answers raise
+``ApiError`` (or a subclass by status) with the server's code, message and field; 503 and connection failures are
+retried with backoff, a bounded number of times.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Sequence
+from typing import Any, TypeVar
+
+import httpx
+from pydantic import BaseModel
+
+from service.schemas.costmap import CostmapInfo, ZoneIn
+from service.schemas.episode import ActResponse, Episode, StepResponse
+from service.schemas.plan import PlanRequest, PlanResponse
+
+M = TypeVar("M", bound=BaseModel)
+Point = tuple[float, float]
+
+
+class ApiError(Exception):
+    def __init__(self, status: int, code: str, message: str, field: str | None = None) -> None:
+        super().__init__(f"{status} {code}: {message}")
+        self.status, self.code, self.message, self.field = status, code, message, field
+
+
+class ValidationError(ApiError):
+    """422: the request broke a rule; ``field`` names where."""
+
+
+class NotFoundError(ApiError):
+    pass
+
+
+class AuthError(ApiError):
+    """401 (no API key) or 403 (wrong key)."""
+
+
+class PreconditionFailedError(ApiError):
+    """412: the If-Match ETag is stale; read the resource again and retry."""
+
+
+class ServiceUnavailableError(ApiError):
+    pass
+
+
+_BY_STATUS = {401: AuthError, 403: AuthError, 404: NotFoundError, 412: PreconditionFailedError, 422: ValidationError,
+              503: ServiceUnavailableError}
+
+
+def _raise_for(response: httpx.Response) -> None:
+    if response.status_code < 400:
+        return
+    try:
+        err = response.json()["error"]
+        code, message, field = err.get("code", "error"), err.get("message", response.text), err.get("field")
+    except (ValueError, KeyError, TypeError):
+        code, message, field = "http_error", response.text[:500], None
+    raise _BY_STATUS.get(response.status_code, ApiError)(response.status_code, code, message, field)
+
+
+def _plan_body(domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None,
+               costmap_id: str | None, seed: int | None, return_candidates: bool) -> dict[str, Any]:
+    return PlanRequest(domain=domain, start=start, hideouts=list(hideouts), num_samples=num_samples,
+                       costmap_id=costmap_id, seed=seed, return_candidates=return_candidates
+                       ).model_dump(mode="json", exclude_none=True)
+
+
+class _Base:
+    def __init__(self, base_url: str, api_key: str | None, retries: int, backoff: float) -> None:
+        self.base_url = base_url.rstrip("/")
+        self.headers = {"X-API-Key": api_key} if api_key else {}
+        self.retries = retries
+        self.backoff = backoff
+
+    def _retryable(self, exc: Exception | None, response: httpx.Response | None) -> bool:
+        return exc is not None or (response is not None and response.status_code == 503)
+
+
+class PlannerClient(_Base):
+    def __init__(self, base_url: str = "http://127.0.0.1:8000", api_key: str | None = None, timeout: float = 30.0,
+                 retries: int = 3, backoff: float = 0.2, transport: httpx.BaseTransport | None = None) -> None:
+        super().__init__(base_url, api_key, retries, backoff)
+        self._http = httpx.Client(base_url=self.base_url, timeout=timeout, headers=self.headers, transport=transport)
+
+    def __enter__(self) -> PlannerClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._http.close()
+
+    def _request(self, method: str, path: str, **kw: Any) -> httpx.Response:
+        for attempt in range(self.retries + 1):
+            response, error = None, None
+            try:
+                response = self._http.request(method, path, **kw)
+            except httpx.TransportError as exc:
+                error = exc
+            if attempt < self.retries and self._retryable(error, response):
+                time.sleep(self.backoff * 2**attempt)
+                continue
+            if error is not None:
+                raise error
+            assert response is not None
+            _raise_for(response)
+            return response
+        raise AssertionError("unreachable")
+
+    def _get(self, model: type[M], method: str, path: str, **kw: Any) -> M:
+        return model.model_validate(self._request(method, path, **kw).json())
+
+    # ------------------------------------------------------------------ routes
+    def health(self) -> dict[str, Any]:
+        return self._request("GET", "/healthz").json()
+
+    def ready(self) -> dict[str, Any]:
+        return self._request("GET", "/readyz").json()
+
+    def models(self) -> list[dict[str, Any]]:
+        return self._request("GET", "/v1/models").json()
+
+    def plan(self, domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None = None,
+             costmap_id: str | None = None, seed: int | None = None, return_candidates: bool = False) -> PlanResponse:
+        body = _plan_body(domain, start, hideouts, num_samples, costmap_id, seed, return_candidates)
+        return self._get(PlanResponse, "POST", "/v1/plan", json=body)
+
+    def costmaps(self) -> list[CostmapInfo]:
+        return [CostmapInfo.model_validate(c) for c in self._request("GET", "/v1/costmaps").json()]
+
+    def costmap(self, costmap_id: str) -> CostmapInfo:
+        return self._get(CostmapInfo, "GET", f"/v1/costmaps/{costmap_id}")
+
+    def put_zones(self, costmap_id: str, zones: Sequence[ZoneIn | dict[str, Any]],
+                  if_match: str | None = None) -> CostmapInfo:
+        body = {"zones": [ZoneIn.model_validate(z).model_dump(mode="json", exclude_none=True) for z in zones]}
+        return self._get(CostmapInfo, "PUT", f"/v1/costmaps/{costmap_id}/zones", json=body,
+                         headers=_if_match(if_match))
+
+    def add_zone(self, costmap_id: str, zone: ZoneIn | dict[str, Any], if_match: str | None = None) -> CostmapInfo:
+        body = ZoneIn.model_validate(zone).model_dump(mode="json", exclude_none=True)
+        return self._get(CostmapInfo, "POST", f"/v1/costmaps/{costmap_id}/zones", json=body,
+                         headers=_if_match(if_match))
+
+    def delete_zone(self, costmap_id: str, zone_id: str, if_match: str | None = None) -> CostmapInfo:
+        return self._get(CostmapInfo, "DELETE", f"/v1/costmaps/{costmap_id}/zones/{zone_id}",
+                         headers=_if_match(if_match))
+
+    def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,
+                       waypoints: Sequence[Point] | None = None) -> Episode:
+        body: dict[str, Any] = {"domain": domain, "view": view}
+        if plan_id is not None:
+            body["plan_id"] = plan_id
+        if waypoints is not None:
+            body["waypoints"] = [list(map(float, p)) for p in waypoints]
+        return self._get(Episode, "POST", "/v1/episodes", json=body)
+
+    def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
+        return self._get(StepResponse, "POST", f"/v1/episodes/{episode_id}/step",
+                         json={"observation": [float(v) for v in observation]})
+
+    def end_episode(self, episode_id: str) -> None:
+        self._request("DELETE", f"/v1/episodes/{episode_id}")
+
+    def act(self, domain: str, observations: Sequence[Sequence[float]], view: str = "global") -> ActResponse:
+        return self._get(ActResponse, "POST", "/v1/policy/act",
+                         json={"domain": domain, "view": view, "observations": [list(map(float, o))
+                                                                                 for o in observations]})
+
+
+class AsyncPlannerClient(_Base):
+    """The same routes as ``PlannerClient``, awaitable (the ones a load generator or a simulator loop needs)."""
+
+    def __init__(self, base_url: str = "http://127.0.0.1:8000", api_key: str | None = None, timeout: float = 30.0,
+                 retries: int = 3, backoff: float = 0.2, transport: httpx.AsyncBaseTransport | None = None) -> None:
+        super().__init__(base_url, api_key, retries, backoff)
+        self._http = httpx.AsyncClient(base_url=self.base_url, timeout=timeout, headers=self.headers,
+                                       transport=transport)
+
+    async def __aenter__(self) -> AsyncPlannerClient:
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        await self._http.aclose()
+
+    async def _request(self, method: str, path: str, **kw: Any) -> httpx.Response:
+        for attempt in range(self.retries + 1):
+            response, error = None, None
+            try:
+                response = await self._http.request(method, path, **kw)
+            except httpx.TransportError as exc:
+                error = exc
+            if attempt < self.retries and self._retryable(error, response):
+                await asyncio.sleep(self.backoff * 2**attempt)
+                continue
+            if error is not None:
+                raise error
+            assert response is not None
+            _raise_for(response)
+            return response
+        raise AssertionError("unreachable")
+
+    async def plan(self, domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None = None,
+                   costmap_id: str | None = None, seed: int | None = None,
+                   return_candidates: bool = False) -> PlanResponse:
+        body = _plan_body(domain, start, hideouts, num_samples, costmap_id, seed, return_candidates)
+        return PlanResponse.model_validate((await self._request("POST", "/v1/plan", json=body)).json())
+
+    async def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,
+                             waypoints: Sequence[Point] | None = None) -> Episode:
+        body: dict[str, Any] = {"domain": domain, "view": view}
+        if plan_id is not None:
+            body["plan_id"] = plan_id
+        if waypoints is not None:
+            body["waypoints"] = [list(map(float, p)) for p in waypoints]
+        return Episode.model_validate((await self._request("POST", "/v1/episodes", json=body)).json())
+
+    async def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
+        r = await self._request("POST", f"/v1/episodes/{episode_id}/step",
+                                json={"observation": [float(v) for v in observation]})
+        return StepResponse.model_validate(r.json())
+
+    async def costmap(self, costmap_id: str) -> CostmapInfo:
+        return CostmapInfo.model_validate((await self._request("GET", f"/v1/costmaps/{costmap_id}")).json())
+
+
+def _if_match(etag: str | None) -> dict[str, str]:
+    return {"If-Match": etag} if etag else {}

@@ -1,0 +1,338 @@
+"""What the routes call: planning with costmap selection, costmaps and zones, served episodes, policy acting.
+
+One ``Services`` object per app holds the loaded models, the store and the micro-batchers; the routers only
+translate HTTP to these methods.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import uuid
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+import torch
+
+import models
+from models.diffusion.planner import DiffusionPlanner, PlanSamples
+from sim.domains import DomainConfig, get_domain
+from sim.world import World, get_world
+
+from .batching import MicroBatcher
+from .config import Settings
+from .costmaps import Costmap, default_grid, effective_grid, score_paths
+from .errors import ApiError, invalid, not_found
+from .metrics import Metrics
+from .policy import FollowerPolicy, ObservationCodec, load_policy, to_polar
+from .schemas.costmap import CostmapInfo, Zone, ZoneIn
+from .schemas.episode import Action, Episode, StepResponse
+from .schemas.plan import Candidate, PlanRequest, PlanResponse, Timings
+from .store import Store, VersionConflictError
+
+
+@dataclass
+class PlanJob:
+    start: np.ndarray
+    hideouts: np.ndarray
+    num_samples: int
+    seed: int | None
+    domain: str
+
+
+@dataclass
+class PlanResult:
+    samples: PlanSamples
+    sample_ms: float
+    batch_size: int
+
+
+@dataclass
+class StepJob:
+    domain: str
+    view: str
+    obs: np.ndarray  # with the waypoint entries
+
+
+@dataclass
+class Domain:
+    config: DomainConfig
+    world: World
+    planner: DiffusionPlanner
+    codec: ObservationCodec
+    policies: dict[str, FollowerPolicy] = field(default_factory=dict)
+
+
+class Services:
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        torch.set_num_threads(settings.torch_threads)
+        self.metrics = Metrics()
+        self.store = Store(settings.db_path)
+        self.domains: dict[str, Domain] = {}
+        for name in settings.domains:
+            cfg = get_domain(name)
+            codec = ObservationCodec.for_domain(cfg)
+            dom = Domain(cfg, get_world(cfg), models.load_planner(name), codec)
+            dom.policies = {view: load_policy(cfg, view, codec) for view in ("global", "local")}
+            self.domains[name] = dom
+            self.store.put_costmap(Costmap(default_costmap_id(name), name, default_grid(cfg, dom.world), 10.0,
+                                           source="obstacle-only default"), create_only=True)
+            dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
+        s = settings
+        self.plan_batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
+            "plan", self._sample_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, self.metrics.batch)
+        self.step_batcher: MicroBatcher[StepJob, np.ndarray] = MicroBatcher(
+            "step", self._act_batch, s.step_batch_size, s.step_batch_wait_ms, s.batching, self.metrics.batch)
+
+    async def start(self) -> None:
+        await self.plan_batcher.start()
+        await self.step_batcher.start()
+
+    async def stop(self) -> None:
+        await self.plan_batcher.stop()
+        await self.step_batcher.stop()
+        self.store.close()
+
+    # ------------------------------------------------------------------ validation helpers
+    def domain(self, name: str, field_name: str = "domain") -> Domain:
+        dom = self.domains.get(name)
+        if dom is None:
+            raise invalid("unknown_domain", f"domain {name!r} is not served; served: {sorted(self.domains)}",
+                          field_name)
+        return dom
+
+    def check_point(self, dom: Domain, p: tuple[float, float], field_name: str) -> np.ndarray:
+        cfg = dom.config
+        x, y = float(p[0]), float(p[1])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise invalid("not_finite", f"{field_name} must be finite numbers", field_name)
+        if not (0 <= x <= cfg.width - 1 and 0 <= y <= cfg.height - 1):
+            raise invalid("off_map", f"{field_name} ({x:g}, {y:g}) lies outside the {cfg.width} x {cfg.height} map "
+                          f"(cells 0..{cfg.width - 1}, 0..{cfg.height - 1})", field_name)
+        g = dom.planner.geometry
+        for cx, cy in g.circles:
+            if math.hypot(x - cx, y - cy) <= g.obstacle_clearance:
+                raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) lies within {g.obstacle_clearance:g} "
+                              f"cells of the obstacle at ({cx:g}, {cy:g})", field_name)
+        if dom.world.land is not None and dom.world.land[int(round(x)), int(round(y))]:
+            raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) is on land", field_name)
+        return np.array([x, y])
+
+    # ------------------------------------------------------------------ planning
+    def _sample_batch(self, jobs: list[PlanJob]) -> list[PlanResult]:
+        t0 = time.perf_counter()
+        out: list[PlanResult] = []
+        for name in dict.fromkeys(j.domain for j in jobs):
+            mine = [j for j in jobs if j.domain == name]
+            samples = self.domains[name].planner.sample_many(
+                [(j.start, j.hideouts, j.num_samples, j.seed) for j in mine])
+            ms = (time.perf_counter() - t0) * 1e3
+            out += [PlanResult(s, ms, len(jobs)) for s in samples]
+        order = {id(j): k for k, j in enumerate(jobs)}
+        ranked = sorted(zip(jobs_by_domain(jobs), out, strict=True), key=lambda p: order[id(p[0])])
+        return [r for _, r in ranked]
+
+    async def plan(self, req: PlanRequest) -> PlanResponse:
+        t0 = time.perf_counter()
+        dom = self.domain(req.domain)
+        s = self.settings
+        n = req.num_samples if req.num_samples is not None else s.default_samples
+        if n > s.max_samples:
+            raise invalid("too_many_samples", f"num_samples {n} exceeds the limit {s.max_samples}", "num_samples")
+        if len(req.hideouts) > s.max_hideouts:
+            raise invalid("too_many_hideouts", f"{len(req.hideouts)} hideouts exceed the limit {s.max_hideouts}",
+                          "hideouts")
+        start = self.check_point(dom, req.start, "start")
+        hideouts = np.stack([self.check_point(dom, h, f"hideouts.{i}") for i, h in enumerate(req.hideouts)])
+        cm = self.costmap(req.costmap_id or default_costmap_id(req.domain))
+        if cm.domain != req.domain:
+            raise invalid("costmap_domain", f"costmap {cm.id!r} belongs to {cm.domain!r}, not {req.domain!r}",
+                          "costmap_id")
+        result = await self.plan_batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain))
+        t1 = time.perf_counter()
+        grid, live = effective_grid(cm)
+        samples = result.samples
+        cost, length, blocked = score_paths(samples.paths, grid, cm.resolution, [z for z in live if z.impassable])
+        ok = samples.valid & ~blocked
+        if not ok.any():
+            raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after "
+                          f"{samples.rounds} sampling rounds" + (", impassable zones included)" if blocked.any()
+                                                                  else ")"), None)
+        order = sorted(range(n), key=lambda k: (not ok[k], cost[k] if ok[k] else math.inf))
+        cands = [Candidate(waypoints=[(float(x), float(y)) for x, y in samples.paths[k]],
+                           hideout_index=int(samples.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
+                           length=float(length[k]), valid=bool(ok[k])) for k in order]
+        score_ms = (time.perf_counter() - t1) * 1e3
+        plan_id = uuid.uuid4().hex
+        resp = PlanResponse(plan_id=plan_id, domain=req.domain, best=cands[0],
+                            candidates=cands if req.return_candidates else None, costmap_id=cm.id,
+                            costmap_version=cm.version,
+                            timings=Timings(sample_ms=result.sample_ms, score_ms=score_ms,
+                                            total_ms=(time.perf_counter() - t0) * 1e3,
+                                            batch_size=result.batch_size))
+        self.store.put_plan(plan_id, req.domain, {"request": req.model_dump(mode="json"),
+                                                  "best": cands[0].model_dump(mode="json"),
+                                                  "costmap_id": cm.id, "costmap_version": cm.version})
+        return resp
+
+    # ------------------------------------------------------------------ costmaps and zones
+    def costmap(self, cid: str) -> Costmap:
+        cm = self.store.get_costmap(cid)
+        if cm is None:
+            raise not_found("costmap", cid)
+        return cm
+
+    def info(self, cm: Costmap) -> CostmapInfo:
+        live = {z.id for z in effective_grid(cm)[1]}
+        zones = [Zone.model_validate({**z.model_dump(), "active": z.id in live}) for z in cm.zones]
+        return CostmapInfo(id=cm.id, domain=cm.domain, version=cm.version, etag=cm.etag, source=cm.source,
+                           rows=cm.grid.shape[0], cols=cm.grid.shape[1], resolution=cm.resolution, zones=zones,
+                           updated_at=cm.updated_at)
+
+    def write_costmap(self, cm: Costmap, if_match: str | None) -> Costmap:
+        expected = None
+        if if_match is not None and if_match.strip() != "*":
+            current = self.store.get_costmap(cm.id)
+            if current is None or if_match.strip() != current.etag:
+                raise ApiError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag "
+                               f"{current.etag if current else '(none: the costmap does not exist)'}", "If-Match")
+            expected = current.version
+        try:
+            return self.store.put_costmap(cm, expected_version=expected)
+        except VersionConflictError as exc:
+            raise ApiError(412, "etag_mismatch", f"the costmap changed meanwhile (now version {exc.current})",
+                           "If-Match") from None
+
+    def zone(self, dom: Domain, z: ZoneIn, index: int | None = None) -> Zone:
+        where = "zone" if index is None else f"zones.{index}"
+        if z.shape == "polygon" and z.points is not None and len(z.points) > self.settings.max_polygon_vertices:
+            raise invalid("too_many_vertices", f"polygon has {len(z.points)} vertices; the limit is "
+                          f"{self.settings.max_polygon_vertices}", f"{where}.points")
+        pts = [z.center] if z.shape == "circle" else (z.points or [])
+        for p in pts:
+            assert p is not None
+            if not all(math.isfinite(v) for v in p):
+                raise invalid("not_finite", "zone coordinates must be finite", where)
+        return Zone.model_validate({**z.model_dump(), "id": z.id or uuid.uuid4().hex[:12], "active": True})
+
+    def set_zones(self, cid: str, zones: list[ZoneIn], if_match: str | None) -> Costmap:
+        cm = self.costmap(cid)
+        if len(zones) > self.settings.max_zones:
+            raise invalid("too_many_zones", f"{len(zones)} zones exceed the limit {self.settings.max_zones}", "zones")
+        dom = self.domain(cm.domain)
+        made = [self.zone(dom, z, i) for i, z in enumerate(zones)]
+        ids = [z.id for z in made]
+        if len(set(ids)) != len(ids):
+            raise invalid("duplicate_zone_id", "zone ids must be unique within a costmap", "zones")
+        cm.zones = made
+        return self.write_costmap(cm, if_match)
+
+    def add_zone(self, cid: str, zone: ZoneIn, if_match: str | None) -> tuple[Costmap, Zone]:
+        cm = self.costmap(cid)
+        if len(cm.zones) >= self.settings.max_zones:
+            raise invalid("too_many_zones", f"the costmap already has {len(cm.zones)} zones (limit "
+                          f"{self.settings.max_zones})", "zone")
+        made = self.zone(self.domain(cm.domain), zone)
+        if any(z.id == made.id for z in cm.zones):
+            raise ApiError(409, "duplicate_zone_id", f"zone {made.id!r} already exists", "id")
+        cm.zones = [*cm.zones, made]
+        return self.write_costmap(cm, if_match), made
+
+    def delete_zone(self, cid: str, zone_id: str, if_match: str | None) -> Costmap:
+        cm = self.costmap(cid)
+        kept = [z for z in cm.zones if z.id != zone_id]
+        if len(kept) == len(cm.zones):
+            raise not_found("zone", zone_id)
+        cm.zones = kept
+        return self.write_costmap(cm, if_match)
+
+    # ------------------------------------------------------------------ episodes and acting
+    def _act_batch(self, jobs: list[StepJob]) -> list[np.ndarray]:
+        out: list[np.ndarray | None] = [None] * len(jobs)
+        for key in dict.fromkeys((j.domain, j.view) for j in jobs):
+            idx = [k for k, j in enumerate(jobs) if (j.domain, j.view) == key]
+            acts = self.domains[key[0]].policies[key[1]].act(np.stack([jobs[k].obs for k in idx]))
+            for k, a in zip(idx, acts, strict=True):
+                out[k] = a
+        return [a for a in out if a is not None]
+
+    def check_obs(self, dom: Domain, obs: list[float], with_waypoint: bool, field_name: str) -> np.ndarray:
+        layout = dom.codec.full if with_waypoint else dom.codec.base
+        arr = np.asarray(obs, dtype=np.float64)
+        if arr.shape != (layout.size,):
+            raise invalid("bad_observation", f"{field_name} must have {layout.size} values for {dom.config.name}"
+                          f"{' with the waypoint' if with_waypoint else ''}, got {arr.size}", field_name)
+        if not np.isfinite(arr).all():
+            raise invalid("not_finite", f"{field_name} must be finite numbers", field_name)
+        return arr.astype(np.float32)
+
+    def create_episode(self, domain: str, view: str, plan_id: str | None,
+                       waypoints: list[tuple[float, float]] | None) -> Episode:
+        dom = self.domain(domain)
+        if plan_id is not None:
+            plan = self.store.get_plan(plan_id)
+            if plan is None:
+                raise not_found("plan", plan_id)
+            if plan["request"]["domain"] != domain:
+                raise invalid("plan_domain", f"plan {plan_id!r} is for {plan['request']['domain']!r}", "plan_id")
+            path = [tuple(p) for p in plan["best"]["waypoints"]]
+        else:
+            assert waypoints is not None
+            n = dom.config.num_waypoints
+            if len(waypoints) != n:
+                raise invalid("bad_waypoints", f"waypoints must have {n} points, got {len(waypoints)}", "waypoints")
+            path = [tuple(map(float, self.check_point(dom, p, f"waypoints.{i}"))) for i, p in enumerate(waypoints)]
+        ep = {"episode_id": uuid.uuid4().hex, "domain": domain, "view": view, "waypoints": path,
+              "waypoint_index": 1, "finished": False, "policy": dom.policies[view].name, "steps": 0,
+              "created_at": datetime.now(UTC).isoformat()}
+        self.store.put_episode(ep["episode_id"], ep)
+        return Episode.model_validate(ep)
+
+    def episode(self, eid: str) -> dict[str, Any]:
+        ep = self.store.get_episode(eid)
+        if ep is None:
+            raise not_found("episode", eid)
+        return ep
+
+    async def step(self, eid: str, observation: list[float]) -> StepResponse:
+        ep = self.episode(eid)
+        dom = self.domain(ep["domain"])
+        obs = self.check_obs(dom, observation, False, "observation")
+        wps = np.asarray(ep["waypoints"], dtype=np.float64)
+        k = int(ep["waypoint_index"])
+        full = dom.codec.with_waypoint(obs, wps[k])
+        vec = await self.step_batcher.submit(StepJob(ep["domain"], ep["view"], full))
+        pos = dom.codec.position(obs)
+        # The engine's bookkeeping: this observation still shows the waypoint it reaches; the next shows the next.
+        reached = ep["steps"] > 0 and math.dist(pos, wps[k]) <= dom.config.reward.waypoint_threshold
+        if reached:
+            k = min(k + 1, len(wps) - 1)
+        finished = math.dist(pos, wps[-1]) <= dom.config.reach_radius
+        ep.update(waypoint_index=k, finished=finished, steps=ep["steps"] + 1)
+        self.store.put_episode(eid, ep)
+        speed, heading = to_polar(vec, dom.config.evader_speed)
+        return StepResponse(action=Action(speed=speed, heading=heading, vector=(float(vec[0]), float(vec[1]))),
+                            waypoint_index=k, finished=finished, step=ep["steps"])
+
+    async def act(self, domain: str, view: str, observations: list[list[float]]) -> list[Action]:
+        dom = self.domain(domain)
+        arrs = [self.check_obs(dom, o, True, f"observations.{i}") for i, o in enumerate(observations)]
+        vecs = [await self.step_batcher.submit(StepJob(domain, view, a)) for a in arrs] if len(arrs) == 1 else \
+            self._act_batch([StepJob(domain, view, a) for a in arrs])
+        out = []
+        for v in vecs:
+            speed, heading = to_polar(v, dom.config.evader_speed)
+            out.append(Action(speed=speed, heading=heading, vector=(float(v[0]), float(v[1]))))
+        return out
+
+
+def jobs_by_domain(jobs: list[PlanJob]) -> list[PlanJob]:
+    """Jobs in the order ``_sample_batch`` processes them (grouped by domain, first appearance first)."""
+    return [j for name in dict.fromkeys(j.domain for j in jobs) for j in jobs if j.domain == name]
+
+
+def default_costmap_id(domain: str) -> str:
+    return f"{domain}-default"

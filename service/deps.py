@@ -1,0 +1,26 @@
+"""Dependencies in one place: the services object and the write guard."""
+
+from __future__ import annotations
+
+import hmac
+
+from fastapi import Header, Request
+
+from .core import Services
+from .errors import ApiError
+
+
+def get_services(request: Request) -> Services:
+    return request.app.state.services
+
+
+def require_write(request: Request, x_api_key: str | None = Header(None)) -> None:
+    """With ``DRP_API_KEY`` set, writes need it: 401 when missing, 403 when wrong."""
+    expected = request.app.state.services.settings.api_key
+    if not expected:
+        return
+    if x_api_key is None:
+        raise ApiError(401, "api_key_missing", "this write needs the X-API-Key header", "X-API-Key",
+                       headers={"WWW-Authenticate": "ApiKey"})
+    if not hmac.compare_digest(x_api_key, expected):
+        raise ApiError(403, "api_key_wrong", "the X-API-Key header does not match", "X-API-Key")

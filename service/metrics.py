@@ -1,0 +1,25 @@
+"""Prometheus metrics: requests and latencies per route, batch sizes, queue depth."""
+
+from __future__ import annotations
+
+from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+
+
+class Metrics:
+    def __init__(self) -> None:
+        self.registry = CollectorRegistry()
+        self.requests = Counter("drp_requests_total", "HTTP requests", ["route", "method", "status"],
+                                registry=self.registry)
+        self.latency = Histogram("drp_request_seconds", "request latency", ["route", "method"],
+                                 buckets=(0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.25, 0.5, 1, 2.5),
+                                 registry=self.registry)
+        self.batch_sizes = Histogram("drp_batch_size", "items per micro-batch", ["batcher"],
+                                     buckets=(1, 2, 4, 8, 16, 32, 64, 128, 256), registry=self.registry)
+        self.queue_depth = Gauge("drp_queue_depth", "items waiting for a micro-batch", ["batcher"],
+                                 registry=self.registry)
+
+    def batch(self, name: str, size: int) -> None:
+        self.batch_sizes.labels(name).observe(size)
+
+    def render(self) -> bytes:
+        return generate_latest(self.registry)

@@ -1,0 +1,81 @@
+"""The low-level policy the service steps, and the waypoint bookkeeping of served episodes.
+
+Until the SAC checkpoints exist (issue 6) the policy is a clearly labelled scripted stand-in: the waypoint
+follower of the 'Diffusion only' baseline (full speed toward the current waypoint). Dropping
+``models/checkpoints/<domain>_sac_<view>.safetensors`` (with its manifest) next to the diffusion checkpoint and
+restarting makes the service load the trained actor instead, once ``models`` provides its loader.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.checkpoint import CHECKPOINT_DIR
+from sim.domains import DomainConfig
+from sim.engine.layout import ObservationLayout
+
+STAND_IN = "scripted-waypoint-follower (untrained stand-in until the SAC checkpoint is shipped)"
+
+
+@dataclass
+class ObservationCodec:
+    """Where the waypoint entries go, and how to read the evader's position, for one domain."""
+
+    config: DomainConfig
+    base: ObservationLayout
+    full: ObservationLayout
+
+    @classmethod
+    def for_domain(cls, cfg: DomainConfig) -> ObservationCodec:
+        return cls(cfg, ObservationLayout.for_domain(cfg, waypoints=False),
+                   ObservationLayout.for_domain(cfg, waypoints=True))
+
+    @property
+    def scale(self) -> np.ndarray:
+        return np.asarray(self.config.obs_scale, dtype=np.float64)
+
+    def position(self, obs: np.ndarray) -> np.ndarray:
+        return obs[self.base.slice("position")].astype(np.float64) * self.scale
+
+    def with_waypoint(self, obs: np.ndarray, waypoint: np.ndarray) -> np.ndarray:
+        at = self.full.slice("waypoint").start
+        rel = (np.asarray(waypoint, dtype=np.float64) - self.position(obs)) / self.scale
+        return np.concatenate([obs[:at], rel, obs[at:]]).astype(np.float32)
+
+
+class FollowerPolicy:
+    """Stateless, batched: (B, obs with waypoint) -> (B, 2) action vectors of norm <= 1."""
+
+    name = STAND_IN
+    trained = False
+
+    def __init__(self, codec: ObservationCodec) -> None:
+        self.slice = codec.full.slice("waypoint")
+        self.scale = codec.scale
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        cells = obs[:, self.slice].astype(np.float64) * self.scale
+        norm = np.hypot(cells[:, 0], cells[:, 1]) / self.scale[0]
+        mag = np.minimum(norm / (norm + 1e-3), 1.0)
+        heading = np.arctan2(cells[:, 1], cells[:, 0])
+        return np.stack([mag * np.cos(heading), mag * np.sin(heading)], axis=1)
+
+
+def load_policy(cfg: DomainConfig, view: str, codec: ObservationCodec) -> FollowerPolicy:
+    sac = CHECKPOINT_DIR / f"{cfg.name}_sac_{view}.safetensors"
+    if sac.exists():
+        try:
+            from models import load_actor  # type: ignore[attr-defined]  # arrives with issue 6
+        except ImportError:
+            pass
+        else:
+            return load_actor(cfg.name, view)  # type: ignore[no-any-return]
+    return FollowerPolicy(codec)
+
+
+def to_polar(vector: np.ndarray, max_speed: float) -> tuple[float, float]:
+    norm = min(math.hypot(float(vector[0]), float(vector[1])), 1.0)
+    return max_speed * norm, math.atan2(float(vector[1]), float(vector[0]))

@@ -1,0 +1,50 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Response
+
+from ..core import Services
+from ..deps import get_services, require_write
+from ..errors import not_found
+from ..schemas.common import ErrorResponse
+from ..schemas.episode import ActRequest, ActResponse, Episode, EpisodeCreate, StepRequest, StepResponse
+
+router = APIRouter(prefix="/v1", tags=["episodes"])
+ERRORS = {k: {"model": ErrorResponse} for k in (401, 403, 404, 422)}
+
+
+@router.post("/episodes", response_model=Episode, status_code=201, dependencies=[Depends(require_write)],
+             responses=ERRORS)
+def create_episode(body: EpisodeCreate, services: Services = Depends(get_services)) -> Episode:
+    """Start a served episode on a plan's chosen path (or explicit waypoints)."""
+    return services.create_episode(body.domain, body.view, body.plan_id, body.waypoints)
+
+
+@router.get("/episodes/{episode_id}", response_model=Episode, responses=ERRORS)
+def get_episode(episode_id: str, services: Services = Depends(get_services)) -> Episode:
+    return Episode.model_validate(services.episode(episode_id))
+
+
+@router.post("/episodes/{episode_id}/step", response_model=StepResponse, dependencies=[Depends(require_write)],
+             responses=ERRORS)
+async def step(episode_id: str, body: StepRequest, services: Services = Depends(get_services)) -> StepResponse:
+    """The next action for the evader's current observation; the server keeps the waypoint bookkeeping."""
+    return await services.step(episode_id, body.observation)
+
+
+@router.delete("/episodes/{episode_id}", status_code=204, dependencies=[Depends(require_write)], responses=ERRORS)
+def end_episode(episode_id: str, services: Services = Depends(get_services)) -> Response:
+    if not services.store.delete_episode(episode_id):
+        raise not_found("episode", episode_id)
+    return Response(status_code=204)
+
+
+@router.post("/policy/act", response_model=ActResponse, dependencies=[Depends(require_write)], responses=ERRORS)
+async def act(body: ActRequest, services: Services = Depends(get_services)) -> ActResponse:
+    """Stateless and batched: observations that already hold the waypoint entries -> actions."""
+    if len(body.observations) > services.settings.step_batch_size:
+        from ..errors import invalid
+
+        raise invalid("too_many_observations", f"at most {services.settings.step_batch_size} observations per call",
+                      "observations")
+    actions = await services.act(body.domain, body.view, body.observations)
+    return ActResponse(actions=actions, policy=services.domain(body.domain).policies[body.view].name)

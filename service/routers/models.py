@@ -1,0 +1,30 @@
+from __future__ import annotations
+
+import json
+
+from fastapi import APIRouter, Depends
+
+from models.checkpoint import CHECKPOINT_DIR
+
+from ..core import Services
+from ..deps import get_services
+from ..schemas.common import ModelInfo
+
+router = APIRouter(prefix="/v1", tags=["models"])
+
+
+@router.get("/models", response_model=list[ModelInfo])
+def list_models(services: Services = Depends(get_services)) -> list[ModelInfo]:
+    out = []
+    for name, dom in services.domains.items():
+        manifest = json.loads((CHECKPOINT_DIR / f"{name}_diffusion.json").read_text())
+        out.append(ModelInfo(name=f"{name}_diffusion", domain=name, kind="diffusion", version=manifest["sha256"][:12],
+                             sha256=manifest["sha256"], parameters=manifest["parameters"], trained=True,
+                             summary={"metrics": manifest.get("metrics"), "command": manifest.get("command"),
+                                      "training_seconds": manifest.get("training_seconds"),
+                                      "inference_steps": manifest.get("inference_steps"),
+                                      "data": {k: manifest.get("data", {}).get(k) for k in ("file", "train", "val")}}))
+        for view, policy in dom.policies.items():
+            out.append(ModelInfo(name=f"{name}_policy_{view}", domain=name, kind="policy", version="scripted",
+                                 sha256="", parameters=0, trained=policy.trained, summary={"policy": policy.name}))
+    return out

@@ -1,0 +1,227 @@
+"""The planning service: every route's happy path and errors, ETags, zones, persistence, API key, limits."""
+
+from __future__ import annotations
+
+import io
+import json
+import warnings
+from datetime import UTC, datetime, timedelta
+
+import cv2
+import numpy as np
+import pytest
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+import sim
+from service.app import create_app
+from service.config import Settings
+
+PLAN = {"domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],
+        "seed": 0}
+DEFAULT = "prisoner_escape-default"
+
+
+def _client(tmp_path, **kw) -> TestClient:
+    return TestClient(create_app(Settings(data_dir=tmp_path, **kw)))
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    with _client(tmp_path_factory.mktemp("svc")) as c:
+        yield c
+
+
+def test_health_ready_models_metrics(client: TestClient) -> None:
+    assert client.get("/healthz").json() == {"status": "ok"}
+    ready = client.get("/readyz").json()
+    assert ready["ready"] and ready["models"] == ["narco_interdiction", "prisoner_escape"]
+    models = client.get("/v1/models").json()
+    diff = [m for m in models if m["kind"] == "diffusion"]
+    assert {m["domain"] for m in diff} == {"prisoner_escape", "narco_interdiction"}
+    assert all(len(m["sha256"]) == 64 and m["parameters"] > 100_000 and m["trained"] for m in diff)
+    policies = [m for m in models if m["kind"] == "policy"]
+    assert policies and not any(p["trained"] for p in policies)  # the stand-in says so
+    client.post("/v1/plan", json=PLAN)
+    text = client.get("/metrics").text
+    assert 'drp_requests_total{method="POST",route="/v1/plan",status="200"}' in text
+    assert "drp_batch_size_bucket" in text and "drp_queue_depth" in text
+
+
+def test_plan_happy_path_and_determinism(client: TestClient) -> None:
+    r = client.post("/v1/plan", json={**PLAN, "return_candidates": True, "num_samples": 30})
+    assert r.status_code == 200
+    body = r.json()
+    assert body["costmap_id"] == DEFAULT and body["costmap_version"] >= 1
+    cands = body["candidates"]
+    assert len(cands) == 30 and body["best"] == cands[0]
+    costs = [c["cost"] for c in cands if c["valid"]]
+    assert costs == sorted(costs)
+    best = body["best"]
+    assert best["waypoints"][0] == [2300.0, 2200.0] and best["waypoints"][-1] == PLAN["hideouts"][best["hideout_index"]]
+    assert set(body["timings"]) == {"sample_ms", "score_ms", "total_ms", "batch_size"}
+    again = client.post("/v1/plan", json={**PLAN, "return_candidates": True, "num_samples": 30}).json()
+    assert again["best"] == best and again["plan_id"] != body["plan_id"]
+
+
+@pytest.mark.parametrize(("change", "code", "field"), [
+    ({"start": [9000, 10]}, "off_map", "start"),
+    ({"start": [1600, 1800]}, "in_obstacle", "start"),
+    ({"hideouts": [[323, 1623], [-5, 3]]}, "off_map", "hideouts.1"),
+    ({"num_samples": 100_000}, "too_many_samples", "num_samples"),
+    ({"num_samples": 0}, "invalid_request", "num_samples"),
+    ({"hideouts": []}, "invalid_request", "hideouts"),
+    ({"domain": "mars"}, "unknown_domain", "domain"),
+    ({"costmap_id": "narco_interdiction-default"}, "costmap_domain", "costmap_id"),
+    ({"start": [1, 2, 3]}, "invalid_request", "start"),
+])
+def test_plan_validation_errors(client: TestClient, change, code, field) -> None:
+    r = client.post("/v1/plan", json={**PLAN, **change})
+    assert r.status_code == 422
+    err = r.json()["error"]
+    assert err["code"] == code and (err["field"] or "").startswith(field)
+
+
+def test_unknown_costmap_is_404(client: TestClient) -> None:
+    r = client.post("/v1/plan", json={**PLAN, "costmap_id": "nope"})
+    assert r.status_code == 404 and r.json()["error"]["code"] == "not_found"
+
+
+def test_costmap_upload_formats_and_errors(client: TestClient) -> None:
+    grid = np.zeros((243, 243))
+    grid[100:120, 100:120] = 0.5
+    buf = io.BytesIO()
+    np.save(buf, grid)
+    r = client.put("/v1/costmaps/mine?domain=prisoner_escape", content=buf.getvalue(),
+                   headers={"content-type": "application/x-npy"})
+    assert r.status_code == 200 and r.json()["version"] == 1 and r.headers["ETag"] == '"mine-v1"'
+    png = cv2.imencode(".png", (grid * 255).astype(np.uint8))[1].tobytes()
+    r = client.put("/v1/costmaps/mine?domain=prisoner_escape", content=png, headers={"content-type": "image/png"})
+    assert r.status_code == 200 and r.json()["version"] == 2
+    r = client.put("/v1/costmaps/small?domain=prisoner_escape&resolution=100", content=json.dumps(
+        {"grid": np.full((25, 25), 0.1).tolist()}), headers={"content-type": "application/json"})
+    assert r.status_code == 200 and r.json()["resolution"] == 100
+    bad = [("text/plain", b"x", "bad_content_type"), ("application/json", json.dumps([[2.0]]).encode(), "bad_grid"),
+           ("application/json", json.dumps({"grid": [[[0.1]]]}).encode(), "bad_grid"),
+           ("application/x-npy", b"not an array", "bad_grid")]
+    for ctype, body, code in bad:
+        r = client.put("/v1/costmaps/mine?domain=prisoner_escape", content=body, headers={"content-type": ctype})
+        assert r.status_code == 422 and r.json()["error"]["code"] == code, (ctype, r.json())
+    assert client.get("/v1/costmaps/mine").json()["version"] == 2
+    r = client.put("/v1/costmaps/mine?domain=prisoner_escape&resolution=10", content=json.dumps([[0.1] * 10] * 10),
+                   headers={"content-type": "application/json"})
+    assert r.status_code == 422 and "does not cover" in r.json()["error"]["message"]
+    ids = [c["id"] for c in client.get("/v1/costmaps").json()]
+    assert {DEFAULT, "narco_interdiction-default", "mine", "small"} <= set(ids)
+    assert client.get("/v1/costmaps/nope").status_code == 404
+
+
+def test_zone_etags_expiry_and_selection(client: TestClient) -> None:
+    cm = client.get(f"/v1/costmaps/{DEFAULT}")
+    etag = cm.headers["ETag"]
+    base = client.post("/v1/plan", json={**PLAN, "num_samples": 30}).json()
+    best = np.array(base["best"]["waypoints"])
+    mid = best[5]
+    zone = {"id": "block", "shape": "circle", "center": mid.tolist(), "radius": 150, "impassable": True}
+    r = client.post(f"/v1/costmaps/{DEFAULT}/zones", json=zone, headers={"If-Match": etag})
+    assert r.status_code == 201 and r.headers["ETag"] != etag
+    new_etag = r.headers["ETag"]
+    # A stale ETag is refused and changes nothing.
+    stale = client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": []}, headers={"If-Match": etag})
+    assert stale.status_code == 412 and stale.json()["error"]["code"] == "etag_mismatch"
+    assert [z["id"] for z in client.get(f"/v1/costmaps/{DEFAULT}").json()["zones"]] == ["block"]
+    # The zone across the chosen path changes the selection: the new best keeps out of it.
+    after = client.post("/v1/plan", json={**PLAN, "num_samples": 30}).json()
+    assert after["costmap_version"] == base["costmap_version"] + 1
+    path = np.array(after["best"]["waypoints"])
+    dense = np.concatenate([np.linspace(a, b, 12) for a, b in zip(path[:-1], path[1:], strict=True)])
+    assert np.hypot(*(dense - mid).T).min() > 140 and not np.array_equal(path, best)
+    # Duplicate ids, vertex caps and bad shapes.
+    assert client.post(f"/v1/costmaps/{DEFAULT}/zones", json=zone).status_code == 409
+    poly = {"shape": "polygon", "points": [[i, i * 2] for i in range(100)]}
+    assert client.post(f"/v1/costmaps/{DEFAULT}/zones", json=poly).json()["error"]["code"] == "too_many_vertices"
+    r = client.post(f"/v1/costmaps/{DEFAULT}/zones", json={"shape": "circle", "radius": 3})
+    assert r.status_code == 422 and "center" in r.json()["error"]["message"]
+    # Expiry: a zone whose time has passed no longer counts.
+    past = (datetime.now(UTC) - timedelta(minutes=1)).isoformat()
+    r = client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": [{**zone, "expires_at": past}]},
+                   headers={"If-Match": new_etag})
+    assert r.status_code == 200 and r.json()["zones"][0]["active"] is False
+    assert client.post("/v1/plan", json={**PLAN, "num_samples": 30}).json()["best"] == base["best"]
+    # Delete.
+    r = client.delete(f"/v1/costmaps/{DEFAULT}/zones/block")
+    assert r.status_code == 200 and r.json()["zones"] == []
+    assert client.delete(f"/v1/costmaps/{DEFAULT}/zones/block").status_code == 404
+    img = client.get(f"/v1/costmaps/{DEFAULT}/image.png", params={"plan_id": after["plan_id"]})
+    assert img.status_code == 200 and img.content[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_served_episode_follows_the_plan(client: TestClient) -> None:
+    env = sim.make("prisoner_escape", reward="rl")
+    obs, info = env.reset(seed=1_000_001)
+    start = info["evader_position"].tolist()
+    hideouts = env.engine.state.hideouts[0].tolist()
+    plan = client.post("/v1/plan", json={"domain": "prisoner_escape", "start": start, "hideouts": hideouts,
+                                         "seed": 1}).json()
+    ep = client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"]})
+    assert ep.status_code == 201
+    eid = ep.json()["episode_id"]
+    index = []
+    done = False
+    while not done:
+        r = client.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()})
+        assert r.status_code == 200
+        body = r.json()
+        index.append(body["waypoint_index"])
+        obs, _, term, trunc, info = env.step(np.array([body["action"]["speed"], body["action"]["heading"]]))
+        done = term or trunc
+    assert info["episode"]["success"] == 1.0 and index == sorted(index) and index[-1] == 9
+    assert client.get(f"/v1/episodes/{eid}").json()["steps"] == len(index)
+    bad = client.post(f"/v1/episodes/{eid}/step", json={"observation": [0.0] * 24})
+    assert bad.status_code == 422 and bad.json()["error"]["code"] == "bad_observation"
+    assert client.delete(f"/v1/episodes/{eid}").status_code == 204
+    assert client.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()}).status_code == 404
+    r = client.post("/v1/episodes", json={"domain": "prisoner_escape"})
+    assert r.status_code == 422
+    r = client.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": [[0, 0]] * 3})
+    assert r.json()["error"]["code"] == "bad_waypoints"
+
+
+def test_policy_act_batch(client: TestClient) -> None:
+    venv = sim.make_vec("prisoner_escape", num_envs=4, reward="piece")
+    obs, _ = venv.reset(seed=3)
+    r = client.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": obs.tolist()})
+    assert r.status_code == 200
+    acts = r.json()["actions"]
+    assert len(acts) == 4 and all(0 <= a["speed"] <= 15 for a in acts)
+    wp = obs[:, venv.engine.layout.slice("waypoint")]
+    np.testing.assert_allclose([a["heading"] for a in acts], np.arctan2(wp[:, 1], wp[:, 0]), atol=1e-5)
+    short = client.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": [obs[0, :25].tolist()]})
+    assert short.status_code == 422 and short.json()["error"]["field"] == "observations.0"
+
+
+def test_api_key_and_body_limit(tmp_path) -> None:
+    with _client(tmp_path, api_key="s3cret", max_body_bytes=4096) as c:
+        assert c.post("/v1/plan", json=PLAN).status_code == 401
+        assert c.post("/v1/plan", json=PLAN, headers={"X-API-Key": "wrong"}).status_code == 403
+        assert c.post("/v1/plan", json=PLAN, headers={"X-API-Key": "s3cret"}).status_code == 200
+        assert c.get(f"/v1/costmaps/{DEFAULT}").status_code == 200  # reads stay open
+        big = c.put("/v1/costmaps/x?domain=prisoner_escape", content=b"0" * 10_000,
+                    headers={"content-type": "application/json", "X-API-Key": "s3cret"})
+        assert big.status_code == 413 and big.json()["error"]["code"] == "body_too_large"
+
+
+def test_everything_acknowledged_survives_a_restart(tmp_path) -> None:
+    with _client(tmp_path) as c:
+        r = c.post(f"/v1/costmaps/{DEFAULT}/zones", json={"id": "keep", "shape": "circle", "center": [900, 900],
+                                                          "radius": 100, "cost": 0.7})
+        version = r.json()["version"]
+        plan = c.post("/v1/plan", json=PLAN).json()
+        ep = c.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"]}).json()
+    with _client(tmp_path) as c:  # a new process would see the same file
+        cm = c.get(f"/v1/costmaps/{DEFAULT}").json()
+        assert cm["version"] == version and [z["id"] for z in cm["zones"]] == ["keep"]
+        assert c.get(f"/v1/episodes/{ep['episode_id']}").json()["waypoints"] == plan["best"]["waypoints"]
+        assert c.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"]}).status_code == 201
