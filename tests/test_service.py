@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import warnings
 from datetime import UTC, datetime, timedelta
@@ -136,7 +137,7 @@ def test_zone_etags_expiry_and_selection(client: TestClient) -> None:
     after = client.post("/v1/plan", json={**PLAN, "num_samples": 30}).json()
     assert after["costmap_version"] == base["costmap_version"] + 1
     path = np.array(after["best"]["waypoints"])
-    dense = np.concatenate([np.linspace(a, b, 12) for a, b in zip(path[:-1], path[1:], strict=True)])
+    dense = np.concatenate([np.linspace(a, b, 12) for a, b in itertools.pairwise(path)])
     assert np.hypot(*(dense - mid).T).min() > 140 and not np.array_equal(path, best)
     # Duplicate ids, vertex caps and bad shapes.
     assert client.post(f"/v1/costmaps/{DEFAULT}/zones", json=zone).status_code == 409
