@@ -161,7 +161,8 @@ class Services:
             raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after "
                           f"{samples.rounds} sampling rounds" + (", impassable zones included)" if blocked.any()
                                                                   else ")"), None)
-        order = sorted(range(n), key=lambda k: (not ok[k], cost[k] if ok[k] else math.inf))
+        # Lowest cost wins (method.md §6); equal costs (an empty costmap) fall back to the shorter path.
+        order = sorted(range(n), key=lambda k: (not ok[k], cost[k] if ok[k] else math.inf, length[k]))
         cands = [Candidate(waypoints=[(float(x), float(y)) for x, y in samples.paths[k]],
                            hideout_index=int(samples.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
                            length=float(length[k]), valid=bool(ok[k])) for k in order]

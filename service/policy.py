@@ -38,7 +38,8 @@ class ObservationCodec:
         return np.asarray(self.config.obs_scale, dtype=np.float64)
 
     def position(self, obs: np.ndarray) -> np.ndarray:
-        return obs[self.base.slice("position")].astype(np.float64) * self.scale
+        """The evader's cell: positions are integers in the simulator, the float32 observation rounds them."""
+        return np.rint(obs[self.base.slice("position")].astype(np.float64) * self.scale)
 
     def with_waypoint(self, obs: np.ndarray, waypoint: np.ndarray) -> np.ndarray:
         at = self.full.slice("waypoint").start

@@ -151,16 +151,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="folder for JSON, markdown and the box plot")
     parser.add_argument("--map-seed", type=int, default=None, help="synthesize the map from this seed instead")
     parser.add_argument("--plugin", action="append", default=[], help="module that registers more methods")
-    parser.add_argument("--server", default=None, help="measure methods served by the API (arrives with issue 5)")
+    parser.add_argument("--server", default=None, help="play the served methods through this API (loads the "
+                        "client's plugin 'clients.bench_methods' by name)")
     args = parser.parse_args(argv)
+    if args.server:
+        os.environ["DRP_BENCH_SERVER"] = args.server  # read by the plugin in this process and in the workers
+        args.plugin.append("clients.bench_methods")
     for plugin in args.plugin:
         importlib.import_module(plugin)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in policy_names()]
     if unknown:
         parser.error(f"unknown methods {unknown}; known: {policy_names()}")
-    if args.server:
-        parser.error("--server needs the planning service (issue 5); run the methods in-process for now")
     if args.episodes < 1 or args.batch < 1 or args.workers < 1:
         parser.error("--episodes, --batch and --workers must be >= 1")
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))

@@ -57,7 +57,8 @@ def test_inpaint_and_projection(geometry: PathGeometry) -> None:
     y = torch.stack([centre + 0.01, torch.tensor([1.5, -3.0]), torch.tensor([0.0, 0.0])])[None].repeat(1, 1, 1)
     geometry.project(y)
     cells = geometry.cells(y[0].numpy())
-    assert math.dist(cells[0], M) == pytest.approx(150.0, abs=1e-3)  # pushed out radially
+    assert math.dist(cells[0], M) == pytest.approx(geometry.projection_radius, abs=1e-3)  # pushed out radially
+    assert geometry.projection_radius == 165.0  # outside the 160-cell deflection band
     assert geometry.cells(y[0, 1].numpy()).tolist() == pytest.approx([2427.0, 0.0])  # clamped into the map
 
 

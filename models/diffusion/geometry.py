@@ -146,7 +146,11 @@ class PathGeometry:
     @classmethod
     def for_domain(cls, cfg: DomainConfig, world: World) -> PathGeometry:
         circles = np.array([c.center for c in cfg.circles], dtype=np.float64).reshape(-1, 2)
-        return cls(float(cfg.width), float(cfg.height), circles, 140.0, 150.0, world.signed_land_distance, 20.0, 40.0)
+        # Sampling keeps paths 5 cells outside the motion rule's 160-cell deflection band: a waypoint inside it cannot
+        # be reached by a mover that slides along the tangent there (found with a served episode stuck at 151 cells).
+        projection = max((c.deflect_outer for c in cfg.circles), default=150.0) + 5.0
+        return cls(float(cfg.width), float(cfg.height), circles, 140.0, projection, world.signed_land_distance, 20.0,
+                   40.0)
 
     @property
     def scale(self) -> np.ndarray:

@@ -1,0 +1,122 @@
+"""The typed client against the real app served by uvicorn on loopback."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+import threading
+import time
+
+import httpx
+import pytest
+import uvicorn
+
+import sim
+from clients import (
+    AsyncPlannerClient,
+    AuthError,
+    NotFoundError,
+    PlannerClient,
+    PreconditionFailedError,
+    ValidationError,
+)
+from service.app import create_app
+from service.config import Settings
+from service.schemas.plan import PlanResponse
+
+HIDEOUTS = [(323, 1623), (376, 1190), (909, 510)]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    port = _free_port()
+    app = create_app(Settings(data_dir=tmp_path_factory.mktemp("live"), api_key="k"))
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=srv.run, daemon=True)
+    thread.start()
+    deadline = time.time() + 60
+    while not srv.started:
+        if time.time() > deadline:
+            raise RuntimeError("server did not start")
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}"
+    srv.should_exit = True
+    thread.join(timeout=10)
+
+
+def test_sync_client_round_trip(server: str) -> None:
+    with PlannerClient(server, api_key="k") as c:
+        assert c.health() == {"status": "ok"} and c.ready()["ready"]
+        plan = c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, seed=3, return_candidates=True)
+        assert isinstance(plan, PlanResponse) and len(plan.candidates or []) == 30
+        info = c.costmap(plan.costmap_id)
+        added = c.add_zone(info.id, {"shape": "circle", "center": (1000, 1600), "radius": 300}, if_match=info.etag)
+        assert added.version == info.version + 1
+        with pytest.raises(PreconditionFailedError) as err:
+            c.put_zones(info.id, [], if_match=info.etag)
+        assert err.value.field == "If-Match"
+        c.delete_zone(info.id, added.zones[0].id)
+        env = sim.make("prisoner_escape")
+        obs, _ = env.reset(seed=5)
+        ep = c.create_episode("prisoner_escape", plan_id=plan.plan_id)
+        step = c.step(ep.episode_id, obs.tolist())
+        assert 0 <= step.action.speed <= 15 and step.step == 1
+        c.end_episode(ep.episode_id)
+        with pytest.raises(NotFoundError):
+            c.step(ep.episode_id, obs.tolist())
+        with pytest.raises(ValidationError) as err:
+            c.plan("prisoner_escape", start=(9999, 0), hideouts=HIDEOUTS)
+        assert err.value.code == "off_map" and err.value.field == "start"
+    with PlannerClient(server) as anonymous, pytest.raises(AuthError):
+        anonymous.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS)
+
+
+def test_async_client_concurrent_plans_match_single_ones(server: str) -> None:
+    async def run() -> list[PlanResponse]:
+        async with AsyncPlannerClient(server, api_key="k") as c:
+            return await asyncio.gather(*[c.plan("prisoner_escape", start=(2300, 2200 - 10 * i), hideouts=HIDEOUTS,
+                                                 seed=i) for i in range(8)])
+
+    together = asyncio.run(run())
+    with PlannerClient(server, api_key="k") as c:
+        for i, plan in enumerate(together):
+            alone = c.plan("prisoner_escape", start=(2300, 2200 - 10 * i), hideouts=HIDEOUTS, seed=i)
+            assert alone.best.waypoints == plan.best.waypoints  # micro-batching changes no result
+    assert max(p.timings.batch_size for p in together) > 1  # and it did batch
+
+
+def test_retries_on_503_then_gives_up() -> None:
+    calls = {"n": 0}
+
+    def handler(request: httpx.Request) -> httpx.Response:
+        calls["n"] += 1
+        if calls["n"] < 3:
+            return httpx.Response(503, json={"error": {"code": "busy", "message": "try later", "field": None}})
+        return httpx.Response(200, json={"status": "ok"})
+
+    with PlannerClient("http://test", transport=httpx.MockTransport(handler), backoff=0.001) as c:
+        assert c.health() == {"status": "ok"} and calls["n"] == 3
+    always = httpx.MockTransport(lambda r: httpx.Response(503, json={"error": {"code": "busy", "message": "no"}}))
+    with PlannerClient("http://test", transport=always, retries=2, backoff=0.001) as c:
+        from clients import ServiceUnavailableError
+
+        with pytest.raises(ServiceUnavailableError):
+            c.health()
+
+
+def test_benchmark_through_the_server_matches_in_process(server: str, monkeypatch) -> None:
+    from sim.runner import run_episodes
+
+    monkeypatch.setenv("DRP_BENCH_SERVER", server)
+    monkeypatch.setenv("DRP_API_KEY", "k")
+    seeds = [1_000_001, 1_000_002]
+    served = run_episodes("prisoner_escape", "global", "served_diffusion_only", seeds,
+                          plugins=["clients.bench_methods"])
+    local = run_episodes("prisoner_escape", "global", "diffusion_only", seeds, plugins=["models.bench_methods"])
+    assert served == local
