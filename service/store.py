@@ -1,4 +1,4 @@
-"""SQLite store (one file, WAL, synchronous=FULL): costmaps with their zones, plans and episodes.
+"""SQLite store (one file, WAL, synchronous=NORMAL): costmaps with their zones, plans and episodes.
 
 Every acknowledged write is committed before the response leaves, so a restart, even after kill -9, keeps it.
 Costmap writes are compare-and-swap on the version, which is what the API's If-Match/ETag exposes.
@@ -41,7 +41,10 @@ class Store:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=FULL")
+        # NORMAL in WAL mode: a commit is in the OS's hands before the response leaves, so a killed process (even
+        # kill -9) loses nothing acknowledged; only an OS crash or power loss could drop the last commits. FULL
+        # would fsync every episode step.
+        self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.executescript(SCHEMA)
         self._lock = threading.Lock()
 
