@@ -23,7 +23,7 @@ from sim.world import World, get_world
 
 from .batching import MicroBatcher
 from .config import Settings
-from .costmaps import Costmap, default_grid, effective_grid, score_paths
+from .costmaps import Costmap, active_zones, default_grid, effective_grid, score_paths
 from .errors import ApiError, invalid, not_found
 from .metrics import Metrics
 from .policy import FollowerPolicy, ObservationCodec, load_policy, to_polar
@@ -72,6 +72,10 @@ class Services:
         self.metrics = Metrics()
         self.store = Store(settings.db_path)
         self.domains: dict[str, Domain] = {}
+        # Write-through caches: the store is the truth, this process its only writer.
+        self._costmaps: dict[str, Costmap] = {}
+        self._grids: dict[str, tuple[int, tuple[str, ...], np.ndarray, list[Zone]]] = {}
+        self._episodes: dict[str, dict[str, Any]] = {}
         for name in settings.domains:
             cfg = get_domain(name)
             codec = ObservationCodec.for_domain(cfg)
@@ -153,7 +157,7 @@ class Services:
                           "costmap_id")
         result = await self.plan_batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain))
         t1 = time.perf_counter()
-        grid, live = effective_grid(cm)
+        grid, live = self.effective(cm)
         samples = result.samples
         cost, length, blocked = score_paths(samples.paths, grid, cm.resolution, [z for z in live if z.impassable])
         ok = samples.valid & ~blocked
@@ -181,13 +185,27 @@ class Services:
 
     # ------------------------------------------------------------------ costmaps and zones
     def costmap(self, cid: str) -> Costmap:
-        cm = self.store.get_costmap(cid)
+        """A copy the caller may change (write it back with ``write_costmap``)."""
+        cm = self._costmaps.get(cid)
         if cm is None:
-            raise not_found("costmap", cid)
-        return cm
+            cm = self.store.get_costmap(cid)
+            if cm is None:
+                raise not_found("costmap", cid)
+            self._costmaps[cid] = cm
+        return Costmap(cm.id, cm.domain, cm.grid, cm.resolution, cm.version, cm.source, list(cm.zones),
+                       cm.updated_at)
+
+    def effective(self, cm: Costmap) -> tuple[np.ndarray, list[Zone]]:
+        """The costmap with its live zones rasterised, recomputed only when the version or the live set changes."""
+        live_ids = tuple(z.id for z in active_zones(cm.zones))
+        hit = self._grids.get(cm.id)
+        if hit is None or hit[0] != cm.version or hit[1] != live_ids:
+            grid, live = effective_grid(cm)
+            hit = self._grids[cm.id] = (cm.version, live_ids, grid, live)
+        return hit[2], hit[3]
 
     def info(self, cm: Costmap) -> CostmapInfo:
-        live = {z.id for z in effective_grid(cm)[1]}
+        live = {z.id for z in active_zones(cm.zones)}
         zones = [Zone.model_validate({**z.model_dump(), "active": z.id in live}) for z in cm.zones]
         return CostmapInfo(id=cm.id, domain=cm.domain, version=cm.version, etag=cm.etag, source=cm.source,
                            rows=cm.grid.shape[0], cols=cm.grid.shape[1], resolution=cm.resolution, zones=zones,
@@ -196,16 +214,18 @@ class Services:
     def write_costmap(self, cm: Costmap, if_match: str | None) -> Costmap:
         expected = None
         if if_match is not None and if_match.strip() != "*":
-            current = self.store.get_costmap(cm.id)
+            current = self._costmaps.get(cm.id) or self.store.get_costmap(cm.id)
             if current is None or if_match.strip() != current.etag:
                 raise ApiError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag "
                                f"{current.etag if current else '(none: the costmap does not exist)'}", "If-Match")
             expected = current.version
         try:
-            return self.store.put_costmap(cm, expected_version=expected)
+            stored = self.store.put_costmap(cm, expected_version=expected)
         except VersionConflictError as exc:
             raise ApiError(412, "etag_mismatch", f"the costmap changed meanwhile (now version {exc.current})",
                            "If-Match") from None
+        self._costmaps[stored.id] = stored
+        return stored
 
     def zone(self, dom: Domain, z: ZoneIn, index: int | None = None) -> Zone:
         where = "zone" if index is None else f"zones.{index}"
@@ -290,16 +310,24 @@ class Services:
               "waypoint_index": 1, "finished": False, "policy": dom.policies[view].name, "steps": 0,
               "created_at": datetime.now(UTC).isoformat()}
         self.store.put_episode(ep["episode_id"], ep)
+        self._episodes[ep["episode_id"]] = ep
         return Episode.model_validate(ep)
 
     def episode(self, eid: str) -> dict[str, Any]:
-        ep = self.store.get_episode(eid)
+        ep = self._episodes.get(eid)
         if ep is None:
-            raise not_found("episode", eid)
+            ep = self.store.get_episode(eid)
+            if ep is None:
+                raise not_found("episode", eid)
+            self._episodes[eid] = ep
         return ep
 
+    def end_episode(self, eid: str) -> bool:
+        self._episodes.pop(eid, None)
+        return self.store.delete_episode(eid)
+
     async def step(self, eid: str, observation: list[float]) -> StepResponse:
-        ep = self.episode(eid)
+        ep = dict(self.episode(eid))
         dom = self.domain(ep["domain"])
         obs = self.check_obs(dom, observation, False, "observation")
         wps = np.asarray(ep["waypoints"], dtype=np.float64)
@@ -313,7 +341,8 @@ class Services:
             k = min(k + 1, len(wps) - 1)
         finished = math.dist(pos, wps[-1]) <= dom.config.reach_radius
         ep.update(waypoint_index=k, finished=finished, steps=ep["steps"] + 1)
-        self.store.put_episode(eid, ep)
+        self.store.put_episode(eid, ep)  # committed before the answer leaves
+        self._episodes[eid] = ep
         speed, heading = to_polar(vec, dom.config.evader_speed)
         return StepResponse(action=Action(speed=speed, heading=heading, vector=(float(vec[0]), float(vec[1]))),
                             waypoint_index=k, finished=finished, step=ep["steps"])

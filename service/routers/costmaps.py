@@ -11,9 +11,9 @@ from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from sim.render import Canvas
 
 from ..core import Services
-from ..costmaps import Costmap, effective_grid
+from ..costmaps import Costmap
 from ..deps import get_services, require_write
-from ..errors import invalid, not_found
+from ..errors import ApiError, invalid, not_found
 from ..schemas.common import ErrorResponse
 from ..schemas.costmap import CostmapInfo, ZoneIn, ZoneList
 
@@ -86,8 +86,11 @@ async def put_costmap(costmap_id: str, request: Request, response: Response,
     if math.ceil(cfg.width / res) != grid.shape[1] or math.ceil(cfg.height / res) != grid.shape[0]:
         raise invalid("bad_grid", f"a {grid.shape[0]} x {grid.shape[1]} grid at {res:g} cells per pixel does not "
                       f"cover the {cfg.width} x {cfg.height} map", "grid")
-    old = services.store.get_costmap(costmap_id)
-    cm = Costmap(costmap_id, domain, grid, res, source="uploaded", zones=old.zones if old else [])
+    try:
+        old_zones = services.costmap(costmap_id).zones
+    except ApiError:
+        old_zones = []
+    cm = Costmap(costmap_id, domain, grid, res, source="uploaded", zones=old_zones)
     stored = services.write_costmap(cm, if_match)
     _etag(response, stored)
     return services.info(stored)
@@ -129,7 +132,7 @@ def costmap_image(costmap_id: str, plan_id: str | None = Query(None, description
     """The costmap (zones included) over the terrain; with ``plan_id``, the plan's chosen path in cyan."""
     cm = services.costmap(costmap_id)
     dom = services.domain(cm.domain)
-    grid, _ = effective_grid(cm)
+    grid, _ = services.effective(cm)
     canvas = Canvas(dom.world)
     canvas.overlay(grid)
     if plan_id is not None:

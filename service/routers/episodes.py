@@ -33,7 +33,7 @@ async def step(episode_id: str, body: StepRequest, services: Services = Depends(
 
 @router.delete("/episodes/{episode_id}", status_code=204, dependencies=[Depends(require_write)], responses=ERRORS)
 def end_episode(episode_id: str, services: Services = Depends(get_services)) -> Response:
-    if not services.store.delete_episode(episode_id):
+    if not services.end_episode(episode_id):
         raise not_found("episode", episode_id)
     return Response(status_code=204)
 
