@@ -6,10 +6,10 @@ import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, Response
-from starlette.middleware.base import BaseHTTPMiddleware, RequestResponseEndpoint
+from fastapi.responses import JSONResponse
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .config import Settings
 from .core import Services
@@ -17,26 +17,57 @@ from .errors import ApiError, api_error_handler, validation_handler
 from .routers import costmaps, episodes, health, models, plans
 
 
-class LimitsAndMetrics(BaseHTTPMiddleware):
-    """413 for bodies over the limit (declared or streamed), and request counts and latencies per route."""
+class LimitsAndMetrics:
+    """Pure ASGI middleware (starlette's BaseHTTPMiddleware costs about a millisecond a request): 413 for bodies
+    over the limit, declared or streamed, and request counts and latencies per route."""
 
-    async def dispatch(self, request: Request, call_next: RequestResponseEndpoint) -> Response:
-        services: Services = request.app.state.services
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        services: Services = scope["app"].state.services
         limit = services.settings.max_body_bytes
-        declared = request.headers.get("content-length")
-        if declared is not None and declared.isdigit() and int(declared) > limit:
-            return _too_large(limit)
-        if request.method in ("POST", "PUT", "PATCH"):
-            body = await request.body()  # starlette caches it for the route
-            if len(body) > limit:
-                return _too_large(limit)
+        headers = dict(scope.get("headers") or [])
+        declared = headers.get(b"content-length", b"")
+        if declared.isdigit() and int(declared) > limit:
+            await _too_large(limit)(scope, receive, send)
+            return
+        seen = 0
+
+        async def limited_receive() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > limit:
+                    raise _BodyTooLargeError
+            return message
+
+        status = {"code": 500}
+
+        async def tracking_send(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                status["code"] = message["status"]
+            await send(message)
+
         t0 = time.perf_counter()
-        response = await call_next(request)
-        route = request.scope.get("route")
+        try:
+            await self.app(scope, limited_receive, tracking_send)
+        except _BodyTooLargeError:
+            await _too_large(limit)(scope, receive, send)
+            status["code"] = 413
+        route = scope.get("route")
         name = getattr(route, "path", "unmatched")
-        services.metrics.requests.labels(name, request.method, str(response.status_code)).inc()
-        services.metrics.latency.labels(name, request.method).observe(time.perf_counter() - t0)
-        return response
+        method = scope.get("method", "")
+        services.metrics.requests.labels(name, method, str(status["code"])).inc()
+        services.metrics.latency.labels(name, method).observe(time.perf_counter() - t0)
+
+
+class _BodyTooLargeError(Exception):
+    pass
 
 
 def _too_large(limit: int) -> JSONResponse:
