@@ -24,7 +24,7 @@ class Settings(BaseSettings):
     max_zones: int = 100
     max_polygon_vertices: int = 64
     batching: bool = True
-    plan_batch_size: int = 16
+    plan_batch_size: int = 32
     plan_batch_wait_ms: float = 2.0
     step_batch_size: int = 256
     step_batch_wait_ms: float = 1.0

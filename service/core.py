@@ -167,6 +167,8 @@ class Services:
                                                                   else ")"), None)
         # Lowest cost wins (method.md §6); equal costs (an empty costmap) fall back to the shorter path.
         order = sorted(range(n), key=lambda k: (not ok[k], cost[k] if ok[k] else math.inf, length[k]))
+        if not req.return_candidates:
+            order = order[:1]
         cands = [Candidate(waypoints=[(float(x), float(y)) for x, y in samples.paths[k]],
                            hideout_index=int(samples.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
                            length=float(length[k]), valid=bool(ok[k])) for k in order]

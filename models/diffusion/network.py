@@ -77,26 +77,18 @@ class PathDenoiser(nn.Module):
         if b < MIN_ROWS:  # small products take other kernel paths: pad so few samples compute as in a batch
             reps = -(-MIN_ROWS // b)
             return self.forward(x.repeat(reps, 1, 1), t, cond, None if groups is None else groups.repeat(reps))[:b]
-        rows = torch.cat([cond, timestep_embedding(t, self.config.time_dim)], dim=1)
-        if groups is None:
-            c = self.cond_mlp(rows)
-            cin = self.inp_c(cond)
-            films = [block.film(c) for block in self.blocks]
-        else:
-            # Each condition row on its own (the same matrix shapes as a lone request), so a request's result does
-            # not depend on what it was batched with.
-            per = [self._condition_row(rows[i:i + 1], cond[i:i + 1]) for i in range(len(cond))]
-            cin = torch.cat([p[0] for p in per])[groups]
-            films = [torch.cat([p[1][k] for p in per])[groups] for k in range(len(self.blocks))]
+        # The condition rows always go through the same matrix shapes (padded to a multiple of MIN_ROWS), so a
+        # request's result does not depend on what it was batched with.
+        g = cond.shape[0]
+        pad = -(-g // MIN_ROWS) * MIN_ROWS - g
+        cond_p = torch.cat([cond, cond[-1:].expand(pad, -1)]) if pad else cond
+        t_p = torch.cat([t, t[-1:].expand(pad)]) if pad else t
+        c = self.cond_mlp(torch.cat([cond_p, timestep_embedding(t_p, self.config.time_dim)], dim=1))
+        cin = self.inp_c(cond_p)[:g]
+        films = [block.film(c)[:g] for block in self.blocks]
+        if groups is not None:
+            cin, films = cin[groups], [f[groups] for f in films]
         h = self.inp_x(x.reshape(b, -1)) + cin
         for block, film in zip(self.blocks, films, strict=True):
             h = block(h, film)
         return self.out(h).view_as(x)
-
-    def _condition_row(self, row: torch.Tensor, cond: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        c = self.cond_mlp(row)
-        return self.inp_c(cond), [block.film(c) for block in self.blocks]
-
-
-def parameter_count(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters())

@@ -91,13 +91,19 @@ class DiffusionPlanner:
                              torch.from_numpy(np.concatenate(starts)).float(),
                              torch.from_numpy(np.concatenate(targets)).float(),
                              [j.generator for j in active], [int(j.todo.size) for j in active])
+            cells = self.geometry.cells(x.numpy())
+            sizes = [int(j.todo.size) for j in active]
+            owners = np.repeat(np.arange(len(active)), sizes)
+            starts_c = np.stack([j.start for j in active])[owners]
+            targets_c = np.concatenate([j.hideouts[j.index[j.todo]] for j in active])
+            cells[:, 0] = starts_c
+            cells[:, -1] = targets_c
+            margin = self.geometry.clearance(cells)  # one check for every sample of the round
             offset = 0
-            for j in active:
-                n = j.todo.size
-                j.update(self.geometry, x[offset:offset + n].numpy(), rounds)
+            for j, n in zip(active, sizes, strict=True):
+                j.update(cells[offset:offset + n], margin[offset:offset + n], rounds)
                 offset += n
-        return [PlanSamples(j.paths, j.index, j.valid, j.rounds, self.geometry.clearance(j.paths), j.first)
-                for j in jobs]
+        return [PlanSamples(j.paths, j.index, j.valid, j.rounds, j.margin, j.first) for j in jobs]
 
 
 @dataclass
@@ -116,6 +122,7 @@ class _Job:
     valid: np.ndarray
     first: np.ndarray
     todo: np.ndarray
+    margin: np.ndarray
     rounds: int = 0
 
     @classmethod
@@ -137,14 +144,14 @@ class _Job:
         g = planner.geometry
         valid = np.zeros(num_samples, dtype=bool)
         return cls(start, hideouts, index, index // m, cond, g.normalise(start), g.normalise(hideouts[index]), gen,
-                   np.empty((num_samples, planner.num_waypoints, 2)), valid, valid.copy(), np.arange(num_samples))
+                   np.empty((num_samples, planner.num_waypoints, 2)), valid, valid.copy(), np.arange(num_samples),
+                   np.full(num_samples, -np.inf))
 
-    def update(self, geometry: PathGeometry, x: np.ndarray, round_index: int) -> None:
-        cells = geometry.cells(x)
-        cells[:, 0] = self.start
-        cells[:, -1] = self.hideouts[self.index[self.todo]]
+    def update(self, cells: np.ndarray, margin: np.ndarray, round_index: int) -> None:
+        """Record a round's paths (endpoints already exact) and their constraint margins."""
         self.paths[self.todo] = cells
-        ok = geometry.valid(cells, self.start, self.hideouts[self.index[self.todo]])
+        self.margin[self.todo] = margin
+        ok = margin > 0
         self.valid[self.todo] = ok
         if round_index == 0:
             self.first = self.valid.copy()
