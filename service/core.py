@@ -335,7 +335,11 @@ class Services:
         wps = np.asarray(ep["waypoints"], dtype=np.float64)
         k = int(ep["waypoint_index"])
         full = dom.codec.with_waypoint(obs, wps[k])
-        vec = await self.step_batcher.submit(StepJob(ep["domain"], ep["view"], full))
+        policy = dom.policies[ep["view"]]
+        if policy.batched:
+            vec = await self.step_batcher.submit(StepJob(ep["domain"], ep["view"], full))
+        else:  # a scripted policy costs microseconds: a trip through the batcher's thread would cost more
+            vec = policy.act(full[None])[0]
         pos = dom.codec.position(obs)
         # The engine's bookkeeping: this observation still shows the waypoint it reaches; the next shows the next.
         reached = ep["steps"] > 0 and math.dist(pos, wps[k]) <= dom.config.reward.waypoint_threshold

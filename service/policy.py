@@ -52,6 +52,7 @@ class FollowerPolicy:
 
     name = STAND_IN
     trained = False
+    batched = False  # numpy on one row is cheaper than a micro-batch
 
     def __init__(self, codec: ObservationCodec) -> None:
         self.slice = codec.full.slice("waypoint")
