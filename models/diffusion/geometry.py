@@ -42,11 +42,12 @@ def _apply(x, b, move, weight, upper):
 
 
 @njit(cache=True)
-def _repair_segments(x, centres, half_size, radius, iterations, upper):
+def _repair(x, centres, radius, land_distance, land_target, use_land, half_size, iterations, upper):
     """In place on normalised paths (B, W, 2): every dense point (100, linear in waypoint index) closer than
-    ``radius`` cells to a centre moves the two waypoints it interpolates outward by its deficit, split by the
-    interpolation weights; the endpoints stay fixed. Repeats until clear or ``iterations``; cheap enough to run on
-    every sample (numba, no allocation per point)."""
+    ``radius`` cells to a circle centre, or (with ``use_land``) nearer than ``land_target`` to land on the signed
+    distance field, asks to move out by its deficit; the two waypoints it interpolates take that move split by the
+    interpolation weights, the endpoints stay fixed. Repeats until clear or ``iterations`` (numba, no allocation per
+    point: cheap enough for every sample)."""
     b_n, w, _ = x.shape
     move = np.zeros((w, 2))
     weight = np.zeros(w)
@@ -69,6 +70,12 @@ def _repair_segments(x, centres, half_size, radius, iterations, upper):
                         clear = False
                         k = (radius - r) / max(r, 1e-6)
                         _accumulate(move, weight, i, f, dx * k / half_size[0], dy * k / half_size[1])
+                if use_land:
+                    dx, dy = _land_step(land_distance, (px + 1.0) * half_size[0], (py + 1.0) * half_size[1],
+                                        land_target)
+                    if dx != 0.0 or dy != 0.0:
+                        clear = False
+                        _accumulate(move, weight, i, f, dx / half_size[0], dy / half_size[1])
             if clear:
                 break
             _apply(x, b, move, weight, upper)
@@ -101,34 +108,6 @@ def _project_land(x, land_distance, half_size, target, upper):
             if dx != 0.0 or dy != 0.0:
                 x[b, k, 0] = min(max(x[b, k, 0] + dx / half_size[0], -1.0), upper[0])
                 x[b, k, 1] = min(max(x[b, k, 1] + dy / half_size[1], -1.0), upper[1])
-
-
-@njit(cache=True)
-def _repair_land(x, land_distance, half_size, target, iterations, upper):
-    """Like ``_repair_segments`` for land: a dense point nearer than ``target`` cells to land moves its two
-    waypoints up the distance field's gradient by its deficit."""
-    b_n, w, _ = x.shape
-    move = np.zeros((w, 2))
-    weight = np.zeros(w)
-    for b in range(b_n):
-        for _ in range(iterations):
-            move[:] = 0.0
-            weight[:] = 0.0
-            clear = True
-            for j in range(DENSE_POINTS):
-                s = j * (w - 1.0) / (DENSE_POINTS - 1)
-                i = min(int(s), w - 2)
-                f = s - i
-                cx = ((x[b, i, 0] * (1 - f) + x[b, i + 1, 0] * f) + 1.0) * half_size[0]
-                cy = ((x[b, i, 1] * (1 - f) + x[b, i + 1, 1] * f) + 1.0) * half_size[1]
-                dx, dy = _land_step(land_distance, cx, cy, target)
-                if dx == 0.0 and dy == 0.0:
-                    continue
-                clear = False
-                _accumulate(move, weight, i, f, dx / half_size[0], dy / half_size[1])
-            if clear:
-                break
-            _apply(x, b, move, weight, upper)
 
 
 @dataclass
@@ -198,14 +177,10 @@ class PathGeometry:
         return x
 
     def repair(self, x: torch.Tensor, iterations: int = 30) -> torch.Tensor:
-        """Push whole segments, not just waypoints, out of the obstacle discs and off land (see
-        ``_repair_segments``)."""
-        arr = x.numpy()  # shares memory with x
-        if len(self.circles):
-            _repair_segments(arr, self.normalise(self.circles), self.scale / 2.0, self.projection_radius, iterations,
-                             self.upper)
-        if self.land_distance is not None:
-            _repair_land(arr, self.land_distance, self.scale / 2.0, self.land_projection, iterations, self.upper)
+        """Push whole segments, not just waypoints, out of the obstacle discs and off land (see ``_repair``)."""
+        land = self.land_distance if self.land_distance is not None else np.zeros((1, 1), dtype=np.float32)
+        _repair(x.numpy(), self.normalise(self.circles), self.projection_radius, land, self.land_projection,
+                self.land_distance is not None, self.scale / 2.0, iterations, self.upper)  # x.numpy() shares memory
         return x
 
     # ------------------------------------------------------------------ validity (numpy, cells)
