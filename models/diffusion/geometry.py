@@ -21,7 +21,7 @@ from sim.world import World
 DENSE_POINTS = 100
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _accumulate(move, weight, i, f, mx, my):
     """A dense point at fraction f between waypoints i and i + 1 asks to move by (mx, my): share it out."""
     move[i, 0] += (1 - f) * mx
@@ -32,7 +32,7 @@ def _accumulate(move, weight, i, f, mx, my):
     weight[i + 1] += f * f
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _apply(x, b, move, weight, upper):
     """Move the interior waypoints of path b by their (damped, least-squares) share; endpoints stay fixed."""
     for k in range(1, x.shape[1] - 1):
@@ -41,7 +41,7 @@ def _apply(x, b, move, weight, upper):
             x[b, k, 1] = min(max(x[b, k, 1] + move[k, 1] / weight[k] * 0.5, -1.0), upper[1])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _repair(x, centres, radius, land_distance, land_target, use_land, half_size, iterations, upper):
     """In place on normalised paths (B, W, 2): every dense point (100, linear in waypoint index) closer than
     ``radius`` cells to a circle centre, or (with ``use_land``) nearer than ``land_target`` to land on the signed
@@ -81,7 +81,7 @@ def _repair(x, centres, radius, land_distance, land_target, use_land, half_size,
             _apply(x, b, move, weight, upper)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _land_step(land_distance, cx, cy, target):
     """(dx, dy) in cells that moves (cx, cy) up the signed distance field to ``target``; (0, 0) if clear."""
     nx, ny = land_distance.shape
@@ -98,7 +98,7 @@ def _land_step(land_distance, cx, cy, target):
     return gx / g * (target - d), gy / g * (target - d)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _project_land(x, land_distance, half_size, target, upper):
     """In place on normalised paths: waypoints nearer than ``target`` cells to land step out along the field."""
     for b in range(x.shape[0]):
