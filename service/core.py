@@ -53,7 +53,7 @@ class PlanResult:
 class StepJob:
     domain: str
     view: str
-    obs: np.ndarray  # with the waypoint entries
+    obs: np.ndarray  # (n, obs size) with the waypoint entries
 
 
 @dataclass
@@ -127,17 +127,17 @@ class Services:
 
     # ------------------------------------------------------------------ planning
     def _sample_batch(self, jobs: list[PlanJob]) -> list[PlanResult]:
+        """One diffusion pass per domain present in the batch; results in the jobs' order."""
         t0 = time.perf_counter()
-        out: list[PlanResult] = []
+        out: list[PlanResult | None] = [None] * len(jobs)
         for name in dict.fromkeys(j.domain for j in jobs):
-            mine = [j for j in jobs if j.domain == name]
+            idx = [k for k, j in enumerate(jobs) if j.domain == name]
             samples = self.domains[name].planner.sample_many(
-                [(j.start, j.hideouts, j.num_samples, j.seed) for j in mine])
+                [(jobs[k].start, jobs[k].hideouts, jobs[k].num_samples, jobs[k].seed) for k in idx])
             ms = (time.perf_counter() - t0) * 1e3
-            out += [PlanResult(s, ms, len(jobs)) for s in samples]
-        order = {id(j): k for k, j in enumerate(jobs)}
-        ranked = sorted(zip(jobs_by_domain(jobs), out, strict=True), key=lambda p: order[id(p[0])])
-        return [r for _, r in ranked]
+            for k, s in zip(idx, samples, strict=True):
+                out[k] = PlanResult(s, ms, len(jobs))
+        return [r for r in out if r is not None]
 
     async def plan(self, req: PlanRequest) -> PlanResponse:
         t0 = time.perf_counter()
@@ -274,12 +274,16 @@ class Services:
 
     # ------------------------------------------------------------------ episodes and acting
     def _act_batch(self, jobs: list[StepJob]) -> list[np.ndarray]:
+        """One actor pass per (domain, view) in the batch; each job gets back the rows it sent."""
         out: list[np.ndarray | None] = [None] * len(jobs)
         for key in dict.fromkeys((j.domain, j.view) for j in jobs):
             idx = [k for k, j in enumerate(jobs) if (j.domain, j.view) == key]
-            acts = self.domains[key[0]].policies[key[1]].act(np.stack([jobs[k].obs for k in idx]))
-            for k, a in zip(idx, acts, strict=True):
-                out[k] = a
+            acts = self.domains[key[0]].policies[key[1]].act(np.concatenate([jobs[k].obs for k in idx]))
+            offset = 0
+            for k in idx:
+                n = len(jobs[k].obs)
+                out[k] = acts[offset:offset + n]
+                offset += n
         return [a for a in out if a is not None]
 
     def check_obs(self, dom: Domain, obs: list[float], with_waypoint: bool, field_name: str) -> np.ndarray:
@@ -335,11 +339,7 @@ class Services:
         wps = np.asarray(ep["waypoints"], dtype=np.float64)
         k = int(ep["waypoint_index"])
         full = dom.codec.with_waypoint(obs, wps[k])
-        policy = dom.policies[ep["view"]]
-        if policy.batched:
-            vec = await self.step_batcher.submit(StepJob(ep["domain"], ep["view"], full))
-        else:  # a scripted policy costs microseconds: a trip through the batcher's thread would cost more
-            vec = policy.act(full[None])[0]
+        vec = (await self._act(StepJob(ep["domain"], ep["view"], full[None])))[0]
         pos = dom.codec.position(obs)
         # The engine's bookkeeping: this observation still shows the waypoint it reaches; the next shows the next.
         reached = ep["steps"] > 0 and math.dist(pos, wps[k]) <= dom.config.reward.waypoint_threshold
@@ -353,21 +353,23 @@ class Services:
         return StepResponse(action=Action(speed=speed, heading=heading, vector=(float(vec[0]), float(vec[1]))),
                             waypoint_index=k, finished=finished, step=ep["steps"])
 
+    async def _act(self, job: StepJob) -> np.ndarray:
+        """(n, obs) -> (n, 2) action vectors: a learned policy's rows join the step micro-batch; a scripted one
+        costs microseconds, less than the trip through the batcher's thread."""
+        policy = self.domains[job.domain].policies[job.view]
+        if policy.batched:
+            return await self.step_batcher.submit(job)
+        return policy.act(job.obs)
+
     async def act(self, domain: str, view: str, observations: list[list[float]]) -> list[Action]:
         dom = self.domain(domain)
-        arrs = [self.check_obs(dom, o, True, f"observations.{i}") for i, o in enumerate(observations)]
-        vecs = [await self.step_batcher.submit(StepJob(domain, view, a)) for a in arrs] if len(arrs) == 1 else \
-            self._act_batch([StepJob(domain, view, a) for a in arrs])
+        arrs = np.stack([self.check_obs(dom, o, True, f"observations.{i}") for i, o in enumerate(observations)])
+        vecs = await self._act(StepJob(domain, view, arrs))
         out = []
         for v in vecs:
             speed, heading = to_polar(v, dom.config.evader_speed)
             out.append(Action(speed=speed, heading=heading, vector=(float(v[0]), float(v[1]))))
         return out
-
-
-def jobs_by_domain(jobs: list[PlanJob]) -> list[PlanJob]:
-    """Jobs in the order ``_sample_batch`` processes them (grouped by domain, first appearance first)."""
-    return [j for name in dict.fromkeys(j.domain for j in jobs) for j in jobs if j.domain == name]
 
 
 def default_costmap_id(domain: str) -> str:

@@ -226,3 +226,49 @@ def test_everything_acknowledged_survives_a_restart(tmp_path) -> None:
         assert cm["version"] == version and [z["id"] for z in cm["zones"]] == ["keep"]
         assert c.get(f"/v1/episodes/{ep['episode_id']}").json()["waypoints"] == plan["best"]["waypoints"]
         assert c.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"]}).status_code == 201
+
+
+def test_micro_batcher_collects_concurrent_items_and_propagates_errors() -> None:
+    import asyncio
+
+    from service.batching import MicroBatcher
+
+    sizes: list[int] = []
+
+    def double(items: list[int]) -> list[int]:
+        if -1 in items:
+            raise ValueError("bad item")
+        return [2 * i for i in items]
+
+    async def run(enabled: bool) -> list[int]:
+        b = MicroBatcher("t", double, max_size=8, max_wait_ms=20, enabled=enabled,
+                         on_batch=lambda _, n: sizes.append(n))
+        await b.start()
+        try:
+            out = await asyncio.gather(*[b.submit(i) for i in range(10)])
+            with pytest.raises(ValueError, match="bad item"):
+                await b.submit(-1)
+            assert await b.submit(5) == 10  # the batcher lives on after an error
+            return list(out)
+        finally:
+            await b.stop()
+
+    assert asyncio.run(run(True)) == [2 * i for i in range(10)]
+    assert max(sizes) == 8  # batched up to max_size
+    sizes.clear()
+    assert asyncio.run(run(False)) == [2 * i for i in range(10)]
+    assert set(sizes) == {1}  # switched off: one at a time
+
+
+def test_steps_of_a_batched_policy_go_through_the_step_batcher(tmp_path) -> None:
+    with _client(tmp_path) as c:
+        services = c.app.state.services
+        services.domains["prisoner_escape"].policies["global"].batched = True  # as a learned actor would be
+        env = sim.make("prisoner_escape")
+        obs, info = env.reset(seed=9)
+        path = np.stack([np.linspace(info["evader_position"][0], 323, 10),
+                         np.linspace(info["evader_position"][1], 1623, 10)], axis=1).round().tolist()
+        eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()["episode_id"]
+        r = c.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()})
+        assert r.status_code == 200 and 0 < r.json()["action"]["speed"] <= 15
+        assert 'drp_batch_size_count{batcher="step"} 1.0' in c.get("/metrics").text
