@@ -10,11 +10,12 @@ from .core import Services
 from .errors import ApiError
 
 
-def get_services(request: Request) -> Services:
+# Both are async on purpose: FastAPI runs a plain ``def`` dependency in its thread pool, a thread hop per request.
+async def get_services(request: Request) -> Services:
     return request.app.state.services
 
 
-def require_write(request: Request, x_api_key: str | None = Header(None)) -> None:
+async def require_write(request: Request, x_api_key: str | None = Header(None)) -> None:
     """With ``DRP_API_KEY`` set, writes need it: 401 when missing, 403 when wrong."""
     expected = request.app.state.services.settings.api_key
     if not expected:

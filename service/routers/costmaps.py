@@ -26,12 +26,12 @@ def _etag(response: Response, cm: Costmap) -> None:
 
 
 @router.get("", response_model=list[CostmapInfo])
-def list_costmaps(services: Services = Depends(get_services)) -> list[CostmapInfo]:
+async def list_costmaps(services: Services = Depends(get_services)) -> list[CostmapInfo]:
     return [services.info(cm) for cm in services.store.list_costmaps()]
 
 
 @router.get("/{costmap_id}", response_model=CostmapInfo, responses=ERRORS)
-def get_costmap(costmap_id: str, response: Response, services: Services = Depends(get_services)) -> CostmapInfo:
+async def get_costmap(costmap_id: str, response: Response, services: Services = Depends(get_services)) -> CostmapInfo:
     cm = services.costmap(costmap_id)
     _etag(response, cm)
     return services.info(cm)
@@ -98,7 +98,7 @@ async def put_costmap(costmap_id: str, request: Request, response: Response,
 
 @router.put("/{costmap_id}/zones", response_model=CostmapInfo, dependencies=[Depends(require_write)],
             responses=ERRORS)
-def put_zones(costmap_id: str, body: ZoneList, response: Response, if_match: str | None = Header(None),
+async def put_zones(costmap_id: str, body: ZoneList, response: Response, if_match: str | None = Header(None),
               services: Services = Depends(get_services)) -> CostmapInfo:
     """Replace the zone list."""
     cm = services.set_zones(costmap_id, body.zones, if_match)
@@ -108,7 +108,7 @@ def put_zones(costmap_id: str, body: ZoneList, response: Response, if_match: str
 
 @router.post("/{costmap_id}/zones", response_model=CostmapInfo, status_code=201,
              dependencies=[Depends(require_write)], responses=ERRORS)
-def add_zone(costmap_id: str, zone: ZoneIn, response: Response, if_match: str | None = Header(None),
+async def add_zone(costmap_id: str, zone: ZoneIn, response: Response, if_match: str | None = Header(None),
              services: Services = Depends(get_services)) -> CostmapInfo:
     """Add one zone (its id is generated unless given)."""
     cm, made = services.add_zone(costmap_id, zone, if_match)
@@ -119,7 +119,7 @@ def add_zone(costmap_id: str, zone: ZoneIn, response: Response, if_match: str | 
 
 @router.delete("/{costmap_id}/zones/{zone_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)],
                responses=ERRORS)
-def delete_zone(costmap_id: str, zone_id: str, response: Response, if_match: str | None = Header(None),
+async def delete_zone(costmap_id: str, zone_id: str, response: Response, if_match: str | None = Header(None),
                 services: Services = Depends(get_services)) -> CostmapInfo:
     cm = services.delete_zone(costmap_id, zone_id, if_match)
     _etag(response, cm)

@@ -14,13 +14,13 @@ ERRORS = {k: {"model": ErrorResponse} for k in (401, 403, 404, 422)}
 
 @router.post("/episodes", response_model=Episode, status_code=201, dependencies=[Depends(require_write)],
              responses=ERRORS)
-def create_episode(body: EpisodeCreate, services: Services = Depends(get_services)) -> Episode:
+async def create_episode(body: EpisodeCreate, services: Services = Depends(get_services)) -> Episode:
     """Start a served episode on a plan's chosen path (or explicit waypoints)."""
     return services.create_episode(body.domain, body.view, body.plan_id, body.waypoints)
 
 
 @router.get("/episodes/{episode_id}", response_model=Episode, responses=ERRORS)
-def get_episode(episode_id: str, services: Services = Depends(get_services)) -> Episode:
+async def get_episode(episode_id: str, services: Services = Depends(get_services)) -> Episode:
     return Episode.model_validate(services.episode(episode_id))
 
 
@@ -32,7 +32,7 @@ async def step(episode_id: str, body: StepRequest, services: Services = Depends(
 
 
 @router.delete("/episodes/{episode_id}", status_code=204, dependencies=[Depends(require_write)], responses=ERRORS)
-def end_episode(episode_id: str, services: Services = Depends(get_services)) -> Response:
+async def end_episode(episode_id: str, services: Services = Depends(get_services)) -> Response:
     if not services.end_episode(episode_id):
         raise not_found("episode", episode_id)
     return Response(status_code=204)

@@ -11,18 +11,18 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/healthz", response_model=Health)
-def healthz() -> Health:
+async def healthz() -> Health:
     return Health(status="ok")
 
 
 @router.get("/readyz", response_model=Ready)
-def readyz(services: Services = Depends(get_services)) -> Ready:
+async def readyz(services: Services = Depends(get_services)) -> Ready:
     return Ready(ready=services.store.ping(), models=sorted(services.domains),
                  store=str(services.settings.db_path))
 
 
 @router.get("/metrics", response_class=Response)
-def metrics(services: Services = Depends(get_services)) -> Response:
+async def metrics(services: Services = Depends(get_services)) -> Response:
     m = services.metrics
     m.queue_depth.labels("plan").set(services.plan_batcher.depth)
     m.queue_depth.labels("step").set(services.step_batcher.depth)

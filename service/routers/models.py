@@ -14,7 +14,7 @@ router = APIRouter(prefix="/v1", tags=["models"])
 
 
 @router.get("/models", response_model=list[ModelInfo])
-def list_models(services: Services = Depends(get_services)) -> list[ModelInfo]:
+async def list_models(services: Services = Depends(get_services)) -> list[ModelInfo]:
     out = []
     for name, dom in services.domains.items():
         manifest = json.loads((CHECKPOINT_DIR / f"{name}_diffusion.json").read_text())
