@@ -19,6 +19,7 @@ import torch
 import models
 from models.diffusion.planner import DiffusionPlanner, PlanSamples
 from sim.domains import DomainConfig, get_domain
+from sim.envs import vector_to_polar
 from sim.world import World, get_world
 
 from .batching import MicroBatcher
@@ -26,7 +27,7 @@ from .config import Settings
 from .costmaps import Costmap, active_zones, default_grid, effective_grid, score_paths
 from .errors import ApiError, invalid, not_found
 from .metrics import Metrics
-from .policy import FollowerPolicy, ObservationCodec, load_policy, to_polar
+from .policy import FollowerPolicy, ObservationCodec, load_policy
 from .schemas.costmap import CostmapInfo, Zone, ZoneIn
 from .schemas.episode import Action, Episode, StepResponse
 from .schemas.plan import Candidate, PlanRequest, PlanResponse, Timings
@@ -349,7 +350,7 @@ class Services:
         ep.update(waypoint_index=k, finished=finished, steps=ep["steps"] + 1)
         self.store.put_episode(eid, ep)  # committed before the answer leaves
         self._episodes[eid] = ep
-        speed, heading = to_polar(vec, dom.config.evader_speed)
+        speed, heading = vector_to_polar(vec, dom.config.evader_speed)
         return StepResponse(action=Action(speed=speed, heading=heading, vector=(float(vec[0]), float(vec[1]))),
                             waypoint_index=k, finished=finished, step=ep["steps"])
 
@@ -366,8 +367,7 @@ class Services:
         arrs = np.stack([self.check_obs(dom, o, True, f"observations.{i}") for i, o in enumerate(observations)])
         vecs = await self._act(StepJob(domain, view, arrs))
         out = []
-        for v in vecs:
-            speed, heading = to_polar(v, dom.config.evader_speed)
+        for v, (speed, heading) in zip(vecs, vector_to_polar(vecs, dom.config.evader_speed), strict=True):
             out.append(Action(speed=speed, heading=heading, vector=(float(v[0]), float(v[1]))))
         return out
 

@@ -8,7 +8,6 @@ restarting makes the service load the trained actor instead, once ``models`` pro
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,7 +76,3 @@ def load_policy(cfg: DomainConfig, view: str, codec: ObservationCodec) -> Follow
             return load_actor(cfg.name, view)  # type: ignore[no-any-return]
     return FollowerPolicy(codec)
 
-
-def to_polar(vector: np.ndarray, max_speed: float) -> tuple[float, float]:
-    norm = min(math.hypot(float(vector[0]), float(vector[1])), 1.0)
-    return max_speed * norm, math.atan2(float(vector[1]), float(vector[0]))
