@@ -9,11 +9,12 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .config import Settings
 from .core import Services
-from .errors import ApiError, api_error_handler, validation_handler
+from .errors import ApiError, api_error_handler, http_error_handler, validation_handler
 from .routers import costmaps, episodes, health, models, plans
 
 
@@ -93,6 +94,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_middleware(LimitsAndMetrics)
     app.add_exception_handler(ApiError, api_error_handler)
     app.add_exception_handler(RequestValidationError, validation_handler)
+    app.add_exception_handler(StarletteHTTPException, http_error_handler)
     for module in (health, models, plans, costmaps, episodes):
         app.include_router(module.router)
     return app

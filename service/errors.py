@@ -5,6 +5,7 @@ from __future__ import annotations
 from fastapi import Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 
 class ApiError(Exception):
@@ -26,6 +27,14 @@ async def api_error_handler(_: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, ApiError)
     return JSONResponse({"error": {"code": exc.code, "message": exc.message, "field": exc.field}},
                         status_code=exc.status, headers=exc.headers)
+
+
+async def http_error_handler(_: Request, exc: Exception) -> JSONResponse:
+    """Starlette's own errors (unknown route, wrong method) in the same typed shape as ours."""
+    assert isinstance(exc, StarletteHTTPException)
+    code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, f"http_{exc.status_code}")
+    return JSONResponse({"error": {"code": code, "message": str(exc.detail), "field": None}},
+                        status_code=exc.status_code, headers=getattr(exc, "headers", None))
 
 
 async def validation_handler(_: Request, exc: Exception) -> JSONResponse:

@@ -88,6 +88,9 @@ def test_plan_validation_errors(client: TestClient, change, code, field) -> None
 def test_unknown_costmap_is_404(client: TestClient) -> None:
     r = client.post("/v1/plan", json={**PLAN, "costmap_id": "nope"})
     assert r.status_code == 404 and r.json()["error"]["code"] == "not_found"
+    assert client.get("/v1/nothing-here").json()["error"]["code"] == "not_found"
+    wrong = client.get("/v1/plan")
+    assert wrong.status_code == 405 and wrong.json()["error"]["code"] == "method_not_allowed"
 
 
 def test_costmap_upload_formats_and_errors(client: TestClient) -> None:
