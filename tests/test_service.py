@@ -275,3 +275,15 @@ def test_steps_of_a_batched_policy_go_through_the_step_batcher(tmp_path) -> None
         r = c.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()})
         assert r.status_code == 200 and 0 < r.json()["action"]["speed"] <= 15
         assert 'drp_batch_size_count{batcher="step"} 1.0' in c.get("/metrics").text
+
+
+def test_openapi_document_lists_every_route_with_examples(client: TestClient) -> None:
+    doc = client.get("/openapi.json").json()
+    paths = set(doc["paths"])
+    assert {"/v1/plan", "/v1/costmaps", "/v1/costmaps/{costmap_id}", "/v1/costmaps/{costmap_id}/zones",
+            "/v1/costmaps/{costmap_id}/zones/{zone_id}", "/v1/costmaps/{costmap_id}/image.png", "/v1/episodes",
+            "/v1/episodes/{episode_id}/step", "/v1/policy/act", "/v1/models", "/healthz", "/readyz",
+            "/metrics"} <= paths
+    schemas = doc["components"]["schemas"]
+    assert schemas["PlanRequest"].get("examples") and schemas["ZoneIn"].get("examples")
+    assert "ErrorResponse" in schemas
