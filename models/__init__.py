@@ -7,8 +7,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
+
+import numpy as np
 
 from .checkpoint import CHECKPOINT_DIR, CheckpointError
 from .diffusion.planner import DiffusionPlanner, PlanSamples
@@ -45,4 +48,17 @@ def shipped_planner(domain: str) -> DiffusionPlanner:
     return load_planner(domain)
 
 
-__all__ = ["CheckpointError", "DiffusionPlanner", "PlanSamples", "load_planner", "shipped_planner"]
+def diffusion_waypoints(domain: str) -> Callable[[np.ndarray, np.ndarray, int], np.ndarray]:
+    """A waypoint provider for the simulator: one diffusion path per episode, to a hideout drawn by the episode
+    seed, sampled with that seed (the Diffusion-only baseline and the paper's Algorithm 2)."""
+    planner = shipped_planner(domain)
+
+    def provider(start: np.ndarray, hideouts: np.ndarray, seed: int) -> np.ndarray:
+        target = hideouts[np.random.default_rng(seed).integers(len(hideouts))]
+        return planner.sample(start, target[None], 1, seed=seed).paths[0]
+
+    return provider
+
+
+__all__ = ["CheckpointError", "DiffusionPlanner", "PlanSamples", "diffusion_waypoints", "load_planner",
+           "shipped_planner"]

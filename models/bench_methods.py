@@ -8,25 +8,17 @@ one candidate that is the one sampled).
 
 from __future__ import annotations
 
-import numpy as np
-
 from sim.engine import BatchedEngine
 from sim.envs import WaypointProvider
 from sim.policies import Method, register
 from sim.policies.follower import WaypointFollower
 
-from . import shipped_planner
+from . import diffusion_waypoints
 
 
-def diffusion_waypoints(engine: BatchedEngine) -> WaypointProvider:
-    planner = shipped_planner(engine.config.name)
-
-    def provider(start: np.ndarray, hideouts: np.ndarray, seed: int) -> np.ndarray:
-        target = hideouts[np.random.default_rng(seed).integers(len(hideouts))]
-        return planner.sample(start, target[None], 1, seed=seed).paths[0]
-
-    return provider
+def _waypoints(engine: BatchedEngine) -> WaypointProvider:
+    return diffusion_waypoints(engine.config.name)
 
 
-register(Method("diffusion_only", WaypointFollower, waypoints=diffusion_waypoints,
+register(Method("diffusion_only", WaypointFollower, waypoints=_waypoints,
                 description="one diffusion path to a random hideout, followed at full speed"))

@@ -34,8 +34,8 @@ from torch import nn
 from tqdm import tqdm
 
 import sim
-from sim.envs import WaypointProvider
 
+from . import diffusion_waypoints
 from .checkpoint import CHECKPOINT_DIR, save_checkpoint
 
 
@@ -134,19 +134,6 @@ class Replay:
     def sample(self, n: int, rng: np.random.Generator) -> tuple[torch.Tensor, ...]:
         i = rng.integers(0, len(self), n)
         return tuple(torch.from_numpy(a[i]) for a in (self.obs, self.act, self.rew, self.next, self.done))
-
-
-def diffusion_waypoints(domain: str) -> WaypointProvider:
-    """One diffusion path per episode to a hideout drawn by the episode seed (the paper's Algorithm 2)."""
-    from . import shipped_planner
-
-    planner = shipped_planner(domain)
-
-    def provider(start: np.ndarray, hideouts: np.ndarray, seed: int) -> np.ndarray:
-        target = hideouts[np.random.default_rng(seed).integers(len(hideouts))]
-        return planner.sample(start, target[None], 1, seed=seed).paths[0]
-
-    return provider
 
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:

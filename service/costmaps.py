@@ -15,12 +15,11 @@ from datetime import UTC, datetime
 import cv2
 import numpy as np
 
+from models.diffusion.geometry import densify
 from sim.domains import DomainConfig
 from sim.world import World
 
 from .schemas.costmap import Zone
-
-DENSE = 100
 
 
 @dataclass
@@ -88,14 +87,6 @@ def effective_grid(cm: Costmap, now: datetime | None = None) -> tuple[np.ndarray
         m = zone_mask(z, rows, cols, cm.resolution)
         grid[m] = np.maximum(grid[m], 1.0 if z.impassable else z.cost)
     return grid, live
-
-
-def densify(paths: np.ndarray) -> np.ndarray:
-    w = paths.shape[1]
-    s = np.linspace(0.0, w - 1.0, DENSE)
-    i = np.minimum(np.floor(s).astype(int), w - 2)
-    f = (s - i)[None, :, None]
-    return paths[:, i] * (1 - f) + paths[:, i + 1] * f
 
 
 def score_paths(paths: np.ndarray, grid: np.ndarray, resolution: float, hard: list[Zone],

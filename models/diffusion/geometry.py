@@ -21,6 +21,15 @@ from sim.world import World
 DENSE_POINTS = 100
 
 
+def densify(paths: np.ndarray) -> np.ndarray:
+    """(N, W, 2) -> (N, 100, 2): linear interpolation at 100 equally spaced parameters on [0, W-1] (method.md §2)."""
+    w = paths.shape[1]
+    s = np.linspace(0.0, w - 1.0, DENSE_POINTS)
+    i = np.minimum(np.floor(s).astype(int), w - 2)
+    f = (s - i)[None, :, None]
+    return paths[:, i] * (1 - f) + paths[:, i + 1] * f
+
+
 @njit(cache=True, nogil=True)
 def _accumulate(move, weight, i, f, mx, my):
     """A dense point at fraction f between waypoints i and i + 1 asks to move by (mx, my): share it out."""
@@ -185,12 +194,7 @@ class PathGeometry:
 
     # ------------------------------------------------------------------ validity (numpy, cells)
     def densify(self, paths: np.ndarray) -> np.ndarray:
-        """(N, W, 2) -> (N, 100, 2): linear interpolation at 100 equally spaced parameters on [0, W-1]."""
-        w = paths.shape[1]
-        s = np.linspace(0.0, w - 1.0, DENSE_POINTS)
-        i = np.minimum(np.floor(s).astype(int), w - 2)
-        f = (s - i)[None, :, None]
-        return paths[:, i] * (1 - f) + paths[:, i + 1] * f
+        return densify(paths)
 
     def clearance(self, paths: np.ndarray) -> np.ndarray:
         """Per path: the smallest margin (cells) by which a dense point clears a constraint (negative = violated)."""
