@@ -84,8 +84,18 @@ class _Base:
         self.retries = retries
         self.backoff = backoff
 
-    def _retryable(self, exc: Exception | None, response: httpx.Response | None) -> bool:
-        return exc is not None or (response is not None and response.status_code == 503)
+    def _settle(self, attempt: int, response: httpx.Response | None,
+                error: Exception | None) -> float | httpx.Response:
+        """After one attempt: the delay before the next one (503 or a connection failure, while retries remain),
+        or the successful response; raises the transport error or the typed API error otherwise."""
+        retryable = error is not None or (response is not None and response.status_code == 503)
+        if retryable and attempt < self.retries:
+            return self.backoff * 2**attempt
+        if error is not None:
+            raise error
+        assert response is not None
+        _raise_for(response)
+        return response
 
 
 class PlannerClient(_Base):
@@ -110,14 +120,10 @@ class PlannerClient(_Base):
                 response = self._http.request(method, path, **kw)
             except httpx.TransportError as exc:
                 error = exc
-            if attempt < self.retries and self._retryable(error, response):
-                time.sleep(self.backoff * 2**attempt)
-                continue
-            if error is not None:
-                raise error
-            assert response is not None
-            _raise_for(response)
-            return response
+            outcome = self._settle(attempt, response, error)
+            if isinstance(outcome, httpx.Response):
+                return outcome
+            time.sleep(outcome)
         raise AssertionError("unreachable")
 
     def _get(self, model: type[M], method: str, path: str, **kw: Any) -> M:
@@ -206,14 +212,10 @@ class AsyncPlannerClient(_Base):
                 response = await self._http.request(method, path, **kw)
             except httpx.TransportError as exc:
                 error = exc
-            if attempt < self.retries and self._retryable(error, response):
-                await asyncio.sleep(self.backoff * 2**attempt)
-                continue
-            if error is not None:
-                raise error
-            assert response is not None
-            _raise_for(response)
-            return response
+            outcome = self._settle(attempt, response, error)
+            if isinstance(outcome, httpx.Response):
+                return outcome
+            await asyncio.sleep(outcome)
         raise AssertionError("unreachable")
 
     async def plan(self, domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None = None,
