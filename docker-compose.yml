@@ -26,7 +26,7 @@ services:
     environment:
       DRP_API_KEY: ${DRP_API_KEY:-}
     command: ["python", "-m", "sim.bench", "--server", "http://api:8000", "--methods",
-              "served_diffusion_only,served_diffusion_map", "--episodes", "100", "--out", "/out"]
+              "diffusion_rl,diffusion_rl_map", "--episodes", "100", "--out", "/out"]
     volumes:
       - ./out/bench-served:/out
     profiles: ["bench"]

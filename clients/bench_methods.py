@@ -1,13 +1,16 @@
-"""Served methods for the benchmark: ``python -m sim.bench --server URL --methods served_diffusion_only,...``.
+"""Served methods for the benchmark: ``python -m sim.bench --server URL --methods diffusion_rl_map,...``.
 
 Each episode plans through the API at reset and asks the server for every action, so the benchmark measures what a
-remote user gets. ``sim.bench --server`` loads this module by name and passes the URL in ``DRP_BENCH_SERVER``
-(and an API key, if any, in ``DRP_API_KEY``).
+remote user gets. ``sim.bench --server`` loads this module by name, passes the URL in ``DRP_BENCH_SERVER`` (and an
+API key, if any, in ``DRP_API_KEY``) and plays ``served_<m>`` for every requested method ``m`` that has one.
 
-- ``served_diffusion_only``: one path to a hideout drawn uniformly (the episode seed draws it and seeds the
-  sampler, as in-process ``diffusion_only``), stepped by the served policy.
-- ``served_diffusion_map``: 30 candidates over the three hideouts, the cheapest on the served default costmap
+- ``served_diffusion_rl``: one path to a hideout drawn uniformly (the episode seed draws it and seeds the sampler,
+  as in-process ``diffusion_rl``), stepped by the served policy.
+- ``served_diffusion_rl_map``: 30 candidates over the three hideouts, the cheapest on the served default costmap
   (zones included), stepped by the served policy.
+
+Served episodes are created with the episode seed, so the served policy draws the same action noise as the
+in-process one (``models.sac.policy_noise``): the same seeds give the same numbers.
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ class ServedPolicy:
                 plan = self.client.plan(domain, start, [target], num_samples=1, seed=seed)
             else:
                 plan = self.client.plan(domain, start, hideouts, num_samples=30, seed=seed)
-            self.episodes[i] = self.client.create_episode(domain, view=engine.view, plan_id=plan.plan_id).episode_id
+            self.episodes[i] = self.client.create_episode(domain, view=engine.view, plan_id=plan.plan_id,
+                                                          seed=seed).episode_id
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         out = np.zeros((len(obs), 2))
@@ -56,7 +60,7 @@ class ServedPolicy:
         return out
 
 
-register(Method("served_diffusion_only", lambda e: ServedPolicy(e, "only"),
-                description="diffusion_only through the API: planned and stepped by the server"))
-register(Method("served_diffusion_map", lambda e: ServedPolicy(e, "map"),
-                description="30 candidates selected on the served costmap, stepped by the server"))
+for _name, _mode, _what in (("diffusion_rl", "only", "one path to a random hideout, stepped by the served policy"),
+                            ("diffusion_rl_map", "map", "30 candidates selected on the served costmap, stepped "
+                             "by the served policy")):
+    register(Method(f"served_{_name}", lambda e, m=_mode: ServedPolicy(e, m), description=f"through the API: {_what}"))

@@ -166,8 +166,9 @@ class PlannerClient(_Base):
                          headers=_if_match(if_match))
 
     def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,
-                       waypoints: Sequence[Point] | None = None) -> Episode:
-        body: dict[str, Any] = {"domain": domain, "view": view}
+                       waypoints: Sequence[Point] | None = None, seed: int | None = None,
+                       deterministic: bool = False) -> Episode:
+        body = _episode_body(domain, view, seed, deterministic)
         if plan_id is not None:
             body["plan_id"] = plan_id
         if waypoints is not None:
@@ -185,6 +186,13 @@ class PlannerClient(_Base):
         return self._get(ActResponse, "POST", "/v1/policy/act",
                          json={"domain": domain, "view": view, "observations": [list(map(float, o))
                                                                                  for o in observations]})
+
+
+def _episode_body(domain: str, view: str, seed: int | None, deterministic: bool) -> dict[str, Any]:
+    body: dict[str, Any] = {"domain": domain, "view": view, "deterministic": deterministic}
+    if seed is not None:
+        body["seed"] = int(seed)
+    return body
 
 
 class AsyncPlannerClient(_Base):
@@ -225,8 +233,9 @@ class AsyncPlannerClient(_Base):
         return PlanResponse.model_validate((await self._request("POST", "/v1/plan", json=body)).json())
 
     async def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,
-                             waypoints: Sequence[Point] | None = None) -> Episode:
-        body: dict[str, Any] = {"domain": domain, "view": view}
+                             waypoints: Sequence[Point] | None = None, seed: int | None = None,
+                             deterministic: bool = False) -> Episode:
+        body = _episode_body(domain, view, seed, deterministic)
         if plan_id is not None:
             body["plan_id"] = plan_id
         if waypoints is not None:

@@ -1,24 +1,88 @@
-"""Learned methods for ``python -m sim.bench --plugin models.bench_methods``.
+"""Learned methods for ``python -m sim.bench --plugin models.bench_methods`` (all from the shipped checkpoints).
 
-``diffusion_only`` (baselines.md §6): one diffusion path per episode, to a hideout drawn uniformly from the
-episode's three (both seeded by the episode seed), followed at full speed by the waypoint follower. If no valid path
-comes out of the bounded resampling, the path is used anyway (the spec's fallback keeps the best candidate; with
-one candidate that is the one sampled).
+- ``diffusion_only`` (baselines.md §6): one diffusion path per episode, to a hideout drawn uniformly from the
+  episode's three (both seeded by the episode seed), followed at full speed by the scripted waypoint follower.
+- ``diffusion_rl``: the same path, followed by the trained SAC low level (the hierarchy of the paper).
+- ``diffusion_rl_map``: 30 diffusion paths (10 per hideout, one batch, seeded by the episode), the lowest-cost valid
+  one on the domain's learned costmap (``models.costmap.select``, the service's scoring), followed by SAC.
+- ``sac``, ``ddpg``: the RL-only baselines, no waypoints, trained on the 'rl' reward.
+
+Learned actors act stochastically as the spec's evaluation does (method.md §4), with the noise drawn from
+(episode seed, step) so each episode is reproducible alone, in any batch, and through the service.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
+import numpy as np
+
 from sim.engine import BatchedEngine
-from sim.envs import WaypointProvider
+from sim.envs import WaypointProvider, vector_to_polar
 from sim.policies import Method, register
 from sim.policies.follower import WaypointFollower
 
-from . import diffusion_waypoints
+from . import diffusion_waypoints, shipped_planner
+from .costmap import load_costmap, select
+from .sac import LoadedActor, load_actor, policy_noise
 
 
-def _waypoints(engine: BatchedEngine) -> WaypointProvider:
+@lru_cache(maxsize=16)
+def shipped_actor(domain: str, view: str, role: str) -> LoadedActor:
+    return load_actor(domain, view, role)
+
+
+class LearnedEvader:
+    """A shipped actor as a simulator policy: (B, obs) -> (B, (speed, heading))."""
+
+    def __init__(self, engine: BatchedEngine, role: str = "low_level", deterministic: bool = False) -> None:
+        self.engine = engine
+        self.actor = shipped_actor(engine.config.name, engine.view, role)
+        if self.actor.with_waypoint != engine.with_waypoints:
+            raise ValueError(f"the {role} actor was trained {'with' if self.actor.with_waypoint else 'without'} "
+                             "waypoints; build the engine to match")
+        self.deterministic = deterministic or self.actor.kind == "ddpg"
+        self.seeds = np.zeros(engine.batch_size, dtype=np.int64)
+
+    def reset(self, engine: BatchedEngine, indices: np.ndarray, seeds: np.ndarray | None = None) -> None:
+        if seeds is not None:
+            self.seeds[indices] = seeds
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        noise = None if self.deterministic else policy_noise(self.seeds, self.engine.state.t)
+        return vector_to_polar(self.actor.act(obs, noise), self.engine.config.evader_speed)
+
+
+def SacFollower(engine: BatchedEngine) -> LearnedEvader:  # noqa: N802  (a policy factory, named like a class)
+    return LearnedEvader(engine, "low_level")
+
+
+def _diffusion(engine: BatchedEngine) -> WaypointProvider:
     return diffusion_waypoints(engine.config.name)
 
 
-register(Method("diffusion_only", WaypointFollower, waypoints=_waypoints,
+def map_waypoints(domain: str, per_hideout: int = 10) -> WaypointProvider:
+    """Diffusion-RL-Map's high level: ``per_hideout`` paths to each hideout in one batch, the best on the learned
+    costmap."""
+    planner = shipped_planner(domain)
+    grid, resolution, _ = load_costmap(domain)
+
+    def provider(start: np.ndarray, hideouts: np.ndarray, seed: int) -> np.ndarray:
+        out = planner.sample(start, hideouts, per_hideout * len(hideouts), seed=seed)
+        return out.paths[select(out.paths, out.valid, grid, resolution, out.clearance)]
+
+    return provider
+
+
+def _map(engine: BatchedEngine) -> WaypointProvider:
+    return map_waypoints(engine.config.name)
+
+
+register(Method("diffusion_only", WaypointFollower, waypoints=_diffusion,
                 description="one diffusion path to a random hideout, followed at full speed"))
+register(Method("diffusion_rl", SacFollower, waypoints=_diffusion,
+                description="one diffusion path to a random hideout, followed by the SAC low level"))
+register(Method("diffusion_rl_map", SacFollower, waypoints=_map,
+                description="30 diffusion paths, the cheapest on the learned costmap, followed by SAC"))
+register(Method("sac", lambda e: LearnedEvader(e, "sac_only"), description="SAC on the 'rl' reward, no waypoints"))
+register(Method("ddpg", lambda e: LearnedEvader(e, "ddpg_only"), description="DDPG on the 'rl' reward, no waypoints"))

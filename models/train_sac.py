@@ -37,6 +37,7 @@ import sim
 
 from . import diffusion_waypoints
 from .checkpoint import CHECKPOINT_DIR, save_checkpoint
+from .sac import Actor, Critic, FeatureSpec, spec_dict
 
 
 @dataclass
@@ -61,55 +62,14 @@ class Args:
     cd_start: float = 1.0
     cd_end: float = 0.05
     hidden: int = 256
+    detection_penalty: float = 1.0  # reward per HS-detected step is -detection_penalty (the spec's is 1)
+    init_from: str = ""  # start the networks from another run's checkpoint (e.g. the global view's for local)
+    prior_gain: float = 2.0  # residual waypoint-follower prior (models/sac.py); 0 turns it off
     checkpoint_every: int = 200_000
     out: str = ""  # default: models/checkpoints
     name: str = ""  # default: <domain>_<algo>_<view>
     resume: bool = False
     threads: int = 2
-
-
-def mlp(inp: int, out: int, hidden: int) -> nn.Sequential:
-    net = nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out))
-    for m in net:
-        if isinstance(m, nn.Linear):
-            nn.init.xavier_uniform_(m.weight)
-            nn.init.zeros_(m.bias)
-    return net
-
-
-class Actor(nn.Module):
-    """Gaussian policy squashed by tanh (SAC) or a deterministic tanh policy (DDPG)."""
-
-    def __init__(self, obs_dim: int, hidden: int, stochastic: bool) -> None:
-        super().__init__()
-        self.stochastic = stochastic
-        self.net = mlp(obs_dim, 4 if stochastic else 2, hidden)
-
-    def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """(actions in (-1, 1)^2, log-probabilities (zeros for DDPG or deterministic))."""
-        out = self.net(torch.nan_to_num(obs).clamp(-10.0, 10.0))
-        if not self.stochastic:
-            return torch.tanh(out), torch.zeros(len(obs))
-        mean, log_std = out.chunk(2, dim=1)
-        if deterministic:
-            return torch.tanh(mean), torch.zeros(len(obs))
-        std = log_std.clamp(-20.0, 2.0).exp()
-        u = mean + std * torch.randn_like(mean)
-        a = torch.tanh(u)
-        logp = (-0.5 * ((u - mean) / std) ** 2 - std.log() - 0.5 * np.log(2 * np.pi)).sum(1)
-        logp = logp - torch.log(1 - a.pow(2) + 1e-6).sum(1)
-        return a, logp
-
-
-class Critic(nn.Module):
-    def __init__(self, obs_dim: int, hidden: int) -> None:
-        super().__init__()
-        self.q1 = mlp(obs_dim + 2, 1, hidden)
-        self.q2 = mlp(obs_dim + 2, 1, hidden)
-
-    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = torch.cat([obs, act], dim=1)
-        return self.q1(x).squeeze(1), self.q2(x).squeeze(1)
 
 
 class Replay:
@@ -156,7 +116,9 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
-    name = args.name or f"{args.domain}_{args.algo}_{args.view}"
+    # the low level is <domain>_sac_<view>; the RL-only baselines <domain>_<algo>_rl_<view> (models.sac.ROLES)
+    name = args.name or (f"{args.domain}_{args.algo}_{args.view}" if args.reward == "piece"
+                         else f"{args.domain}_{args.algo}_rl_{args.view}")
     out = Path(args.out) if args.out else CHECKPOINT_DIR
     out.mkdir(parents=True, exist_ok=True)
 
@@ -165,11 +127,14 @@ def main(argv: list[str] | None = None) -> int:
                        waypoints=provider is not None, waypoint_provider=provider, action_mode="vector",
                        autoreset_mode="SameStep")
     obs_dim = env.single_observation_space.shape[0]
-    actor = Actor(obs_dim, args.hidden, stochastic=args.algo == "sac")
-    critic = Critic(obs_dim, args.hidden)
-    critic_t = Critic(obs_dim, args.hidden)
+    spec = FeatureSpec.for_domain(sim.get_domain(args.domain), waypoints=provider is not None,
+                                  prior_gain=args.prior_gain)
+    assert spec.obs_dim == obs_dim
+    actor = Actor(spec, args.hidden, stochastic=args.algo == "sac")
+    critic = Critic(spec, args.hidden)
+    critic_t = Critic(spec, args.hidden)
     critic_t.load_state_dict(critic.state_dict())
-    actor_t = Actor(obs_dim, args.hidden, stochastic=False) if args.algo == "ddpg" else None
+    actor_t = Actor(spec, args.hidden, stochastic=False) if args.algo == "ddpg" else None
     if actor_t is not None:
         actor_t.load_state_dict(actor.state_dict())
     log_alpha = torch.zeros(1, requires_grad=True)
@@ -178,13 +143,15 @@ def main(argv: list[str] | None = None) -> int:
     opt_alpha = torch.optim.Adam([log_alpha], lr=args.lr)
     start_step = 0
     weights = out / f"{name}.safetensors"
-    if args.resume and weights.exists():
-        state = load_file(str(weights))
+    source = weights if args.resume and weights.exists() else Path(args.init_from) if args.init_from else None
+    if source is not None:
+        state = load_file(str(source))
         actor.load_state_dict({k[6:]: v for k, v in state.items() if k.startswith("actor.")})
         critic.load_state_dict({k[7:]: v for k, v in state.items() if k.startswith("critic.")})
         critic_t.load_state_dict({k[9:]: v for k, v in state.items() if k.startswith("critic_t.")})
         log_alpha.data.copy_(state["log_alpha"])
-        start_step = int(json.loads(weights.with_suffix(".json").read_text())["metrics"]["env_steps"])
+        if source == weights:
+            start_step = int(json.loads(weights.with_suffix(".json").read_text())["metrics"]["env_steps"])
 
     buffer = Replay(args.buffer_size, obs_dim)
     obs, _ = env.reset(seed=args.seed * 1_000_003 + start_step)
@@ -202,15 +169,20 @@ def main(argv: list[str] | None = None) -> int:
     returns = np.zeros(args.num_envs)
     while step < args.total_steps:
         env.distance_coef = max(args.cd_end, args.cd_start - (args.cd_start - args.cd_end) * step / args.total_steps)
-        if step < args.learning_starts:
+        if step < args.learning_starts and not spec.prior_gain:  # with the prior, the untrained actor explores
             act = rng.uniform(-1, 1, (args.num_envs, 2)).astype(np.float32)
         else:
             with torch.no_grad():
                 act = actor(torch.from_numpy(obs))[0].numpy()
             if args.algo == "ddpg":
                 act = np.clip(act + rng.normal(0, args.ddpg_noise, act.shape), -1, 1).astype(np.float32)
+        before = env.engine.state.detections.copy()
         nxt, rew, term, trunc, info = env.step(act)
         done = term | trunc
+        if args.detection_penalty != 1.0:
+            after = np.where(done, info["episode"]["detections"], env.engine.state.detections) if done.any() \
+                else env.engine.state.detections
+            rew = rew - (args.detection_penalty - 1.0) * (after - before)
         real_next = nxt.copy()
         if done.any():
             real_next[done] = info["final_obs"][done]
@@ -281,7 +253,8 @@ def _save(weights: Path, actor: Actor, critic: Critic, critic_t: Critic, log_alp
     bundle.register_buffer("log_alpha", log_alpha.detach().clone())
     save_checkpoint(weights, bundle, {
         "kind": args.algo, "domain": args.domain, "view": args.view, "name": name,
-        "obs_dim": actor.net[0].in_features, "hidden": args.hidden, "train_args": dataclasses.asdict(args),
+        "obs_dim": actor.spec.obs_dim, "features": spec_dict(actor.spec), "hidden": args.hidden,
+        "train_args": dataclasses.asdict(args),
         "command": "python -m models.train_sac " + " ".join(sys.argv[1:] if argv is None else argv),
         "training_seconds": round(time.perf_counter() - t0, 1), "torch": torch.__version__,
         "metrics": {"env_steps": step, "episodes": episodes},

@@ -7,6 +7,7 @@ translate HTTP to these methods.
 from __future__ import annotations
 
 import math
+import secrets
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -17,7 +18,9 @@ import numpy as np
 import torch
 
 import models
+from models.costmap import rank
 from models.diffusion.planner import DiffusionPlanner, PlanSamples
+from models.sac import policy_noise
 from sim.domains import DomainConfig, get_domain
 from sim.envs import vector_to_polar
 from sim.world import World, get_world
@@ -27,7 +30,7 @@ from .config import Settings
 from .costmaps import Costmap, active_zones, default_grid, effective_grid, score_paths
 from .errors import ApiError, invalid, not_found
 from .metrics import Metrics
-from .policy import FollowerPolicy, ObservationCodec, load_policy
+from .policy import ObservationCodec, Policy, load_policy
 from .schemas.costmap import CostmapInfo, Zone, ZoneIn
 from .schemas.episode import Action, Episode, StepResponse
 from .schemas.plan import Candidate, PlanRequest, PlanResponse, Timings
@@ -55,6 +58,7 @@ class StepJob:
     domain: str
     view: str
     obs: np.ndarray  # (n, obs size) with the waypoint entries
+    noise: np.ndarray  # (n, 2) the actor's Gaussian draws; zeros = the deterministic action
 
 
 @dataclass
@@ -63,7 +67,7 @@ class Domain:
     world: World
     planner: DiffusionPlanner
     codec: ObservationCodec
-    policies: dict[str, FollowerPolicy] = field(default_factory=dict)
+    policies: dict[str, Policy] = field(default_factory=dict)
 
 
 class Services:
@@ -83,14 +87,25 @@ class Services:
             dom = Domain(cfg, get_world(cfg), models.load_planner(name), codec)
             dom.policies = {view: load_policy(cfg, view, codec) for view in ("global", "local")}
             self.domains[name] = dom
-            self.store.put_costmap(Costmap(default_costmap_id(name), name, default_grid(cfg, dom.world), 10.0,
-                                           source="obstacle-only default"), create_only=True)
+            self._install_default_costmap(dom)
             dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
         s = settings
         self.plan_batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
             "plan", self._sample_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, self.metrics.batch)
         self.step_batcher: MicroBatcher[StepJob, np.ndarray] = MicroBatcher(
             "step", self._act_batch, s.step_batch_size, s.step_batch_wait_ms, s.batching, self.metrics.batch)
+
+    def _install_default_costmap(self, dom: Domain) -> None:
+        """The domain's default costmap: the shipped learned one if present, else obstacle-only. A restart after a
+        new costmap checkpoint is dropped in replaces the stored grid (a new version); operators' zones are kept."""
+        grid, resolution, source = default_grid(dom.config, dom.world)
+        cid = default_costmap_id(dom.config.name)
+        stored = self.store.get_costmap(cid)
+        if stored is None:
+            self.store.put_costmap(Costmap(cid, dom.config.name, grid, resolution, source=source), create_only=True)
+        elif stored.source != source:
+            self.store.put_costmap(Costmap(cid, dom.config.name, grid, resolution, source=source,
+                                           zones=stored.zones))
 
     async def start(self) -> None:
         await self.plan_batcher.start()
@@ -166,8 +181,7 @@ class Services:
             raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after "
                           f"{samples.rounds} sampling rounds" + (", impassable zones included)" if blocked.any()
                                                                   else ")"), None)
-        # Lowest cost wins (method.md §6); equal costs (an empty costmap) fall back to the shorter path.
-        order = sorted(range(n), key=lambda k: (not ok[k], cost[k] if ok[k] else math.inf, length[k]))
+        order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
         if not req.return_candidates:
             order = order[:1]
         cands = [Candidate(waypoints=[(float(x), float(y)) for x, y in samples.paths[k]],
@@ -279,7 +293,8 @@ class Services:
         out: list[np.ndarray | None] = [None] * len(jobs)
         for key in dict.fromkeys((j.domain, j.view) for j in jobs):
             idx = [k for k, j in enumerate(jobs) if (j.domain, j.view) == key]
-            acts = self.domains[key[0]].policies[key[1]].act(np.concatenate([jobs[k].obs for k in idx]))
+            acts = self.domains[key[0]].policies[key[1]].act(np.concatenate([jobs[k].obs for k in idx]),
+                                                              np.concatenate([jobs[k].noise for k in idx]))
             offset = 0
             for k in idx:
                 n = len(jobs[k].obs)
@@ -298,7 +313,8 @@ class Services:
         return arr.astype(np.float32)
 
     def create_episode(self, domain: str, view: str, plan_id: str | None,
-                       waypoints: list[tuple[float, float]] | None) -> Episode:
+                       waypoints: list[tuple[float, float]] | None, seed: int | None = None,
+                       deterministic: bool = False) -> Episode:
         dom = self.domain(domain)
         if plan_id is not None:
             plan = self.store.get_plan(plan_id)
@@ -315,6 +331,7 @@ class Services:
             path = [tuple(map(float, self.check_point(dom, p, f"waypoints.{i}"))) for i, p in enumerate(waypoints)]
         ep = {"episode_id": uuid.uuid4().hex, "domain": domain, "view": view, "waypoints": path,
               "waypoint_index": 1, "finished": False, "policy": dom.policies[view].name, "steps": 0,
+              "seed": int(seed) if seed is not None else secrets.randbits(63), "deterministic": deterministic,
               "created_at": datetime.now(UTC).isoformat()}
         self.store.put_episode(ep["episode_id"], ep)
         self._episodes[ep["episode_id"]] = ep
@@ -340,7 +357,9 @@ class Services:
         wps = np.asarray(ep["waypoints"], dtype=np.float64)
         k = int(ep["waypoint_index"])
         full = dom.codec.with_waypoint(obs, wps[k])
-        vec = (await self._act(StepJob(ep["domain"], ep["view"], full[None])))[0]
+        noise = np.zeros((1, 2), np.float32) if ep.get("deterministic") else \
+            policy_noise(np.array([ep.get("seed", 0)]), np.array([ep["steps"]]))
+        vec = (await self._act(StepJob(ep["domain"], ep["view"], full[None], noise)))[0]
         pos = dom.codec.position(obs)
         # The engine's bookkeeping: this observation still shows the waypoint it reaches; the next shows the next.
         reached = ep["steps"] > 0 and math.dist(pos, wps[k]) <= dom.config.reward.waypoint_threshold
@@ -360,12 +379,18 @@ class Services:
         policy = self.domains[job.domain].policies[job.view]
         if policy.batched:
             return await self.step_batcher.submit(job)
-        return policy.act(job.obs)
+        return policy.act(job.obs, job.noise)
 
-    async def act(self, domain: str, view: str, observations: list[list[float]]) -> list[Action]:
+    async def act(self, domain: str, view: str, observations: list[list[float]], seeds: list[int] | None = None,
+                  steps: list[int] | None = None) -> list[Action]:
         dom = self.domain(domain)
         arrs = np.stack([self.check_obs(dom, o, True, f"observations.{i}") for i, o in enumerate(observations)])
-        vecs = await self._act(StepJob(domain, view, arrs))
+        if seeds is None:
+            noise = np.zeros((len(arrs), 2), np.float32)
+        else:
+            assert steps is not None  # the schema asks for both
+            noise = policy_noise(np.asarray(seeds), np.asarray(steps))
+        vecs = await self._act(StepJob(domain, view, arrs, noise))
         out = []
         for v, (speed, heading) in zip(vecs, vector_to_polar(vecs, dom.config.evader_speed), strict=True):
             out.append(Action(speed=speed, heading=heading, vector=(float(v[0]), float(v[1]))))

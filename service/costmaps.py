@@ -8,14 +8,14 @@ any candidate with a dense point inside.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
 import cv2
 import numpy as np
 
-from models.diffusion.geometry import densify
+from models.checkpoint import CheckpointError
+from models.costmap import RESOLUTION, load_costmap, obstacle_grid, path_costs, path_pixels
 from sim.domains import DomainConfig
 from sim.world import World
 
@@ -38,22 +38,14 @@ class Costmap:
         return f'"{self.id}-v{self.version}"'
 
 
-def default_grid(cfg: DomainConfig, world: World, resolution: float = 10.0) -> np.ndarray:
-    """The obstacle-only stand-in until a learned costmap is shipped: 0 everywhere, 1 on the mountain pixels
-    (method.md §5's pixel rule, generalised to circle obstacles) and on land pixels."""
-    cols = math.ceil(cfg.width / resolution)
-    rows = math.ceil(cfg.height / resolution)
-    grid = np.zeros((rows, cols))
-    i = np.arange(cols)[None, :]
-    j = (rows - 1 - np.arange(rows))[:, None]  # y-pixel of each row
-    for c in cfg.circles:
-        ci, cj = c.center[0] / resolution - 0.5, c.center[1] / resolution - 0.5
-        plus = ((np.abs(i - ci) <= 7) & (np.abs(j - cj) <= 14)) | ((np.abs(i - ci) <= 14) & (np.abs(j - cj) <= 7))
-        grid[plus] = 1.0
-    if world.land is not None:
-        land = cv2.resize(world.land.T[::-1].astype(np.float32), (cols, rows), interpolation=cv2.INTER_AREA)
-        grid[land > 0] = 1.0
-    return grid
+def default_grid(cfg: DomainConfig, world: World) -> tuple[np.ndarray, float, str]:
+    """(grid, resolution, source) of the domain's default costmap: the shipped learned costmap (models.costmap) if
+    there is one, else the obstacle-only map (0 everywhere, 1 on the obstacle pixels)."""
+    try:
+        grid, resolution, manifest = load_costmap(cfg.name)
+    except CheckpointError:
+        return obstacle_grid(cfg, world), RESOLUTION, "obstacle-only default (no learned costmap shipped)"
+    return grid, resolution, f"learned from rollouts ({manifest['weights']}, sha256 {manifest['sha256'][:12]})"
 
 
 def zone_mask(zone: Zone, rows: int, cols: int, resolution: float) -> np.ndarray:
@@ -91,16 +83,12 @@ def effective_grid(cm: Costmap, now: datetime | None = None) -> tuple[np.ndarray
 
 def score_paths(paths: np.ndarray, grid: np.ndarray, resolution: float, hard: list[Zone],
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per path: (cost, length, blocked by an impassable zone)."""
-    dense = densify(np.asarray(paths, dtype=np.float64))
-    cells = np.trunc(dense)
-    rows, cols = grid.shape
-    col = np.clip((cells[..., 0] // resolution).astype(int), 0, cols - 1)
-    row = np.clip(rows - 1 - (cells[..., 1] // resolution).astype(int), 0, rows - 1)
-    length = np.hypot(*np.diff(cells, axis=1).transpose(2, 0, 1)).sum(axis=1)
-    cost = grid[row, col].sum(axis=1) * length
+    """Per path: (cost, length, blocked by an impassable zone). The cost is ``models.costmap.path_costs``, the
+    scoring the benchmark and the costmap study use too."""
+    cost, length = path_costs(paths, grid, resolution)
     blocked = np.zeros(len(paths), dtype=bool)
-    for z in hard:
-        m = zone_mask(z, rows, cols, resolution)
-        blocked |= m[row, col].any(axis=1)
+    if hard:
+        row, col, _ = path_pixels(paths, grid.shape, resolution)
+        for z in hard:
+            blocked |= zone_mask(z, *grid.shape, resolution)[row, col].any(axis=1)
     return cost, length, blocked

@@ -1,18 +1,21 @@
-"""The low-level policy the service steps, and the waypoint bookkeeping of served episodes.
+"""The low-level policy the service steps, and the observation codec of served episodes.
 
-Until the SAC checkpoints exist (issue 6) the policy is a clearly labelled scripted stand-in: the waypoint
-follower of the 'Diffusion only' baseline (full speed toward the current waypoint). Dropping
-``models/checkpoints/<domain>_sac_<view>.safetensors`` (with its manifest) next to the diffusion checkpoint and
-restarting makes the service load the trained actor instead, once ``models`` provides its loader.
+The served policy of a (domain, view) is the shipped SAC low level, ``models/checkpoints/<domain>_sac_<view>
+.safetensors`` with its manifest (``models.sac.load_actor``). Where none is shipped the service serves a clearly
+labelled scripted stand-in, the waypoint follower of the 'Diffusion only' baseline; dropping a checkpoint in and
+restarting swaps the trained actor in.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from models.checkpoint import CHECKPOINT_DIR
+from models.checkpoint import CheckpointError
+from models.sac import actor_path, load_actor
 from sim.domains import DomainConfig
 from sim.engine.layout import ObservationLayout
 
@@ -46,6 +49,16 @@ class ObservationCodec:
         return np.concatenate([obs[:at], rel, obs[at:]]).astype(np.float32)
 
 
+class Policy(Protocol):
+    name: str
+    trained: bool
+    batched: bool  # rows join the step micro-batch (a network pass) or run inline (scripted, microseconds)
+
+    def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+        """(B, obs with waypoint), (B, 2) Gaussian draws (zeros: deterministic) -> (B, 2) vectors, norm <= 1."""
+        ...
+
+
 class FollowerPolicy:
     """Stateless, batched: (B, obs with waypoint) -> (B, 2) action vectors of norm <= 1."""
 
@@ -57,7 +70,7 @@ class FollowerPolicy:
         self.slice = codec.full.slice("waypoint")
         self.scale = codec.scale
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
+    def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         cells = obs[:, self.slice].astype(np.float64) * self.scale
         norm = np.hypot(cells[:, 0], cells[:, 1]) / self.scale[0]
         mag = np.minimum(norm / (norm + 1e-3), 1.0)
@@ -65,14 +78,10 @@ class FollowerPolicy:
         return np.stack([mag * np.cos(heading), mag * np.sin(heading)], axis=1)
 
 
-def load_policy(cfg: DomainConfig, view: str, codec: ObservationCodec) -> FollowerPolicy:
-    sac = CHECKPOINT_DIR / f"{cfg.name}_sac_{view}.safetensors"
-    if sac.exists():
+def load_policy(cfg: DomainConfig, view: str, codec: ObservationCodec) -> Policy:
+    if actor_path(cfg.name, view).exists():
         try:
-            from models import load_actor  # type: ignore[attr-defined]  # arrives with issue 6
-        except ImportError:
-            pass
-        else:
-            return load_actor(cfg.name, view)  # type: ignore[no-any-return]
+            return load_actor(cfg.name, view)
+        except CheckpointError as exc:  # a bad file must not keep the service down; say so and serve the stand-in
+            logging.getLogger("service").error("not serving the SAC checkpoint: %s", exc)
     return FollowerPolicy(codec)
-

@@ -160,6 +160,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for plugin in args.plugin:
         importlib.import_module(plugin)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if args.server:  # the served form of every method that has one (the client's plugin registers served_<m>)
+        methods = [f"served_{m}" if f"served_{m}" in policy_names() else m for m in methods]
     unknown = [m for m in methods if m not in policy_names()]
     if unknown:
         parser.error(f"unknown methods {unknown}; known: {policy_names()}")

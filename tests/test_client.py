@@ -116,7 +116,8 @@ def test_benchmark_through_the_server_matches_in_process(server: str, monkeypatc
     monkeypatch.setenv("DRP_BENCH_SERVER", server)
     monkeypatch.setenv("DRP_API_KEY", "k")
     seeds = [1_000_001, 1_000_002]
-    served = run_episodes("prisoner_escape", "global", "served_diffusion_only", seeds,
-                          plugins=["clients.bench_methods"])
-    local = run_episodes("prisoner_escape", "global", "diffusion_only", seeds, plugins=["models.bench_methods"])
-    assert served == local
+    for method in ("diffusion_rl", "diffusion_rl_map"):
+        served = run_episodes("prisoner_escape", "global", f"served_{method}", seeds,
+                              plugins=["clients.bench_methods"])
+        local = run_episodes("prisoner_escape", "global", method, seeds, plugins=["models.bench_methods"])
+        assert served == local, method

@@ -1,31 +1,94 @@
-"""SAC/DDPG training code (issue 6 groundwork): a tiny-budget smoke run and the actor's contract."""
+"""The low level (issue 6): the actor's contract, the shipped checkpoints, training smoke runs, the costmap builder
+and selection on it."""
 
 from __future__ import annotations
 
 import json
 
+import numpy as np
+import pytest
 import torch
 from safetensors.torch import load_file
 
-from models.train_sac import Actor, main
+import sim
+from models.costmap import (
+    accumulate,
+    finish,
+    load_costmap,
+    obstacle_grid,
+    path_costs,
+    risk_events,
+    select,
+)
+from models.sac import Actor, FeatureSpec, actor_path, load_actor, policy_noise
+from models.train_sac import main
+
+PE = sim.get_domain("prisoner_escape")
 
 
-def test_actor_maps_any_finite_input_to_valid_actions() -> None:
+@pytest.mark.parametrize("waypoints", [True, False])
+def test_actor_maps_any_finite_input_to_valid_actions(waypoints: bool) -> None:
     torch.manual_seed(0)
+    spec = FeatureSpec.for_domain(PE, waypoints=waypoints)
+    n = spec.obs_dim
+    x = torch.cat([torch.randn(64, n), 1e6 * torch.randn(64, n), torch.zeros(1, n),
+                   torch.full((1, n), float("nan")), torch.full((1, n), float("inf"))])
     for stochastic in (True, False):
-        actor = Actor(27, 64, stochastic)
-        x = torch.cat([torch.randn(64, 27), 1e6 * torch.randn(64, 27), torch.full((1, 27), float("nan"))])
+        actor = Actor(spec, 64, stochastic)
         a, logp = actor(x)
-        assert a.shape == (129, 2) and torch.isfinite(a).all() and (a.abs() <= 1).all() and torch.isfinite(logp).all()
+        assert a.shape == (131, 2) and torch.isfinite(a).all() and (a.abs() <= 1).all() and torch.isfinite(logp).all()
         d1, _ = actor(x, deterministic=True)
         d2, _ = actor(x, deterministic=True)
         assert torch.equal(d1, d2)
 
 
+def test_untrained_low_level_already_heads_for_the_waypoint() -> None:
+    """The residual prior: before any training the mean action points at the current waypoint."""
+    env = sim.make_vec("prisoner_escape", num_envs=16, reward="piece", action_mode="vector")
+    obs, _ = env.reset(seed=4)
+    actor = Actor(FeatureSpec.for_domain(PE, waypoints=True), 64, stochastic=True)
+    with torch.no_grad():
+        a = actor(torch.from_numpy(obs), deterministic=True)[0].numpy()
+    w = obs[:, env.engine.layout.slice("waypoint")]
+    cos = (a * w).sum(1) / np.linalg.norm(a, axis=1) / np.linalg.norm(w, axis=1)
+    assert (cos > 0.97).all() and (np.linalg.norm(a, axis=1) > 0.8).all()
+
+
+def test_policy_noise_is_per_episode_step_and_batch_invariant() -> None:
+    alone = policy_noise(np.array([7]), np.array([3]))
+    batch = policy_noise(np.array([1, 7, 7]), np.array([3, 3, 4]))
+    assert np.array_equal(alone[0], batch[1]) and not np.array_equal(batch[1], batch[2])
+    z = policy_noise(np.arange(20000), np.arange(20000) % 400)
+    assert np.abs(z.mean(0)).max() < 0.05 and np.abs(z.std(0) - 1).max() < 0.05
+
+
+@pytest.mark.parametrize("view", ["global", "local"])
+def test_shipped_low_level_loads_and_acts_deterministically(view: str) -> None:
+    assert actor_path("prisoner_escape", view).exists(), "the SAC low level must be shipped"
+    policy = load_actor("prisoner_escape", view)
+    assert policy.trained and policy.with_waypoint and not policy.actor.training
+    env = sim.make_vec("prisoner_escape", num_envs=8, view=view, reward="piece")
+    obs, _ = env.reset(seed=11)
+    a1, a2 = policy.act(obs), policy.act(obs.copy())
+    assert np.array_equal(a1, a2) and (np.hypot(*a1.T) <= 1 + 1e-9).all()
+    noise = policy_noise(np.arange(8), np.zeros(8))
+    s1, s2 = policy.act(obs, noise), policy.act(obs, noise)
+    assert np.array_equal(s1, s2) and not np.array_equal(s1, a1)
+    # one row alone gives the same action as in the batch
+    assert np.allclose(policy.act(obs[3:4], noise[3:4]), s1[3:4], atol=1e-6)
+
+
+def test_checkpoint_of_another_kind_is_refused(tmp_path) -> None:
+    from models import CheckpointError
+
+    with pytest.raises(CheckpointError, match="not 'ddpg'"):
+        load_actor("prisoner_escape", "global", "ddpg_only", checkpoint=actor_path("prisoner_escape"))
+
+
 def test_smoke_run_trains_saves_and_resumes(tmp_path) -> None:
     common = ["--num-envs", "4", "--learning-starts", "64", "--batch-size", "32", "--buffer-size", "2000",
               "--hidden", "32", "--checkpoint-every", "128", "--out", str(tmp_path), "--threads", "1"]
-    assert main([*common, "--total-steps", "256"]) == 0
+    assert main([*common, "--total-steps", "256", "--detection-penalty", "2"]) == 0
     weights = tmp_path / "prisoner_escape_sac_global.safetensors"
     manifest = json.loads(weights.with_suffix(".json").read_text())
     assert manifest["kind"] == "sac" and manifest["metrics"]["env_steps"] == 256 and manifest["obs_dim"] == 27
@@ -35,6 +98,52 @@ def test_smoke_run_trains_saves_and_resumes(tmp_path) -> None:
     assert json.loads(weights.with_suffix(".json").read_text())["metrics"]["env_steps"] == 384
     rows = (tmp_path / "prisoner_escape_sac_global_log.csv").read_text().splitlines()
     assert rows[0].startswith("env_steps") and (tmp_path / "prisoner_escape_sac_global_curve.png").exists()
+    trained = load_actor("prisoner_escape", "global", checkpoint=weights)
+    assert trained.act(np.zeros((2, 27), np.float32)).shape == (2, 2)
     ddpg = ["--algo", "ddpg", "--reward", "rl", "--waypoints", "none"]
     assert main([*common, *ddpg, "--total-steps", "192"]) == 0
-    assert json.loads((tmp_path / "prisoner_escape_ddpg_global.json").read_text())["obs_dim"] == 25
+    path = tmp_path / "prisoner_escape_ddpg_rl_global.safetensors"
+    assert json.loads(path.with_suffix(".json").read_text())["obs_dim"] == 25
+    assert not load_actor("prisoner_escape", "global", "ddpg_only", checkpoint=path).with_waypoint
+
+
+def test_costmap_builder_puts_mass_where_a_planted_pursuer_stands() -> None:
+    engine = sim.BatchedEngine(PE, 3, waypoints=False)
+    engine.reset(seeds=[1, 2, 3])
+    s = engine.state
+    s.pursuer_pos[:] = 0.0
+    s.pursuer_pos[1, 0] = s.evader_pos[1] + (6.0, 8.0)  # 10 cells from the evader of episode 1 only
+    events = risk_events(s.evader_pos, s.pursuer_pos, None, epsilon=20.0)
+    assert np.array_equal(events, s.evader_pos[1:2])
+    blind = risk_events(s.evader_pos, s.pursuer_pos, np.zeros((3, 2), bool), epsilon=20.0)
+    assert len(blind) == 0  # the local view counts only pursuers the evader sees
+    world = sim.get_world(PE)
+    grid = finish(accumulate(np.repeat(events, 5, axis=0), PE, sigma=24.0), obstacle_grid(PE, world))
+    x, y = s.evader_pos[1]
+    rows = grid.shape[0]
+    peak = np.unravel_index(np.argmax(np.where(obstacle_grid(PE, world) > 0, -1, grid)), grid.shape)
+    assert abs(peak[1] * 2428 / 242 - x) <= 15 and abs((rows - 1 - peak[0]) * 2428 / 242 - y) <= 15
+    assert grid.max() == 1.0 and grid[peak] == pytest.approx(1.0, abs=0.05)
+    far = grid[rows - 1 - int(y / 10 + 40) % rows, int(x / 10 + 40) % grid.shape[1]]
+    assert far < 0.01 or far == 1.0  # nothing 400 cells away, unless an obstacle pixel
+
+
+def test_shipped_costmap_and_selection() -> None:
+    grid, resolution, manifest = load_costmap("prisoner_escape")
+    assert grid.shape == (243, 243) and resolution == 10 and grid.min() >= 0 and grid.max() == 1.0
+    assert manifest["metrics"]["episodes"] >= 300 and manifest["metrics"]["events"] > 1000
+    # Selection: lowest cost among valid candidates; a hot zone over the chosen path moves the choice.
+    from models import shipped_planner
+
+    out = shipped_planner("prisoner_escape").sample(np.array([2300.0, 2200.0]),
+                                                     np.array([[323.0, 1623.0], [376.0, 1190.0], [909.0, 510.0]]),
+                                                     30, seed=0)
+    k = select(out.paths, out.valid, grid, resolution)
+    cost, _ = path_costs(out.paths, grid, resolution)
+    assert out.valid[k] and cost[k] == cost[out.valid].min()
+    hot = grid.copy()
+    cx, cy = out.paths[k][5]
+    yy, xx = np.mgrid[0:243, 0:243]
+    hot[np.hypot(xx * 10 + 5 - cx, (242 - yy) * 10 + 5 - cy) <= 200] = 1.0
+    k2 = select(out.paths, out.valid, hot, resolution)
+    assert k2 != k and np.hypot(*(out.paths[k2] - (cx, cy)).T).min() > 100

@@ -17,6 +17,8 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 import sim
+from models.costmap import costmap_path
+from models.sac import actor_path, load_actor, policy_noise
 from service.app import create_app
 from service.config import Settings
 
@@ -43,8 +45,16 @@ def test_health_ready_models_metrics(client: TestClient) -> None:
     diff = [m for m in models if m["kind"] == "diffusion"]
     assert {m["domain"] for m in diff} == {"prisoner_escape", "narco_interdiction"}
     assert all(len(m["sha256"]) == 64 and m["parameters"] > 100_000 and m["trained"] for m in diff)
-    policies = [m for m in models if m["kind"] == "policy"]
-    assert policies and not any(p["trained"] for p in policies)  # the stand-in says so
+    policies = {m["name"]: m for m in models if m["kind"] == "policy"}
+    for view in ("global", "local"):  # the shipped SAC low level where there is one, a labelled stand-in elsewhere
+        p = policies[f"prisoner_escape_policy_{view}"]
+        assert p["trained"] == actor_path("prisoner_escape", view).exists()
+        assert (len(p["sha256"]) == 64 and p["parameters"] > 70_000) if p["trained"] else "stand-in" in p["summary"][
+            "policy"]
+    assert not policies["narco_interdiction_policy_global"]["trained"]
+    if costmap_path("prisoner_escape").exists():
+        assert any(m["kind"] == "costmap" and m["domain"] == "prisoner_escape" for m in models)
+        assert client.get(f"/v1/costmaps/{DEFAULT}").json()["source"].startswith("learned")
     client.post("/v1/plan", json=PLAN)
     text = client.get("/metrics").text
     assert 'drp_requests_total{method="POST",route="/v1/plan",status="200"}' in text
@@ -169,19 +179,26 @@ def test_served_episode_follows_the_plan(client: TestClient) -> None:
     hideouts = env.engine.state.hideouts[0].tolist()
     plan = client.post("/v1/plan", json={"domain": "prisoner_escape", "start": start, "hideouts": hideouts,
                                          "seed": 1}).json()
-    ep = client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"]})
-    assert ep.status_code == 201
+    ep = client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"], "seed": 5})
+    assert ep.status_code == 201 and ep.json()["seed"] == 5
     eid = ep.json()["episode_id"]
-    index = []
-    done = False
+    # The same run in-process: the plan's path in the engine, the shipped actor with the same noise.
+    twin = sim.make("prisoner_escape", reward="piece", action_mode="vector")
+    twin.reset(seed=1_000_001, options={"waypoints": plan["best"]["waypoints"]})
+    local = load_actor("prisoner_escape") if actor_path("prisoner_escape").exists() else None
+    index, done, t = [], False, 0
     while not done:
         r = client.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()})
         assert r.status_code == 200
         body = r.json()
         index.append(body["waypoint_index"])
+        if local is not None:
+            want = local.act(twin.engine.obs, policy_noise(np.array([5]), np.array([t])))[0]
+            np.testing.assert_allclose(body["action"]["vector"], want, atol=1e-5)
+            twin.step(want)
         obs, _, term, trunc, info = env.step(np.array([body["action"]["speed"], body["action"]["heading"]]))
-        done = term or trunc
-    assert info["episode"]["success"] == 1.0 and index == sorted(index) and index[-1] == 9
+        done, t = term or trunc, t + 1
+    assert index == sorted(index) and (info["episode"]["success"] == 0.0 or index[-1] == 9)
     assert client.get(f"/v1/episodes/{eid}").json()["steps"] == len(index)
     bad = client.post(f"/v1/episodes/{eid}/step", json={"observation": [0.0] * 24})
     assert bad.status_code == 422 and bad.json()["error"]["code"] == "bad_observation"
@@ -201,7 +218,17 @@ def test_policy_act_batch(client: TestClient) -> None:
     acts = r.json()["actions"]
     assert len(acts) == 4 and all(0 <= a["speed"] <= 15 for a in acts)
     wp = obs[:, venv.engine.layout.slice("waypoint")]
-    np.testing.assert_allclose([a["heading"] for a in acts], np.arctan2(wp[:, 1], wp[:, 0]), atol=1e-5)
+    heading = np.array([a["heading"] for a in acts])
+    off = np.abs(np.angle(np.exp(1j * (heading - np.arctan2(wp[:, 1], wp[:, 0])))))
+    assert (off < 1.0).all()  # at the start the low level heads roughly for its waypoint (nothing chases yet)
+    again = client.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": obs.tolist()})
+    assert again.json()["actions"] == acts  # without seeds: the deterministic action
+    seeded = {"domain": "prisoner_escape", "observations": obs.tolist(), "seeds": [1, 2, 3, 4], "steps": [0] * 4}
+    s1 = client.post("/v1/policy/act", json=seeded).json()["actions"]
+    assert s1 == client.post("/v1/policy/act", json=seeded).json()["actions"] and s1 != acts
+    for bad in ({"seeds": [1, 2, 3, 4]}, {"seeds": [1], "steps": [0]}, {"seeds": [-1] * 4, "steps": [0] * 4}):
+        r = client.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": obs.tolist(), **bad})
+        assert r.status_code == 422, bad
     short = client.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": [obs[0, :25].tolist()]})
     assert short.status_code == 422 and short.json()["error"]["field"] == "observations.0"
 

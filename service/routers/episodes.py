@@ -16,7 +16,8 @@ ERRORS = {k: {"model": ErrorResponse} for k in (401, 403, 404, 422)}
              responses=ERRORS)
 async def create_episode(body: EpisodeCreate, services: Services = Depends(get_services)) -> Episode:
     """Start a served episode on a plan's chosen path (or explicit waypoints)."""
-    return services.create_episode(body.domain, body.view, body.plan_id, body.waypoints)
+    return services.create_episode(body.domain, body.view, body.plan_id, body.waypoints, body.seed,
+                                    body.deterministic)
 
 
 @router.get("/episodes/{episode_id}", response_model=Episode, responses=ERRORS)
@@ -46,5 +47,5 @@ async def act(body: ActRequest, services: Services = Depends(get_services)) -> A
 
         raise invalid("too_many_observations", f"at most {services.settings.step_batch_size} observations per call",
                       "observations")
-    actions = await services.act(body.domain, body.view, body.observations)
+    actions = await services.act(body.domain, body.view, body.observations, body.seeds, body.steps)
     return ActResponse(actions=actions, policy=services.domain(body.domain).policies[body.view].name)

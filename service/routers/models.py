@@ -5,6 +5,7 @@ import json
 from fastapi import APIRouter, Depends
 
 from models.checkpoint import CHECKPOINT_DIR
+from models.costmap import costmap_path
 
 from ..core import Services
 from ..deps import get_services
@@ -25,6 +26,17 @@ async def list_models(services: Services = Depends(get_services)) -> list[ModelI
                                       "inference_steps": manifest.get("inference_steps"),
                                       "data": {k: manifest.get("data", {}).get(k) for k in ("file", "train", "val")}}))
         for view, policy in dom.policies.items():
-            out.append(ModelInfo(name=f"{name}_policy_{view}", domain=name, kind="policy", version="scripted",
-                                 sha256="", parameters=0, trained=policy.trained, summary={"policy": policy.name}))
+            pm: dict = getattr(policy, "manifest", {})
+            out.append(ModelInfo(name=f"{name}_policy_{view}", domain=name, kind="policy",
+                                 version=pm.get("sha256", "scripted")[:12], sha256=pm.get("sha256", ""),
+                                 parameters=int(pm.get("parameters", 0)), trained=policy.trained,
+                                 summary={"policy": policy.name, "metrics": pm.get("metrics"),
+                                          "command": pm.get("command"),
+                                          "training_seconds": pm.get("training_seconds")}))
+        costmap = costmap_path(name)
+        if costmap.exists():
+            cm = json.loads(costmap.with_suffix(".json").read_text())
+            out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version=cm["sha256"][:12],
+                                 sha256=cm["sha256"], parameters=int(cm["parameters"]), trained=True,
+                                 summary={"metrics": cm.get("metrics"), "command": cm.get("command")}))
     return out

@@ -12,6 +12,9 @@ class EpisodeCreate(BaseModel):
     view: Literal["global", "local"] = "global"
     plan_id: str | None = None
     waypoints: list[Point] | None = None
+    seed: int | None = Field(None, ge=0, lt=2**63, description="seeds the policy's stochastic actions (step k draws "
+                             "its noise from (seed, k)), so an episode replays exactly; default: a random seed")
+    deterministic: bool = Field(False, description="act with the policy's mean instead of sampling")
 
     @model_validator(mode="after")
     def _one_path(self) -> EpisodeCreate:
@@ -29,6 +32,8 @@ class Episode(BaseModel):
     finished: bool
     policy: str
     steps: int
+    seed: int = 0
+    deterministic: bool = False
 
 
 class StepRequest(BaseModel):
@@ -52,6 +57,22 @@ class ActRequest(BaseModel):
     domain: str
     view: Literal["global", "local"] = "global"
     observations: list[list[float]] = Field(min_length=1, description="observations WITH the waypoint entries")
+    seeds: list[int] | None = Field(None, description="per observation: its episode's seed; with ``steps`` the "
+                                    "stochastic action of that episode's step (as served episodes draw it); "
+                                    "without both, the deterministic action")
+    steps: list[int] | None = Field(None, description="per observation: the step index within its episode")
+
+    @model_validator(mode="after")
+    def _noise(self) -> ActRequest:
+        if (self.seeds is None) != (self.steps is None):
+            raise ValueError("give both 'seeds' and 'steps' or neither")
+        if self.seeds is not None and self.steps is not None:
+            n = len(self.observations)
+            if len(self.seeds) != n or len(self.steps) != n:
+                raise ValueError(f"'seeds' and 'steps' must have one entry per observation ({n})")
+            if min(self.seeds) < 0 or min(self.steps) < 0:
+                raise ValueError("'seeds' and 'steps' must be >= 0")
+        return self
 
 
 class ActResponse(BaseModel):

@@ -1,0 +1,233 @@
+"""The low-level evader's networks (SAC and DDPG), their input features, and loading a trained actor.
+
+The actor sees the evader observation (with the current waypoint for the hierarchy's low level) and returns a 2-D
+vector in (-1, 1)^2; the simulator maps it to speed = v_max * norm (clipped to 1) and heading = its angle.
+
+Two choices of ours on top of the paper's MLPs (method.md §4), both fixed functions of the same observation, so
+the policy's interface (the observation the simulator defines) is unchanged:
+
+- **Features.** The waypoint vector is divided by 2428 like every position, so the 10-cell reach radius is a
+  difference of 0.004 in the input: hard for a ReLU MLP to resolve. The networks also get the unit direction to the
+  waypoint, the distance in steps of full speed (clipped to 1) and the log-distance, and each pursuer's distance in
+  units of 300 cells (clipped to 4).
+- **Residual prior** (low level only). The Gaussian's mean before the tanh is the learned output plus
+  ``prior_gain`` times the waypoint follower's action (full speed toward the waypoint, slowing within one step of
+  it). The untrained policy then already follows the diffusion path; SAC learns the deviations that dodge the
+  pursuers instead of rediscovering path following from scratch (residual policy learning). The RL-only baselines
+  have no waypoint and no prior.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from sim.domains import DomainConfig, get_domain
+from sim.engine.layout import ObservationLayout
+
+from .checkpoint import CHECKPOINT_DIR, CheckpointError, load_into, load_weights
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """Where the blocks the features read sit in the observation; stored in the checkpoint's manifest."""
+
+    obs_dim: int
+    scale: float  # cells per observation unit
+    max_speed: float
+    waypoint: tuple[int, int] | None = None
+    pursuers: tuple[tuple[int, int], ...] = ()
+    prior_gain: float = 0.0
+
+    @classmethod
+    def for_domain(cls, cfg: DomainConfig, waypoints: bool, prior_gain: float = 2.0) -> FeatureSpec:
+        layout = ObservationLayout.for_domain(cfg, waypoints=waypoints)
+        wp = layout.slice("waypoint") if waypoints else None
+        return cls(layout.size, float(cfg.obs_scale[0]), float(cfg.evader_speed),
+                   (wp.start, wp.stop) if wp else None,
+                   tuple((layout.slice(p.name).start, layout.slice(p.name).start + 2) for p in cfg.pursuers),
+                   prior_gain if waypoints else 0.0)
+
+    @property
+    def extra(self) -> int:
+        return (4 if self.waypoint else 0) + len(self.pursuers)
+
+    @property
+    def in_dim(self) -> int:
+        return self.obs_dim + self.extra
+
+
+class Features(nn.Module):
+    """obs -> [obs clamped, engineered features]; also the follower's action (the residual prior)."""
+
+    def __init__(self, spec: FeatureSpec) -> None:
+        super().__init__()
+        self.spec = spec
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        s = self.spec
+        obs = torch.nan_to_num(obs, nan=0.0, posinf=10.0, neginf=-10.0).clamp(-10.0, 10.0)
+        parts, prior = [obs], None
+        if s.waypoint is not None:
+            w = obs[:, s.waypoint[0]:s.waypoint[1]] * s.scale
+            d = w.norm(dim=1, keepdim=True)
+            unit = w / d.clamp_min(1e-6)
+            reach = (d / s.max_speed).clamp(max=1.0)
+            parts += [unit, reach, torch.log1p(d / 10.0) / 6.0]
+            prior = unit * reach
+        for a, b in s.pursuers:
+            parts.append((obs[:, a:b] * s.scale).norm(dim=1, keepdim=True).div(300.0).clamp(max=4.0))
+        return torch.cat(parts, dim=1), prior
+
+
+def mlp(inp: int, out: int, hidden: int) -> nn.Sequential:
+    net = nn.Sequential(nn.Linear(inp, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, out))
+    for m in net:
+        if isinstance(m, nn.Linear):
+            nn.init.xavier_uniform_(m.weight)
+            nn.init.zeros_(m.bias)
+    return net
+
+
+class Actor(nn.Module):
+    """Gaussian policy squashed by tanh (SAC) or a deterministic tanh policy (DDPG)."""
+
+    def __init__(self, spec: FeatureSpec, hidden: int, stochastic: bool) -> None:
+        super().__init__()
+        self.spec, self.stochastic = spec, stochastic
+        self.features = Features(spec)
+        self.net = mlp(spec.in_dim, 4 if stochastic else 2, hidden)
+        if spec.prior_gain:
+            # Start at the prior: a near-zero learned mean and a moderate spread (std e^-1).
+            last = self.net[-1]
+            assert isinstance(last, nn.Linear)
+            with torch.no_grad():
+                last.weight.mul_(0.01)
+                if stochastic:
+                    last.bias[2:] = -1.0
+
+    def forward(self, obs: torch.Tensor, deterministic: bool = False,
+                noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(actions in (-1, 1)^2, log-probabilities (zeros for DDPG or deterministic)). ``noise`` (B, 2) replaces
+        the Gaussian draw, which makes a stochastic action reproducible."""
+        x, prior = self.features(obs)
+        out = self.net(x)
+        mean = out[:, :2] if self.stochastic else out
+        if prior is not None:
+            mean = mean + self.spec.prior_gain * prior
+        if not self.stochastic or deterministic:
+            return torch.tanh(mean), torch.zeros(len(obs))
+        std = out[:, 2:].clamp(-20.0, 2.0).exp()
+        eps = torch.randn_like(mean) if noise is None else noise
+        u = mean + std * eps
+        a = torch.tanh(u)
+        logp = (-0.5 * eps ** 2 - std.log() - 0.5 * np.log(2 * np.pi)).sum(1)
+        logp = logp - torch.log(1 - a.pow(2) + 1e-6).sum(1)
+        return a, logp
+
+
+class Critic(nn.Module):
+    def __init__(self, spec: FeatureSpec, hidden: int) -> None:
+        super().__init__()
+        self.features = Features(spec)
+        self.q1 = mlp(spec.in_dim + 2, 1, hidden)
+        self.q2 = mlp(spec.in_dim + 2, 1, hidden)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = torch.cat([self.features(obs)[0], act], dim=1)
+        return self.q1(x).squeeze(1), self.q2(x).squeeze(1)
+
+
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    x = x + np.uint64(0x9E3779B97F4A7C15)
+    x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def policy_noise(seeds: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """(B, 2) standard normals, one pair per (episode seed, step), from a counter-based hash (SplitMix64, then
+    Box-Muller): the same stochastic action whether an episode runs in-process or through the service, alone or in
+    any batch, at about 1 µs per row."""
+    s = np.asarray(seeds).astype(np.uint64).ravel()
+    t = np.asarray(steps).astype(np.uint64).ravel()
+    h1 = _splitmix64(_splitmix64(s) ^ (t * np.uint64(2) + np.uint64(1)))
+    h2 = _splitmix64(h1)
+    u1 = ((h1 >> np.uint64(11)).astype(np.float64) + 0.5) / 2.0**53  # (0, 1)
+    u2 = (h2 >> np.uint64(11)).astype(np.float64) / 2.0**53
+    r = np.sqrt(-2.0 * np.log(u1))
+    return np.stack([r * np.cos(2 * np.pi * u2), r * np.sin(2 * np.pi * u2)], axis=1).astype(np.float32)
+
+
+@dataclass
+class LoadedActor:
+    """A trained actor ready to act: batched numpy in, numpy out, in eval mode and without gradients."""
+
+    domain: str
+    view: str
+    kind: str
+    actor: Actor
+    manifest: dict[str, Any] = field(repr=False)
+    trained: bool = True
+    batched: bool = True
+
+    @property
+    def name(self) -> str:
+        return f"{self.manifest.get('name', self.kind)} (trained, {self.manifest['metrics'].get('env_steps')} steps)"
+
+    @property
+    def with_waypoint(self) -> bool:
+        return self.actor.spec.waypoint is not None
+
+    def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+        """(B, obs_dim) -> (B, 2) vectors of norm <= 1. Without ``noise`` the action is the mean's tanh
+        (deterministic); with it, the seeded stochastic action."""
+        with torch.inference_mode():
+            t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
+            a, _ = self.actor(t, deterministic=noise is None,
+                              noise=None if noise is None else torch.from_numpy(np.asarray(noise, np.float32)))
+        a = a.numpy().astype(np.float64)
+        norm = np.maximum(np.hypot(a[:, 0], a[:, 1]), 1.0)
+        return a / norm[:, None]
+
+
+# role -> (checkpoint infix, algorithm): the hierarchy's low level and the two RL-only baselines
+ROLES = {"low_level": ("sac", "sac"), "sac_only": ("sac_rl", "sac"), "ddpg_only": ("ddpg_rl", "ddpg")}
+
+
+def actor_path(domain: str, view: str = "global", role: str = "low_level") -> Path:
+    """models/checkpoints/<domain>_<sac|sac_rl|ddpg_rl>_<view>.safetensors"""
+    return CHECKPOINT_DIR / f"{domain}_{ROLES[role][0]}_{view}.safetensors"
+
+
+def load_actor(domain: str, view: str = "global", role: str = "low_level",
+               checkpoint: str | Path | None = None) -> LoadedActor:
+    """The shipped (or a given) actor of a role (see ``ROLES``); raises CheckpointError if it is missing or does
+    not fit."""
+    if role not in ROLES:
+        raise ValueError(f"unknown role {role!r}; known: {sorted(ROLES)}")
+    kind = ROLES[role][1]
+    path = Path(checkpoint) if checkpoint is not None else actor_path(domain, view, role)
+    tensors, manifest = load_weights(path, kind=kind, domain=domain)
+    try:
+        spec = FeatureSpec(**{**manifest["features"], "waypoint": tuple(manifest["features"]["waypoint"])
+                              if manifest["features"].get("waypoint") else None,
+                              "pursuers": tuple(tuple(p) for p in manifest["features"]["pursuers"])})
+        hidden = int(manifest["hidden"])
+    except (KeyError, TypeError) as exc:
+        raise CheckpointError(f"checkpoint {path.name}: manifest has no usable feature spec ({exc})") from None
+    if spec.obs_dim != ObservationLayout.for_domain(get_domain(domain), spec.waypoint is not None).size:
+        raise CheckpointError(f"checkpoint {path.name}: observation size {spec.obs_dim} does not fit {domain}")
+    actor = Actor(spec, hidden, stochastic=kind == "sac")
+    load_into(actor, {k[6:]: v for k, v in tensors.items() if k.startswith("actor.")}, path.name)
+    actor.eval()
+    return LoadedActor(domain, str(manifest.get("view", view)), kind, actor, manifest)
+
+
+def spec_dict(spec: FeatureSpec) -> dict[str, Any]:
+    return asdict(spec)
