@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: serve demo test test-all lint bench clean
+.PHONY: serve demo test test-all lint bench table1 clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,14 @@ test-all: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/sim_speed.py
+
+# The paper's Table I on our simulator (issue 6): 8 methods x 100 episodes, global and local view, ~10 min.
+TABLE1 = a_star,rrt_star,vo,ddpg,sac,diffusion_only,diffusion_rl,diffusion_rl_map
+table1: $(STAMP)
+	for view in global local; do \
+	  $(PY) -m sim.bench --plugin models.bench_methods --methods $(TABLE1) --view $$view --episodes 100 \
+	    --workers 2 --out benchmarks/results/table1_$$view || exit 1; \
+	done
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -6,6 +6,7 @@
 - ``diffusion_rl_map``: 30 diffusion paths (10 per hideout, one batch, seeded by the episode), the lowest-cost valid
   one on the domain's learned costmap (``models.costmap.select``, the service's scoring), followed by SAC.
 - ``sac``, ``ddpg``: the RL-only baselines, no waypoints, trained on the 'rl' reward.
+- ``diffusion_rl_det``, ``diffusion_rl_map_det``: the same with the actor's mean action instead of a sample.
 
 Learned actors act stochastically as the spec's evaluation does (method.md §4), with the noise drawn from
 (episode seed, step) so each episode is reproducible alone, in any batch, and through the service.
@@ -84,5 +85,9 @@ register(Method("diffusion_rl", SacFollower, waypoints=_diffusion,
                 description="one diffusion path to a random hideout, followed by the SAC low level"))
 register(Method("diffusion_rl_map", SacFollower, waypoints=_map,
                 description="30 diffusion paths, the cheapest on the learned costmap, followed by SAC"))
+register(Method("diffusion_rl_det", lambda e: LearnedEvader(e, "low_level", deterministic=True), waypoints=_diffusion,
+                description="diffusion_rl with the actor's mean action (our option; the spec evaluates sampling)"))
+register(Method("diffusion_rl_map_det", lambda e: LearnedEvader(e, "low_level", deterministic=True), waypoints=_map,
+                description="diffusion_rl_map with the actor's mean action"))
 register(Method("sac", lambda e: LearnedEvader(e, "sac_only"), description="SAC on the 'rl' reward, no waypoints"))
 register(Method("ddpg", lambda e: LearnedEvader(e, "ddpg_only"), description="DDPG on the 'rl' reward, no waypoints"))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from pathlib import Path
 
@@ -16,9 +17,11 @@ from .render import draw_state, write_png, write_video
 from .runner import prepare, run_episodes
 
 
-def play(domain: str, policy_name: str, seeds: list[int], view: str = "global") -> list[dict[str, float]]:
+def play(domain: str, policy_name: str, seeds: list[int], view: str = "global",
+         plugins: list[str] | None = None) -> list[dict[str, float]]:
     """Play one batch of episodes (one per seed) to the end; returns each episode's metrics."""
-    return [{k: v for k, v in e.items() if k != "seed"} for e in run_episodes(domain, view, policy_name, seeds)]
+    return [{k: v for k, v in e.items() if k != "seed"}
+            for e in run_episodes(domain, view, policy_name, seeds, plugins or [])]
 
 
 def render_episode(domain: str, policy_name: str, seed: int, out: Path, view: str = "global",
@@ -38,6 +41,11 @@ def render_episode(domain: str, policy_name: str, seed: int, out: Path, view: st
 
 
 def main(argv: list[str] | None = None) -> int:
+    # plugins first: the methods they register are valid --policy choices
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--plugin", action="append", default=[])
+    for plugin in pre.parse_known_args(argv)[0].plugin:
+        importlib.import_module(plugin)
     parser = argparse.ArgumentParser(prog="python -m sim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="play episodes with a built-in evader policy")
@@ -47,11 +55,13 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--episodes", type=int, default=5)
     run.add_argument("--first-seed", type=int, default=1_000_001)
     run.add_argument("--render", type=Path, default=None, help="folder for a PNG and an MP4 per episode")
+    run.add_argument("--plugin", action="append", default=[], help="module that registers more methods "
+                     "(models.bench_methods: the learned ones)")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))
-    episodes = play(args.domain, args.policy, seeds, args.view)
+    episodes = play(args.domain, args.policy, seeds, args.view, args.plugin)
     print(f"{args.domain} ({args.view} view), policy {args.policy}, seeds {seeds[0]}..{seeds[-1]}\n")
     print("| seed | " + " | ".join(episodes[0]) + " |")
     print("|---" * (len(episodes[0]) + 1) + "|")
