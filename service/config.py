@@ -29,6 +29,8 @@ class Settings(BaseSettings):
     step_batch_size: int = 256
     step_batch_wait_ms: float = 1.0
     torch_threads: int = 1
+    workers: int = Field(1, ge=1, le=16, description="server processes sharing the port and the store; /metrics "
+                         "then reports the worker that answers the scrape")
 
     @property
     def db_path(self) -> Path:

@@ -77,10 +77,10 @@ class Services:
         self.metrics = Metrics()
         self.store = Store(settings.db_path)
         self.domains: dict[str, Domain] = {}
-        # Write-through caches: the store is the truth, this process its only writer.
+        # The store is the truth; other worker processes may write it too. Costmaps are cached by version (one
+        # cheap version read per use); episodes are read from the store on every step.
         self._costmaps: dict[str, Costmap] = {}
         self._grids: dict[str, tuple[int, tuple[str, ...], np.ndarray, list[Zone]]] = {}
-        self._episodes: dict[str, dict[str, Any]] = {}
         for name in settings.domains:
             cfg = get_domain(name)
             codec = ObservationCodec.for_domain(cfg)
@@ -204,7 +204,7 @@ class Services:
     def costmap(self, cid: str) -> Costmap:
         """A copy the caller may change (write it back with ``write_costmap``)."""
         cm = self._costmaps.get(cid)
-        if cm is None:
+        if cm is None or cm.version != self.store.costmap_version(cid):
             cm = self.store.get_costmap(cid)
             if cm is None:
                 raise not_found("costmap", cid)
@@ -231,7 +231,7 @@ class Services:
     def write_costmap(self, cm: Costmap, if_match: str | None) -> Costmap:
         expected = None
         if if_match is not None and if_match.strip() != "*":
-            current = self._costmaps.get(cm.id) or self.store.get_costmap(cm.id)
+            current = self.store.get_costmap(cm.id)  # not the cache: another worker may have written it
             if current is None or if_match.strip() != current.etag:
                 raise ApiError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag "
                                f"{current.etag if current else '(none: the costmap does not exist)'}", "If-Match")
@@ -334,24 +334,19 @@ class Services:
               "seed": int(seed) if seed is not None else secrets.randbits(63), "deterministic": deterministic,
               "created_at": datetime.now(UTC).isoformat()}
         self.store.put_episode(ep["episode_id"], ep)
-        self._episodes[ep["episode_id"]] = ep
         return Episode.model_validate(ep)
 
     def episode(self, eid: str) -> dict[str, Any]:
-        ep = self._episodes.get(eid)
+        ep = self.store.get_episode(eid)
         if ep is None:
-            ep = self.store.get_episode(eid)
-            if ep is None:
-                raise not_found("episode", eid)
-            self._episodes[eid] = ep
+            raise not_found("episode", eid)
         return ep
 
     def end_episode(self, eid: str) -> bool:
-        self._episodes.pop(eid, None)
         return self.store.delete_episode(eid)
 
     async def step(self, eid: str, observation: list[float]) -> StepResponse:
-        ep = dict(self.episode(eid))
+        ep = self.episode(eid)
         dom = self.domain(ep["domain"])
         obs = self.check_obs(dom, observation, False, "observation")
         wps = np.asarray(ep["waypoints"], dtype=np.float64)
@@ -368,7 +363,6 @@ class Services:
         finished = math.dist(pos, wps[-1]) <= dom.config.reach_radius
         ep.update(waypoint_index=k, finished=finished, steps=ep["steps"] + 1)
         self.store.put_episode(eid, ep)  # committed before the answer leaves
-        self._episodes[eid] = ep
         speed, heading = vector_to_polar(vec, dom.config.evader_speed)
         return StepResponse(action=Action(speed=speed, heading=heading, vector=(float(vec[0]), float(vec[1]))),
                             waypoint_index=k, finished=finished, step=ep["steps"])

@@ -45,6 +45,7 @@ class Store:
         # kill -9) loses nothing acknowledged; only an OS crash or power loss could drop the last commits. FULL
         # would fsync every episode step.
         self._db.execute("PRAGMA synchronous=NORMAL")
+        self._db.execute("PRAGMA busy_timeout=10000")  # several worker processes may share the file
         self._db.executescript(SCHEMA)
         self._lock = threading.Lock()
 
@@ -67,6 +68,11 @@ class Store:
             row = self._db.execute("SELECT * FROM costmaps WHERE id = ?", (cid,)).fetchone()
         return self._row_to_costmap(row) if row else None
 
+    def costmap_version(self, cid: str) -> int | None:
+        with self._lock:
+            row = self._db.execute("SELECT version FROM costmaps WHERE id = ?", (cid,)).fetchone()
+        return int(row[0]) if row else None
+
     def list_costmaps(self) -> list[Costmap]:
         with self._lock:
             rows = self._db.execute("SELECT * FROM costmaps ORDER BY id").fetchall()
@@ -78,24 +84,36 @@ class Store:
         zones = json.dumps([z.model_dump(mode="json") for z in cm.zones])
         grid = np.ascontiguousarray(cm.grid, dtype=np.float64)
         with self._lock:
-            cur = self._db.execute("SELECT version FROM costmaps WHERE id = ?", (cm.id,)).fetchone()
-            if cur is None:
-                version = 1
-                self._db.execute("INSERT INTO costmaps VALUES (?,?,?,?,?,?,?,?,?,?)",
-                                 (cm.id, cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(),
-                                  zones, now.isoformat()))
-            else:
-                if create_only:
-                    return self._row_to_costmap(self._db.execute("SELECT * FROM costmaps WHERE id = ?",
-                                                                 (cm.id,)).fetchone())
-                if expected_version is not None and cur[0] != expected_version:
-                    raise VersionConflictError(cur[0])
-                version = cur[0] + 1
-                self._db.execute(
-                    "UPDATE costmaps SET domain=?, version=?, source=?, resolution=?, rows=?, cols=?, grid=?, "
-                    "zones=?, updated_at=? WHERE id=? AND version=?",
-                    (cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
-                     now.isoformat(), cm.id, cur[0]))
+            self._db.execute("BEGIN IMMEDIATE")  # the version check and the write as one transaction
+            try:
+                return self._put_costmap_locked(cm, expected_version, create_only, now, zones, grid)
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            finally:
+                if self._db.in_transaction:
+                    self._db.execute("COMMIT")
+
+    def _put_costmap_locked(self, cm: Costmap, expected_version: int | None, create_only: bool, now: datetime,
+                            zones: str, grid: np.ndarray) -> Costmap:
+        cur = self._db.execute("SELECT version FROM costmaps WHERE id = ?", (cm.id,)).fetchone()
+        if cur is None:
+            version = 1
+            self._db.execute("INSERT INTO costmaps VALUES (?,?,?,?,?,?,?,?,?,?)",
+                             (cm.id, cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(),
+                              zones, now.isoformat()))
+        else:
+            if create_only:
+                return self._row_to_costmap(self._db.execute("SELECT * FROM costmaps WHERE id = ?",
+                                                             (cm.id,)).fetchone())
+            if expected_version is not None and cur[0] != expected_version:
+                raise VersionConflictError(cur[0])
+            version = cur[0] + 1
+            self._db.execute(
+                "UPDATE costmaps SET domain=?, version=?, source=?, resolution=?, rows=?, cols=?, grid=?, "
+                "zones=?, updated_at=? WHERE id=? AND version=?",
+                (cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
+                 now.isoformat(), cm.id, cur[0]))
         return Costmap(cm.id, cm.domain, grid, cm.resolution, version, cm.source, cm.zones, now)
 
     # ------------------------------------------------------------------ plans and episodes

@@ -314,3 +314,24 @@ def test_openapi_document_lists_every_route_with_examples(client: TestClient) ->
     schemas = doc["components"]["schemas"]
     assert schemas["PlanRequest"].get("examples") and schemas["ZoneIn"].get("examples")
     assert "ErrorResponse" in schemas
+
+
+def test_two_workers_sharing_the_store_stay_consistent(tmp_path) -> None:
+    """DRP_WORKERS > 1 runs several apps on one SQLite file: a write through one is what the other serves next."""
+    with _client(tmp_path) as a, _client(tmp_path) as b:
+        info = a.get(f"/v1/costmaps/{DEFAULT}").json()
+        r = a.post(f"/v1/costmaps/{DEFAULT}/zones", json={"id": "z", "shape": "circle", "center": [1000, 1600],
+                                                          "radius": 300}, headers={"If-Match": info["etag"]})
+        assert r.status_code == 201
+        assert b.post("/v1/plan", json=PLAN).json()["costmap_version"] == info["version"] + 1
+        stale = b.delete(f"/v1/costmaps/{DEFAULT}/zones/z", headers={"If-Match": info["etag"]})
+        assert stale.status_code == 412  # b knows the version a wrote
+        env = sim.make("prisoner_escape")
+        obs, info_ = env.reset(seed=9)
+        path = np.stack([np.linspace(info_["evader_position"][0], 323, 10),
+                         np.linspace(info_["evader_position"][1], 1623, 10)], axis=1).round().tolist()
+        eid = a.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()["episode_id"]
+        for k in range(6):  # alternate the workers, as a load balancer would
+            body = (a if k % 2 else b).post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()}).json()
+            assert body["step"] == k + 1
+            obs, *_ = env.step(np.array([body["action"]["speed"], body["action"]["heading"]]))
