@@ -335,3 +335,22 @@ def test_two_workers_sharing_the_store_stay_consistent(tmp_path) -> None:
             body = (a if k % 2 else b).post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()}).json()
             assert body["step"] == k + 1
             obs, *_ = env.step(np.array([body["action"]["speed"], body["action"]["heading"]]))
+
+
+def test_a_new_default_costmap_replaces_the_stored_one_and_keeps_the_zones(tmp_path) -> None:
+    from service.costmaps import Costmap
+    from service.schemas.costmap import Zone
+    from service.store import Store
+
+    store = Store(tmp_path / "service.sqlite3")  # a store from before the learned costmap was shipped
+    zone = Zone(id="keep", shape="circle", center=(1000, 1600), radius=100)
+    store.put_costmap(Costmap(DEFAULT, "prisoner_escape", np.zeros((243, 243)), 10.0, source="obstacle-only old",
+                              zones=[zone]))
+    store.close()
+    with _client(tmp_path) as c:
+        info = c.get(f"/v1/costmaps/{DEFAULT}").json()
+        expected = "learned" if costmap_path("prisoner_escape").exists() else "obstacle-only default"
+        assert info["source"].startswith(expected) and info["version"] == 2
+        assert [z["id"] for z in info["zones"]] == ["keep"]
+    with _client(tmp_path) as c:  # an unchanged checkpoint is not a new version
+        assert c.get(f"/v1/costmaps/{DEFAULT}").json()["version"] == 2
