@@ -142,6 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     opt_c = torch.optim.Adam(critic.parameters(), lr=args.lr)
     opt_alpha = torch.optim.Adam([log_alpha], lr=args.lr)
     start_step = 0
+    t0_offset = 0.0
+    history: list[dict] = []
     weights = out / f"{name}.safetensors"
     source = weights if args.resume and weights.exists() else Path(args.init_from) if args.init_from else None
     if source is not None:
@@ -151,7 +153,12 @@ def main(argv: list[str] | None = None) -> int:
         critic_t.load_state_dict({k[9:]: v for k, v in state.items() if k.startswith("critic_t.")})
         log_alpha.data.copy_(state["log_alpha"])
         if source == weights:
-            start_step = int(json.loads(weights.with_suffix(".json").read_text())["metrics"]["env_steps"])
+            previous = json.loads(weights.with_suffix(".json").read_text())
+            start_step = int(previous["metrics"]["env_steps"])
+            # the clock and the history carry over, so the manifest describes the whole run
+            t0_offset = float(previous.get("training_seconds", 0.0))
+            history = [*previous.get("history", []), {"command": previous.get("command"),
+                                                      "until_env_steps": start_step}]
 
     buffer = Replay(args.buffer_size, obs_dim)
     obs, _ = env.reset(seed=args.seed * 1_000_003 + start_step)
@@ -161,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     if start_step == 0:
         writer.writerow(["env_steps", "episodes", "return_mean", "success", "detections", "q_loss", "actor_loss",
                          "alpha", "seconds"])
-    t0 = time.perf_counter()
+    t0 = time.perf_counter() - t0_offset
     episodes, recent = 0, []
     q_loss = a_loss = float("nan")
     step = start_step
@@ -194,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         obs = nxt
         step += args.num_envs
         bar.update(args.num_envs)
-        if step >= args.learning_starts and len(buffer) >= args.batch_size:
+        if len(buffer) >= max(args.batch_size, args.learning_starts):  # also refills the buffer after --resume
             for _ in range(args.updates_per_step):
                 o, a, r, o2, d = buffer.sample(args.batch_size, rng)
                 with torch.no_grad():
@@ -239,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
             bar.set_postfix(ret=f"{ret:.1f}", succ=f"{succ:.2f}", det=f"{det:.0f}")
             recent = []
         if step % args.checkpoint_every < args.num_envs or step >= args.total_steps:
-            _save(weights, actor, critic, critic_t, log_alpha, args, name, step, episodes, t0, argv)
+            _save(weights, actor, critic, critic_t, log_alpha, args, name, step, episodes, t0, argv, history)
     bar.close()
     log_file.close()
     _plot(log_path, out / f"{name}_curve.png")
@@ -247,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _save(weights: Path, actor: Actor, critic: Critic, critic_t: Critic, log_alpha: torch.Tensor, args: Args,
-          name: str, step: int, episodes: int, t0: float, argv: list[str] | None) -> None:
+          name: str, step: int, episodes: int, t0: float, argv: list[str] | None, history: list[dict]) -> None:
     bundle = nn.Module()
     bundle.actor, bundle.critic, bundle.critic_t = actor, critic, critic_t
     bundle.register_buffer("log_alpha", log_alpha.detach().clone())
@@ -256,7 +263,7 @@ def _save(weights: Path, actor: Actor, critic: Critic, critic_t: Critic, log_alp
         "obs_dim": actor.spec.obs_dim, "features": spec_dict(actor.spec), "hidden": args.hidden,
         "train_args": dataclasses.asdict(args),
         "command": "python -m models.train_sac " + " ".join(sys.argv[1:] if argv is None else argv),
-        "training_seconds": round(time.perf_counter() - t0, 1), "torch": torch.__version__,
+        "training_seconds": round(time.perf_counter() - t0, 1), "torch": torch.__version__, "history": history,
         "metrics": {"env_steps": step, "episodes": episodes},
     })
 
