@@ -35,7 +35,10 @@ table1: $(STAMP)
 	for view in global local; do \
 	  $(PY) -m sim.bench --plugin models.bench_methods --methods $(TABLE1) --view $$view --episodes 100 \
 	    --workers 2 --out benchmarks/results/table1_$$view || exit 1; \
+	  $(PY) -m sim.bench --plugin models.bench_methods --methods diffusion_rl_det,diffusion_rl_map_det \
+	    --view $$view --episodes 100 --workers 2 --out benchmarks/results/table1_$${view}_det || exit 1; \
 	done
+	$(PY) benchmarks/table1.py benchmarks/results
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache
