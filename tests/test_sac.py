@@ -147,3 +147,12 @@ def test_shipped_costmap_and_selection() -> None:
     hot[np.hypot(xx * 10 + 5 - cx, (242 - yy) * 10 + 5 - cy) <= 200] = 1.0
     k2 = select(out.paths, out.valid, hot, resolution)
     assert k2 != k and np.hypot(*(out.paths[k2] - (cx, cy)).T).min() > 100
+
+
+@pytest.mark.parametrize("view", ["global", "local"])
+def test_every_table1_method_runs_from_the_shipped_checkpoints(view: str) -> None:
+    from sim.runner import run_episodes
+
+    for method in ("a_star", "rrt_star", "vo", "ddpg", "sac", "diffusion_only", "diffusion_rl", "diffusion_rl_map"):
+        (episode,) = run_episodes("prisoner_escape", view, method, [1_000_001], plugins=["models.bench_methods"])
+        assert episode["time"] > 0 and episode["score"] == 50 * (2 * episode["success"] - 1) - episode["detections"]
