@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     opt_a = torch.optim.Adam(actor.parameters(), lr=args.lr)
     opt_c = torch.optim.Adam(critic.parameters(), lr=args.lr)
     opt_alpha = torch.optim.Adam([log_alpha], lr=args.lr)
-    start_step = 0
+    start_step = start_episodes = 0
     t0_offset = 0.0
     history: list[dict] = []
     weights = out / f"{name}.safetensors"
@@ -155,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         if source == weights:
             previous = json.loads(weights.with_suffix(".json").read_text())
             start_step = int(previous["metrics"]["env_steps"])
+            start_episodes = int(previous["metrics"].get("episodes", 0))
             # the clock and the history carry over, so the manifest describes the whole run
             t0_offset = float(previous.get("training_seconds", 0.0))
             history = [*previous.get("history", []), {"command": previous.get("command"),
@@ -169,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         writer.writerow(["env_steps", "episodes", "return_mean", "success", "detections", "q_loss", "actor_loss",
                          "alpha", "seconds"])
     t0 = time.perf_counter() - t0_offset
-    episodes, recent = 0, []
+    episodes, recent = start_episodes, []
     q_loss = a_loss = float("nan")
     step = start_step
     bar = tqdm(total=args.total_steps, initial=start_step, desc=name, unit="step")
