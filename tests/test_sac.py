@@ -156,3 +156,17 @@ def test_every_table1_method_runs_from_the_shipped_checkpoints(view: str) -> Non
     for method in ("a_star", "rrt_star", "vo", "ddpg", "sac", "diffusion_only", "diffusion_rl", "diffusion_rl_map"):
         (episode,) = run_episodes("prisoner_escape", view, method, [1_000_001], plugins=["models.bench_methods"])
         assert episode["time"] > 0 and episode["score"] == 50 * (2 * episode["success"] - 1) - episode["detections"]
+
+
+def test_path_cost_is_the_spec_formula() -> None:
+    """method.md §6 written out by hand for one path: 100 points uniform in waypoint index, truncated, read at
+    (col = x // 10, row = 242 - y // 10); cost = sum of the pixel values × the dense path's length."""
+    rng = np.random.default_rng(3)
+    grid = rng.random((243, 243))
+    path = rng.uniform(0, 2427, (10, 2))
+    s = np.linspace(0, 9, 100)
+    dense = np.trunc(np.stack([np.interp(s, np.arange(10), path[:, 0]), np.interp(s, np.arange(10), path[:, 1])], 1))
+    length = sum(np.hypot(*(dense[k + 1] - dense[k])) for k in range(99))
+    want = sum(grid[242 - int(y // 10), int(x // 10)] for x, y in dense) * length
+    cost, got_length = path_costs(path[None], grid, 10.0)
+    assert cost[0] == pytest.approx(want, rel=1e-12) and got_length[0] == pytest.approx(length, rel=1e-12)
