@@ -27,9 +27,11 @@ async def list_models(services: Services = Depends(get_services)) -> list[ModelI
                                       "data": {k: manifest.get("data", {}).get(k) for k in ("file", "train", "val")}}))
         for view, policy in dom.policies.items():
             pm: dict = getattr(policy, "manifest", {})
+            actor = getattr(policy, "actor", None)  # the served network only, not the critics kept for resuming
             out.append(ModelInfo(name=f"{name}_policy_{view}", domain=name, kind="policy",
                                  version=pm.get("sha256", "scripted")[:12], sha256=pm.get("sha256", ""),
-                                 parameters=int(pm.get("parameters", 0)), trained=policy.trained,
+                                 parameters=sum(p.numel() for p in actor.parameters()) if actor else 0,
+                                 trained=policy.trained,
                                  summary={"policy": policy.name, "metrics": pm.get("metrics"),
                                           "command": pm.get("command"),
                                           "training_seconds": pm.get("training_seconds")}))
