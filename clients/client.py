@@ -168,11 +168,7 @@ class PlannerClient(_Base):
     def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,
                        waypoints: Sequence[Point] | None = None, seed: int | None = None,
                        deterministic: bool = False) -> Episode:
-        body = _episode_body(domain, view, seed, deterministic)
-        if plan_id is not None:
-            body["plan_id"] = plan_id
-        if waypoints is not None:
-            body["waypoints"] = [list(map(float, p)) for p in waypoints]
+        body = _episode_body(domain, view, plan_id, waypoints, seed, deterministic)
         return self._get(Episode, "POST", "/v1/episodes", json=body)
 
     def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
@@ -188,8 +184,13 @@ class PlannerClient(_Base):
                                                                                  for o in observations]})
 
 
-def _episode_body(domain: str, view: str, seed: int | None, deterministic: bool) -> dict[str, Any]:
+def _episode_body(domain: str, view: str, plan_id: str | None, waypoints: Sequence[Point] | None,
+                  seed: int | None, deterministic: bool) -> dict[str, Any]:
     body: dict[str, Any] = {"domain": domain, "view": view, "deterministic": deterministic}
+    if plan_id is not None:
+        body["plan_id"] = plan_id
+    if waypoints is not None:
+        body["waypoints"] = [list(map(float, p)) for p in waypoints]
     if seed is not None:
         body["seed"] = int(seed)
     return body
@@ -235,11 +236,7 @@ class AsyncPlannerClient(_Base):
     async def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,
                              waypoints: Sequence[Point] | None = None, seed: int | None = None,
                              deterministic: bool = False) -> Episode:
-        body = _episode_body(domain, view, seed, deterministic)
-        if plan_id is not None:
-            body["plan_id"] = plan_id
-        if waypoints is not None:
-            body["waypoints"] = [list(map(float, p)) for p in waypoints]
+        body = _episode_body(domain, view, plan_id, waypoints, seed, deterministic)
         return Episode.model_validate((await self._request("POST", "/v1/episodes", json=body)).json())
 
     async def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
