@@ -97,4 +97,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(StarletteHTTPException, http_error_handler)
     for module in (health, models, plans, costmaps, episodes):
         app.include_router(module.router)
+    app.router.routes[:0] = episodes.FAST_ROUTES
     return app

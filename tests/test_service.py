@@ -354,3 +354,25 @@ def test_a_new_default_costmap_replaces_the_stored_one_and_keeps_the_zones(tmp_p
         assert [z["id"] for z in info["zones"]] == ["keep"]
     with _client(tmp_path) as c:  # an unchanged checkpoint is not a new version
         assert c.get(f"/v1/costmaps/{DEFAULT}").json()["version"] == 2
+
+
+def test_step_fast_path_checks_like_the_documented_route(tmp_path) -> None:
+    with _client(tmp_path, api_key="k") as c:
+        path = [[2300.0 - 200 * i, 2300.0 - 20 * i] for i in range(10)]  # along the top, clear of the mountain
+        eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path},
+                     headers={"X-API-Key": "k"}).json()["episode_id"]
+        obs = sim.make("prisoner_escape").reset(seed=2)[0].tolist()
+        url = f"/v1/episodes/{eid}/step"
+        assert c.post(url, json={"observation": obs}).status_code == 401
+        assert c.post(url, json={"observation": obs}, headers={"X-API-Key": "no"}).status_code == 403
+        key = {"X-API-Key": "k"}
+        for body, field in (({"observation": "x"}, "observation"), ({"observation": [True] * 25}, "observation"),
+                            ({}, "observation"), ({"observation": obs[:3]}, "observation")):
+            r = c.post(url, json=body, headers=key)
+            assert r.status_code == 422 and r.json()["error"]["field"] == field, body
+        r = c.post(url, content=b"{not json", headers={**key, "Content-Type": "application/json"})
+        assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request"
+        assert c.post("/v1/episodes/nope/step", json={"observation": obs}, headers=key).status_code == 404
+        ok = c.post(url, json={"observation": obs}, headers=key)
+        assert ok.status_code == 200 and ok.json()["step"] == 1
+        assert "/v1/episodes/{episode_id}/step" in c.get("/openapi.json").json()["paths"]

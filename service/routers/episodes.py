@@ -1,10 +1,13 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Response
+import json
+
+from fastapi import APIRouter, Depends, Request, Response
+from starlette.routing import Route
 
 from ..core import Services
 from ..deps import get_services, require_write
-from ..errors import not_found
+from ..errors import invalid, not_found
 from ..schemas.common import ErrorResponse
 from ..schemas.episode import ActRequest, ActResponse, Episode, EpisodeCreate, StepRequest, StepResponse
 
@@ -49,3 +52,23 @@ async def act(body: ActRequest, services: Services = Depends(get_services)) -> A
                       "observations")
     actions = await services.act(body.domain, body.view, body.observations, body.seeds, body.steps)
     return ActResponse(actions=actions, policy=services.domain(body.domain).policies[body.view].name)
+
+
+async def _fast_step(request: Request) -> Response:
+    """The hot path of ``step`` without FastAPI's dependency and model machinery (the route above documents it
+    and answers nothing this one does not): the same checks, the same errors, the same answer."""
+    services: Services = request.app.state.services
+    await require_write(request, request.headers.get("x-api-key"))
+    try:
+        body = json.loads(await request.body())
+    except ValueError:
+        raise invalid("invalid_request", "body: the body is not valid JSON", None) from None
+    obs = body.get("observation") if isinstance(body, dict) else None
+    if not isinstance(obs, list) or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in obs):
+        raise invalid("invalid_request", "observation: must be a list of numbers", "observation")
+    answer = await services.step(request.path_params["episode_id"], obs)
+    return Response(answer.model_dump_json(), media_type="application/json")
+
+
+# Matched before the FastAPI routes (see app.py); the APIRoute ``step`` stays for the OpenAPI document.
+FAST_ROUTES = [Route("/v1/episodes/{episode_id}/step", _fast_step, methods=["POST"])]
