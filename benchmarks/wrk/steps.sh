@@ -18,5 +18,5 @@ for workers in 1 2; do
     wrk -t1 -c32 -d${SECONDS_PER_RUN}s --latency -s /tmp/steps_$port.lua http://127.0.0.1:$port \
       | grep -E "Requests/sec|50%|99%|Non-2xx" || true
   done
-  kill $pid; wait $pid 2>/dev/null || true
+  pkill -f "service --port $port" || true; wait $pid 2>/dev/null || true; sleep 1
 done
