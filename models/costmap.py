@@ -189,29 +189,20 @@ def camera_affinity(grid: np.ndarray, world: World, resolution: float, obstacles
 
 
 def build(domain: str, view: str, episodes: int, batch: int, seed0: int = 0,
-          policy_factory: Any = None) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+          method: str = "diffusion_rl") -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Roll out the hierarchy (``diffusion_rl``: 1 diffusion path to a random hideout, the SAC follower) on seeds
     seed0..seed0+episodes-1 and record the risk events. Returns (grid, events, stats)."""
-    from sim.engine import BatchedEngine
-
-    from . import diffusion_waypoints
-    from .bench_methods import SacFollower
+    from sim.runner import prepare
 
     cfg = get_domain(domain)
     rule = RISK[domain]
-    provider = diffusion_waypoints(domain)
     events: list[np.ndarray] = []
     stats = {"episodes": 0, "success": 0.0, "detections": 0.0, "steps": 0}
-    seeds = np.arange(seed0, seed0 + episodes)
+    seeds = list(range(seed0, seed0 + episodes))
     for a in tqdm(range(0, episodes, batch), desc=f"costmap rollouts {domain}", unit="batch"):
         chunk = seeds[a:a + batch]
-        engine = BatchedEngine(cfg, len(chunk), view=view, waypoints=True)  # type: ignore[arg-type]
-        engine.reset(seeds=chunk)
+        engine, policy = prepare(domain, view, method, chunk, plugins=[f"{__package__}.bench_methods"])
         s = engine.state
-        engine.set_waypoints(np.arange(len(chunk)), np.stack(
-            [provider(s.evader_pos[i].copy(), s.hideouts[i].copy(), int(sd)) for i, sd in enumerate(chunk)]))
-        policy = (policy_factory or SacFollower)(engine)
-        policy.reset(engine, np.arange(len(chunk)), chunk)
         while not s.done.all():
             live = ~s.done
             engine.step_live(policy.act(engine.obs))

@@ -54,6 +54,15 @@ class FeatureSpec:
                    tuple((layout.slice(p.name).start, layout.slice(p.name).start + 2) for p in cfg.pursuers),
                    prior_gain if waypoints else 0.0)
 
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> FeatureSpec:
+        """The inverse of ``to_dict`` after a JSON round trip (lists back to tuples)."""
+        return cls(**{**d, "waypoint": tuple(d["waypoint"]) if d.get("waypoint") else None,
+                      "pursuers": tuple(tuple(p) for p in d["pursuers"])})
+
     @property
     def extra(self) -> int:
         return (4 if self.waypoint else 0) + len(self.pursuers)
@@ -112,18 +121,22 @@ class Actor(nn.Module):
                 if stochastic:
                     last.bias[2:] = -1.0
 
+    def mean_std(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The Gaussian's mean before the tanh (the prior included) and its std (None for DDPG)."""
+        x, prior = self.features(obs)
+        out = self.net(x)
+        mean = out[:, :2]
+        if prior is not None:
+            mean = mean + self.spec.prior_gain * prior
+        return mean, out[:, 2:].clamp(-20.0, 2.0).exp() if self.stochastic else None
+
     def forward(self, obs: torch.Tensor, deterministic: bool = False,
                 noise: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """(actions in (-1, 1)^2, log-probabilities (zeros for DDPG or deterministic)). ``noise`` (B, 2) replaces
         the Gaussian draw, which makes a stochastic action reproducible."""
-        x, prior = self.features(obs)
-        out = self.net(x)
-        mean = out[:, :2] if self.stochastic else out
-        if prior is not None:
-            mean = mean + self.spec.prior_gain * prior
-        if not self.stochastic or deterministic:
+        mean, std = self.mean_std(obs)
+        if std is None or deterministic:
             return torch.tanh(mean), torch.zeros(len(obs))
-        std = out[:, 2:].clamp(-20.0, 2.0).exp()
         eps = torch.randn_like(mean) if noise is None else noise
         u = mean + std * eps
         a = torch.tanh(u)
@@ -175,15 +188,8 @@ class _ActionGraph(nn.Module):
         self.actor = actor
 
     def forward(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        a = self.actor
-        x, prior = a.features(obs)
-        out = a.net(x)
-        mean = out[:, :2]
-        if prior is not None:
-            mean = mean + a.spec.prior_gain * prior
-        if not a.stochastic:
-            return torch.tanh(mean)
-        return torch.tanh(mean + out[:, 2:].clamp(-20.0, 2.0).exp() * noise)
+        mean, std = self.actor.mean_std(obs)
+        return torch.tanh(mean if std is None else mean + std * noise)
 
 
 @dataclass
@@ -245,19 +251,18 @@ def load_actor(domain: str, view: str = "global", role: str = "low_level",
     path = Path(checkpoint) if checkpoint is not None else actor_path(domain, view, role)
     tensors, manifest = load_weights(path, kind=kind, domain=domain)
     try:
-        spec = FeatureSpec(**{**manifest["features"], "waypoint": tuple(manifest["features"]["waypoint"])
-                              if manifest["features"].get("waypoint") else None,
-                              "pursuers": tuple(tuple(p) for p in manifest["features"]["pursuers"])})
+        spec = FeatureSpec.from_dict(manifest["features"])
         hidden = int(manifest["hidden"])
     except (KeyError, TypeError) as exc:
         raise CheckpointError(f"checkpoint {path.name}: manifest has no usable feature spec ({exc})") from None
     if spec.obs_dim != ObservationLayout.for_domain(get_domain(domain), spec.waypoint is not None).size:
         raise CheckpointError(f"checkpoint {path.name}: observation size {spec.obs_dim} does not fit {domain}")
     actor = Actor(spec, hidden, stochastic=kind == "sac")
-    load_into(actor, {k[6:]: v for k, v in tensors.items() if k.startswith("actor.")}, path.name)
+    load_into(actor, sub_state(tensors, "actor."), path.name)
     actor.eval()
     return LoadedActor(domain, str(manifest.get("view", view)), kind, actor, manifest)
 
 
-def spec_dict(spec: FeatureSpec) -> dict[str, Any]:
-    return asdict(spec)
+def sub_state(tensors: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    """One network's state from a training bundle (``actor.``, ``critic.``, ``critic_t.`` prefixes)."""
+    return {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}

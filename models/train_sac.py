@@ -37,7 +37,7 @@ import sim
 
 from . import diffusion_waypoints
 from .checkpoint import CHECKPOINT_DIR, save_checkpoint
-from .sac import Actor, Critic, FeatureSpec, spec_dict
+from .sac import Actor, Critic, FeatureSpec, sub_state
 
 
 @dataclass
@@ -148,9 +148,9 @@ def main(argv: list[str] | None = None) -> int:
     source = weights if args.resume and weights.exists() else Path(args.init_from) if args.init_from else None
     if source is not None:
         state = load_file(str(source))
-        actor.load_state_dict({k[6:]: v for k, v in state.items() if k.startswith("actor.")})
-        critic.load_state_dict({k[7:]: v for k, v in state.items() if k.startswith("critic.")})
-        critic_t.load_state_dict({k[9:]: v for k, v in state.items() if k.startswith("critic_t.")})
+        actor.load_state_dict(sub_state(state, "actor."))
+        critic.load_state_dict(sub_state(state, "critic."))
+        critic_t.load_state_dict(sub_state(state, "critic_t."))
         log_alpha.data.copy_(state["log_alpha"])
         if source == weights:
             previous = json.loads(weights.with_suffix(".json").read_text())
@@ -261,7 +261,7 @@ def _save(weights: Path, actor: Actor, critic: Critic, critic_t: Critic, log_alp
     bundle.register_buffer("log_alpha", log_alpha.detach().clone())
     save_checkpoint(weights, bundle, {
         "kind": args.algo, "domain": args.domain, "view": args.view, "name": name,
-        "obs_dim": actor.spec.obs_dim, "features": spec_dict(actor.spec), "hidden": args.hidden,
+        "obs_dim": actor.spec.obs_dim, "features": actor.spec.to_dict(), "hidden": args.hidden,
         "train_args": dataclasses.asdict(args),
         "command": "python -m models.train_sac " + " ".join(sys.argv[1:] if argv is None else argv),
         "training_seconds": round(time.perf_counter() - t0, 1), "torch": torch.__version__, "history": history,
