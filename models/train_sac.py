@@ -184,10 +184,11 @@ def main(argv: list[str] | None = None) -> int:
                 act = actor(torch.from_numpy(obs))[0].numpy()
             if args.algo == "ddpg":
                 act = np.clip(act + rng.normal(0, args.ddpg_noise, act.shape), -1, 1).astype(np.float32)
-        before = env.engine.state.detections.copy()
+        reweigh = args.detection_penalty != 1.0
+        before = env.engine.state.detections.copy() if reweigh else None
         nxt, rew, term, trunc, info = env.step(act)
         done = term | trunc
-        if args.detection_penalty != 1.0:
+        if reweigh:
             after = np.where(done, info["episode"]["detections"], env.engine.state.detections) if done.any() \
                 else env.engine.state.detections
             rew = rew - (args.detection_penalty - 1.0) * (after - before)
