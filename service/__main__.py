@@ -19,9 +19,10 @@ def main() -> None:
     args = parser.parse_args()
     if args.workers > 1:  # each worker builds its own app from the same environment
         uvicorn.run("service.app:create_app", factory=True, host=args.host, port=args.port, workers=args.workers,
-                    log_level="info")
+                    log_level="info", access_log=settings.access_log)
     else:
-        uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info")
+        uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info",
+                    access_log=settings.access_log)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .config import Settings
 from .core import Services
-from .errors import ApiError, api_error_handler, http_error_handler, validation_handler
+from .errors import ApiError, api_error_handler, body_too_large, error_body, http_error_handler, validation_handler
+from .fastlane import is_step, serve_step
 from .routers import costmaps, episodes, health, models, plans
 
 
@@ -72,8 +73,19 @@ class _BodyTooLargeError(Exception):
 
 
 def _too_large(limit: int) -> JSONResponse:
-    return JSONResponse({"error": {"code": "body_too_large", "message": f"request bodies are limited to {limit} bytes",
-                                   "field": None}}, status_code=413)
+    exc = body_too_large(limit)
+    return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status)
+
+
+class ServiceApp(FastAPI):
+    """FastAPI, with the episode step answered before the middleware stack (see ``fastlane``)."""
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        step = is_step(scope)
+        if step is not None:
+            await serve_step(self.state.services, step[1], scope, receive, send)
+            return
+        await super().__call__(scope, receive, send)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -87,7 +99,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             await app.state.services.stop()
 
-    app = FastAPI(title="Evasive motion planning service", version="0.1.0", lifespan=lifespan,
+    app = ServiceApp(title="Evasive motion planning service", version="0.1.0", lifespan=lifespan,
                   description="Diffusion waypoint paths, detection-risk costmaps with danger zones, and a served "
                               "low-level policy for the Prisoner Escape and Narco Interdiction domains.")
     app.state.services = Services(settings)
@@ -97,5 +109,4 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(StarletteHTTPException, http_error_handler)
     for module in (health, models, plans, costmaps, episodes):
         app.include_router(module.router)
-    app.router.routes[:0] = episodes.FAST_ROUTES
     return app

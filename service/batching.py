@@ -1,14 +1,20 @@
 """Micro-batching: concurrent requests queue up and run as one call of a batched function.
 
-A worker task takes the first waiting item, then collects more until ``max_size`` items or ``max_wait_ms`` have
-passed, and runs ``fn(items)`` in a single worker thread (the models are used by one thread at a time). With
-``enabled=False`` every item runs alone, for comparison.
+Items wait in a list. A batch starts when ``max_size`` items wait, when the oldest has waited ``max_wait_ms``, or,
+while a batch runs, as soon as it ends: whatever arrived meanwhile is the next batch, so under load the batch size
+follows the load. ``max_wait_ms=0`` waits for no timer at all: the batch is what the event loop read in the same
+iteration (every request parsed from the sockets that were ready together). Timers are worth avoiding: the event
+loop's clock counts whole milliseconds, so even a 0.2 ms wait costs about one.
+
+``fn(items)`` runs in one worker thread (the models are used by one thread at a time), or with ``inline=True`` on
+the event loop itself, which saves two thread switches per batch where ``fn`` takes only tens of microseconds.
+With ``enabled=False`` every item runs alone, for comparison. No ``asyncio.Queue`` and no per-item timeout: a
+waiting item costs one future and one list slot.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -20,64 +26,107 @@ R = TypeVar("R")
 
 class MicroBatcher(Generic[T, R]):
     def __init__(self, name: str, fn: Callable[[list[T]], list[R]], max_size: int, max_wait_ms: float,
-                 enabled: bool = True, on_batch: Callable[[str, int], None] | None = None) -> None:
+                 enabled: bool = True, on_batch: Callable[[str, int], None] | None = None,
+                 inline: bool = False) -> None:
         self.name = name
         self.fn = fn
         self.max_size = max(1, max_size if enabled else 1)
-        self.max_wait = max_wait_ms / 1000.0 if enabled else 0.0
+        self.max_wait = max(0.0, max_wait_ms / 1000.0) if enabled else 0.0
         self.on_batch = on_batch
-        self._queue: asyncio.Queue[tuple[T, asyncio.Future[R]]] | None = None
-        self._task: asyncio.Task[None] | None = None
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"batch-{name}")
+        self.inline = inline
+        self._pending: list[tuple[T, asyncio.Future[R]]] = []
+        self._oldest = 0.0  # perf_counter() when the oldest pending item arrived
+        self._timer: asyncio.Handle | None = None
+        self._running = False
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._pool = None if inline else ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"batch-{name}")
 
     @property
     def depth(self) -> int:
-        return self._queue.qsize() if self._queue is not None else 0
+        return len(self._pending)
 
     async def start(self) -> None:
-        self._queue = asyncio.Queue()
-        self._task = asyncio.create_task(self._run(), name=f"batcher-{self.name}")
+        self._loop = asyncio.get_running_loop()
 
     async def stop(self) -> None:
-        if self._task is not None:
-            self._task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await self._task
-        self._pool.shutdown(wait=False, cancel_futures=True)
+        if self._timer is not None:
+            self._timer.cancel()
+        for _, fut in self._pending:
+            if not fut.done():
+                fut.set_exception(RuntimeError(f"the {self.name} batcher stopped"))
+        self._pending.clear()
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
 
     async def submit(self, item: T) -> R:
-        assert self._queue is not None, "batcher not started"
-        fut: asyncio.Future[R] = asyncio.get_running_loop().create_future()
-        await self._queue.put((item, fut))
+        loop = self._loop
+        assert loop is not None, "batcher not started"
+        fut: asyncio.Future[R] = loop.create_future()
+        if not self._pending:
+            self._oldest = time.perf_counter()
+        self._pending.append((item, fut))
+        self._schedule()
         return await fut
 
-    async def _run(self) -> None:
-        assert self._queue is not None
-        loop = asyncio.get_running_loop()
-        while True:
-            batch = [await self._queue.get()]
-            deadline = time.perf_counter() + self.max_wait
-            while len(batch) < self.max_size:
-                remaining = deadline - time.perf_counter()
-                if remaining <= 0:
-                    if self._queue.empty():
-                        break
-                    batch.append(self._queue.get_nowait())
-                    continue
-                try:
-                    batch.append(await asyncio.wait_for(self._queue.get(), remaining))
-                except TimeoutError:
-                    break
-            items = [b[0] for b in batch]
-            if self.on_batch is not None:
-                self.on_batch(self.name, len(items))
+    def _schedule(self, after_batch: bool = False) -> None:
+        """Start a batch now if one is due (items that waited out a running batch are), else make sure a timer
+        will start it."""
+        if self._running or not self._pending:
+            return
+        if self._timer is not None:
+            if len(self._pending) < self.max_size:
+                return
+            self._timer.cancel()
+            self._timer = None
+        assert self._loop is not None
+        waited = time.perf_counter() - self._oldest
+        if after_batch or len(self._pending) >= self.max_size or 0 < self.max_wait <= waited:
+            self._start_batch()
+        elif self.max_wait == 0:  # after the callbacks already queued: the requests read in this loop iteration
+            self._timer = self._loop.call_soon(self._on_timer)
+        else:
+            self._timer = self._loop.call_later(self.max_wait - waited, self._on_timer)
+
+    def _on_timer(self) -> None:
+        self._timer = None
+        if not self._running and self._pending:
+            self._start_batch()
+
+    def _start_batch(self) -> None:
+        batch, self._pending = self._pending[:self.max_size], self._pending[self.max_size:]
+        if self._pending:
+            self._oldest = time.perf_counter()
+        items = [b[0] for b in batch]
+        if self.on_batch is not None:
+            self.on_batch(self.name, len(items))
+        if self.inline:
             try:
-                results = await loop.run_in_executor(self._pool, self.fn, items)
+                self._finish(batch, self.fn(items), None)
             except Exception as exc:  # every waiter gets the error, the batcher lives on
-                for _, fut in batch:
-                    if not fut.done():
-                        fut.set_exception(exc)
+                self._finish(batch, None, exc)
+            self._schedule()
+            return
+        assert self._loop is not None and self._pool is not None
+        self._running = True
+        self._loop.run_in_executor(self._pool, self.fn, items).add_done_callback(
+            lambda done: self._after_thread(batch, done))
+
+    def _after_thread(self, batch: list[tuple[T, asyncio.Future[R]]], done: asyncio.Future[list[R]]) -> None:
+        self._running = False
+        exc = done.exception() if not done.cancelled() else RuntimeError(f"the {self.name} batch was cancelled")
+        self._finish(batch, None if exc else done.result(), exc)
+        self._schedule(after_batch=True)
+
+    @staticmethod
+    def _finish(batch: list[tuple[T, asyncio.Future[R]]], results: list[R] | None,
+                exc: BaseException | None) -> None:
+        if results is not None and len(results) != len(batch):
+            exc, results = RuntimeError(f"batch function returned {len(results)} results for {len(batch)} items"), \
+                None
+        for k, (_, fut) in enumerate(batch):
+            if fut.done():  # the waiter went away (client disconnected)
                 continue
-            for (_, fut), res in zip(batch, results, strict=True):
-                if not fut.done():
-                    fut.set_result(res)
+            if results is None:
+                fut.set_exception(exc or RuntimeError("batch failed"))
+            else:
+                fut.set_result(results[k])

@@ -27,7 +27,11 @@ class Settings(BaseSettings):
     plan_batch_size: int = 32
     plan_batch_wait_ms: float = 2.0
     step_batch_size: int = 256
-    step_batch_wait_ms: float = 1.0
+    step_batch_wait_ms: float = Field(0.0, description="0: a batch is what one event-loop iteration read")
+    step_batch_inline: bool = Field(True, description="run step batches on the event loop: an actor pass and "
+                                    "its commit take tens of microseconds, less than two thread switches")
+    access_log: bool = Field(False, description="uvicorn's line per request (a few percent of the CPU at "
+                             "thousands of steps/s; /metrics counts requests either way)")
     torch_threads: int = 1
     workers: int = Field(1, ge=1, le=16, description="server processes sharing the port and the store; /metrics "
                          "then reports the worker that answers the scrape")

@@ -6,6 +6,7 @@ translate HTTP to these methods.
 
 from __future__ import annotations
 
+import functools
 import math
 import secrets
 import time
@@ -54,11 +55,40 @@ class PlanResult:
 
 
 @dataclass
+class EpisodeAdvance:
+    """A served episode's next state, committed together with its micro-batch."""
+
+    episode_id: str
+    read_at: int  # its step count when it was read: the write applies only if nobody stepped it since
+    body: dict[str, Any]
+
+
+@dataclass
 class StepJob:
     domain: str
     view: str
     obs: np.ndarray  # (n, obs size) with the waypoint entries
-    noise: np.ndarray  # (n, 2) the actor's Gaussian draws; zeros = the deterministic action
+    noise: np.ndarray | None = None  # (n, 2) the actor's Gaussian draws; None: zeros, the deterministic action
+    episode: EpisodeAdvance | None = None
+
+
+NOISE_BLOCK = 256
+
+
+@functools.lru_cache(maxsize=4096)  # 8 MB at most
+def episode_noise(seed: int, block: int) -> np.ndarray:
+    """The draws of steps [block, block + 1) x NOISE_BLOCK of the episode with this seed. One hash call of 256
+    rows costs what one of a single row does (about 50 us of numpy call overhead); the rows are the same bits
+    as ``policy_noise`` gives for each (seed, step) alone."""
+    steps = np.arange(block * NOISE_BLOCK, (block + 1) * NOISE_BLOCK, dtype=np.uint64)
+    return policy_noise(np.full(NOISE_BLOCK, seed, np.uint64), steps)
+
+
+@dataclass
+class StepOutcome:
+    vectors: np.ndarray  # (n, 2) the policy's output, norm <= 1
+    polar: np.ndarray  # (n, 2) speed, heading
+    committed: bool = True  # False: the episode's write lost to a concurrent step (or the episode was ended)
 
 
 @dataclass
@@ -92,8 +122,9 @@ class Services:
         s = settings
         self.plan_batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
             "plan", self._sample_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, self.metrics.batch)
-        self.step_batcher: MicroBatcher[StepJob, np.ndarray] = MicroBatcher(
-            "step", self._act_batch, s.step_batch_size, s.step_batch_wait_ms, s.batching, self.metrics.batch)
+        self.step_batcher: MicroBatcher[StepJob, StepOutcome] = MicroBatcher(
+            "step", self._act_batch, s.step_batch_size, s.step_batch_wait_ms, s.batching, self.metrics.batch,
+            inline=s.step_batch_inline)
 
     def _install_default_costmap(self, dom: Domain) -> None:
         """The domain's default costmap: the shipped learned one if present, else obstacle-only. A restart after a
@@ -288,25 +319,41 @@ class Services:
         return self.write_costmap(cm, if_match)
 
     # ------------------------------------------------------------------ episodes and acting
-    def _act_batch(self, jobs: list[StepJob]) -> list[np.ndarray]:
-        """One actor pass per (domain, view) in the batch; each job gets back the rows it sent."""
-        out: list[np.ndarray | None] = [None] * len(jobs)
+    def _act_batch(self, jobs: list[StepJob]) -> list[StepOutcome]:
+        """One actor pass per (domain, view) in the batch, then every served episode's next state in one
+        transaction; each job gets back the rows it sent."""
+        out: list[StepOutcome | None] = [None] * len(jobs)
         for key in dict.fromkeys((j.domain, j.view) for j in jobs):
             idx = [k for k, j in enumerate(jobs) if (j.domain, j.view) == key]
-            acts = self.domains[key[0]].policies[key[1]].act(np.concatenate([jobs[k].obs for k in idx]),
-                                                              np.concatenate([jobs[k].noise for k in idx]))
+            dom = self.domains[key[0]]
+            obs = np.concatenate([jobs[k].obs for k in idx])
+            acts = dom.policies[key[1]].act(obs, self._noise([jobs[k] for k in idx]))
+            polar = vector_to_polar(acts, dom.config.evader_speed)
             offset = 0
             for k in idx:
                 n = len(jobs[k].obs)
-                out[k] = acts[offset:offset + n]
+                out[k] = StepOutcome(acts[offset:offset + n], polar[offset:offset + n])
                 offset += n
-        return [a for a in out if a is not None]
+        results = [o for o in out if o is not None]
+        writes = [(r, j.episode) for r, j in zip(results, jobs, strict=True) if j.episode is not None]
+        if writes:
+            done = self.store.advance_episodes([(e.episode_id, e.read_at, e.body) for _, e in writes])
+            for (r, _), ok in zip(writes, done, strict=True):
+                r.committed = ok
+        return results
+
+    @staticmethod
+    def _noise(jobs: list[StepJob]) -> np.ndarray:
+        if all(j.noise is None for j in jobs):
+            return np.zeros((sum(len(j.obs) for j in jobs), 2), np.float32)
+        return np.concatenate([np.zeros((len(j.obs), 2), np.float32) if j.noise is None else j.noise
+                               for j in jobs])
 
     def check_obs(self, dom: Domain, obs: list[float], with_waypoint: bool, field_name: str) -> np.ndarray:
-        layout = dom.codec.full if with_waypoint else dom.codec.base
+        size = dom.codec.full_size if with_waypoint else dom.codec.base_size
         arr = np.asarray(obs, dtype=np.float64)
-        if arr.shape != (layout.size,):
-            raise invalid("bad_observation", f"{field_name} must have {layout.size} values for {dom.config.name}"
+        if arr.shape != (size,):
+            raise invalid("bad_observation", f"{field_name} must have {size} values for {dom.config.name}"
                           f"{' with the waypoint' if with_waypoint else ''}, got {arr.size}", field_name)
         if not np.isfinite(arr).all():
             raise invalid("not_finite", f"{field_name} must be finite numbers", field_name)
@@ -352,43 +399,44 @@ class Services:
         wps = np.asarray(ep["waypoints"], dtype=np.float64)
         k = int(ep["waypoint_index"])
         full = dom.codec.with_waypoint(obs, wps[k])
-        noise = np.zeros((1, 2), np.float32) if ep.get("deterministic") else \
-            policy_noise(np.array([ep.get("seed", 0)]), np.array([ep["steps"]]))
-        vec = (await self._act(StepJob(ep["domain"], ep["view"], full[None], noise)))[0]
         pos = dom.codec.position(obs)
         # The engine's bookkeeping: this observation still shows the waypoint it reaches; the next shows the next.
         reached = ep["steps"] > 0 and math.dist(pos, wps[k]) <= dom.config.reward.waypoint_threshold
-        if reached:
-            k = min(k + 1, len(wps) - 1)
+        nxt = min(k + 1, len(wps) - 1) if reached else k
         finished = math.dist(pos, wps[-1]) <= dom.config.reach_radius
-        ep.update(waypoint_index=k, finished=finished, steps=ep["steps"] + 1)
-        self.store.put_episode(eid, ep)  # committed before the answer leaves
-        speed, heading = vector_to_polar(vec, dom.config.evader_speed)
-        return StepResponse(action=Action(speed=speed, heading=heading, vector=(float(vec[0]), float(vec[1]))),
-                            waypoint_index=k, finished=finished, step=ep["steps"])
+        body = {**ep, "waypoint_index": nxt, "finished": finished, "steps": ep["steps"] + 1}
+        step = ep["steps"]
+        noise = None if ep.get("deterministic") else \
+            episode_noise(ep.get("seed", 0), step // NOISE_BLOCK)[step % NOISE_BLOCK][None]
+        job = StepJob(ep["domain"], ep["view"], full[None], noise, EpisodeAdvance(eid, step, body))
+        res = await self._act(job)  # committed before the answer leaves
+        if not res.committed:
+            raise ApiError(409, "episode_conflict", f"episode {eid!r} was stepped or ended by another request "
+                           f"while this step ran; this step did not count", None)
+        vec, (speed, heading) = res.vectors[0], res.polar[0]
+        return StepResponse(action=Action(speed=float(speed), heading=float(heading),
+                                          vector=(float(vec[0]), float(vec[1]))),
+                            waypoint_index=nxt, finished=finished, step=body["steps"])
 
-    async def _act(self, job: StepJob) -> np.ndarray:
-        """(n, obs) -> (n, 2) action vectors: a learned policy's rows join the step micro-batch; a scripted one
-        costs microseconds, less than the trip through the batcher's thread."""
+    async def _act(self, job: StepJob) -> StepOutcome:
+        """A learned policy's rows join the step micro-batch; a scripted one costs microseconds, less than the
+        trip through the batcher."""
         policy = self.domains[job.domain].policies[job.view]
         if policy.batched:
             return await self.step_batcher.submit(job)
-        return policy.act(job.obs, job.noise)
+        return self._act_batch([job])[0]
 
     async def act(self, domain: str, view: str, observations: list[list[float]], seeds: list[int] | None = None,
                   steps: list[int] | None = None) -> list[Action]:
         dom = self.domain(domain)
         arrs = np.stack([self.check_obs(dom, o, True, f"observations.{i}") for i, o in enumerate(observations)])
-        if seeds is None:
-            noise = np.zeros((len(arrs), 2), np.float32)
-        else:
+        noise = None
+        if seeds is not None:
             assert steps is not None  # the schema asks for both
-            noise = policy_noise(np.asarray(seeds), np.asarray(steps))
-        vecs = await self._act(StepJob(domain, view, arrs, noise))
-        out = []
-        for v, (speed, heading) in zip(vecs, vector_to_polar(vecs, dom.config.evader_speed), strict=True):
-            out.append(Action(speed=speed, heading=heading, vector=(float(v[0]), float(v[1]))))
-        return out
+            noise = policy_noise(np.asarray(seeds, np.uint64), np.asarray(steps, np.uint64))
+        res = await self._act(StepJob(domain, view, arrs, noise))
+        return [Action(speed=float(sp), heading=float(hd), vector=(float(v[0]), float(v[1])))
+                for v, (sp, hd) in zip(res.vectors, res.polar, strict=True)]
 
 
 def default_costmap_id(domain: str) -> str:

@@ -23,18 +23,25 @@ def not_found(what: str, ident: str) -> ApiError:
     return ApiError(404, "not_found", f"{what} {ident!r} does not exist", None)
 
 
+def error_body(code: str, message: str, field: str | None) -> dict[str, dict[str, str | None]]:
+    return {"error": {"code": code, "message": message, "field": field}}
+
+
+def body_too_large(limit: int) -> ApiError:
+    return ApiError(413, "body_too_large", f"request bodies are limited to {limit} bytes")
+
+
 async def api_error_handler(_: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, ApiError)
-    return JSONResponse({"error": {"code": exc.code, "message": exc.message, "field": exc.field}},
-                        status_code=exc.status, headers=exc.headers)
+    return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status, headers=exc.headers)
 
 
 async def http_error_handler(_: Request, exc: Exception) -> JSONResponse:
     """Starlette's own errors (unknown route, wrong method) in the same typed shape as ours."""
     assert isinstance(exc, StarletteHTTPException)
     code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, f"http_{exc.status_code}")
-    return JSONResponse({"error": {"code": code, "message": str(exc.detail), "field": None}},
-                        status_code=exc.status_code, headers=getattr(exc, "headers", None))
+    return JSONResponse(error_body(code, str(exc.detail), None), status_code=exc.status_code,
+                        headers=getattr(exc, "headers", None))
 
 
 async def validation_handler(_: Request, exc: Exception) -> JSONResponse:
@@ -42,5 +49,5 @@ async def validation_handler(_: Request, exc: Exception) -> JSONResponse:
     first = exc.errors()[0] if exc.errors() else {"loc": (), "msg": "invalid request"}
     loc = [str(p) for p in first.get("loc", ()) if p != "body"]
     field = ".".join(loc) or None
-    return JSONResponse({"error": {"code": "invalid_request", "message": f"{field or 'body'}: {first.get('msg')}",
-                                   "field": field}}, status_code=422)
+    return JSONResponse(error_body("invalid_request", f"{field or 'body'}: {first.get('msg')}", field),
+                        status_code=422)

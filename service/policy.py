@@ -9,7 +9,7 @@ restarting swaps the trained actor in.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -29,22 +29,30 @@ class ObservationCodec:
     config: DomainConfig
     base: ObservationLayout
     full: ObservationLayout
+    # looked up once: every served step needs them
+    base_size: int = field(init=False)
+    full_size: int = field(init=False)
+    scale: np.ndarray = field(init=False, repr=False)
+    _position: slice = field(init=False, repr=False)
+    _waypoint_at: int = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.base_size, self.full_size = self.base.size, self.full.size
+        self.scale = np.asarray(self.config.obs_scale, dtype=np.float64)
+        self._position = self.base.slice("position")
+        self._waypoint_at = self.full.slice("waypoint").start
 
     @classmethod
     def for_domain(cls, cfg: DomainConfig) -> ObservationCodec:
         return cls(cfg, ObservationLayout.for_domain(cfg, waypoints=False),
                    ObservationLayout.for_domain(cfg, waypoints=True))
 
-    @property
-    def scale(self) -> np.ndarray:
-        return np.asarray(self.config.obs_scale, dtype=np.float64)
-
     def position(self, obs: np.ndarray) -> np.ndarray:
         """The evader's cell: positions are integers in the simulator, the float32 observation rounds them."""
-        return np.rint(obs[self.base.slice("position")].astype(np.float64) * self.scale)
+        return np.rint(obs[self._position].astype(np.float64) * self.scale)
 
     def with_waypoint(self, obs: np.ndarray, waypoint: np.ndarray) -> np.ndarray:
-        at = self.full.slice("waypoint").start
+        at = self._waypoint_at
         rel = (np.asarray(waypoint, dtype=np.float64) - self.position(obs)) / self.scale
         return np.concatenate([obs[:at], rel, obs[at:]]).astype(np.float32)
 

@@ -1,14 +1,22 @@
 """SQLite store (one file, WAL, synchronous=NORMAL): costmaps with their zones, plans and episodes.
 
 Every acknowledged write is committed before the response leaves, so a restart, even after kill -9, keeps it.
-Costmap writes are compare-and-swap on the version, which is what the API's If-Match/ETag exposes.
+Costmap writes are compare-and-swap on the version, which is what the API's If-Match/ETag exposes; episode steps
+are compare-and-swap on the step count, so two steps of one episode at once cannot both count.
+
+Several worker processes may share the file. Their write transactions take an exclusive ``flock`` on a lock file
+beside it first: a writer that has to wait is woken the moment the other commits, where SQLite's own busy handler
+would poll with sleeps of 1, 2, 5, 10 ... ms. Readers never wait (WAL).
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import sqlite3
 import threading
+from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -46,12 +54,35 @@ class Store:
         # would fsync every episode step.
         self._db.execute("PRAGMA synchronous=NORMAL")
         self._db.execute("PRAGMA busy_timeout=10000")  # several worker processes may share the file
-        self._db.executescript(SCHEMA)
         self._lock = threading.Lock()
+        self._lockfile = open(self.path.with_name(self.path.name + ".writelock"), "a+b")  # noqa: SIM115
+        with self._write():
+            self._db.executescript(SCHEMA)
 
     def close(self) -> None:
         with self._lock:
             self._db.close()
+            self._lockfile.close()
+
+    @contextlib.contextmanager
+    def _write(self, transaction: bool = False) -> Iterator[sqlite3.Connection]:
+        """This process's lock, then every process's write lock; with ``transaction``, one IMMEDIATE transaction
+        that commits on success and rolls back on any error."""
+        with self._lock:
+            fcntl.flock(self._lockfile, fcntl.LOCK_EX)
+            try:
+                if not transaction:
+                    yield self._db
+                    return
+                self._db.execute("BEGIN IMMEDIATE")
+                try:
+                    yield self._db
+                except BaseException:
+                    self._db.execute("ROLLBACK")
+                    raise
+                self._db.execute("COMMIT")
+            finally:
+                fcntl.flock(self._lockfile, fcntl.LOCK_UN)
 
     def ping(self) -> bool:
         with self._lock:
@@ -83,16 +114,8 @@ class Store:
         now = datetime.now(UTC)
         zones = json.dumps([z.model_dump(mode="json") for z in cm.zones])
         grid = np.ascontiguousarray(cm.grid, dtype=np.float64)
-        with self._lock:
-            self._db.execute("BEGIN IMMEDIATE")  # the version check and the write as one transaction
-            try:
-                return self._put_costmap_locked(cm, expected_version, create_only, now, zones, grid)
-            except BaseException:
-                self._db.execute("ROLLBACK")
-                raise
-            finally:
-                if self._db.in_transaction:
-                    self._db.execute("COMMIT")
+        with self._write(transaction=True):  # the version check and the write as one transaction
+            return self._put_costmap_locked(cm, expected_version, create_only, now, zones, grid)
 
     def _put_costmap_locked(self, cm: Costmap, expected_version: int | None, create_only: bool, now: datetime,
                             zones: str, grid: np.ndarray) -> Costmap:
@@ -118,8 +141,8 @@ class Store:
 
     # ------------------------------------------------------------------ plans and episodes
     def put_plan(self, pid: str, domain: str, body: dict[str, Any]) -> None:
-        with self._lock:
-            self._db.execute("INSERT INTO plans VALUES (?,?,?,?)",
+        with self._write() as db:
+            db.execute("INSERT INTO plans VALUES (?,?,?,?)",
                              (pid, domain, json.dumps(body), datetime.now(UTC).isoformat()))
 
     def get_plan(self, pid: str) -> dict[str, Any] | None:
@@ -128,8 +151,8 @@ class Store:
         return json.loads(row[0]) if row else None
 
     def put_episode(self, eid: str, body: dict[str, Any]) -> None:
-        with self._lock:
-            self._db.execute("INSERT OR REPLACE INTO episodes VALUES (?,?,?)",
+        with self._write() as db:
+            db.execute("INSERT OR REPLACE INTO episodes VALUES (?,?,?)",
                              (eid, json.dumps(body), datetime.now(UTC).isoformat()))
 
     def get_episode(self, eid: str) -> dict[str, Any] | None:
@@ -137,6 +160,16 @@ class Store:
             row = self._db.execute("SELECT body FROM episodes WHERE id = ?", (eid,)).fetchone()
         return json.loads(row[0]) if row else None
 
+    def advance_episodes(self, updates: list[tuple[str, int, dict[str, Any]]]) -> list[bool]:
+        """(episode id, the step count it was read at, its new body) for a whole micro-batch of steps, in one
+        transaction (one commit instead of one per step). An update whose episode has moved on (another request
+        stepped it meanwhile) or was deleted is not applied; its entry is False."""
+        now = datetime.now(UTC).isoformat()
+        rows = [(json.dumps(body), now, eid, steps) for eid, steps, body in updates]
+        with self._write(transaction=True) as db:
+            return [db.execute("UPDATE episodes SET body = ?, updated_at = ? WHERE id = ? AND "
+                               "json_extract(body, '$.steps') = ?", row).rowcount == 1 for row in rows]
+
     def delete_episode(self, eid: str) -> bool:
-        with self._lock:
-            return self._db.execute("DELETE FROM episodes WHERE id = ?", (eid,)).rowcount > 0
+        with self._write() as db:
+            return db.execute("DELETE FROM episodes WHERE id = ?", (eid,)).rowcount > 0

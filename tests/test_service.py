@@ -376,3 +376,72 @@ def test_step_fast_path_checks_like_the_documented_route(tmp_path) -> None:
         ok = c.post(url, json={"observation": obs}, headers=key)
         assert ok.status_code == 200 and ok.json()["step"] == 1
         assert "/v1/episodes/{episode_id}/step" in c.get("/openapi.json").json()["paths"]
+
+
+def _episode_path(seed: int = 9) -> tuple[list[float], list[list[float]]]:
+    """An observation of a fresh episode, and a straight path from its evader to a hideout."""
+    obs, info = sim.make("prisoner_escape").reset(seed=seed)
+    p = info["evader_position"]
+    return obs.tolist(), np.stack([np.linspace(p[0], 323, 10), np.linspace(p[1], 1623, 10)], axis=1).round().tolist()
+
+
+def test_concurrent_steps_commit_together_and_a_double_step_is_refused(tmp_path) -> None:
+    """One micro-batch: eight episodes advance in one transaction; two steps of one episode at once count once."""
+    import asyncio
+
+    from service.core import Services
+    from service.errors import ApiError
+
+    services = Services(Settings(data_dir=tmp_path))
+    obs, path = _episode_path()
+    eids = [services.create_episode("prisoner_escape", "global", None, path, seed=k).episode_id for k in range(8)]
+    sizes: list[int] = []
+    services.step_batcher.on_batch = lambda _, n: sizes.append(n)
+
+    async def run() -> list:
+        await services.start()
+        try:
+            return await asyncio.gather(*[services.step(e, obs) for e in [*eids, eids[0]]], return_exceptions=True)
+        finally:
+            await services.stop()
+
+    out = asyncio.run(run())
+    assert sizes == [9]  # read in one loop iteration, run as one batch
+    assert [r.step for r in out[:8]] == [1] * 8
+    assert isinstance(out[8], ApiError) and out[8].status == 409 and out[8].code == "episode_conflict"
+    reopened = Services(Settings(data_dir=tmp_path))  # what was acknowledged is in the file
+    assert [reopened.episode(e)["steps"] for e in eids] == [1] * 8
+
+
+def test_micro_batcher_without_a_wait_batches_one_loop_iteration() -> None:
+    import asyncio
+
+    from service.batching import MicroBatcher
+
+    sizes: list[int] = []
+
+    async def run() -> None:
+        for inline in (True, False):
+            b = MicroBatcher("t", lambda items: [2 * i for i in items], max_size=8, max_wait_ms=0, inline=inline,
+                             on_batch=lambda _, n: sizes.append(n))
+            await b.start()
+            assert await asyncio.gather(*[b.submit(i) for i in range(10)]) == [2 * i for i in range(10)]
+            assert await b.submit(3) == 6  # alone: runs at once, no timer
+            await b.stop()
+
+    asyncio.run(run())
+    assert sizes == [8, 2, 1] * 2
+
+
+def test_step_fast_path_limits_and_metrics(tmp_path) -> None:
+    with _client(tmp_path, max_body_bytes=2048) as c:
+        obs, path = _episode_path()
+        eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()["episode_id"]
+        url = f"/v1/episodes/{eid}/step"
+        big = c.post(url, content=json.dumps({"observation": obs, "pad": "x" * 4000}),
+                     headers={"Content-Type": "application/json"})
+        assert big.status_code == 413 and big.json()["error"]["code"] == "body_too_large"
+        assert c.post(url, json={"observation": obs}).json()["step"] == 1
+        text = c.get("/metrics").text
+        assert 'drp_requests_total{method="POST",route="/v1/episodes/{episode_id}/step",status="200"} 1.0' in text
+        assert 'route="/v1/episodes/{episode_id}/step",status="413"} 1.0' in text

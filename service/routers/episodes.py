@@ -1,9 +1,6 @@
 from __future__ import annotations
 
-import json
-
-from fastapi import APIRouter, Depends, Request, Response
-from starlette.routing import Route
+from fastapi import APIRouter, Depends, Response
 
 from ..core import Services
 from ..deps import get_services, require_write
@@ -31,7 +28,9 @@ async def get_episode(episode_id: str, services: Services = Depends(get_services
 @router.post("/episodes/{episode_id}/step", response_model=StepResponse, dependencies=[Depends(require_write)],
              responses=ERRORS)
 async def step(episode_id: str, body: StepRequest, services: Services = Depends(get_services)) -> StepResponse:
-    """The next action for the evader's current observation; the server keeps the waypoint bookkeeping."""
+    """The next action for the evader's current observation; the server keeps the waypoint bookkeeping. 409 when
+    another request stepped the same episode meanwhile (that step did not count). Served by ``service.fastlane``
+    with the same checks and answers; this route documents it."""
     return await services.step(episode_id, body.observation)
 
 
@@ -46,29 +45,7 @@ async def end_episode(episode_id: str, services: Services = Depends(get_services
 async def act(body: ActRequest, services: Services = Depends(get_services)) -> ActResponse:
     """Stateless and batched: observations that already hold the waypoint entries -> actions."""
     if len(body.observations) > services.settings.step_batch_size:
-        from ..errors import invalid
-
         raise invalid("too_many_observations", f"at most {services.settings.step_batch_size} observations per call",
                       "observations")
     actions = await services.act(body.domain, body.view, body.observations, body.seeds, body.steps)
     return ActResponse(actions=actions, policy=services.domain(body.domain).policies[body.view].name)
-
-
-async def _fast_step(request: Request) -> Response:
-    """The hot path of ``step`` without FastAPI's dependency and model machinery (the route above documents it
-    and answers nothing this one does not): the same checks, the same errors, the same answer."""
-    services: Services = request.app.state.services
-    await require_write(request, request.headers.get("x-api-key"))
-    try:
-        body = json.loads(await request.body())
-    except ValueError:
-        raise invalid("invalid_request", "body: the body is not valid JSON", None) from None
-    obs = body.get("observation") if isinstance(body, dict) else None
-    if not isinstance(obs, list) or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in obs):
-        raise invalid("invalid_request", "observation: must be a list of numbers", "observation")
-    answer = await services.step(request.path_params["episode_id"], obs)
-    return Response(answer.model_dump_json(), media_type="application/json")
-
-
-# Matched before the FastAPI routes (see app.py); the APIRoute ``step`` stays for the OpenAPI document.
-FAST_ROUTES = [Route("/v1/episodes/{episode_id}/step", _fast_step, methods=["POST"])]
