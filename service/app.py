@@ -12,10 +12,10 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from . import fastlane
 from .config import Settings
 from .core import Services
 from .errors import ApiError, api_error_handler, body_too_large, error_body, http_error_handler, validation_handler
-from .fastlane import is_step, serve_step
 from .routers import costmaps, episodes, health, models, plans
 
 
@@ -78,12 +78,13 @@ def _too_large(limit: int) -> JSONResponse:
 
 
 class ServiceApp(FastAPI):
-    """FastAPI, with the episode step answered before the middleware stack (see ``fastlane``)."""
+    """FastAPI, with the hot routes answered before the middleware stack (see ``fastlane``)."""
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        step = is_step(scope)
-        if step is not None:
-            await serve_step(self.state.services, step[1], scope, receive, send)
+        services: Services = self.state.services
+        hit = fastlane.match(scope) if services.settings.fast_lane else None
+        if hit is not None:
+            await fastlane.serve(services, *hit, scope, receive, send)
             return
         await super().__call__(scope, receive, send)
 

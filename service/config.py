@@ -30,6 +30,8 @@ class Settings(BaseSettings):
     step_batch_wait_ms: float = Field(0.0, description="0: a batch is what one event-loop iteration read")
     step_batch_inline: bool = Field(True, description="run step batches on the event loop: an actor pass and "
                                     "its commit take tens of microseconds, less than two thread switches")
+    fast_lane: bool = Field(True, description="answer the step and plan routes ahead of FastAPI's stack "
+                            "(service/fastlane.py); false routes them through FastAPI, for comparison")
     access_log: bool = Field(False, description="uvicorn's line per request (a few percent of the CPU at "
                              "thousands of steps/s; /metrics counts requests either way)")
     torch_threads: int = 1

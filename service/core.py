@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 import models
-from models.costmap import rank
+from models.costmap import path_costs, rank
 from models.diffusion.planner import DiffusionPlanner, PlanSamples
 from models.sac import policy_noise
 from sim.domains import DomainConfig, get_domain
@@ -28,7 +28,7 @@ from sim.world import World, get_world
 
 from .batching import MicroBatcher
 from .config import Settings
-from .costmaps import Costmap, active_zones, default_grid, effective_grid, score_paths
+from .costmaps import Costmap, active_zones, blocked_by, default_grid, effective_grid
 from .errors import ApiError, invalid, not_found
 from .metrics import Metrics
 from .policy import ObservationCodec, Policy, load_policy
@@ -45,12 +45,20 @@ class PlanJob:
     num_samples: int
     seed: int | None
     domain: str
+    grid: np.ndarray  # the costmap with its live zones; jobs that share the same array are scored together
+    resolution: float
+    hard: list[Zone]  # impassable zones
+    record: dict[str, Any]  # what the store keeps of the plan besides its best path
+    all_candidates: bool
 
 
 @dataclass
 class PlanResult:
     samples: PlanSamples
+    candidates: list[Candidate]  # ranked; just the best unless all were asked for
+    plan_id: str | None  # None: no valid path, nothing stored
     sample_ms: float
+    score_ms: float
     batch_size: int
 
 
@@ -174,17 +182,45 @@ class Services:
 
     # ------------------------------------------------------------------ planning
     def _sample_batch(self, jobs: list[PlanJob]) -> list[PlanResult]:
-        """One diffusion pass per domain present in the batch; results in the jobs' order."""
+        """The whole plan for a micro-batch: one diffusion pass per domain, one scoring pass per costmap, one
+        transaction for every plan that found a valid path. Results in the jobs' order; each is what the job
+        would get alone (seeded noise per request, row-wise scoring)."""
         t0 = time.perf_counter()
-        out: list[PlanResult | None] = [None] * len(jobs)
+        samples: list[PlanSamples | None] = [None] * len(jobs)
         for name in dict.fromkeys(j.domain for j in jobs):
             idx = [k for k, j in enumerate(jobs) if j.domain == name]
-            samples = self.domains[name].planner.sample_many(
-                [(jobs[k].start, jobs[k].hideouts, jobs[k].num_samples, jobs[k].seed) for k in idx])
-            ms = (time.perf_counter() - t0) * 1e3
-            for k, s in zip(idx, samples, strict=True):
-                out[k] = PlanResult(s, ms, len(jobs))
-        return [r for r in out if r is not None]
+            for k, smp in zip(idx, self.domains[name].planner.sample_many(
+                    [(jobs[k].start, jobs[k].hideouts, jobs[k].num_samples, jobs[k].seed) for k in idx]),
+                    strict=True):
+                samples[k] = smp
+        t1 = time.perf_counter()
+        done = [smp for smp in samples if smp is not None]
+        scores: list[tuple[np.ndarray, np.ndarray]] = [(np.empty(0), np.empty(0))] * len(jobs)
+        for grid_id in dict.fromkeys(id(j.grid) for j in jobs):
+            idx = [k for k, j in enumerate(jobs) if id(j.grid) == grid_id]
+            cost, length = path_costs(np.concatenate([done[k].paths for k in idx]), jobs[idx[0]].grid,
+                                      jobs[idx[0]].resolution)
+            offset = 0
+            for k in idx:
+                n = len(done[k].paths)
+                scores[k] = cost[offset:offset + n], length[offset:offset + n]
+                offset += n
+        ranked, records = [], []
+        for job, smp, (cost, length) in zip(jobs, done, scores, strict=True):
+            ok = smp.valid & ~blocked_by(smp.paths, job.grid.shape, job.resolution, job.hard)
+            order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
+            cands = [Candidate(waypoints=[(float(x), float(y)) for x, y in smp.paths[k]],
+                               hideout_index=int(smp.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
+                               length=float(length[k]), valid=bool(ok[k]))
+                     for k in (order if job.all_candidates else order[:1])]
+            plan_id = uuid.uuid4().hex if ok.any() else None
+            ranked.append((cands, plan_id))
+            if plan_id is not None:
+                records.append((plan_id, job.domain, {**job.record, "best": cands[0].model_dump(mode="json")}))
+        self.store.put_plans(records)  # committed before any answer leaves
+        score_ms = (time.perf_counter() - t1) * 1e3
+        return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs))
+                for smp, (cands, pid) in zip(done, ranked, strict=True)]
 
     async def plan(self, req: PlanRequest) -> PlanResponse:
         t0 = time.perf_counter()
@@ -202,34 +238,19 @@ class Services:
         if cm.domain != req.domain:
             raise invalid("costmap_domain", f"costmap {cm.id!r} belongs to {cm.domain!r}, not {req.domain!r}",
                           "costmap_id")
-        result = await self.plan_batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain))
-        t1 = time.perf_counter()
         grid, live = self.effective(cm)
-        samples = result.samples
-        cost, length, blocked = score_paths(samples.paths, grid, cm.resolution, [z for z in live if z.impassable])
-        ok = samples.valid & ~blocked
-        if not ok.any():
-            raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after "
-                          f"{samples.rounds} sampling rounds" + (", impassable zones included)" if blocked.any()
-                                                                  else ")"), None)
-        order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
-        if not req.return_candidates:
-            order = order[:1]
-        cands = [Candidate(waypoints=[(float(x), float(y)) for x, y in samples.paths[k]],
-                           hideout_index=int(samples.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
-                           length=float(length[k]), valid=bool(ok[k])) for k in order]
-        score_ms = (time.perf_counter() - t1) * 1e3
-        plan_id = uuid.uuid4().hex
-        resp = PlanResponse(plan_id=plan_id, domain=req.domain, best=cands[0],
-                            candidates=cands if req.return_candidates else None, costmap_id=cm.id,
+        hard = [z for z in live if z.impassable]
+        record = {"request": req.model_dump(mode="json"), "costmap_id": cm.id, "costmap_version": cm.version}
+        res = await self.plan_batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, grid, cm.resolution,
+                                                     hard, record, req.return_candidates))
+        if res.plan_id is None:
+            raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after {res.samples.rounds} "
+                          "sampling rounds" + (", impassable zones included)" if hard else ")"), None)
+        return PlanResponse(plan_id=res.plan_id, domain=req.domain, best=res.candidates[0],
+                            candidates=res.candidates if req.return_candidates else None, costmap_id=cm.id,
                             costmap_version=cm.version,
-                            timings=Timings(sample_ms=result.sample_ms, score_ms=score_ms,
-                                            total_ms=(time.perf_counter() - t0) * 1e3,
-                                            batch_size=result.batch_size))
-        self.store.put_plan(plan_id, req.domain, {"request": req.model_dump(mode="json"),
-                                                  "best": cands[0].model_dump(mode="json"),
-                                                  "costmap_id": cm.id, "costmap_version": cm.version})
-        return resp
+                            timings=Timings(sample_ms=res.sample_ms, score_ms=res.score_ms,
+                                            total_ms=(time.perf_counter() - t0) * 1e3, batch_size=res.batch_size))
 
     # ------------------------------------------------------------------ costmaps and zones
     def costmap(self, cid: str) -> Costmap:

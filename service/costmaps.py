@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from models.checkpoint import CheckpointError
-from models.costmap import RESOLUTION, load_costmap, obstacle_grid, path_costs, path_pixels
+from models.costmap import RESOLUTION, load_costmap, obstacle_grid, path_pixels
 from sim.domains import DomainConfig
 from sim.world import World
 
@@ -81,14 +81,12 @@ def effective_grid(cm: Costmap, now: datetime | None = None) -> tuple[np.ndarray
     return grid, live
 
 
-def score_paths(paths: np.ndarray, grid: np.ndarray, resolution: float, hard: list[Zone],
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per path: (cost, length, blocked by an impassable zone). The cost is ``models.costmap.path_costs``, the
-    scoring the benchmark and the costmap study use too."""
-    cost, length = path_costs(paths, grid, resolution)
+def blocked_by(paths: np.ndarray, shape: tuple[int, int], resolution: float, hard: list[Zone]) -> np.ndarray:
+    """Per path: does a dense point fall in an impassable zone. (The cost itself is ``models.costmap.path_costs``,
+    the scoring the benchmark and the costmap study use too.)"""
     blocked = np.zeros(len(paths), dtype=bool)
     if hard:
-        row, col, _ = path_pixels(paths, grid.shape, resolution)
+        row, col, _ = path_pixels(paths, shape, resolution)
         for z in hard:
-            blocked |= zone_mask(z, *grid.shape, resolution)[row, col].any(axis=1)
-    return cost, length, blocked
+            blocked |= zone_mask(z, *shape, resolution)[row, col].any(axis=1)
+    return blocked

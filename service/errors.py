@@ -44,10 +44,15 @@ async def http_error_handler(_: Request, exc: Exception) -> JSONResponse:
                         headers=getattr(exc, "headers", None))
 
 
-async def validation_handler(_: Request, exc: Exception) -> JSONResponse:
-    assert isinstance(exc, RequestValidationError)
-    first = exc.errors()[0] if exc.errors() else {"loc": (), "msg": "invalid request"}
+def validation_error(errors: list) -> ApiError:
+    """A schema violation as our 422: the first error, its location as a dotted field (the body itself left out)."""
+    first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
     loc = [str(p) for p in first.get("loc", ()) if p != "body"]
     field = ".".join(loc) or None
-    return JSONResponse(error_body("invalid_request", f"{field or 'body'}: {first.get('msg')}", field),
-                        status_code=422)
+    return invalid("invalid_request", f"{field or 'body'}: {first.get('msg')}", field)
+
+
+async def validation_handler(_: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    err = validation_error(list(exc.errors()))
+    return JSONResponse(error_body(err.code, err.message, err.field), status_code=err.status)

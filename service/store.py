@@ -140,10 +140,14 @@ class Store:
         return Costmap(cm.id, cm.domain, grid, cm.resolution, version, cm.source, cm.zones, now)
 
     # ------------------------------------------------------------------ plans and episodes
-    def put_plan(self, pid: str, domain: str, body: dict[str, Any]) -> None:
-        with self._write() as db:
-            db.execute("INSERT INTO plans VALUES (?,?,?,?)",
-                             (pid, domain, json.dumps(body), datetime.now(UTC).isoformat()))
+    def put_plans(self, plans: list[tuple[str, str, dict[str, Any]]]) -> None:
+        """(plan id, domain, body) for a micro-batch of plans, in one transaction."""
+        if not plans:
+            return
+        now = datetime.now(UTC).isoformat()
+        with self._write(transaction=True) as db:
+            db.executemany("INSERT INTO plans VALUES (?,?,?,?)",
+                           [(pid, domain, json.dumps(body), now) for pid, domain, body in plans])
 
     def get_plan(self, pid: str) -> dict[str, Any] | None:
         with self._lock:
