@@ -13,7 +13,7 @@ import torch
 import models
 from models.checkpoint import CheckpointError, save_checkpoint, sha256_file
 from models.dataset import build, downsample, load_dataset
-from models.diffusion.geometry import PathGeometry
+from models.diffusion.geometry import PathGeometry, densify
 from models.diffusion.network import DenoiserConfig, PathDenoiser
 from models.diffusion.planner import DiffusionPlanner
 from models.diffusion.schedule import DiffusionScheduler, cosine_alphas_cumprod
@@ -224,3 +224,31 @@ def test_batched_requests_match_single_requests() -> None:
         np.testing.assert_array_equal(got.hideout_index, alone.hideout_index)
         np.testing.assert_array_equal(got.paths, alone.paths)  # bit for bit: batching changes nothing
         assert got.valid.all() and alone.valid.all()
+
+
+def test_scripted_denoiser_is_the_eager_one_bit_for_bit() -> None:
+    """Sampling runs the TorchScript graph; training and the reference are the eager module: same bits, for small
+    and large batches, with and without per-sample condition rows."""
+    torch.manual_seed(3)
+    model = PathDenoiser(DenoiserConfig()).eval()
+    graph = model.scripted()
+    with torch.inference_mode():
+        for b, g in ((1, 1), (5, 2), (50, 3), (800, 48)):
+            x, cond = torch.randn(b, 10, 2), torch.randn(g, 8)
+            t = torch.randint(0, 10, (g,))
+            groups = None if g == 1 else torch.arange(b) * g // b
+            assert torch.equal(graph(x, t, cond, groups), model(x, t, cond, groups)), (b, g)
+        model.inp_x.weight.add_(1.0)  # shared parameters: an update shows in the graph
+        x, t, cond = torch.randn(20, 10, 2), torch.zeros(1, dtype=torch.long), torch.randn(1, 8)
+        assert torch.equal(graph(x, t, cond, None), model(x, t, cond, None))
+
+
+def test_clearance_kernel_matches_the_dense_formula(geometry: PathGeometry) -> None:
+    rng = np.random.default_rng(1)
+    paths = rng.uniform(-100, 2500, size=(400, 10, 2))
+    margin = geometry.clearance(paths)
+    dense = densify(paths)
+    inside = ((dense >= 0) & (dense <= 2427)).all(axis=(1, 2))
+    expected = np.where(inside, np.hypot(dense[..., 0] - M[0], dense[..., 1] - M[1]).min(axis=1) - 140.0, -np.inf)
+    np.testing.assert_array_equal(margin, expected)
+    assert inside.any() and (~inside).any() and (margin[inside] > 0).any() and (margin[inside] < 0).any()

@@ -119,6 +119,41 @@ def _project_land(x, land_distance, half_size, target, upper):
                 x[b, k, 1] = min(max(x[b, k, 1] + dy / half_size[1], -1.0), upper[1])
 
 
+@njit(cache=True, nogil=True)
+def _clearance(paths, idx, frac, circles, obstacle_clearance, land, land_clearance, use_land, width, height):
+    """``PathGeometry.clearance`` without materialising the (N, 100, 2) dense points: the same interpolation, the
+    same distance (hypot) and the same minimum, point by point."""
+    n = paths.shape[0]
+    out = np.empty(n)
+    nx, ny = land.shape
+    for b in range(n):
+        margin = np.inf
+        inside = True
+        for c in range(circles.shape[0]):
+            best = np.inf
+            for j in range(idx.shape[0]):
+                i, f = idx[j], frac[j]
+                px = paths[b, i, 0] * (1 - f) + paths[b, i + 1, 0] * f
+                py = paths[b, i, 1] * (1 - f) + paths[b, i + 1, 1] * f
+                best = min(best, np.hypot(px - circles[c, 0], py - circles[c, 1]))
+            margin = min(margin, best - obstacle_clearance)
+        worst_land = np.inf
+        for j in range(idx.shape[0]):
+            i, f = idx[j], frac[j]
+            px = paths[b, i, 0] * (1 - f) + paths[b, i + 1, 0] * f
+            py = paths[b, i, 1] * (1 - f) + paths[b, i + 1, 1] * f
+            if not (0 <= px <= width - 1 and 0 <= py <= height - 1):
+                inside = False
+            if use_land:
+                xi = min(max(int(np.rint(px)), 0), nx - 1)
+                yi = min(max(int(np.rint(py)), 0), ny - 1)
+                worst_land = min(worst_land, land[xi, yi])
+        if use_land:  # in the field's float32, as numpy computes it
+            margin = min(margin, np.float64(np.float32(worst_land) - np.float32(land_clearance)))
+        out[b] = margin if inside else -np.inf
+    return out
+
+
 @dataclass
 class PathGeometry:
     width: float
@@ -161,8 +196,8 @@ class PathGeometry:
         """Waypoint 0 := start, last := target; snap waypoints near the target onto it (method.md §2)."""
         x[:, 0] = start
         x[:, -1] = target
-        near = (x - target[:, None]).norm(dim=2) < self.snap_radius
-        x[near] = target[:, None].expand_as(x)[near]
+        near = (x - target[:, None]).norm(dim=2, keepdim=True) < self.snap_radius
+        x.copy_(torch.where(near, target[:, None], x))  # a masked copy without boolean indexing's gather/scatter
         x[:, 0] = start
         return x
 
@@ -198,18 +233,12 @@ class PathGeometry:
 
     def clearance(self, paths: np.ndarray) -> np.ndarray:
         """Per path: the smallest margin (cells) by which a dense point clears a constraint (negative = violated)."""
-        dense = self.densify(paths)
-        margin = np.full(len(paths), np.inf)
-        for cx, cy in self.circles:
-            d = np.hypot(dense[..., 0] - cx, dense[..., 1] - cy).min(axis=1)
-            margin = np.minimum(margin, d - self.obstacle_clearance)
-        if self.land_distance is not None:
-            xi = np.clip(np.rint(dense[..., 0]).astype(int), 0, int(self.width) - 1)
-            yi = np.clip(np.rint(dense[..., 1]).astype(int), 0, int(self.height) - 1)
-            margin = np.minimum(margin, self.land_distance[xi, yi].min(axis=1) - self.land_clearance)
-        inside = (dense[..., 0] >= 0) & (dense[..., 0] <= self.width - 1) & (dense[..., 1] >= 0) & (
-            dense[..., 1] <= self.height - 1)
-        return np.where(inside.all(axis=1), margin, -np.inf)
+        paths = np.ascontiguousarray(paths, dtype=np.float64)
+        land = self.land_distance if self.land_distance is not None else np.zeros((1, 1), dtype=np.float32)
+        s = np.linspace(0.0, paths.shape[1] - 1.0, DENSE_POINTS)  # densify's parameters, bit for bit
+        i = np.minimum(np.floor(s).astype(np.int64), paths.shape[1] - 2)
+        return _clearance(paths, i, s - i, self.circles, self.obstacle_clearance, land, self.land_clearance,
+                          self.land_distance is not None, self.width, self.height)
 
     def valid(self, paths: np.ndarray, start: np.ndarray, targets: np.ndarray) -> np.ndarray:
         ends = (np.abs(paths[:, 0] - start).max(axis=1) <= 0.5) & (np.abs(paths[:, -1] - targets).max(axis=1) <= 0.5)

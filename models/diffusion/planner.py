@@ -32,6 +32,7 @@ class DiffusionPlanner:
     def __init__(self, model: PathDenoiser, geometry: PathGeometry, num_inference_steps: int = 10,
                  max_resample: int = 10, domain: str = "", noise_scale: float = 1.0) -> None:
         self.model = model.eval()
+        self.graph = model.scripted()  # what sampling calls; ``model`` stays the eager module it shares weights with
         self.geometry = geometry
         self.scheduler = DiffusionScheduler(model.config.num_train_timesteps, noise_scale)
         self.scheduler.set_timesteps(num_inference_steps)
@@ -63,7 +64,7 @@ class DiffusionPlanner:
         x = g.inpaint(noise(), start, target)
         for i, t in enumerate(self.scheduler.timesteps.tolist()):
             tt = torch.full((cond.shape[0],), t, dtype=torch.long)
-            x0 = g.inpaint(self.model(x, tt, cond, groups), start, target)
+            x0 = g.inpaint(self.graph(x, tt, cond, groups), start, target)
             x = self.scheduler.step(x0, i, x, noise=noise() if self.scheduler.needs_noise(i) else None)
             g.project(g.inpaint(x, start, target))
         return g.repair(x)
