@@ -170,3 +170,27 @@ def test_path_cost_is_the_spec_formula() -> None:
     want = sum(grid[242 - int(y // 10), int(x // 10)] for x, y in dense) * length
     cost, got_length = path_costs(path[None], grid, 10.0)
     assert cost[0] == pytest.approx(want, rel=1e-12) and got_length[0] == pytest.approx(length, rel=1e-12)
+
+
+def test_path_scoring_kernel_is_the_numpy_formula_to_the_bit() -> None:
+    """``path_pixels``/``path_costs`` run as numba kernels; the reference is the vectorised numpy formula they
+    replaced (the Table I and ablation numbers were made with it), for whole and fractional resolutions."""
+    from models.costmap import path_pixels
+    from models.diffusion.geometry import densify
+
+    rng = np.random.default_rng(4)
+    for resolution in (10.0, 12.5, 7.3):
+        paths = rng.uniform(-300, 2700, size=(500, 10, 2))
+        paths[:200] = np.round(paths[:200])
+        grid = rng.random((int(2428 / resolution) + 1, int(2428 / resolution) + 1))
+        cells = np.trunc(densify(paths))
+        rows, cols = grid.shape
+        col = np.clip((cells[..., 0] // resolution).astype(int), 0, cols - 1)
+        row = np.clip(rows - 1 - (cells[..., 1] // resolution).astype(int), 0, rows - 1)
+        length = np.hypot(*np.diff(cells, axis=1).transpose(2, 0, 1)).sum(axis=1)
+        got_row, got_col, got_length = path_pixels(paths, grid.shape, resolution)
+        np.testing.assert_array_equal(got_row, row)
+        np.testing.assert_array_equal(got_col, col)
+        np.testing.assert_array_equal(got_length, length)
+        cost, _ = path_costs(paths, grid, resolution)
+        np.testing.assert_array_equal(cost, grid[row, col].sum(axis=1) * length)

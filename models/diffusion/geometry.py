@@ -8,6 +8,7 @@ lie on the map, more than ``obstacle_clearance`` (140) from every circle obstacl
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -21,12 +22,19 @@ from sim.world import World
 DENSE_POINTS = 100
 
 
+@functools.cache
+def dense_weights(w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Dense point j lies at fraction ``frac[j]`` between waypoints ``idx[j]`` and ``idx[j] + 1`` (100 equally
+    spaced parameters on [0, W-1]). Every densifying code uses these, so all agree to the bit."""
+    s = np.linspace(0.0, w - 1.0, DENSE_POINTS)
+    idx = np.minimum(np.floor(s).astype(np.int64), w - 2)
+    return idx, s - idx
+
+
 def densify(paths: np.ndarray) -> np.ndarray:
     """(N, W, 2) -> (N, 100, 2): linear interpolation at 100 equally spaced parameters on [0, W-1] (method.md §2)."""
-    w = paths.shape[1]
-    s = np.linspace(0.0, w - 1.0, DENSE_POINTS)
-    i = np.minimum(np.floor(s).astype(int), w - 2)
-    f = (s - i)[None, :, None]
+    i, f = dense_weights(paths.shape[1])
+    f = f[None, :, None]
     return paths[:, i] * (1 - f) + paths[:, i + 1] * f
 
 
@@ -235,9 +243,8 @@ class PathGeometry:
         """Per path: the smallest margin (cells) by which a dense point clears a constraint (negative = violated)."""
         paths = np.ascontiguousarray(paths, dtype=np.float64)
         land = self.land_distance if self.land_distance is not None else np.zeros((1, 1), dtype=np.float32)
-        s = np.linspace(0.0, paths.shape[1] - 1.0, DENSE_POINTS)  # densify's parameters, bit for bit
-        i = np.minimum(np.floor(s).astype(np.int64), paths.shape[1] - 2)
-        return _clearance(paths, i, s - i, self.circles, self.obstacle_clearance, land, self.land_clearance,
+        i, f = dense_weights(paths.shape[1])
+        return _clearance(paths, i, f, self.circles, self.obstacle_clearance, land, self.land_clearance,
                           self.land_distance is not None, self.width, self.height)
 
     def valid(self, paths: np.ndarray, start: np.ndarray, targets: np.ndarray) -> np.ndarray:
