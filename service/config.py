@@ -25,7 +25,7 @@ class Settings(BaseSettings):
     max_polygon_vertices: int = 64
     batching: bool = True
     plan_batch_size: int = 32
-    plan_batch_wait_ms: float = 2.0
+    plan_batch_wait_ms: float = Field(0.0, description="0: a batch is what arrived while the previous one ran")
     step_batch_size: int = 256
     step_batch_wait_ms: float = Field(0.0, description="0: a batch is what one event-loop iteration read")
     step_batch_inline: bool = Field(True, description="run step batches on the event loop: an actor pass and "
