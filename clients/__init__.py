@@ -4,6 +4,7 @@ from .client import (
     ApiError,
     AsyncPlannerClient,
     AuthError,
+    ConflictError,
     NotFoundError,
     PlannerClient,
     PreconditionFailedError,
@@ -11,5 +12,5 @@ from .client import (
     ValidationError,
 )
 
-__all__ = ["ApiError", "AsyncPlannerClient", "AuthError", "NotFoundError", "PlannerClient", "PreconditionFailedError",
-           "ServiceUnavailableError", "ValidationError"]
+__all__ = ["ApiError", "AsyncPlannerClient", "AuthError", "ConflictError", "NotFoundError", "PlannerClient",
+           "PreconditionFailedError", "ServiceUnavailableError", "ValidationError"]

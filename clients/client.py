@@ -47,6 +47,11 @@ class AuthError(ApiError):
     """401 (no API key) or 403 (wrong key)."""
 
 
+class ConflictError(ApiError):
+    """409: an episode stepped by another request at the same time (``episode_conflict``: that step did not count;
+    send it again with the new observation), or a zone id that exists (``duplicate_zone_id``)."""
+
+
 class PreconditionFailedError(ApiError):
     """412: the If-Match ETag is stale; read the resource again and retry."""
 
@@ -55,8 +60,8 @@ class ServiceUnavailableError(ApiError):
     pass
 
 
-_BY_STATUS = {401: AuthError, 403: AuthError, 404: NotFoundError, 412: PreconditionFailedError, 422: ValidationError,
-              503: ServiceUnavailableError}
+_BY_STATUS = {401: AuthError, 403: AuthError, 404: NotFoundError, 409: ConflictError, 412: PreconditionFailedError,
+              422: ValidationError, 503: ServiceUnavailableError}
 
 
 def _raise_for(response: httpx.Response) -> None:

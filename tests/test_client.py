@@ -15,6 +15,7 @@ import sim
 from clients import (
     AsyncPlannerClient,
     AuthError,
+    ConflictError,
     NotFoundError,
     PlannerClient,
     PreconditionFailedError,
@@ -58,6 +59,9 @@ def test_sync_client_round_trip(server: str) -> None:
         info = c.costmap(plan.costmap_id)
         added = c.add_zone(info.id, {"shape": "circle", "center": (1000, 1600), "radius": 300}, if_match=info.etag)
         assert added.version == info.version + 1
+        with pytest.raises(ConflictError) as dup:
+            c.add_zone(info.id, {"id": added.zones[0].id, "shape": "circle", "center": (900, 900), "radius": 50})
+        assert dup.value.code == "duplicate_zone_id"
         with pytest.raises(PreconditionFailedError) as err:
             c.put_zones(info.id, [], if_match=info.etag)
         assert err.value.field == "If-Match"
