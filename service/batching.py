@@ -27,13 +27,16 @@ R = TypeVar("R")
 class MicroBatcher(Generic[T, R]):
     def __init__(self, name: str, fn: Callable[[list[T]], list[R]], max_size: int, max_wait_ms: float,
                  enabled: bool = True, on_batch: Callable[[str, int], None] | None = None,
-                 inline: bool = False) -> None:
+                 inline: bool = False, gather_ms: float = 0.0) -> None:
         self.name = name
         self.fn = fn
         self.max_size = max(1, max_size if enabled else 1)
         self.max_wait = max(0.0, max_wait_ms / 1000.0) if enabled else 0.0
         self.on_batch = on_batch
         self.inline = inline
+        self.gather = max(0.0, gather_ms / 1000.0) if enabled else 0.0
+        self._gather_until = 0.0  # after a batch: until then, wait for the clients it answered to come back
+        self._expect = 0  # ... that is, for this many items
         self._pending: list[tuple[T, asyncio.Future[R]]] = []
         self._oldest = 0.0  # perf_counter() when the oldest pending item arrived
         self._timer: asyncio.Handle | None = None
@@ -73,14 +76,20 @@ class MicroBatcher(Generic[T, R]):
         will start it."""
         if self._running or not self._pending:
             return
+        n = len(self._pending)
         if self._timer is not None:
-            if len(self._pending) < self.max_size:
+            if n < self.max_size and not (self._gather_until and n >= self._expect):
                 return
             self._timer.cancel()
             self._timer = None
         assert self._loop is not None
-        waited = time.perf_counter() - self._oldest
-        if after_batch or len(self._pending) >= self.max_size or 0 < self.max_wait <= waited:
+        now = time.perf_counter()
+        if n < min(self._expect, self.max_size) and now < self._gather_until:
+            self._timer = self._loop.call_later(self._gather_until - now, self._on_timer)
+            return
+        waited = now - self._oldest
+        if after_batch or n >= self.max_size or 0 < self.max_wait <= waited or self._gather_until:
+            self._gather_until = 0.0
             self._start_batch()
         elif self.max_wait == 0:  # after the callbacks already queued: the requests read in this loop iteration
             self._timer = self._loop.call_soon(self._on_timer)
@@ -89,6 +98,7 @@ class MicroBatcher(Generic[T, R]):
 
     def _on_timer(self) -> None:
         self._timer = None
+        self._gather_until = 0.0
         if not self._running and self._pending:
             self._start_batch()
 
@@ -113,6 +123,9 @@ class MicroBatcher(Generic[T, R]):
 
     def _after_thread(self, batch: list[tuple[T, asyncio.Future[R]]], done: asyncio.Future[list[R]]) -> None:
         self._running = False
+        if self.gather:  # the clients answered now will mostly be back within a few milliseconds
+            self._expect = len(batch) + len(self._pending)
+            self._gather_until = time.perf_counter() + self.gather
         exc = done.exception() if not done.cancelled() else RuntimeError(f"the {self.name} batch was cancelled")
         self._finish(batch, None if exc else done.result(), exc)
         self._schedule(after_batch=True)

@@ -26,6 +26,9 @@ class Settings(BaseSettings):
     batching: bool = True
     plan_batch_size: int = 32
     plan_batch_wait_ms: float = Field(0.0, description="0: a batch is what arrived while the previous one ran")
+    plan_batch_gather_ms: float = Field(5.0, description="after a plan batch, wait up to this long for the "
+                                        "clients it answered to send their next plan (bigger batches under load; "
+                                        "a lone client is not kept waiting)")
     step_batch_size: int = 256
     step_batch_wait_ms: float = Field(0.0, description="0: a batch is what one event-loop iteration read")
     step_batch_inline: bool = Field(True, description="run step batches on the event loop: an actor pass and "

@@ -129,7 +129,8 @@ class Services:
             dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
         s = settings
         self.plan_batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
-            "plan", self._sample_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, self.metrics.batch)
+            "plan", self._sample_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, self.metrics.batch,
+            gather_ms=s.plan_batch_gather_ms)
         self.step_batcher: MicroBatcher[StepJob, StepOutcome] = MicroBatcher(
             "step", self._act_batch, s.step_batch_size, s.step_batch_wait_ms, s.batching, self.metrics.batch,
             inline=s.step_batch_inline)

@@ -445,3 +445,46 @@ def test_step_fast_path_limits_and_metrics(tmp_path) -> None:
         text = c.get("/metrics").text
         assert 'drp_requests_total{method="POST",route="/v1/episodes/{episode_id}/step",status="200"} 1.0' in text
         assert 'route="/v1/episodes/{episode_id}/step",status="413"} 1.0' in text
+
+
+def test_micro_batcher_gathers_the_clients_it_answered() -> None:
+    """After a batch the batcher waits (up to ``gather_ms``) for the clients it answered, so a closed loop of
+    clients that come back at different moments still forms whole batches; a lone client is not kept waiting."""
+    import asyncio
+    import time as clock
+
+    from service.batching import MicroBatcher
+
+    def slow(items: list[int]) -> list[int]:
+        clock.sleep(0.005)
+        return [2 * i for i in items]
+
+    async def closed_loop(gather_ms: float) -> list[int]:
+        sizes: list[int] = []
+        b = MicroBatcher("t", slow, max_size=8, max_wait_ms=0, gather_ms=gather_ms,
+                         on_batch=lambda _, n: sizes.append(n))
+        await b.start()
+
+        async def client(k: int) -> None:
+            for _ in range(3):
+                assert await b.submit(k) == 2 * k
+                await asyncio.sleep(0.002 * k)  # the clients come back one after another
+
+        await asyncio.gather(*[client(k) for k in range(4)])
+        await b.stop()
+        return sizes
+
+    async def lone() -> bool:
+        b = MicroBatcher("t", slow, max_size=8, max_wait_ms=0, gather_ms=10_000)
+        await b.start()
+        await b.submit(1)
+        nxt = asyncio.ensure_future(b.submit(2))
+        await asyncio.sleep(0)
+        started = b._running  # the one client it answered is back: no wait
+        assert await nxt == 4
+        await b.stop()
+        return started
+
+    assert asyncio.run(closed_loop(1000.0)) == [4, 4, 4]
+    assert min(asyncio.run(closed_loop(0.0))) < 4
+    assert asyncio.run(lone())
