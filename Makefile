@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: serve demo test test-all lint bench table1 clean
+.PHONY: serve demo test test-all lint bench bench-service table1 clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,10 @@ test-all: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/sim_speed.py
+
+# The service's speed goals under wrk (apt-get install wrk), 3 back-to-back repeats, ~6 min.
+bench-service: $(STAMP)
+	$(PY) benchmarks/service_wrk.py --seconds 6 --repeats 3
 
 # The paper's Table I on our simulator (issue 6): 8 methods x 100 episodes, global and local view, ~10 min.
 TABLE1 = a_star,rrt_star,vo,ddpg,sac,diffusion_only,diffusion_rl,diffusion_rl_map

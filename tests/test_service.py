@@ -488,3 +488,30 @@ def test_micro_batcher_gathers_the_clients_it_answered() -> None:
     assert asyncio.run(closed_loop(1000.0)) == [4, 4, 4]
     assert min(asyncio.run(closed_loop(0.0))) < 4
     assert asyncio.run(lone())
+
+
+def test_fast_lane_answers_as_the_fastapi_routes(tmp_path) -> None:
+    """The same plan, step and errors with the fast lane on and off (DRP_FAST_LANE routes them through FastAPI)."""
+    obs, path = _episode_path()
+    bad_plans = [b"{not json", json.dumps({**PLAN, "start": [9000, 10]}).encode(),
+                 json.dumps({k: v for k, v in PLAN.items() if k != "hideouts"}).encode(),
+                 json.dumps({**PLAN, "num_samples": 0}).encode()]
+    seen = []
+    for fast in (True, False):
+        with _client(tmp_path / str(fast), fast_lane=fast) as c:
+            plan = c.post("/v1/plan", json={**PLAN, "return_candidates": True}).json()
+            eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path, "seed": 5}).json()
+            step = c.post(f"/v1/episodes/{eid['episode_id']}/step", json={"observation": obs}).json()
+            errors = []
+            for raw in bad_plans:
+                r = c.post("/v1/plan", content=raw, headers={"Content-Type": "application/json"})
+                errors.append((r.status_code, r.json()["error"]["code"], r.json()["error"]["field"]))
+            metrics = c.get("/metrics").text
+            assert 'drp_requests_total{method="POST",route="/v1/plan",status="200"} 1.0' in metrics
+        for k in ("plan_id", "timings"):
+            plan.pop(k)
+        seen.append((plan, step, errors))
+    assert seen[0][0] == seen[1][0] and seen[0][1] == seen[1][1]
+    assert [e[:2] for e in seen[0][2]] == [e[:2] for e in seen[1][2]]
+    assert [e[2] for e in seen[0][2][1:]] == [e[2] for e in seen[1][2][1:]]  # a broken body has no field to name
+    assert seen[0][2][1] == (422, "off_map", "start") and seen[0][2][2][1:] == ("invalid_request", "hideouts")

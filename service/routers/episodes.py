@@ -26,7 +26,8 @@ async def get_episode(episode_id: str, services: Services = Depends(get_services
 
 
 @router.post("/episodes/{episode_id}/step", response_model=StepResponse, dependencies=[Depends(require_write)],
-             responses=ERRORS)
+             responses={**ERRORS, 409: {"model": ErrorResponse, "description": "stepped by another request meanwhile"},
+                        413: {"model": ErrorResponse}})
 async def step(episode_id: str, body: StepRequest, services: Services = Depends(get_services)) -> StepResponse:
     """The next action for the evader's current observation; the server keeps the waypoint bookkeeping. 409 when
     another request stepped the same episode meanwhile (that step did not count). Served by ``service.fastlane``
