@@ -12,7 +12,6 @@ would poll with sleeps of 1, 2, 5, 10 ... ms. Readers never wait (WAL).
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import sqlite3
 import threading
@@ -25,6 +24,11 @@ import numpy as np
 
 from .costmaps import Costmap
 from .schemas.costmap import Zone
+
+try:
+    import fcntl
+except ImportError:  # not POSIX (Windows): SQLite's busy handler alone serialises the writers there
+    fcntl = None  # type: ignore[assignment]
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS costmaps (
@@ -69,7 +73,8 @@ class Store:
         """This process's lock, then every process's write lock; with ``transaction``, one IMMEDIATE transaction
         that commits on success and rolls back on any error."""
         with self._lock:
-            fcntl.flock(self._lockfile, fcntl.LOCK_EX)
+            if fcntl is not None:
+                fcntl.flock(self._lockfile, fcntl.LOCK_EX)
             try:
                 if not transaction:
                     yield self._db
@@ -82,7 +87,8 @@ class Store:
                     raise
                 self._db.execute("COMMIT")
             finally:
-                fcntl.flock(self._lockfile, fcntl.LOCK_UN)
+                if fcntl is not None:
+                    fcntl.flock(self._lockfile, fcntl.LOCK_UN)
 
     def ping(self) -> bool:
         with self._lock:

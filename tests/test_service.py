@@ -515,3 +515,33 @@ def test_fast_lane_answers_as_the_fastapi_routes(tmp_path) -> None:
     assert [e[:2] for e in seen[0][2]] == [e[:2] for e in seen[1][2]]
     assert [e[2] for e in seen[0][2][1:]] == [e[2] for e in seen[1][2][1:]]  # a broken body has no field to name
     assert seen[0][2][1] == (422, "off_map", "start") and seen[0][2][2][1:] == ("invalid_request", "hideouts")
+
+
+def _hammer(path: str, eid: str, n: int) -> int:
+    """One worker process stepping one episode ``n`` times through the store's compare-and-swap."""
+    from service.store import Store
+
+    store, done = Store(path), 0
+    for _ in range(n):
+        ep = store.get_episode(eid)
+        assert ep is not None
+        done += store.advance_episodes([(eid, ep["steps"], {**ep, "steps": ep["steps"] + 1})])[0]
+    store.close()
+    return done
+
+
+def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
+    """Two processes race on one episode: every step that was acknowledged is counted once, none is lost, and the
+    writers never fail on a locked database."""
+    import multiprocessing
+
+    from service.store import Store
+
+    path = str(tmp_path / "service.sqlite3")
+    store = Store(path)
+    store.put_episode("e", {"episode_id": "e", "steps": 0})
+    store.close()
+    with multiprocessing.get_context("spawn").Pool(2) as pool:
+        done = pool.starmap(_hammer, [(path, "e", 300), (path, "e", 300)])
+    final = Store(path).get_episode("e")
+    assert final is not None and final["steps"] == sum(done) and sum(done) >= 300
