@@ -7,6 +7,7 @@ translate HTTP to these methods.
 from __future__ import annotations
 
 import functools
+import gc
 import math
 import secrets
 import time
@@ -150,11 +151,16 @@ class Services:
     async def start(self) -> None:
         await self.plan_batcher.start()
         await self.step_batcher.start()
+        # The loaded models leave ~300,000 long-lived objects; a full collection walks them all (about 100 ms, a
+        # stall every few seconds under load). Frozen, they are skipped: the collector sees only what requests make.
+        gc.collect()
+        gc.freeze()
 
     async def stop(self) -> None:
         await self.plan_batcher.stop()
         await self.step_batcher.stop()
         self.store.close()
+        gc.unfreeze()  # an app dropped inside a longer-lived process (tests) must stay collectable
 
     # ------------------------------------------------------------------ validation helpers
     def domain(self, name: str, field_name: str = "domain") -> Domain:
