@@ -252,3 +252,15 @@ def test_clearance_kernel_matches_the_dense_formula(geometry: PathGeometry) -> N
     expected = np.where(inside, np.hypot(dense[..., 0] - M[0], dense[..., 1] - M[1]).min(axis=1) - 140.0, -np.inf)
     np.testing.assert_array_equal(margin, expected)
     assert inside.any() and (~inside).any() and (margin[inside] > 0).any() and (margin[inside] < 0).any()
+
+
+def test_repair_skips_only_segments_that_cannot_ask_to_move(geometry: PathGeometry) -> None:
+    """The repair skips the dense points of segments farther than the radius from every centre; the result must be
+    the unpruned loop's, bit for bit, on paths that cross the mountain, graze it and miss it."""
+    rng = np.random.default_rng(2)
+    cells = rng.uniform(0, 2427, size=(600, 10, 2))
+    cells[:200] = M + rng.normal(0, 250, size=(200, 10, 2))  # around the mountain
+    x = torch.from_numpy(geometry.normalise(cells).astype(np.float32))
+    pruned, full = geometry.repair(x.clone()), geometry.repair(x.clone(), prune=False)
+    assert torch.equal(pruned, full)
+    assert not torch.equal(full, x)  # the paths did need repairs

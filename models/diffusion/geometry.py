@@ -59,27 +59,64 @@ def _apply(x, b, move, weight, upper):
 
 
 @njit(cache=True, nogil=True)
-def _repair(x, centres, radius, land_distance, land_target, use_land, half_size, iterations, upper):
+def _near_segments(x, b, centres, radius, half_size, near):
+    """near[i, c]: can segment i of path b come within ``radius`` cells of centre c (with a 1e-6-cell margin for
+    rounding)? near[i, -1]: of any centre. Returns whether any segment can."""
+    n_c = centres.shape[0]
+    any_near = False
+    for i in range(x.shape[1] - 1):
+        ax, ay = x[b, i, 0] * half_size[0], x[b, i, 1] * half_size[1]
+        ex, ey = x[b, i + 1, 0] * half_size[0] - ax, x[b, i + 1, 1] * half_size[1] - ay
+        seg = ex * ex + ey * ey
+        near[i, n_c] = False
+        for c in range(n_c):
+            cx, cy = centres[c, 0] * half_size[0] - ax, centres[c, 1] * half_size[1] - ay
+            t = 0.0 if seg == 0.0 else min(max((cx * ex + cy * ey) / seg, 0.0), 1.0)
+            dx, dy = cx - t * ex, cy - t * ey
+            near[i, c] = math.sqrt(dx * dx + dy * dy) < radius + 1e-6
+            near[i, n_c] = near[i, n_c] or near[i, c]
+        any_near = any_near or near[i, n_c]
+    return any_near
+
+
+@njit(cache=True, nogil=True)
+def _repair(x, centres, radius, land_distance, land_target, use_land, half_size, iterations, upper, prune=True):
     """In place on normalised paths (B, W, 2): every dense point (100, linear in waypoint index) closer than
     ``radius`` cells to a circle centre, or (with ``use_land``) nearer than ``land_target`` to land on the signed
     distance field, asks to move out by its deficit; the two waypoints it interpolates take that move split by the
     interpolation weights, the endpoints stay fixed. Repeats until clear or ``iterations`` (numba, no allocation per
     point: cheap enough for every sample)."""
     b_n, w, _ = x.shape
+    n_c = centres.shape[0]
     move = np.zeros((w, 2))
     weight = np.zeros(w)
+    near = np.zeros((w - 1, n_c + 1), dtype=np.bool_)  # the last column: near any centre
     for b in range(b_n):
         for _ in range(iterations):
             move[:] = 0.0
             weight[:] = 0.0
             clear = True
+            # A segment farther than ``radius`` from a centre holds no dense point that could ask to move: skip its
+            # points for that circle (a bound, not an approximation: the answer is the same, in a fraction of the
+            # time, as most segments of most samples pass far from every obstacle).
+            if prune:
+                any_near = _near_segments(x, b, centres, radius, half_size, near)
+            else:  # every point checked: the reference the tests hold the pruned loop to
+                near[:] = True
+                any_near = n_c > 0
+            if not any_near and not use_land:
+                break
             for j in range(DENSE_POINTS):
                 s = j * (w - 1.0) / (DENSE_POINTS - 1)
                 i = min(int(s), w - 2)
+                if not use_land and not near[i, n_c]:
+                    continue
                 f = s - i
                 px = x[b, i, 0] * (1 - f) + x[b, i + 1, 0] * f
                 py = x[b, i, 1] * (1 - f) + x[b, i + 1, 1] * f
-                for c in range(centres.shape[0]):
+                for c in range(n_c):
+                    if not near[i, c]:
+                        continue
                     dx = (px - centres[c, 0]) * half_size[0]
                     dy = (py - centres[c, 1]) * half_size[1]
                     r = math.sqrt(dx * dx + dy * dy)
@@ -228,11 +265,11 @@ class PathGeometry:
             _project_land(x.numpy(), self.land_distance, self.scale / 2.0, self.land_projection, self.upper)
         return x
 
-    def repair(self, x: torch.Tensor, iterations: int = 30) -> torch.Tensor:
+    def repair(self, x: torch.Tensor, iterations: int = 30, prune: bool = True) -> torch.Tensor:
         """Push whole segments, not just waypoints, out of the obstacle discs and off land (see ``_repair``)."""
         land = self.land_distance if self.land_distance is not None else np.zeros((1, 1), dtype=np.float32)
         _repair(x.numpy(), self.normalise(self.circles), self.projection_radius, land, self.land_projection,
-                self.land_distance is not None, self.scale / 2.0, iterations, self.upper)  # x.numpy() shares memory
+                self.land_distance is not None, self.scale / 2.0, iterations, self.upper, prune)  # shares memory
         return x
 
     # ------------------------------------------------------------------ validity (numpy, cells)
