@@ -122,8 +122,9 @@ def _pixel_sums(grid, row, col):
 
 
 def rank(cost: np.ndarray, length: np.ndarray, ok: np.ndarray) -> list[int]:
-    """Candidate indices best first: valid ones by cost, then length; invalid ones last."""
-    return sorted(range(len(cost)), key=lambda k: (not ok[k], cost[k] if ok[k] else math.inf, length[k]))
+    """Candidate indices best first: valid ones by cost, then length, then index; invalid ones last (by length)."""
+    ok = np.asarray(ok, dtype=bool)
+    return np.lexsort((np.asarray(length), np.where(ok, cost, np.inf), ~ok)).tolist()  # stable, as sorted() was
 
 
 def select(paths: np.ndarray, ok: np.ndarray, grid: np.ndarray, resolution: float,

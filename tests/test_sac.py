@@ -194,3 +194,16 @@ def test_path_scoring_kernel_is_the_numpy_formula_to_the_bit() -> None:
         np.testing.assert_array_equal(got_length, length)
         cost, _ = path_costs(paths, grid, resolution)
         np.testing.assert_array_equal(cost, grid[row, col].sum(axis=1) * length)
+
+
+def test_rank_orders_valid_by_cost_then_length_then_index() -> None:
+    from models.costmap import rank
+
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        n = int(rng.integers(1, 60))
+        cost = rng.choice([0.0, 1.0, 2.5, 7.0], n)  # many ties
+        length = rng.choice([100.0, 150.0, 200.0], n)
+        ok = rng.random(n) < 0.7
+        expected = sorted(range(n), key=lambda k: (not ok[k], cost[k] if ok[k] else float("inf"), length[k], k))
+        assert rank(cost, length, ok) == expected
