@@ -168,31 +168,29 @@ def _project_land(x, land_distance, half_size, target, upper):
 def _clearance(paths, idx, frac, circles, obstacle_clearance, land, land_clearance, use_land, width, height):
     """``PathGeometry.clearance`` without materialising the (N, 100, 2) dense points: the same interpolation, the
     same distance (hypot) and the same minimum, point by point."""
-    n = paths.shape[0]
+    n, n_c = paths.shape[0], circles.shape[0]
     out = np.empty(n)
+    nearest = np.empty(n_c)  # per circle, the closest dense point's distance
     nx, ny = land.shape
     for b in range(n):
-        margin = np.inf
-        inside = True
-        for c in range(circles.shape[0]):
-            best = np.inf
-            for j in range(idx.shape[0]):
-                i, f = idx[j], frac[j]
-                px = paths[b, i, 0] * (1 - f) + paths[b, i + 1, 0] * f
-                py = paths[b, i, 1] * (1 - f) + paths[b, i + 1, 1] * f
-                best = min(best, np.hypot(px - circles[c, 0], py - circles[c, 1]))
-            margin = min(margin, best - obstacle_clearance)
+        nearest[:] = np.inf
         worst_land = np.inf
+        inside = True
         for j in range(idx.shape[0]):
             i, f = idx[j], frac[j]
             px = paths[b, i, 0] * (1 - f) + paths[b, i + 1, 0] * f
             py = paths[b, i, 1] * (1 - f) + paths[b, i + 1, 1] * f
+            for c in range(n_c):
+                nearest[c] = min(nearest[c], np.hypot(px - circles[c, 0], py - circles[c, 1]))
             if not (0 <= px <= width - 1 and 0 <= py <= height - 1):
                 inside = False
             if use_land:
                 xi = min(max(int(np.rint(px)), 0), nx - 1)
                 yi = min(max(int(np.rint(py)), 0), ny - 1)
                 worst_land = min(worst_land, land[xi, yi])
+        margin = np.inf
+        for c in range(n_c):
+            margin = min(margin, nearest[c] - obstacle_clearance)
         if use_land:  # in the field's float32, as numpy computes it
             margin = min(margin, np.float64(np.float32(worst_land) - np.float32(land_clearance)))
         out[b] = margin if inside else -np.inf
