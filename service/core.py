@@ -12,6 +12,7 @@ import math
 import secrets
 import time
 import uuid
+from collections.abc import Hashable, Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
@@ -193,27 +194,22 @@ class Services:
         transaction for every plan that found a valid path. Results in the jobs' order; each is what the job
         would get alone (seeded noise per request, row-wise scoring)."""
         t0 = time.perf_counter()
-        samples: list[PlanSamples | None] = [None] * len(jobs)
-        for name in dict.fromkeys(j.domain for j in jobs):
-            idx = [k for k, j in enumerate(jobs) if j.domain == name]
-            for k, smp in zip(idx, self.domains[name].planner.sample_many(
-                    [(jobs[k].start, jobs[k].hideouts, jobs[k].num_samples, jobs[k].seed) for k in idx]),
-                    strict=True):
+        samples: list[PlanSamples] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
+        for name, idx in _groups(j.domain for j in jobs).items():
+            results = self.domains[name].planner.sample_many(
+                [(jobs[k].start, jobs[k].hideouts, jobs[k].num_samples, jobs[k].seed) for k in idx])
+            for k, smp in zip(idx, results, strict=True):
                 samples[k] = smp
         t1 = time.perf_counter()
-        done = [smp for smp in samples if smp is not None]
         scores: list[tuple[np.ndarray, np.ndarray]] = [(np.empty(0), np.empty(0))] * len(jobs)
-        for grid_id in dict.fromkeys(id(j.grid) for j in jobs):
-            idx = [k for k, j in enumerate(jobs) if id(j.grid) == grid_id]
-            cost, length = path_costs(np.concatenate([done[k].paths for k in idx]), jobs[idx[0]].grid,
+        for idx in _groups(id(j.grid) for j in jobs).values():
+            cost, length = path_costs(np.concatenate([samples[k].paths for k in idx]), jobs[idx[0]].grid,
                                       jobs[idx[0]].resolution)
-            offset = 0
-            for k in idx:
-                n = len(done[k].paths)
-                scores[k] = cost[offset:offset + n], length[offset:offset + n]
-                offset += n
+            sizes = [len(samples[k].paths) for k in idx]
+            for k, c, n in zip(idx, _split(cost, sizes), _split(length, sizes), strict=True):
+                scores[k] = c, n
         ranked, records = [], []
-        for job, smp, (cost, length) in zip(jobs, done, scores, strict=True):
+        for job, smp, (cost, length) in zip(jobs, samples, scores, strict=True):
             ok = smp.valid & ~blocked_by(smp.paths, job.grid.shape, job.resolution, job.hard)
             order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
             cands = [Candidate(waypoints=[(float(x), float(y)) for x, y in smp.paths[k]],
@@ -227,7 +223,7 @@ class Services:
         self.store.put_plans(records)  # committed before any answer leaves
         score_ms = (time.perf_counter() - t1) * 1e3
         return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs))
-                for smp, (cands, pid) in zip(done, ranked, strict=True)]
+                for smp, (cands, pid) in zip(samples, ranked, strict=True)]
 
     async def plan(self, req: PlanRequest) -> PlanResponse:
         t0 = time.perf_counter()
@@ -350,19 +346,15 @@ class Services:
     def _act_batch(self, jobs: list[StepJob]) -> list[StepOutcome]:
         """One actor pass per (domain, view) in the batch, then every served episode's next state in one
         transaction; each job gets back the rows it sent."""
-        out: list[StepOutcome | None] = [None] * len(jobs)
-        for key in dict.fromkeys((j.domain, j.view) for j in jobs):
-            idx = [k for k, j in enumerate(jobs) if (j.domain, j.view) == key]
-            dom = self.domains[key[0]]
-            obs = np.concatenate([jobs[k].obs for k in idx])
-            acts = dom.policies[key[1]].act(obs, self._noise([jobs[k] for k in idx]))
+        results: list[StepOutcome] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
+        for (domain, view), idx in _groups((j.domain, j.view) for j in jobs).items():
+            dom = self.domains[domain]
+            acts = dom.policies[view].act(np.concatenate([jobs[k].obs for k in idx]),
+                                          self._noise([jobs[k] for k in idx]))
             polar = vector_to_polar(acts, dom.config.evader_speed)
-            offset = 0
-            for k in idx:
-                n = len(jobs[k].obs)
-                out[k] = StepOutcome(acts[offset:offset + n], polar[offset:offset + n])
-                offset += n
-        results = [o for o in out if o is not None]
+            sizes = [len(jobs[k].obs) for k in idx]
+            for k, a, p in zip(idx, _split(acts, sizes), _split(polar, sizes), strict=True):
+                results[k] = StepOutcome(a, p)
         writes = [(r, j.episode) for r, j in zip(results, jobs, strict=True) if j.episode is not None]
         if writes:
             done = self.store.advance_episodes([(e.episode_id, e.read_at, e.body) for _, e in writes])
@@ -441,10 +433,8 @@ class Services:
         if not res.committed:
             raise ApiError(409, "episode_conflict", f"episode {eid!r} was stepped or ended by another request "
                            f"while this step ran; this step did not count", None)
-        vec, (speed, heading) = res.vectors[0], res.polar[0]
-        return StepResponse(action=Action(speed=float(speed), heading=float(heading),
-                                          vector=(float(vec[0]), float(vec[1]))),
-                            waypoint_index=nxt, finished=finished, step=body["steps"])
+        return StepResponse(action=_action(res.vectors[0], res.polar[0]), waypoint_index=nxt, finished=finished,
+                            step=body["steps"])
 
     async def _act(self, job: StepJob) -> StepOutcome:
         """A learned policy's rows join the step micro-batch; a scripted one costs microseconds, less than the
@@ -463,8 +453,24 @@ class Services:
             assert steps is not None  # the schema asks for both
             noise = policy_noise(np.asarray(seeds, np.uint64), np.asarray(steps, np.uint64))
         res = await self._act(StepJob(domain, view, arrs, noise))
-        return [Action(speed=float(sp), heading=float(hd), vector=(float(v[0]), float(v[1])))
-                for v, (sp, hd) in zip(res.vectors, res.polar, strict=True)]
+        return [_action(v, p) for v, p in zip(res.vectors, res.polar, strict=True)]
+
+
+def _action(vector: np.ndarray, polar: np.ndarray) -> Action:
+    return Action(speed=float(polar[0]), heading=float(polar[1]), vector=(float(vector[0]), float(vector[1])))
+
+
+def _groups(keys: Iterable[Hashable]) -> dict[Any, list[int]]:
+    """Positions by key, keys in first-seen order: the jobs of a micro-batch that share one model pass."""
+    groups: dict[Any, list[int]] = {}
+    for k, key in enumerate(keys):
+        groups.setdefault(key, []).append(k)
+    return groups
+
+
+def _split(rows: np.ndarray, sizes: list[int]) -> list[np.ndarray]:
+    """The rows of one concatenated pass, back to the jobs that sent ``sizes`` rows each (views, no copies)."""
+    return np.split(rows, np.cumsum(sizes)[:-1])
 
 
 def default_costmap_id(domain: str) -> str:
