@@ -64,8 +64,7 @@ class LimitsAndMetrics:
         route = scope.get("route")
         name = getattr(route, "path", "unmatched")
         method = scope.get("method", "")
-        services.metrics.requests.labels(name, method, str(status["code"])).inc()
-        services.metrics.latency.labels(name, method).observe(time.perf_counter() - t0)
+        services.metrics.request(name, method, status["code"], time.perf_counter() - t0)
 
 
 class _BodyTooLargeError(Exception):

@@ -20,6 +20,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 
 from pydantic import ValidationError
+from starlette.responses import JSONResponse
 from starlette.types import Receive, Scope, Send
 
 from .core import Services
@@ -79,18 +80,17 @@ async def serve(services: Services, route: FastRoute, m: re.Match[str], scope: S
         raw, api_key = await _read(scope, receive, services.settings.max_body_bytes)
         check_api_key(services.settings.api_key, api_key)
         answer, status = await route.handler(services, m, raw), 200
-    except ApiError as exc:
+    except ApiError as exc:  # rendered as the app's error handler renders it, byte for byte
         status, headers = exc.status, exc.headers
-        answer = json.dumps(error_body(exc.code, exc.message, exc.field)).encode()
-    except Exception:  # never a bare connection drop: the same 500 as the rest of the app, and the trace logged
+        answer = JSONResponse(error_body(exc.code, exc.message, exc.field)).body
+    except Exception:  # never a bare connection drop: a typed 500, and the trace logged
         logging.getLogger("service").exception("%s failed", route.name)
-        status, answer = 500, json.dumps(error_body("internal", "internal server error", None)).encode()
+        status, answer = 500, JSONResponse(error_body("internal", "internal server error", None)).body
     extra = [(k.lower().encode(), v.encode()) for k, v in (headers or {}).items()]
     await send({"type": "http.response.start", "status": status,
                 "headers": [*_JSON, (b"content-length", str(len(answer)).encode()), *extra]})
     await send({"type": "http.response.body", "body": answer})
-    services.metrics.requests.labels(route.name, "POST", str(status)).inc()
-    services.metrics.latency.labels(route.name, "POST").observe(time.perf_counter() - t0)
+    services.metrics.request(route.name, "POST", status, time.perf_counter() - t0)
 
 
 async def _read(scope: Scope, receive: Receive, limit: int) -> tuple[bytes, str | None]:

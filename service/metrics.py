@@ -18,6 +18,10 @@ class Metrics:
         self.queue_depth = Gauge("drp_queue_depth", "items waiting for a micro-batch", ["batcher"],
                                  registry=self.registry)
 
+    def request(self, route: str, method: str, status: int, seconds: float) -> None:
+        self.requests.labels(route, method, str(status)).inc()
+        self.latency.labels(route, method).observe(seconds)
+
     def batch(self, name: str, size: int) -> None:
         self.batch_sizes.labels(name).observe(size)
 
