@@ -163,7 +163,7 @@ class Store:
     def put_episode(self, eid: str, body: dict[str, Any]) -> None:
         with self._write() as db:
             db.execute("INSERT OR REPLACE INTO episodes VALUES (?,?,?)",
-                             (eid, json.dumps(body), datetime.now(UTC).isoformat()))
+                       (eid, json.dumps(body), datetime.now(UTC).isoformat()))
 
     def get_episode(self, eid: str) -> dict[str, Any] | None:
         with self._lock:

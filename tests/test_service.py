@@ -31,6 +31,13 @@ def _client(tmp_path, **kw) -> TestClient:
     return TestClient(create_app(Settings(data_dir=tmp_path, **kw)))
 
 
+def _episode_path(seed: int = 9) -> tuple[list[float], list[list[float]]]:
+    """An observation of a fresh episode, and a straight path from its evader to a hideout."""
+    obs, info = sim.make("prisoner_escape").reset(seed=seed)
+    p = info["evader_position"]
+    return obs.tolist(), np.stack([np.linspace(p[0], 323, 10), np.linspace(p[1], 1623, 10)], axis=1).round().tolist()
+
+
 @pytest.fixture(scope="module")
 def client(tmp_path_factory):
     with _client(tmp_path_factory.mktemp("svc")) as c:
@@ -294,12 +301,9 @@ def test_steps_of_a_batched_policy_go_through_the_step_batcher(tmp_path) -> None
     with _client(tmp_path) as c:
         services = c.app.state.services
         services.domains["prisoner_escape"].policies["global"].batched = True  # as a learned actor would be
-        env = sim.make("prisoner_escape")
-        obs, info = env.reset(seed=9)
-        path = np.stack([np.linspace(info["evader_position"][0], 323, 10),
-                         np.linspace(info["evader_position"][1], 1623, 10)], axis=1).round().tolist()
+        obs, path = _episode_path()
         eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()["episode_id"]
-        r = c.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()})
+        r = c.post(f"/v1/episodes/{eid}/step", json={"observation": obs})
         assert r.status_code == 200 and 0 < r.json()["action"]["speed"] <= 15
         assert 'drp_batch_size_count{batcher="step"} 1.0' in c.get("/metrics").text
 
@@ -376,13 +380,6 @@ def test_step_fast_path_checks_like_the_documented_route(tmp_path) -> None:
         ok = c.post(url, json={"observation": obs}, headers=key)
         assert ok.status_code == 200 and ok.json()["step"] == 1
         assert "/v1/episodes/{episode_id}/step" in c.get("/openapi.json").json()["paths"]
-
-
-def _episode_path(seed: int = 9) -> tuple[list[float], list[list[float]]]:
-    """An observation of a fresh episode, and a straight path from its evader to a hideout."""
-    obs, info = sim.make("prisoner_escape").reset(seed=seed)
-    p = info["evader_position"]
-    return obs.tolist(), np.stack([np.linspace(p[0], 323, 10), np.linspace(p[1], 1623, 10)], axis=1).round().tolist()
 
 
 def test_concurrent_steps_commit_together_and_a_double_step_is_refused(tmp_path) -> None:
@@ -506,15 +503,17 @@ def test_fast_lane_answers_as_the_fastapi_routes(tmp_path) -> None:
             for raw in bad_plans:
                 r = c.post("/v1/plan", content=raw, headers={"Content-Type": "application/json"})
                 errors.append((r.status_code, r.json()["error"]["code"], r.json()["error"]["field"]))
+            off_map = c.post("/v1/plan", json={**PLAN, "start": [9000, 10]}).content
             metrics = c.get("/metrics").text
             assert 'drp_requests_total{method="POST",route="/v1/plan",status="200"} 1.0' in metrics
         for k in ("plan_id", "timings"):
             plan.pop(k)
-        seen.append((plan, step, errors))
+        seen.append((plan, step, errors, off_map))
     assert seen[0][0] == seen[1][0] and seen[0][1] == seen[1][1]
     assert [e[:2] for e in seen[0][2]] == [e[:2] for e in seen[1][2]]
     assert [e[2] for e in seen[0][2][1:]] == [e[2] for e in seen[1][2][1:]]  # a broken body has no field to name
     assert seen[0][2][1] == (422, "off_map", "start") and seen[0][2][2][1:] == ("invalid_request", "hideouts")
+    assert seen[0][3] == seen[1][3]  # an error's bytes too
 
 
 def _hammer(path: str, eid: str, n: int) -> int:
