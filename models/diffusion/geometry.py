@@ -20,6 +20,7 @@ from sim.domains import DomainConfig
 from sim.world import World
 
 DENSE_POINTS = 100
+_NO_LAND = np.zeros((1, 1), dtype=np.float32)
 
 
 @functools.cache
@@ -223,6 +224,11 @@ class PathGeometry:
         return np.array([self.width, self.height])
 
     @property
+    def _land(self) -> np.ndarray:
+        """The signed land distance for the kernels; without land, a 1 x 1 stand-in they never read."""
+        return self.land_distance if self.land_distance is not None else _NO_LAND
+
+    @property
     def upper(self) -> np.ndarray:
         """Normalised coordinates of the last cell on each axis (the map is [0, size - 1])."""
         return self.normalise(self.scale - 1.0)
@@ -265,21 +271,16 @@ class PathGeometry:
 
     def repair(self, x: torch.Tensor, iterations: int = 30, prune: bool = True) -> torch.Tensor:
         """Push whole segments, not just waypoints, out of the obstacle discs and off land (see ``_repair``)."""
-        land = self.land_distance if self.land_distance is not None else np.zeros((1, 1), dtype=np.float32)
-        _repair(x.numpy(), self.normalise(self.circles), self.projection_radius, land, self.land_projection,
+        _repair(x.numpy(), self.normalise(self.circles), self.projection_radius, self._land, self.land_projection,
                 self.land_distance is not None, self.scale / 2.0, iterations, self.upper, prune)  # shares memory
         return x
 
     # ------------------------------------------------------------------ validity (numpy, cells)
-    def densify(self, paths: np.ndarray) -> np.ndarray:
-        return densify(paths)
-
     def clearance(self, paths: np.ndarray) -> np.ndarray:
         """Per path: the smallest margin (cells) by which a dense point clears a constraint (negative = violated)."""
         paths = np.ascontiguousarray(paths, dtype=np.float64)
-        land = self.land_distance if self.land_distance is not None else np.zeros((1, 1), dtype=np.float32)
         i, f = dense_weights(paths.shape[1])
-        return _clearance(paths, i, f, self.circles, self.obstacle_clearance, land, self.land_clearance,
+        return _clearance(paths, i, f, self.circles, self.obstacle_clearance, self._land, self.land_clearance,
                           self.land_distance is not None, self.width, self.height)
 
     def valid(self, paths: np.ndarray, start: np.ndarray, targets: np.ndarray) -> np.ndarray:
