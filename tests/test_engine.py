@@ -40,6 +40,51 @@ def test_episode_depends_only_on_its_seed(cfg) -> None:
         np.testing.assert_array_equal(a, b)
 
 
+def _run_kernels(cfg, step_kernel, reset_kernel, steps: int) -> BatchedEngine:
+    """64 episodes past the horizon with the given kernels, ended ones restarted from their own streams."""
+    e = BatchedEngine(cfg, 64)
+    e._step_kernel, e._reset_kernel = step_kernel, reset_kernel
+    seeds = np.arange(3_000_000, 3_000_064)
+    e.reset(seeds=seeds)
+    for t in range(steps):
+        e.step_live(_policy(np.full(64, t / 100.0), seeds))
+        if e.state.done.any():
+            e.reset(np.flatnonzero(e.state.done))
+    return e
+
+
+def test_serial_and_parallel_kernels_agree_bit_for_bit() -> None:
+    from numba import njit
+
+    from sim.engine import kernels
+
+    # numba's disk cache keys an entry by function and signature, not by `parallel`: the variants must be two
+    # functions, or one silently runs the other's code. The parallel variant is compiled here without the cache,
+    # so what runs is what parfor lowering makes of the current code.
+    assert kernels.step_parallel.py_func is not kernels.step_serial.py_func
+    assert kernels.reset_parallel.py_func is not kernels.reset_serial.py_func
+    fresh_step = njit(parallel=True, _nrt=False)(kernels.step_parallel.py_func)
+    fresh_reset = njit(parallel=True, _nrt=False)(kernels.reset_parallel.py_func)
+    for cfg in (PRISONER_ESCAPE, NARCO_INTERDICTION):
+        steps = cfg.horizon + 40  # past the horizon: truncations and restarts happen in both runs
+        serial = _run_kernels(cfg, kernels.step_serial, kernels.reset_serial, steps)
+        parallel = _run_kernels(cfg, fresh_step, fresh_reset, steps)
+        assert (serial.state.t < steps).all()  # every episode was restarted at least once
+        for name in serial.state._fields:
+            np.testing.assert_array_equal(getattr(serial.state, name), getattr(parallel.state, name),
+                                          err_msg=f"{cfg.name}: {name}")
+
+
+@pytest.mark.parametrize("batch", [1, 64], ids=["serial", "parallel"])
+def test_a_step_clears_the_previous_steps_end_flags(batch: int) -> None:
+    e = BatchedEngine(NARCO_INTERDICTION, batch)
+    e.reset(seeds=list(range(batch)))
+    e.state.terminated[:] = True
+    e.state.truncated[:] = True
+    e.step_live(np.tile([[1.0, 0.0]], (batch, 1)))
+    assert not e.state.terminated.any() and not e.state.truncated.any() and (e.state.t == 1).all()
+
+
 def test_same_seed_same_episode_and_different_seeds_differ() -> None:
     a = _trajectory(PRISONER_ESCAPE, np.array([5, 6]), 50, 0)
     b = _trajectory(PRISONER_ESCAPE, np.array([5, 9]), 50, 0)

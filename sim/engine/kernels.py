@@ -648,38 +648,63 @@ def _step_one(W, P, H, R, S, b, speed, heading, reward_kind, distance_coef):
         S.wp_index[b] = min(S.wp_index[b] + 1, S.waypoints.shape[1] - 1)
 
 
-def _reset_batch(W, P, H, S, idx, seeds):
+@njit(cache=True, _nrt=False)
+def _reset_block(W, P, H, S, idx, seeds, k, blocks):
     n = idx.shape[0]
-    blocks = min(n, 16)
-    for k in prange(blocks):
-        for i in range(k * n // blocks, (k + 1) * n // blocks):
-            b = idx[i]
-            S.rng[b] = seeds[i]
-            S.terminated[b] = False
-            S.truncated[b] = False
-            _reset_one(W, P, H, S, b)
+    for i in range(k * n // blocks, (k + 1) * n // blocks):
+        b = idx[i]
+        S.rng[b] = seeds[i]
+        S.terminated[b] = False
+        S.truncated[b] = False
+        _reset_one(W, P, H, S, b)
 
 
-def _step_batch(W, P, H, R, S, actions, reward_kind, distance_coef):
-    # Contiguous blocks of episodes per task: interleaved episodes on two threads write the same cache lines.
+@njit(cache=True, _nrt=False)
+def _step_block(W, P, H, R, S, actions, reward_kind, distance_coef, k, blocks):
     n = actions.shape[0]
-    blocks = min(n, 16)
+    for b in range(k * n // blocks, (k + 1) * n // blocks):
+        S.terminated[b] = False
+        S.truncated[b] = False
+        _step_one(W, P, H, R, S, b, actions[b, 0], actions[b, 1], reward_kind, distance_coef)
+
+
+# No NRT anywhere: the kernels allocate nothing, and without it numba emits no reference counting for the arrays
+# read out of the namedtuples (measured: about 10x faster per episode, and the only way two threads scale).
+# The batch loops run contiguous blocks of episodes per task (interleaved episodes on two threads write the same
+# cache lines). The serial and the parallel loop are two functions, not one function jitted twice: numba's on-disk
+# cache keys an entry by function and signature, not by the ``parallel`` flag, so one function jitted both ways
+# loads whichever variant was cached first. And the prange body only calls a jitted function: with numba 0.68,
+# parfor lowering dropped stores made through the state namedtuple directly in the loop body (the serial and
+# the parallel kernels then disagreed on 29 state arrays; tests/test_engine.py checks they agree bit for bit).
+@njit(cache=True, _nrt=False)
+def reset_serial(W, P, H, S, idx, seeds):
+    blocks = min(idx.shape[0], 16)
+    for k in range(blocks):
+        _reset_block(W, P, H, S, idx, seeds, k, blocks)
+
+
+@njit(cache=True, parallel=True, _nrt=False)
+def reset_parallel(W, P, H, S, idx, seeds):
+    blocks = min(idx.shape[0], 16)
     for k in prange(blocks):
-        for b in range(k * n // blocks, (k + 1) * n // blocks):
-            S.terminated[b] = False
-            S.truncated[b] = False
-            _step_one(W, P, H, R, S, b, actions[b, 0], actions[b, 1], reward_kind, distance_coef)
+        _reset_block(W, P, H, S, idx, seeds, k, blocks)
 
 
-def _refresh_obs(W, P, S, idx):
-    for i in prange(idx.shape[0]):
+@njit(cache=True, _nrt=False)
+def step_serial(W, P, H, R, S, actions, reward_kind, distance_coef):
+    blocks = min(actions.shape[0], 16)
+    for k in range(blocks):
+        _step_block(W, P, H, R, S, actions, reward_kind, distance_coef, k, blocks)
+
+
+@njit(cache=True, parallel=True, _nrt=False)
+def step_parallel(W, P, H, R, S, actions, reward_kind, distance_coef):
+    blocks = min(actions.shape[0], 16)
+    for k in prange(blocks):
+        _step_block(W, P, H, R, S, actions, reward_kind, distance_coef, k, blocks)
+
+
+@njit(cache=True, _nrt=False)
+def refresh_obs(W, P, S, idx):
+    for i in range(idx.shape[0]):
         build_obs(W, P, S, idx[i])
-
-
-# No NRT: the kernels allocate nothing, and without it numba emits no reference counting for the arrays read
-# out of the namedtuples (measured: about 10x faster per episode, and the only way two threads scale).
-reset_serial = njit(cache=True, _nrt=False)(_reset_batch)
-reset_parallel = njit(cache=True, parallel=True, _nrt=False)(_reset_batch)
-step_serial = njit(cache=True, _nrt=False)(_step_batch)
-step_parallel = njit(cache=True, parallel=True, _nrt=False)(_step_batch)
-refresh_obs = njit(cache=True, _nrt=False)(_refresh_obs)
