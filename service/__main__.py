@@ -1,28 +1,48 @@
-"""``python -m service [--host H] [--port P]``: serve the API with the shipped checkpoints and the SQLite store."""
+"""``python -m service [--host H] [--port P] [--workers N]``: serve the API with the shipped checkpoints and the
+SQLite store."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 import uvicorn
+from pydantic import ValidationError
 
-from .app import create_app
 from .config import Settings
+from .connections import GuardedHttpToolsProtocol
+from .store import Store, StoreError
+
+
+def _settings_or_exit() -> Settings:
+    try:
+        return Settings()
+    except ValidationError as exc:  # one line per bad setting, naming its environment variable
+        lines = [f"DRP_{'_'.join(map(str, e['loc'])).upper()}: {e['msg']}" for e in exc.errors()]
+        sys.exit("error: bad settings\n  " + "\n  ".join(lines))
 
 
 def main() -> None:
-    settings = Settings()
+    settings = _settings_or_exit()
     parser = argparse.ArgumentParser(prog="python -m service", description=__doc__)
     parser.add_argument("--host", default=settings.host)
     parser.add_argument("--port", type=int, default=settings.port)
     parser.add_argument("--workers", type=int, default=settings.workers, help="server processes (DRP_WORKERS)")
     args = parser.parse_args()
+    try:  # a damaged or unwritable store is one line that names the file, not a traceback from every worker
+        Store(settings.db_path).close()
+    except StoreError as exc:
+        sys.exit(f"error: {exc}")
+    limits = {"http": GuardedHttpToolsProtocol, "timeout_keep_alive": int(max(1, round(settings.keep_alive_s))),
+              "limit_concurrency": settings.max_connections, "log_level": "info",
+              "access_log": settings.access_log}
     if args.workers > 1:  # each worker builds its own app from the same environment
         uvicorn.run("service.app:create_app", factory=True, host=args.host, port=args.port, workers=args.workers,
-                    log_level="info", access_log=settings.access_log)
+                    **limits)
     else:
-        uvicorn.run(create_app(settings), host=args.host, port=args.port, log_level="info",
-                    access_log=settings.access_log)
+        from .app import create_app
+
+        uvicorn.run(create_app(settings), host=args.host, port=args.port, **limits)
 
 
 if __name__ == "__main__":

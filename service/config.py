@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
@@ -23,6 +23,19 @@ class Settings(BaseSettings):
     max_costmap_cells: int = 1_000_000
     max_zones: int = 100
     max_polygon_vertices: int = 64
+    costmap_cache_mb: int = Field(256, ge=1, description="costmap grids kept in memory per worker, least recently "
+                                  "used out first")
+    plan_ttl_s: float = Field(7 * 86400, gt=0, description="plans are deleted this long after they were made")
+    episode_ttl_s: float = Field(86400, gt=0, description="episodes are deleted this long after their last step")
+    max_plans: int = Field(200_000, ge=1, description="the oldest plans beyond this many are deleted")
+    max_episodes: int = Field(100_000, ge=1, description="the longest idle episodes beyond this many are deleted")
+    retention_sweep_s: float = Field(60.0, gt=0, description="how often the retention rules run")
+    header_timeout_s: float = Field(10.0, gt=0, description="a connection must deliver a request's headers within "
+                                    "this long of opening (or of its previous response), else it is closed")
+    body_timeout_s: float = Field(10.0, gt=0, description="a request body may pause this long between chunks")
+    keep_alive_s: float = Field(5.0, gt=0, description="an idle keep-alive connection is closed after this long")
+    max_header_bytes: int = Field(16 * 1024, ge=1024, description="request line and headers together; past it 431")
+    max_connections: int = Field(1024, ge=1, description="open connections per worker; past it 503")
     batching: bool = True
     plan_batch_size: int = 32
     plan_batch_wait_ms: float = Field(0.0, description="0: a batch is what arrived while the previous one ran")
@@ -40,6 +53,16 @@ class Settings(BaseSettings):
     torch_threads: int = 1
     workers: int = Field(1, ge=1, le=16, description="server processes sharing the port and the store; /metrics "
                          "then reports the worker that answers the scrape")
+
+    @field_validator("api_key")
+    @classmethod
+    def _non_empty_key(cls, v: str | None) -> str | None:
+        # An empty DRP_API_KEY would read as "no key" and silently open every write: refuse to start instead.
+        if v is not None and not v.strip():
+            raise ValueError("DRP_API_KEY is set but empty: unset it to serve without a key, or give a key")
+        if v is not None and not v.isascii():
+            raise ValueError("DRP_API_KEY must be ASCII (HTTP header values are compared as bytes)")
+        return v
 
     @property
     def db_path(self) -> Path:

@@ -6,16 +6,21 @@ translate HTTP to these methods.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import functools
 import gc
+import logging
 import math
+import re
 import secrets
 import time
 import uuid
-from collections.abc import Hashable, Iterable
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Iterable
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
-from typing import Any
+from datetime import UTC, datetime, timedelta
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 import torch
@@ -30,14 +35,14 @@ from sim.world import World, get_world
 
 from .batching import MicroBatcher
 from .config import Settings
-from .costmaps import Costmap, active_zones, blocked_by, default_grid, effective_grid
+from .costmaps import Costmap, _aware, active_zones, blocked_by, default_grid, effective_grid
 from .errors import ApiError, invalid, not_found
 from .metrics import Metrics
 from .policy import ObservationCodec, Policy, load_policy
 from .schemas.costmap import CostmapInfo, Zone, ZoneIn
 from .schemas.episode import Action, Episode, StepResponse
 from .schemas.plan import Candidate, PlanRequest, PlanResponse, Timings
-from .store import Store, VersionConflictError
+from .store import CostmapSummary, Purged, Store, VersionConflictError
 
 
 @dataclass
@@ -108,6 +113,7 @@ class Domain:
     planner: DiffusionPlanner
     codec: ObservationCodec
     policies: dict[str, Policy] = field(default_factory=dict)
+    costmap_manifest: dict | None = None  # the served learned costmap's; None: the obstacle-only stand-in
 
 
 class Services:
@@ -117,15 +123,21 @@ class Services:
         self.metrics = Metrics()
         self.store = Store(settings.db_path)
         self.domains: dict[str, Domain] = {}
+        self.problems: list[str] = []  # shipped models that are not served (damaged files): /readyz says degraded
         # The store is the truth; other worker processes may write it too. Costmaps are cached by version (one
-        # cheap version read per use); episodes are read from the store on every step.
-        self._costmaps: dict[str, Costmap] = {}
-        self._grids: dict[str, tuple[int, tuple[str, ...], np.ndarray, list[Zone]]] = {}
+        # cheap version read per use), least recently used first out past DRP_COSTMAP_CACHE_MB; episodes are read
+        # from the store on every step.
+        self._costmaps = ByteBoundedCache[Costmap](settings.costmap_cache_mb * 2**20)
+        self._grids = ByteBoundedCache[tuple[int, tuple[str, ...], np.ndarray, list[Zone]]](
+            settings.costmap_cache_mb * 2**20)
         for name in settings.domains:
             cfg = get_domain(name)
             codec = ObservationCodec.for_domain(cfg)
             dom = Domain(cfg, get_world(cfg), models.load_planner(name), codec)
-            dom.policies = {view: load_policy(cfg, view, codec) for view in ("global", "local")}
+            for view in ("global", "local"):
+                dom.policies[view], problem = load_policy(cfg, view, codec)
+                if problem is not None:
+                    self.problems.append(problem)
             self.domains[name] = dom
             self._install_default_costmap(dom)
             dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
@@ -138,26 +150,42 @@ class Services:
             inline=s.step_batch_inline)
 
     def _install_default_costmap(self, dom: Domain) -> None:
-        """The domain's default costmap: the shipped learned one if present, else obstacle-only. A restart after a
-        new costmap checkpoint is dropped in replaces the stored grid (a new version); operators' zones are kept."""
-        grid, resolution, source = default_grid(dom.config, dom.world)
+        """The domain's default costmap: the shipped learned one if present, else obstacle-only. The store records
+        which default it installed; a restart replaces the grid (a new version, operators' zones kept) only when
+        the shipped default changed since, so an operator's upload survives restarts."""
+        default = default_grid(dom.config, dom.world)
+        grid, resolution, source = default.grid, default.resolution, default.source
+        dom.costmap_manifest = default.manifest
+        if default.problem is not None:
+            self.problems.append(default.problem)
         cid = default_costmap_id(dom.config.name)
+        key = f"installed_default:{cid}"
+        installed = self.store.get_meta(key)
         stored = self.store.get_costmap(cid)
+        if installed is None and stored is not None:
+            # a store from before this record: what it holds is the installed default unless an operator uploaded
+            installed = source if stored.source == "uploaded" else stored.source
         if stored is None:
             self.store.put_costmap(Costmap(cid, dom.config.name, grid, resolution, source=source), create_only=True)
-        elif stored.source != source:
-            self.store.put_costmap(Costmap(cid, dom.config.name, grid, resolution, source=source,
-                                           zones=stored.zones))
+        elif installed != source:
+            self.store.update_costmap(cid, lambda cur: Costmap(cid, dom.config.name, grid, resolution, source=source,
+                                                               zones=cur.zones if cur else []))
+        if installed != source or self.store.get_meta(key) is None:
+            self.store.set_meta(key, source)
 
     async def start(self) -> None:
         await self.plan_batcher.start()
         await self.step_batcher.start()
+        self._sweeper = asyncio.get_running_loop().create_task(self._sweep())
         # The loaded models leave ~300,000 long-lived objects; a full collection walks them all (about 100 ms, a
         # stall every few seconds under load). Frozen, they are skipped: the collector sees only what requests make.
         gc.collect()
         gc.freeze()
 
     async def stop(self) -> None:
+        self._sweeper.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await self._sweeper
         await self.plan_batcher.stop()
         await self.step_batcher.stop()
         self.store.close()
@@ -257,13 +285,13 @@ class Services:
 
     # ------------------------------------------------------------------ costmaps and zones
     def costmap(self, cid: str) -> Costmap:
-        """A copy the caller may change (write it back with ``write_costmap``)."""
+        """A copy the caller may change (write changes with ``update_costmap``)."""
         cm = self._costmaps.get(cid)
         if cm is None or cm.version != self.store.costmap_version(cid):
             cm = self.store.get_costmap(cid)
             if cm is None:
                 raise not_found("costmap", cid)
-            self._costmaps[cid] = cm
+            self._costmaps.put(cid, cm, cm.grid.nbytes)
         return Costmap(cm.id, cm.domain, cm.grid, cm.resolution, cm.version, cm.source, list(cm.zones),
                        cm.updated_at)
 
@@ -273,31 +301,45 @@ class Services:
         hit = self._grids.get(cm.id)
         if hit is None or hit[0] != cm.version or hit[1] != live_ids:
             grid, live = effective_grid(cm)
-            hit = self._grids[cm.id] = (cm.version, live_ids, grid, live)
+            hit = (cm.version, live_ids, grid, live)
+            self._grids.put(cm.id, hit, grid.nbytes)
         return hit[2], hit[3]
 
-    def info(self, cm: Costmap) -> CostmapInfo:
+    def info(self, cm: Costmap | CostmapSummary) -> CostmapInfo:
         live = {z.id for z in active_zones(cm.zones)}
         zones = [Zone.model_validate({**z.model_dump(), "active": z.id in live}) for z in cm.zones]
+        rows, cols = (cm.grid.shape if isinstance(cm, Costmap) else (cm.rows, cm.cols))
         return CostmapInfo(id=cm.id, domain=cm.domain, version=cm.version, etag=cm.etag, source=cm.source,
-                           rows=cm.grid.shape[0], cols=cm.grid.shape[1], resolution=cm.resolution, zones=zones,
-                           updated_at=cm.updated_at)
+                           rows=rows, cols=cols, resolution=cm.resolution, zones=zones, updated_at=cm.updated_at)
 
-    def write_costmap(self, cm: Costmap, if_match: str | None) -> Costmap:
+    def list_costmaps(self) -> list[CostmapInfo]:
+        return [self.info(cm) for cm in self.store.list_costmaps()]
+
+    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap], if_match: str | None,
+                       ) -> Costmap:
+        """One read-modify-write against the stored version, under every worker's write lock, so concurrent
+        writers never lose each other's changes, If-Match or not. With If-Match (other than *), the stored ETag
+        must be the one given: 412 otherwise. ``change`` sees the stored costmap and may raise an ApiError."""
         expected = None
         if if_match is not None and if_match.strip() != "*":
-            current = self.store.get_costmap(cm.id)  # not the cache: another worker may have written it
-            if current is None or if_match.strip() != current.etag:
-                raise ApiError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag "
-                               f"{current.etag if current else '(none: the costmap does not exist)'}", "If-Match")
-            expected = current.version
+            m = re.fullmatch(r'(?:W/)?"(.+)-v(\d{1,18})"', if_match.strip())
+            if m is None or m[1] != cid:
+                raise ApiError(412, "etag_mismatch", f"If-Match {if_match} is not an ETag of costmap {cid!r}",
+                               "If-Match")
+            expected = int(m[2])
         try:
-            stored = self.store.put_costmap(cm, expected_version=expected)
+            stored = self.store.update_costmap(cid, change, expected)
         except VersionConflictError as exc:
-            raise ApiError(412, "etag_mismatch", f"the costmap changed meanwhile (now version {exc.current})",
+            now = f'"{cid}-v{exc.current}"' if exc.current else "(none: the costmap does not exist)"
+            raise ApiError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag {now}",
                            "If-Match") from None
-        self._costmaps[stored.id] = stored
+        self._costmaps.put(stored.id, stored, stored.grid.nbytes)
         return stored
+
+    def put_grid(self, cid: str, domain: str, grid: np.ndarray, resolution: float, if_match: str | None) -> Costmap:
+        """Upload a whole grid: the stored zones are kept (or none for a new costmap)."""
+        return self.update_costmap(cid, lambda cur: Costmap(cid, domain, grid, resolution, source="uploaded",
+                                                            zones=cur.zones if cur else []), if_match)
 
     def zone(self, dom: Domain, z: ZoneIn, index: int | None = None) -> Zone:
         where = "zone" if index is None else f"zones.{index}"
@@ -311,36 +353,76 @@ class Services:
                 raise invalid("not_finite", "zone coordinates must be finite", where)
         return Zone.model_validate({**z.model_dump(), "id": z.id or uuid.uuid4().hex[:12], "active": True})
 
+    def _existing(self, cid: str, cur: Costmap | None) -> Costmap:
+        if cur is None:  # deleted by another worker between our read and the write
+            raise not_found("costmap", cid)
+        return cur
+
+    def _bounded_zones(self, zones: list[Zone], where: str) -> list[Zone]:
+        """At most DRP_MAX_ZONES live zones; expired ones stay listed (``active: false``) until they would push
+        the list past the limit, then the longest expired go first. Expired zones never block a live one."""
+        limit = self.settings.max_zones
+        live = {z.id for z in active_zones(zones)}
+        if len(live) > limit:
+            raise invalid("too_many_zones", f"{len(live)} live zones exceed the limit {limit}", where)
+        expired = sorted((z for z in zones if z.id not in live), key=lambda z: _aware(z.expires_at))
+        drop = {z.id for z in expired[:max(0, len(zones) - limit)]}
+        return [z for z in zones if z.id not in drop]
+
     def set_zones(self, cid: str, zones: list[ZoneIn], if_match: str | None) -> Costmap:
-        cm = self.costmap(cid)
-        if len(zones) > self.settings.max_zones:
-            raise invalid("too_many_zones", f"{len(zones)} zones exceed the limit {self.settings.max_zones}", "zones")
-        dom = self.domain(cm.domain)
+        dom = self.domain(self.costmap(cid).domain)
         made = [self.zone(dom, z, i) for i, z in enumerate(zones)]
         ids = [z.id for z in made]
         if len(set(ids)) != len(ids):
             raise invalid("duplicate_zone_id", "zone ids must be unique within a costmap", "zones")
-        cm.zones = made
-        return self.write_costmap(cm, if_match)
+        kept = self._bounded_zones(made, "zones")
+
+        def change(cur: Costmap | None) -> Costmap:
+            cm = self._existing(cid, cur)
+            cm.zones = kept
+            return cm
+
+        return self.update_costmap(cid, change, if_match)
 
     def add_zone(self, cid: str, zone: ZoneIn, if_match: str | None) -> tuple[Costmap, Zone]:
-        cm = self.costmap(cid)
-        if len(cm.zones) >= self.settings.max_zones:
-            raise invalid("too_many_zones", f"the costmap already has {len(cm.zones)} zones (limit "
-                          f"{self.settings.max_zones})", "zone")
-        made = self.zone(self.domain(cm.domain), zone)
-        if any(z.id == made.id for z in cm.zones):
-            raise ApiError(409, "duplicate_zone_id", f"zone {made.id!r} already exists", "id")
-        cm.zones = [*cm.zones, made]
-        return self.write_costmap(cm, if_match), made
+        made = self.zone(self.domain(self.costmap(cid).domain), zone)
+
+        def change(cur: Costmap | None) -> Costmap:
+            cm = self._existing(cid, cur)
+            if any(z.id == made.id for z in cm.zones):
+                raise ApiError(409, "duplicate_zone_id", f"zone {made.id!r} already exists", "id")
+            cm.zones = self._bounded_zones([*cm.zones, made], "zone")
+            return cm
+
+        return self.update_costmap(cid, change, if_match), made
 
     def delete_zone(self, cid: str, zone_id: str, if_match: str | None) -> Costmap:
-        cm = self.costmap(cid)
-        kept = [z for z in cm.zones if z.id != zone_id]
-        if len(kept) == len(cm.zones):
-            raise not_found("zone", zone_id)
-        cm.zones = kept
-        return self.write_costmap(cm, if_match)
+        def change(cur: Costmap | None) -> Costmap:
+            cm = self._existing(cid, cur)
+            kept = [z for z in cm.zones if z.id != zone_id]
+            if len(kept) == len(cm.zones):
+                raise not_found("zone", zone_id)
+            cm.zones = kept
+            return cm
+
+        return self.update_costmap(cid, change, if_match)
+
+    # ------------------------------------------------------------------ retention
+    def purge(self, now: datetime | None = None) -> Purged:
+        """Drop plans and episodes past their time to live or beyond the caps (DRP_PLAN_TTL_S, DRP_EPISODE_TTL_S,
+        DRP_MAX_PLANS, DRP_MAX_EPISODES)."""
+        now = now or datetime.now(UTC)
+        s = self.settings
+        return self.store.purge(now - timedelta(seconds=s.plan_ttl_s), now - timedelta(seconds=s.episode_ttl_s),
+                                s.max_plans, s.max_episodes)
+
+    async def _sweep(self) -> None:
+        while True:
+            try:
+                await asyncio.to_thread(self.purge)
+            except Exception:  # a failed sweep must not end the loop; the next one retries
+                logging.getLogger("service").exception("retention sweep failed")
+            await asyncio.sleep(self.settings.retention_sweep_s)
 
     # ------------------------------------------------------------------ episodes and acting
     def _act_batch(self, jobs: list[StepJob]) -> list[StepOutcome]:
@@ -454,6 +536,39 @@ class Services:
             noise = policy_noise(np.asarray(seeds, np.uint64), np.asarray(steps, np.uint64))
         res = await self._act(StepJob(domain, view, arrs, noise))
         return [_action(v, p) for v, p in zip(res.vectors, res.polar, strict=True)]
+
+
+T = TypeVar("T")
+
+
+class ByteBoundedCache(Generic[T]):
+    """Least recently used entries out once the entries' declared sizes pass ``budget`` bytes (the newest entry is
+    always kept, whatever its size)."""
+
+    def __init__(self, budget: int) -> None:
+        self.budget = budget
+        self._items: OrderedDict[str, tuple[T, int]] = OrderedDict()
+        self.nbytes = 0
+
+    def get(self, key: str) -> T | None:
+        hit = self._items.get(key)
+        if hit is None:
+            return None
+        self._items.move_to_end(key)
+        return hit[0]
+
+    def put(self, key: str, value: T, nbytes: int) -> None:
+        old = self._items.pop(key, None)
+        if old is not None:
+            self.nbytes -= old[1]
+        self._items[key] = (value, nbytes)
+        self.nbytes += nbytes
+        while self.nbytes > self.budget and len(self._items) > 1:
+            _, (_, size) = self._items.popitem(last=False)
+            self.nbytes -= size
+
+    def __len__(self) -> int:
+        return len(self._items)
 
 
 def _action(vector: np.ndarray, polar: np.ndarray) -> Action:

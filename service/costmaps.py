@@ -8,6 +8,7 @@ any candidate with a dense point inside.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
@@ -15,7 +16,7 @@ import cv2
 import numpy as np
 
 from models.checkpoint import CheckpointError
-from models.costmap import RESOLUTION, load_costmap, obstacle_grid, path_pixels
+from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid, path_pixels
 from sim.domains import DomainConfig
 from sim.world import World
 
@@ -38,14 +39,32 @@ class Costmap:
         return f'"{self.id}-v{self.version}"'
 
 
-def default_grid(cfg: DomainConfig, world: World) -> tuple[np.ndarray, float, str]:
-    """(grid, resolution, source) of the domain's default costmap: the shipped learned costmap (models.costmap) if
-    there is one, else the obstacle-only map (0 everywhere, 1 on the obstacle pixels)."""
+@dataclass(frozen=True)
+class DefaultGrid:
+    grid: np.ndarray
+    resolution: float
+    source: str
+    manifest: dict | None  # the learned costmap's manifest; None for the obstacle-only stand-in
+    problem: str | None = None  # why a shipped learned costmap is not served (a damaged file)
+
+
+def default_grid(cfg: DomainConfig, world: World) -> DefaultGrid:
+    """The domain's default costmap: the shipped learned costmap (models.costmap) if there is one, else the
+    obstacle-only map (0 everywhere, 1 on the obstacle pixels). A shipped file that does not load is not a quiet
+    downgrade: it is logged and reported (``problem``), and the stand-in is labelled as one."""
+    path = costmap_path(cfg.name)
     try:
         grid, resolution, manifest = load_costmap(cfg.name)
-    except CheckpointError:
-        return obstacle_grid(cfg, world), RESOLUTION, "obstacle-only default (no learned costmap shipped)"
-    return grid, resolution, f"learned from rollouts ({manifest['weights']}, sha256 {manifest['sha256'][:12]})"
+    except CheckpointError as exc:
+        problem = None
+        if path.exists() or path.with_suffix(".json").exists():
+            problem = f"learned costmap {path.name} not served: {exc}"
+            logging.getLogger("service").error("%s; serving the obstacle-only stand-in", problem)
+        return DefaultGrid(obstacle_grid(cfg, world), RESOLUTION,
+                           "obstacle-only default (no learned costmap shipped)" if problem is None else
+                           "obstacle-only stand-in (the shipped learned costmap is damaged)", None, problem)
+    return DefaultGrid(grid, resolution,
+                       f"learned from rollouts ({manifest['weights']}, sha256 {manifest['sha256'][:12]})", manifest)
 
 
 def zone_mask(zone: Zone, rows: int, cols: int, resolution: float) -> np.ndarray:

@@ -86,10 +86,13 @@ class FollowerPolicy:
         return np.stack([mag * np.cos(heading), mag * np.sin(heading)], axis=1)
 
 
-def load_policy(cfg: DomainConfig, view: str, codec: ObservationCodec) -> Policy:
+def load_policy(cfg: DomainConfig, view: str, codec: ObservationCodec) -> tuple[Policy, str | None]:
+    """The served policy, and why a shipped checkpoint is not served (None when nothing is wrong)."""
     if actor_path(cfg.name, view).exists():
         try:
-            return load_actor(cfg.name, view)
+            return load_actor(cfg.name, view), None
         except CheckpointError as exc:  # a bad file must not keep the service down; say so and serve the stand-in
-            logging.getLogger("service").error("not serving the SAC checkpoint: %s", exc)
-    return FollowerPolicy(codec)
+            problem = f"SAC checkpoint {actor_path(cfg.name, view).name} not served: {exc}"
+            logging.getLogger("service").error("%s; serving the scripted stand-in", problem)
+            return FollowerPolicy(codec), problem
+    return FollowerPolicy(codec), None

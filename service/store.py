@@ -15,7 +15,8 @@ import contextlib
 import json
 import sqlite3
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,39 @@ CREATE TABLE IF NOT EXISTS costmaps (
 CREATE TABLE IF NOT EXISTS plans (id TEXT PRIMARY KEY, domain TEXT NOT NULL, body TEXT NOT NULL,
     created_at TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL);
+CREATE INDEX IF NOT EXISTS plans_created ON plans (created_at);
+CREATE INDEX IF NOT EXISTS episodes_updated ON episodes (updated_at);
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
+
+
+class StoreError(RuntimeError):
+    """The store file cannot be used: the message names the file and the way out."""
+
+
+@dataclass(frozen=True)
+class CostmapSummary:
+    """A costmap's row without its grid: what listing needs."""
+
+    id: str
+    domain: str
+    version: int
+    source: str
+    resolution: float
+    rows: int
+    cols: int
+    zones: list[Zone]
+    updated_at: datetime
+
+    @property
+    def etag(self) -> str:
+        return f'"{self.id}-v{self.version}"'
+
+
+@dataclass(frozen=True)
+class Purged:
+    plans: int
+    episodes: int
 
 
 class VersionConflictError(Exception):
@@ -50,18 +83,38 @@ class VersionConflictError(Exception):
 class Store:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        # NORMAL in WAL mode: a commit is in the OS's hands before the response leaves, so a killed process (even
-        # kill -9) loses nothing acknowledged; only an OS crash or power loss could drop the last commits. FULL
-        # would fsync every episode step.
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        self._db.execute("PRAGMA busy_timeout=10000")  # several worker processes may share the file
-        self._lock = threading.Lock()
-        self._lockfile = open(self.path.with_name(self.path.name + ".writelock"), "a+b")  # noqa: SIM115
-        with self._write():
-            self._db.executescript(SCHEMA)
+        way_out = (f"move {self.path} (and its -wal and -shm files) aside to start with an empty store, or point "
+                   "DRP_DATA_DIR at a writable folder")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._lockfile = open(self.path.with_name(self.path.name + ".writelock"), "a+b")  # noqa: SIM115
+            self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+            self._db.execute("PRAGMA journal_mode=WAL")
+            # NORMAL in WAL mode: a commit is in the OS's hands before the response leaves, so a killed process
+            # (even kill -9) loses nothing acknowledged; only an OS crash or power loss could drop the last commits.
+            # FULL would fsync every episode step.
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.execute("PRAGMA busy_timeout=10000")  # several worker processes may share the file
+            self._lock = threading.Lock()
+            with self._write():
+                self._db.executescript(SCHEMA)
+            problem = self.check()
+        except (sqlite3.Error, OSError) as exc:  # SQLite's own messages name no file
+            raise StoreError(f"cannot open the store {self.path}: {exc}; {way_out}") from None
+        if problem is not None:
+            self.close()
+            raise StoreError(f"the store {self.path} is damaged ({problem}); {way_out}")
+
+    def check(self) -> str | None:
+        """None if SQLite's structural check passes, else its first complaint. It reads every page, so it also
+        catches a damaged page that no query has touched yet (a cost linear in the file's size, which retention
+        bounds)."""
+        try:
+            with self._lock:
+                row = self._db.execute("PRAGMA quick_check(1)").fetchone()
+        except sqlite3.DatabaseError as exc:
+            return str(exc)
+        return None if row and row[0] == "ok" else str(row[0] if row else "no answer")
 
     def close(self) -> None:
         with self._lock:
@@ -90,9 +143,14 @@ class Store:
                 if fcntl is not None:
                     fcntl.flock(self._lockfile, fcntl.LOCK_UN)
 
-    def ping(self) -> bool:
+    def get_meta(self, key: str) -> str | None:
         with self._lock:
-            return self._db.execute("SELECT 1").fetchone() == (1,)
+            row = self._db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return row[0] if row else None
+
+    def set_meta(self, key: str, value: str) -> None:
+        with self._write() as db:
+            db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
 
     # ------------------------------------------------------------------ costmaps
     def _row_to_costmap(self, row: tuple) -> Costmap:
@@ -110,10 +168,31 @@ class Store:
             row = self._db.execute("SELECT version FROM costmaps WHERE id = ?", (cid,)).fetchone()
         return int(row[0]) if row else None
 
-    def list_costmaps(self) -> list[Costmap]:
+    def list_costmaps(self) -> list[CostmapSummary]:
+        """Every costmap's metadata and zones; the grids stay on disk (one is 8 MB at 1000 x 1000)."""
         with self._lock:
-            rows = self._db.execute("SELECT * FROM costmaps ORDER BY id").fetchall()
-        return [self._row_to_costmap(r) for r in rows]
+            rows = self._db.execute("SELECT id, domain, version, source, resolution, rows, cols, zones, updated_at "
+                                    "FROM costmaps ORDER BY id").fetchall()
+        return [CostmapSummary(cid, domain, int(version), source, float(res), int(r), int(c),
+                               [Zone.model_validate(z) for z in json.loads(zones)], datetime.fromisoformat(updated))
+                for cid, domain, version, source, res, r, c, zones, updated in rows]
+
+    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap],
+                       expected_version: int | None = None) -> Costmap:
+        """One read-modify-write of a costmap under every worker's write lock: ``change`` gets the stored costmap
+        (None if there is none) and returns what to store. Two writers can therefore never both start from the
+        same version, with or without If-Match. ``expected_version`` (from If-Match) is checked against the
+        stored version first; ``change`` may raise to refuse the write, and nothing is written then."""
+        now = datetime.now(UTC)
+        with self._write(transaction=True) as db:
+            row = db.execute("SELECT * FROM costmaps WHERE id = ?", (cid,)).fetchone()
+            current = self._row_to_costmap(row) if row else None
+            if expected_version is not None and (current is None or current.version != expected_version):
+                raise VersionConflictError(current.version if current else 0)
+            new = change(current)
+            zones = json.dumps([z.model_dump(mode="json") for z in new.zones])
+            grid = np.ascontiguousarray(new.grid, dtype=np.float64)
+            return self._put_costmap_locked(new, current.version if current else None, False, now, zones, grid)
 
     def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
         """Insert, or replace when ``expected_version`` matches (None: unconditional). Returns what was stored."""
@@ -179,6 +258,25 @@ class Store:
         with self._write(transaction=True) as db:
             return [db.execute("UPDATE episodes SET body = ?, updated_at = ? WHERE id = ? AND "
                                "json_extract(body, '$.steps') = ?", row).rowcount == 1 for row in rows]
+
+    def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
+              max_episodes: int) -> Purged:
+        """Retention: plans created and episodes last stepped before the cut-offs go, then the oldest beyond the
+        caps (a burst of creations must not grow the file without bound between two sweeps)."""
+        with self._write(transaction=True) as db:
+            plans = db.execute("DELETE FROM plans WHERE created_at < ?", (plans_before.isoformat(),)).rowcount
+            episodes = db.execute("DELETE FROM episodes WHERE updated_at < ?",
+                                  (episodes_before.isoformat(),)).rowcount
+            plans += db.execute("DELETE FROM plans WHERE id IN (SELECT id FROM plans ORDER BY created_at DESC "
+                                "LIMIT -1 OFFSET ?)", (max_plans,)).rowcount
+            episodes += db.execute("DELETE FROM episodes WHERE id IN (SELECT id FROM episodes ORDER BY updated_at "
+                                   "DESC LIMIT -1 OFFSET ?)", (max_episodes,)).rowcount
+        return Purged(plans, episodes)
+
+    def counts(self) -> dict[str, int]:
+        with self._lock:
+            return {t: int(self._db.execute(f"SELECT COUNT(*) FROM {t}").fetchone()[0])  # fixed names, not input
+                    for t in ("costmaps", "plans", "episodes")}
 
     def delete_episode(self, eid: str) -> bool:
         with self._write() as db:

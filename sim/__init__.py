@@ -12,12 +12,16 @@ Quick use::
 
 from __future__ import annotations
 
-from .domains import DOMAINS, DomainConfig, get_domain
-from .engine import BatchedEngine
-from .envs import EvaderEnv, EvaderVectorEnv, make, make_vec, vector_to_polar
-from .world import World, get_world
+from ._cache import cache_root, use_writable_numba_cache
+
+use_writable_numba_cache()  # before the engine's kernels are decorated: numba checks the folder right then
+
+from .domains import DOMAINS, DomainConfig, get_domain  # noqa: E402
+from .engine import BatchedEngine  # noqa: E402
+from .envs import EvaderEnv, EvaderVectorEnv, make, make_vec, vector_to_polar  # noqa: E402
+from .world import World, get_world  # noqa: E402
 
 __all__ = [
-    "DOMAINS", "BatchedEngine", "DomainConfig", "EvaderEnv", "EvaderVectorEnv", "World", "get_domain", "get_world",
-    "make", "make_vec", "vector_to_polar",
+    "DOMAINS", "BatchedEngine", "DomainConfig", "EvaderEnv", "EvaderVectorEnv", "World", "cache_root", "get_domain",
+    "get_world", "make", "make_vec", "vector_to_polar",
 ]

@@ -13,7 +13,7 @@ from sim.render import Canvas
 from ..core import Services
 from ..costmaps import Costmap
 from ..deps import get_services, require_write
-from ..errors import ApiError, invalid, not_found
+from ..errors import invalid, not_found
 from ..schemas.common import ErrorResponse
 from ..schemas.costmap import CostmapInfo, ZoneIn, ZoneList
 
@@ -27,7 +27,7 @@ def _etag(response: Response, cm: Costmap) -> None:
 
 @router.get("", response_model=list[CostmapInfo])
 async def list_costmaps(services: Services = Depends(get_services)) -> list[CostmapInfo]:
-    return [services.info(cm) for cm in services.store.list_costmaps()]
+    return services.list_costmaps()
 
 
 @router.get("/{costmap_id}", response_model=CostmapInfo, responses=ERRORS)
@@ -86,12 +86,7 @@ async def put_costmap(costmap_id: str, request: Request, response: Response,
     if math.ceil(cfg.width / res) != grid.shape[1] or math.ceil(cfg.height / res) != grid.shape[0]:
         raise invalid("bad_grid", f"a {grid.shape[0]} x {grid.shape[1]} grid at {res:g} cells per pixel does not "
                       f"cover the {cfg.width} x {cfg.height} map", "grid")
-    try:
-        old_zones = services.costmap(costmap_id).zones
-    except ApiError:
-        old_zones = []
-    cm = Costmap(costmap_id, domain, grid, res, source="uploaded", zones=old_zones)
-    stored = services.write_costmap(cm, if_match)
+    stored = services.put_grid(costmap_id, domain, grid, res, if_match)  # the stored zones are kept
     _etag(response, stored)
     return services.info(stored)
 

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import asyncio
+
 from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
@@ -15,10 +17,17 @@ async def healthz() -> Health:
     return Health(status="ok")
 
 
-@router.get("/readyz", response_model=Ready)
-async def readyz(services: Services = Depends(get_services)) -> Ready:
-    return Ready(ready=services.store.ping(), models=sorted(services.domains),
-                 store=str(services.settings.db_path))
+@router.get("/readyz", response_model=Ready, responses={503: {"model": Ready}})
+async def readyz(response: Response, services: Services = Depends(get_services)) -> Ready:
+    """Reads the whole store (SQLite's quick_check, off the event loop), so a damaged page shows here before a
+    request hits it."""
+    problem = await asyncio.to_thread(services.store.check)
+    problems = [*services.problems, *([f"store {services.settings.db_path}: {problem}"] if problem else [])]
+    if problem is not None:
+        response.status_code = 503
+    status = "unavailable" if problem else "degraded" if problems else "ok"
+    return Ready(ready=problem is None, status=status, models=sorted(services.domains),
+                 store=str(services.settings.db_path), problems=problems)
 
 
 @router.get("/metrics", response_class=Response)

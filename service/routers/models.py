@@ -5,7 +5,6 @@ import json
 from fastapi import APIRouter, Depends
 
 from models.checkpoint import CHECKPOINT_DIR
-from models.costmap import costmap_path
 
 from ..core import Services
 from ..deps import get_services
@@ -35,10 +34,13 @@ async def list_models(services: Services = Depends(get_services)) -> list[ModelI
                                  summary={"policy": policy.name, "metrics": pm.get("metrics"),
                                           "command": pm.get("command"),
                                           "training_seconds": pm.get("training_seconds")}))
-        costmap = costmap_path(name)
-        if costmap.exists():
-            cm = json.loads(costmap.with_suffix(".json").read_text())
+        cm = dom.costmap_manifest
+        if cm is not None:
             out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version=cm["sha256"][:12],
                                  sha256=cm["sha256"], parameters=int(cm["parameters"]), trained=True,
                                  summary={"metrics": cm.get("metrics"), "command": cm.get("command")}))
+        else:  # the obstacle-only grid: nothing learned, and labelled so
+            out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version="stand-in",
+                                 sha256="", parameters=0, trained=False,
+                                 summary={"costmap": "obstacle-only stand-in (no learned costmap is served)"}))
     return out

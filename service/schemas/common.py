@@ -20,9 +20,12 @@ class Health(BaseModel):
 
 
 class Ready(BaseModel):
-    ready: bool
+    ready: bool = Field(description="false (with HTTP 503) when the store cannot be read")
+    status: str = Field(examples=["ok"], description="ok, degraded (serving, but a shipped model is not served: "
+                        "see problems) or unavailable")
     models: list[str]
     store: str
+    problems: list[str] = Field(default_factory=list)
 
 
 class ModelInfo(BaseModel):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._cache import cache_root
 from ..domains.config import Camera, DomainConfig, SeededCameras
 from . import terrain
 
@@ -19,8 +20,7 @@ TERRAIN_VERSION = "1"
 
 def cache_dir() -> Path:
     """Where built terrains are kept: ``$DRP_CACHE_DIR`` or ``~/.cache/diffusion-rl-planner``."""
-    root = os.environ.get("DRP_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "diffusion-rl-planner")
-    return Path(root) / "terrain"
+    return cache_root() / "terrain"
 
 
 @dataclass(frozen=True)

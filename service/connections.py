@@ -1,0 +1,123 @@
+"""Connection limits uvicorn does not enforce itself: a deadline for a request's headers, a pause limit between
+body chunks, a cap on the size of the request line and headers, and a deadline for a connection that opens and
+never speaks.
+
+uvicorn's keep-alive timer only runs after a response, and any byte a client sends cancels it, so a client that
+trickles a header byte every few seconds, or a body byte every 4 s, held its connection (and its slot) forever;
+a 20 MB header was buffered whole. ``GuardedHttpToolsProtocol`` is uvicorn's own httptools protocol with three
+timers and a byte count added; everything else (parsing, flow control, pipelining, keep-alive) is uvicorn's.
+
+The limits are read from the environment (``Settings``) in each worker process, as the app's own settings are.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from functools import lru_cache
+
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+
+from .config import Settings
+
+
+@lru_cache(maxsize=1)
+def _limits() -> Settings:
+    return Settings()
+
+
+def _response(status: bytes, message: str) -> bytes:
+    body = ('{"error": {"code": "%s", "message": "%s", "field": null}}' % (  # noqa: UP031  (bytes on the wire)
+        {b"408": "request_timeout", b"431": "headers_too_large"}[status], message)).encode()
+    return b"".join([b"HTTP/1.1 ", status, b" ", {b"408": b"Request Timeout",
+                                                  b"431": b"Request Header Fields Too Large"}[status], b"\r\n",
+                     b"content-type: application/json\r\ncontent-length: ", str(len(body)).encode(),
+                     b"\r\nconnection: close\r\n\r\n", body])
+
+
+class GuardedHttpToolsProtocol(HttpToolsProtocol):
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        s = _limits()
+        self._header_timeout, self._body_timeout = s.header_timeout_s, s.body_timeout_s
+        self._max_header_bytes = s.max_header_bytes
+        self._timer: asyncio.TimerHandle | None = None
+        self._in_headers = True  # between the end of the last response (or the connection's start) and headers
+        self._raw_header_bytes = 0  # bytes received while the headers are incomplete
+        self._header_bytes = 0  # the request line and header fields, as parsed
+
+    # ---------------------------------------------------------------- timers
+    def _arm(self, seconds: float, message: str) -> None:
+        self._disarm()
+        self._timer = self.loop.call_later(seconds, self._expire, message)
+
+    def _disarm(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+    def _expire(self, message: str) -> None:
+        self._timer = None
+        if self.transport.is_closing():
+            return
+        if self.cycle is None or not self.cycle.response_started:
+            self.transport.write(_response(b"408", message))
+        self.transport.close()
+
+    def _refuse_headers(self) -> None:
+        self._disarm()
+        if not self.transport.is_closing():
+            self.transport.write(_response(b"431", f"the request line and headers exceed {self._max_header_bytes} "
+                                           "bytes"))
+            self.transport.close()
+
+    # ---------------------------------------------------------------- uvicorn's callbacks, extended
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._arm(self._header_timeout, f"no complete request headers within {self._header_timeout:g} s")
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._disarm()
+        super().connection_lost(exc)
+
+    def data_received(self, data: bytes) -> None:
+        if self.transport.is_closing():
+            return
+        super().data_received(data)
+        if self._in_headers:
+            self._raw_header_bytes += len(data)
+            if self._raw_header_bytes > self._max_header_bytes:
+                self._refuse_headers()
+        elif self.cycle is not None and self.cycle.more_body and not self.cycle.response_complete:
+            self._arm(self._body_timeout, f"the request body paused for more than {self._body_timeout:g} s")
+
+    def on_message_begin(self) -> None:
+        super().on_message_begin()
+        self._in_headers, self._raw_header_bytes, self._header_bytes = True, 0, 0
+
+    def on_url(self, url: bytes) -> None:
+        self._header_bytes += len(url)
+        super().on_url(url)
+
+    def on_header(self, name: bytes, value: bytes) -> None:
+        self._header_bytes += len(name) + len(value) + 4
+        super().on_header(name, value)
+
+    def on_headers_complete(self) -> None:
+        self._in_headers = False
+        if self._header_bytes > self._max_header_bytes:
+            self._refuse_headers()
+            return
+        self._disarm()
+        super().on_headers_complete()
+        if self.cycle is not None and self.cycle.more_body:
+            self._arm(self._body_timeout, f"the request body paused for more than {self._body_timeout:g} s")
+
+    def on_message_complete(self) -> None:
+        self._disarm()
+        super().on_message_complete()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        if not self.transport.is_closing():
+            self._in_headers, self._raw_header_bytes = True, 0
+            self._arm(self._header_timeout, f"no complete request headers within {self._header_timeout:g} s")
