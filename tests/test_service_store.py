@@ -1,0 +1,213 @@
+"""The store and what the service keeps: retention, bounded caches, restarts, damaged files, startup errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sqlite3
+import subprocess
+import sys
+import time
+import warnings
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+import models.costmap
+from models.checkpoint import CHECKPOINT_DIR
+from service.app import create_app
+from service.config import Settings
+from service.core import ByteBoundedCache
+from service.store import Store, StoreError
+
+PLAN = {"domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],
+        "seed": 0}
+DEFAULT = "prisoner_escape-default"
+GRID_JSON = {"content-type": "application/json"}
+
+
+def _client(tmp_path: Path, **kw) -> TestClient:
+    return TestClient(create_app(Settings(data_dir=tmp_path, **kw)))
+
+
+def _path() -> list[list[float]]:
+    return np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
+
+
+# ---------------------------------------------------------------------------------------------------- retention
+def test_plans_and_episodes_past_their_ttl_or_the_caps_are_purged(tmp_path: Path) -> None:
+    with _client(tmp_path, plan_ttl_s=3600, episode_ttl_s=600, max_plans=3, max_episodes=1000) as c:
+        services = c.app.state.services
+        plans = [c.post("/v1/plan", json={**PLAN, "seed": k}).json()["plan_id"] for k in range(5)]
+        eps = [c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": _path()}).json()["episode_id"]
+               for _ in range(2)]
+        assert services.store.counts()["plans"] == 5
+        purged = services.purge()  # now: only the cap applies
+        assert purged.plans == 2 and purged.episodes == 0
+        assert [c.get(f"/v1/costmaps/{DEFAULT}/image.png?plan_id={p}").status_code for p in plans] == \
+               [404, 404, 200, 200, 200]  # the oldest two went
+        later = datetime.now(UTC) + timedelta(seconds=601)  # the episodes' TTL has passed, the plans' has not
+        assert services.purge(later).episodes == 2
+        assert all(c.get(f"/v1/episodes/{e}").status_code == 404 for e in eps)
+        assert services.purge(datetime.now(UTC) + timedelta(seconds=3601)).plans == 3
+        assert services.store.counts()["plans"] == 0
+
+
+def test_expired_zones_never_block_a_live_one_and_are_dropped_first(tmp_path: Path) -> None:
+    past = (datetime.now(UTC) + timedelta(seconds=2)).isoformat()
+    with _client(tmp_path, max_zones=5) as c:
+        for k in range(5):
+            r = c.post(f"/v1/costmaps/{DEFAULT}/zones", json={"id": f"old{k}", "shape": "circle",
+                                                              "center": [500, 500 + k], "radius": 50,
+                                                              "expires_at": past})
+            assert r.status_code == 201
+        services = c.app.state.services
+        time.sleep(2.1)  # the five zones expire
+        r = c.post(f"/v1/costmaps/{DEFAULT}/zones", json={"id": "live", "shape": "circle", "center": [900, 900],
+                                                          "radius": 50})
+        assert r.status_code == 201, r.json()
+        ids = [z["id"] for z in r.json()["zones"]]
+        assert ids == ["old1", "old2", "old3", "old4", "live"]  # the longest expired made room
+        for k in range(4):
+            assert c.post(f"/v1/costmaps/{DEFAULT}/zones", json={"id": f"new{k}", "shape": "circle",
+                                                                 "center": [900, 1000 + k], "radius": 50}
+                          ).status_code == 201
+        over = c.post(f"/v1/costmaps/{DEFAULT}/zones", json={"shape": "circle", "center": [900, 1200], "radius": 5})
+        assert over.status_code == 422 and over.json()["error"]["code"] == "too_many_zones"
+        assert len(services.costmap(DEFAULT).zones) == 5
+
+
+def test_the_costmap_cache_is_bounded_and_listing_reads_no_grid(tmp_path: Path, monkeypatch) -> None:
+    cache = ByteBoundedCache[str](100)
+    for k in range(5):
+        cache.put(f"k{k}", f"v{k}", 40)
+    assert len(cache) == 2 and cache.nbytes == 80 and cache.get("k0") is None and cache.get("k4") == "v4"
+    cache.put("huge", "h", 1000)  # the newest entry stays, whatever its size
+    assert len(cache) == 1 and cache.get("huge") == "h"
+
+    with _client(tmp_path, costmap_cache_mb=1, max_costmap_cells=60_000) as c:
+        grid = json.dumps(np.full((243, 243), 0.2).tolist())  # 472 KB as float64
+        for k in range(6):
+            assert c.put(f"/v1/costmaps/up{k}?domain=prisoner_escape", content=grid, headers=GRID_JSON
+                         ).status_code == 200
+            c.post("/v1/plan", json={**PLAN, "costmap_id": f"up{k}"})
+        services = c.app.state.services
+        assert services._costmaps.nbytes <= 2**20 and services._grids.nbytes <= 2**20
+        assert len(services._costmaps) < 6
+
+        def no_grids(*_):  # listing must not decode any stored grid
+            raise AssertionError("a grid was read")
+
+        monkeypatch.setattr(Store, "_row_to_costmap", no_grids)
+        listed = c.get("/v1/costmaps").json()
+        assert {f"up{k}" for k in range(6)} <= {x["id"] for x in listed}
+        assert all(x["rows"] == 243 for x in listed if x["id"].startswith("up"))
+
+
+# ---------------------------------------------------------------------------------------------------- restarts
+def test_an_operators_upload_to_a_default_costmap_survives_restarts(tmp_path: Path) -> None:
+    upload = json.dumps(np.full((243, 243), 0.3).tolist())
+    with _client(tmp_path) as c:
+        r = c.put(f"/v1/costmaps/{DEFAULT}?domain=prisoner_escape", content=upload, headers=GRID_JSON)
+        assert r.status_code == 200
+        version = r.json()["version"]
+    for _ in range(2):
+        with _client(tmp_path) as c:
+            info = c.get(f"/v1/costmaps/{DEFAULT}").json()
+            assert info["source"] == "uploaded" and info["version"] == version
+            assert c.app.state.services.costmap(DEFAULT).grid.max() == pytest.approx(0.3)
+
+
+def test_a_changed_shipped_costmap_replaces_an_upload_once(tmp_path: Path) -> None:
+    upload = json.dumps(np.full((243, 243), 0.3).tolist())
+    with _client(tmp_path) as c:
+        c.put(f"/v1/costmaps/{DEFAULT}?domain=prisoner_escape", content=upload, headers=GRID_JSON)
+    store = Store(tmp_path / "service.sqlite3")  # as if an older checkpoint had been installed
+    store.set_meta(f"installed_default:{DEFAULT}", "learned from rollouts (an older file)")
+    store.close()
+    with _client(tmp_path) as c:
+        first = c.get(f"/v1/costmaps/{DEFAULT}").json()
+        assert first["source"] != "uploaded"
+    with _client(tmp_path) as c:
+        assert c.get(f"/v1/costmaps/{DEFAULT}").json()["version"] == first["version"]
+
+
+# ---------------------------------------------------------------------------------------------------- settings
+def test_an_empty_api_key_is_refused_at_startup() -> None:
+    with pytest.raises(ValidationError, match="empty"):
+        Settings(api_key="")
+    with pytest.raises(ValidationError, match="empty"):
+        Settings(api_key="   ")
+    out = subprocess.run([sys.executable, "-m", "service"], env={"DRP_API_KEY": "", "PATH": "/usr/bin"},
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode != 0 and "Traceback" not in out.stderr
+    assert "DRP_API_KEY" in out.stderr and "empty" in out.stderr
+
+
+# ---------------------------------------------------------------------------------------------------- damage
+def test_a_damaged_learned_costmap_is_a_labelled_stand_in_and_readyz_says_degraded(tmp_path: Path,
+                                                                                  monkeypatch) -> None:
+    shipped = CHECKPOINT_DIR / "prisoner_escape_costmap.safetensors"
+    ckpts = tmp_path / "ckpt"
+    ckpts.mkdir()
+    shutil.copy(shipped.with_suffix(".json"), ckpts)
+    data = bytearray(shipped.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # one flipped byte: the manifest's sha256 no longer matches
+    (ckpts / shipped.name).write_bytes(bytes(data))
+    monkeypatch.setattr(models.costmap, "CHECKPOINT_DIR", ckpts)
+    with _client(tmp_path / "data") as c:
+        costmap = next(m for m in c.get("/v1/models").json() if m["name"] == "prisoner_escape_costmap")
+        assert costmap["trained"] is False
+        assert not c.get(f"/v1/costmaps/{DEFAULT}").json()["source"].startswith("learned")
+        ready = c.get("/readyz")
+        assert ready.status_code == 200 and ready.json()["status"] == "degraded"
+        assert any("prisoner_escape_costmap" in p for p in ready.json()["problems"])
+
+
+def _filled_store(path: Path) -> None:
+    store = Store(path)
+    store.put_plans([(f"p{k}", "prisoner_escape", {"blob": "x" * 3000}) for k in range(300)])
+    store.close()
+
+
+def test_a_damaged_page_makes_readyz_unavailable(tmp_path: Path) -> None:
+    with _client(tmp_path) as c:
+        assert c.get("/readyz").json()["status"] == "ok"
+        c.app.state.services.store.put_plans([(f"p{k}", "prisoner_escape", {"blob": "x" * 3000}) for k in range(300)])
+        db = tmp_path / "service.sqlite3"
+        sqlite3.connect(db).execute("PRAGMA wal_checkpoint(TRUNCATE)").close()
+        raw = bytearray(db.read_bytes())
+        page = 4096
+        middle = (len(raw) // page // 2) * page
+        raw[middle:middle + page] = b"\xa5" * page
+        db.write_bytes(bytes(raw))
+        ready = c.get("/readyz")
+        assert ready.status_code == 503 and ready.json()["status"] == "unavailable"
+        assert str(db) in " ".join(ready.json()["problems"])
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "directory"])
+def test_a_bad_store_is_one_line_that_names_the_file(tmp_path: Path, damage: str) -> None:
+    db = tmp_path / "service.sqlite3"
+    if damage == "garbage":
+        db.write_bytes(b"this is not a database" * 100)
+    elif damage == "truncated":
+        _filled_store(db)
+        sqlite3.connect(db).execute("PRAGMA wal_checkpoint(TRUNCATE)").close()
+        db.write_bytes(db.read_bytes()[: db.stat().st_size // 3])
+    else:
+        db.mkdir()
+    with pytest.raises(StoreError) as err:
+        Store(db)
+    assert str(db) in str(err.value) and "DRP_DATA_DIR" in str(err.value)
+    out = subprocess.run([sys.executable, "-m", "service"], env={"DRP_DATA_DIR": str(tmp_path), "PATH": "/usr/bin"},
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode != 0 and "Traceback" not in out.stderr and str(db) in out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
