@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import logging
+import sqlite3
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -76,6 +78,15 @@ def _too_large(limit: int) -> JSONResponse:
     return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status)
 
 
+async def _store_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    """A store SQLite cannot read (a damaged page, a full disk) is the service's fault, not the client's: 503 with
+    the file named, and /readyz says unavailable, instead of a bare 500."""
+    logging.getLogger("service").error("store error on %s: %s", request.url.path, exc)
+    path = request.app.state.services.settings.db_path
+    return JSONResponse(error_body("store_unavailable", f"the store {path} cannot be used ({exc})", None),
+                        status_code=503)
+
+
 class ServiceApp(FastAPI):
     """FastAPI, with the hot routes answered before the middleware stack (see ``fastlane``)."""
 
@@ -107,6 +118,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(ApiError, api_error_handler)
     app.add_exception_handler(RequestValidationError, validation_handler)
     app.add_exception_handler(StarletteHTTPException, http_error_handler)
+    app.add_exception_handler(sqlite3.DatabaseError, _store_error_handler)
     for module in (health, models, plans, costmaps, episodes):
         app.include_router(module.router)
     return app

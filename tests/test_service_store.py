@@ -211,3 +211,14 @@ def test_a_bad_store_is_one_line_that_names_the_file(tmp_path: Path, damage: str
                          capture_output=True, text=True, timeout=300)
     assert out.returncode != 0 and "Traceback" not in out.stderr and str(db) in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_a_store_error_during_a_request_is_a_503_that_names_the_store(tmp_path: Path, monkeypatch) -> None:
+    with _client(tmp_path) as c:
+        def malformed(*_):
+            raise sqlite3.DatabaseError("database disk image is malformed")
+
+        monkeypatch.setattr(Store, "get_episode", malformed)
+        r = c.get("/v1/episodes/abc")
+        assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
+        assert str(tmp_path / "service.sqlite3") in r.json()["error"]["message"]
