@@ -33,16 +33,23 @@ bench: $(STAMP)
 bench-service: $(STAMP)
 	$(PY) benchmarks/service_wrk.py --seconds 6 --repeats 3
 
-# The paper's Table I on our simulator (issue 6): 8 methods x 100 episodes, global and local view, ~10 min.
+# The paper's Table I on our simulator: 8 methods, global and local view, on two seed sets: the paper's (100
+# episodes from 1,000,001) and a held-out set no choice was ever made on (300 episodes from 8,000,001, folders
+# *_heldout). `make table1 DOMAIN=narco_interdiction` for Narco (folders narco_table1_*). About 10 min a domain.
 TABLE1 = a_star,rrt_star,vo,ddpg,sac,diffusion_only,diffusion_rl,diffusion_rl_map
+DOMAIN ?= prisoner_escape
+PREFIX = $(if $(filter narco_interdiction,$(DOMAIN)),narco_,)
 table1: $(STAMP)
-	for view in global local; do \
-	  $(PY) -m sim.bench --plugin models.bench_methods --methods $(TABLE1) --view $$view --episodes 100 \
-	    --workers 2 --out benchmarks/results/table1_$$view || exit 1; \
-	  $(PY) -m sim.bench --plugin models.bench_methods --methods diffusion_rl_det,diffusion_rl_map_det \
-	    --view $$view --episodes 100 --workers 2 --out benchmarks/results/table1_$${view}_det || exit 1; \
+	for set in "1000001 100 " "8000001 300 _heldout"; do set -- $$set; \
+	  for view in global local; do \
+	    $(PY) -m sim.bench --domain $(DOMAIN) --plugin models.bench_methods --methods $(TABLE1) --view $$view \
+	      --episodes $$2 --first-seed $$1 --workers 2 --out benchmarks/results/$(PREFIX)table1_$$view$$3 || exit 1; \
+	    $(PY) -m sim.bench --domain $(DOMAIN) --plugin models.bench_methods \
+	      --methods diffusion_rl_det,diffusion_rl_map_det --view $$view --episodes $$2 --first-seed $$1 --workers 2 \
+	      --out benchmarks/results/$(PREFIX)table1_$${view}_det$$3 || exit 1; \
+	  done; \
+	  $(PY) benchmarks/table1.py benchmarks/results --domain $(DOMAIN) --suffix "$$3"; \
 	done
-	$(PY) benchmarks/table1.py benchmarks/results
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

@@ -1,6 +1,9 @@
 """Table I beside the reference: reads the outputs of ``make table1`` and prints markdown for RESULTS.md.
 
-    python benchmarks/table1.py [benchmarks/results]
+    python benchmarks/table1.py [benchmarks/results] [--domain narco_interdiction] [--suffix _heldout]
+
+Folders: ``<prefix>table1_<view>[<suffix>]`` with prefix "" for Prisoner Escape and "narco_" for Narco
+Interdiction; the suffix names a seed set (none: the paper's seeds 1,000,001+).
 
 Global view: our raw figures beside the reference's logged raw figures (results.md §5). Both views: our normalised
 score / detection / goal-reaching (pooled across the 8 methods of the run, results.md §1) beside the paper's
@@ -9,6 +12,7 @@ Table I.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -28,6 +32,17 @@ REF_NORM = {
               "ddpg": (0.231, 0.729, 0.07), "sac": (0.731, 0.098, 0.05), "diffusion_only": (0.789, 0.264, 1.0),
               "diffusion_rl": (0.896, 0.106, 0.9), "diffusion_rl_map": (0.947, 0.054, 0.95)},
 }
+# results.md §2, the Narco columns
+REF_NORM_NARCO = {
+    "global": {"a_star": (0.64, 0.39, 0.80), "rrt_star": (0.66, 0.38, 0.83), "vo": (0.64, 0.43, 1.00),
+               "ddpg": (0.31, 0.65, 0.00), "sac": (0.49, 0.43, 0.01), "diffusion_only": (0.78, 0.26, 1.00),
+               "diffusion_rl": (0.89, 0.12, 0.94), "diffusion_rl_map": (0.94, 0.07, 1.00)},
+    "local": {"a_star": (0.53, 0.51, 0.76), "rrt_star": (0.59, 0.46, 0.84), "vo": (0.64, 0.43, 1.00),
+              "ddpg": (0.26, 0.70, 0.00), "sac": (0.51, 0.41, 0.00), "diffusion_only": (0.78, 0.26, 1.00),
+              "diffusion_rl": (0.89, 0.11, 0.91), "diffusion_rl_map": (0.94, 0.06, 0.95)},
+}
+NAMES = {"prisoner_escape": ("", "Prisoner Escape", REF_NORM), "narco_interdiction": ("narco_", "Narco Interdiction",
+                                                                                       REF_NORM_NARCO)}
 
 
 def normalised(episodes: dict[str, list[dict]], methods: list[str]) -> dict[str, tuple[float, float, float]]:
@@ -43,14 +58,16 @@ def normalised(episodes: dict[str, list[dict]], methods: list[str]) -> dict[str,
     return out
 
 
-def main(root: Path) -> int:
+def main(root: Path, domain: str = "prisoner_escape", suffix: str = "") -> int:
+    prefix, title, ref_norm = NAMES[domain]
     for view in ("global", "local"):
-        folder = root / f"table1_{view}"
+        folder = root / f"{prefix}table1_{view}{suffix}"
         if not (folder / "episodes.json").exists():
             continue
         raw = json.loads((folder / "episodes.json").read_text())
         episodes = raw["episodes"]
-        extra = root / f"table1_{view}_det" / "episodes.json"
+        first, n = int(raw["seeds"][0]), len(next(iter(episodes.values())))
+        extra = root / f"{prefix}table1_{view}_det{suffix}" / "episodes.json"
         if extra.exists():
             more = json.loads(extra.read_text())
             episodes.update(more["episodes"])
@@ -58,16 +75,17 @@ def main(root: Path) -> int:
                    for m, eps in episodes.items()}
         methods = [m for m in ORDER if m in episodes]
         norm = normalised(episodes, methods)
-        print(f"#### Prisoner Escape, {view} view (100 episodes, seeds 1,000,001-1,000,100)\n")
+        print(f"#### {title}, {view} view ({n} episodes, seeds {first:,}-{first + n - 1:,})\n")
         head = "| method | score | detections | success | time |"
-        if view == "global":
+        with_raw_ref = view == "global" and domain == "prisoner_escape" and first == 1_000_001
+        if with_raw_ref:
             head += " reference score / detections / success |"
         print(head)
         print("|---" * (head.count("|") - 1) + "|")
         for m in methods + [m for m in EXTRA if m in episodes]:
             s = summary[m]
             row = f"| {m} | {s['score']:.1f} | {s['detections']:.1f} | {s['success']:.2f} | {s['time']:.0f} |"
-            if view == "global":
+            if with_raw_ref:
                 ref = REF_RAW.get(m)
                 row += f" {ref[0]:.1f} / {ref[1]:.1f} / {ref[2]:.2f} |" if ref else " — |"
             print(row)
@@ -77,7 +95,7 @@ def main(root: Path) -> int:
         print("|---|---|---|")
         for m in methods + [m for m in EXTRA if m in episodes]:
             o = norm[m]
-            ref = REF_NORM[view].get(m)
+            ref = ref_norm[view].get(m)
             print(f"| {m} | {o[0]:.3f} / {o[1]:.3f} / {o[2]:.2f} | "
                   + (f"{ref[0]:.2f} / {ref[1]:.2f} / {ref[2]:.2f} |" if ref else "— |"))
         print()
@@ -85,4 +103,9 @@ def main(root: Path) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(Path(sys.argv[1]) if len(sys.argv) > 1 else Path("benchmarks/results")))
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("root", nargs="?", type=Path, default=Path("benchmarks/results"))
+    parser.add_argument("--domain", default="prisoner_escape", choices=sorted(NAMES))
+    parser.add_argument("--suffix", default="", help="the seed set's folder suffix, e.g. _heldout")
+    args = parser.parse_args()
+    sys.exit(main(args.root, args.domain, args.suffix))
