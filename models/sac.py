@@ -178,9 +178,14 @@ def policy_noise(seeds: np.ndarray, steps: np.ndarray) -> np.ndarray:
     return np.stack([r * np.cos(2 * np.pi * u2), r * np.sin(2 * np.pi * u2)], axis=1).astype(np.float32)
 
 
+# The fewest rows an actor call runs (``LoadedActor.act`` pads up to it): the smallest row count at which MKL's
+# sgemm already uses the kernel it uses for every larger batch (measured: from 13 rows on).
+MIN_ROWS = 16
+
+
 class _ActionGraph(nn.Module):
     """The action alone (no log-probability) as one traced graph: the same kernels as ``Actor.forward``, so the
-    same bits, at a third of the eager per-call overhead (52 µs instead of 166 µs for one row on one core).
+    same bits (tested), at a third of the eager per-call overhead (52 µs instead of 166 µs for one row on one core).
     Zero noise gives the deterministic action exactly (mean + std·0 = mean)."""
 
     def __init__(self, actor: Actor) -> None:
@@ -224,10 +229,20 @@ class LoadedActor:
     def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """(B, obs_dim) -> (B, 2) vectors of norm <= 1. Without ``noise`` the action is the mean's tanh
         (deterministic); with it, the seeded stochastic action."""
-        t = torch.from_numpy(np.ascontiguousarray(obs, dtype=np.float32))
-        z = torch.zeros(len(t), 2) if noise is None else torch.from_numpy(np.ascontiguousarray(noise, np.float32))
+        rows = len(obs)
+        # MKL picks its sgemm kernel by the row count, and the kernels round differently: one row, 2-9 rows and
+        # larger batches differed by up to 6.3e-7. Below MIN_ROWS the call is padded with zero rows, so every row,
+        # alone or in any batch, goes through the kernel of large batches and gets the same bits (measured for every
+        # batch size up to 300 on 1 and 2 threads, tests/test_sac.py); larger batches already use it. A lone row
+        # costs about 40 µs more (78 -> 120 µs on one busy core); from 16 rows on the cost is unchanged.
+        size = max(rows, MIN_ROWS)
+        x = np.zeros((size, self.actor.spec.obs_dim), np.float32)
+        x[:rows] = obs
+        z = np.zeros((size, 2), np.float32)
+        if noise is not None:
+            z[:rows] = noise
         with torch.inference_mode():
-            a = self.graph(t, z).numpy().astype(np.float64)
+            a = self.graph(torch.from_numpy(x), torch.from_numpy(z)).numpy()[:rows].astype(np.float64)
         norm = np.maximum(np.hypot(a[:, 0], a[:, 1]), 1.0)
         return a / norm[:, None]
 

@@ -30,10 +30,31 @@ def test_detection_radius_matches_the_spec_table(engine: BatchedEngine, beta, sp
     assert kernels.detection_radius(engine.W, beta, cv, speed) == pytest.approx(r0)
 
 
-@pytest.mark.parametrize(("beta", "speed", "radii"), [(0.7, 127, (1073, 486, 219)), (3.5, 20, (846, 384, 174))])
-def test_local_view_radii(beta, speed, radii) -> None:
-    for cv, expected in zip((1.0, 0.45, 0.2), radii, strict=True):
-        assert 12 * (beta * cv * speed + 0.5) == pytest.approx(expected, abs=1.0)
+def _lit_world(cfg, cv: float) -> World:
+    """The same map with c_v = ``cv`` everywhere."""
+    base = build_world(cfg)
+    return World(cfg, np.full_like(base.visibility, cv), base.blocked, None, None, base.cameras)
+
+
+# The spec's radii (prisoner_escape.md §12): helicopter 1073 / 486 / 219, search party 846 / 384 / 174 at
+# c_v 1.0 / 0.45 / 0.2. A pursuer 2 cells inside its radius is seen, 2 cells outside it is not (the exact values,
+# 1072.8 / 486.1 / 219.4 and 846 / 384 / 174, are more than 1 cell from either distance).
+@pytest.mark.parametrize(("cv", "heli", "sp"), [(1.0, 1073, 846), (0.45, 486, 384), (0.2, 219, 174)])
+@pytest.mark.parametrize("margin", [-2.0, 2.0], ids=["inside", "outside"])
+def test_local_view_radii(cv: float, heli: int, sp: int, margin: float) -> None:
+    cfg = frozen_pursuers(uniform_prisoner(start_camera=False))
+    engine = BatchedEngine(cfg, 1, view="local", world=_lit_world(cfg, cv))
+    engine.reset(seeds=[0])
+    e = (100.0, 100.0)  # the helicopter due east, the search party due north: both stay on the map
+    stage(engine, e, [(e[0] + heli + margin, e[1]), (e[0], e[1] + sp + margin)])
+    engine.step(polar(0.0, 0.0))
+    o, lay = engine.obs[0], engine.layout
+    for unit, dx, dy in (("helicopter", heli + margin, 0.0), ("search_party", 0.0, sp + margin)):
+        block = o[lay.slice(unit)]
+        if margin < 0:
+            assert block[:2] == pytest.approx([dx / 2428, dy / 2428], abs=1e-6), unit
+        else:
+            assert (block == -1).all(), unit
 
 
 @pytest.mark.parametrize(("distance", "detected"), [(137.0, True), (138.0, True), (139.0, False)])

@@ -28,16 +28,23 @@ def test_episode_runs_to_the_end_with_metrics_in_info() -> None:
     obs, info = env.reset(seed=1_000_001)
     assert env.observation_space.contains(obs)
     assert info["detected_by_camera"] and info["hideout_reached"] == -1
-    total = 0.0
-    done = False
+    hideouts = env.engine.state.hideouts[0].copy()
+    total, done, detections = 0.0, False, 0
     while not done:
         obs, r, term, trunc, info = env.step(np.array([15.0, -2.3]))
-        total += r
-        done = term or trunc
+        # The 'rl' reward of prisoner_escape.md §14 from what the step reports: +50 within 61 of a hideout, -1 for
+        # a counted detection, -1 within 150 of the mountain centre (1600, 1800), -50 at the timeout.
+        p = info["evader_position"]
+        want = 50.0 * (np.hypot(*(hideouts - p).T).min() <= 61) - (info["detections"] - detections) \
+            - (np.hypot(p[0] - 1600, p[1] - 1800) <= 150) - 50.0 * trunc
+        assert r == want, info
+        total, detections, done = total + r, info["detections"], term or trunc
         assert env.observation_space.contains(obs)
     m = info["episode"]
     assert set(m) == {"score", "detections", "success", "time", "closest_distance"}
     assert m["detections"] == info["detections"]
+    # This episode ends in a hideout after the latch step: +50 twice, and one -1 per detection (score + 50).
+    assert m["success"] == 1.0 and total == 100.0 - m["detections"] == m["score"] + 50.0
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.array([15.0, 0.0]))
 

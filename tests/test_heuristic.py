@@ -129,8 +129,10 @@ def test_spiral_condition_quirk(inverted: bool) -> None:
         kernels.plan_spiral(engine.W, engine.P, engine.H, engine.state, 0, SP, anchor[0], anchor[1])
         q = _queue(engine, SP)
         random_first = far == inverted
-        assert len(q) == 14 + random_first or q[-1][0] == kernels.LEG_SPIRAL
+        # Both anchors lie more than 308 cells (the last side, 44 * 7) from every edge: all 14 corners are queued,
+        # after the random leg when there is one.
         corners = [x for x in q if x[0] == kernels.LEG_SPIRAL]
+        assert len(q) == 14 + random_first and q[random_first:] == corners
         assert (q[0][0] == kernels.LEG_GOTO) is random_first
         if far:  # away from the mountain the corners are exact: 44 * k along +x, +y, -x, -y
             w = np.array(anchor)

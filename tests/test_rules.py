@@ -76,8 +76,12 @@ def test_hideout_ends_the_episode_on_the_second_contact(still: BatchedEngine) ->
     s = still.state
     assert s.done[0] and s.terminated[0] and not s.truncated[0]
     assert s.success[0] and s.reached[0] == 2
+    # Nothing moves. §15: the closest distance sums the nearer pursuer's distance over the non-final steps (one
+    # here) and divides by T = 2.
+    e = (h[0] + 50.0, h[1])
+    nearest = min(math.hypot(e[0] - 2400.0, e[1] - 2400.0), math.hypot(e[0] - 2400.0, e[1] - 10.0))
     assert still.metrics(0) == {"score": 50.0, "detections": 0, "success": 1.0, "time": 2,
-                                "closest_distance": pytest.approx(still.metrics(0)["closest_distance"])}
+                                "closest_distance": pytest.approx(nearest / 2, rel=1e-12)}
 
 
 def test_without_the_latch_the_first_contact_ends_it() -> None:

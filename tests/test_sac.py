@@ -74,8 +74,56 @@ def test_shipped_low_level_loads_and_acts_deterministically(view: str) -> None:
     noise = policy_noise(np.arange(8), np.zeros(8))
     s1, s2 = policy.act(obs, noise), policy.act(obs, noise)
     assert np.array_equal(s1, s2) and not np.array_equal(s1, a1)
-    # one row alone gives the same action as in the batch
-    assert np.allclose(policy.act(obs[3:4], noise[3:4]), s1[3:4], atol=1e-6)
+    # one row alone gives the same action as in the batch, to the bit
+    assert np.array_equal(policy.act(obs[3:4], noise[3:4]), s1[3:4])
+
+
+def _spread_observations(view: str, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` observations 40 steps into episodes of random headings (pursuers near and far), and their noise."""
+    env = sim.make_vec("prisoner_escape", num_envs=n, view=view, reward="piece")
+    obs, _ = env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        obs, *_ = env.step(np.stack([rng.uniform(0, 15, n), rng.uniform(-np.pi, np.pi, n)], axis=1))
+    return obs, policy_noise(np.arange(n), np.full(n, 40))
+
+
+@pytest.mark.parametrize("view", ["global", "local"])
+def test_an_action_has_the_same_bits_alone_and_in_a_batch_of_any_size(view: str) -> None:
+    """README: a step's result is bit for bit the same whether or not it was batched. The service batches up to
+    256 steps (DRP_STEP_BATCH_SIZE) and the benchmark 25 episodes: every size up to 32 (where MKL's kernel choice
+    changes) and every 9th up to 256, at shifting offsets, on one torch thread and two, with and without noise,
+    must give each row the bits it gets alone."""
+    policy = load_actor("prisoner_escape", view)
+    n = 256
+    obs, noise = _spread_observations(view, n)
+    threads = torch.get_num_threads()
+    try:
+        for n_threads in (1, 2):
+            torch.set_num_threads(n_threads)
+            for z in (noise, None):
+                alone = np.concatenate([policy.act(obs[i:i + 1], None if z is None else z[i:i + 1])
+                                        for i in range(n)])
+                for size in [*range(1, 33), *range(33, n + 1, 9), n]:
+                    at = (7 * size) % (n + 1 - size)
+                    rows = slice(at, at + size)
+                    got = policy.act(obs[rows], None if z is None else z[rows])
+                    assert np.array_equal(got, alone[rows]), (n_threads, z is None, size)
+    finally:
+        torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("view", ["global", "local"])
+def test_traced_actor_is_the_eager_actor_bit_for_bit(view: str) -> None:
+    """RESULTS: the served actor is one traced graph, bit-identical to the eager ``Actor`` that training runs:
+    the stochastic action for given noise, and zero noise for the deterministic one (the mean's tanh)."""
+    policy = load_actor("prisoner_escape", view)
+    obs, noise = _spread_observations(view, 256)
+    for rows in (1, 16, 25, 64, 256):
+        x, z = torch.from_numpy(obs[:rows]), torch.from_numpy(noise[:rows])
+        with torch.inference_mode():
+            assert torch.equal(policy.graph(x, z), policy.actor(x, noise=z)[0]), rows
+            assert torch.equal(policy.graph(x, torch.zeros_like(z)), policy.actor(x, deterministic=True)[0]), rows
 
 
 def test_checkpoint_of_another_kind_is_refused(tmp_path) -> None:

@@ -53,15 +53,15 @@ def test_health_ready_models_metrics(client: TestClient) -> None:
     assert {m["domain"] for m in diff} == {"prisoner_escape", "narco_interdiction"}
     assert all(len(m["sha256"]) == 64 and m["parameters"] > 100_000 and m["trained"] for m in diff)
     policies = {m["name"]: m for m in models if m["kind"] == "policy"}
-    for view in ("global", "local"):  # the shipped SAC low level where there is one, a labelled stand-in elsewhere
+    for view in ("global", "local"):  # the shipped SAC low level (both views are in models/checkpoints/)
+        assert actor_path("prisoner_escape", view).exists()
         p = policies[f"prisoner_escape_policy_{view}"]
-        assert p["trained"] == actor_path("prisoner_escape", view).exists()
-        assert (len(p["sha256"]) == 64 and p["parameters"] > 70_000) if p["trained"] else "stand-in" in p["summary"][
-            "policy"]
-    assert not policies["narco_interdiction_policy_global"]["trained"]
-    if costmap_path("prisoner_escape").exists():
-        assert any(m["kind"] == "costmap" and m["domain"] == "prisoner_escape" for m in models)
-        assert client.get(f"/v1/costmaps/{DEFAULT}").json()["source"].startswith("learned")
+        assert p["trained"] and len(p["sha256"]) == 64 and p["parameters"] > 70_000
+    narco = policies["narco_interdiction_policy_global"]  # none shipped: the labelled stand-in
+    assert not narco["trained"] and "stand-in" in narco["summary"]["policy"]
+    assert costmap_path("prisoner_escape").exists()  # the shipped learned costmap is the default one
+    assert any(m["kind"] == "costmap" and m["domain"] == "prisoner_escape" for m in models)
+    assert client.get(f"/v1/costmaps/{DEFAULT}").json()["source"].startswith("learned")
     client.post("/v1/plan", json=PLAN)
     text = client.get("/metrics").text
     assert 'drp_requests_total{method="POST",route="/v1/plan",status="200"}' in text
@@ -192,17 +192,16 @@ def test_served_episode_follows_the_plan(client: TestClient) -> None:
     # The same run in-process: the plan's path in the engine, the shipped actor with the same noise.
     twin = sim.make("prisoner_escape", reward="piece", action_mode="vector")
     twin.reset(seed=1_000_001, options={"waypoints": plan["best"]["waypoints"]})
-    local = load_actor("prisoner_escape") if actor_path("prisoner_escape").exists() else None
+    local = load_actor("prisoner_escape")  # shipped; the served policy of this episode
     index, done, t = [], False, 0
     while not done:
         r = client.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()})
         assert r.status_code == 200
         body = r.json()
         index.append(body["waypoint_index"])
-        if local is not None:
-            want = local.act(twin.engine.obs, policy_noise(np.array([5]), np.array([t])))[0]
-            np.testing.assert_allclose(body["action"]["vector"], want, atol=1e-5)
-            twin.step(want)
+        want = local.act(twin.engine.obs, policy_noise(np.array([5]), np.array([t])))[0]
+        np.testing.assert_array_equal(body["action"]["vector"], want)  # the same bits, served or not
+        twin.step(want)
         obs, _, term, trunc, info = env.step(np.array([body["action"]["speed"], body["action"]["heading"]]))
         done, t = term or trunc, t + 1
     assert index == sorted(index) and (info["episode"]["success"] == 0.0 or index[-1] == 9)
@@ -353,33 +352,41 @@ def test_a_new_default_costmap_replaces_the_stored_one_and_keeps_the_zones(tmp_p
     store.close()
     with _client(tmp_path) as c:
         info = c.get(f"/v1/costmaps/{DEFAULT}").json()
-        expected = "learned" if costmap_path("prisoner_escape").exists() else "obstacle-only default"
-        assert info["source"].startswith(expected) and info["version"] == 2
+        assert costmap_path("prisoner_escape").exists()  # shipped: it replaces the old obstacle-only grid
+        assert info["source"].startswith("learned") and info["version"] == 2
         assert [z["id"] for z in info["zones"]] == ["keep"]
     with _client(tmp_path) as c:  # an unchanged checkpoint is not a new version
         assert c.get(f"/v1/costmaps/{DEFAULT}").json()["version"] == 2
 
 
 def test_step_fast_path_checks_like_the_documented_route(tmp_path) -> None:
-    with _client(tmp_path, api_key="k") as c:
-        path = [[2300.0 - 200 * i, 2300.0 - 20 * i] for i in range(10)]  # along the top, clear of the mountain
-        eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path},
-                     headers={"X-API-Key": "k"}).json()["episode_id"]
-        obs = sim.make("prisoner_escape").reset(seed=2)[0].tolist()
-        url = f"/v1/episodes/{eid}/step"
-        assert c.post(url, json={"observation": obs}).status_code == 401
-        assert c.post(url, json={"observation": obs}, headers={"X-API-Key": "no"}).status_code == 403
-        key = {"X-API-Key": "k"}
-        for body, field in (({"observation": "x"}, "observation"), ({"observation": [True] * 25}, "observation"),
-                            ({}, "observation"), ({"observation": obs[:3]}, "observation")):
-            r = c.post(url, json=body, headers=key)
-            assert r.status_code == 422 and r.json()["error"]["field"] == field, body
-        r = c.post(url, content=b"{not json", headers={**key, "Content-Type": "application/json"})
-        assert r.status_code == 422 and r.json()["error"]["code"] == "invalid_request"
-        assert c.post("/v1/episodes/nope/step", json={"observation": obs}, headers=key).status_code == 404
-        ok = c.post(url, json={"observation": obs}, headers=key)
-        assert ok.status_code == 200 and ok.json()["step"] == 1
-        assert "/v1/episodes/{episode_id}/step" in c.get("/openapi.json").json()["paths"]
+    """The fast lane answers a step ahead of FastAPI; with ``fast_lane=False`` the documented FastAPI route does.
+    Both get the same requests and must give the same status, error code, field and bytes."""
+    path = [[2300.0 - 200 * i, 2300.0 - 20 * i] for i in range(10)]  # along the top, clear of the mountain
+    obs = sim.make("prisoner_escape").reset(seed=2)[0].tolist()
+    key = {"X-API-Key": "k"}
+    answers = {}
+    for fast in (True, False):
+        with _client(tmp_path / str(fast), api_key="k", fast_lane=fast) as c:
+            eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path, "seed": 3},
+                         headers=key).json()["episode_id"]
+            url = f"/v1/episodes/{eid}/step"
+            got = [c.post(url, json={"observation": obs}), c.post(url, json={"observation": obs},
+                                                                    headers={"X-API-Key": "no"})]
+            got += [c.post(url, json=body, headers=key) for body in (
+                {"observation": "x"}, {"observation": [True] * 25}, {}, {"observation": obs[:3]})]
+            got.append(c.post(url, content=b"{not json", headers={**key, "Content-Type": "application/json"}))
+            got.append(c.post("/v1/episodes/nope/step", json={"observation": obs}, headers=key))
+            got.append(c.post(url, json={"observation": obs}, headers=key))
+            assert "/v1/episodes/{episode_id}/step" in c.get("/openapi.json").json()["paths"]
+            answers[fast] = got
+    fast_lane, documented = answers[True], answers[False]
+    assert [r.status_code for r in documented] == [401, 403, 422, 422, 422, 422, 422, 404, 200]
+    assert [r.json()["error"]["field"].split(".")[0] for r in documented[2:6]] == ["observation"] * 4
+    assert documented[6].json()["error"]["code"] == "invalid_request" and documented[8].json()["step"] == 1
+    for f, d in zip(fast_lane[:-1], documented[:-1], strict=True):  # errors: the same bytes
+        assert (f.status_code, f.content) == (d.status_code, d.content)
+    assert fast_lane[-1].json() == documented[-1].json()  # the same action for the same episode and step
 
 
 def test_concurrent_steps_commit_together_and_a_double_step_is_refused(tmp_path) -> None:
@@ -516,31 +523,81 @@ def test_fast_lane_answers_as_the_fastapi_routes(tmp_path) -> None:
     assert seen[0][3] == seen[1][3]  # an error's bytes too
 
 
-def _hammer(path: str, eid: str, n: int) -> int:
-    """One worker process stepping one episode ``n`` times through the store's compare-and-swap."""
-    from service.store import Store
+def _free_port() -> int:
+    import socket
 
-    store, done = Store(path), 0
-    for _ in range(n):
-        ep = store.get_episode(eid)
-        assert ep is not None
-        done += store.advance_episodes([(eid, ep["steps"], {**ep, "steps": ep["steps"] + 1})])[0]
-    store.close()
-    return done
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _serve(data_dir, port: int):
+    """``python -m service`` in a subprocess on ``port`` with the store in ``data_dir``, once /readyz answers."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    import httpx
+
+    env = {**os.environ, "DRP_DATA_DIR": str(data_dir), "DRP_ACCESS_LOG": "false"}
+    proc = subprocess.Popen([sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(port)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 180  # numba and torch load from cold caches on a busy machine
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"server on port {port} exited: {proc.stderr.read().decode()[-2000:]}")
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=2).status_code == 200:
+                return proc
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    proc.kill()
+    raise RuntimeError(f"server on port {port} not ready in 180 s")
 
 
 def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
-    """Two processes race on one episode: every step that was acknowledged is counted once, none is lost, and the
-    writers never fail on a locked database."""
-    import multiprocessing
+    """Two server processes on one store (what DRP_WORKERS=2 runs), one client each, released together by a
+    barrier and stepping one episode as fast as they can through the served route: the two read-modify-writes
+    overlap, so some steps must come back 409 ``episode_conflict``; every 2xx is one step of the stored count,
+    with its own step number, and nothing acknowledged is missing."""
+    import threading
 
-    from service.store import Store
+    import httpx
 
-    path = str(tmp_path / "service.sqlite3")
-    store = Store(path)
-    store.put_episode("e", {"episode_id": "e", "steps": 0})
-    store.close()
-    with multiprocessing.get_context("spawn").Pool(2) as pool:
-        done = pool.starmap(_hammer, [(path, "e", 300), (path, "e", 300)])
-    final = Store(path).get_episode("e")
-    assert final is not None and final["steps"] == sum(done) and sum(done) >= 300
+    obs, path = _episode_path()
+    servers = [_serve(tmp_path, _free_port()) for _ in range(2)]
+    try:
+        urls = [f"http://127.0.0.1:{proc.args[-1]}" for proc in servers]
+        eid = httpx.post(f"{urls[0]}/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()[
+            "episode_id"]
+        barrier = threading.Barrier(len(urls))
+        answers: list[list[tuple[int, dict]]] = [[] for _ in urls]
+
+        def client(k: int) -> None:
+            with httpx.Client(base_url=urls[k], timeout=30) as http:
+                http.get("/healthz")  # connected before the race starts
+                barrier.wait()
+                for _ in range(300):
+                    r = http.post(f"/v1/episodes/{eid}/step", json={"observation": obs})
+                    answers[k].append((r.status_code, r.json()))
+
+        threads = [threading.Thread(target=client, args=(k,)) for k in range(len(urls))]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        final = httpx.get(f"{urls[1]}/v1/episodes/{eid}").json()
+    finally:
+        for proc in servers:
+            proc.terminate()
+            proc.wait(timeout=30)
+    every = [a for per in answers for a in per]
+    assert {code for code, _ in every} <= {200, 409}
+    conflicts = [body for code, body in every if code == 409]
+    assert conflicts and all(b["error"]["code"] == "episode_conflict" for b in conflicts)  # they did race
+    assert all(any(code == 200 for code, _ in per) for per in answers)  # and both processes committed steps
+    steps = sorted(body["step"] for code, body in every if code == 200)
+    assert steps == list(range(1, len(steps) + 1))  # no step number acknowledged twice, none skipped
+    assert final["steps"] == len(steps)  # and the store counts exactly the acknowledged ones
