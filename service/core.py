@@ -43,6 +43,7 @@ from .schemas.costmap import CostmapInfo, Zone, ZoneIn
 from .schemas.episode import Action, Episode, StepResponse
 from .schemas.plan import Candidate, PlanRequest, PlanResponse, Timings
 from .store import CostmapSummary, Purged, Store, VersionConflictError
+from .validation import check_zone
 
 
 @dataclass
@@ -346,11 +347,7 @@ class Services:
         if z.shape == "polygon" and z.points is not None and len(z.points) > self.settings.max_polygon_vertices:
             raise invalid("too_many_vertices", f"polygon has {len(z.points)} vertices; the limit is "
                           f"{self.settings.max_polygon_vertices}", f"{where}.points")
-        pts = [z.center] if z.shape == "circle" else (z.points or [])
-        for p in pts:
-            assert p is not None
-            if not all(math.isfinite(v) for v in p):
-                raise invalid("not_finite", "zone coordinates must be finite", where)
+        check_zone(dom.config, z, where)
         return Zone.model_validate({**z.model_dump(), "id": z.id or uuid.uuid4().hex[:12], "active": True})
 
     def _existing(self, cid: str, cur: Costmap | None) -> Costmap:

@@ -16,13 +16,19 @@ async def get_services(request: Request) -> Services:
 
 
 async def require_write(request: Request, x_api_key: str | None = Header(None)) -> None:
-    """With ``DRP_API_KEY`` set, writes need it: 401 when missing, 403 when wrong."""
-    check_api_key(request.app.state.services.settings.api_key, x_api_key)
+    """With ``DRP_API_KEY`` set, writes need it: 401 when missing, 403 when wrong, 400 when sent twice."""
+    # ``x_api_key`` documents the header; the check reads every copy of it, as the fast lane does
+    check_api_key(request.app.state.services.settings.api_key, request.headers.getlist("x-api-key"))
 
 
-def check_api_key(expected: str | None, x_api_key: str | None) -> None:
+def check_api_key(expected: str | None, values: list[str]) -> None:
+    """``values``: every X-API-Key header of the request, in order."""
     if not expected:
         return
+    if len(values) > 1:  # which copy counts would depend on the code that reads it: neither does
+        raise ApiError(400, "api_key_repeated", f"the X-API-Key header was sent {len(values)} times; send it once",
+                       "X-API-Key")
+    x_api_key = values[0] if values else None
     if x_api_key is None:
         raise ApiError(401, "api_key_missing", "this write needs the X-API-Key header", "X-API-Key",
                        headers={"WWW-Authenticate": "ApiKey"})

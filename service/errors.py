@@ -47,9 +47,17 @@ async def http_error_handler(_: Request, exc: Exception) -> JSONResponse:
 def validation_error(errors: list) -> ApiError:
     """A schema violation as our 422: the first error, its location as a dotted field (the body itself left out)."""
     first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
-    loc = [str(p) for p in first.get("loc", ()) if p != "body"]
-    field = ".".join(loc) or None
-    return invalid("invalid_request", f"{field or 'body'}: {first.get('msg')}", field)
+    loc = list(first.get("loc", ()))
+    if loc and loc[0] in _PARTS:  # FastAPI's part of the request: the field is what a client knows by name
+        loc = loc[1:]
+    msg = first.get("msg")
+    if first.get("type") == "json_invalid":  # a broken body has no field; its location is a byte offset
+        loc, msg = [], f"the body is not valid JSON ({first.get('ctx', {}).get('error') or msg})"
+    field = ".".join(str(p) for p in loc) or None
+    return invalid("invalid_request", f"{field or 'body'}: {msg}", field)
+
+
+_PARTS = ("body", "query", "path", "header", "cookie")
 
 
 async def validation_handler(_: Request, exc: Exception) -> JSONResponse:

@@ -4,51 +4,43 @@ A served episode steps every simulator tick and a planner asks for a plan at eve
 of the requests. Through FastAPI and Starlette (three middlewares, the router's scan of every route, the
 dependency solver, request and response validation) a request cost about 0.4 ms of CPU: several times a step, and
 on the event loop's thread, where it competes with the planner's batch thread for the interpreter. Here a request
-costs a regular-expression match and the same checks as the documented route: the API key, the body limit, the
-body's schema, then the same ``Services`` call. The answers, errors included, are the documented routes' (tests
-pin that), and /metrics counts them under the same route names. The FastAPI routes stay, for the OpenAPI document
-and for ``DRP_FAST_LANE=false``, which switches this module off for comparison.
+costs a regular-expression match and ``respond``: the API key, the content type, the body's schema, then the
+``Services`` call. The FastAPI routes (``DRP_FAST_LANE=false``, and the OpenAPI document) are ``HotRoute``s, which
+run that same ``respond`` behind FastAPI's stack: one validation, so the two lanes answer byte for byte alike
+(a property test pins it), and /metrics counts them under the same route names.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import re
 import time
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Coroutine, Iterable
 from dataclasses import dataclass
+from typing import Any
 
-from pydantic import ValidationError
+from fastapi import Request, Response
+from fastapi.routing import APIRoute
 from starlette.responses import JSONResponse
 from starlette.types import Receive, Scope, Send
 
 from .core import Services
 from .deps import check_api_key
-from .errors import ApiError, body_too_large, error_body, invalid, validation_error
+from .errors import ApiError, body_too_large, error_body, invalid
+from .schemas.episode import StepRequest
 from .schemas.plan import PlanRequest
+from .validation import check_json_content_type, header_values, parse_body
 
-NUMBERS = {int, float}
 _JSON = [(b"content-type", b"application/json")]
 
 
 async def _step(services: Services, match: re.Match[str], raw: bytes) -> bytes:
-    try:
-        body = json.loads(raw)
-    except ValueError:
-        raise invalid("invalid_request", "body: the body is not valid JSON", None) from None
-    obs = body.get("observation") if isinstance(body, dict) else None
-    if not isinstance(obs, list) or not set(map(type, obs)) <= NUMBERS:  # bool is not a number here
-        raise invalid("invalid_request", "observation: must be a list of numbers", "observation")
-    return (await services.step(match[1], obs)).model_dump_json().encode()
+    req = parse_body(StepRequest, raw)
+    return (await services.step(match[1], req.observation)).model_dump_json().encode()
 
 
 async def _plan(services: Services, match: re.Match[str], raw: bytes) -> bytes:
-    try:
-        req = PlanRequest.model_validate_json(raw)
-    except ValidationError as exc:
-        raise validation_error(exc.errors()) from None
-    return (await services.plan(req)).model_dump_json().encode()
+    return (await services.plan(parse_body(PlanRequest, raw))).model_dump_json().encode()
 
 
 @dataclass(frozen=True)
@@ -72,20 +64,32 @@ def match(scope: Scope) -> tuple[FastRoute, re.Match[str]] | None:
     return None
 
 
+async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: bytes,
+                  headers: Iterable[tuple[bytes, bytes]]) -> tuple[int, bytes, dict[str, str] | None]:
+    """Status, body and extra headers of a hot route's answer to a body already read within the limit: what both
+    lanes run, so that they cannot disagree."""
+    headers = list(headers)
+    try:
+        check_api_key(services.settings.api_key, header_values(headers, b"x-api-key"))
+        content_type = header_values(headers, b"content-type")
+        check_json_content_type(content_type[0] if content_type else None)
+        return 200, await route.handler(services, m, raw), None
+    except ApiError as exc:  # rendered as the app's error handler renders it, byte for byte
+        return exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, exc.headers
+    except Exception:  # never a bare connection drop: a typed 500, and the trace logged
+        logging.getLogger("service").exception("%s failed", route.name)
+        return 500, JSONResponse(error_body("internal", "internal server error", None)).body, None
+
+
 async def serve(services: Services, route: FastRoute, m: re.Match[str], scope: Scope, receive: Receive,
                 send: Send) -> None:
     t0 = time.perf_counter()
-    headers: dict[str, str] | None = None
     try:
-        raw, api_key = await _read(scope, receive, services.settings.max_body_bytes)
-        check_api_key(services.settings.api_key, api_key)
-        answer, status = await route.handler(services, m, raw), 200
-    except ApiError as exc:  # rendered as the app's error handler renders it, byte for byte
-        status, headers = exc.status, exc.headers
-        answer = JSONResponse(error_body(exc.code, exc.message, exc.field)).body
-    except Exception:  # never a bare connection drop: a typed 500, and the trace logged
-        logging.getLogger("service").exception("%s failed", route.name)
-        status, answer = 500, JSONResponse(error_body("internal", "internal server error", None)).body
+        raw = await _read(scope, receive, services.settings.max_body_bytes)
+    except ApiError as exc:
+        status, answer, headers = exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, None
+    else:
+        status, answer, headers = await respond(services, route, m, raw, scope["headers"])
     extra = [(k.lower().encode(), v.encode()) for k, v in (headers or {}).items()]
     await send({"type": "http.response.start", "status": status,
                 "headers": [*_JSON, (b"content-length", str(len(answer)).encode()), *extra]})
@@ -93,14 +97,12 @@ async def serve(services: Services, route: FastRoute, m: re.Match[str], scope: S
     services.metrics.request(route.name, "POST", status, time.perf_counter() - t0)
 
 
-async def _read(scope: Scope, receive: Receive, limit: int) -> tuple[bytes, str | None]:
-    """The body (413 past ``limit``, declared or streamed) and the X-API-Key header."""
-    api_key = None
+async def _read(scope: Scope, receive: Receive, limit: int) -> bytes:
+    """The body; 413 past ``limit``, declared or streamed (before anything else is looked at, as the app's
+    middleware does)."""
     for name, value in scope["headers"]:
         if name == b"content-length" and value.isdigit() and int(value) > limit:
             raise body_too_large(limit)
-        if name == b"x-api-key":
-            api_key = value.decode("latin-1")
     chunks, seen, more = [], 0, True
     while more:
         message = await receive()
@@ -112,4 +114,20 @@ async def _read(scope: Scope, receive: Receive, limit: int) -> tuple[bytes, str 
             raise body_too_large(limit)
         chunks.append(chunk)
         more = message.get("more_body", False)
-    return b"".join(chunks), api_key
+    return b"".join(chunks)
+
+
+class HotRoute(APIRoute):
+    """The FastAPI route of a hot path: its endpoint's signature documents the request (OpenAPI); the request
+    itself is answered by ``respond``, as the fast lane answers it. The app's middleware has already applied the
+    body limit, and its handlers render errors raised here."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        async def handler(request: Request) -> Response:
+            hit = match(request.scope)
+            assert hit is not None, f"{request.scope['path']} is not a hot route"
+            raw = await request.body()  # past the limit, the middleware's 413 (first, as in the fast lane)
+            status, body, headers = await respond(request.app.state.services, *hit, raw, request.scope["headers"])
+            return Response(body, status, headers, media_type="application/json")
+
+        return handler

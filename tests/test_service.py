@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import itertools
 import json
+import time
 import warnings
 from datetime import UTC, datetime, timedelta
 
@@ -165,11 +166,15 @@ def test_zone_etags_expiry_and_selection(client: TestClient) -> None:
     assert client.post(f"/v1/costmaps/{DEFAULT}/zones", json=poly).json()["error"]["code"] == "too_many_vertices"
     r = client.post(f"/v1/costmaps/{DEFAULT}/zones", json={"shape": "circle", "radius": 3})
     assert r.status_code == 422 and "center" in r.json()["error"]["message"]
-    # Expiry: a zone whose time has passed no longer counts.
-    past = (datetime.now(UTC) - timedelta(minutes=1)).isoformat()
-    r = client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": [{**zone, "expires_at": past}]},
+    # Expiry: a zone whose time has passed no longer counts (one that has already passed is refused on writes).
+    soon = datetime.now(UTC) + timedelta(seconds=2)
+    r = client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": [{**zone, "expires_at": soon.isoformat()}]},
                    headers={"If-Match": new_etag})
-    assert r.status_code == 200 and r.json()["zones"][0]["active"] is False
+    assert r.status_code == 200 and r.json()["zones"][0]["active"] is True
+    while datetime.now(UTC) <= soon + timedelta(milliseconds=50):  # waits for the moment, asserts no duration
+        time.sleep(0.05)
+    live = [z["id"] for z in client.get(f"/v1/costmaps/{DEFAULT}").json()["zones"] if z["active"]]
+    assert "block" not in live
     assert client.post("/v1/plan", json={**PLAN, "num_samples": 30}).json()["best"] == base["best"]
     # Delete.
     r = client.delete(f"/v1/costmaps/{DEFAULT}/zones/block")

@@ -5,10 +5,13 @@ from fastapi import APIRouter, Depends, Response
 from ..core import Services
 from ..deps import get_services, require_write
 from ..errors import invalid, not_found
+from ..fastlane import HotRoute
 from ..schemas.common import ErrorResponse
 from ..schemas.episode import ActRequest, ActResponse, Episode, EpisodeCreate, StepRequest, StepResponse
+from ..validation import JsonRoute
 
-router = APIRouter(prefix="/v1", tags=["episodes"])
+router = APIRouter(prefix="/v1", tags=["episodes"], route_class=JsonRoute)
+_hot = APIRouter(route_class=HotRoute)  # included below, under this router's prefix and tags
 ERRORS = {k: {"model": ErrorResponse} for k in (401, 403, 404, 422)}
 
 
@@ -25,14 +28,17 @@ async def get_episode(episode_id: str, services: Services = Depends(get_services
     return Episode.model_validate(services.episode(episode_id))
 
 
-@router.post("/episodes/{episode_id}/step", response_model=StepResponse, dependencies=[Depends(require_write)],
-             responses={**ERRORS, 409: {"model": ErrorResponse, "description": "stepped by another request meanwhile"},
-                        413: {"model": ErrorResponse}})
+@_hot.post("/episodes/{episode_id}/step", response_model=StepResponse, dependencies=[Depends(require_write)],
+           responses={**ERRORS, 409: {"model": ErrorResponse, "description": "stepped by another request meanwhile"},
+                      400: {"model": ErrorResponse}, 413: {"model": ErrorResponse}})
 async def step(episode_id: str, body: StepRequest, services: Services = Depends(get_services)) -> StepResponse:
     """The next action for the evader's current observation; the server keeps the waypoint bookkeeping. 409 when
-    another request stepped the same episode meanwhile (that step did not count). Served by ``service.fastlane``
-    with the same checks and answers; this route documents it."""
-    return await services.step(episode_id, body.observation)
+    another request stepped the same episode meanwhile (that step did not count)."""
+    # Documentation only: a HotRoute answers with service.fastlane.respond, the fast lane's own code.
+    raise NotImplementedError
+
+
+router.include_router(_hot)
 
 
 @router.delete("/episodes/{episode_id}", status_code=204, dependencies=[Depends(require_write)], responses=ERRORS)

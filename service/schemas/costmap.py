@@ -5,7 +5,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .common import Point
+from .types import Flag, Real, StrictPoint
 
 
 class ZoneIn(BaseModel):
@@ -18,11 +18,11 @@ class ZoneIn(BaseModel):
 
     id: str | None = Field(None, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
     shape: Literal["circle", "polygon"]
-    center: Point | None = None
-    radius: float | None = Field(None, gt=0)
-    points: list[Point] | None = None
-    cost: float = Field(1.0, gt=0, le=1)
-    impassable: bool = False
+    center: StrictPoint | None = None
+    radius: Real | None = Field(None, gt=0)
+    points: list[StrictPoint] | None = None
+    cost: Real = Field(1.0, gt=0, le=1)
+    impassable: Flag = False
     label: str | None = Field(None, max_length=200)
     expires_at: datetime | None = None
 

@@ -5,16 +5,17 @@ from typing import Literal
 from pydantic import BaseModel, Field, model_validator
 
 from .common import Point
+from .types import Flag, ObservationValue, Seed, StrictPoint
 
 
 class EpisodeCreate(BaseModel):
     domain: str = Field(examples=["prisoner_escape"])
     view: Literal["global", "local"] = "global"
     plan_id: str | None = None
-    waypoints: list[Point] | None = None
-    seed: int | None = Field(None, ge=0, lt=2**63, description="seeds the policy's stochastic actions (step k draws "
+    waypoints: list[StrictPoint] | None = None
+    seed: Seed | None = Field(None, description="seeds the policy's stochastic actions (step k draws "
                              "its noise from (seed, k)), so an episode replays exactly; default: a random seed")
-    deterministic: bool = Field(False, description="act with the policy's mean instead of sampling")
+    deterministic: Flag = Field(False, description="act with the policy's mean instead of sampling")
 
     @model_validator(mode="after")
     def _one_path(self) -> EpisodeCreate:
@@ -37,7 +38,8 @@ class Episode(BaseModel):
 
 
 class StepRequest(BaseModel):
-    observation: list[float] = Field(description="the evader observation as the simulator defines it (no waypoint)")
+    observation: list[ObservationValue] = Field(description="the evader observation as the simulator defines it "
+                                                "(no waypoint)")
 
 
 class Action(BaseModel):
@@ -56,11 +58,12 @@ class StepResponse(BaseModel):
 class ActRequest(BaseModel):
     domain: str
     view: Literal["global", "local"] = "global"
-    observations: list[list[float]] = Field(min_length=1, description="observations WITH the waypoint entries")
-    seeds: list[int] | None = Field(None, description="per observation: its episode's seed; with ``steps`` the "
+    observations: list[list[ObservationValue]] = Field(min_length=1,
+                                                       description="observations WITH the waypoint entries")
+    seeds: list[Seed] | None = Field(None, description="per observation: its episode's seed; with ``steps`` the "
                                     "stochastic action of that episode's step (as served episodes draw it); "
                                     "without both, the deterministic action")
-    steps: list[int] | None = Field(None, description="per observation: the step index within its episode")
+    steps: list[Seed] | None = Field(None, description="per observation: the step index within its episode")
 
     @model_validator(mode="after")
     def _noise(self) -> ActRequest:
@@ -70,8 +73,6 @@ class ActRequest(BaseModel):
             n = len(self.observations)
             if len(self.seeds) != n or len(self.steps) != n:
                 raise ValueError(f"'seeds' and 'steps' must have one entry per observation ({n})")
-            if min(self.seeds) < 0 or min(self.steps) < 0:
-                raise ValueError("'seeds' and 'steps' must be >= 0")
         return self
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from .common import Point
+from .types import COSTMAP_ID_PATTERN, Count, Flag, Seed, StrictPoint
 
 
 class PlanRequest(BaseModel):
@@ -11,12 +12,13 @@ class PlanRequest(BaseModel):
         "num_samples": 30, "seed": 0, "return_candidates": False}]})
 
     domain: str = Field(examples=["prisoner_escape"])
-    start: Point
-    hideouts: list[Point] = Field(min_length=1)
-    num_samples: int | None = Field(None, ge=1, description="default 30, capped by the server (DRP_MAX_SAMPLES)")
-    costmap_id: str | None = Field(None, description="default: the domain's default costmap")
-    seed: int | None = Field(None, ge=0, le=2**63 - 1)
-    return_candidates: bool = False
+    start: StrictPoint
+    hideouts: list[StrictPoint] = Field(min_length=1)
+    num_samples: Count | None = Field(None, ge=1, description="default 30, capped by the server (DRP_MAX_SAMPLES)")
+    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN,
+                                   description="default: the domain's default costmap")
+    seed: Seed | None = None
+    return_candidates: Flag = False
 
 
 class Candidate(BaseModel):

@@ -1,0 +1,109 @@
+"""Uploaded costmap grids: PNG, .npy or JSON in, a float64 (rows, cols) array out, or a typed 422.
+
+Each format's size is read from its header and refused past the cell limit before anything is decoded: a
+389 KB PNG of 20000 x 20000 zeros inflates to 400 MB (3.4 GB at the peak of the old float conversion), and a
+.npy header can claim any shape. Only plain numbers pass: bool, int, uint or float arrays; JSON grids of
+numbers that are not bools, strings or non-finite. The caller runs ``decode`` in a worker thread.
+"""
+
+from __future__ import annotations
+
+import io
+import struct
+from typing import Any
+
+import cv2
+import numpy as np
+from pydantic import BaseModel, TypeAdapter, ValidationError
+
+from .errors import invalid
+from .schemas.types import Real
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+NPY_TYPES = ("application/octet-stream", "application/x-npy")
+_Rows = list[list[Real]]
+_ROWS: TypeAdapter[_Rows] = TypeAdapter(_Rows)
+
+
+class _GridBody(BaseModel):
+    grid: _Rows
+
+
+def decode(body: bytes, content_type: str, max_cells: int) -> np.ndarray:
+    ct = content_type.split(";")[0].strip().lower()
+    if ct == "image/png":
+        return _png(body, max_cells)
+    if ct in NPY_TYPES:
+        return _npy(body, max_cells)
+    if ct == "application/json":
+        return _json(body, max_cells)
+    raise invalid("bad_content_type", f"content type {ct!r} is not supported: use image/png, application/x-npy "
+                  "(or application/octet-stream) or application/json", "Content-Type")
+
+
+def check_cells(rows: int, cols: int, max_cells: int) -> None:
+    if rows * cols > max_cells:  # Python ints: a claimed shape cannot overflow
+        raise invalid("grid_too_large", f"a {rows} x {cols} grid ({rows * cols} cells) exceeds the limit "
+                      f"{max_cells}", "grid")
+
+
+def _png(body: bytes, max_cells: int) -> np.ndarray:
+    # The signature, then IHDR first (the PNG spec's order): 4-byte length 13, type, width, height.
+    if not body.startswith(PNG_SIGNATURE):
+        raise invalid("bad_grid", "the body is not a PNG (no PNG signature; JPEG, BMP or TIFF are not accepted)",
+                      "body")
+    if len(body) < 33 or body[8:16] != b"\x00\x00\x00\x0dIHDR":
+        raise invalid("bad_grid", "the PNG has no IHDR header", "body")
+    width, height = struct.unpack(">II", body[16:24])
+    if width == 0 or height == 0:
+        raise invalid("bad_grid", f"the PNG header says {width} x {height} pixels", "body")
+    check_cells(height, width, max_cells)
+    img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise invalid("bad_grid", "the body is not a readable PNG", "body")
+    if img.ndim == 3:
+        img = img[..., 0]
+    return img.astype(np.float64) / (65535.0 if img.dtype == np.uint16 else 255.0)
+
+
+def _npy(body: bytes, max_cells: int) -> np.ndarray:
+    f = io.BytesIO(body)
+    try:
+        version = np.lib.format.read_magic(f)
+        if version == (1, 0):
+            shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+        elif version == (2, 0):
+            shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+        else:
+            raise ValueError(f"unsupported .npy version {version}")
+    except (ValueError, OSError, EOFError, SyntaxError) as exc:
+        raise invalid("bad_grid", f"the body is not a .npy array ({exc}; .npz archives and pickles are refused)",
+                      "body") from None
+    if dtype.kind not in "biuf" or dtype.fields is not None or dtype.subdtype is not None:
+        raise invalid("bad_grid", f"a .npy grid must hold bool, int, uint or float values, not {dtype.str!r}",
+                      "grid")
+    if len(shape) != 2:
+        raise invalid("bad_grid", f"the grid must be 2-D, got shape {shape}", "grid")
+    check_cells(*shape, max_cells)
+    try:
+        arr = np.lib.format.read_array(io.BytesIO(body), allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise invalid("bad_grid", f"the .npy body is damaged ({exc})", "body") from None
+    return np.asarray(arr, dtype=np.float64)
+
+
+def _json(body: bytes, max_cells: int) -> np.ndarray:
+    try:
+        rows = _ROWS.validate_json(body) if body.lstrip()[:1] == b"[" else _GridBody.model_validate_json(body).grid
+    except ValidationError as exc:
+        first: dict[str, Any] = dict(exc.errors()[0])
+        loc = [str(p) for p in first["loc"] if p != "grid"]
+        field = ".".join(["grid", *loc])
+        if first["type"] == "json_invalid":
+            raise invalid("bad_grid", f"the body is not valid JSON ({first['msg']})", "body") from None
+        raise invalid("bad_grid", f"{field}: {first['msg']} (JSON grids are a 2-D list of numbers or "
+                      "{\"grid\": [[...]]})", field) from None
+    if not rows or not rows[0] or any(len(r) != len(rows[0]) for r in rows):
+        raise invalid("bad_grid", "the grid's rows must all have the same, non-zero length", "grid")
+    check_cells(len(rows), len(rows[0]), max_cells)
+    return np.asarray(rows, dtype=np.float64)

@@ -1,0 +1,25 @@
+"""Strict field types of the request schemas.
+
+JSON has no complex numbers, but pydantic's lax mode turns ``"5"`` into 5, ``true`` into 1.0 and ``"yes"`` into
+True, and accepts ``NaN``, ``Infinity`` and ``1e999``; a request that says something else than it means is refused
+instead. Ints stay welcome where a float is asked for (``[2300, 2200]`` is a point), bools never are. Only these
+element types are strict, not whole models: in Python mode a strict model would also refuse a list for a tuple,
+and FastAPI validates parsed bodies in Python mode.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import AllowInfNan, Field, Strict
+
+Real = Annotated[float, Strict(), AllowInfNan(False)]
+# The simulator scales every observation entry into [-1, 1] (its observation space); far outside it the policy's
+# arithmetic overflows (1e308 became inf in float32, then NaN actions and a 500). The margin covers rounding.
+ObservationValue = Annotated[float, Strict(), AllowInfNan(False), Field(ge=-1.000001, le=1.000001)]
+StrictPoint = tuple[Real, Real]
+Count = Annotated[int, Strict()]
+Flag = Annotated[bool, Strict()]
+# Seeds and step indices become uint64 noise keys; the top bit is left free so they also fit a signed column.
+Seed = Annotated[int, Strict(), Field(ge=0, lt=2**63)]
+COSTMAP_ID_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"  # ASCII only: ids travel in the ETag and Location headers

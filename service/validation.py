@@ -1,0 +1,111 @@
+"""Checks shared by every route that takes the input, so that a request gets one answer wherever it arrives:
+costmap ids, JSON request bodies (the same parser and schema for the fast lane and FastAPI's routes), the API key
+header, zones, and the FastAPI route classes that apply them."""
+
+from __future__ import annotations
+
+import email.message
+import json
+import math
+import re
+from collections.abc import Callable, Coroutine, Iterable
+from datetime import UTC, datetime
+from typing import Any, TypeVar
+
+import pydantic_core
+from fastapi import Path, Request, Response
+from fastapi.routing import APIRoute
+from pydantic import BaseModel, ValidationError
+
+from sim.domains import DomainConfig
+
+from .errors import invalid, validation_error
+from .schemas.costmap import ZoneIn
+from .schemas.types import COSTMAP_ID_PATTERN
+
+M = TypeVar("M", bound=BaseModel)
+_COSTMAP_ID = re.compile(COSTMAP_ID_PATTERN)
+
+
+def check_costmap_id(cid: str, field: str = "costmap_id") -> str:
+    if _COSTMAP_ID.fullmatch(cid) is None:  # fullmatch: "$" alone would let a trailing newline through
+        raise invalid("bad_id", f"costmap ids are 1 to 64 ASCII letters, digits, '.', '-' or '_'; got {cid!r}", field)
+    return cid
+
+
+async def costmap_id_path(costmap_id: str = Path(..., description="1 to 64 of A-Z a-z 0-9 . - _")) -> str:
+    """The costmap id of a route's path, refused before the route reads or writes anything."""
+    return check_costmap_id(costmap_id)
+
+
+def header_values(headers: Iterable[tuple[bytes, bytes]], name: bytes) -> list[str]:
+    """Every value of one header (ASGI names are lower case), decoded as Starlette decodes them."""
+    return [v.decode("latin-1") for k, v in headers if k == name]
+
+
+def check_json_content_type(content_type: str | None) -> None:
+    """No Content-Type is read as JSON (curl --data-binary, most clients); anything else must say JSON."""
+    if not content_type:
+        return
+    msg = email.message.Message()
+    msg["content-type"] = content_type
+    subtype = msg.get_content_subtype()
+    if msg.get_content_maintype() != "application" or not (subtype == "json" or subtype.endswith("+json")):
+        raise invalid("bad_content_type", f"content type {content_type!r} is not JSON: send application/json",
+                      "Content-Type")
+
+
+def parse_body(model: type[M], raw: bytes) -> M:
+    """The body as ``model``: pydantic's own JSON parser (nesting is bounded, so a deep body is a 422, not a
+    RecursionError) and the schema's strict types, in one pass."""
+    try:
+        return model.model_validate_json(raw)
+    except ValidationError as exc:
+        raise validation_error(exc.errors()) from None
+
+
+def check_zone(cfg: DomainConfig, z: ZoneIn, where: str, now: datetime | None = None) -> None:
+    """What the schema cannot know: the zone lies on the domain's map, and its expiry is a moment still to come."""
+    pts = [("center", z.center)] if z.shape == "circle" else [(f"points.{i}", p) for i, p in enumerate(z.points or [])]
+    for name, p in pts:
+        assert p is not None  # the schema asks for the shape's points
+        x, y = p
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise invalid("not_finite", "zone coordinates must be finite", f"{where}.{name}")
+        if not (0 <= x <= cfg.width and 0 <= y <= cfg.height):
+            raise invalid("off_map", f"{where}.{name} ({x:g}, {y:g}) lies outside the {cfg.width} x {cfg.height} "
+                          "map", f"{where}.{name}")
+    if z.expires_at is not None:
+        if z.expires_at.tzinfo is None or z.expires_at.utcoffset() is None:
+            raise invalid("no_time_zone", "expires_at needs a time zone (e.g. 2030-01-01T00:00:00Z): without one "
+                          "it means a different moment on every machine", f"{where}.expires_at")
+        now = now or datetime.now(UTC)
+        if z.expires_at <= now:
+            raise invalid("already_expired", f"expires_at {z.expires_at.isoformat()} has passed (now "
+                          f"{now.isoformat(timespec='seconds')})", f"{where}.expires_at")
+
+
+class JsonRequest(Request):
+    """A request whose JSON body is read by pydantic's parser: Python's json module raises RecursionError on a
+    deeply nested body, which FastAPI answers with an untyped 400."""
+
+    async def json(self) -> Any:
+        if not hasattr(self, "_json"):
+            try:
+                self._json = pydantic_core.from_json(await self.body())
+            except ValueError as exc:  # FastAPI turns exactly this type into its 422 (our invalid_request)
+                raise json.JSONDecodeError(str(exc), "", 0) from None
+        return self._json
+
+
+class JsonRoute(APIRoute):
+    """The routes with JSON bodies that FastAPI parses (all but the two hot ones, see ``HotRoute``)."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+
+        async def route_handler(request: Request) -> Response:
+            return await handler(JsonRequest(request.scope, request.receive))
+
+        return route_handler
+
