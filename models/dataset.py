@@ -14,6 +14,7 @@ interrupted run resumes where it stopped. The result is one compressed ``OUT/<do
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -154,6 +155,25 @@ def load_dataset(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
         arrays = {k: f[k] for k in f.files if k != "meta"}
         meta = json.loads(str(f["meta"]))
     return arrays, meta
+
+
+# How a file was made, not what it holds: a rebuild of the same seeds with another worker count or on a faster
+# machine must hash the same.
+RUN_KEYS = frozenset({"build_seconds", "command"})
+
+
+def content_sha256(arrays: dict[str, np.ndarray], meta: dict) -> str:
+    """sha256 of what a dataset holds: every array (name, dtype, shape, bytes) and the settings in ``meta``, without
+    the run's timing and command line. The file's own sha256 cannot be reproduced (``meta`` records the build time,
+    and zlib's output may change between versions); this one can, and works on files written before it existed."""
+    digest = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        digest.update(json.dumps([name, a.dtype.str, list(a.shape)]).encode())
+        digest.update(a.tobytes())
+    settings = {k: v for k, v in meta.items() if k not in RUN_KEYS}
+    digest.update(json.dumps(settings, sort_keys=True).encode())
+    return digest.hexdigest()
 
 
 def main(argv: list[str] | None = None) -> int:

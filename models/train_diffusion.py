@@ -25,10 +25,10 @@ from tqdm import tqdm
 from sim.domains import get_domain
 from sim.world import get_world
 
-from .checkpoint import CHECKPOINT_DIR, save_checkpoint, sha256_file
-from .dataset import load_dataset
+from .checkpoint import CHECKPOINT_DIR, save_checkpoint
+from .dataset import content_sha256, load_dataset
 from .diffusion.geometry import PathGeometry
-from .diffusion.network import DenoiserConfig, PathDenoiser, parameter_count
+from .diffusion.network import DenoiserConfig, PathDenoiser
 from .diffusion.planner import DiffusionPlanner
 from .diffusion.schedule import DiffusionScheduler
 
@@ -160,14 +160,16 @@ def main(argv: list[str] | None = None) -> int:
                      "land_clearance": geometry.land_clearance},
         "train_args": dataclasses.asdict(args),
         "command": "python -m models.train_diffusion " + " ".join(sys.argv[1:] if argv is None else argv),
-        "data": {"file": data_path.name, "sha256": sha256_file(data_path), "seed_ranges": meta["seeds"],
+        # the content's hash: a rebuild of the same seeds reproduces it (the file's bytes hold the build time)
+        "data": {"file": data_path.name, "content_sha256": content_sha256(arrays, meta), "seed_ranges": meta["seeds"],
                  "train": int((arrays["split"] == "train").sum()), "val": int((arrays["split"] == "val").sum()),
                  "first_seed": meta["first_seed"], "planner": meta["planner"],
                  "terrain_sha256": meta["terrain_sha256"]},
         "training_seconds": round(train_seconds, 1), "torch": torch.__version__,
         "metrics": {"best_val_loss": best, "best_epoch": best_epoch, "epochs_run": history[-1]["epoch"],
                     "final_train_loss": history[-1]["train_loss"],
-                    "val_sample_validity_first_round": validity, "parameters": parameter_count(model)},
+                    "val_sample_validity_first_round": validity,
+                    "parameters": sum(p.numel() for p in model.parameters())},
     }
     manifest = save_checkpoint(out / f"{args.domain}_diffusion.safetensors", model, manifest)
     print(json.dumps(manifest["metrics"], indent=2))

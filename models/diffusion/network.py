@@ -86,6 +86,8 @@ class PathDenoiser(nn.Module):
         if b < self.min_rows:  # small products take other kernel paths: pad so few samples compute as in a batch
             reps = (self.min_rows + b - 1) // b
             x = x.repeat(reps, 1, 1)
+            if groups is None and cond.shape[0] > 1:  # one condition per sample (training): the copies keep theirs
+                groups = torch.arange(b)
             if groups is not None:
                 groups = groups.repeat(reps)
         n = x.shape[0]
