@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -73,6 +78,45 @@ def test_serial_and_parallel_kernels_agree_bit_for_bit() -> None:
         for name in serial.state._fields:
             np.testing.assert_array_equal(getattr(serial.state, name), getattr(parallel.state, name),
                                           err_msg=f"{cfg.name}: {name}")
+
+
+def state_digest(engine: BatchedEngine) -> str:
+    """sha256 of every state array of an engine."""
+    digest = hashlib.sha256()
+    for name in engine.state._fields:
+        digest.update(name.encode() + np.ascontiguousarray(getattr(engine.state, name)).tobytes())
+    return digest.hexdigest()
+
+
+# Run in a fresh interpreter, where NUMBA_NUM_THREADS takes effect (numba reads it once, at import).
+_THREADED_RUN = """
+import numba
+from sim.domains import PRISONER_ESCAPE
+from sim.engine import BatchedEngine, kernels
+from tests.test_engine import _run_kernels, state_digest
+assert BatchedEngine(PRISONER_ESCAPE, 64)._step_kernel is kernels.step_parallel  # what a batch of 64 runs
+engine = _run_kernels(PRISONER_ESCAPE, kernels.step_parallel, kernels.reset_parallel, 200)
+print(numba.get_num_threads(), state_digest(engine))
+"""
+
+
+def test_an_episode_is_the_same_on_one_numba_thread_or_two() -> None:
+    """README: an episode is the same on one thread or two. The parallel kernel on 1 and on 2 numba threads (each
+    in its own process) ends in exactly the state of the serial kernel here: 64 episodes, 200 steps, those that
+    ended (9) restarted from their own streams."""
+    from sim.engine import kernels
+
+    serial_engine = _run_kernels(PRISONER_ESCAPE, kernels.step_serial, kernels.reset_serial, 200)
+    assert (serial_engine.state.t < 200).any()  # some did end and restart
+    serial = state_digest(serial_engine)
+    root = Path(__file__).resolve().parents[1]
+    for threads in (1, 2):
+        env = {**os.environ, "NUMBA_NUM_THREADS": str(threads)}
+        env.pop("DRP_PARALLEL_MIN_BATCH", None)
+        done = subprocess.run([sys.executable, "-c", _THREADED_RUN], cwd=root, env=env, capture_output=True,
+                              text=True, timeout=600)
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert done.stdout.split() == [str(threads), serial], threads
 
 
 @pytest.mark.parametrize("batch", [1, 64], ids=["serial", "parallel"])
