@@ -78,6 +78,9 @@ def lanes(tmp_path_factory) -> Iterator[Lanes]:
         eid = r.json()["episode_id"]
         twin = fast.app.state.services.store.get_episode(eid)
         slow.app.state.services.store.put_episode(eid, twin)  # the same episode in both: same answers
+        zoned = fast.put(f"/v1/costmaps/{ZONED}?domain=prisoner_escape", content=_npy(np.zeros((243, 243))),
+                         headers=NPY)
+        assert zoned.status_code == 200, zoned.text
         _, npath = _path_from("narco_interdiction", 1)
         r = fast.post("/v1/episodes", json={"domain": "narco_interdiction", "waypoints": npath}, headers=W)
         assert r.status_code == 201, r.text
@@ -235,7 +238,8 @@ def test_ascii_ids_with_dots_dashes_and_underscores_are_accepted(lanes: Lanes) -
 
 
 # ------------------------------------------------------------------------------------- item 7: finite, on map
-ZONES = f"/v1/costmaps/{DEFAULT}/zones"
+ZONED = "zoned"  # a costmap of the fast-lane app only: the default costmaps of the two apps stay alike
+ZONES = f"/v1/costmaps/{ZONED}/zones"
 
 
 @pytest.mark.parametrize(("raw", "field"), [
@@ -246,9 +250,9 @@ ZONES = f"/v1/costmaps/{DEFAULT}/zones"
     (b'{"shape":"polygon","points":[[1,1],[-Infinity,5],[9,9]]}', "points"),
 ])
 def test_non_finite_zone_numbers_are_refused(lanes: Lanes, raw: bytes, field: str) -> None:
-    before = lanes.fast.get(f"/v1/costmaps/{DEFAULT}").json()["version"]
+    before = lanes.fast.get(f"/v1/costmaps/{ZONED}").json()["version"]
     _error(lanes.fast.post(ZONES, content=raw, headers=JSON), 422, "invalid_request", field)
-    assert lanes.fast.get(f"/v1/costmaps/{DEFAULT}").json()["version"] == before
+    assert lanes.fast.get(f"/v1/costmaps/{ZONED}").json()["version"] == before
     listed = lanes.fast.get("/v1/costmaps")  # what the client's costmaps() reads back (it raised on a null radius)
     assert listed.status_code == 200 and [CostmapInfo.model_validate(m) for m in listed.json()]
 
@@ -289,11 +293,11 @@ def test_grid_resolution_must_be_finite(lanes: Lanes) -> None:
 ])
 def test_zones_off_the_map_or_with_a_bad_expiry_are_refused(lanes: Lanes, zone: dict, code: str,
                                                             field: str) -> None:
-    before = lanes.fast.get(f"/v1/costmaps/{DEFAULT}").json()["version"]
+    before = lanes.fast.get(f"/v1/costmaps/{ZONED}").json()["version"]
     _error(lanes.fast.post(ZONES, json=zone, headers=W), 422, code, field)
     listed = {**zone, "id": "listed"}
     _error(lanes.fast.put(ZONES, json={"zones": [listed]}, headers=W), 422, code, field.replace("zone", "zones.0"))
-    assert lanes.fast.get(f"/v1/costmaps/{DEFAULT}").json()["version"] == before
+    assert lanes.fast.get(f"/v1/costmaps/{ZONED}").json()["version"] == before
 
 
 def test_zones_on_the_map_edge_with_a_future_aware_expiry_are_accepted(lanes: Lanes) -> None:
