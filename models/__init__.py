@@ -19,7 +19,8 @@ from .diffusion.planner import DiffusionPlanner, PlanSamples
 
 def load_planner(domain: str, checkpoint: str | Path | None = None, num_inference_steps: int | None = None,
                  max_resample: int = 10) -> DiffusionPlanner:
-    """The shipped (or a given) diffusion planner of a domain; raises CheckpointError if it is missing or bad."""
+    """The shipped (or a given) diffusion planner of a domain; raises CheckpointError if it is missing or bad. A
+    variant (``DomainConfig.models_from``) gets the planner of the domain it reuses, on its own (identical) map."""
     from sim.domains import get_domain
     from sim.world import get_world
 
@@ -27,8 +28,9 @@ def load_planner(domain: str, checkpoint: str | Path | None = None, num_inferenc
     from .diffusion.geometry import PathGeometry
     from .diffusion.network import DenoiserConfig, PathDenoiser
 
-    path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{domain}_diffusion.safetensors"
-    tensors, manifest = load_weights(path, kind="diffusion", domain=domain)
+    owner = get_domain(domain).model_domain
+    path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{owner}_diffusion.safetensors"
+    tensors, manifest = load_weights(path, kind="diffusion", domain=owner)
     try:
         config = DenoiserConfig(**manifest["model"])
     except (KeyError, TypeError) as exc:

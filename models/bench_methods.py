@@ -7,6 +7,11 @@
   one on the domain's learned costmap (``models.costmap.select``, the service's scoring), followed by SAC.
 - ``sac``, ``ddpg``: the RL-only baselines, no waypoints, trained on the 'rl' reward.
 - ``diffusion_rl_det``, ``diffusion_rl_map_det``: the same with the actor's mean action instead of a sample.
+- ``diffusion_rl_map_old_costmap`` (Table II): ``diffusion_rl_map`` on a variant (new cameras), selecting on the
+  costmap of the domain whose models the variant reuses, i.e. the costmap built under the original cameras.
+
+On a variant (``DomainConfig.models_from``) the planner and the actors are the original domain's, unchanged; only
+the costmap is the variant's own.
 
 Learned actors act stochastically as the spec's evaluation does (method.md §4), with the noise drawn from
 (episode seed, step) so each episode is reproducible alone, in any batch, and through the service.
@@ -18,6 +23,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from sim.domains import get_domain
 from sim.engine import BatchedEngine
 from sim.envs import WaypointProvider, vector_to_polar
 from sim.policies import Method, register
@@ -38,7 +44,7 @@ class LearnedEvader:
 
     def __init__(self, engine: BatchedEngine, role: str = "low_level", deterministic: bool = False) -> None:
         self.engine = engine
-        self.actor = shipped_actor(engine.config.name, engine.view, role)
+        self.actor = shipped_actor(engine.config.model_domain, engine.view, role)
         if self.actor.with_waypoint != engine.with_waypoints:
             raise ValueError(f"the {role} actor was trained {'with' if self.actor.with_waypoint else 'without'} "
                              "waypoints; build the engine to match")
@@ -59,14 +65,14 @@ def SacFollower(engine: BatchedEngine) -> LearnedEvader:  # noqa: N802  (a polic
 
 
 def _diffusion(engine: BatchedEngine) -> WaypointProvider:
-    return diffusion_waypoints(engine.config.name)
+    return diffusion_waypoints(engine.config.model_domain)
 
 
-def map_waypoints(domain: str, per_hideout: int = 10) -> WaypointProvider:
+def map_waypoints(domain: str, per_hideout: int = 10, costmap_domain: str | None = None) -> WaypointProvider:
     """Diffusion-RL-Map's high level: ``per_hideout`` paths to each hideout in one batch, the best on the learned
-    costmap."""
-    planner = shipped_planner(domain)
-    grid, resolution, _ = load_costmap(domain)
+    costmap of ``costmap_domain`` (default: the domain's own; the planner is always the one it reuses)."""
+    planner = shipped_planner(get_domain(domain).model_domain)
+    grid, resolution, _ = load_costmap(costmap_domain or domain)
 
     def provider(start: np.ndarray, hideouts: np.ndarray, seed: int) -> np.ndarray:
         out = planner.sample(start, hideouts, per_hideout * len(hideouts), seed=seed)
@@ -79,12 +85,18 @@ def _map(engine: BatchedEngine) -> WaypointProvider:
     return map_waypoints(engine.config.name)
 
 
+def _map_old_costmap(engine: BatchedEngine) -> WaypointProvider:
+    return map_waypoints(engine.config.name, costmap_domain=engine.config.model_domain)
+
+
 register(Method("diffusion_only", WaypointFollower, waypoints=_diffusion,
                 description="one diffusion path to a random hideout, followed at full speed"))
 register(Method("diffusion_rl", SacFollower, waypoints=_diffusion,
                 description="one diffusion path to a random hideout, followed by the SAC low level"))
 register(Method("diffusion_rl_map", SacFollower, waypoints=_map,
                 description="30 diffusion paths, the cheapest on the learned costmap, followed by SAC"))
+register(Method("diffusion_rl_map_old_costmap", SacFollower, waypoints=_map_old_costmap,
+                description="diffusion_rl_map on a variant, selecting on the original domain's costmap (Table II)"))
 register(Method("diffusion_rl_det", lambda e: LearnedEvader(e, "low_level", deterministic=True), waypoints=_diffusion,
                 description="diffusion_rl with the actor's mean action (our option; the spec evaluates sampling)"))
 register(Method("diffusion_rl_map_det", lambda e: LearnedEvader(e, "low_level", deterministic=True), waypoints=_map,

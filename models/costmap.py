@@ -2,6 +2,7 @@
 checkpoint, and the one path-scoring code of the service, the benchmark and the costmap study.
 
     python -m models.costmap --domain prisoner_escape [--episodes 1500] [--view global]
+    python -m models.costmap --domain prisoner_escape_new_cameras   # a variant: its own costmap, reused models
 
 Grid convention (method.md §5): ``grid[row, col]`` with row 0 the top of the map, ``resolution`` cells per pixel,
 values in [0, 1]; obstacles are 1. Scoring (method.md §6): a path's 100 dense points, truncated to cells, read
@@ -146,6 +147,19 @@ class RiskRule:
 RISK = {"prisoner_escape": RiskRule(20.0, 24.0), "narco_interdiction": RiskRule(30.0, 24.0)}
 
 
+def risk_rule(domain: str) -> RiskRule:
+    """The risk rule of a domain; a variant (new cameras or sensors) keeps the rule of the domain whose models it
+    reuses, since ε and σ are properties of the pursuers and the map, which a variant shares."""
+    return RISK[get_domain(domain).model_domain]
+
+
+def costmap_domains() -> list[str]:
+    """Every registered domain a costmap can be built for."""
+    from sim.domains import DOMAINS
+
+    return sorted(name for name, cfg in DOMAINS.items() if cfg.model_domain in RISK)
+
+
 def risk_events(positions: np.ndarray, pursuers: np.ndarray, sees: np.ndarray | None, epsilon: float) -> np.ndarray:
     """Evader positions (B, 2) where some pursuer (B, P, 2) is within epsilon (and seen, when ``sees`` is given)."""
     near = np.linalg.norm(pursuers - positions[:, None, :], axis=2) < epsilon
@@ -184,6 +198,7 @@ class _GridModule(torch.nn.Module):
 
 
 def costmap_path(domain: str) -> Path:
+    """Per domain *and* per variant (unlike the planner and the policies): a costmap is what new cameras change."""
     return CHECKPOINT_DIR / f"{domain}_costmap.safetensors"
 
 
@@ -247,7 +262,7 @@ def build(domain: str, view: str, episodes: int, batch: int, seed0: int = 0,
     from sim.runner import prepare
 
     cfg = get_domain(domain)
-    rule = RISK[domain]
+    rule = risk_rule(domain)
     events: list[np.ndarray] = []
     stats = {"episodes": 0, "success": 0.0, "detections": 0.0, "steps": 0}
     seeds = list(range(seed0, seed0 + episodes))
@@ -276,16 +291,19 @@ def build(domain: str, view: str, episodes: int, batch: int, seed0: int = 0,
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m models.costmap", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--domain", default="prisoner_escape", choices=sorted(RISK))
+    p.add_argument("--domain", default="prisoner_escape", choices=costmap_domains())
     p.add_argument("--view", default="global", choices=["global", "local"])
     p.add_argument("--episodes", type=int, default=1500)
     p.add_argument("--batch", type=int, default=250)
     p.add_argument("--out", default="", help="folder (default: models/checkpoints)")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--method", default="diffusion_rl",
+                   help="the rolled-out method (Algorithm 3 uses the hierarchy, diffusion_rl; any registered method "
+                        "name, e.g. a scripted one to exercise the code path without a trained low level)")
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
     t0 = time.perf_counter()
-    grid, _events, stats = build(a.domain, a.view, a.episodes, a.batch)
+    grid, _events, stats = build(a.domain, a.view, a.episodes, a.batch, method=a.method)
     cfg = get_domain(a.domain)
     world = get_world(cfg)
     obstacles = obstacle_grid(cfg, world)
@@ -299,9 +317,11 @@ def main(argv: list[str] | None = None) -> int:
                                                                           * RESOLUTION)]
     summary.update(camera_affinity(grid, world, RESOLUTION, obstacles))
     manifest = save_costmap(weights, grid, {
-        "domain": a.domain, "view": a.view, "resolution": RESOLUTION, "rule": vars(RISK[a.domain]),
+        "domain": a.domain, "view": a.view, "resolution": RESOLUTION, "rule": vars(risk_rule(a.domain)),
+        "models_from": cfg.model_domain,
         "command": "python -m models.costmap " + " ".join(sys.argv[1:] if argv is None else argv),
-        "rollout_seeds": [0, a.episodes - 1], "policy": "diffusion_rl (shipped SAC follower, stochastic)",
+        "rollout_seeds": [0, a.episodes - 1],
+        "policy": ("diffusion_rl (shipped SAC follower, stochastic)" if a.method == "diffusion_rl" else a.method),
         "training_seconds": round(time.perf_counter() - t0, 1), "metrics": {**stats, **summary}})
     draw(grid, cfg, world, RESOLUTION, out / f"{a.domain}_costmap.png",
          f"{a.domain}: risk from {stats['episodes']} rollouts ({stats['events']} events)")

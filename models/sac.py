@@ -252,8 +252,9 @@ ROLES = {"low_level": ("sac", "sac"), "sac_only": ("sac_rl", "sac"), "ddpg_only"
 
 
 def actor_path(domain: str, view: str = "global", role: str = "low_level") -> Path:
-    """models/checkpoints/<domain>_<sac|sac_rl|ddpg_rl>_<view>.safetensors"""
-    return CHECKPOINT_DIR / f"{domain}_{ROLES[role][0]}_{view}.safetensors"
+    """models/checkpoints/<domain>_<sac|sac_rl|ddpg_rl>_<view>.safetensors, under the name of the domain whose
+    policies a variant reuses (``DomainConfig.model_domain``)."""
+    return CHECKPOINT_DIR / f"{get_domain(domain).model_domain}_{ROLES[role][0]}_{view}.safetensors"
 
 
 def load_actor(domain: str, view: str = "global", role: str = "low_level",
@@ -264,7 +265,7 @@ def load_actor(domain: str, view: str = "global", role: str = "low_level",
         raise ValueError(f"unknown role {role!r}; known: {sorted(ROLES)}")
     kind = ROLES[role][1]
     path = Path(checkpoint) if checkpoint is not None else actor_path(domain, view, role)
-    tensors, manifest = load_weights(path, kind=kind, domain=domain)
+    tensors, manifest = load_weights(path, kind=kind, domain=get_domain(domain).model_domain)
     try:
         spec = FeatureSpec.from_dict(manifest["features"])
         hidden = int(manifest["hidden"])

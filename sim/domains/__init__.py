@@ -13,13 +13,15 @@ from .config import (
     SeededCameras,
     TerrainConfig,
 )
-from .narco_interdiction import NARCO_INTERDICTION
+from .narco_interdiction import NARCO_INTERDICTION, NARCO_INTERDICTION_NEW_SENSORS, NARCO_INTERDICTION_RENDEZVOUS
 from .prisoner_escape import PRISONER_ESCAPE, PRISONER_ESCAPE_NEW_CAMERAS
 
 DOMAINS: dict[str, DomainConfig] = {
     PRISONER_ESCAPE.name: PRISONER_ESCAPE,
     NARCO_INTERDICTION.name: NARCO_INTERDICTION,
     PRISONER_ESCAPE_NEW_CAMERAS.name: PRISONER_ESCAPE_NEW_CAMERAS,
+    NARCO_INTERDICTION_NEW_SENSORS.name: NARCO_INTERDICTION_NEW_SENSORS,
+    NARCO_INTERDICTION_RENDEZVOUS.name: NARCO_INTERDICTION_RENDEZVOUS,
 }
 
 
@@ -34,7 +36,8 @@ def get_domain(name: str | DomainConfig) -> DomainConfig:
 
 
 __all__ = [
-    "DOMAINS", "NARCO_INTERDICTION", "PRISONER_ESCAPE", "PRISONER_ESCAPE_NEW_CAMERAS", "Camera", "CircleObstacle",
+    "DOMAINS", "NARCO_INTERDICTION", "NARCO_INTERDICTION_NEW_SENSORS", "NARCO_INTERDICTION_RENDEZVOUS",
+    "PRISONER_ESCAPE", "PRISONER_ESCAPE_NEW_CAMERAS", "Camera", "CircleObstacle",
     "DomainConfig", "HeuristicConfig", "PursuerType", "RewardConfig",
     "SeededCameras", "TerrainConfig", "format_cameras", "get_domain", "load_cameras", "parse_cameras",
 ]

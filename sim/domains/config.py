@@ -169,6 +169,12 @@ class DomainConfig:
     circles: tuple[CircleObstacle, ...] = ()
     evader_avoids_land: bool = True
     capture_radius: float = 0.0  # 0 = capture off
+    # Rendezvous (narco_interdiction.md §2, §3.4): with points given, a hideout counts (latch, success, the 'rl'
+    # goal bonus) only once the evader has been within ``rendezvous_radius`` of one of them; () = off, the default.
+    # The radius defaults to Narco's hideout reach radius: "visiting" a point then means what "reaching" a hideout
+    # means, and at 4 steps of the smuggler's speed (30) no step can pass a point without landing inside its disc.
+    rendezvous: tuple[Point, ...] = ()
+    rendezvous_radius: float = 120.0
     # Detection: r0 = gain * beta * c_v * s + offset (reference: 3 * (4 beta c_v s + 1)).
     detection_gain: float = 12.0
     detection_offset: float = 3.0
@@ -181,10 +187,19 @@ class DomainConfig:
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     version: str = "1"
+    # The domain whose shipped diffusion planner and low-level policies this variant reuses unchanged (same map,
+    # obstacles, pursuers and observation layout; only the cameras/sensors differ), or None for the domain's own.
+    # Learned costmaps stay per variant (``<name>_costmap``): they are what a new sensor layout changes.
+    models_from: str | None = None
 
     def with_options(self, **changes: object) -> DomainConfig:
         """A copy with some top-level fields changed (e.g. ``hideout_latch=False``)."""
         return replace(self, **changes)  # type: ignore[arg-type]
+
+    @property
+    def model_domain(self) -> str:
+        """The name under which this domain's planner and policy checkpoints are shipped."""
+        return self.models_from or self.name
 
     @property
     def num_pursuers(self) -> int:

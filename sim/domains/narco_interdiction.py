@@ -6,6 +6,8 @@ is the project's choice [O] from the spec's section 3, with Prisoner rules apply
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from .config import DomainConfig, HeuristicConfig, PursuerType, RewardConfig, SeededCameras, TerrainConfig
 
 WIDTH, HEIGHT = 7884, 3538
@@ -52,3 +54,25 @@ NARCO_INTERDICTION = DomainConfig(
 
 # The earlier release's start (4000, 100), behind a flag: x in [3800, 4199], y in [0, 349].
 ALT_SPAWN_BOX = (3800, 4199, 0, 349)
+
+# [O] Table II's generalisation test for Narco: a new sensor layout drawn by the same rules of §3.2 (40 unknown
+# sensors, 20 on water within 1,500 cells of the coast and 20 uniform over water, pairwise >= 200 apart) with the
+# next camera_seed. Count, kind and placement rules stay those the models were trained under, so the test asks the
+# paper's question (do the planner and the low level carry over to sensors at unseen positions once only the costmap
+# is rebuilt?) and not a different one (more sensors, or a new density near the coast). Prisoner's new layout is made
+# the same way (a seeded draw). Everything else, map and observation included, is the original's, so the Narco
+# planner and SAC low level are reused unchanged (``models_from``).
+NARCO_INTERDICTION_NEW_SENSORS = NARCO_INTERDICTION.with_options(
+    name="narco_interdiction_new_sensors",
+    models_from="narco_interdiction",
+    seeded_cameras=replace(NARCO_INTERDICTION.seeded_cameras or SeededCameras(), seed=2),
+)
+
+# The rendezvous option (§2, §3.4) on: a hideout counts only after one of the four earlier points was visited. The
+# observation is unchanged (35 values), so the Narco models still fit; the evader is not told whether it has visited.
+NARCO_INTERDICTION_RENDEZVOUS = NARCO_INTERDICTION.with_options(
+    name="narco_interdiction_rendezvous",
+    models_from="narco_interdiction",
+    rendezvous=RENDEZVOUS,
+    rendezvous_radius=120.0,
+)

@@ -75,6 +75,7 @@ PRISONER_ESCAPE = DomainConfig(
 # mountain centre and every hideout candidate, pairwise >= 150 apart.
 PRISONER_ESCAPE_NEW_CAMERAS = PRISONER_ESCAPE.with_options(
     name="prisoner_escape_new_cameras",
+    models_from="prisoner_escape",  # Table II: the planner and the low level are reused, only the costmap is rebuilt
     cameras=(),
     seeded_cameras=SeededCameras(seed=1, count=49, near_coast=0, min_spacing=150.0, clearance=200.0),
 )

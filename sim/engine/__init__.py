@@ -28,7 +28,8 @@ WorldArrays = namedtuple("WorldArrays", [
     "camera_cv", "camera_beta", "start_camera", "cv_at_detector", "known_cameras", "known_hideouts",
     "unknown_hideouts", "n_known_drawn", "n_unknown_drawn", "spawn_box", "evader_speed", "horizon", "reach_radius",
     "hideout_latch", "capture_radius", "det_gain", "det_offset", "local_eta", "local_view", "with_waypoints",
-    "obs_scale", "land_rays", "land_ray_cap", "evader_avoids_land", "latency", "circle_deflection",
+    "obs_scale", "land_rays", "land_ray_cap", "evader_avoids_land", "latency", "circle_deflection", "rendezvous",
+    "rendezvous_radius",
 ])
 PursuerArrays = namedtuple("PursuerArrays", [
     "max_speed", "beta", "evader_beta", "evader_speed", "avoids_land", "dest_anywhere", "spawn_anywhere",
@@ -47,7 +48,7 @@ State = namedtuple("State", [
     "closest_sum", "closest", "score", "reward", "land_hit", "evader_pos", "last_action", "hideouts",
     "hideout_known", "pursuer_pos", "pursuer_vel", "q_kind", "q_a", "q_fast", "q_slow", "q_head", "q_len",
     "start_camera", "start_camera_cv", "hist", "hist_n", "pobs", "pobs_t", "pobs_has", "wp_index", "waypoints",
-    "detected_camera", "detected_pursuer", "detected_hs", "evader_sees", "obs",
+    "detected_camera", "detected_pursuer", "detected_hs", "evader_sees", "obs", "visited",
 ])
 
 
@@ -83,6 +84,7 @@ def world_arrays(world: World, local_view: bool, with_waypoints: bool) -> WorldA
         with_waypoints=bool(with_waypoints), obs_scale=_f64(cfg.obs_scale), land_rays=int(cfg.land_rays),
         land_ray_cap=float(cfg.land_ray_cap), evader_avoids_land=bool(cfg.evader_avoids_land),
         latency=bool(cfg.pursuer_latency), circle_deflection=bool(cfg.circle_deflection),
+        rendezvous=_f64(cfg.rendezvous, (-1, 2)), rendezvous_radius=float(cfg.rendezvous_radius),
     )
 
 
@@ -133,6 +135,9 @@ def new_state(cfg: DomainConfig, batch: int, obs_size: int) -> State:
         wp_index=np.ones(b, np.int64), waypoints=z((b, cfg.num_waypoints, 2)), detected_camera=z(b, np.bool_),
         detected_pursuer=z((b, p), np.bool_), detected_hs=z(b, np.bool_), evader_sees=z((b, p), np.bool_),
         obs=z((b, obs_size), np.float32),
+        # whether the evader has been within the rendezvous radius of a rendezvous point this episode (only read
+        # when the domain has rendezvous points)
+        visited=z(b, np.bool_),
     )
 
 

@@ -530,6 +530,8 @@ def _reset_one(W, P, H, S, b):
     S.start_camera_cv[b] = cell_value(W.visibility, S.evader_pos[b, 0], S.evader_pos[b, 1])
     S.hist_n[b] = 0
     S.wp_index[b] = 1
+    S.visited[b] = False
+    _visit_rendezvous(W, S, b)  # a start inside a rendezvous disc is a visit (never in Narco: the points are far)
     detect(W, P, S, b, 0.0)  # §5: at t = 0 with speed 0, so the start camera sees the evader
     build_obs(W, P, S, b)
 
@@ -543,6 +545,16 @@ def _near_hideout(S, b, radius):
         if d <= radius and d < best_d:
             best, best_d = h, d
     return best
+
+
+@njit(cache=True, _nrt=False)
+def _visit_rendezvous(W, S, b):
+    """Mark the episode's rendezvous as visited when the evader is within the radius of a rendezvous point."""
+    ex = S.evader_pos[b, 0]
+    ey = S.evader_pos[b, 1]
+    for k in range(W.rendezvous.shape[0]):
+        if math.hypot(W.rendezvous[k, 0] - ex, W.rendezvous[k, 1] - ey) <= W.rendezvous_radius:
+            S.visited[b] = True
 
 
 @njit(cache=True, _nrt=False)
@@ -585,8 +597,13 @@ def _step_one(W, P, H, R, S, b, speed, heading, reward_kind, distance_coef):
         S.pursuer_pos[b, u, 1] = by
         S.pursuer_vel[b, u, 0] = vx
         S.pursuer_vel[b, u, 1] = vy
-    # 4. termination
+    # 4. termination. With rendezvous points a hideout does not count (no latch, no success, no goal bonus) until
+    # one was visited; the visit is checked first, so the step that reaches a point already counts as after it.
     near = _near_hideout(S, b, W.reach_radius)
+    if W.rendezvous.shape[0] > 0:
+        _visit_rendezvous(W, S, b)
+        if not S.visited[b]:
+            near = -1
     terminated = False
     if near >= 0:
         if S.latch[b] or not W.hideout_latch:

@@ -115,4 +115,14 @@ def _shortest_path_waypoints(engine: BatchedEngine) -> WaypointProvider:
 register(Method("waypoint_follower", _follower, waypoints=_shortest_path_waypoints,
                 description="waypoint follower on a stand-in path (shortest A* path to a random hideout)"))
 
+
+def _rendezvous_waypoints(engine: BatchedEngine) -> WaypointProvider:
+    from .rendezvous import rendezvous_waypoints
+
+    return rendezvous_waypoints(engine)
+
+
+register(Method("rendezvous_follower", _follower, waypoints=_rendezvous_waypoints,
+                description="waypoint follower on the shortest A* path via a rendezvous point (rendezvous domains)"))
+
 __all__ = ["Method", "Policy", "PolicyFactory", "get_method", "make_policy", "policy_names", "register"]
