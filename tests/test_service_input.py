@@ -417,6 +417,8 @@ def test_plan_fields_are_not_coerced(lanes: Lanes, change: dict, field: str) -> 
     (ZONES, {"shape": "circle", "center": [900, 900], "radius": 10, "impassable": "yes"}, "impassable"),
     (ZONES, {"shape": "circle", "center": [900, 900], "radius": "10"}, "radius"),
     (ZONES, {"shape": "circle", "center": [900, True], "radius": 10}, "center.1"),
+    (ZONES, {"shape": "circle", "center": [900, 900], "radius": 10, "expires_at": 4102444800}, "expires_at"),
+    (ZONES, {"shape": "circle", "center": [900, 900], "radius": 10, "expires_at": True}, "expires_at"),
     ("/v1/episodes", {"domain": "prisoner_escape", "waypoints": [[1, 2]] * 10, "deterministic": "yes"},
      "deterministic"),
     ("/v1/episodes", {"domain": "prisoner_escape", "waypoints": [[1, 2]] * 10, "seed": "5"}, "seed"),
@@ -509,8 +511,8 @@ def _requests(draw: st.DrawFn) -> dict[str, Any]:
     return {"path": path, "body": draw(_bodies()), "headers": headers, "streamed": draw(st.booleans())}
 
 
-@settings(max_examples=200, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow,
-                                                                                    HealthCheck.data_too_large])
+@settings(max_examples=200, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(req=_requests())
 @example(req={"path": "plan", "body": json.dumps({**PLAN, "return_candidates": True}).encode(), "streamed": False,
               "headers": [("X-API-Key", KEY), ("Content-Type", "application/json")]})

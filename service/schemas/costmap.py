@@ -5,7 +5,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .types import Flag, Real, StrictPoint
+from .types import Flag, Moment, Real, StrictPoint
 
 
 class ZoneIn(BaseModel):
@@ -24,7 +24,7 @@ class ZoneIn(BaseModel):
     cost: Real = Field(1.0, gt=0, le=1)
     impassable: Flag = False
     label: str | None = Field(None, max_length=200)
-    expires_at: datetime | None = None
+    expires_at: Moment | None = None
 
     @model_validator(mode="after")
     def _shape_fields(self) -> ZoneIn:

@@ -9,9 +9,10 @@ and FastAPI validates parsed bodies in Python mode.
 
 from __future__ import annotations
 
-from typing import Annotated
+from datetime import datetime
+from typing import Annotated, Any
 
-from pydantic import AllowInfNan, Field, Strict
+from pydantic import AllowInfNan, BeforeValidator, Field, Strict
 
 Real = Annotated[float, Strict(), AllowInfNan(False)]
 # The simulator scales every observation entry into [-1, 1] (its observation space); far outside it the policy's
@@ -23,3 +24,13 @@ Flag = Annotated[bool, Strict()]
 # Seeds and step indices become uint64 noise keys; the top bit is left free so they also fit a signed column.
 Seed = Annotated[int, Strict(), Field(ge=0, lt=2**63)]
 COSTMAP_ID_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"  # ASCII only: ids travel in the ETag and Location headers
+
+
+def _timestamp_text(v: Any) -> Any:
+    # Lax datetimes take numbers as Unix seconds (and true as 1970-01-01T00:00:01): a moment is an ISO 8601 string.
+    if not isinstance(v, str | datetime):
+        raise ValueError("must be an ISO 8601 date and time with a time zone, e.g. 2030-01-01T00:00:00Z")
+    return v
+
+
+Moment = Annotated[datetime, BeforeValidator(_timestamp_text)]
