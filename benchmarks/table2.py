@@ -79,6 +79,19 @@ def main(folder: Path, extra: Path | None = None) -> int:
         ref = PAPER.get(m)
         paper = " / ".join(f"{v:.3f}±{s:.3f}" for v, s in ref) if ref else "—"
         print(f"| {m} | {ours} | {paper} |")
+    if "diffusion_rl_map" in episodes and "diffusion_rl_map_old_costmap" in episodes:
+        # Paired by seed (same start, hideouts and planner samples): the gain from rebuilding the costmap alone.
+        new, old = episodes["diffusion_rl_map"], episodes["diffusion_rl_map_old_costmap"]
+        if [e["seed"] for e in new] == [e["seed"] for e in old]:
+            same = sum(a == b for a, b in zip(new, old, strict=True))
+            parts = []
+            for k in KEYS:
+                d = [float(a[k]) - float(b[k]) for a, b in zip(new, old, strict=True)]
+                m, sd = _mean_std(d)
+                se = sd * (len(d) / max(len(d) - 1, 1)) ** 0.5 / len(d) ** 0.5
+                parts.append(f"{k} {m:+.2f} ± {se:.2f}")
+            print(f"\nRebuilt minus original costmap, paired by seed (mean ± standard error): {', '.join(parts)}; "
+                  f"{same} of {len(new)} episodes identical (the same path chosen on both costmaps).")
     print(f"\nCommand: `{raw['command']}`")
     return 0
 
