@@ -17,7 +17,15 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from . import fastlane
 from .config import Settings
 from .core import Services
-from .errors import ApiError, api_error_handler, body_too_large, error_body, http_error_handler, validation_handler
+from .errors import (
+    ApiError,
+    api_error_handler,
+    body_too_large,
+    error_body,
+    http_error_handler,
+    store_unavailable,
+    validation_handler,
+)
 from .routers import costmaps, episodes, health, models, plans
 
 
@@ -79,12 +87,10 @@ def _too_large(limit: int) -> JSONResponse:
 
 
 async def _store_error_handler(request: Request, exc: Exception) -> JSONResponse:
-    """A store SQLite cannot read (a damaged page, a full disk) is the service's fault, not the client's: 503 with
-    the file named, and /readyz says unavailable, instead of a bare 500."""
+    """503 with the file named, instead of a bare 500 (and /readyz says unavailable)."""
     logging.getLogger("service").error("store error on %s: %s", request.url.path, exc)
-    path = request.app.state.services.settings.db_path
-    return JSONResponse(error_body("store_unavailable", f"the store {path} cannot be used ({exc})", None),
-                        status_code=503)
+    err = store_unavailable(request.app.state.services.settings.db_path, exc)
+    return JSONResponse(error_body(err.code, err.message, err.field), status_code=err.status)
 
 
 class ServiceApp(FastAPI):

@@ -27,6 +27,11 @@ def error_body(code: str, message: str, field: str | None) -> dict[str, dict[str
     return {"error": {"code": code, "message": message, "field": field}}
 
 
+def store_unavailable(path: object, exc: Exception) -> ApiError:
+    """A store SQLite cannot read (a damaged page, a full disk): the service's fault, not the client's."""
+    return ApiError(503, "store_unavailable", f"the store {path} cannot be used ({exc})")
+
+
 def body_too_large(limit: int) -> ApiError:
     return ApiError(413, "body_too_large", f"request bodies are limited to {limit} bytes")
 

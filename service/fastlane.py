@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import re
+import sqlite3
 import time
 from collections.abc import Awaitable, Callable, Coroutine, Iterable
 from dataclasses import dataclass
@@ -26,7 +27,7 @@ from starlette.types import Receive, Scope, Send
 
 from .core import Services
 from .deps import check_api_key
-from .errors import ApiError, body_too_large, error_body, invalid
+from .errors import ApiError, body_too_large, error_body, invalid, store_unavailable
 from .schemas.episode import StepRequest
 from .schemas.plan import PlanRequest
 from .validation import check_json_content_type, header_values, parse_body
@@ -76,6 +77,10 @@ async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: b
         return 200, await route.handler(services, m, raw), None
     except ApiError as exc:  # rendered as the app's error handler renders it, byte for byte
         return exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, exc.headers
+    except sqlite3.DatabaseError as exc:  # as the app's store error handler answers
+        logging.getLogger("service").error("store error on %s: %s", route.name, exc)
+        err = store_unavailable(services.settings.db_path, exc)
+        return err.status, JSONResponse(error_body(err.code, err.message, err.field)).body, None
     except Exception:  # never a bare connection drop: a typed 500, and the trace logged
         logging.getLogger("service").exception("%s failed", route.name)
         return 500, JSONResponse(error_body("internal", "internal server error", None)).body, None

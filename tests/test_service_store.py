@@ -222,3 +222,14 @@ def test_a_store_error_during_a_request_is_a_503_that_names_the_store(tmp_path: 
         r = c.get("/v1/episodes/abc")
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
         assert str(tmp_path / "service.sqlite3") in r.json()["error"]["message"]
+
+
+@pytest.mark.parametrize("fast_lane", [True, False], ids=["fast-lane", "fastapi"])
+def test_a_store_error_on_a_hot_route_is_the_same_503(tmp_path: Path, monkeypatch, fast_lane: bool) -> None:
+    with _client(tmp_path, fast_lane=fast_lane) as c:
+        def malformed(*_):
+            raise sqlite3.DatabaseError("database disk image is malformed")
+
+        monkeypatch.setattr(Store, "get_episode", malformed)
+        r = c.post("/v1/episodes/abc/step", json={"observation": [0.0] * 25})
+        assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
