@@ -23,7 +23,9 @@ test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q -n 2
 
+# Also the tests marked slow (pyproject.toml): seconds-long runs of every builder and trainer, the long sweeps.
 test-all: $(STAMP)
+	$(PY) -m ruff check .
 	$(PY) -m pytest -q -n 2 -m ''
 
 bench: $(STAMP)

@@ -85,7 +85,6 @@ def episode_conditions(cfg: DomainConfig, seeds: np.ndarray) -> tuple[np.ndarray
 
 def make_shard(domain: str, seeds: list[int], path: str) -> int:
     """Plan and down-sample one path per seed; write them to ``path`` (npz). Returns the number of paths."""
-    os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     cfg = get_domain(domain)
     world = get_world(cfg)
     settings = planner_settings(cfg)
@@ -108,6 +107,12 @@ def make_shard(domain: str, seeds: list[int], path: str) -> int:
     return len(seeds)
 
 
+def _worker_init() -> None:
+    # Processes, not threads, share the cores. Only in the pool's workers: set in a process whose numba threads
+    # already run (a test, a workers=1 build), it makes numba's next compile raise.
+    os.environ["NUMBA_NUM_THREADS"] = "1"
+
+
 def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard: int = 250,
           first_seed: int = 0) -> Path:
     cfg = get_domain(domain)
@@ -126,7 +131,7 @@ def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard:
         for seeds, file in jobs:
             bar.update(make_shard(domain, seeds, str(file)))
     else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
             futures = [pool.submit(make_shard, domain, seeds, str(file)) for seeds, file in jobs]
             for fut in as_completed(futures):
                 bar.update(fut.result())
