@@ -5,6 +5,7 @@ header, zones, and the FastAPI route classes that apply them."""
 from __future__ import annotations
 
 import email.message
+import functools
 import json
 import math
 import re
@@ -45,14 +46,17 @@ def header_values(headers: Iterable[tuple[bytes, bytes]], name: bytes) -> list[s
 
 def check_json_content_type(content_type: str | None) -> None:
     """No Content-Type is read as JSON (curl --data-binary, most clients); anything else must say JSON."""
-    if not content_type:
-        return
+    if content_type and not _is_json(content_type):
+        raise invalid("bad_content_type", f"content type {content_type!r} is not JSON: send application/json",
+                      "Content-Type")
+
+
+@functools.lru_cache(maxsize=256)  # a client sends the same header every step; parsing it costs ~10 us
+def _is_json(content_type: str) -> bool:
     msg = email.message.Message()
     msg["content-type"] = content_type
     subtype = msg.get_content_subtype()
-    if msg.get_content_maintype() != "application" or not (subtype == "json" or subtype.endswith("+json")):
-        raise invalid("bad_content_type", f"content type {content_type!r} is not JSON: send application/json",
-                      "Content-Type")
+    return msg.get_content_maintype() == "application" and (subtype == "json" or subtype.endswith("+json"))
 
 
 def parse_body(model: type[M], raw: bytes) -> M:
