@@ -1,1 +1,1 @@
-"""The planning service (FastAPI): built on ``models``. Arrives with issue 5."""
+"""The planning service (FastAPI), built on ``models`` and ``sim``; its module map is in ``docs/architecture.md``."""

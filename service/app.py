@@ -18,15 +18,15 @@ from . import fastlane
 from .config import Settings
 from .core import Services
 from .errors import (
-    ApiError,
-    api_error_handler,
+    HttpError,
     body_too_large,
     error_body,
     http_error_handler,
+    starlette_error_handler,
     store_unavailable,
     validation_handler,
 )
-from .routers import costmaps, episodes, health, models, plans
+from .routers import costmaps, episodes, health, plans, served_models
 
 
 class LimitsAndMetrics:
@@ -74,7 +74,7 @@ class LimitsAndMetrics:
         route = scope.get("route")
         name = getattr(route, "path", "unmatched")
         method = scope.get("method", "")
-        services.metrics.request(name, method, status["code"], time.perf_counter() - t0)
+        services.telemetry.request(name, method, status["code"], time.perf_counter() - t0)
 
 
 class _BodyTooLargeError(Exception):
@@ -121,10 +121,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "low-level policy for the Prisoner Escape and Narco Interdiction domains.")
     app.state.services = Services(settings)
     app.add_middleware(LimitsAndMetrics)
-    app.add_exception_handler(ApiError, api_error_handler)
+    app.add_exception_handler(HttpError, http_error_handler)
     app.add_exception_handler(RequestValidationError, validation_handler)
-    app.add_exception_handler(StarletteHTTPException, http_error_handler)
+    app.add_exception_handler(StarletteHTTPException, starlette_error_handler)
     app.add_exception_handler(sqlite3.DatabaseError, _store_error_handler)
-    for module in (health, models, plans, costmaps, episodes):
+    for module in (health, served_models, plans, costmaps, episodes):
         app.include_router(module.router)
     return app

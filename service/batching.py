@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Hashable, Iterable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Generic, TypeVar
+from typing import Any, Generic, TypeVar
+
+import numpy as np
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -143,3 +145,16 @@ class MicroBatcher(Generic[T, R]):
                 fut.set_exception(exc or RuntimeError("batch failed"))
             else:
                 fut.set_result(results[k])
+
+
+def groups(keys: Iterable[Hashable]) -> dict[Any, list[int]]:
+    """Positions by key, keys in first-seen order: the jobs of a micro-batch that share one model pass."""
+    out: dict[Any, list[int]] = {}
+    for k, key in enumerate(keys):
+        out.setdefault(key, []).append(k)
+    return out
+
+
+def split_rows(rows: np.ndarray, sizes: list[int]) -> list[np.ndarray]:
+    """The rows of one concatenated pass, back to the jobs that sent ``sizes`` rows each (views, no copies)."""
+    return np.split(rows, np.cumsum(sizes)[:-1])

@@ -1,70 +1,40 @@
-"""Costmaps: grids of detection risk in [0, 1] (row 0 = top of the map), zones on top, and path scoring.
+"""The service's costmaps: detection-risk grids in [0, 1] (row 0 = top of the map) with zones on top, and the
+resource behind ``/v1/costmaps`` (``Costmaps``: the per-worker cache, uploads, zones, the installed defaults).
 
-Effective map = max(base grid, rasterised active zones) (method.md §7). Scoring (method.md §6): a candidate's 100
-dense points, truncated to cells, read pixel (col = x // res, row = rows - 1 - y // res, clipped); cost = sum of
-the pixel values × the dense path's length; lowest wins among valid candidates. Impassable zones also invalidate
-any candidate with a dense point inside.
+Effective map = max(base grid, rasterised active zones) (method.md §7). Scoring a path on it (method.md §6) is
+``models.costmap.path_costs``, the one the benchmarks use; here only impassable zones are checked: they invalidate
+any candidate with a dense point inside. Which "costmap" module is which: ``docs/architecture.md``.
 """
 
 from __future__ import annotations
 
-import logging
-from dataclasses import dataclass, field
+import math
+import re
+import uuid
+from collections.abc import Callable
 from datetime import UTC, datetime
 
 import cv2
 import numpy as np
+from starlette.concurrency import run_in_threadpool
 
-from models.checkpoint import CheckpointError
-from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid, path_pixels
-from sim.domains import DomainConfig
-from sim.world import World
+from models.costmap import path_pixels
 
-from .schemas.costmap import Zone
+from .byte_cache import ByteBoundedCache
+from .config import Settings
+from .errors import HttpError, invalid, not_found
+from .grids import decode
+from .records import Costmap, CostmapSummary
+from .schemas.costmap import CostmapInfo, Zone, ZoneIn
+from .served_models import ServedDomain, ServedModels
+from .store import Store, VersionConflictError
+from .validation import check_zone
 
-
-@dataclass
-class Costmap:
-    id: str
-    domain: str
-    grid: np.ndarray  # float64 (rows, cols), row 0 = top
-    resolution: float
-    version: int = 1
-    source: str = "uploaded"
-    zones: list[Zone] = field(default_factory=list)
-    updated_at: datetime = field(default_factory=lambda: datetime.now(UTC))
-
-    @property
-    def etag(self) -> str:
-        return f'"{self.id}-v{self.version}"'
+__all__ = ["Costmap", "Costmaps", "active_zones", "blocked_by", "default_costmap_id", "effective_grid"]
 
 
-@dataclass(frozen=True)
-class DefaultGrid:
-    grid: np.ndarray
-    resolution: float
-    source: str
-    manifest: dict | None  # the learned costmap's manifest; None for the obstacle-only stand-in
-    problem: str | None = None  # why a shipped learned costmap is not served (a damaged file)
-
-
-def default_grid(cfg: DomainConfig, world: World) -> DefaultGrid:
-    """The domain's default costmap: the shipped learned costmap (models.costmap) if there is one, else the
-    obstacle-only map (0 everywhere, 1 on the obstacle pixels). A shipped file that does not load is not a quiet
-    downgrade: it is logged and reported (``problem``), and the stand-in is labelled as one."""
-    path = costmap_path(cfg.name)
-    try:
-        grid, resolution, manifest = load_costmap(cfg.name)
-    except CheckpointError as exc:
-        problem = None
-        if path.exists() or path.with_suffix(".json").exists():
-            problem = f"learned costmap {path.name} not served: {exc}"
-            logging.getLogger("service").error("%s; serving the obstacle-only stand-in", problem)
-        return DefaultGrid(obstacle_grid(cfg, world), RESOLUTION,
-                           "obstacle-only default (no learned costmap shipped)" if problem is None else
-                           "obstacle-only stand-in (the shipped learned costmap is damaged)", None, problem)
-    return DefaultGrid(grid, resolution,
-                       f"learned from rollouts ({manifest['weights']}, sha256 {manifest['sha256'][:12]})", manifest)
+def default_costmap_id(domain: str) -> str:
+    return f"{domain}-default"
 
 
 def zone_mask(zone: Zone, rows: int, cols: int, resolution: float) -> np.ndarray:
@@ -109,3 +79,180 @@ def blocked_by(paths: np.ndarray, shape: tuple[int, int], resolution: float, har
         for z in hard:
             blocked |= zone_mask(z, *shape, resolution)[row, col].any(axis=1)
     return blocked
+
+
+def decode_grid(body: bytes, content_type: str, max_cells: int) -> np.ndarray:
+    """The uploaded grid, its size checked before it is decoded (``service.grids``) and its values after."""
+    grid = decode(body, content_type, max_cells)
+    if grid.ndim != 2 or min(grid.shape) < 1:
+        raise invalid("bad_grid", f"the grid must be 2-D, got shape {grid.shape}", "grid")
+    if not np.isfinite(grid).all() or grid.min() < 0 or grid.max() > 1:
+        raise invalid("bad_grid", "grid values must be finite and in [0, 1]", "grid")
+    return grid
+
+
+class Costmaps:
+    """Costmaps and their zones. The store is the truth; other worker processes may write it too. Costmaps are
+    cached by version (one cheap version read per use), least recently used first out past DRP_COSTMAP_CACHE_MB,
+    and so are their effective grids (zones rasterised)."""
+
+    def __init__(self, settings: Settings, store: Store, served: ServedModels) -> None:
+        self.settings = settings
+        self.store = store
+        self.served = served
+        self._by_id = ByteBoundedCache[Costmap](settings.costmap_cache_mb * 2**20)
+        self._effective = ByteBoundedCache[tuple[int, tuple[str, ...], np.ndarray, list[Zone]]](
+            settings.costmap_cache_mb * 2**20)
+
+    def install_default(self, dom: ServedDomain) -> None:
+        """The domain's default costmap: the shipped learned one if present, else obstacle-only. The store records
+        which default it installed; a restart replaces the grid (a new version, operators' zones kept) only when
+        the shipped default changed since, so an operator's upload survives restarts."""
+        default = dom.default_costmap
+        grid, resolution, source = default.grid, default.resolution, default.source
+        cid = default_costmap_id(dom.config.name)
+        key = f"installed_default:{cid}"
+        installed = self.store.get_meta(key)
+        stored = self.store.get_costmap(cid)
+        if installed is None and stored is not None:
+            # a store from before this record: what it holds is the installed default unless an operator uploaded
+            installed = source if stored.source == "uploaded" else stored.source
+        if stored is None:
+            self.store.put_costmap(Costmap(cid, dom.config.name, grid, resolution, source=source), create_only=True)
+        elif installed != source:
+            self.store.update_costmap(cid, lambda cur: Costmap(cid, dom.config.name, grid, resolution, source=source,
+                                                               zones=cur.zones if cur else []))
+        if installed != source or self.store.get_meta(key) is None:
+            self.store.set_meta(key, source)
+
+    def get(self, cid: str) -> Costmap:
+        """A copy the caller may change (write changes with ``update_costmap``)."""
+        cm = self._by_id.get(cid)
+        if cm is None or cm.version != self.store.costmap_version(cid):
+            cm = self.store.get_costmap(cid)
+            if cm is None:
+                raise not_found("costmap", cid)
+            self._by_id.put(cid, cm, cm.grid.nbytes)
+        return Costmap(cm.id, cm.domain, cm.grid, cm.resolution, cm.version, cm.source, list(cm.zones),
+                       cm.updated_at)
+
+    def effective(self, cm: Costmap) -> tuple[np.ndarray, list[Zone]]:
+        """The costmap with its live zones rasterised, recomputed only when the version or the live set changes."""
+        live_ids = tuple(z.id for z in active_zones(cm.zones))
+        hit = self._effective.get(cm.id)
+        if hit is None or hit[0] != cm.version or hit[1] != live_ids:
+            grid, live = effective_grid(cm)
+            hit = (cm.version, live_ids, grid, live)
+            self._effective.put(cm.id, hit, grid.nbytes)
+        return hit[2], hit[3]
+
+    def info(self, cm: Costmap | CostmapSummary) -> CostmapInfo:
+        live = {z.id for z in active_zones(cm.zones)}
+        zones = [Zone.model_validate({**z.model_dump(), "active": z.id in live}) for z in cm.zones]
+        rows, cols = (cm.grid.shape if isinstance(cm, Costmap) else (cm.rows, cm.cols))
+        return CostmapInfo(id=cm.id, domain=cm.domain, version=cm.version, etag=cm.etag, source=cm.source,
+                           rows=rows, cols=cols, resolution=cm.resolution, zones=zones, updated_at=cm.updated_at)
+
+    def list_infos(self) -> list[CostmapInfo]:
+        return [self.info(cm) for cm in self.store.list_costmaps()]
+
+    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap], if_match: str | None,
+                       ) -> Costmap:
+        """One read-modify-write against the stored version, under every worker's write lock, so concurrent
+        writers never lose each other's changes, If-Match or not. With If-Match (other than *), the stored ETag
+        must be the one given: 412 otherwise. ``change`` sees the stored costmap and may raise an HttpError."""
+        expected = None
+        if if_match is not None and if_match.strip() != "*":
+            m = re.fullmatch(r'(?:W/)?"(.+)-v(\d{1,18})"', if_match.strip())
+            if m is None or m[1] != cid:
+                raise HttpError(412, "etag_mismatch", f"If-Match {if_match} is not an ETag of costmap {cid!r}",
+                                "If-Match")
+            expected = int(m[2])
+        try:
+            stored = self.store.update_costmap(cid, change, expected)
+        except VersionConflictError as exc:
+            now = f'"{cid}-v{exc.current}"' if exc.current else "(none: the costmap does not exist)"
+            raise HttpError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag {now}",
+                            "If-Match") from None
+        self._by_id.put(stored.id, stored, stored.grid.nbytes)
+        return stored
+
+    def put_grid(self, cid: str, domain: str, grid: np.ndarray, resolution: float, if_match: str | None) -> Costmap:
+        """Upload a whole grid: the stored zones are kept (or none for a new costmap)."""
+        return self.update_costmap(cid, lambda cur: Costmap(cid, domain, grid, resolution, source="uploaded",
+                                                            zones=cur.zones if cur else []), if_match)
+
+    async def upload(self, cid: str, domain: str, body: bytes, content_type: str, resolution: float | None,
+                     if_match: str | None) -> Costmap:
+        """``PUT /v1/costmaps/{id}``: the body decoded and checked, its resolution fitted to the domain's map."""
+        cfg = self.served.domain(domain).config
+        # A worker thread: decoding a large grid takes up to a second of CPU that must not stall the event loop.
+        grid = await run_in_threadpool(decode_grid, body, content_type, self.settings.max_costmap_cells)
+        res = resolution or float(math.ceil(max(cfg.width / grid.shape[1], cfg.height / grid.shape[0])))
+        if math.ceil(cfg.width / res) != grid.shape[1] or math.ceil(cfg.height / res) != grid.shape[0]:
+            raise invalid("bad_grid", f"a {grid.shape[0]} x {grid.shape[1]} grid at {res:g} cells per pixel does not "
+                          f"cover the {cfg.width} x {cfg.height} map", "grid")
+        return self.put_grid(cid, domain, grid, res, if_match)  # the stored zones are kept
+
+    def zone(self, dom: ServedDomain, z: ZoneIn, index: int | None = None) -> Zone:
+        where = "zone" if index is None else f"zones.{index}"
+        if z.shape == "polygon" and z.points is not None and len(z.points) > self.settings.max_polygon_vertices:
+            raise invalid("too_many_vertices", f"polygon has {len(z.points)} vertices; the limit is "
+                          f"{self.settings.max_polygon_vertices}", f"{where}.points")
+        check_zone(dom.config, z, where)
+        return Zone.model_validate({**z.model_dump(), "id": z.id or uuid.uuid4().hex[:12], "active": True})
+
+    @staticmethod
+    def _existing(cid: str, cur: Costmap | None) -> Costmap:
+        if cur is None:  # deleted by another worker between our read and the write
+            raise not_found("costmap", cid)
+        return cur
+
+    def _bounded_zones(self, zones: list[Zone], where: str) -> list[Zone]:
+        """At most DRP_MAX_ZONES live zones; expired ones stay listed (``active: false``) until they would push
+        the list past the limit, then the longest expired go first. Expired zones never block a live one."""
+        limit = self.settings.max_zones
+        live = {z.id for z in active_zones(zones)}
+        if len(live) > limit:
+            raise invalid("too_many_zones", f"{len(live)} live zones exceed the limit {limit}", where)
+        expired = sorted((z for z in zones if z.id not in live), key=lambda z: _aware(z.expires_at))
+        drop = {z.id for z in expired[:max(0, len(zones) - limit)]}
+        return [z for z in zones if z.id not in drop]
+
+    def set_zones(self, cid: str, zones: list[ZoneIn], if_match: str | None) -> Costmap:
+        dom = self.served.domain(self.get(cid).domain)
+        made = [self.zone(dom, z, i) for i, z in enumerate(zones)]
+        ids = [z.id for z in made]
+        if len(set(ids)) != len(ids):
+            raise invalid("duplicate_zone_id", "zone ids must be unique within a costmap", "zones")
+        kept = self._bounded_zones(made, "zones")
+
+        def change(cur: Costmap | None) -> Costmap:
+            cm = self._existing(cid, cur)
+            cm.zones = kept
+            return cm
+
+        return self.update_costmap(cid, change, if_match)
+
+    def add_zone(self, cid: str, zone: ZoneIn, if_match: str | None) -> tuple[Costmap, Zone]:
+        made = self.zone(self.served.domain(self.get(cid).domain), zone)
+
+        def change(cur: Costmap | None) -> Costmap:
+            cm = self._existing(cid, cur)
+            if any(z.id == made.id for z in cm.zones):
+                raise HttpError(409, "duplicate_zone_id", f"zone {made.id!r} already exists", "id")
+            cm.zones = self._bounded_zones([*cm.zones, made], "zone")
+            return cm
+
+        return self.update_costmap(cid, change, if_match), made
+
+    def delete_zone(self, cid: str, zone_id: str, if_match: str | None) -> Costmap:
+        def change(cur: Costmap | None) -> Costmap:
+            cm = self._existing(cid, cur)
+            kept = [z for z in cm.zones if z.id != zone_id]
+            if len(kept) == len(cm.zones):
+                raise not_found("zone", zone_id)
+            cm.zones = kept
+            return cm
+
+        return self.update_costmap(cid, change, if_match)

@@ -7,7 +7,7 @@ import hmac
 from fastapi import Header, Request
 
 from .core import Services
-from .errors import ApiError
+from .errors import HttpError
 
 
 # Both are async on purpose: FastAPI runs a plain ``def`` dependency in its thread pool, a thread hop per request.
@@ -26,11 +26,11 @@ def check_api_key(expected: str | None, values: list[str]) -> None:
     if not expected:
         return
     if len(values) > 1:  # which copy counts would depend on the code that reads it: neither does
-        raise ApiError(400, "api_key_repeated", f"the X-API-Key header was sent {len(values)} times; send it once",
-                       "X-API-Key")
+        raise HttpError(400, "api_key_repeated", f"the X-API-Key header was sent {len(values)} times; send it once",
+                        "X-API-Key")
     x_api_key = values[0] if values else None
     if x_api_key is None:
-        raise ApiError(401, "api_key_missing", "this write needs the X-API-Key header", "X-API-Key",
-                       headers={"WWW-Authenticate": "ApiKey"})
+        raise HttpError(401, "api_key_missing", "this write needs the X-API-Key header", "X-API-Key",
+                        headers={"WWW-Authenticate": "ApiKey"})
     if not hmac.compare_digest(x_api_key.encode(), expected.encode()):  # bytes: str must be ASCII here
-        raise ApiError(403, "api_key_wrong", "the X-API-Key header does not match", "X-API-Key")
+        raise HttpError(403, "api_key_wrong", "the X-API-Key header does not match", "X-API-Key")

@@ -8,40 +8,43 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 
-class ApiError(Exception):
+class HttpError(Exception):
+    """Raised anywhere in the service to answer with this status and typed body. (``clients.ApiError`` is the
+    client's side of it: what an answer like this becomes in the caller.)"""
+
     def __init__(self, status: int, code: str, message: str, field: str | None = None,
                  headers: dict[str, str] | None = None) -> None:
         super().__init__(message)
         self.status, self.code, self.message, self.field, self.headers = status, code, message, field, headers
 
 
-def invalid(code: str, message: str, field: str | None = None) -> ApiError:
-    return ApiError(422, code, message, field)
+def invalid(code: str, message: str, field: str | None = None) -> HttpError:
+    return HttpError(422, code, message, field)
 
 
-def not_found(what: str, ident: str) -> ApiError:
-    return ApiError(404, "not_found", f"{what} {ident!r} does not exist", None)
+def not_found(what: str, ident: str) -> HttpError:
+    return HttpError(404, "not_found", f"{what} {ident!r} does not exist", None)
 
 
 def error_body(code: str, message: str, field: str | None) -> dict[str, dict[str, str | None]]:
     return {"error": {"code": code, "message": message, "field": field}}
 
 
-def store_unavailable(path: object, exc: Exception) -> ApiError:
+def store_unavailable(path: object, exc: Exception) -> HttpError:
     """A store SQLite cannot read (a damaged page, a full disk): the service's fault, not the client's."""
-    return ApiError(503, "store_unavailable", f"the store {path} cannot be used ({exc})")
+    return HttpError(503, "store_unavailable", f"the store {path} cannot be used ({exc})")
 
 
-def body_too_large(limit: int) -> ApiError:
-    return ApiError(413, "body_too_large", f"request bodies are limited to {limit} bytes")
-
-
-async def api_error_handler(_: Request, exc: Exception) -> JSONResponse:
-    assert isinstance(exc, ApiError)
-    return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status, headers=exc.headers)
+def body_too_large(limit: int) -> HttpError:
+    return HttpError(413, "body_too_large", f"request bodies are limited to {limit} bytes")
 
 
 async def http_error_handler(_: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, HttpError)
+    return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status, headers=exc.headers)
+
+
+async def starlette_error_handler(_: Request, exc: Exception) -> JSONResponse:
     """Starlette's own errors (unknown route, wrong method) in the same typed shape as ours."""
     assert isinstance(exc, StarletteHTTPException)
     code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, f"http_{exc.status_code}")
@@ -49,7 +52,7 @@ async def http_error_handler(_: Request, exc: Exception) -> JSONResponse:
                         headers=getattr(exc, "headers", None))
 
 
-def validation_error(errors: list) -> ApiError:
+def validation_error(errors: list) -> HttpError:
     """A schema violation as our 422: the first error, its location as a dotted field (the body itself left out)."""
     first = errors[0] if errors else {"loc": (), "msg": "invalid request"}
     loc = list(first.get("loc", ()))

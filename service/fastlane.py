@@ -5,9 +5,10 @@ of the requests. Through FastAPI and Starlette (three middlewares, the router's 
 dependency solver, request and response validation) a request cost about 0.4 ms of CPU: several times a step, and
 on the event loop's thread, where it competes with the planner's batch thread for the interpreter. Here a request
 costs a regular-expression match and ``respond``: the API key, the content type, the body's schema, then the
-``Services`` call. The FastAPI routes (``DRP_FAST_LANE=false``, and the OpenAPI document) are ``HotRoute``s, which
-run that same ``respond`` behind FastAPI's stack: one validation, so the two lanes answer byte for byte alike
-(a property test pins it), and /metrics counts them under the same route names.
+resource module's call (``Episodes.step``, ``Planning.plan``). The FastAPI routes (``DRP_FAST_LANE=false``, and
+the OpenAPI document) are ``HotRoute``s, which run that same ``respond`` behind FastAPI's stack: one validation,
+so the two lanes answer byte for byte alike (a property test pins it), and /metrics counts them under the same
+route names.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from starlette.types import Receive, Scope, Send
 
 from .core import Services
 from .deps import check_api_key
-from .errors import ApiError, body_too_large, error_body, invalid, store_unavailable
+from .errors import HttpError, body_too_large, error_body, invalid, store_unavailable
 from .schemas.episode import StepRequest
 from .schemas.plan import PlanRequest
 from .validation import check_json_content_type, header_values, parse_body
@@ -37,11 +38,11 @@ _JSON = [(b"content-type", b"application/json")]
 
 async def _step(services: Services, match: re.Match[str], raw: bytes) -> bytes:
     req = parse_body(StepRequest, raw)
-    return (await services.step(match[1], req.observation)).model_dump_json().encode()
+    return (await services.episodes.step(match[1], req.observation)).model_dump_json().encode()
 
 
 async def _plan(services: Services, match: re.Match[str], raw: bytes) -> bytes:
-    return (await services.plan(parse_body(PlanRequest, raw))).model_dump_json().encode()
+    return (await services.planning.plan(parse_body(PlanRequest, raw))).model_dump_json().encode()
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: b
         content_type = header_values(headers, b"content-type")
         check_json_content_type(content_type[0] if content_type else None)
         return 200, await route.handler(services, m, raw), None
-    except ApiError as exc:  # rendered as the app's error handler renders it, byte for byte
+    except HttpError as exc:  # rendered as the app's error handler renders it, byte for byte
         return exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, exc.headers
     except sqlite3.DatabaseError as exc:  # as the app's store error handler answers
         logging.getLogger("service").error("store error on %s: %s", route.name, exc)
@@ -91,7 +92,7 @@ async def serve(services: Services, route: FastRoute, m: re.Match[str], scope: S
     t0 = time.perf_counter()
     try:
         raw = await _read(scope, receive, services.settings.max_body_bytes)
-    except ApiError as exc:
+    except HttpError as exc:
         status, answer, headers = exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, None
     else:
         status, answer, headers = await respond(services, route, m, raw, scope["headers"])
@@ -99,7 +100,7 @@ async def serve(services: Services, route: FastRoute, m: re.Match[str], scope: S
     await send({"type": "http.response.start", "status": status,
                 "headers": [*_JSON, (b"content-length", str(len(answer)).encode()), *extra]})
     await send({"type": "http.response.body", "body": answer})
-    services.metrics.request(route.name, "POST", status, time.perf_counter() - t0)
+    services.telemetry.request(route.name, "POST", status, time.perf_counter() - t0)
 
 
 async def _read(scope: Scope, receive: Receive, limit: int) -> bytes:

@@ -16,14 +16,12 @@ import json
 import sqlite3
 import threading
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from .costmaps import Costmap
+from .records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
 from .schemas.costmap import Zone
 
 try:
@@ -47,31 +45,6 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 
 class StoreError(RuntimeError):
     """The store file cannot be used: the message names the file and the way out."""
-
-
-@dataclass(frozen=True)
-class CostmapSummary:
-    """A costmap's row without its grid: what listing needs."""
-
-    id: str
-    domain: str
-    version: int
-    source: str
-    resolution: float
-    rows: int
-    cols: int
-    zones: list[Zone]
-    updated_at: datetime
-
-    @property
-    def etag(self) -> str:
-        return f'"{self.id}-v{self.version}"'
-
-
-@dataclass(frozen=True)
-class Purged:
-    plans: int
-    episodes: int
 
 
 class VersionConflictError(Exception):
@@ -225,36 +198,36 @@ class Store:
         return Costmap(cm.id, cm.domain, grid, cm.resolution, version, cm.source, cm.zones, now)
 
     # ------------------------------------------------------------------ plans and episodes
-    def put_plans(self, plans: list[tuple[str, str, dict[str, Any]]]) -> None:
-        """(plan id, domain, body) for a micro-batch of plans, in one transaction."""
+    def put_plans(self, plans: list[PlanRecord]) -> None:
+        """A micro-batch of plans, in one transaction."""
         if not plans:
             return
         now = datetime.now(UTC).isoformat()
         with self._write(transaction=True) as db:
             db.executemany("INSERT INTO plans VALUES (?,?,?,?)",
-                           [(pid, domain, json.dumps(body), now) for pid, domain, body in plans])
+                           [(p.plan_id, p.domain, json.dumps(p.body()), now) for p in plans])
 
-    def get_plan(self, pid: str) -> dict[str, Any] | None:
+    def get_plan(self, pid: str) -> PlanRecord | None:
         with self._lock:
-            row = self._db.execute("SELECT body FROM plans WHERE id = ?", (pid,)).fetchone()
-        return json.loads(row[0]) if row else None
+            row = self._db.execute("SELECT domain, body FROM plans WHERE id = ?", (pid,)).fetchone()
+        return PlanRecord.from_body(pid, row[0], json.loads(row[1])) if row else None
 
-    def put_episode(self, eid: str, body: dict[str, Any]) -> None:
+    def put_episode(self, episode: EpisodeRecord) -> None:
         with self._write() as db:
             db.execute("INSERT OR REPLACE INTO episodes VALUES (?,?,?)",
-                       (eid, json.dumps(body), datetime.now(UTC).isoformat()))
+                       (episode.episode_id, json.dumps(episode.body()), datetime.now(UTC).isoformat()))
 
-    def get_episode(self, eid: str) -> dict[str, Any] | None:
+    def get_episode(self, eid: str) -> EpisodeRecord | None:
         with self._lock:
             row = self._db.execute("SELECT body FROM episodes WHERE id = ?", (eid,)).fetchone()
-        return json.loads(row[0]) if row else None
+        return EpisodeRecord.from_body(json.loads(row[0])) if row else None
 
-    def advance_episodes(self, updates: list[tuple[str, int, dict[str, Any]]]) -> list[bool]:
-        """(episode id, the step count it was read at, its new body) for a whole micro-batch of steps, in one
-        transaction (one commit instead of one per step). An update whose episode has moved on (another request
-        stepped it meanwhile) or was deleted is not applied; its entry is False."""
+    def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]]) -> list[bool]:
+        """(the step count it was read at, its new state) for a whole micro-batch of steps, in one transaction (one
+        commit instead of one per step). An update whose episode has moved on (another request stepped it
+        meanwhile) or was deleted is not applied; its entry is False."""
         now = datetime.now(UTC).isoformat()
-        rows = [(json.dumps(body), now, eid, steps) for eid, steps, body in updates]
+        rows = [(json.dumps(ep.body()), now, ep.episode_id, read_at) for read_at, ep in updates]
         with self._write(transaction=True) as db:
             return [db.execute("UPDATE episodes SET body = ?, updated_at = ? WHERE id = ? AND "
                                "json_extract(body, '$.steps') = ?", row).rowcount == 1 for row in rows]

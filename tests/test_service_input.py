@@ -77,7 +77,7 @@ def lanes(tmp_path_factory) -> Iterator[Lanes]:
         assert r.status_code == 201, r.text
         eid = r.json()["episode_id"]
         twin = fast.app.state.services.store.get_episode(eid)
-        slow.app.state.services.store.put_episode(eid, twin)  # the same episode in both: same answers
+        slow.app.state.services.store.put_episode(twin)  # the same episode in both: same answers
         zoned = fast.put(f"/v1/costmaps/{ZONED}?domain=prisoner_escape", content=_npy(np.zeros((243, 243))),
                          headers=NPY)
         assert zoned.status_code == 200, zoned.text
@@ -185,9 +185,9 @@ def test_npy_grids_of_plain_numbers_are_accepted(lanes: Lanes, dtype: Any) -> No
 def test_grid_decoding_leaves_the_event_loop_free(lanes: Lanes, monkeypatch) -> None:
     """While an upload is decoded, /healthz answers: the decoder is held until the health check came back, which
     can only happen if the decoder does not hold the event loop."""
-    import service.routers.costmaps as routes
+    import service.costmaps as costmaps
 
-    real = routes._decode_grid
+    real = costmaps.decode_grid
     started, healthz_answered = threading.Event(), threading.Event()
     seen: dict[str, Any] = {}
 
@@ -196,7 +196,7 @@ def test_grid_decoding_leaves_the_event_loop_free(lanes: Lanes, monkeypatch) -> 
         seen["healthz answered while decoding"] = healthz_answered.wait(timeout=10)
         return real(*args)
 
-    monkeypatch.setattr(routes, "_decode_grid", held_decode)
+    monkeypatch.setattr(costmaps, "decode_grid", held_decode)
     upload = threading.Thread(target=lambda: seen.update(put=_grid_put(lanes.fast, "held", _npy(np.zeros((243, 243))),
                                                                        NPY)))
     upload.start()
@@ -333,7 +333,7 @@ def test_zone_list_put_with_deep_nesting_is_a_422(lanes: Lanes) -> None:
 
 
 def test_narco_step_and_act_with_values_of_1e308_are_422(lanes: Lanes) -> None:
-    size = lanes.fast.app.state.services.domains["narco_interdiction"].codec.base_size
+    size = lanes.fast.app.state.services.served.domains["narco_interdiction"].codec.base_size
     steps = lanes.fast.get(f"/v1/episodes/{lanes.narco_eid}").json()["steps"]
     for c in lanes.both:  # the step's episode lives in the fast app; the slow app answers 422 before looking it up
         _error(c.post(f"/v1/episodes/{lanes.narco_eid}/step", json={"observation": [1e308] * size}, headers=W), 422,
@@ -345,7 +345,7 @@ def test_narco_step_and_act_with_values_of_1e308_are_422(lanes: Lanes) -> None:
 
 
 def test_observations_inside_the_observation_space_still_step(lanes: Lanes) -> None:
-    size = lanes.fast.app.state.services.domains["narco_interdiction"].codec.base_size
+    size = lanes.fast.app.state.services.served.domains["narco_interdiction"].codec.base_size
     r = lanes.fast.post(f"/v1/episodes/{lanes.narco_eid}/step", json={"observation": [1] * 2 + [-1.0] * (size - 2)},
                         headers=W)
     assert r.status_code == 200 and r.json()["step"] >= 1

@@ -23,8 +23,10 @@ with warnings.catch_warnings():
 import models.costmap
 from models.checkpoint import CHECKPOINT_DIR
 from service.app import create_app
+from service.byte_cache import ByteBoundedCache
 from service.config import Settings
-from service.core import ByteBoundedCache
+from service.records import PlanRecord
+from service.schemas.plan import Candidate
 from service.store import Store, StoreError
 
 PLAN = {"domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],
@@ -49,14 +51,14 @@ def test_plans_and_episodes_past_their_ttl_or_the_caps_are_purged(tmp_path: Path
         eps = [c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": _path()}).json()["episode_id"]
                for _ in range(2)]
         assert services.store.counts()["plans"] == 5
-        purged = services.purge()  # now: only the cap applies
+        purged = services.retention.purge()  # now: only the cap applies
         assert purged.plans == 2 and purged.episodes == 0
         assert [c.get(f"/v1/costmaps/{DEFAULT}/image.png?plan_id={p}").status_code for p in plans] == \
                [404, 404, 200, 200, 200]  # the oldest two went
         later = datetime.now(UTC) + timedelta(seconds=601)  # the episodes' TTL has passed, the plans' has not
-        assert services.purge(later).episodes == 2
+        assert services.retention.purge(later).episodes == 2
         assert all(c.get(f"/v1/episodes/{e}").status_code == 404 for e in eps)
-        assert services.purge(datetime.now(UTC) + timedelta(seconds=3601)).plans == 3
+        assert services.retention.purge(datetime.now(UTC) + timedelta(seconds=3601)).plans == 3
         assert services.store.counts()["plans"] == 0
 
 
@@ -81,7 +83,7 @@ def test_expired_zones_never_block_a_live_one_and_are_dropped_first(tmp_path: Pa
                           ).status_code == 201
         over = c.post(f"/v1/costmaps/{DEFAULT}/zones", json={"shape": "circle", "center": [900, 1200], "radius": 5})
         assert over.status_code == 422 and over.json()["error"]["code"] == "too_many_zones"
-        assert len(services.costmap(DEFAULT).zones) == 5
+        assert len(services.costmaps.get(DEFAULT).zones) == 5
 
 
 def test_the_costmap_cache_is_bounded_and_listing_reads_no_grid(tmp_path: Path, monkeypatch) -> None:
@@ -99,8 +101,8 @@ def test_the_costmap_cache_is_bounded_and_listing_reads_no_grid(tmp_path: Path, 
                          ).status_code == 200
             c.post("/v1/plan", json={**PLAN, "costmap_id": f"up{k}"})
         services = c.app.state.services
-        assert services._costmaps.nbytes <= 2**20 and services._grids.nbytes <= 2**20
-        assert len(services._costmaps) < 6
+        assert services.costmaps._by_id.nbytes <= 2**20 and services.costmaps._effective.nbytes <= 2**20
+        assert len(services.costmaps._by_id) < 6
 
         def no_grids(*_):  # listing must not decode any stored grid
             raise AssertionError("a grid was read")
@@ -122,7 +124,7 @@ def test_an_operators_upload_to_a_default_costmap_survives_restarts(tmp_path: Pa
         with _client(tmp_path) as c:
             info = c.get(f"/v1/costmaps/{DEFAULT}").json()
             assert info["source"] == "uploaded" and info["version"] == version
-            assert c.app.state.services.costmap(DEFAULT).grid.max() == pytest.approx(0.3)
+            assert c.app.state.services.costmaps.get(DEFAULT).grid.max() == pytest.approx(0.3)
 
 
 def test_a_changed_shipped_costmap_replaces_an_upload_once(tmp_path: Path) -> None:
@@ -171,16 +173,22 @@ def test_a_damaged_learned_costmap_is_a_labelled_stand_in_and_readyz_says_degrad
         assert any("prisoner_escape_costmap" in p for p in ready.json()["problems"])
 
 
+def _bulky_plans() -> list[PlanRecord]:
+    """300 plans of about 3 KB each: a store file of many pages."""
+    best = Candidate(waypoints=[(0.0, 0.0)], hideout_index=0, cost=0.0, length=0.0, valid=True)
+    return [PlanRecord(f"p{k}", "prisoner_escape", {"blob": "x" * 3000}, DEFAULT, 1, best) for k in range(300)]
+
+
 def _filled_store(path: Path) -> None:
     store = Store(path)
-    store.put_plans([(f"p{k}", "prisoner_escape", {"blob": "x" * 3000}) for k in range(300)])
+    store.put_plans(_bulky_plans())
     store.close()
 
 
 def test_a_damaged_page_makes_readyz_unavailable(tmp_path: Path) -> None:
     with _client(tmp_path) as c:
         assert c.get("/readyz").json()["status"] == "ok"
-        c.app.state.services.store.put_plans([(f"p{k}", "prisoner_escape", {"blob": "x" * 3000}) for k in range(300)])
+        c.app.state.services.store.put_plans(_bulky_plans())
         db = tmp_path / "service.sqlite3"
         sqlite3.connect(db).execute("PRAGMA wal_checkpoint(TRUNCATE)").close()
         raw = bytearray(db.read_bytes())

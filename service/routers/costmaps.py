@@ -1,19 +1,14 @@
 from __future__ import annotations
 
-import math
-
 import cv2
 import numpy as np
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
-from starlette.concurrency import run_in_threadpool
 
 from sim.render import Canvas
 
 from ..core import Services
-from ..costmaps import Costmap
 from ..deps import get_services, require_write
-from ..errors import invalid, not_found
-from ..grids import decode
+from ..records import Costmap
 from ..schemas.common import ErrorResponse
 from ..schemas.costmap import CostmapInfo, ZoneIn, ZoneList
 from ..validation import JsonRoute, costmap_id_path
@@ -28,25 +23,15 @@ def _etag(response: Response, cm: Costmap) -> None:
 
 @router.get("", response_model=list[CostmapInfo])
 async def list_costmaps(services: Services = Depends(get_services)) -> list[CostmapInfo]:
-    return services.list_costmaps()
+    return services.costmaps.list_infos()
 
 
 @router.get("/{costmap_id}", response_model=CostmapInfo, responses=ERRORS)
 async def get_costmap(response: Response, costmap_id: str = Depends(costmap_id_path),
                       services: Services = Depends(get_services)) -> CostmapInfo:
-    cm = services.costmap(costmap_id)
+    cm = services.costmaps.get(costmap_id)
     _etag(response, cm)
-    return services.info(cm)
-
-
-def _decode_grid(body: bytes, content_type: str, max_cells: int) -> np.ndarray:
-    """The uploaded grid, its size checked before it is decoded (``service.grids``) and its values after."""
-    grid = decode(body, content_type, max_cells)
-    if grid.ndim != 2 or min(grid.shape) < 1:
-        raise invalid("bad_grid", f"the grid must be 2-D, got shape {grid.shape}", "grid")
-    if not np.isfinite(grid).all() or grid.min() < 0 or grid.max() > 1:
-        raise invalid("bad_grid", "grid values must be finite and in [0, 1]", "grid")
-    return grid
+    return services.costmaps.info(cm)
 
 
 @router.put("/{costmap_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)], responses=ERRORS)
@@ -56,18 +41,10 @@ async def put_costmap(request: Request, response: Response, costmap_id: str = De
                                                        description="cells per pixel (default: fits the map)"),
                       if_match: str | None = Header(None), services: Services = Depends(get_services)) -> CostmapInfo:
     """Upload a whole grid (row 0 = top of the map, values in [0, 1]) as PNG, .npy or JSON. Zones are kept."""
-    dom = services.domain(domain)
-    # A worker thread: decoding a large grid takes up to a second of CPU that must not stall the event loop.
-    grid = await run_in_threadpool(_decode_grid, await request.body(), request.headers.get("content-type", ""),
-                                   services.settings.max_costmap_cells)
-    cfg = dom.config
-    res = resolution or float(math.ceil(max(cfg.width / grid.shape[1], cfg.height / grid.shape[0])))
-    if math.ceil(cfg.width / res) != grid.shape[1] or math.ceil(cfg.height / res) != grid.shape[0]:
-        raise invalid("bad_grid", f"a {grid.shape[0]} x {grid.shape[1]} grid at {res:g} cells per pixel does not "
-                      f"cover the {cfg.width} x {cfg.height} map", "grid")
-    stored = services.put_grid(costmap_id, domain, grid, res, if_match)  # the stored zones are kept
+    stored = await services.costmaps.upload(costmap_id, domain, await request.body(),
+                                            request.headers.get("content-type", ""), resolution, if_match)
     _etag(response, stored)
-    return services.info(stored)
+    return services.costmaps.info(stored)
 
 
 @router.put("/{costmap_id}/zones", response_model=CostmapInfo, dependencies=[Depends(require_write)],
@@ -75,9 +52,9 @@ async def put_costmap(request: Request, response: Response, costmap_id: str = De
 async def put_zones(body: ZoneList, response: Response, costmap_id: str = Depends(costmap_id_path),
                     if_match: str | None = Header(None), services: Services = Depends(get_services)) -> CostmapInfo:
     """Replace the zone list."""
-    cm = services.set_zones(costmap_id, body.zones, if_match)
+    cm = services.costmaps.set_zones(costmap_id, body.zones, if_match)
     _etag(response, cm)
-    return services.info(cm)
+    return services.costmaps.info(cm)
 
 
 @router.post("/{costmap_id}/zones", response_model=CostmapInfo, status_code=201,
@@ -85,10 +62,10 @@ async def put_zones(body: ZoneList, response: Response, costmap_id: str = Depend
 async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(costmap_id_path),
                    if_match: str | None = Header(None), services: Services = Depends(get_services)) -> CostmapInfo:
     """Add one zone (its id is generated unless given)."""
-    cm, made = services.add_zone(costmap_id, zone, if_match)
+    cm, made = services.costmaps.add_zone(costmap_id, zone, if_match)
     _etag(response, cm)
     response.headers["Location"] = f"/v1/costmaps/{costmap_id}/zones/{made.id}"
-    return services.info(cm)
+    return services.costmaps.info(cm)
 
 
 @router.delete("/{costmap_id}/zones/{zone_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)],
@@ -96,9 +73,9 @@ async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(c
 async def delete_zone(zone_id: str, response: Response, costmap_id: str = Depends(costmap_id_path),
                       if_match: str | None = Header(None), services: Services = Depends(get_services),
                       ) -> CostmapInfo:
-    cm = services.delete_zone(costmap_id, zone_id, if_match)
+    cm = services.costmaps.delete_zone(costmap_id, zone_id, if_match)
     _etag(response, cm)
-    return services.info(cm)
+    return services.costmaps.info(cm)
 
 
 @router.get("/{costmap_id}/image.png", response_class=Response, responses={404: {"model": ErrorResponse}})
@@ -106,16 +83,14 @@ def costmap_image(costmap_id: str = Depends(costmap_id_path),
                   plan_id: str | None = Query(None, description="draw this plan's path"),
                   services: Services = Depends(get_services)) -> Response:
     """The costmap (zones included) over the terrain; with ``plan_id``, the plan's chosen path in cyan."""
-    cm = services.costmap(costmap_id)
-    dom = services.domain(cm.domain)
-    grid, _ = services.effective(cm)
+    cm = services.costmaps.get(costmap_id)
+    dom = services.served.domain(cm.domain)
+    grid, _ = services.costmaps.effective(cm)
     canvas = Canvas(dom.world)
     canvas.overlay(grid)
     if plan_id is not None:
-        plan = services.store.get_plan(plan_id)
-        if plan is None:
-            raise not_found("plan", plan_id)
-        pts = np.array([canvas.px(x, y) for x, y in plan["best"]["waypoints"]], dtype=np.int32)
+        plan = services.planning.get(plan_id)
+        pts = np.array([canvas.px(x, y) for x, y in plan.best.waypoints], dtype=np.int32)
         cv2.polylines(canvas.image, [pts.reshape(-1, 1, 2)], False, (0, 220, 230), 2, cv2.LINE_AA)
     _, png = cv2.imencode(".png", canvas.image[..., ::-1])
     return Response(png.tobytes(), media_type="image/png")

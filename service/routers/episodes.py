@@ -19,13 +19,13 @@ ERRORS = {k: {"model": ErrorResponse} for k in (401, 403, 404, 422)}
              responses=ERRORS)
 async def create_episode(body: EpisodeCreate, services: Services = Depends(get_services)) -> Episode:
     """Start a served episode on a plan's chosen path (or explicit waypoints)."""
-    return services.create_episode(body.domain, body.view, body.plan_id, body.waypoints, body.seed,
-                                    body.deterministic)
+    return services.episodes.create(body.domain, body.view, body.plan_id, body.waypoints, body.seed,
+                                   body.deterministic)
 
 
 @router.get("/episodes/{episode_id}", response_model=Episode, responses=ERRORS)
 async def get_episode(episode_id: str, services: Services = Depends(get_services)) -> Episode:
-    return Episode.model_validate(services.episode(episode_id))
+    return Episode.model_validate(services.episodes.get(episode_id).body())
 
 
 @_hot.post("/episodes/{episode_id}/step", response_model=StepResponse, dependencies=[Depends(require_write)],
@@ -43,7 +43,7 @@ router.include_router(_hot)
 
 @router.delete("/episodes/{episode_id}", status_code=204, dependencies=[Depends(require_write)], responses=ERRORS)
 async def end_episode(episode_id: str, services: Services = Depends(get_services)) -> Response:
-    if not services.end_episode(episode_id):
+    if not services.episodes.end(episode_id):
         raise not_found("episode", episode_id)
     return Response(status_code=204)
 
@@ -54,5 +54,5 @@ async def act(body: ActRequest, services: Services = Depends(get_services)) -> A
     if len(body.observations) > services.settings.step_batch_size:
         raise invalid("too_many_observations", f"at most {services.settings.step_batch_size} observations per call",
                       "observations")
-    actions = await services.act(body.domain, body.view, body.observations, body.seeds, body.steps)
-    return ActResponse(actions=actions, policy=services.domain(body.domain).policies[body.view].name)
+    actions = await services.episodes.act(body.domain, body.view, body.observations, body.seeds, body.steps)
+    return ActResponse(actions=actions, policy=services.served.domain(body.domain).policies[body.view].name)

@@ -22,17 +22,17 @@ async def readyz(response: Response, services: Services = Depends(get_services))
     """Reads the whole store (SQLite's quick_check, off the event loop), so a damaged page shows here before a
     request hits it."""
     problem = await asyncio.to_thread(services.store.check)
-    problems = [*services.problems, *([f"store {services.settings.db_path}: {problem}"] if problem else [])]
+    problems = [*services.served.problems, *([f"store {services.settings.db_path}: {problem}"] if problem else [])]
     if problem is not None:
         response.status_code = 503
     status = "unavailable" if problem else "degraded" if problems else "ok"
-    return Ready(ready=problem is None, status=status, models=sorted(services.domains),
+    return Ready(ready=problem is None, status=status, models=sorted(services.served.domains),
                  store=str(services.settings.db_path), problems=problems)
 
 
 @router.get("/metrics", response_class=Response)
 async def metrics(services: Services = Depends(get_services)) -> Response:
-    m = services.metrics
-    m.queue_depth.labels("plan").set(services.plan_batcher.depth)
-    m.queue_depth.labels("step").set(services.step_batcher.depth)
+    m = services.telemetry
+    m.queue_depth.labels("plan").set(services.planning.batcher.depth)
+    m.queue_depth.labels("step").set(services.episodes.batcher.depth)
     return Response(m.render(), media_type="text/plain; version=0.0.4")

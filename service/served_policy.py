@@ -1,4 +1,5 @@
-"""The low-level policy the service steps, and the observation codec of served episodes.
+"""The low-level policy the service steps (``ServedPolicy``; ``sim.policies.Policy`` is the simulator's scripted
+evaders, another thing), and the observation codec of served episodes.
 
 The served policy of a (domain, view) is the shipped SAC low level, ``models/checkpoints/<domain>_sac_<view>
 .safetensors`` with its manifest (``models.sac.load_actor``). Where none is shipped the service serves a clearly
@@ -57,7 +58,7 @@ class ObservationCodec:
         return np.concatenate([obs[:at], rel, obs[at:]]).astype(np.float32)
 
 
-class Policy(Protocol):
+class ServedPolicy(Protocol):
     name: str
     trained: bool
     batched: bool  # rows join the step micro-batch (a network pass) or run inline (scripted, microseconds)
@@ -86,7 +87,7 @@ class FollowerPolicy:
         return np.stack([mag * np.cos(heading), mag * np.sin(heading)], axis=1)
 
 
-def load_policy(cfg: DomainConfig, view: str, codec: ObservationCodec) -> tuple[Policy, str | None]:
+def load_policy(cfg: DomainConfig, view: str, codec: ObservationCodec) -> tuple[ServedPolicy, str | None]:
     """The served policy, and why a shipped checkpoint is not served (None when nothing is wrong)."""
     if actor_path(cfg.name, view).exists():
         try:

@@ -1,11 +1,12 @@
-"""Prometheus metrics: requests and latencies per route, batch sizes, queue depth."""
+"""Prometheus telemetry of the service: requests and latencies per route, batch sizes, queue depth. (``sim.metrics`` is
+something else: the episode statistics of the benchmarks.)"""
 
 from __future__ import annotations
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
 
 
-class Metrics:
+class Telemetry:
     def __init__(self) -> None:
         self.registry = CollectorRegistry()
         self.requests = Counter("drp_requests_total", "HTTP requests", ["route", "method", "status"],

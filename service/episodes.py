@@ -1,0 +1,191 @@
+"""Served episodes and acting: ``/v1/episodes`` (create, read, step, end) and ``POST /v1/policy/act``.
+
+The server keeps an episode's waypoint bookkeeping; the client sends observations. A step is checked
+(``Episodes.step``), then its row joins the step micro-batch if the policy is a network; ``Episodes.act_batch``
+runs one actor pass per (domain, view) and commits every stepped episode's next state in one transaction, each
+write a compare-and-swap on the step count it was read at.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import secrets
+import uuid
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime
+
+import numpy as np
+
+from models.sac import policy_noise
+from sim.envs import vector_to_polar
+
+from .batching import MicroBatcher, groups, split_rows
+from .config import Settings
+from .errors import HttpError, invalid, not_found
+from .planning import Planning
+from .records import EpisodeRecord
+from .schemas.episode import Action, Episode, StepResponse
+from .served_models import ServedDomain, ServedModels
+from .store import Store
+from .telemetry import Telemetry
+
+NOISE_BLOCK = 256
+
+
+@functools.lru_cache(maxsize=4096)  # 8 MB at most
+def episode_noise(seed: int, block: int) -> np.ndarray:
+    """The draws of steps [block, block + 1) x NOISE_BLOCK of the episode with this seed. One hash call of 256
+    rows costs what one of a single row does (about 50 us of numpy call overhead); the rows are the same bits
+    as ``policy_noise`` gives for each (seed, step) alone."""
+    steps = np.arange(block * NOISE_BLOCK, (block + 1) * NOISE_BLOCK, dtype=np.uint64)
+    return policy_noise(np.full(NOISE_BLOCK, seed, np.uint64), steps)
+
+
+@dataclass
+class EpisodeAdvance:
+    """A served episode's next state, committed together with its micro-batch."""
+
+    read_at: int  # its step count when it was read: the write applies only if nobody stepped it since
+    next: EpisodeRecord
+
+
+@dataclass
+class StepJob:
+    domain: str
+    view: str
+    obs: np.ndarray  # (n, obs size) with the waypoint entries
+    noise: np.ndarray | None = None  # (n, 2) the actor's Gaussian draws; None: zeros, the deterministic action
+    episode: EpisodeAdvance | None = None
+
+
+@dataclass
+class StepOutcome:
+    vectors: np.ndarray  # (n, 2) the policy's output, norm <= 1
+    polar: np.ndarray  # (n, 2) speed, heading
+    committed: bool = True  # False: the episode's write lost to a concurrent step (or the episode was ended)
+
+
+def check_observation(dom: ServedDomain, obs: list[float], with_waypoint: bool, field_name: str) -> np.ndarray:
+    size = dom.codec.full_size if with_waypoint else dom.codec.base_size
+    arr = np.asarray(obs, dtype=np.float64)
+    if arr.shape != (size,):
+        raise invalid("bad_observation", f"{field_name} must have {size} values for {dom.config.name}"
+                      f"{' with the waypoint' if with_waypoint else ''}, got {arr.size}", field_name)
+    if not np.isfinite(arr).all():
+        raise invalid("not_finite", f"{field_name} must be finite numbers", field_name)
+    return arr.astype(np.float32)
+
+
+def _action(vector: np.ndarray, polar: np.ndarray) -> Action:
+    return Action(speed=float(polar[0]), heading=float(polar[1]), vector=(float(vector[0]), float(vector[1])))
+
+
+class Episodes:
+    def __init__(self, settings: Settings, store: Store, served: ServedModels, planning: Planning,
+                 telemetry: Telemetry) -> None:
+        self.store = store
+        self.served = served
+        self.planning = planning
+        s = settings
+        self.batcher: MicroBatcher[StepJob, StepOutcome] = MicroBatcher(
+            "step", self.act_batch, s.step_batch_size, s.step_batch_wait_ms, s.batching, telemetry.batch,
+            inline=s.step_batch_inline)
+
+    def act_batch(self, jobs: list[StepJob]) -> list[StepOutcome]:
+        """One actor pass per (domain, view) in the batch, then every served episode's next state in one
+        transaction; each job gets back the rows it sent."""
+        results: list[StepOutcome] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
+        for (domain, view), idx in groups((j.domain, j.view) for j in jobs).items():
+            dom = self.served.domains[domain]
+            acts = dom.policies[view].act(np.concatenate([jobs[k].obs for k in idx]),
+                                          self._noise([jobs[k] for k in idx]))
+            polar = vector_to_polar(acts, dom.config.evader_speed)
+            sizes = [len(jobs[k].obs) for k in idx]
+            for k, a, p in zip(idx, split_rows(acts, sizes), split_rows(polar, sizes), strict=True):
+                results[k] = StepOutcome(a, p)
+        writes = [(r, j.episode) for r, j in zip(results, jobs, strict=True) if j.episode is not None]
+        if writes:
+            done = self.store.advance_episodes([(e.read_at, e.next) for _, e in writes])
+            for (r, _), ok in zip(writes, done, strict=True):
+                r.committed = ok
+        return results
+
+    @staticmethod
+    def _noise(jobs: list[StepJob]) -> np.ndarray:
+        if all(j.noise is None for j in jobs):
+            return np.zeros((sum(len(j.obs) for j in jobs), 2), np.float32)
+        return np.concatenate([np.zeros((len(j.obs), 2), np.float32) if j.noise is None else j.noise
+                               for j in jobs])
+
+    def create(self, domain: str, view: str, plan_id: str | None, waypoints: list[tuple[float, float]] | None,
+               seed: int | None = None, deterministic: bool = False) -> Episode:
+        dom = self.served.domain(domain)
+        if plan_id is not None:
+            plan = self.planning.get(plan_id)
+            if plan.domain != domain:
+                raise invalid("plan_domain", f"plan {plan_id!r} is for {plan.domain!r}", "plan_id")
+            path = [(float(x), float(y)) for x, y in plan.best.waypoints]
+        else:
+            assert waypoints is not None
+            n = dom.config.num_waypoints
+            if len(waypoints) != n:
+                raise invalid("bad_waypoints", f"waypoints must have {n} points, got {len(waypoints)}", "waypoints")
+            path = [(float(x), float(y)) for x, y in (dom.check_point(p, f"waypoints.{i}")
+                                                      for i, p in enumerate(waypoints))]
+        ep = EpisodeRecord(episode_id=uuid.uuid4().hex, domain=domain, view=view, waypoints=path, waypoint_index=1,
+                           finished=False, policy=dom.policies[view].name, steps=0,
+                           seed=int(seed) if seed is not None else secrets.randbits(63),
+                           deterministic=deterministic, created_at=datetime.now(UTC).isoformat())
+        self.store.put_episode(ep)
+        return Episode.model_validate(ep.body())
+
+    def get(self, eid: str) -> EpisodeRecord:
+        ep = self.store.get_episode(eid)
+        if ep is None:
+            raise not_found("episode", eid)
+        return ep
+
+    def end(self, eid: str) -> bool:
+        return self.store.delete_episode(eid)
+
+    async def step(self, eid: str, observation: list[float]) -> StepResponse:
+        ep = self.get(eid)
+        dom = self.served.domain(ep.domain)
+        obs = check_observation(dom, observation, False, "observation")
+        wps = np.asarray(ep.waypoints, dtype=np.float64)
+        k = ep.waypoint_index
+        full = dom.codec.with_waypoint(obs, wps[k])
+        pos = dom.codec.position(obs)
+        # The engine's bookkeeping: this observation still shows the waypoint it reaches; the next shows the next.
+        reached = ep.steps > 0 and math.dist(pos, wps[k]) <= dom.config.reward.waypoint_threshold
+        nxt = min(k + 1, len(wps) - 1) if reached else k
+        finished = math.dist(pos, wps[-1]) <= dom.config.reach_radius
+        step = ep.steps
+        after = replace(ep, waypoint_index=nxt, finished=finished, steps=step + 1)
+        noise = None if ep.deterministic else episode_noise(ep.seed, step // NOISE_BLOCK)[step % NOISE_BLOCK][None]
+        res = await self._act(StepJob(ep.domain, ep.view, full[None], noise, EpisodeAdvance(step, after)))
+        if not res.committed:  # committed before the answer leaves, or not at all
+            raise HttpError(409, "episode_conflict", f"episode {eid!r} was stepped or ended by another request "
+                            f"while this step ran; this step did not count", None)
+        return StepResponse(action=_action(res.vectors[0], res.polar[0]), waypoint_index=nxt, finished=finished,
+                            step=after.steps)
+
+    async def _act(self, job: StepJob) -> StepOutcome:
+        """A learned policy's rows join the step micro-batch; a scripted one costs microseconds, less than the
+        trip through the batcher."""
+        policy = self.served.domains[job.domain].policies[job.view]
+        if policy.batched:
+            return await self.batcher.submit(job)
+        return self.act_batch([job])[0]
+
+    async def act(self, domain: str, view: str, observations: list[list[float]], seeds: list[int] | None = None,
+                  steps: list[int] | None = None) -> list[Action]:
+        dom = self.served.domain(domain)
+        arrs = np.stack([check_observation(dom, o, True, f"observations.{i}") for i, o in enumerate(observations)])
+        noise = None
+        if seeds is not None:
+            assert steps is not None  # the schema asks for both
+            noise = policy_noise(np.asarray(seeds, np.uint64), np.asarray(steps, np.uint64))
+        res = await self._act(StepJob(domain, view, arrs, noise))
+        return [_action(v, p) for v, p in zip(res.vectors, res.polar, strict=True)]

@@ -1,0 +1,141 @@
+"""Planning: ``POST /v1/plan`` and the plans it keeps.
+
+A request is checked (``Planning.plan``), then joins the plan micro-batch; ``Planning.plan_batch`` runs a whole
+batch: one diffusion pass per domain (``DiffusionPlanner.sample_many``), one scoring pass per costmap
+(``models.costmap.path_costs`` and ``rank``), and one store transaction for every plan that found a valid path.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from models.costmap import path_costs, rank
+from models.diffusion.planner import PlanSamples
+
+from .batching import MicroBatcher, groups, split_rows
+from .config import Settings
+from .costmaps import Costmaps, blocked_by, default_costmap_id
+from .errors import invalid, not_found
+from .records import PlanRecord
+from .schemas.costmap import Zone
+from .schemas.plan import Candidate, PlanRequest, PlanResponse, Timings
+from .served_models import ServedModels
+from .store import Store
+from .telemetry import Telemetry
+
+
+@dataclass
+class PlanJob:
+    start: np.ndarray
+    hideouts: np.ndarray
+    num_samples: int
+    seed: int | None
+    domain: str
+    grid: np.ndarray  # the costmap with its live zones; jobs that share the same array are scored together
+    resolution: float
+    hard: list[Zone]  # impassable zones
+    request: dict[str, Any]  # the request as JSON, what the plan's record keeps
+    costmap_id: str
+    costmap_version: int
+    all_candidates: bool
+
+
+@dataclass
+class PlanResult:
+    samples: PlanSamples
+    candidates: list[Candidate]  # ranked; just the best unless all were asked for
+    plan_id: str | None  # None: no valid path, nothing stored
+    sample_ms: float
+    score_ms: float
+    batch_size: int
+
+
+class Planning:
+    def __init__(self, settings: Settings, store: Store, served: ServedModels, costmaps: Costmaps,
+                 telemetry: Telemetry) -> None:
+        self.settings = settings
+        self.store = store
+        self.served = served
+        self.costmaps = costmaps
+        s = settings
+        self.batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
+            "plan", self.plan_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, telemetry.batch,
+            gather_ms=s.plan_batch_gather_ms)
+
+    def plan_batch(self, jobs: list[PlanJob]) -> list[PlanResult]:
+        """The whole plan for a micro-batch: one diffusion pass per domain, one scoring pass per costmap, one
+        transaction for every plan that found a valid path. Results in the jobs' order; each is what the job
+        would get alone (seeded noise per request, row-wise scoring)."""
+        t0 = time.perf_counter()
+        samples: list[PlanSamples] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
+        for name, idx in groups(j.domain for j in jobs).items():
+            results = self.served.domains[name].planner.sample_many(
+                [(jobs[k].start, jobs[k].hideouts, jobs[k].num_samples, jobs[k].seed) for k in idx])
+            for k, smp in zip(idx, results, strict=True):
+                samples[k] = smp
+        t1 = time.perf_counter()
+        scores: list[tuple[np.ndarray, np.ndarray]] = [(np.empty(0), np.empty(0))] * len(jobs)
+        for idx in groups(id(j.grid) for j in jobs).values():
+            cost, length = path_costs(np.concatenate([samples[k].paths for k in idx]), jobs[idx[0]].grid,
+                                      jobs[idx[0]].resolution)
+            sizes = [len(samples[k].paths) for k in idx]
+            for k, c, n in zip(idx, split_rows(cost, sizes), split_rows(length, sizes), strict=True):
+                scores[k] = c, n
+        ranked, records = [], []
+        for job, smp, (cost, length) in zip(jobs, samples, scores, strict=True):
+            ok = smp.valid & ~blocked_by(smp.paths, job.grid.shape, job.resolution, job.hard)
+            order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
+            cands = [Candidate(waypoints=[(float(x), float(y)) for x, y in smp.paths[k]],
+                               hideout_index=int(smp.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
+                               length=float(length[k]), valid=bool(ok[k]))
+                     for k in (order if job.all_candidates else order[:1])]
+            plan_id = uuid.uuid4().hex if ok.any() else None
+            ranked.append((cands, plan_id))
+            if plan_id is not None:
+                records.append(PlanRecord(plan_id, job.domain, job.request, job.costmap_id,
+                                          job.costmap_version, cands[0]))
+        self.store.put_plans(records)  # committed before any answer leaves
+        score_ms = (time.perf_counter() - t1) * 1e3
+        return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs))
+                for smp, (cands, pid) in zip(samples, ranked, strict=True)]
+
+    async def plan(self, req: PlanRequest) -> PlanResponse:
+        t0 = time.perf_counter()
+        dom = self.served.domain(req.domain)
+        s = self.settings
+        n = req.num_samples if req.num_samples is not None else s.default_samples
+        if n > s.max_samples:
+            raise invalid("too_many_samples", f"num_samples {n} exceeds the limit {s.max_samples}", "num_samples")
+        if len(req.hideouts) > s.max_hideouts:
+            raise invalid("too_many_hideouts", f"{len(req.hideouts)} hideouts exceed the limit {s.max_hideouts}",
+                          "hideouts")
+        start = dom.check_point(req.start, "start")
+        hideouts = np.stack([dom.check_point(h, f"hideouts.{i}") for i, h in enumerate(req.hideouts)])
+        cm = self.costmaps.get(req.costmap_id or default_costmap_id(req.domain))
+        if cm.domain != req.domain:
+            raise invalid("costmap_domain", f"costmap {cm.id!r} belongs to {cm.domain!r}, not {req.domain!r}",
+                          "costmap_id")
+        grid, live = self.costmaps.effective(cm)
+        hard = [z for z in live if z.impassable]
+        res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, grid, cm.resolution, hard,
+                                                req.model_dump(mode="json"), cm.id, cm.version,
+                                                req.return_candidates))
+        if res.plan_id is None:
+            raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after {res.samples.rounds} "
+                          "sampling rounds" + (", impassable zones included)" if hard else ")"), None)
+        return PlanResponse(plan_id=res.plan_id, domain=req.domain, best=res.candidates[0],
+                            candidates=res.candidates if req.return_candidates else None, costmap_id=cm.id,
+                            costmap_version=cm.version,
+                            timings=Timings(sample_ms=res.sample_ms, score_ms=res.score_ms,
+                                            total_ms=(time.perf_counter() - t0) * 1e3, batch_size=res.batch_size))
+
+    def get(self, plan_id: str) -> PlanRecord:
+        plan = self.store.get_plan(plan_id)
+        if plan is None:
+            raise not_found("plan", plan_id)
+        return plan

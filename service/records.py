@@ -1,0 +1,110 @@
+"""What the store keeps, as typed records: costmaps (with and without their grid), plans, episodes, purge counts.
+
+``service.store`` reads and writes these and nothing looser; the resource modules (``costmaps``, ``planning``,
+``episodes``) build them. Plans and episodes are stored as JSON documents whose layout is ``body()``: the same
+keys as before the records existed, so a store file written by an older build still reads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+
+from .schemas.costmap import Zone
+from .schemas.plan import Candidate
+
+
+@dataclass
+class Costmap:
+    """A costmap with its grid. Mutable on purpose: a read-modify-write (``Store.update_costmap``) changes a copy's
+    zones and returns it as what to store."""
+
+    id: str
+    domain: str
+    grid: np.ndarray  # float64 (rows, cols), row 0 = top
+    resolution: float
+    version: int = 1
+    source: str = "uploaded"
+    zones: list[Zone] = field(default_factory=list)
+    updated_at: datetime = field(default_factory=lambda: datetime.now(UTC))
+
+    @property
+    def etag(self) -> str:
+        return f'"{self.id}-v{self.version}"'
+
+
+@dataclass(frozen=True)
+class CostmapSummary:
+    """A costmap's row without its grid: what listing needs."""
+
+    id: str
+    domain: str
+    version: int
+    source: str
+    resolution: float
+    rows: int
+    cols: int
+    zones: list[Zone]
+    updated_at: datetime
+
+    @property
+    def etag(self) -> str:
+        return f'"{self.id}-v{self.version}"'
+
+
+@dataclass(frozen=True)
+class PlanRecord:
+    """A plan that found a valid path: what was asked, on which costmap version, and the path chosen."""
+
+    plan_id: str
+    domain: str
+    request: dict[str, Any]  # the PlanRequest as JSON, kept as it was answered (it is read back by nobody)
+    costmap_id: str
+    costmap_version: int
+    best: Candidate
+
+    def body(self) -> dict[str, Any]:
+        return {"request": self.request, "costmap_id": self.costmap_id, "costmap_version": self.costmap_version,
+                "best": self.best.model_dump(mode="json")}
+
+    @classmethod
+    def from_body(cls, plan_id: str, domain: str, body: dict[str, Any]) -> PlanRecord:
+        return cls(plan_id, domain, body["request"], body["costmap_id"], int(body["costmap_version"]),
+                   Candidate.model_validate(body["best"]))
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """A served episode's state between steps. The field order is the stored JSON's key order."""
+
+    episode_id: str
+    domain: str
+    view: str
+    waypoints: list[tuple[float, float]]
+    waypoint_index: int
+    finished: bool
+    policy: str  # the served policy's name when the episode was created
+    steps: int
+    seed: int
+    deterministic: bool
+    created_at: str  # ISO 8601
+
+    def body(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_body(cls, body: dict[str, Any]) -> EpisodeRecord:
+        # Episodes stored before seeds existed have none: they replay with seed 0 and sampled actions, as then.
+        return cls(body["episode_id"], body["domain"], body["view"], [(float(x), float(y)) for x, y in
+                                                                      body["waypoints"]],
+                   int(body["waypoint_index"]), bool(body["finished"]), body["policy"], int(body["steps"]),
+                   int(body.get("seed", 0)), bool(body.get("deterministic", False)), body.get("created_at", ""))
+
+
+@dataclass(frozen=True)
+class Purged:
+    plans: int
+    episodes: int

@@ -1,0 +1,146 @@
+"""What each served domain loads, and what ``GET /v1/models`` says of it.
+
+Per domain: the diffusion planner, the low-level policy of each view (``served_policy``), and the default
+costmap (the shipped learned one, or the obstacle-only stand-in). A shipped file that does not load does not keep
+the service down: it is reported in ``problems`` (``/readyz`` says degraded) and a labelled stand-in is served.
+The checks every resource module makes of a domain's points also live here, beside the geometry they read.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import models
+from models.checkpoint import CHECKPOINT_DIR, CheckpointError
+from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid
+from models.diffusion.planner import DiffusionPlanner
+from sim.domains import DomainConfig, get_domain
+from sim.world import World, get_world
+
+from .errors import invalid
+from .schemas.common import ModelInfo
+from .served_policy import ObservationCodec, ServedPolicy, load_policy
+
+
+@dataclass(frozen=True)
+class DefaultGrid:
+    grid: np.ndarray
+    resolution: float
+    source: str
+    manifest: dict | None  # the learned costmap's manifest; None for the obstacle-only stand-in
+    problem: str | None = None  # why a shipped learned costmap is not served (a damaged file)
+
+
+def default_grid(cfg: DomainConfig, world: World) -> DefaultGrid:
+    """The domain's default costmap: the shipped learned costmap (models.costmap) if there is one, else the
+    obstacle-only map (0 everywhere, 1 on the obstacle pixels). A shipped file that does not load is not a quiet
+    downgrade: it is logged and reported (``problem``), and the stand-in is labelled as one."""
+    path = costmap_path(cfg.name)
+    try:
+        grid, resolution, manifest = load_costmap(cfg.name)
+    except CheckpointError as exc:
+        problem = None
+        if path.exists() or path.with_suffix(".json").exists():
+            problem = f"learned costmap {path.name} not served: {exc}"
+            logging.getLogger("service").error("%s; serving the obstacle-only stand-in", problem)
+        return DefaultGrid(obstacle_grid(cfg, world), RESOLUTION,
+                           "obstacle-only default (no learned costmap shipped)" if problem is None else
+                           "obstacle-only stand-in (the shipped learned costmap is damaged)", None, problem)
+    return DefaultGrid(grid, resolution,
+                       f"learned from rollouts ({manifest['weights']}, sha256 {manifest['sha256'][:12]})", manifest)
+
+
+@dataclass
+class ServedDomain:
+    config: DomainConfig
+    world: World
+    planner: DiffusionPlanner
+    codec: ObservationCodec
+    default_costmap: DefaultGrid  # what ``costmaps.Costmaps.install_default`` puts in the store at start
+    policies: dict[str, ServedPolicy] = field(default_factory=dict)
+
+    def check_point(self, p: tuple[float, float], field_name: str) -> np.ndarray:
+        """A point a request names (a start, a hideout, a waypoint): finite, on the map, clear of obstacles."""
+        cfg = self.config
+        x, y = float(p[0]), float(p[1])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise invalid("not_finite", f"{field_name} must be finite numbers", field_name)
+        if not (0 <= x <= cfg.width - 1 and 0 <= y <= cfg.height - 1):
+            raise invalid("off_map", f"{field_name} ({x:g}, {y:g}) lies outside the {cfg.width} x {cfg.height} map "
+                          f"(cells 0..{cfg.width - 1}, 0..{cfg.height - 1})", field_name)
+        g = self.planner.geometry
+        for cx, cy in g.circles:
+            if math.hypot(x - cx, y - cy) <= g.obstacle_clearance:
+                raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) lies within {g.obstacle_clearance:g} "
+                              f"cells of the obstacle at ({cx:g}, {cy:g})", field_name)
+        if self.world.land is not None and self.world.land[int(round(x)), int(round(y))]:
+            raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) is on land", field_name)
+        return np.array([x, y])
+
+
+class ServedModels:
+    def __init__(self, domain_names: tuple[str, ...]) -> None:
+        self.domains: dict[str, ServedDomain] = {}
+        self.problems: list[str] = []  # shipped models that are not served (damaged files): /readyz says degraded
+        for name in domain_names:
+            cfg = get_domain(name)
+            codec = ObservationCodec.for_domain(cfg)
+            world = get_world(cfg)
+            planner = models.load_planner(name)
+            policies: dict[str, ServedPolicy] = {}
+            for view in ("global", "local"):
+                policies[view], problem = load_policy(cfg, view, codec)
+                if problem is not None:
+                    self.problems.append(problem)
+            default = default_grid(cfg, world)
+            if default.problem is not None:
+                self.problems.append(default.problem)
+            dom = ServedDomain(cfg, world, planner, codec, default, policies)
+            self.domains[name] = dom
+            dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
+
+    def domain(self, name: str, field_name: str = "domain") -> ServedDomain:
+        dom = self.domains.get(name)
+        if dom is None:
+            raise invalid("unknown_domain", f"domain {name!r} is not served; served: {sorted(self.domains)}",
+                          field_name)
+        return dom
+
+    def catalog(self) -> list[ModelInfo]:
+        """Every served model with its manifest's summary; stand-ins are listed too, labelled untrained."""
+        out = []
+        for name, dom in self.domains.items():
+            manifest = json.loads((CHECKPOINT_DIR / f"{name}_diffusion.json").read_text())
+            out.append(ModelInfo(name=f"{name}_diffusion", domain=name, kind="diffusion",
+                                 version=manifest["sha256"][:12], sha256=manifest["sha256"],
+                                 parameters=manifest["parameters"], trained=True,
+                                 summary={"metrics": manifest.get("metrics"), "command": manifest.get("command"),
+                                          "training_seconds": manifest.get("training_seconds"),
+                                          "inference_steps": manifest.get("inference_steps"),
+                                          "data": {k: manifest.get("data", {}).get(k) for k in ("file", "train",
+                                                                                                "val")}}))
+            for view, policy in dom.policies.items():
+                pm: dict = getattr(policy, "manifest", {})
+                actor = getattr(policy, "actor", None)  # the served network only, not the critics kept for resuming
+                out.append(ModelInfo(name=f"{name}_policy_{view}", domain=name, kind="policy",
+                                     version=pm.get("sha256", "scripted")[:12], sha256=pm.get("sha256", ""),
+                                     parameters=sum(p.numel() for p in actor.parameters()) if actor else 0,
+                                     trained=policy.trained,
+                                     summary={"policy": policy.name, "metrics": pm.get("metrics"),
+                                              "command": pm.get("command"),
+                                              "training_seconds": pm.get("training_seconds")}))
+            cm = dom.default_costmap.manifest
+            if cm is not None:
+                out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version=cm["sha256"][:12],
+                                     sha256=cm["sha256"], parameters=int(cm["parameters"]), trained=True,
+                                     summary={"metrics": cm.get("metrics"), "command": cm.get("command")}))
+            else:  # the obstacle-only grid: nothing learned, and labelled so
+                out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version="stand-in",
+                                     sha256="", parameters=0, trained=False,
+                                     summary={"costmap": "obstacle-only stand-in (no learned costmap is served)"}))
+        return out

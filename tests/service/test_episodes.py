@@ -1,0 +1,198 @@
+"""/v1/episodes and /v1/policy/act (``service.episodes``): a served episode is the in-process one, acting,
+the step micro-batch, concurrent steps in one process and across worker processes."""
+
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+import sim
+from models.sac import load_actor, policy_noise
+from service.config import Settings
+
+from .common import episode_path, make_client
+
+
+def test_served_episode_follows_the_plan(client: TestClient) -> None:
+    env = sim.make("prisoner_escape", reward="rl")
+    obs, info = env.reset(seed=1_000_001)
+    start = info["evader_position"].tolist()
+    hideouts = env.engine.state.hideouts[0].tolist()
+    plan = client.post("/v1/plan", json={"domain": "prisoner_escape", "start": start, "hideouts": hideouts,
+                                         "seed": 1}).json()
+    ep = client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"], "seed": 5})
+    assert ep.status_code == 201 and ep.json()["seed"] == 5
+    eid = ep.json()["episode_id"]
+    # The same run in-process: the plan's path in the engine, the shipped actor with the same noise.
+    twin = sim.make("prisoner_escape", reward="piece", action_mode="vector")
+    twin.reset(seed=1_000_001, options={"waypoints": plan["best"]["waypoints"]})
+    local = load_actor("prisoner_escape")  # shipped; the served policy of this episode
+    index, done, t = [], False, 0
+    while not done:
+        r = client.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()})
+        assert r.status_code == 200
+        body = r.json()
+        index.append(body["waypoint_index"])
+        want = local.act(twin.engine.obs, policy_noise(np.array([5]), np.array([t])))[0]
+        np.testing.assert_array_equal(body["action"]["vector"], want)  # the same bits, served or not
+        twin.step(want)
+        obs, _, term, trunc, info = env.step(np.array([body["action"]["speed"], body["action"]["heading"]]))
+        done, t = term or trunc, t + 1
+    assert index == sorted(index) and (info["episode"]["success"] == 0.0 or index[-1] == 9)
+    assert client.get(f"/v1/episodes/{eid}").json()["steps"] == len(index)
+    bad = client.post(f"/v1/episodes/{eid}/step", json={"observation": [0.0] * 24})
+    assert bad.status_code == 422 and bad.json()["error"]["code"] == "bad_observation"
+    assert client.delete(f"/v1/episodes/{eid}").status_code == 204
+    assert client.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()}).status_code == 404
+    r = client.post("/v1/episodes", json={"domain": "prisoner_escape"})
+    assert r.status_code == 422
+    r = client.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": [[0, 0]] * 3})
+    assert r.json()["error"]["code"] == "bad_waypoints"
+
+
+def test_policy_act_batch(client: TestClient) -> None:
+    venv = sim.make_vec("prisoner_escape", num_envs=4, reward="piece")
+    obs, _ = venv.reset(seed=3)
+    r = client.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": obs.tolist()})
+    assert r.status_code == 200
+    acts = r.json()["actions"]
+    assert len(acts) == 4 and all(0 <= a["speed"] <= 15 for a in acts)
+    wp = obs[:, venv.engine.layout.slice("waypoint")]
+    heading = np.array([a["heading"] for a in acts])
+    off = np.abs(np.angle(np.exp(1j * (heading - np.arctan2(wp[:, 1], wp[:, 0])))))
+    assert (off < 1.0).all()  # at the start the low level heads roughly for its waypoint (nothing chases yet)
+    again = client.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": obs.tolist()})
+    assert again.json()["actions"] == acts  # without seeds: the deterministic action
+    seeded = {"domain": "prisoner_escape", "observations": obs.tolist(), "seeds": [1, 2, 3, 4], "steps": [0] * 4}
+    s1 = client.post("/v1/policy/act", json=seeded).json()["actions"]
+    assert s1 == client.post("/v1/policy/act", json=seeded).json()["actions"] and s1 != acts
+    for bad in ({"seeds": [1, 2, 3, 4]}, {"seeds": [1], "steps": [0]}, {"seeds": [-1] * 4, "steps": [0] * 4}):
+        r = client.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": obs.tolist(), **bad})
+        assert r.status_code == 422, bad
+    short = client.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": [obs[0, :25].tolist()]})
+    assert short.status_code == 422 and short.json()["error"]["field"] == "observations.0"
+
+
+def test_steps_of_a_batched_policy_go_through_the_step_batcher(tmp_path) -> None:
+    with make_client(tmp_path) as c:
+        services = c.app.state.services
+        services.served.domains["prisoner_escape"].policies["global"].batched = True  # as a learned actor would be
+        obs, path = episode_path()
+        eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()["episode_id"]
+        r = c.post(f"/v1/episodes/{eid}/step", json={"observation": obs})
+        assert r.status_code == 200 and 0 < r.json()["action"]["speed"] <= 15
+        assert 'drp_batch_size_count{batcher="step"} 1.0' in c.get("/metrics").text
+
+
+def test_concurrent_steps_commit_together_and_a_double_step_is_refused(tmp_path) -> None:
+    """One micro-batch: eight episodes advance in one transaction; two steps of one episode at once count once."""
+    import asyncio
+
+    from service.core import Services
+    from service.errors import HttpError
+
+    services = Services(Settings(data_dir=tmp_path))
+    obs, path = episode_path()
+    eids = [services.episodes.create("prisoner_escape", "global", None, path, seed=k).episode_id for k in range(8)]
+    sizes: list[int] = []
+    services.episodes.batcher.on_batch = lambda _, n: sizes.append(n)
+
+    async def run() -> list:
+        await services.start()
+        try:
+            steps = [services.episodes.step(e, obs) for e in [*eids, eids[0]]]
+            return await asyncio.gather(*steps, return_exceptions=True)
+        finally:
+            await services.stop()
+
+    out = asyncio.run(run())
+    assert sizes == [9]  # read in one loop iteration, run as one batch
+    assert [r.step for r in out[:8]] == [1] * 8
+    assert isinstance(out[8], HttpError) and out[8].status == 409 and out[8].code == "episode_conflict"
+    reopened = Services(Settings(data_dir=tmp_path))  # what was acknowledged is in the file
+    assert [reopened.episodes.get(e).steps for e in eids] == [1] * 8
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _serve(data_dir, port: int):
+    """``python -m service`` in a subprocess on ``port`` with the store in ``data_dir``, once /readyz answers."""
+    import os
+    import subprocess
+    import sys
+
+    import httpx
+
+    env = {**os.environ, "DRP_DATA_DIR": str(data_dir), "DRP_ACCESS_LOG": "false"}
+    proc = subprocess.Popen([sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(port)], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 180  # numba and torch load from cold caches on a busy machine
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"server on port {port} exited: {proc.stderr.read().decode()[-2000:]}")
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=2).status_code == 200:
+                return proc
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    proc.kill()
+    raise RuntimeError(f"server on port {port} not ready in 180 s")
+
+
+def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
+    """Two server processes on one store (what DRP_WORKERS=2 runs), one client each, released together by a
+    barrier and stepping one episode as fast as they can through the served route: the two read-modify-writes
+    overlap, so some steps must come back 409 ``episode_conflict``; every 2xx is one step of the stored count,
+    with its own step number, and nothing acknowledged is missing."""
+    import threading
+
+    import httpx
+
+    obs, path = episode_path()
+    servers = [_serve(tmp_path, _free_port()) for _ in range(2)]
+    try:
+        urls = [f"http://127.0.0.1:{proc.args[-1]}" for proc in servers]
+        eid = httpx.post(f"{urls[0]}/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()[
+            "episode_id"]
+        barrier = threading.Barrier(len(urls))
+        answers: list[list[tuple[int, dict]]] = [[] for _ in urls]
+
+        def client(k: int) -> None:
+            with httpx.Client(base_url=urls[k], timeout=30) as http:
+                http.get("/healthz")  # connected before the race starts
+                barrier.wait()
+                for _ in range(300):
+                    r = http.post(f"/v1/episodes/{eid}/step", json={"observation": obs})
+                    answers[k].append((r.status_code, r.json()))
+
+        threads = [threading.Thread(target=client, args=(k,)) for k in range(len(urls))]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        final = httpx.get(f"{urls[1]}/v1/episodes/{eid}").json()
+    finally:
+        for proc in servers:
+            proc.terminate()
+            proc.wait(timeout=30)
+    every = [a for per in answers for a in per]
+    assert {code for code, _ in every} <= {200, 409}
+    conflicts = [body for code, body in every if code == 409]
+    assert conflicts and all(b["error"]["code"] == "episode_conflict" for b in conflicts)  # they did race
+    assert all(any(code == 200 for code, _ in per) for per in answers)  # and both processes committed steps
+    steps = sorted(body["step"] for code, body in every if code == 200)
+    assert steps == list(range(1, len(steps) + 1))  # no step number acknowledged twice, none skipped
+    assert final["steps"] == len(steps)  # and the store counts exactly the acknowledged ones

@@ -1,0 +1,51 @@
+"""/healthz, /readyz, /v1/models (``service.served_models``), /metrics (``service.telemetry``), the OpenAPI
+document."""
+
+from __future__ import annotations
+
+import warnings
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+from models.costmap import costmap_path
+from models.sac import actor_path
+
+from .common import DEFAULT, PLAN
+
+
+def test_health_ready_models_metrics(client: TestClient) -> None:
+    assert client.get("/healthz").json() == {"status": "ok"}
+    ready = client.get("/readyz").json()
+    assert ready["ready"] and ready["models"] == ["narco_interdiction", "prisoner_escape"]
+    models = client.get("/v1/models").json()
+    diff = [m for m in models if m["kind"] == "diffusion"]
+    assert {m["domain"] for m in diff} == {"prisoner_escape", "narco_interdiction"}
+    assert all(len(m["sha256"]) == 64 and m["parameters"] > 100_000 and m["trained"] for m in diff)
+    policies = {m["name"]: m for m in models if m["kind"] == "policy"}
+    for view in ("global", "local"):  # the shipped SAC low level (both views are in models/checkpoints/)
+        assert actor_path("prisoner_escape", view).exists()
+        p = policies[f"prisoner_escape_policy_{view}"]
+        assert p["trained"] and len(p["sha256"]) == 64 and p["parameters"] > 70_000
+    narco = policies["narco_interdiction_policy_global"]  # none shipped: the labelled stand-in
+    assert not narco["trained"] and "stand-in" in narco["summary"]["policy"]
+    assert costmap_path("prisoner_escape").exists()  # the shipped learned costmap is the default one
+    assert any(m["kind"] == "costmap" and m["domain"] == "prisoner_escape" for m in models)
+    assert client.get(f"/v1/costmaps/{DEFAULT}").json()["source"].startswith("learned")
+    client.post("/v1/plan", json=PLAN)
+    text = client.get("/metrics").text
+    assert 'drp_requests_total{method="POST",route="/v1/plan",status="200"}' in text
+    assert "drp_batch_size_bucket" in text and "drp_queue_depth" in text
+
+
+def test_openapi_document_lists_every_route_with_examples(client: TestClient) -> None:
+    doc = client.get("/openapi.json").json()
+    paths = set(doc["paths"])
+    assert {"/v1/plan", "/v1/costmaps", "/v1/costmaps/{costmap_id}", "/v1/costmaps/{costmap_id}/zones",
+            "/v1/costmaps/{costmap_id}/zones/{zone_id}", "/v1/costmaps/{costmap_id}/image.png", "/v1/episodes",
+            "/v1/episodes/{episode_id}/step", "/v1/policy/act", "/v1/models", "/healthz", "/readyz",
+            "/metrics"} <= paths
+    schemas = doc["components"]["schemas"]
+    assert schemas["PlanRequest"].get("examples") and schemas["ZoneIn"].get("examples")
+    assert "ErrorResponse" in schemas
