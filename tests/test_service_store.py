@@ -21,6 +21,7 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 import models.costmap
+import models.sac
 from models.checkpoint import CHECKPOINT_DIR
 from service.app import create_app
 from service.byte_cache import ByteBoundedCache
@@ -177,6 +178,24 @@ def _bulky_plans() -> list[PlanRecord]:
     """300 plans of about 3 KB each: a store file of many pages."""
     best = Candidate(waypoints=[(0.0, 0.0)], hideout_index=0, cost=0.0, length=0.0, valid=True)
     return [PlanRecord(f"p{k}", "prisoner_escape", {"blob": "x" * 3000}, DEFAULT, 1, best) for k in range(300)]
+
+
+def test_a_damaged_policy_checkpoint_is_a_labelled_stand_in_and_readyz_says_degraded(tmp_path: Path,
+                                                                                     monkeypatch) -> None:
+    shipped = CHECKPOINT_DIR / "prisoner_escape_sac_global.safetensors"
+    ckpts = tmp_path / "ckpt"
+    ckpts.mkdir()
+    shutil.copy(shipped.with_suffix(".json"), ckpts)
+    (ckpts / shipped.name).write_bytes(shipped.read_bytes()[:-100])  # truncated
+    monkeypatch.setattr(models.sac, "CHECKPOINT_DIR", ckpts)  # the other policies are simply not there
+    with _client(tmp_path / "data") as c:
+        policies = {m["name"]: m for m in c.get("/v1/models").json() if m["kind"] == "policy"}
+        damaged = policies["prisoner_escape_policy_global"]
+        assert damaged["trained"] is False and "stand-in" in damaged["summary"]["policy"]
+        ready = c.get("/readyz").json()
+        assert ready["status"] == "degraded"
+        assert [p for p in ready["problems"] if "sac" in p] == [
+            p for p in ready["problems"] if "prisoner_escape_sac_global" in p] != []  # only the damaged file
 
 
 def _filled_store(path: Path) -> None:
