@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: serve demo test test-all lint bench bench-service table1 clean
+.PHONY: serve demo test test-all lint bench bench-service table1 table2 clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -52,6 +52,18 @@ table1: $(STAMP)
 	  done; \
 	  $(PY) benchmarks/table1.py benchmarks/results --domain $(DOMAIN) --suffix "$$3"; \
 	done
+
+# The paper's Table II: a new sensor layout, only the costmap rebuilt (Algorithm 3), the planner and the low level
+# reused; the original costmap as an extra row. `make table2 DOMAIN=narco_interdiction` for Narco's new sensors.
+VARIANT = $(if $(filter narco_interdiction,$(DOMAIN)),narco_interdiction_new_sensors,prisoner_escape_new_cameras)
+T2 = benchmarks/results/table2_$(if $(filter narco_interdiction,$(DOMAIN)),narco,prisoner)
+table2: $(STAMP)
+	$(PY) -m models.costmap --domain $(VARIANT) --episodes 1500 --batch 250 --threads 1
+	$(PY) -m sim.bench --domain $(VARIANT) --plugin models.bench_methods --methods $(TABLE1) --view global \
+	  --episodes 100 --workers 2 --out $(T2)
+	$(PY) -m sim.bench --domain $(VARIANT) --plugin models.bench_methods --methods diffusion_rl_map_old_costmap \
+	  --view global --episodes 100 --workers 2 --out $(T2)_old_costmap
+	$(PY) benchmarks/table2.py $(T2) --extra $(T2)_old_costmap
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache
