@@ -227,3 +227,18 @@ def test_narco_spawn_box_and_boats_on_water() -> None:
     boats = e.state.pursuer_pos[:, 1:].reshape(-1, 2).astype(int)
     assert not world.land[boats[:, 0], boats[:, 1]].any()
     assert len(world.cameras) == 40
+
+
+def test_splitmix64_is_one_formula_in_the_kernels_the_seeding_and_numpy() -> None:
+    """The engine's streams, the episode seeding and the policies' action noise share one SplitMix64 (sim.engine.rng):
+    the kernel's draw equals numpy's, and the seeding is pinned to the values every shipped result was made with."""
+    from sim.engine import kernels
+    from sim.engine.rng import seed_state, splitmix64
+
+    states = np.array([0, 1, 123, 2**63, 2**64 - 1], dtype=np.uint64)
+    expected = splitmix64(states)
+    rng = states.copy()
+    drawn = np.array([kernels.rng_next(rng, b) for b in range(len(rng))], dtype=np.uint64)
+    assert np.array_equal(drawn, expected) and not np.array_equal(rng, states)  # the kernel also advanced the state
+    assert [seed_state(s) for s in (0, 1, 1_000_001, 2**64 - 1)] == [
+        10112171489718117281, 8048182928030738112, 17195522703981569519, 868122718253658421]

@@ -14,6 +14,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .rng import GOLDEN, mix64_jit
+
 # Leg kinds of the pursuit heuristic (§11).
 LEG_GOTO = 1  # 'l'
 LEG_SPIRAL = 2  # 'ls'
@@ -24,20 +26,15 @@ REWARD_NONE = 0
 REWARD_RL = 1
 REWARD_PIECE = 2
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
 _INV53 = 1.0 / 9007199254740992.0
 
 
 # ----------------------------------------------------------------------------------------------- randomness
 @njit(cache=True, _nrt=False)
 def rng_next(rng, b):
-    z = rng[b] + _GOLDEN
+    z = rng[b] + GOLDEN
     rng[b] = z
-    z = (z ^ (z >> np.uint64(30))) * _MIX1
-    z = (z ^ (z >> np.uint64(27))) * _MIX2
-    return z ^ (z >> np.uint64(31))
+    return mix64_jit(z)
 
 
 @njit(cache=True, _nrt=False)
