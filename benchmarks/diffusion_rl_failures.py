@@ -23,7 +23,7 @@ from sim.runner import prepare
 
 
 def play(domain: str, view: str, method: str, seeds: list[int]) -> list[dict]:
-    engine, policy = prepare(domain, view, method, seeds, plugins=["models.bench_methods"])
+    engine, policy = prepare(domain, view, method, seeds, plugins=["models.learned_methods"])
     s = engine.state
     n = len(seeds)
     last_advance = np.zeros(n, np.int64)

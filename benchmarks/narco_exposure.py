@@ -28,7 +28,7 @@ def play(domain: str, view: str, method: str, seeds: list[int]) -> list[dict]:
     world = get_world(cfg)
     plane = [p.name for p in cfg.pursuers].index("plane")
     beta = cfg.pursuers[plane].beta
-    engine, policy = prepare(domain, view, method, seeds, plugins=["models.bench_methods"])
+    engine, policy = prepare(domain, view, method, seeds, plugins=["models.learned_methods"])
     s = engine.state
     n = len(seeds)
     live_steps = np.zeros(n)

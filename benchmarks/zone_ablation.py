@@ -4,7 +4,7 @@ keeps out of it.
     python benchmarks/zone_ablation.py [--episodes 100] [--radius 300] [--out benchmarks/results/zone_ablation]
 
 For each episode (seeds 1,000,001 onward): Diffusion-RL-Map's 30 candidates are scored on the learned costmap
-(``models.costmap.select``, the scoring the service runs); a circular zone of cost 1 (the paper's demonstration
+(``models.path_scoring.select``, the scoring the service runs); a circular zone of cost 1 (the paper's demonstration
 radius, 300 cells) is centred on the chosen path's middle waypoint and merged the way the service merges zones
 (``service.costmaps.effective_grid``); the selection runs again. Both paths are played by the SAC low level on the
 same episode seed. Reported: how often the choice changed, how many steps the evader spent inside the zone on each
@@ -21,8 +21,9 @@ import numpy as np
 from tqdm import tqdm
 
 import models
-from models.bench_methods import SacFollower
-from models.costmap import load_costmap, select
+from models.costmap import load_costmap
+from models.learned_methods import SacFollower
+from models.path_scoring import select
 from service.costmaps import Costmap, effective_grid
 from service.schemas.costmap import Zone
 from sim.domains import get_domain

@@ -2,7 +2,7 @@
 resource behind ``/v1/costmaps`` (``Costmaps``: the per-worker cache, uploads, zones, the installed defaults).
 
 Effective map = max(base grid, rasterised active zones) (method.md §7). Scoring a path on it (method.md §6) is
-``models.costmap.path_costs``, the one the benchmarks use; here only impassable zones are checked: they invalidate
+``models.path_scoring.path_costs``, the one the benchmarks use; here only impassable zones are checked: they invalidate
 any candidate with a dense point inside. Which "costmap" module is which: ``docs/architecture.md``.
 """
 
@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from starlette.concurrency import run_in_threadpool
 
-from models.costmap import path_pixels
+from models.path_scoring import path_pixels
 
 from .byte_cache import ByteBoundedCache
 from .config import Settings
@@ -71,7 +71,7 @@ def effective_grid(cm: Costmap, now: datetime | None = None) -> tuple[np.ndarray
 
 
 def blocked_by(paths: np.ndarray, shape: tuple[int, int], resolution: float, hard: list[Zone]) -> np.ndarray:
-    """Per path: does a dense point fall in an impassable zone. (The cost itself is ``models.costmap.path_costs``,
+    """Per path: does a dense point fall in an impassable zone. (The cost itself is ``models.path_scoring.path_costs``,
     the scoring the benchmark and the costmap study use too.)"""
     blocked = np.zeros(len(paths), dtype=bool)
     if hard:

@@ -17,7 +17,7 @@ from datetime import UTC, datetime
 
 import numpy as np
 
-from models.sac import policy_noise
+from models.trained_actor import policy_noise
 from sim.envs import vector_to_polar
 
 from .batching import MicroBatcher, groups, split_rows

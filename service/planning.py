@@ -2,7 +2,7 @@
 
 A request is checked (``Planning.plan``), then joins the plan micro-batch; ``Planning.plan_batch`` runs a whole
 batch: one diffusion pass per domain (``DiffusionPlanner.sample_many``), one scoring pass per costmap
-(``models.costmap.path_costs`` and ``rank``), and one store transaction for every plan that found a valid path.
+(``models.path_scoring.path_costs`` and ``rank``), and one store transaction for every plan that found a valid path.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from models.costmap import path_costs, rank
 from models.diffusion.planner import PlanSamples
+from models.path_scoring import path_costs, rank
 
 from .batching import MicroBatcher, groups, split_rows
 from .config import Settings

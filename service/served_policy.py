@@ -2,8 +2,8 @@
 evaders, another thing), and the observation codec of served episodes.
 
 The served policy of a (domain, view) is the shipped SAC low level, ``models/checkpoints/<domain>_sac_<view>
-.safetensors`` with its manifest (``models.sac.load_actor``). Where none is shipped the service serves a clearly
-labelled scripted stand-in, the waypoint follower of the 'Diffusion only' baseline; dropping a checkpoint in and
+.safetensors`` with its manifest (``models.trained_actor.load_actor``). Where none is shipped the service serves a
+clearly labelled scripted stand-in, the waypoint follower of the 'Diffusion only' baseline; dropping a checkpoint in and
 restarting swaps the trained actor in.
 """
 
@@ -16,7 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from models.checkpoint import CheckpointError
-from models.sac import actor_path, load_actor
+from models.trained_actor import actor_path, load_actor
 from sim.domains import DomainConfig
 from sim.engine.layout import ObservationLayout
 

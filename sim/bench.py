@@ -152,11 +152,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--map-seed", type=int, default=None, help="synthesize the map from this seed instead")
     parser.add_argument("--plugin", action="append", default=[], help="module that registers more methods")
     parser.add_argument("--server", default=None, help="play the served methods through this API (loads the "
-                        "client's plugin 'clients.bench_methods' by name)")
+                        "client's plugin 'clients.served_methods' by name)")
     args = parser.parse_args(argv)
     if args.server:
         os.environ["DRP_BENCH_SERVER"] = args.server  # read by the plugin in this process and in the workers
-        args.plugin.append("clients.bench_methods")
+        args.plugin.append("clients.served_methods")
     for plugin in args.plugin:
         importlib.import_module(plugin)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]

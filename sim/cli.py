@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--first-seed", type=int, default=1_000_001)
     run.add_argument("--render", type=Path, default=None, help="folder for a PNG and an MP4 per episode")
     run.add_argument("--plugin", action="append", default=[], help="module that registers more methods "
-                     "(models.bench_methods: the learned ones)")
+                     "(models.learned_methods: the learned ones)")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")

@@ -122,6 +122,6 @@ def test_benchmark_through_the_server_matches_in_process(server: str, monkeypatc
     seeds = [1_000_001, 1_000_002]
     for method in ("diffusion_rl", "diffusion_rl_map"):
         served = run_episodes("prisoner_escape", "global", f"served_{method}", seeds,
-                              plugins=["clients.bench_methods"])
-        local = run_episodes("prisoner_escape", "global", method, seeds, plugins=["models.bench_methods"])
+                              plugins=["clients.served_methods"])
+        local = run_episodes("prisoner_escape", "global", method, seeds, plugins=["models.learned_methods"])
         assert served == local, method

@@ -203,9 +203,9 @@ def test_diffusion_only_method_through_the_benchmark_plugin() -> None:
     from sim.runner import prepare, run_episodes
 
     seeds = [1_000_001, 1_000_002, 1_000_003]
-    episodes = run_episodes("prisoner_escape", "global", "diffusion_only", seeds, plugins=["models.bench_methods"])
+    episodes = run_episodes("prisoner_escape", "global", "diffusion_only", seeds, plugins=["models.learned_methods"])
     assert all(e["success"] == 1.0 for e in episodes)
-    engine, _ = prepare("prisoner_escape", "global", "diffusion_only", seeds[:1], plugins=["models.bench_methods"])
+    engine, _ = prepare("prisoner_escape", "global", "diffusion_only", seeds[:1], plugins=["models.learned_methods"])
     planner = models.shipped_planner("prisoner_escape")
     s = engine.state
     target = s.hideouts[0][np.random.default_rng(seeds[0]).integers(3)]

@@ -1,4 +1,4 @@
-"""The low level (issue 6): the actor's contract, the shipped checkpoints, training smoke runs, the costmap builder
+"""The low level: the actor's contract, the shipped checkpoints, training smoke runs, the costmap builder
 and selection on it."""
 
 from __future__ import annotations
@@ -16,12 +16,12 @@ from models.costmap import (
     finish,
     load_costmap,
     obstacle_grid,
-    path_costs,
     risk_events,
-    select,
 )
-from models.sac import Actor, FeatureSpec, actor_path, load_actor, policy_noise
+from models.path_scoring import path_costs, select
+from models.sac import Actor, FeatureSpec
 from models.train_sac import main
+from models.trained_actor import actor_path, load_actor, policy_noise
 
 PE = sim.get_domain("prisoner_escape")
 
@@ -202,7 +202,7 @@ def test_every_table1_method_runs_from_the_shipped_checkpoints(view: str) -> Non
     from sim.runner import run_episodes
 
     for method in ("a_star", "rrt_star", "vo", "ddpg", "sac", "diffusion_only", "diffusion_rl", "diffusion_rl_map"):
-        (episode,) = run_episodes("prisoner_escape", view, method, [1_000_001], plugins=["models.bench_methods"])
+        (episode,) = run_episodes("prisoner_escape", view, method, [1_000_001], plugins=["models.learned_methods"])
         assert episode["time"] > 0 and episode["score"] == 50 * (2 * episode["success"] - 1) - episode["detections"]
 
 
@@ -223,8 +223,8 @@ def test_path_cost_is_the_spec_formula() -> None:
 def test_path_scoring_kernel_is_the_numpy_formula_to_the_bit() -> None:
     """``path_pixels``/``path_costs`` run as numba kernels; the reference is the vectorised numpy formula they
     replaced (the Table I and ablation numbers were made with it), for whole and fractional resolutions."""
-    from models.costmap import path_pixels
     from models.diffusion.geometry import densify
+    from models.path_scoring import path_pixels
 
     rng = np.random.default_rng(4)
     for resolution in (10.0, 12.5, 7.3):
@@ -245,7 +245,7 @@ def test_path_scoring_kernel_is_the_numpy_formula_to_the_bit() -> None:
 
 
 def test_rank_orders_valid_by_cost_then_length_then_index() -> None:
-    from models.costmap import rank
+    from models.path_scoring import rank
 
     rng = np.random.default_rng(5)
     for _ in range(50):

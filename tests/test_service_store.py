@@ -21,7 +21,7 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 import models.costmap
-import models.sac
+import models.trained_actor
 from models.checkpoint import CHECKPOINT_DIR
 from service.app import create_app
 from service.byte_cache import ByteBoundedCache
@@ -187,7 +187,7 @@ def test_a_damaged_policy_checkpoint_is_a_labelled_stand_in_and_readyz_says_degr
     ckpts.mkdir()
     shutil.copy(shipped.with_suffix(".json"), ckpts)
     (ckpts / shipped.name).write_bytes(shipped.read_bytes()[:-100])  # truncated
-    monkeypatch.setattr(models.sac, "CHECKPOINT_DIR", ckpts)  # the other policies are simply not there
+    monkeypatch.setattr(models.trained_actor, "CHECKPOINT_DIR", ckpts)  # the other policies are simply not there
     with _client(tmp_path / "data") as c:
         policies = {m["name"]: m for m in c.get("/v1/models").json() if m["kind"] == "policy"}
         damaged = policies["prisoner_escape_policy_global"]

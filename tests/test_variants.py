@@ -10,7 +10,7 @@ import pytest
 
 from models.checkpoint import CHECKPOINT_DIR
 from models.costmap import costmap_path, load_costmap, main, risk_rule
-from models.sac import actor_path
+from models.trained_actor import actor_path
 from sim.domains import (
     NARCO_INTERDICTION,
     NARCO_INTERDICTION_NEW_SENSORS,
@@ -103,7 +103,7 @@ def test_the_old_costmap_row_plays_the_original_selection_on_the_new_cameras() -
     from sim.runner import prepare
 
     seeds = [1_000_001, 1_000_002]
-    plugins = ["models.bench_methods"]
+    plugins = ["models.learned_methods"]
     variant, _ = prepare("prisoner_escape_new_cameras", "global", "diffusion_rl_map_old_costmap", seeds, plugins)
     original, _ = prepare("prisoner_escape", "global", "diffusion_rl_map", seeds, plugins)
     np.testing.assert_array_equal(variant.state.waypoints, original.state.waypoints)

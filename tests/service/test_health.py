@@ -10,7 +10,7 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 from models.costmap import costmap_path
-from models.sac import actor_path
+from models.trained_actor import actor_path
 
 from .common import DEFAULT, PLAN
 

@@ -10,7 +10,7 @@ API key, if any, in ``DRP_API_KEY``) and plays ``served_<m>`` for every requeste
   (zones included), stepped by the served policy.
 
 Served episodes are created with the episode seed, so the served policy draws the same action noise as the
-in-process one (``models.sac.policy_noise``): the same seeds give the same numbers.
+in-process one (``models.trained_actor.policy_noise``): the same seeds give the same numbers.
 """
 
 from __future__ import annotations

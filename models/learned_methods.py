@@ -1,10 +1,10 @@
-"""Learned methods for ``python -m sim.bench --plugin models.bench_methods`` (all from the shipped checkpoints).
+"""Learned methods for ``python -m sim.bench --plugin models.learned_methods`` (all from the shipped checkpoints).
 
 - ``diffusion_only`` (baselines.md §6): one diffusion path per episode, to a hideout drawn uniformly from the
   episode's three (both seeded by the episode seed), followed at full speed by the scripted waypoint follower.
 - ``diffusion_rl``: the same path, followed by the trained SAC low level (the hierarchy of the paper).
 - ``diffusion_rl_map``: 30 diffusion paths (10 per hideout, one batch, seeded by the episode), the lowest-cost valid
-  one on the domain's learned costmap (``models.costmap.select``, the service's scoring), followed by SAC.
+  one on the domain's learned costmap (``models.path_scoring.select``, the service's scoring), followed by SAC.
 - ``sac``, ``ddpg``: the RL-only baselines, no waypoints, trained on the 'rl' reward.
 - ``diffusion_rl_det``, ``diffusion_rl_map_det``: the same with the actor's mean action instead of a sample.
 - ``diffusion_rl_map_old_costmap`` (Table II): ``diffusion_rl_map`` on a variant (new cameras), selecting on the
@@ -30,8 +30,9 @@ from sim.policies import Method, register
 from sim.policies.follower import WaypointFollower
 
 from . import diffusion_waypoints, shipped_planner
-from .costmap import load_costmap, select
-from .sac import LoadedActor, load_actor, policy_noise
+from .costmap import load_costmap
+from .path_scoring import select
+from .trained_actor import LoadedActor, load_actor, policy_noise
 
 
 @lru_cache(maxsize=16)
