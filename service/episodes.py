@@ -67,7 +67,7 @@ class StepOutcome:
 
 
 def check_observation(dom: ServedDomain, obs: list[float], with_waypoint: bool, field_name: str) -> np.ndarray:
-    size = dom.codec.full_size if with_waypoint else dom.codec.base_size
+    size = dom.reader.size_with_waypoint if with_waypoint else dom.reader.size
     arr = np.asarray(obs, dtype=np.float64)
     if arr.shape != (size,):
         raise invalid("bad_observation", f"{field_name} must have {size} values for {dom.config.name}"
@@ -155,8 +155,8 @@ class Episodes:
         obs = check_observation(dom, observation, False, "observation")
         wps = np.asarray(ep.waypoints, dtype=np.float64)
         k = ep.waypoint_index
-        full = dom.codec.with_waypoint(obs, wps[k])
-        pos = dom.codec.position(obs)
+        full = dom.reader.with_waypoint(obs, wps[k])
+        pos = dom.reader.position(obs)
         # The engine's bookkeeping: this observation still shows the waypoint it reaches; the next shows the next.
         reached = ep.steps > 0 and math.dist(pos, wps[k]) <= dom.config.reward.waypoint_threshold
         nxt = min(k + 1, len(wps) - 1) if reached else k

@@ -20,11 +20,12 @@ from models.checkpoint import CHECKPOINT_DIR, CheckpointError
 from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid
 from models.diffusion.planner import DiffusionPlanner
 from sim.domains import DomainConfig, get_domain
+from sim.policies.common import ObservationReader
 from sim.world import World, get_world
 
 from .errors import invalid
 from .schemas.common import ModelInfo
-from .served_policy import ObservationCodec, ServedPolicy, load_policy
+from .served_policy import ServedPolicy, load_policy
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,7 @@ class ServedDomain:
     config: DomainConfig
     world: World
     planner: DiffusionPlanner
-    codec: ObservationCodec
+    reader: ObservationReader  # decodes the observations its episodes send
     default_costmap: DefaultGrid  # what ``costmaps.Costmaps.install_default`` puts in the store at start
     policies: dict[str, ServedPolicy] = field(default_factory=dict)
 
@@ -89,18 +90,17 @@ class ServedModels:
         self.problems: list[str] = []  # shipped models that are not served (damaged files): /readyz says degraded
         for name in domain_names:
             cfg = get_domain(name)
-            codec = ObservationCodec.for_domain(cfg)
             world = get_world(cfg)
             planner = models.load_planner(name)
             policies: dict[str, ServedPolicy] = {}
             for view in ("global", "local"):
-                policies[view], problem = load_policy(cfg, view, codec)
+                policies[view], problem = load_policy(cfg, view)
                 if problem is not None:
                     self.problems.append(problem)
             default = default_grid(cfg, world)
             if default.problem is not None:
                 self.problems.append(default.problem)
-            dom = ServedDomain(cfg, world, planner, codec, default, policies)
+            dom = ServedDomain(cfg, world, planner, ObservationReader.for_domain(cfg), default, policies)
             self.domains[name] = dom
             dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
 

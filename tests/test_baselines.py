@@ -189,3 +189,27 @@ def test_escape_tree_starts_evading_toward_a_dark_patch() -> None:
     # Once evading, later steps keep the remembered heading at 7.5.
     speed, heading2 = policy._act_one(ep, heli_close)
     assert speed == 7.5 and heading2 == pytest.approx(heading)
+
+
+def test_observation_reader_decodes_and_inserts_the_waypoint_as_the_engine_does() -> None:
+    """One decoder (``ObservationReader``) serves the scripted evaders and the service: its position is the engine's,
+    and the waypoint it inserts into a plain observation gives exactly the engine's observation with waypoints."""
+    from sim.engine import BatchedEngine
+    from sim.policies.common import ObservationReader
+
+    plain, full = BatchedEngine(PRISONER_ESCAPE, 4), BatchedEngine(PRISONER_ESCAPE, 4, waypoints=True)
+    plain.reset(seeds=SEEDS)
+    full.reset(seeds=SEEDS)
+    rng = np.random.default_rng(0)
+    paths = rng.integers(100, 2300, (4, PRISONER_ESCAPE.num_waypoints, 2)).astype(np.float64)
+    full.set_waypoints(np.arange(4), paths)
+    reader = ObservationReader.for_domain(PRISONER_ESCAPE)
+    assert (reader.size, reader.size_with_waypoint) == (plain.layout.size, full.layout.size)
+    obs_plain, obs_full = plain.obs, full.obs
+    for i in range(4):
+        assert np.array_equal(reader.position(obs_plain[i]), plain.state.evader_pos[i])
+        current = paths[i, full.state.wp_index[i]]
+        assert np.array_equal(reader.with_waypoint(obs_plain[i], current), obs_full[i])
+    with pytest.raises(ValueError, match="already has a waypoint"):
+        ObservationReader.for_engine(full).with_waypoint(obs_full[0], paths[0, 1])
+

@@ -333,7 +333,7 @@ def test_zone_list_put_with_deep_nesting_is_a_422(lanes: Lanes) -> None:
 
 
 def test_narco_step_and_act_with_values_of_1e308_are_422(lanes: Lanes) -> None:
-    size = lanes.fast.app.state.services.served.domains["narco_interdiction"].codec.base_size
+    size = lanes.fast.app.state.services.served.domains["narco_interdiction"].reader.size
     steps = lanes.fast.get(f"/v1/episodes/{lanes.narco_eid}").json()["steps"]
     for c in lanes.both:  # the step's episode lives in the fast app; the slow app answers 422 before looking it up
         _error(c.post(f"/v1/episodes/{lanes.narco_eid}/step", json={"observation": [1e308] * size}, headers=W), 422,
@@ -345,7 +345,7 @@ def test_narco_step_and_act_with_values_of_1e308_are_422(lanes: Lanes) -> None:
 
 
 def test_observations_inside_the_observation_space_still_step(lanes: Lanes) -> None:
-    size = lanes.fast.app.state.services.served.domains["narco_interdiction"].codec.base_size
+    size = lanes.fast.app.state.services.served.domains["narco_interdiction"].reader.size
     r = lanes.fast.post(f"/v1/episodes/{lanes.narco_eid}/step", json={"observation": [1] * 2 + [-1.0] * (size - 2)},
                         headers=W)
     assert r.status_code == 200 and r.json()["step"] >= 1

@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..domains import DomainConfig
 from ..engine import BatchedEngine
+from ..engine.layout import ObservationLayout
 from ..world import World
 
 
@@ -25,21 +27,49 @@ class Seen:
 
 
 class ObservationReader:
-    """Decodes the evader observation with the engine's layout (so it works for every domain)."""
+    """Decodes the evader observation with a domain's layout (so it works for every domain): the one decoder of the
+    scripted evaders (``read``) and of the service's episodes (``position``, ``with_waypoint``)."""
 
-    def __init__(self, engine: BatchedEngine) -> None:
-        cfg = engine.config
-        lay = engine.layout
+    def __init__(self, cfg: DomainConfig, layout: ObservationLayout) -> None:
+        self.config, self.layout = cfg, layout
         self.scale = np.asarray(cfg.obs_scale, dtype=np.float64)
         self.max_speed = cfg.evader_speed
-        self.hideouts = [lay.slice(f"hideout_{h}") for h in range(cfg.n_known_drawn + cfg.n_unknown_drawn)]
-        self.position = lay.slice("position")
-        self.last_action = lay.slice("last_action")
-        self.pursuers = [lay.slice(p.name) for p in cfg.pursuers]
+        self.hideouts = [layout.slice(f"hideout_{h}") for h in range(cfg.n_known_drawn + cfg.n_unknown_drawn)]
+        self.position_slice = layout.slice("position")
+        self.last_action = layout.slice("last_action")
+        self.pursuers = [layout.slice(p.name) for p in cfg.pursuers]
         self.names = [p.name for p in cfg.pursuers]
+        # The same observation with the waypoint block (the low level's input): same blocks, same order.
+        blocks = dict(layout.blocks)
+        self.with_waypoint_layout = ObservationLayout.for_domain(
+            cfg, waypoints=True, num_cameras_known=blocks.get("known_cameras", 0) // 2)
+        self.size, self.size_with_waypoint = layout.size, self.with_waypoint_layout.size
+        self._waypoint_at = None if "waypoint" in blocks else self.with_waypoint_layout.slice("waypoint").start
+
+    @classmethod
+    def for_engine(cls, engine: BatchedEngine) -> ObservationReader:
+        return cls(engine.config, engine.layout)
+
+    @classmethod
+    def for_domain(cls, cfg: DomainConfig) -> ObservationReader:
+        """The reader of a domain's plain observation (no known cameras, no waypoint), as served episodes send it."""
+        return cls(cfg, ObservationLayout.for_domain(cfg, waypoints=False))
+
+    def position(self, obs: np.ndarray) -> np.ndarray:
+        """The evader's cell in one observation: positions are integers in the simulator, the float32 observation
+        rounds them."""
+        return np.rint(obs[self.position_slice].astype(np.float64) * self.scale)
+
+    def with_waypoint(self, obs: np.ndarray, waypoint: np.ndarray) -> np.ndarray:
+        """One observation with the waypoint's offset from the evader inserted where the low level expects it."""
+        if self._waypoint_at is None:
+            raise ValueError("this observation already has a waypoint block")
+        at = self._waypoint_at
+        rel = (np.asarray(waypoint, dtype=np.float64) - self.position(obs)) / self.scale
+        return np.concatenate([obs[:at], rel, obs[at:]]).astype(np.float32)
 
     def read(self, obs: np.ndarray) -> Seen:
-        p = np.rint(obs[self.position].astype(np.float64) * self.scale)
+        p = self.position(obs)
         hs = np.array([obs[s][1:3] for s in self.hideouts], dtype=np.float64) * self.scale + p
         known = np.array([obs[s][0] > 0.5 for s in self.hideouts])
         la = obs[self.last_action].astype(np.float64)

@@ -62,7 +62,7 @@ class EscapePolicy:
     def __init__(self, engine: BatchedEngine, planner: Planner, cfg: EscapeConfig) -> None:
         self.engine = engine
         self.world = engine.world
-        self.reader = ObservationReader(engine)
+        self.reader = ObservationReader.for_engine(engine)
         self.planner = planner
         self.cfg = cfg
         counts = _counts_cache(engine)

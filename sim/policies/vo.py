@@ -29,7 +29,7 @@ class VelocityObstaclePolicy:
         s = engine.config.evader_speed / 15.0
         self.engine = engine
         self.grid = astar_grid(engine)
-        self.reader = ObservationReader(engine)
+        self.reader = ObservationReader.for_engine(engine)
         self.max_speed = engine.config.evader_speed
         self.danger = np.array([1500.0 * s if k == 0 else 500.0 * s for k in range(len(engine.config.pursuers))])
         self.horizon = 15.0

@@ -13,8 +13,12 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 import sim
-from models.sac import load_actor, policy_noise
+from models.trained_actor import load_actor, policy_noise
 from service.config import Settings
+from service.served_policy import FollowerPolicy
+from sim.domains import PRISONER_ESCAPE
+from sim.engine import BatchedEngine
+from sim.policies.follower import WaypointFollower
 
 from .common import episode_path, make_client
 
@@ -196,3 +200,20 @@ def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
     steps = sorted(body["step"] for code, body in every if code == 200)
     assert steps == list(range(1, len(steps) + 1))  # no step number acknowledged twice, none skipped
     assert final["steps"] == len(steps)  # and the store counts exactly the acknowledged ones
+
+
+def test_the_service_stand_in_is_the_simulators_waypoint_follower() -> None:
+    """The served stand-in acts with the simulator's follower: the same heading, and as a vector the same fraction
+    of full speed the follower's (speed, heading) action gives."""
+    engine = BatchedEngine(PRISONER_ESCAPE, 4, waypoints=True)
+    engine.reset(seeds=[1_000_001, 1_000_002, 1_000_003, 1_000_004])
+    engine.set_waypoints(np.arange(4), np.random.default_rng(1).integers(100, 2300, (4, 10, 2)).astype(np.float64))
+    obs = engine.obs.copy()
+    obs[0, engine.layout.slice("waypoint")] = 0.0  # at the waypoint: the follower stops
+    polar = WaypointFollower(engine).act(obs)
+    vectors = FollowerPolicy(PRISONER_ESCAPE).act(obs)
+    speed = np.hypot(vectors[:, 0], vectors[:, 1]) * PRISONER_ESCAPE.evader_speed
+    np.testing.assert_allclose(speed, polar[:, 0], rtol=1e-12, atol=1e-12)
+    assert polar[0, 0] == 0.0 and (polar[1:, 0] > 0).all()
+    moving = polar[1:, 0] > 0
+    np.testing.assert_allclose(np.arctan2(vectors[1:, 1], vectors[1:, 0])[moving], polar[1:, 1][moving], atol=1e-12)
