@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -24,6 +25,7 @@ from tqdm import tqdm
 
 import models
 from models.dataset import downsample, load_dataset, planner_settings
+from models.diffusion.schedule import DiffusionScheduler
 from sim.domains import get_domain
 from sim.policies.rrt_star import plan_rrt_star, segment_clearance
 from sim.world import get_world
@@ -67,7 +69,7 @@ def main() -> None:
     planner = models.load_planner(args.domain, checkpoint=args.checkpoint, num_inference_steps=args.steps)
     planner.max_resample = 0
     if args.noise_scale is not None:
-        planner.scheduler.noise_scale = args.noise_scale
+        planner.scheduler = DiffusionScheduler(replace(planner.scheduler.config, noise_scale=args.noise_scale))
     arrays, _ = load_dataset(args.data or f"data/{args.domain}_paths.npz")
     held = np.flatnonzero(arrays["split"] == "val")[: args.conditions]
     circles = [c.center for c in cfg.circles]

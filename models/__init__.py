@@ -1,4 +1,4 @@
-"""Learned models: the diffusion path planner (and, with issue 6, the SAC follower and costmaps). Built on ``sim``.
+"""Learned models: the diffusion path planner, the SAC low level, the learned costmaps. Built on ``sim``.
 
     import models
     planner = models.load_planner("prisoner_escape")
@@ -27,6 +27,7 @@ def load_planner(domain: str, checkpoint: str | Path | None = None, num_inferenc
     from .checkpoint import load_into, load_weights
     from .diffusion.geometry import PathGeometry
     from .diffusion.network import DenoiserConfig, PathDenoiser
+    from .diffusion.schedule import SchedulerConfig
 
     owner = get_domain(domain).model_domain
     path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{owner}_diffusion.safetensors"
@@ -38,10 +39,8 @@ def load_planner(domain: str, checkpoint: str | Path | None = None, num_inferenc
     model = PathDenoiser(config)
     load_into(model, tensors, path.name)
     cfg = get_domain(domain)
-    steps = num_inference_steps or int(manifest.get("inference_steps", config.num_train_timesteps))
-    noise_scale = float(manifest.get("noise_scale", 1.0))
-    return DiffusionPlanner(model, PathGeometry.for_domain(cfg, get_world(cfg)), steps, max_resample, domain,
-                            noise_scale)
+    scheduler = SchedulerConfig.from_manifest(manifest, config.num_train_timesteps, num_inference_steps)
+    return DiffusionPlanner(model, PathGeometry.for_domain(cfg, get_world(cfg)), scheduler, max_resample, domain)
 
 
 @lru_cache(maxsize=8)

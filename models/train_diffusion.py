@@ -30,7 +30,7 @@ from .dataset import content_sha256, load_dataset
 from .diffusion.geometry import PathGeometry
 from .diffusion.network import DenoiserConfig, PathDenoiser
 from .diffusion.planner import DiffusionPlanner
-from .diffusion.schedule import DiffusionScheduler
+from .diffusion.schedule import DiffusionScheduler, SchedulerConfig
 
 
 @dataclass
@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     config = DenoiserConfig(num_waypoints=cfg.num_waypoints, cond_dim=train_c.shape[1],
                             hidden=args.hidden, blocks=args.blocks, num_train_timesteps=args.num_train_timesteps)
     model = PathDenoiser(config)
-    scheduler = DiffusionScheduler(args.num_train_timesteps)
+    scheduler = DiffusionScheduler(SchedulerConfig(args.num_train_timesteps))
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     out = Path(args.out) if args.out else CHECKPOINT_DIR
     out.mkdir(parents=True, exist_ok=True)
@@ -150,8 +150,8 @@ def main(argv: list[str] | None = None) -> int:
         writer = csv.DictWriter(f, fieldnames=["epoch", "train_loss", "val_loss"])
         writer.writeheader()
         writer.writerows(history)
-    planner = DiffusionPlanner(model, geometry, num_inference_steps=args.inference_steps, domain=args.domain,
-                               noise_scale=args.noise_scale)
+    sampling = SchedulerConfig(args.num_train_timesteps, args.inference_steps, args.noise_scale)
+    planner = DiffusionPlanner(model, geometry, sampling, domain=args.domain)
     validity = sample_validity(planner, arrays, arrays["split"] == "val")
     manifest = {
         "kind": "diffusion", "domain": args.domain, "format": "safetensors", "model": config.to_dict(),

@@ -1,4 +1,4 @@
-"""Diffusion planner: schedule, constraints, sampling, checkpoints, dataset (issue 4)."""
+"""Diffusion planner: schedule, constraints, sampling, checkpoints, dataset."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from models.dataset import build, downsample, load_dataset
 from models.diffusion.geometry import PathGeometry, densify
 from models.diffusion.network import DenoiserConfig, PathDenoiser
 from models.diffusion.planner import DiffusionPlanner
-from models.diffusion.schedule import DiffusionScheduler, cosine_alphas_cumprod
+from models.diffusion.schedule import DiffusionScheduler, SchedulerConfig, cosine_alphas_cumprod
 from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE
 from sim.world import get_world
 
@@ -30,7 +30,7 @@ def test_schedule_matches_the_spec() -> None:
                                                0.7438, 0.9990], atol=1e-4)
     np.testing.assert_allclose(a.sqrt().numpy(), [0.9859, 0.9480, 0.8871, 0.8047, 0.7027, 0.5838, 0.4507, 0.3067,
                                                   0.1552, 0.0049], atol=1e-4)
-    s = DiffusionScheduler(10)
+    s = DiffusionScheduler(SchedulerConfig(num_train_timesteps=10))
     np.testing.assert_allclose(s._sigma[::-1], [0, 0.144, 0.243, 0.327, 0.407, 0.488, 0.578, 0.687, 0.831, 0.987],
                                atol=2e-3)
     s.set_timesteps(4)
@@ -40,6 +40,24 @@ def test_schedule_matches_the_spec() -> None:
     with pytest.raises(ValueError, match="num_inference_steps"):
         s.set_timesteps(11)
 
+
+
+def test_scheduler_settings_live_in_one_config() -> None:
+    """The manifest's sampling settings become one SchedulerConfig; the scheduler reads steps and noise from it."""
+    config = SchedulerConfig.from_manifest({"inference_steps": 5, "noise_scale": 3.0}, 10)
+    assert (config.num_train_timesteps, config.inference_steps, config.noise_scale) == (10, 5, 3.0)
+    assert SchedulerConfig.from_manifest({}, 10) == SchedulerConfig(10, 10, 1.0)
+    assert SchedulerConfig.from_manifest({"inference_steps": 5}, 10, num_inference_steps=4).inference_steps == 4
+    s = DiffusionScheduler(config)
+    assert s.timesteps.tolist() == [9, 7, 4, 2, 0] and s.noise_scale == 3.0
+    x0, x, z = torch.randn(3, 10, 2), torch.randn(3, 10, 2), torch.randn(3, 10, 2)
+    widened = s.step(x0, 0, x, noise=z) - s.step(x0, 0, x, noise=torch.zeros_like(z))
+    torch.testing.assert_close(widened, 3.0 * s._sigma[0] * z)
+    with pytest.raises(ValueError, match="training timesteps"):
+        DiffusionPlanner(PathDenoiser(DenoiserConfig(hidden=8, blocks=1)), None, SchedulerConfig(20))  # type: ignore[arg-type]
+    shipped = models.load_planner("prisoner_escape")
+    assert shipped.scheduler.config == SchedulerConfig(10, 5, 3.0)  # the shipped manifest's settings
+    assert models.load_planner("prisoner_escape", num_inference_steps=10).scheduler.timesteps.numel() == 10
 
 @pytest.fixture(scope="module")
 def geometry() -> PathGeometry:
@@ -74,7 +92,8 @@ def test_validity_catches_a_segment_through_the_mountain(geometry: PathGeometry)
 
 def _tiny_planner(geometry: PathGeometry, seed: int = 0) -> DiffusionPlanner:
     torch.manual_seed(seed)
-    return DiffusionPlanner(PathDenoiser(DenoiserConfig(hidden=32, blocks=1)), geometry, num_inference_steps=10)
+    return DiffusionPlanner(PathDenoiser(DenoiserConfig(hidden=32, blocks=1)), geometry,
+                            SchedulerConfig(10, num_inference_steps=10))
 
 
 def _dense_clearance(paths: np.ndarray) -> np.ndarray:

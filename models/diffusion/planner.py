@@ -15,7 +15,7 @@ import torch
 
 from .geometry import PathGeometry
 from .network import PathDenoiser
-from .schedule import DiffusionScheduler
+from .schedule import DiffusionScheduler, SchedulerConfig
 
 
 @dataclass
@@ -29,13 +29,17 @@ class PlanSamples:
 
 
 class DiffusionPlanner:
-    def __init__(self, model: PathDenoiser, geometry: PathGeometry, num_inference_steps: int = 10,
-                 max_resample: int = 10, domain: str = "", noise_scale: float = 1.0) -> None:
+    def __init__(self, model: PathDenoiser, geometry: PathGeometry, scheduler: SchedulerConfig | None = None,
+                 max_resample: int = 10, domain: str = "") -> None:
+        """``scheduler``: the sampling settings (default: every training timestep, noise scale 1)."""
         self.model = model.eval()
         self.graph = model.scripted()  # what sampling calls; ``model`` stays the eager module it shares weights with
         self.geometry = geometry
-        self.scheduler = DiffusionScheduler(model.config.num_train_timesteps, noise_scale)
-        self.scheduler.set_timesteps(num_inference_steps)
+        config = scheduler or SchedulerConfig(model.config.num_train_timesteps)
+        if config.num_train_timesteps != model.config.num_train_timesteps:
+            raise ValueError(f"the scheduler has {config.num_train_timesteps} training timesteps, the denoiser was "
+                             f"trained with {model.config.num_train_timesteps}")
+        self.scheduler = DiffusionScheduler(config)
         self.max_resample = max_resample
         self.domain = domain
         self.num_waypoints = model.config.num_waypoints

@@ -3,11 +3,18 @@
 Training uses all ``num_train_timesteps``; sampling may use any decreasing subset of them: the step from t to the
 previous kept timestep s uses the exact DDPM posterior q(x_s | x_t, x0) for that pair, so fewer steps need no
 retraining.
+
+Every setting of the scheduler lives in one ``SchedulerConfig`` (as diffusers' ``register_to_config`` keeps a
+scheduler's settings): the schedule's length and shape, how many reverse steps sampling takes, and the noise scale.
+A checkpoint's manifest stores the sampling settings as ``inference_steps`` and ``noise_scale``
+(``SchedulerConfig.from_manifest``).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import torch
 
@@ -21,12 +28,48 @@ def cosine_alphas_cumprod(num_timesteps: int, s: float = 0.008, max_beta: float 
     return torch.cumprod(1 - torch.tensor(betas, dtype=torch.float64), dim=0)
 
 
+@dataclass(frozen=True)
+class SchedulerConfig:
+    """The scheduler's settings, all of them."""
+
+    num_train_timesteps: int = 10
+    """T, the length of the cosine schedule: training draws t in [0, T); the denoiser is trained for this T."""
+    num_inference_steps: int | None = None
+    """How many reverse steps sampling takes, evenly spread over the T training timesteps (None: all T)."""
+    noise_scale: float = 1.0
+    """Multiplies each reverse step's noise: > 1 widens it, for more diverse samples (the shipped planners use 3)."""
+    cosine_offset: float = 0.008
+    """s of the cosine schedule (Nichol and Dhariwal, 2021)."""
+    max_beta: float = 0.999
+    """Upper clip of each β_t, so the last step keeps a little signal."""
+
+    @property
+    def inference_steps(self) -> int:
+        return self.num_inference_steps if self.num_inference_steps is not None else self.num_train_timesteps
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_manifest(cls, manifest: dict[str, Any], num_train_timesteps: int,
+                      num_inference_steps: int | None = None) -> SchedulerConfig:
+        """A diffusion checkpoint's sampling settings (``inference_steps``, ``noise_scale``; each optional), for a
+        denoiser trained with ``num_train_timesteps``; ``num_inference_steps`` overrides the manifest's."""
+        steps = num_inference_steps or int(manifest.get("inference_steps", num_train_timesteps))
+        return cls(num_train_timesteps, steps, float(manifest.get("noise_scale", 1.0)))
+
+
 class DiffusionScheduler:
-    def __init__(self, num_train_timesteps: int = 10, noise_scale: float = 1.0) -> None:
-        self.num_train_timesteps = num_train_timesteps
-        self.noise_scale = noise_scale  # > 1 widens each reverse step's noise: more diverse samples
-        self.alphas_cumprod = cosine_alphas_cumprod(num_train_timesteps)
-        self.set_timesteps(num_train_timesteps)
+    def __init__(self, config: SchedulerConfig | None = None) -> None:
+        self.config = config if config is not None else SchedulerConfig()
+        self.num_train_timesteps = self.config.num_train_timesteps
+        self.alphas_cumprod = cosine_alphas_cumprod(self.num_train_timesteps, self.config.cosine_offset,
+                                                    self.config.max_beta)
+        self.set_timesteps(self.config.inference_steps)
+
+    @property
+    def noise_scale(self) -> float:
+        return self.config.noise_scale
 
     # ------------------------------------------------------------------ training
     def add_noise(self, x0: torch.Tensor, noise: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
