@@ -13,19 +13,25 @@ anneals linearly over the run. Hyper-parameters are in ``Args``. Progress: a tqd
 learning curve; checkpoints (safetensors + manifest) every ``--checkpoint-every`` steps, from which ``--resume``
 continues (the replay buffer and Adam moments start afresh).
 
-This is the training code of issue 6; the trained checkpoints and Table I are not shipped yet.
+Reading order: ``Args``, the replay buffer, the networks and their optimisers (``Agent``), one update function per
+algorithm (``sac_update``, ``ddpg_update``, chosen once in ``main``), then ``main``'s loop: act, step, store, update,
+log, checkpoint.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import csv
 import dataclasses
+import itertools
 import json
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -43,33 +49,101 @@ from .sac import Actor, Critic, FeatureSpec, sub_state
 @dataclass
 class Args:
     domain: str = "prisoner_escape"
+    """the domain to train in (a registered name)"""
     view: str = "global"
-    algo: str = "sac"  # or "ddpg"
-    reward: str = "piece"  # "rl" for the RL-only baselines
-    waypoints: str = "diffusion"  # or "none"
+    """the evader's view: global (every pursuer seen) or local (only those it detects)"""
+    algo: str = "sac"
+    """sac or ddpg"""
+    reward: str = "piece"
+    """piece: the hierarchy's waypoint-following reward; rl: the RL-only baselines' reward"""
+    waypoints: str = "diffusion"
+    """diffusion: waypoints from the shipped diffusion planner in the observation; none: no waypoints (RL only)"""
     seed: int = 0
+    """seed of the networks' initialisation, the exploration and the environments"""
     num_envs: int = 64
-    total_steps: int = 3_000_000  # environment steps, all envs together
+    """environments stepped together in one batched engine"""
+    total_steps: int = 3_000_000
+    """environment steps to train for, all environments together"""
     learning_starts: int = 20_000
+    """replay transitions to collect before the first update"""
     buffer_size: int = 1_048_576
+    """replay buffer capacity, in transitions"""
     batch_size: int = 256
+    """transitions per gradient update"""
     gamma: float = 0.97
+    """discount factor"""
     tau: float = 0.01
+    """target networks' soft-update rate"""
     lr: float = 3e-3
-    updates_per_step: int = 2  # gradient updates per batched env step
+    """Adam learning rate of the actor, the critics and the entropy coefficient"""
+    updates_per_step: int = 2
+    """gradient updates per batched environment step"""
     target_entropy: float = -2.0
+    """SAC's entropy target for the automatic temperature"""
     ddpg_noise: float = 0.1
+    """std of DDPG's Gaussian exploration noise on the action vector"""
     cd_start: float = 1.0
+    """distance coefficient c_d of the reward at the start; it anneals linearly to cd_end"""
     cd_end: float = 0.05
+    """distance coefficient c_d at the end of the run"""
     hidden: int = 256
-    detection_penalty: float = 1.0  # reward per HS-detected step is -detection_penalty (the spec's is 1)
-    init_from: str = ""  # start the networks from another run's checkpoint (e.g. the global view's for local)
-    prior_gain: float = 2.0  # residual waypoint-follower prior (models/sac.py); 0 turns it off
+    """width of the actor's and the critics' hidden layers"""
+    detection_penalty: float = 1.0
+    """reward per step the evader is detected is -detection_penalty (the spec's is 1)"""
+    init_from: str = ""
+    """start the networks from another run's checkpoint (e.g. the global view's for local)"""
+    prior_gain: float = 2.0
+    """gain of the residual waypoint-follower prior (models/sac.py); 0 turns it off"""
     checkpoint_every: int = 200_000
-    out: str = ""  # default: models/checkpoints
-    name: str = ""  # default: <domain>_<algo>_<view>
+    """environment steps between checkpoints"""
+    out: str = ""
+    """folder for checkpoints, log and curve (default: models/checkpoints)"""
+    name: str = ""
+    """run name (default: <domain>_<algo>_<view>, or <domain>_<algo>_rl_<view> for --reward rl)"""
     resume: bool = False
+    """continue from the run's own checkpoint in --out, if there is one"""
     threads: int = 2
+    """torch CPU threads"""
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Each dataclass field's docstring (the string literal under it): the help ``--help`` shows, written once
+    beside the field as CleanRL writes it for tyro. Read from this file's source by path, not with
+    ``inspect.getsource``, which cannot find the class when the module runs as ``__main__`` through runpy."""
+    tree = ast.parse(Path(__file__).read_text(encoding="utf-8"))
+    body = next(node.body for node in tree.body if isinstance(node, ast.ClassDef) and node.name == cls.__name__)
+    docs = {}
+    for node, after in itertools.pairwise(body):
+        if (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(after, ast.Expr)
+                and isinstance(after.value, ast.Constant) and isinstance(after.value.value, str)):
+            docs[node.target.id] = after.value.value
+    return docs
+
+
+def parse_args(argv: list[str] | None) -> Args:
+    parser = argparse.ArgumentParser(prog="python -m models.train_sac", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    docs = field_docs(Args)
+    for f in dataclasses.fields(Args):
+        flag, help_text = f"--{f.name.replace('_', '-')}", f"{docs[f.name]} (default: {f.default!r})"
+        if f.type == "bool" or isinstance(f.default, bool):
+            parser.add_argument(flag, action="store_true", default=f.default, help=help_text)
+        else:
+            parser.add_argument(flag, type=type(f.default), default=f.default, help=help_text)
+    args = Args(**vars(parser.parse_args(argv)))
+    if args.algo not in UPDATES:
+        parser.error("--algo must be sac or ddpg")
+    return args
+
+
+def run_name(args: Args) -> str:
+    """The low level is <domain>_sac_<view>; the RL-only baselines <domain>_<algo>_rl_<view>
+    (``models.trained_actor.ROLES`` finds them by these names)."""
+    if args.name:
+        return args.name
+    if args.reward == "piece":
+        return f"{args.domain}_{args.algo}_{args.view}"
+    return f"{args.domain}_{args.algo}_rl_{args.view}"
 
 
 class Replay:
@@ -92,6 +166,7 @@ class Replay:
         return self.size if self.full else self.pos
 
     def sample(self, n: int, rng: np.random.Generator) -> tuple[torch.Tensor, ...]:
+        """(observations, actions, rewards, next observations, dones) of n transitions drawn with replacement."""
         i = rng.integers(0, len(self), n)
         return tuple(torch.from_numpy(a[i]) for a in (self.obs, self.act, self.rew, self.next, self.done))
 
@@ -102,23 +177,152 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
             t.mul_(1 - tau).add_(tau * s)
 
 
+@dataclass
+class Agent:
+    """The networks and their optimisers. DDPG has a target actor; SAC samples its next actions from the actor
+    itself. Both keep the entropy coefficient (unused by DDPG) so every checkpoint has the same tensors."""
+
+    actor: Actor
+    critic: Critic
+    critic_target: Critic
+    actor_target: Actor | None
+    log_alpha: torch.Tensor
+    actor_optimizer: torch.optim.Optimizer
+    critic_optimizer: torch.optim.Optimizer
+    alpha_optimizer: torch.optim.Optimizer
+
+    @classmethod
+    def build(cls, args: Args, spec: FeatureSpec) -> Agent:
+        # Built in this order (actor, critic, critic target, actor target): each draws its initial weights from
+        # torch's generator in turn, so a seed gives the same networks as every earlier run of this script.
+        actor = Actor(spec, args.hidden, stochastic=args.algo == "sac")
+        critic = Critic(spec, args.hidden)
+        critic_target = Critic(spec, args.hidden)
+        critic_target.load_state_dict(critic.state_dict())
+        actor_target = Actor(spec, args.hidden, stochastic=False) if args.algo == "ddpg" else None
+        if actor_target is not None:
+            actor_target.load_state_dict(actor.state_dict())
+        log_alpha = torch.zeros(1, requires_grad=True)
+        return cls(actor, critic, critic_target, actor_target, log_alpha,
+                   torch.optim.Adam(actor.parameters(), lr=args.lr), torch.optim.Adam(critic.parameters(), lr=args.lr),
+                   torch.optim.Adam([log_alpha], lr=args.lr))
+
+    def load(self, state: dict[str, torch.Tensor]) -> None:
+        """Weights from a checkpoint bundle. (A DDPG target actor is not in the bundle: it keeps its initial copy
+        of the actor, as it always has on resume.)"""
+        self.actor.load_state_dict(sub_state(state, "actor."))
+        self.critic.load_state_dict(sub_state(state, "critic."))
+        self.critic_target.load_state_dict(sub_state(state, "critic_t."))
+        self.log_alpha.data.copy_(state["log_alpha"])
+
+
+def update_critic(agent: Agent, obs: torch.Tensor, act: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    qf1, qf2 = agent.critic(obs, act)
+    qf_loss = ((qf1 - target) ** 2).mean() + ((qf2 - target) ** 2).mean()
+    agent.critic_optimizer.zero_grad(set_to_none=True)
+    qf_loss.backward()
+    agent.critic_optimizer.step()
+    return qf_loss
+
+
+def step_optimizer(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> None:
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+
+
+def sac_update(agent: Agent, batch: tuple[torch.Tensor, ...], args: Args) -> tuple[float, float]:
+    """One SAC update (twin critics, the actor, the temperature, the critic target); (critic loss, actor loss)."""
+    obs, act, rew, next_obs, done = batch
+    with torch.no_grad():
+        next_act, next_logp = agent.actor(next_obs)
+        qf1_next_target, qf2_next_target = agent.critic_target(next_obs, next_act)
+        soft_value = torch.min(qf1_next_target, qf2_next_target) - agent.log_alpha.exp() * next_logp
+        target = rew + args.gamma * (1 - done) * soft_value
+    qf_loss = update_critic(agent, obs, act, target)
+    new_act, logp = agent.actor(obs)
+    qf1_new, qf2_new = agent.critic(obs, new_act)
+    actor_loss = (agent.log_alpha.exp().detach() * logp - torch.min(qf1_new, qf2_new)).mean()
+    step_optimizer(agent.actor_optimizer, actor_loss)
+    step_optimizer(agent.alpha_optimizer, -(agent.log_alpha * (logp.detach() + args.target_entropy)).mean())
+    soft_update(agent.critic_target, agent.critic, args.tau)
+    return float(qf_loss.detach()), float(actor_loss.detach())
+
+
+def ddpg_update(agent: Agent, batch: tuple[torch.Tensor, ...], args: Args) -> tuple[float, float]:
+    """One DDPG update (the critics toward the target actor's value, the actor up the first critic, both targets);
+    (critic loss, actor loss)."""
+    obs, act, rew, next_obs, done = batch
+    assert agent.actor_target is not None
+    with torch.no_grad():
+        next_act, _ = agent.actor_target(next_obs)
+        qf1_next_target, qf2_next_target = agent.critic_target(next_obs, next_act)
+        target = rew + args.gamma * (1 - done) * torch.min(qf1_next_target, qf2_next_target)
+    qf_loss = update_critic(agent, obs, act, target)
+    new_act, _ = agent.actor(obs)
+    qf1_new, _ = agent.critic(obs, new_act)
+    actor_loss = -qf1_new.mean()
+    step_optimizer(agent.actor_optimizer, actor_loss)
+    soft_update(agent.critic_target, agent.critic, args.tau)
+    soft_update(agent.actor_target, agent.actor, args.tau)
+    return float(qf_loss.detach()), float(actor_loss.detach())
+
+
+Update = Callable[[Agent, tuple[torch.Tensor, ...], Args], tuple[float, float]]
+UPDATES: dict[str, Update] = {"sac": sac_update, "ddpg": ddpg_update}
+
+
+def explore(agent: Agent, obs: np.ndarray, step: int, args: Args, rng: np.random.Generator) -> np.ndarray:
+    """The actions to take: uniform before learning starts (unless the prior already steers the untrained actor
+    along the path), then the actor's (a sample for SAC, the mean plus Gaussian noise for DDPG)."""
+    if step < args.learning_starts and not agent.actor.spec.prior_gain:
+        return rng.uniform(-1, 1, (args.num_envs, 2)).astype(np.float32)
+    with torch.no_grad():
+        act = agent.actor(torch.from_numpy(obs))[0].numpy()
+    if args.algo == "ddpg":
+        act = np.clip(act + rng.normal(0, args.ddpg_noise, act.shape), -1, 1).astype(np.float32)
+    return act
+
+
+@dataclass
+class Progress:
+    """Where a run stands; what a resumed run takes over from its checkpoint."""
+
+    step: int = 0
+    episodes: int = 0
+    seconds_before: float = 0.0  # training time of the earlier sessions of this run
+    history: list[dict[str, Any]] = field(default_factory=list)  # the earlier sessions' commands
+
+
+def restore(agent: Agent, args: Args, weights: Path) -> Progress:
+    """Resume the run's own checkpoint (--resume), or start from another run's weights (--init-from), or fresh."""
+    source = weights if args.resume and weights.exists() else Path(args.init_from) if args.init_from else None
+    if source is None:
+        return Progress()
+    agent.load(load_file(str(source)))
+    if source != weights:
+        return Progress()
+    previous = json.loads(weights.with_suffix(".json").read_text())
+    step = int(previous["metrics"]["env_steps"])
+    # the clock and the history carry over, so the manifest describes the whole run
+    return Progress(step, int(previous["metrics"].get("episodes", 0)), float(previous.get("training_seconds", 0.0)),
+                    [*previous.get("history", []), {"command": previous.get("command"), "until_env_steps": step}])
+
+
+def detection_reweighted(env: Any, rew: np.ndarray, done: np.ndarray, info: dict[str, Any], before: np.ndarray,
+                         penalty: float) -> np.ndarray:
+    """The reward with each detected step costing ``penalty`` instead of the environment's 1."""
+    after = np.where(done, info["episode"]["detections"], env.engine.state.detections) if done.any() \
+        else env.engine.state.detections
+    return rew - (penalty - 1.0) * (after - before)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m models.train_sac", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    for f in dataclasses.fields(Args):
-        if f.type == "bool" or isinstance(f.default, bool):
-            parser.add_argument(f"--{f.name.replace('_', '-')}", action="store_true", default=f.default)
-        else:
-            parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
-    args = Args(**vars(parser.parse_args(argv)))
-    if args.algo not in ("sac", "ddpg"):
-        parser.error("--algo must be sac or ddpg")
+    args = parse_args(argv)
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
-    # the low level is <domain>_sac_<view>; the RL-only baselines <domain>_<algo>_rl_<view> (models.sac.ROLES)
-    name = args.name or (f"{args.domain}_{args.algo}_{args.view}" if args.reward == "piece"
-                         else f"{args.domain}_{args.algo}_rl_{args.view}")
+    name = run_name(args)
     out = Path(args.out) if args.out else CHECKPOINT_DIR
     out.mkdir(parents=True, exist_ok=True)
 
@@ -130,136 +334,73 @@ def main(argv: list[str] | None = None) -> int:
     spec = FeatureSpec.for_domain(sim.get_domain(args.domain), waypoints=provider is not None,
                                   prior_gain=args.prior_gain)
     assert spec.obs_dim == obs_dim
-    actor = Actor(spec, args.hidden, stochastic=args.algo == "sac")
-    critic = Critic(spec, args.hidden)
-    critic_t = Critic(spec, args.hidden)
-    critic_t.load_state_dict(critic.state_dict())
-    actor_t = Actor(spec, args.hidden, stochastic=False) if args.algo == "ddpg" else None
-    if actor_t is not None:
-        actor_t.load_state_dict(actor.state_dict())
-    log_alpha = torch.zeros(1, requires_grad=True)
-    opt_a = torch.optim.Adam(actor.parameters(), lr=args.lr)
-    opt_c = torch.optim.Adam(critic.parameters(), lr=args.lr)
-    opt_alpha = torch.optim.Adam([log_alpha], lr=args.lr)
-    start_step = start_episodes = 0
-    t0_offset = 0.0
-    history: list[dict] = []
+    agent = Agent.build(args, spec)
+    update = UPDATES[args.algo]
     weights = out / f"{name}.safetensors"
-    source = weights if args.resume and weights.exists() else Path(args.init_from) if args.init_from else None
-    if source is not None:
-        state = load_file(str(source))
-        actor.load_state_dict(sub_state(state, "actor."))
-        critic.load_state_dict(sub_state(state, "critic."))
-        critic_t.load_state_dict(sub_state(state, "critic_t."))
-        log_alpha.data.copy_(state["log_alpha"])
-        if source == weights:
-            previous = json.loads(weights.with_suffix(".json").read_text())
-            start_step = int(previous["metrics"]["env_steps"])
-            start_episodes = int(previous["metrics"].get("episodes", 0))
-            # the clock and the history carry over, so the manifest describes the whole run
-            t0_offset = float(previous.get("training_seconds", 0.0))
-            history = [*previous.get("history", []), {"command": previous.get("command"),
-                                                      "until_env_steps": start_step}]
+    progress = restore(agent, args, weights)
+    step, episodes = progress.step, progress.episodes
 
     buffer = Replay(args.buffer_size, obs_dim)
-    obs, _ = env.reset(seed=args.seed * 1_000_003 + start_step)
+    obs, _ = env.reset(seed=args.seed * 1_000_003 + step)
     log_path = out / f"{name}_log.csv"
     log_file = log_path.open("a", newline="")
     writer = csv.writer(log_file)
-    if start_step == 0:
+    if step == 0:
         writer.writerow(["env_steps", "episodes", "return_mean", "success", "detections", "q_loss", "actor_loss",
                          "alpha", "seconds"])
-    t0 = time.perf_counter() - t0_offset
-    episodes, recent = start_episodes, []
-    q_loss = a_loss = float("nan")
-    step = start_step
-    bar = tqdm(total=args.total_steps, initial=start_step, desc=name, unit="step")
+    t0 = time.perf_counter() - progress.seconds_before
+    recent: list[tuple[float, float, float]] = []  # (return, success, detections) of episodes since the last row
+    q_loss = actor_loss = float("nan")
+    bar = tqdm(total=args.total_steps, initial=step, desc=name, unit="step")
     returns = np.zeros(args.num_envs)
     while step < args.total_steps:
         env.distance_coef = max(args.cd_end, args.cd_start - (args.cd_start - args.cd_end) * step / args.total_steps)
-        if step < args.learning_starts and not spec.prior_gain:  # with the prior, the untrained actor explores
-            act = rng.uniform(-1, 1, (args.num_envs, 2)).astype(np.float32)
-        else:
-            with torch.no_grad():
-                act = actor(torch.from_numpy(obs))[0].numpy()
-            if args.algo == "ddpg":
-                act = np.clip(act + rng.normal(0, args.ddpg_noise, act.shape), -1, 1).astype(np.float32)
+        act = explore(agent, obs, step, args, rng)
         reweigh = args.detection_penalty != 1.0
         before = env.engine.state.detections.copy() if reweigh else None
-        nxt, rew, term, trunc, info = env.step(act)
+        next_obs, rew, term, trunc, info = env.step(act)
         done = term | trunc
-        if reweigh:
-            after = np.where(done, info["episode"]["detections"], env.engine.state.detections) if done.any() \
-                else env.engine.state.detections
-            rew = rew - (args.detection_penalty - 1.0) * (after - before)
-        real_next = nxt.copy()
+        if before is not None:
+            rew = detection_reweighted(env, rew, done, info, before, args.detection_penalty)
+        real_next_obs = next_obs.copy()  # the stored transition ends where the episode did, not at the reset
         if done.any():
-            real_next[done] = info["final_obs"][done]
+            real_next_obs[done] = info["final_obs"][done]
             for i in np.flatnonzero(done):
                 recent.append((returns[i] + rew[i], info["episode"]["success"][i], info["episode"]["detections"][i]))
             episodes += int(done.sum())
         returns = np.where(done, 0.0, returns + rew)
-        buffer.add(obs, act, rew.astype(np.float32), real_next, done.astype(np.float32))
-        obs = nxt
+        buffer.add(obs, act, rew.astype(np.float32), real_next_obs, done.astype(np.float32))
+        obs = next_obs
         step += args.num_envs
         bar.update(args.num_envs)
+
         if len(buffer) >= max(args.batch_size, args.learning_starts):  # also refills the buffer after --resume
             for _ in range(args.updates_per_step):
-                o, a, r, o2, d = buffer.sample(args.batch_size, rng)
-                with torch.no_grad():
-                    if args.algo == "sac":
-                        a2, logp2 = actor(o2)
-                        q1t, q2t = critic_t(o2, a2)
-                        target = r + args.gamma * (1 - d) * (torch.min(q1t, q2t) - log_alpha.exp() * logp2)
-                    else:
-                        assert actor_t is not None
-                        a2, _ = actor_t(o2)
-                        q1t, q2t = critic_t(o2, a2)
-                        target = r + args.gamma * (1 - d) * torch.min(q1t, q2t)
-                q1, q2 = critic(o, a)
-                loss_c = ((q1 - target) ** 2).mean() + ((q2 - target) ** 2).mean()
-                opt_c.zero_grad(set_to_none=True)
-                loss_c.backward()
-                opt_c.step()
-                new_a, logp = actor(o)
-                q1n, q2n = critic(o, new_a)
-                if args.algo == "sac":
-                    loss_a = (log_alpha.exp().detach() * logp - torch.min(q1n, q2n)).mean()
-                else:
-                    loss_a = -q1n.mean()
-                opt_a.zero_grad(set_to_none=True)
-                loss_a.backward()
-                opt_a.step()
-                if args.algo == "sac":
-                    loss_alpha = -(log_alpha * (logp.detach() + args.target_entropy)).mean()
-                    opt_alpha.zero_grad(set_to_none=True)
-                    loss_alpha.backward()
-                    opt_alpha.step()
-                soft_update(critic_t, critic, args.tau)
-                if actor_t is not None:
-                    soft_update(actor_t, actor, args.tau)
-                q_loss, a_loss = float(loss_c.detach()), float(loss_a.detach())
+                q_loss, actor_loss = update(agent, buffer.sample(args.batch_size, rng), args)
+
         if len(recent) >= 4 * args.num_envs or step >= args.total_steps:
             ret, succ, det = ((float(np.mean(x)) for x in zip(*recent, strict=True)) if recent
                               else (float("nan"),) * 3)  # no episode finished yet
-            writer.writerow([step, episodes, ret, succ, det, q_loss, a_loss, float(log_alpha.detach().exp()),
+            writer.writerow([step, episodes, ret, succ, det, q_loss, actor_loss, float(agent.log_alpha.detach().exp()),
                              round(time.perf_counter() - t0, 1)])
             log_file.flush()
             bar.set_postfix(ret=f"{ret:.1f}", succ=f"{succ:.2f}", det=f"{det:.0f}")
             recent = []
         if step % args.checkpoint_every < args.num_envs or step >= args.total_steps:
-            _save(weights, actor, critic, critic_t, log_alpha, args, name, step, episodes, t0, argv, history)
+            _save(weights, agent, args, name, step, episodes, t0, argv, progress.history)
     bar.close()
     log_file.close()
     _plot(log_path, out / f"{name}_curve.png")
     return 0
 
 
-def _save(weights: Path, actor: Actor, critic: Critic, critic_t: Critic, log_alpha: torch.Tensor, args: Args,
-          name: str, step: int, episodes: int, t0: float, argv: list[str] | None, history: list[dict]) -> None:
+def _save(weights: Path, agent: Agent, args: Args, name: str, step: int, episodes: int, t0: float,
+          argv: list[str] | None, history: list[dict]) -> None:
+    # the bundle's names (actor., critic., critic_t., log_alpha) are the checkpoint format ``load_actor`` reads
     bundle = nn.Module()
-    bundle.actor, bundle.critic, bundle.critic_t = actor, critic, critic_t
-    bundle.register_buffer("log_alpha", log_alpha.detach().clone())
+    bundle.actor, bundle.critic, bundle.critic_t = agent.actor, agent.critic, agent.critic_target
+    bundle.register_buffer("log_alpha", agent.log_alpha.detach().clone())
+    actor = agent.actor
     save_checkpoint(weights, bundle, {
         "kind": args.algo, "domain": args.domain, "view": args.view, "name": name,
         "obs_dim": actor.spec.obs_dim, "features": actor.spec.to_dict(), "hidden": args.hidden,

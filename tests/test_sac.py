@@ -133,6 +133,21 @@ def test_checkpoint_of_another_kind_is_refused(tmp_path) -> None:
         load_actor("prisoner_escape", "global", "ddpg_only", checkpoint=actor_path("prisoner_escape"))
 
 
+
+def test_every_training_argument_is_documented_in_help(capsys) -> None:
+    """Each ``Args`` field has a docstring, and ``--help`` shows it beside the field's flag."""
+    import dataclasses
+
+    from models.train_sac import Args, field_docs
+
+    docs = field_docs(Args)
+    assert set(docs) == {f.name for f in dataclasses.fields(Args)} and all(docs.values())
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    shown = "".join(capsys.readouterr().out.split())  # argparse re-wraps the help text (and breaks at hyphens)
+    for name, doc in docs.items():
+        assert f"--{name.replace('_', '-')}" in shown and "".join(doc.split()) in shown, name
+
 def test_smoke_run_trains_saves_and_resumes(tmp_path) -> None:
     common = ["--num-envs", "4", "--learning-starts", "64", "--batch-size", "32", "--buffer-size", "2000",
               "--hidden", "32", "--checkpoint-every", "128", "--out", str(tmp_path), "--threads", "1"]
