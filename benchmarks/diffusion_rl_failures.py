@@ -1,4 +1,4 @@
-"""Why Diffusion-RL (one diffusion path, the SAC low level) fails where Diffusion-RL-Map does not (issue 13 item 5).
+"""Why Diffusion-RL (one diffusion path, the SAC low level) fails where Diffusion-RL-Map does not.
 
     python benchmarks/diffusion_rl_failures.py [--domain prisoner_escape] [--view global] [--episodes 100]
         [--first-seed 1000001] [--out benchmarks/results/diffusion_rl_failures]

@@ -1,4 +1,4 @@
-"""Danger-zone ablation (issue 6): a zone over the learned costmap's chosen route moves the choice, and the evader
+"""Danger-zone ablation: a zone over the learned costmap's chosen route moves the choice, and the evader
 keeps out of it.
 
     python benchmarks/zone_ablation.py [--episodes 100] [--radius 300] [--out benchmarks/results/zone_ablation]

@@ -1,5 +1,5 @@
-"""Every documented command starts: its ``--help``, and a seconds-long run of each builder and trainer (issue 11:
-``python -m models.train_diffusion`` had been failing on an import for commits without a test noticing)."""
+"""Every documented command starts: its ``--help``, and a seconds-long run of each builder and trainer, so a command
+that fails on an import (as ``python -m models.train_diffusion`` once did, unnoticed) fails here."""
 
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
 """Domain configuration objects.
 
 A domain is pure data: the engine reads these fields and never branches on a domain's name.
-Every value documented as [F] in ``shared/spec`` is faithful to the reference benchmark; [O] values are
-the project's choices and are configurable here.
+Every value the domain specs (prisoner_escape.md, narco_interdiction.md) mark [F] is faithful to the reference
+benchmark; [O] values are the project's choices and are configurable here.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Narco Interdiction: a smuggler boat crossing a sea to the coast (shared/spec/narco_interdiction.md).
+"""Narco Interdiction: a smuggler boat crossing a sea to the coast (the spec: narco_interdiction.md).
 
 The reference has no implementation of this domain; every value here that the supplementary does not give
 is the project's choice [O] from the spec's section 3, with Prisoner rules applying where nothing is restated.

@@ -1,4 +1,4 @@
-"""Prisoner Escape, as the reference benchmark runs it (shared/spec/prisoner_escape.md)."""
+"""Prisoner Escape, as the reference benchmark runs it (the spec: prisoner_escape.md)."""
 
 from __future__ import annotations
 

@@ -2,9 +2,9 @@
 
 Every episode owns a SplitMix64 stream (``state.rng[b]``) that only its own draws advance, so an episode's
 trajectory depends on its seed alone, never on its position in the batch or on the number of threads.
-Numbers follow shared/spec/prisoner_escape.md (section numbers in the comments); the world (``W``), the pursuer
-types (``P``), the heuristic constants (``H``) and the reward constants (``R``) are namedtuples built by
-``sim.engine.BatchedEngine`` from a ``DomainConfig``.
+Numbers follow the Prisoner Escape spec (prisoner_escape.md; its section numbers are in the comments); the
+world (``W``), the pursuer types (``P``), the heuristic constants (``H``) and the reward constants (``R``) are
+namedtuples built by ``sim.engine.BatchedEngine`` from a ``DomainConfig``.
 """
 
 from __future__ import annotations
