@@ -15,7 +15,8 @@ continues (the replay buffer and Adam moments start afresh).
 
 Reading order: ``Args``, the replay buffer, the networks and their optimisers (``Agent``), one update function per
 algorithm (``sac_update``, ``ddpg_update``, chosen once in ``main``), then ``main``'s loop: act, step, store, update,
-log, checkpoint.
+log, checkpoint. The file is a little over 400 lines on purpose: as in CleanRL, the whole training algorithm reads in
+one place; about a quarter of it is the ``Args`` docstrings.
 """
 
 from __future__ import annotations
