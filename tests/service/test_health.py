@@ -12,7 +12,7 @@ with warnings.catch_warnings():
 from models.costmap import costmap_path
 from models.sac import actor_path
 
-from .common import DEFAULT, PLAN
+from .common import PLAN
 
 
 def test_health_ready_models_metrics(client: TestClient) -> None:
@@ -24,15 +24,17 @@ def test_health_ready_models_metrics(client: TestClient) -> None:
     assert {m["domain"] for m in diff} == {"prisoner_escape", "narco_interdiction"}
     assert all(len(m["sha256"]) == 64 and m["parameters"] > 100_000 and m["trained"] for m in diff)
     policies = {m["name"]: m for m in models if m["kind"] == "policy"}
-    for view in ("global", "local"):  # the shipped SAC low level (both views are in models/checkpoints/)
-        assert actor_path("prisoner_escape", view).exists()
-        p = policies[f"prisoner_escape_policy_{view}"]
-        assert p["trained"] and len(p["sha256"]) == 64 and p["parameters"] > 70_000
-    narco = policies["narco_interdiction_policy_global"]  # none shipped: the labelled stand-in
-    assert not narco["trained"] and "stand-in" in narco["summary"]["policy"]
-    assert costmap_path("prisoner_escape").exists()  # the shipped learned costmap is the default one
-    assert any(m["kind"] == "costmap" and m["domain"] == "prisoner_escape" for m in models)
-    assert client.get(f"/v1/costmaps/{DEFAULT}").json()["source"].startswith("learned")
+    for domain in ("prisoner_escape", "narco_interdiction"):
+        for view in ("global", "local"):  # the shipped SAC low level (both views are in models/checkpoints/)
+            assert actor_path(domain, view).exists()
+            p = policies[f"{domain}_policy_{view}"]
+            assert p["trained"] and len(p["sha256"]) == 64 and p["parameters"] > 70_000
+            assert p["summary"]["metrics"]["env_steps"] >= 4_000_000
+        assert costmap_path(domain).exists()  # the shipped learned costmap is the default one
+        costmap = next(m for m in models if m["kind"] == "costmap" and m["domain"] == domain)
+        assert costmap["trained"] and len(costmap["sha256"]) == 64
+        assert client.get(f"/v1/costmaps/{domain}-default").json()["source"].startswith("learned")
+    assert client.get("/readyz").json()["status"] == "ok"  # nothing shipped is damaged
     client.post("/v1/plan", json=PLAN)
     text = client.get("/metrics").text
     assert 'drp_requests_total{method="POST",route="/v1/plan",status="200"}' in text
