@@ -44,9 +44,9 @@ PREFIX = $(if $(filter narco_interdiction,$(DOMAIN)),narco_,)
 table1: $(STAMP)
 	for set in "1000001 100 " "8000001 300 _heldout"; do set -- $$set; \
 	  for view in global local; do \
-	    $(PY) -m sim.bench --domain $(DOMAIN) --plugin models.bench_methods --methods $(TABLE1) --view $$view \
+	    $(PY) -m sim.bench --domain $(DOMAIN) --plugin models.learned_methods --methods $(TABLE1) --view $$view \
 	      --episodes $$2 --first-seed $$1 --workers 2 --out benchmarks/results/$(PREFIX)table1_$$view$$3 || exit 1; \
-	    $(PY) -m sim.bench --domain $(DOMAIN) --plugin models.bench_methods \
+	    $(PY) -m sim.bench --domain $(DOMAIN) --plugin models.learned_methods \
 	      --methods diffusion_rl_det,diffusion_rl_map_det --view $$view --episodes $$2 --first-seed $$1 --workers 2 \
 	      --out benchmarks/results/$(PREFIX)table1_$${view}_det$$3 || exit 1; \
 	  done; \
@@ -59,9 +59,9 @@ VARIANT = $(if $(filter narco_interdiction,$(DOMAIN)),narco_interdiction_new_sen
 T2 = benchmarks/results/table2_$(if $(filter narco_interdiction,$(DOMAIN)),narco,prisoner)
 table2: $(STAMP)
 	$(PY) -m models.costmap --domain $(VARIANT) --episodes 1500 --batch 250 --threads 1
-	$(PY) -m sim.bench --domain $(VARIANT) --plugin models.bench_methods --methods $(TABLE1) --view global \
+	$(PY) -m sim.bench --domain $(VARIANT) --plugin models.learned_methods --methods $(TABLE1) --view global \
 	  --episodes 100 --workers 2 --out $(T2)
-	$(PY) -m sim.bench --domain $(VARIANT) --plugin models.bench_methods --methods diffusion_rl_map_old_costmap \
+	$(PY) -m sim.bench --domain $(VARIANT) --plugin models.learned_methods --methods diffusion_rl_map_old_costmap \
 	  --view global --episodes 100 --workers 2 --out $(T2)_old_costmap
 	$(PY) benchmarks/table2.py $(T2) --extra $(T2)_old_costmap
 
