@@ -5,6 +5,12 @@ trajectory depends on its seed alone, never on its position in the batch or on t
 Numbers follow the Prisoner Escape spec (prisoner_escape.md; its section numbers are in the comments); the
 world (``W``), the pursuer types (``P``), the heuristic constants (``H``) and the reward constants (``R``) are
 namedtuples built by ``sim.engine.BatchedEngine`` from a ``DomainConfig``.
+
+Why one file of about 700 lines: numba's on-disk cache checks only the source file of the function it compiled,
+so a kernel that called an edited jitted function in another file would keep running the stale machine code from
+its cache. With the whole step (motion, pursuit heuristic, detection, observation, reward) in this one file, any
+edit here invalidates every kernel that depends on it. The one exception is SplitMix64's mix (``rng.py``), shared
+with the policies' action noise: an edit there must also delete ``sim/engine/__pycache__/*.nbi``.
 """
 
 from __future__ import annotations
