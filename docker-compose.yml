@@ -7,8 +7,9 @@ services:
     image: diffusion-rl-planner:latest
     command: ["python", "-m", "service", "--host", "0.0.0.0", "--port", "8000"]
     environment:
-      DRP_DATA_DIR: /data
-      DRP_API_KEY: ${DRP_API_KEY:-}
+      - DRP_DATA_DIR=/data
+      # passed only when set on the host: an empty DRP_API_KEY makes the service refuse to start
+      - DRP_API_KEY
     ports:
       - "127.0.0.1:8000:8000"
     volumes:
@@ -24,7 +25,7 @@ services:
       api:
         condition: service_healthy
     environment:
-      DRP_API_KEY: ${DRP_API_KEY:-}
+      - DRP_API_KEY
     command: ["python", "-m", "sim.bench", "--server", "http://api:8000", "--methods",
               "diffusion_rl,diffusion_rl_map", "--episodes", "100", "--out", "/out"]
     volumes:
