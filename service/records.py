@@ -7,7 +7,7 @@ keys as before the records existed, so a store file written by an older build st
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
 
@@ -93,7 +93,11 @@ class EpisodeRecord:
     created_at: str  # ISO 8601
 
     def body(self) -> dict[str, Any]:
-        return asdict(self)
+        # Written out: dataclasses.asdict deep-copies every waypoint tuple, about a tenth of a served step's CPU.
+        return {"episode_id": self.episode_id, "domain": self.domain, "view": self.view,
+                "waypoints": self.waypoints, "waypoint_index": self.waypoint_index, "finished": self.finished,
+                "policy": self.policy, "steps": self.steps, "seed": self.seed, "deterministic": self.deterministic,
+                "created_at": self.created_at}
 
     @classmethod
     def from_body(cls, body: dict[str, Any]) -> EpisodeRecord:

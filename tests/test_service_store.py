@@ -260,3 +260,15 @@ def test_a_store_error_on_a_hot_route_is_the_same_503(tmp_path: Path, monkeypatc
         monkeypatch.setattr(Store, "get_episode", malformed)
         r = c.post("/v1/episodes/abc/step", json={"observation": [0.0] * 25})
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
+
+
+def test_an_episode_record_body_holds_every_field_in_order_and_round_trips() -> None:
+    import dataclasses
+
+    from service.records import EpisodeRecord
+
+    ep = EpisodeRecord("e1", "prisoner_escape", "local", [(1.0, 2.0), (3.0, 4.5)], 1, False, "sac", 7, 42, True,
+                       "2030-01-01T00:00:00+00:00")
+    body = ep.body()
+    assert list(body) == [f.name for f in dataclasses.fields(EpisodeRecord)]  # a new field must reach the store
+    assert EpisodeRecord.from_body(json.loads(json.dumps(body))) == ep
