@@ -103,9 +103,9 @@ def test_kill_9_during_writes_loses_nothing_acknowledged(tmp_path: Path) -> None
     assert last <= stored["steps"] <= last + 1
 
 
-def _closed_within(sock: socket.socket, seconds: float) -> bytes | None:
-    """What the server sent before closing the connection, or None if it was still open after ``seconds``."""
-    sock.settimeout(0.5)
+def _read_for(sock: socket.socket, seconds: float) -> tuple[bytes, bool]:
+    """What the server sends within ``seconds``, and whether it closed the connection meanwhile."""
+    sock.settimeout(0.05)
     got = b""
     deadline = time.monotonic() + seconds
     while time.monotonic() < deadline:
@@ -114,16 +114,21 @@ def _closed_within(sock: socket.socket, seconds: float) -> bytes | None:
         except TimeoutError:
             continue
         except ConnectionResetError:
-            return got
+            return got, True
         if not chunk:
-            return got
+            return got, True
         got += chunk
-    return None
+    return got, False
+
+
+def _closed_within(sock: socket.socket, seconds: float) -> bytes | None:
+    """What the server sent before closing the connection, or None if it was still open after ``seconds``."""
+    got, closed = _read_for(sock, seconds)
+    return got if closed else None
 
 
 def _trickle(sock: socket.socket, data: bytes, every: float, seconds: float) -> bytes | None:
     """Send ``data`` one byte every ``every`` s; what the server answered once it closed, None if it never did."""
-    sock.settimeout(0.05)
     deadline = time.monotonic() + seconds
     got = b""
     for byte in data:
@@ -133,17 +138,10 @@ def _trickle(sock: socket.socket, data: bytes, every: float, seconds: float) -> 
             sock.sendall(bytes([byte]))
         except (BrokenPipeError, ConnectionResetError):
             return got
-        end = time.monotonic() + every
-        while time.monotonic() < end:
-            try:
-                chunk = sock.recv(65536)
-            except TimeoutError:
-                continue
-            except ConnectionResetError:
-                return got
-            if not chunk:
-                return got
-            got += chunk
+        more, closed = _read_for(sock, every)
+        got += more
+        if closed:
+            return got
     return None
 
 

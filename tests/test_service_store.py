@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 import warnings
+from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -155,15 +156,24 @@ def test_an_empty_api_key_is_refused_at_startup() -> None:
 
 
 # ---------------------------------------------------------------------------------------------------- damage
-def test_a_damaged_learned_costmap_is_a_labelled_stand_in_and_readyz_says_degraded(tmp_path: Path,
-                                                                                  monkeypatch) -> None:
-    shipped = CHECKPOINT_DIR / "prisoner_escape_costmap.safetensors"
+def _damaged_copy(tmp_path: Path, name: str, damage: Callable[[bytes], bytes]) -> Path:
+    """A checkpoint folder holding only ``name``'s manifest and its weights, damaged."""
+    shipped = CHECKPOINT_DIR / f"{name}.safetensors"
     ckpts = tmp_path / "ckpt"
     ckpts.mkdir()
     shutil.copy(shipped.with_suffix(".json"), ckpts)
-    data = bytearray(shipped.read_bytes())
-    data[len(data) // 2] ^= 0xFF  # one flipped byte: the manifest's sha256 no longer matches
-    (ckpts / shipped.name).write_bytes(bytes(data))
+    (ckpts / shipped.name).write_bytes(damage(shipped.read_bytes()))
+    return ckpts
+
+
+def test_a_damaged_learned_costmap_is_a_labelled_stand_in_and_readyz_says_degraded(tmp_path: Path,
+                                                                                  monkeypatch) -> None:
+    def flip_a_byte(data: bytes) -> bytes:  # the manifest's sha256 no longer matches
+        out = bytearray(data)
+        out[len(out) // 2] ^= 0xFF
+        return bytes(out)
+
+    ckpts = _damaged_copy(tmp_path, "prisoner_escape_costmap", flip_a_byte)
     monkeypatch.setattr(models.costmap, "CHECKPOINT_DIR", ckpts)
     with _client(tmp_path / "data") as c:
         costmap = next(m for m in c.get("/v1/models").json() if m["name"] == "prisoner_escape_costmap")
@@ -182,11 +192,7 @@ def _bulky_plans() -> list[PlanRecord]:
 
 def test_a_damaged_policy_checkpoint_is_a_labelled_stand_in_and_readyz_says_degraded(tmp_path: Path,
                                                                                      monkeypatch) -> None:
-    shipped = CHECKPOINT_DIR / "prisoner_escape_sac_global.safetensors"
-    ckpts = tmp_path / "ckpt"
-    ckpts.mkdir()
-    shutil.copy(shipped.with_suffix(".json"), ckpts)
-    (ckpts / shipped.name).write_bytes(shipped.read_bytes()[:-100])  # truncated
+    ckpts = _damaged_copy(tmp_path, "prisoner_escape_sac_global", lambda data: data[:-100])  # truncated
     monkeypatch.setattr(models.trained_actor, "CHECKPOINT_DIR", ckpts)  # the other policies are simply not there
     with _client(tmp_path / "data") as c:
         policies = {m["name"]: m for m in c.get("/v1/models").json() if m["kind"] == "policy"}
