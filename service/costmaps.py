@@ -24,7 +24,7 @@ from .byte_cache import ByteBoundedCache
 from .config import Settings
 from .errors import HttpError, invalid, not_found
 from .grids import decode
-from .records import Costmap, CostmapSummary
+from .records import Costmap, CostmapSummary, costmap_etag
 from .schemas.costmap import CostmapInfo, Zone, ZoneIn
 from .served_models import ServedDomain, ServedModels
 from .store import Store, VersionConflictError
@@ -171,7 +171,7 @@ class Costmaps:
         try:
             stored = self.store.update_costmap(cid, change, expected)
         except VersionConflictError as exc:
-            now = f'"{cid}-v{exc.current}"' if exc.current else "(none: the costmap does not exist)"
+            now = costmap_etag(cid, exc.current) if exc.current else "(none: the costmap does not exist)"
             raise HttpError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag {now}",
                             "If-Match") from None
         self._by_id.put(stored.id, stored, stored.grid.nbytes)

@@ -17,6 +17,11 @@ from .schemas.costmap import Zone
 from .schemas.plan import Candidate
 
 
+def costmap_etag(costmap_id: str, version: int) -> str:
+    """The ETag of one version of a costmap (If-Match is parsed back by ``costmaps.Costmaps.update_costmap``)."""
+    return f'"{costmap_id}-v{version}"'
+
+
 @dataclass
 class Costmap:
     """A costmap with its grid. Mutable on purpose: a read-modify-write (``Store.update_costmap``) changes a copy's
@@ -33,7 +38,7 @@ class Costmap:
 
     @property
     def etag(self) -> str:
-        return f'"{self.id}-v{self.version}"'
+        return costmap_etag(self.id, self.version)
 
 
 @dataclass(frozen=True)
@@ -52,7 +57,7 @@ class CostmapSummary:
 
     @property
     def etag(self) -> str:
-        return f'"{self.id}-v{self.version}"'
+        return costmap_etag(self.id, self.version)
 
 
 @dataclass(frozen=True)
