@@ -87,7 +87,7 @@ def lanes(tmp_path_factory) -> Iterator[Lanes]:
         yield Lanes(fast, slow, eid, r.json()["episode_id"], obs)
 
 
-def _error(r: Any, status: int, code: str | None, field: str | None) -> dict[str, Any]:
+def assert_error(r: Any, status: int, code: str | None, field: str | None) -> dict[str, Any]:
     """The typed error, checked: status, code and the field it names (a prefix: 'observation' for
     'observation.3')."""
     assert r.status_code == status, (r.status_code, r.text[:300])
@@ -136,7 +136,7 @@ def test_png_past_the_cell_limit_is_refused_from_its_header_without_decoding(lan
     monkeypatch.setattr(cv2, "imdecode", lambda *a: decoded.append(1) or real(*a))
     bomb = _png_zeros(2000, 2000)  # 4,000,000 cells against the default limit of 1,000,000
     assert len(bomb) < 10_000
-    err = _error(_grid_put(lanes.fast, "bomb", bomb, PNG), 422, "grid_too_large", "grid")
+    err = assert_error(_grid_put(lanes.fast, "bomb", bomb, PNG), 422, "grid_too_large", "grid")
     assert decoded == [] and "2000 x 2000" in err["message"]
     assert lanes.fast.get("/v1/costmaps/bomb").status_code == 404
     # the same header check lets a grid within the limit through, decoded once
@@ -145,8 +145,8 @@ def test_png_past_the_cell_limit_is_refused_from_its_header_without_decoding(lan
 
 
 def test_npy_header_claiming_a_huge_shape_is_refused_before_loading(lanes: Lanes) -> None:
-    err = _error(_grid_put(lanes.fast, "bomb", _npy_header((1_000_000, 100_000)) + bytes(64), NPY), 422,
-                 "grid_too_large", "grid")
+    err = assert_error(_grid_put(lanes.fast, "bomb", _npy_header((1_000_000, 100_000)) + bytes(64), NPY), 422,
+                       "grid_too_large", "grid")
     assert "100000000000 cells" in err["message"]
 
 
@@ -165,14 +165,14 @@ def test_npy_header_claiming_a_huge_shape_is_refused_before_loading(lanes: Lanes
 ])
 def test_npy_bodies_that_are_not_plain_number_grids_are_refused(lanes: Lanes, name: str, body: bytes, code: str,
                                                                 field: str) -> None:
-    _error(_grid_put(lanes.fast, "npy-bad", body, NPY), 422, code, field)
+    assert_error(_grid_put(lanes.fast, "npy-bad", body, NPY), 422, code, field)
     assert lanes.fast.get("/v1/costmaps/npy-bad").status_code == 404
 
 
 def test_npz_archives_are_refused(lanes: Lanes) -> None:
     buf = io.BytesIO()
     np.savez(buf, grid=np.zeros((243, 243)))
-    _error(_grid_put(lanes.fast, "npz", buf.getvalue(), NPY), 422, "bad_grid", "body")
+    assert_error(_grid_put(lanes.fast, "npz", buf.getvalue(), NPY), 422, "bad_grid", "body")
 
 
 @pytest.mark.parametrize("dtype", [bool, np.uint8, np.int64, np.float16, np.float32, ">f8"])
@@ -218,14 +218,14 @@ def test_costmap_ids_outside_ascii_are_refused_before_any_write(lanes: Lanes, ci
     c, store = lanes.fast, lanes.fast.app.state.services.store
     zone = {"shape": "circle", "center": [900, 900], "radius": 10}
     q = quote(cid, safe="")  # as a client sends it: percent-encoded UTF-8
-    _error(_grid_put(c, q, _npy(np.zeros((243, 243))), NPY), 422, "bad_id", "costmap_id")
-    _error(c.post(f"/v1/costmaps/{q}/zones", json=zone, headers=W), 422, "bad_id", "costmap_id")
-    _error(c.put(f"/v1/costmaps/{q}/zones", json={"zones": [zone]}, headers=W), 422, "bad_id", "costmap_id")
-    _error(c.delete(f"/v1/costmaps/{q}/zones/z", headers=W), 422, "bad_id", "costmap_id")
-    _error(c.get(f"/v1/costmaps/{q}"), 422, "bad_id", "costmap_id")
-    _error(c.get(f"/v1/costmaps/{q}/image.png"), 422, "bad_id", "costmap_id")
+    assert_error(_grid_put(c, q, _npy(np.zeros((243, 243))), NPY), 422, "bad_id", "costmap_id")
+    assert_error(c.post(f"/v1/costmaps/{q}/zones", json=zone, headers=W), 422, "bad_id", "costmap_id")
+    assert_error(c.put(f"/v1/costmaps/{q}/zones", json={"zones": [zone]}, headers=W), 422, "bad_id", "costmap_id")
+    assert_error(c.delete(f"/v1/costmaps/{q}/zones/z", headers=W), 422, "bad_id", "costmap_id")
+    assert_error(c.get(f"/v1/costmaps/{q}"), 422, "bad_id", "costmap_id")
+    assert_error(c.get(f"/v1/costmaps/{q}/image.png"), 422, "bad_id", "costmap_id")
     for lane in lanes.both:
-        _error(lane.post("/v1/plan", json={**PLAN, "costmap_id": cid}, headers=W), 422, None, "costmap_id")
+        assert_error(lane.post("/v1/plan", json={**PLAN, "costmap_id": cid}, headers=W), 422, None, "costmap_id")
     assert store.get_costmap(cid) is None
     assert cid not in [m["id"] for m in c.get("/v1/costmaps").json()]
 
@@ -251,7 +251,7 @@ ZONES = f"/v1/costmaps/{ZONED}/zones"
 ])
 def test_non_finite_zone_numbers_are_refused(lanes: Lanes, raw: bytes, field: str) -> None:
     before = lanes.fast.get(f"/v1/costmaps/{ZONED}").json()["version"]
-    _error(lanes.fast.post(ZONES, content=raw, headers=JSON), 422, "invalid_request", field)
+    assert_error(lanes.fast.post(ZONES, content=raw, headers=JSON), 422, "invalid_request", field)
     assert lanes.fast.get(f"/v1/costmaps/{ZONED}").json()["version"] == before
     listed = lanes.fast.get("/v1/costmaps")  # what the client's costmaps() reads back (it raised on a null radius)
     assert listed.status_code == 200 and [CostmapInfo.model_validate(m) for m in listed.json()]
@@ -265,20 +265,20 @@ def test_non_finite_zone_numbers_are_refused(lanes: Lanes, raw: bytes, field: st
 ])
 def test_non_finite_numbers_are_refused_everywhere(lanes: Lanes, path: str, raw: bytes, field: str) -> None:
     for c in lanes.both:
-        _error(c.post(path, content=raw, headers=JSON), 422, "invalid_request", field)
+        assert_error(c.post(path, content=raw, headers=JSON), 422, "invalid_request", field)
 
 
 def test_non_finite_step_observation_is_refused(lanes: Lanes) -> None:
     raw = json.dumps({"observation": [float("inf"), *lanes.obs[1:]]}).encode()
     for c in lanes.both:
-        _error(c.post(f"/v1/episodes/{lanes.eid}/step", content=raw, headers=JSON), 422, "invalid_request",
-               "observation.0")
+        assert_error(c.post(f"/v1/episodes/{lanes.eid}/step", content=raw, headers=JSON), 422, "invalid_request",
+                     "observation.0")
 
 
 def test_grid_resolution_must_be_finite(lanes: Lanes) -> None:
     for res in ("inf", "nan", "-inf"):
-        _error(_grid_put(lanes.fast, "res", _npy(np.zeros((243, 243))), NPY, f"&resolution={res}"), 422,
-               "invalid_request", "resolution")
+        assert_error(_grid_put(lanes.fast, "res", _npy(np.zeros((243, 243))), NPY, f"&resolution={res}"), 422,
+                     "invalid_request", "resolution")
 
 
 @pytest.mark.parametrize(("zone", "code", "field"), [
@@ -294,9 +294,10 @@ def test_grid_resolution_must_be_finite(lanes: Lanes) -> None:
 def test_zones_off_the_map_or_with_a_bad_expiry_are_refused(lanes: Lanes, zone: dict, code: str,
                                                             field: str) -> None:
     before = lanes.fast.get(f"/v1/costmaps/{ZONED}").json()["version"]
-    _error(lanes.fast.post(ZONES, json=zone, headers=W), 422, code, field)
+    assert_error(lanes.fast.post(ZONES, json=zone, headers=W), 422, code, field)
     listed = {**zone, "id": "listed"}
-    _error(lanes.fast.put(ZONES, json={"zones": [listed]}, headers=W), 422, code, field.replace("zone", "zones.0"))
+    assert_error(lanes.fast.put(ZONES, json={"zones": [listed]}, headers=W), 422, code,
+                 field.replace("zone", "zones.0"))
     assert lanes.fast.get(f"/v1/costmaps/{ZONED}").json()["version"] == before
 
 
@@ -315,8 +316,8 @@ def test_zones_on_the_map_edge_with_a_future_aware_expiry_are_accepted(lanes: La
 def test_a_huge_integer_in_a_step_observation_is_a_422(lanes: Lanes) -> None:
     raw = json.dumps({"observation": lanes.obs}).replace(json.dumps(lanes.obs[0]), BIG, 1).encode()
     for c in lanes.both:
-        _error(c.post(f"/v1/episodes/{lanes.eid}/step", content=raw, headers=JSON), 422, "invalid_request",
-               "observation.0")
+        assert_error(c.post(f"/v1/episodes/{lanes.eid}/step", content=raw, headers=JSON), 422, "invalid_request",
+                     "observation.0")
 
 
 @pytest.mark.parametrize("path", ["/v1/plan", "/v1/episodes/{eid}/step", ZONES, "/v1/episodes", "/v1/policy/act"])
@@ -324,23 +325,23 @@ def test_a_huge_integer_in_a_step_observation_is_a_422(lanes: Lanes) -> None:
 def test_deeply_nested_json_is_a_422(lanes: Lanes, path: str, wrap: bytes) -> None:
     body = wrap.replace(b"%s", DEEP)
     for c in lanes.both:
-        err = _error(c.post(path.format(eid=lanes.eid), content=body, headers=JSON), 422, "invalid_request", None)
+        err = assert_error(c.post(path.format(eid=lanes.eid), content=body, headers=JSON), 422, "invalid_request", None)
         assert "not valid JSON" in err["message"]
 
 
 def test_zone_list_put_with_deep_nesting_is_a_422(lanes: Lanes) -> None:
-    _error(lanes.fast.put(ZONES, content=b'{"zones":' + DEEP + b"}", headers=JSON), 422, "invalid_request", None)
+    assert_error(lanes.fast.put(ZONES, content=b'{"zones":' + DEEP + b"}", headers=JSON), 422, "invalid_request", None)
 
 
 def test_narco_step_and_act_with_values_of_1e308_are_422(lanes: Lanes) -> None:
     size = lanes.fast.app.state.services.served.domains["narco_interdiction"].reader.size
     steps = lanes.fast.get(f"/v1/episodes/{lanes.narco_eid}").json()["steps"]
     for c in lanes.both:  # the step's episode lives in the fast app; the slow app answers 422 before looking it up
-        _error(c.post(f"/v1/episodes/{lanes.narco_eid}/step", json={"observation": [1e308] * size}, headers=W), 422,
-               "invalid_request", "observation.0")
+        step = c.post(f"/v1/episodes/{lanes.narco_eid}/step", json={"observation": [1e308] * size}, headers=W)
+        assert_error(step, 422, "invalid_request", "observation.0")
     r = lanes.fast.post("/v1/policy/act", json={"domain": "narco_interdiction", "observations": [[1e308] * (size + 2)]},
                         headers=W)
-    _error(r, 422, "invalid_request", "observations.0.0")
+    assert_error(r, 422, "invalid_request", "observations.0.0")
     assert lanes.fast.get(f"/v1/episodes/{lanes.narco_eid}").json()["steps"] == steps
 
 
@@ -359,7 +360,7 @@ def test_act_seeds_and_steps_past_the_noise_key_range_are_422(lanes: Lanes, chan
     full = sim.make_vec("prisoner_escape", num_envs=1, reward="piece").reset(seed=3)[0].tolist()
     r = lanes.fast.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": full, **change},
                         headers=W)
-    _error(r, 422, "invalid_request", field)
+    assert_error(r, 422, "invalid_request", field)
     ok = lanes.fast.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": full,
                                                  "seeds": [2**63 - 1], "steps": [2**63 - 1]}, headers=W)
     assert ok.status_code == 200
@@ -373,7 +374,7 @@ def test_act_seeds_and_steps_past_the_noise_key_range_are_422(lanes: Lanes, chan
     (json.dumps({"rows": [[0.1]]}).encode(), JSON, "grid"), (b'"grid"', JSON, "grid"),
 ])
 def test_empty_and_malformed_grid_bodies_are_422(lanes: Lanes, body: bytes, headers: dict, field: str) -> None:
-    _error(_grid_put(lanes.fast, "g-bad", body, headers, "&resolution=100"), 422, "bad_grid", field)
+    assert_error(_grid_put(lanes.fast, "g-bad", body, headers, "&resolution=100"), 422, "bad_grid", field)
     assert lanes.fast.get("/v1/costmaps/g-bad").status_code == 404
 
 
@@ -385,7 +386,7 @@ def test_empty_and_malformed_grid_bodies_are_422(lanes: Lanes, body: bytes, head
 ])
 def test_json_grids_of_anything_but_numbers_are_refused(lanes: Lanes, grid: Any, field: str) -> None:
     r = lanes.fast.put("/v1/costmaps/g-coerce?domain=prisoner_escape&resolution=100", json=grid, headers=W)
-    _error(r, 422, "bad_grid", field)
+    assert_error(r, 422, "bad_grid", field)
 
 
 def test_json_grids_of_ints_and_floats_are_accepted(lanes: Lanes) -> None:
@@ -397,7 +398,7 @@ def test_json_grids_of_ints_and_floats_are_accepted(lanes: Lanes) -> None:
 @pytest.mark.parametrize("ext", [".jpg", ".bmp", ".tiff", ".webp"])
 def test_other_image_formats_sent_as_png_are_refused(lanes: Lanes, ext: str) -> None:
     img = (np.random.default_rng(0).random((243, 243)) * 255).astype(np.uint8)
-    err = _error(_grid_put(lanes.fast, "img", cv2.imencode(ext, img)[1].tobytes(), PNG), 422, "bad_grid", "body")
+    err = assert_error(_grid_put(lanes.fast, "img", cv2.imencode(ext, img)[1].tobytes(), PNG), 422, "bad_grid", "body")
     assert "PNG signature" in err["message"]
 
 
@@ -410,7 +411,7 @@ def test_other_image_formats_sent_as_png_are_refused(lanes: Lanes, ext: str) -> 
 ])
 def test_plan_fields_are_not_coerced(lanes: Lanes, change: dict, field: str) -> None:
     for c in lanes.both:
-        _error(c.post("/v1/plan", json={**PLAN, **change}, headers=W), 422, "invalid_request", field)
+        assert_error(c.post("/v1/plan", json={**PLAN, **change}, headers=W), 422, "invalid_request", field)
 
 
 @pytest.mark.parametrize(("path", "body", "field"), [
@@ -427,7 +428,7 @@ def test_plan_fields_are_not_coerced(lanes: Lanes, change: dict, field: str) -> 
      "seeds.0"),
 ])
 def test_other_write_fields_are_not_coerced(lanes: Lanes, path: str, body: dict, field: str) -> None:
-    _error(lanes.fast.post(path, json=body, headers=W), 422, "invalid_request", field)
+    assert_error(lanes.fast.post(path, json=body, headers=W), 422, "invalid_request", field)
 
 
 def test_int_coordinates_and_observation_entries_are_still_numbers(lanes: Lanes) -> None:
@@ -439,8 +440,8 @@ def test_int_coordinates_and_observation_entries_are_still_numbers(lanes: Lanes)
 @pytest.mark.parametrize("observation", [["0.1"] * 25, [True] * 25, [0.1] * 24 + [None], [[0.1]] * 25])
 def test_step_observations_are_not_coerced(lanes: Lanes, observation: list) -> None:
     for c in lanes.both:
-        _error(c.post(f"/v1/episodes/{lanes.eid}/step", json={"observation": observation}, headers=W), 422,
-               "invalid_request", "observation")
+        assert_error(c.post(f"/v1/episodes/{lanes.eid}/step", json={"observation": observation}, headers=W), 422,
+                     "invalid_request", "observation")
 
 
 # ----------------------------------------------------------------------- item 13: one validation, both lanes
@@ -448,21 +449,21 @@ def test_duplicate_api_key_headers_are_refused_on_every_write(lanes: Lanes) -> N
     for pair in ([KEY, "wrong"], ["wrong", KEY], [KEY, KEY]):
         headers = [("X-API-Key", v) for v in pair]
         for c in lanes.both:
-            _error(c.post("/v1/plan", json=PLAN, headers=headers), 400, "api_key_repeated", "X-API-Key")
-            _error(c.post(f"/v1/episodes/{lanes.eid}/step", json={"observation": lanes.obs}, headers=headers), 400,
-                   "api_key_repeated", "X-API-Key")
-        _error(lanes.fast.post(ZONES, json={"shape": "circle", "center": [9, 9], "radius": 1}, headers=headers), 400,
-               "api_key_repeated", "X-API-Key")
+            assert_error(c.post("/v1/plan", json=PLAN, headers=headers), 400, "api_key_repeated", "X-API-Key")
+            step = c.post(f"/v1/episodes/{lanes.eid}/step", json={"observation": lanes.obs}, headers=headers)
+            assert_error(step, 400, "api_key_repeated", "X-API-Key")
+        zone = lanes.fast.post(ZONES, json={"shape": "circle", "center": [9, 9], "radius": 1}, headers=headers)
+        assert_error(zone, 400, "api_key_repeated", "X-API-Key")
 
 
 @pytest.mark.parametrize("ctype", ["text/plain", "application/x-www-form-urlencoded", "image/png"])
 def test_hot_routes_refuse_bodies_that_are_not_declared_json(lanes: Lanes, ctype: str) -> None:
     raw = json.dumps({"observation": lanes.obs}).encode()
     for c in lanes.both:
-        _error(c.post(f"/v1/episodes/{lanes.eid}/step", content=raw, headers={**W, "content-type": ctype}), 422,
-               "bad_content_type", "Content-Type")
-        _error(c.post("/v1/plan", content=json.dumps(PLAN).encode(), headers={**W, "content-type": ctype}), 422,
-               "bad_content_type", "Content-Type")
+        assert_error(c.post(f"/v1/episodes/{lanes.eid}/step", content=raw, headers={**W, "content-type": ctype}), 422,
+                     "bad_content_type", "Content-Type")
+        assert_error(c.post("/v1/plan", content=json.dumps(PLAN).encode(), headers={**W, "content-type": ctype}), 422,
+                     "bad_content_type", "Content-Type")
 
 
 def _bodies() -> st.SearchStrategy[bytes]:
