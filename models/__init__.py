@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .checkpoint import CHECKPOINT_DIR, CheckpointError
+from .checkpoint import CheckpointError, checkpoint_dir
 from .diffusion.planner import DiffusionPlanner, PlanSamples
 
 
@@ -30,7 +30,7 @@ def load_planner(domain: str, checkpoint: str | Path | None = None, num_inferenc
     from .diffusion.schedule import SchedulerConfig
 
     owner = get_domain(domain).model_domain
-    path = Path(checkpoint) if checkpoint is not None else CHECKPOINT_DIR / f"{owner}_diffusion.safetensors"
+    path = Path(checkpoint) if checkpoint is not None else checkpoint_dir(owner) / f"{owner}_diffusion.safetensors"
     tensors, manifest = load_weights(path, kind="diffusion", domain=owner)
     try:
         config = DenoiserConfig(**manifest["model"])

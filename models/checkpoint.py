@@ -16,7 +16,16 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+from sim.domains import DomainConfig, get_domain
+
+CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"  # the shipped worlds' models
+
+
+def checkpoint_dir(domain: str | DomainConfig) -> Path:
+    """Where a domain's checkpoints live: its bundle's folder when it was loaded from one, else the shipped
+    ``models/checkpoints``. A variant's planner and low level are found under the domain it reuses
+    (``models_from``), so callers pass that domain for those."""
+    return Path(get_domain(domain).bundle_dir or CHECKPOINT_DIR)
 
 
 class CheckpointError(ValueError):

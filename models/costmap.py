@@ -23,10 +23,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from sim.domains import DomainConfig, get_domain
+from sim.domains import DomainConfig, domain_arg, get_domain
 from sim.world import World, get_world
 
-from .checkpoint import CHECKPOINT_DIR, CheckpointError, load_weights, save_checkpoint
+from .checkpoint import CheckpointError, checkpoint_dir, load_weights, save_checkpoint
 
 RESOLUTION = 10.0
 
@@ -64,15 +64,10 @@ RISK = {"prisoner_escape": RiskRule(20.0, 24.0), "narco_interdiction": RiskRule(
 
 def risk_rule(domain: str) -> RiskRule:
     """The risk rule of a domain; a variant (new cameras or sensors) keeps the rule of the domain whose models it
-    reuses, since ε and σ are properties of the pursuers and the map, which a variant shares."""
-    return RISK[get_domain(domain).model_domain]
-
-
-def costmap_domains() -> list[str]:
-    """Every registered domain a costmap can be built for."""
-    from sim.domains import DOMAINS
-
-    return sorted(name for name, cfg in DOMAINS.items() if cfg.model_domain in RISK)
+    reuses, since ε and σ are properties of the pursuers and the map, which a variant shares. [O] A world of the
+    user's own gets ε = max(20, evader speed), which gives both paper domains their spec values, and σ = 24."""
+    cfg = get_domain(domain)
+    return RISK.get(cfg.model_domain) or RiskRule(max(20.0, float(cfg.evader_speed)), 24.0)
 
 
 def risk_events(positions: np.ndarray, pursuers: np.ndarray, sees: np.ndarray | None, epsilon: float) -> np.ndarray:
@@ -114,7 +109,7 @@ class _GridModule(torch.nn.Module):
 
 def costmap_path(domain: str) -> Path:
     """Per domain *and* per variant (unlike the planner and the policies): a costmap is what new cameras change."""
-    return CHECKPOINT_DIR / f"{domain}_costmap.safetensors"
+    return checkpoint_dir(domain) / f"{get_domain(domain).name}_costmap.safetensors"
 
 
 def save_costmap(path: Path, grid: np.ndarray, manifest: dict[str, Any]) -> dict[str, Any]:
@@ -206,7 +201,8 @@ def build(domain: str, view: str, episodes: int, batch: int, seed0: int = 0,
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m models.costmap", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--domain", default="prisoner_escape", choices=costmap_domains())
+    p.add_argument("--domain", default="prisoner_escape", type=domain_arg,
+                   help="a shipped world (worlds/), a world file or a fitted bundle folder")
     p.add_argument("--view", default="global", choices=["global", "local"])
     p.add_argument("--episodes", type=int, default=1500)
     p.add_argument("--batch", type=int, default=250)
@@ -222,8 +218,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = get_domain(a.domain)
     world = get_world(cfg)
     obstacles = obstacle_grid(cfg, world)
-    out = Path(a.out) if a.out else CHECKPOINT_DIR
-    weights = out / f"{a.domain}_costmap.safetensors"
+    out = Path(a.out) if a.out else checkpoint_dir(a.domain)
+    weights = out / f"{cfg.name}_costmap.safetensors"
     free = grid[obstacles == 0]
     summary = {"mean": float(free.mean()), "share_above_0.5": float((free > 0.5).mean()),
                "share_above_0.2": float((free > 0.2).mean()), "share_above_0.01": float((free > 0.01).mean())}
@@ -232,14 +228,14 @@ def main(argv: list[str] | None = None) -> int:
                                                                           * RESOLUTION)]
     summary.update(camera_affinity(grid, world, RESOLUTION, obstacles))
     manifest = save_costmap(weights, grid, {
-        "domain": a.domain, "view": a.view, "resolution": RESOLUTION, "rule": vars(risk_rule(a.domain)),
+        "domain": cfg.name, "view": a.view, "resolution": RESOLUTION, "rule": vars(risk_rule(a.domain)),
         "models_from": cfg.model_domain,
         "command": "python -m models.costmap " + " ".join(sys.argv[1:] if argv is None else argv),
         "rollout_seeds": [0, a.episodes - 1],
         "policy": ("diffusion_rl (shipped SAC follower, stochastic)" if a.method == "diffusion_rl" else a.method),
         "training_seconds": round(time.perf_counter() - t0, 1), "metrics": {**stats, **summary}})
-    draw(grid, cfg, world, RESOLUTION, out / f"{a.domain}_costmap.png",
-         f"{a.domain}: risk from {stats['episodes']} rollouts ({stats['events']} events)")
+    draw(grid, cfg, world, RESOLUTION, out / f"{cfg.name}_costmap.png",
+         f"{cfg.name}: risk from {stats['episodes']} rollouts ({stats['events']} events)")
     print({k: manifest[k] for k in ("weights", "sha256")}, manifest["metrics"])
     return 0
 

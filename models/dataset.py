@@ -28,7 +28,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from tqdm import tqdm
 
-from sim.domains import DOMAINS, DomainConfig, get_domain
+from sim.domains import DomainConfig, domain_arg, get_domain
 from sim.engine import BatchedEngine
 from sim.policies.rrt_star import RRTStarSettings, plan_rrt_star
 from sim.world import get_world
@@ -184,7 +184,8 @@ def content_sha256(arrays: dict[str, np.ndarray], meta: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m models.dataset", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--domain", default="prisoner_escape", choices=sorted(DOMAINS))
+    parser.add_argument("--domain", default="prisoner_escape", type=domain_arg,
+                        help="a shipped world (worlds/), a world file or a fitted bundle folder")
     parser.add_argument("--train", type=int, default=10_000)
     parser.add_argument("--val", type=int, default=1_000)
     parser.add_argument("--out", type=Path, default=Path("data"))

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from sim.domains import get_domain
 from sim.world import get_world
 
-from .checkpoint import CHECKPOINT_DIR, save_checkpoint
+from .checkpoint import checkpoint_dir, save_checkpoint
 from .dataset import content_sha256, load_dataset
 from .diffusion.geometry import PathGeometry
 from .diffusion.network import DenoiserConfig, PathDenoiser
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     model = PathDenoiser(config)
     scheduler = DiffusionScheduler(SchedulerConfig(args.num_train_timesteps))
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
-    out = Path(args.out) if args.out else CHECKPOINT_DIR
+    out = Path(args.out) if args.out else checkpoint_dir(args.domain)
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / f"{args.domain}_diffusion_log.csv"
     gen = torch.Generator().manual_seed(args.seed)

@@ -43,7 +43,7 @@ from tqdm import tqdm
 import sim
 
 from . import diffusion_waypoints
-from .checkpoint import CHECKPOINT_DIR, save_checkpoint
+from .checkpoint import checkpoint_dir, save_checkpoint
 from .sac import Actor, Critic, FeatureSpec, sub_state
 
 
@@ -324,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     rng = np.random.default_rng(args.seed)
     name = run_name(args)
-    out = Path(args.out) if args.out else CHECKPOINT_DIR
+    out = Path(args.out) if args.out else checkpoint_dir(args.domain)
     out.mkdir(parents=True, exist_ok=True)
 
     provider = diffusion_waypoints(args.domain) if args.waypoints == "diffusion" else None

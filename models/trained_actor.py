@@ -20,7 +20,7 @@ from sim.domains import get_domain
 from sim.engine.layout import ObservationLayout
 from sim.engine.rng import splitmix64
 
-from .checkpoint import CHECKPOINT_DIR, CheckpointError, load_into, load_weights
+from .checkpoint import CheckpointError, checkpoint_dir, load_into, load_weights
 from .sac import Actor, FeatureSpec, sub_state
 
 
@@ -114,7 +114,8 @@ ROLES = {"low_level": ("sac", "sac"), "sac_only": ("sac_rl", "sac"), "ddpg_only"
 def actor_path(domain: str, view: str = "global", role: str = "low_level") -> Path:
     """models/checkpoints/<domain>_<sac|sac_rl|ddpg_rl>_<view>.safetensors, under the name of the domain whose
     policies a variant reuses (``DomainConfig.model_domain``)."""
-    return CHECKPOINT_DIR / f"{get_domain(domain).model_domain}_{ROLES[role][0]}_{view}.safetensors"
+    owner = get_domain(domain).model_domain
+    return checkpoint_dir(owner) / f"{owner}_{ROLES[role][0]}_{view}.safetensors"
 
 
 def load_actor(domain: str, view: str = "global", role: str = "low_level",

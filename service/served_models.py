@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import models
-from models.checkpoint import CHECKPOINT_DIR, CheckpointError
+from models.checkpoint import CheckpointError, checkpoint_dir
 from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid
 from models.diffusion.planner import DiffusionPlanner
 from sim.domains import DomainConfig, get_domain
@@ -115,7 +115,7 @@ class ServedModels:
         """Every served model with its manifest's summary; stand-ins are listed too, labelled untrained."""
         out = []
         for name, dom in self.domains.items():
-            manifest = json.loads((CHECKPOINT_DIR / f"{name}_diffusion.json").read_text())
+            manifest = json.loads((checkpoint_dir(name) / f"{name}_diffusion.json").read_text())
             out.append(ModelInfo(name=f"{name}_diffusion", domain=name, kind="diffusion",
                                  version=manifest["sha256"][:12], sha256=manifest["sha256"],
                                  parameters=manifest["parameters"], trained=True,

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from .domains import DOMAINS, DomainConfig, get_domain
+from .domains import DomainConfig, domain_arg, get_domain
 from .metrics import METRICS, summarize
 from .policies import policy_names
 from .runner import run_episodes
@@ -141,7 +141,8 @@ def git_commit() -> str | None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim.bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--domain", default="prisoner_escape", choices=sorted(DOMAINS))
+    parser.add_argument("--domain", default="prisoner_escape", type=domain_arg,
+                        help="a shipped world (worlds/), a world file or a fitted bundle folder")
     parser.add_argument("--view", default="global", choices=["global", "local"])
     parser.add_argument("--methods", default="a_star,rrt_star,vo")
     parser.add_argument("--episodes", type=int, default=100)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from .domains import DOMAINS
+from .domains import domain_arg
 from .metrics import format_table, summarize
 from .policies import policy_names
 from .render import draw_state, write_png, write_video
@@ -49,7 +49,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sim", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="play episodes with a built-in evader policy")
-    run.add_argument("--domain", default="prisoner_escape", choices=sorted(DOMAINS))
+    run.add_argument("--domain", default="prisoner_escape", type=domain_arg,
+                     help="a shipped world (worlds/), a world file or a fitted bundle folder")
     run.add_argument("--policy", default="straight", choices=policy_names())
     run.add_argument("--view", default="global", choices=["global", "local"])
     run.add_argument("--episodes", type=int, default=5)

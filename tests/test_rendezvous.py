@@ -42,8 +42,8 @@ def test_the_option_is_off_by_default_and_on_in_the_rendezvous_variant() -> None
     assert NARCO_INTERDICTION.rendezvous == () and PRISONER_ESCAPE.rendezvous == ()
     on = get_domain("narco_interdiction_rendezvous")
     assert on.rendezvous == SPEC_POINTS and on.rendezvous_radius == 120.0
-    assert on.with_options(rendezvous=()).with_options(name="narco_interdiction", models_from=None) == \
-        NARCO_INTERDICTION  # nothing else differs from the original domain
+    assert on.with_options(rendezvous=(), name="narco_interdiction", models_from=None,
+                           description=NARCO_INTERDICTION.description) == NARCO_INTERDICTION  # nothing else differs
 
 
 def test_the_rendezvous_points_lie_on_water() -> None:

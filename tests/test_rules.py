@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from sim.domains import PRISONER_ESCAPE
-from sim.domains.prisoner_escape import FIXED_CAMERAS, KNOWN_HIDEOUTS, UNKNOWN_HIDEOUTS
 from sim.engine import BatchedEngine, kernels
 
 from .conftest import frozen_pursuers, polar, stage, uniform_prisoner
@@ -113,8 +112,9 @@ def test_spawn_box_and_hideout_draws() -> None:
     s = engine.state
     assert s.evader_pos.min() >= 2078 and s.evader_pos.max() <= 2427
     assert len(np.unique(s.evader_pos[:, 0])) > 100  # uniform integers, not a fixed point
-    known = {tuple(map(float, h)) for h in KNOWN_HIDEOUTS}
-    unknown = {tuple(map(float, h)) for h in UNKNOWN_HIDEOUTS}
+    known = set(PRISONER_ESCAPE.hideouts_known)
+    unknown = set(PRISONER_ESCAPE.hideouts_unknown)
+    assert len(known) == len(unknown) == 10 and (323.0, 1623.0) in known and (279.0, 477.0) in unknown
     seen_known: set[tuple[float, float]] = set()
     for b in range(256):
         hs = [tuple(h) for h in s.hideouts[b]]
@@ -127,7 +127,8 @@ def test_spawn_box_and_hideout_draws() -> None:
 
 
 def test_cameras_keep_the_duplicate_and_add_the_start_camera() -> None:
-    assert len(PRISONER_ESCAPE.cameras) == 49 and FIXED_CAMERAS.count((2200, 2200)) == 2
+    positions = [(c.x, c.y) for c in PRISONER_ESCAPE.cameras]
+    assert len(positions) == 49 and positions.count((2200.0, 2200.0)) == 2
     engine = BatchedEngine(PRISONER_ESCAPE, 1)
     assert engine.W.cameras.shape == (49, 2) and engine.W.start_camera
 

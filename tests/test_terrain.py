@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE, TerrainConfig
-from sim.domains.prisoner_escape import mountain_mask_rule
 from sim.world import build_world, get_world
 
 PRISONER_SHA256 = "935f286f4553d388930fad88f52e64a3b851bff1a45b5cd7360749b44a800ce1"  # map_seed 1
@@ -43,6 +42,11 @@ def test_test_maps() -> None:
     assert (uni.visibility == 1.0).all()
     fb = build_world(PRISONER_ESCAPE.with_options(terrain=TerrainConfig(kind="fallback", value=0.5))).visibility
     assert (fb == 0.5).sum() == 728 * 728 and fb[1214, 1214] == 0.5 and fb[0, 0] == 1.0
+
+
+def mountain_mask_rule(x: int, y: int) -> bool:
+    """[O] the plus-shaped mountain mask (prisoner_escape.md §3), written out as the spec states it."""
+    return (abs(x - 1600) <= 48 and 1703 <= y <= 1897) or (1504 <= x <= 1697 and abs(y - 1800) <= 48)
 
 
 def test_mountain_mask_matches_the_rule() -> None:

@@ -48,7 +48,7 @@ def test_a_variant_has_its_own_costmap_file_and_the_originals_risk_rule(variant:
                          ids=lambda c: c.name)
 def test_a_variant_differs_only_in_its_cameras(variant, original) -> None:
     assert variant.with_options(name=original.name, models_from=None, cameras=original.cameras,
-                                seeded_cameras=original.seeded_cameras) == original
+                                seeded_cameras=original.seeded_cameras, description=original.description) == original
     a, b = BatchedEngine(variant, 1, waypoints=True), BatchedEngine(original, 1, waypoints=True)
     assert a.layout == b.layout  # the reused policies' input is the same vector
     a.reset(seeds=[11])

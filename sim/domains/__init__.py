@@ -1,6 +1,13 @@
-"""Domain registry: configs by name."""
+"""Domain registry: configs by name, compiled from world files.
+
+Every world under ``worlds/`` is registered at import (the two paper domains and their variants among them); a
+world file's path or a fitted bundle's folder (one holding ``world.toml``) resolves too, and is registered under its
+name on first use, so the name works from then on.
+"""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 from .cameras import format_cameras, load_cameras, parse_cameras
 from .config import (
@@ -8,36 +15,75 @@ from .config import (
     CircleObstacle,
     DomainConfig,
     HeuristicConfig,
+    ObstacleLayer,
     PursuerType,
     RewardConfig,
     SeededCameras,
     TerrainConfig,
 )
-from .narco_interdiction import NARCO_INTERDICTION, NARCO_INTERDICTION_NEW_SENSORS, NARCO_INTERDICTION_RENDEZVOUS
-from .prisoner_escape import PRISONER_ESCAPE, PRISONER_ESCAPE_NEW_CAMERAS
+from .world_file import WorldFileError, load_world_file, shipped_worlds_dir
+
+BUNDLE_WORLD = "world.toml"  # a fitted bundle's copy of its world file
 
 DOMAINS: dict[str, DomainConfig] = {
-    PRISONER_ESCAPE.name: PRISONER_ESCAPE,
-    NARCO_INTERDICTION.name: NARCO_INTERDICTION,
-    PRISONER_ESCAPE_NEW_CAMERAS.name: PRISONER_ESCAPE_NEW_CAMERAS,
-    NARCO_INTERDICTION_NEW_SENSORS.name: NARCO_INTERDICTION_NEW_SENSORS,
-    NARCO_INTERDICTION_RENDEZVOUS.name: NARCO_INTERDICTION_RENDEZVOUS,
+    path.stem: load_world_file(path) for path in sorted(shipped_worlds_dir().glob("*.toml"))
 }
+for _name, _cfg in DOMAINS.items():
+    if _cfg.name != _name:
+        raise WorldFileError(shipped_worlds_dir() / f"{_name}.toml", [("name", None, "must equal the file's stem")])
+
+PRISONER_ESCAPE = DOMAINS["prisoner_escape"]
+PRISONER_ESCAPE_NEW_CAMERAS = DOMAINS["prisoner_escape_new_cameras"]
+NARCO_INTERDICTION = DOMAINS["narco_interdiction"]
+NARCO_INTERDICTION_NEW_SENSORS = DOMAINS["narco_interdiction_new_sensors"]
+NARCO_INTERDICTION_RENDEZVOUS = DOMAINS["narco_interdiction_rendezvous"]
+
+
+def load_world(path: str | Path) -> DomainConfig:
+    """A world file, or a bundle folder (its ``world.toml``, with the folder as the home of its checkpoints),
+    compiled and registered under its name."""
+    path = Path(path)
+    cfg = load_world_file(path / BUNDLE_WORLD, bundle_dir=str(path.resolve())) if path.is_dir() \
+        else load_world_file(path)
+    return register_domain(cfg)
+
+
+def register_domain(cfg: DomainConfig) -> DomainConfig:
+    """Make ``cfg`` the domain of its name (a refitted bundle replaces the earlier one)."""
+    DOMAINS[cfg.name] = cfg
+    return cfg
+
+
+def is_world_path(name: str) -> bool:
+    return name.endswith(".toml") or "/" in name or Path(name, BUNDLE_WORLD).is_file()
 
 
 def get_domain(name: str | DomainConfig) -> DomainConfig:
-    """A domain config by name (or the config itself)."""
+    """A domain config by name, world-file path or bundle folder (or the config itself)."""
     if isinstance(name, DomainConfig):
         return name
-    try:
+    if name in DOMAINS:
         return DOMAINS[name]
-    except KeyError:
-        raise ValueError(f"unknown domain {name!r}; known: {sorted(DOMAINS)}") from None
+    if is_world_path(name):
+        return load_world(name)
+    raise ValueError(f"unknown domain {name!r}; known: {sorted(DOMAINS)} (or give a world file or a bundle folder)")
+
+
+def domain_arg(value: str) -> str:
+    """argparse type of ``--domain``: a registered name, a world file or a bundle folder (checked now)."""
+    import argparse
+
+    try:
+        get_domain(value)
+    except (ValueError, OSError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return value
 
 
 __all__ = [
-    "DOMAINS", "NARCO_INTERDICTION", "NARCO_INTERDICTION_NEW_SENSORS", "NARCO_INTERDICTION_RENDEZVOUS",
-    "PRISONER_ESCAPE", "PRISONER_ESCAPE_NEW_CAMERAS", "Camera", "CircleObstacle",
-    "DomainConfig", "HeuristicConfig", "PursuerType", "RewardConfig",
-    "SeededCameras", "TerrainConfig", "format_cameras", "get_domain", "load_cameras", "parse_cameras",
+    "BUNDLE_WORLD", "DOMAINS", "NARCO_INTERDICTION", "NARCO_INTERDICTION_NEW_SENSORS",
+    "NARCO_INTERDICTION_RENDEZVOUS", "PRISONER_ESCAPE", "PRISONER_ESCAPE_NEW_CAMERAS", "Camera", "CircleObstacle",
+    "DomainConfig", "HeuristicConfig", "ObstacleLayer", "PursuerType", "RewardConfig", "SeededCameras",
+    "TerrainConfig", "WorldFileError", "domain_arg", "format_cameras", "get_domain", "is_world_path", "load_cameras",
+    "load_world", "parse_cameras", "register_domain",
 ]

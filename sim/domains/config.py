@@ -72,13 +72,16 @@ class HeuristicConfig:
 class TerrainConfig:
     """How the visibility (and, for sea domains, land/wave) layers are made.
 
-    kind: ``value_noise`` (Prisoner's synthesized map), ``sea`` (Narco's land + waves), ``uniform`` (all ``value``)
-    or ``fallback`` (1.0 except a centred square of ``value``, the reference's fallback map).
+    kind: ``value_noise`` (Prisoner's synthesized map), ``sea`` (Narco's land + waves), ``uniform`` (all ``value``),
+    ``fallback`` (1.0 except a centred square of ``value``, the reference's fallback map) or ``raster`` (a PNG or
+    ``.npy`` image resampled to the extent; ``raster`` is its absolute path and ``raster_sha256`` pins its bytes).
     """
 
-    kind: Literal["value_noise", "sea", "uniform", "fallback"] = "value_noise"
+    kind: Literal["value_noise", "sea", "uniform", "fallback", "raster"] = "value_noise"
     map_seed: int = 0
     value: float = 1.0
+    raster: str = ""
+    raster_sha256: str = ""
     fallback_square: int = 728
     # value_noise: octave lattice spacings and amplitudes; then v = lo + (1 - lo) * u, v := dark below threshold.
     spacings: tuple[int, ...] = (1200, 600, 300)
@@ -96,6 +99,21 @@ class TerrainConfig:
     hideout_water_radius: float = 150.0
     wave_range: tuple[float, float] = (0.5, 5.0)
     cv_from_waves: tuple[float, float] = (1.0, 0.8)  # c_v = a - b * (h - h_min) / (h_max - h_min)
+
+
+@dataclass(frozen=True)
+class ObstacleLayer:
+    """Impassable obstacles drawn into the world's obstacle (land) raster: discs ``(x, y, radius)``, polygons, and
+    an image mask (non-zero = obstacle; absolute path, its sha256 pinning the bytes). Unlike ``CircleObstacle``
+    (the reference's mountain, which movers slide around), these block every mover that avoids obstacles."""
+
+    circles: tuple[tuple[float, float, float], ...] = ()
+    polygons: tuple[tuple[Point, ...], ...] = ()
+    mask: str = ""
+    mask_sha256: str = ""
+
+    def __bool__(self) -> bool:
+        return bool(self.circles or self.polygons or self.mask)
 
 
 @dataclass(frozen=True)
@@ -152,7 +170,7 @@ class DomainConfig:
     cameras: tuple[Camera, ...]
     pursuers: tuple[PursuerType, ...]
     evader_speed: float
-    spawn_box: tuple[int, int, int, int]  # x0, x1, y0, y1 inclusive
+    spawn_box: tuple[int, int, int, int]  # x0, x1, y0, y1 inclusive (the polygon's bounding box when one is given)
     n_known_drawn: int = 1
     n_unknown_drawn: int = 2
     reach_radius: float = 61.0
@@ -187,6 +205,13 @@ class DomainConfig:
     heuristic: HeuristicConfig = field(default_factory=HeuristicConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
     version: str = "1"
+    # A polygon spawn region (the evader starts on a free cell inside it, drawn uniformly); () = the whole box.
+    spawn_polygon: tuple[Point, ...] = ()
+    obstacles: ObstacleLayer = field(default_factory=ObstacleLayer)
+    cell_size_m: float = 21.0  # metres per cell: the paper's maps are 2428 cells ≈ 51 km
+    description: str = ""
+    # The folder the world was loaded from when it is a fitted bundle (its checkpoints live there); "" = built in.
+    bundle_dir: str = ""
     # The domain whose shipped diffusion planner and low-level policies this variant reuses unchanged (same map,
     # obstacles, pursuers and observation layout; only the cameras/sensors differ), or None for the domain's own.
     # Learned costmaps stay per variant (``<name>_costmap``): they are what a new sensor layout changes.

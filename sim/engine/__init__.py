@@ -29,7 +29,7 @@ WorldArrays = namedtuple("WorldArrays", [
     "unknown_hideouts", "n_known_drawn", "n_unknown_drawn", "spawn_box", "evader_speed", "horizon", "reach_radius",
     "hideout_latch", "capture_radius", "det_gain", "det_offset", "local_eta", "local_view", "with_waypoints",
     "obs_scale", "land_rays", "land_ray_cap", "evader_avoids_land", "latency", "circle_deflection", "rendezvous",
-    "rendezvous_radius",
+    "rendezvous_radius", "spawn_cells",
 ])
 PursuerArrays = namedtuple("PursuerArrays", [
     "max_speed", "beta", "evader_beta", "evader_speed", "avoids_land", "dest_anywhere", "spawn_anywhere",
@@ -85,6 +85,7 @@ def world_arrays(world: World, local_view: bool, with_waypoints: bool) -> WorldA
         land_ray_cap=float(cfg.land_ray_cap), evader_avoids_land=bool(cfg.evader_avoids_land),
         latency=bool(cfg.pursuer_latency), circle_deflection=bool(cfg.circle_deflection),
         rendezvous=_f64(cfg.rendezvous, (-1, 2)), rendezvous_radius=float(cfg.rendezvous_radius),
+        spawn_cells=np.ascontiguousarray(world.spawn_cells, dtype=np.int64),
     )
 
 

@@ -509,8 +509,13 @@ def _reset_one(W, P, H, S, b):
     S.score[b] = 0.0
     S.reward[b] = 0.0
     S.land_hit[b] = False
-    S.evader_pos[b, 0] = float(rng_int(rng, b, W.spawn_box[0], W.spawn_box[1]))
-    S.evader_pos[b, 1] = float(rng_int(rng, b, W.spawn_box[2], W.spawn_box[3]))
+    if W.spawn_cells.shape[0] > 0:  # a polygon region, or a box cut by obstacles: one draw among its free cells
+        k = rng_int(rng, b, 0, W.spawn_cells.shape[0] - 1)
+        S.evader_pos[b, 0] = float(W.spawn_cells[k, 0])
+        S.evader_pos[b, 1] = float(W.spawn_cells[k, 1])
+    else:
+        S.evader_pos[b, 0] = float(rng_int(rng, b, W.spawn_box[0], W.spawn_box[1]))
+        S.evader_pos[b, 1] = float(rng_int(rng, b, W.spawn_box[2], W.spawn_box[3]))
     S.last_action[b, 0] = 0.0
     S.last_action[b, 1] = 0.0
     # Hideouts: draw without replacement, known first (§7).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
@@ -38,6 +38,9 @@ class World:
     land: np.ndarray | None
     land_distance: np.ndarray | None
     cameras: tuple[Camera, ...]
+    # (n, 2) free cells the evader may start on, drawn uniformly; empty: anywhere in the spawn box (every cell of the
+    # box is free), the paper domains' case, whose random streams this keeps as they were.
+    spawn_cells: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
 
     @property
     def has_land(self) -> bool:
@@ -76,7 +79,7 @@ class World:
 
 
 def _terrain_key(cfg: DomainConfig) -> str:
-    parts = [TERRAIN_VERSION, repr(cfg.terrain), str(cfg.width), str(cfg.height)]
+    parts = [TERRAIN_VERSION, repr(cfg.terrain), str(cfg.width), str(cfg.height)]  # a raster: its sha256 inside
     if cfg.terrain.kind == "sea":
         parts += [repr(cfg.spawn_box), repr(cfg.hideouts_known), repr(cfg.hideouts_unknown)]
     return hashlib.sha256("|".join(parts).encode()).hexdigest()[:16]
@@ -102,13 +105,14 @@ def _build_layers(cfg: DomainConfig) -> dict[str, np.ndarray]:
         "value_noise": terrain.visibility_value_noise,
         "uniform": terrain.visibility_uniform,
         "fallback": terrain.visibility_fallback,
+        "raster": terrain.visibility_raster,
     }
     return {"visibility": builders[t.kind](cfg.width, cfg.height, t)}
 
 
 def load_layers(cfg: DomainConfig, use_cache: bool = True) -> dict[str, np.ndarray]:
     """Build (or read from the on-disk cache) the terrain layers of a domain."""
-    if cfg.terrain.kind in ("uniform", "fallback"):
+    if cfg.terrain.kind in ("uniform", "fallback", "raster"):
         return _build_layers(cfg)  # cheaper to build than to read
     path = cache_dir() / f"{cfg.terrain.kind}_{_terrain_key(cfg)}.npz"
     if use_cache and path.exists():
@@ -151,15 +155,37 @@ def seeded_cameras(cfg: DomainConfig, spec: SeededCameras, blocked: np.ndarray,
     return tuple(Camera(x, y, known=False) for x, y in chosen)
 
 
+def spawn_cells(cfg: DomainConfig, land: np.ndarray | None) -> np.ndarray:
+    """The free cells of a polygon spawn region, or of a box that obstacles cut into; (0, 2) when the whole box is
+    free (then the engine draws x and y from the box itself)."""
+    x0, x1, y0, y1 = cfg.spawn_box
+    if cfg.spawn_polygon:
+        region = terrain.polygon_cells(cfg.width, cfg.height, cfg.spawn_polygon)
+    elif land is not None and land[x0:x1 + 1, y0:y1 + 1].any():
+        region = np.zeros((cfg.width, cfg.height), dtype=np.uint8)
+        region[x0:x1 + 1, y0:y1 + 1] = 1
+    else:
+        return np.zeros((0, 2), dtype=np.int64)
+    if land is not None:
+        region &= 1 - land
+    return np.argwhere(region != 0).astype(np.int64)
+
+
 def build_world(cfg: DomainConfig, use_cache: bool = True) -> World:
     layers = load_layers(cfg, use_cache)
     land = layers.get("land")
     land_distance = layers.get("land_distance")
+    if cfg.obstacles:
+        obstacles = terrain.obstacle_mask(cfg.width, cfg.height, cfg.obstacles)
+        land = obstacles if land is None else np.maximum(land, obstacles)
+        land_distance = terrain.distance_to(land)
     blocked = land.copy() if land is not None else _mask_from_circles_rule(cfg)
+    if land is not None and cfg.circles:
+        blocked |= _mask_from_circles_rule(cfg)
     cameras = cfg.cameras
     if cfg.seeded_cameras is not None:
         cameras = cameras + seeded_cameras(cfg, cfg.seeded_cameras, blocked, land_distance)
-    return World(cfg, layers["visibility"], blocked, land, land_distance, cameras)
+    return World(cfg, layers["visibility"], blocked, land, land_distance, cameras, spawn_cells(cfg, land))
 
 
 _WORLDS: dict[DomainConfig, World] = {}

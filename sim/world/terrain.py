@@ -11,7 +11,7 @@ import math
 import cv2
 import numpy as np
 
-from ..domains.config import TerrainConfig
+from ..domains.config import ObstacleLayer, TerrainConfig
 
 Array = np.ndarray
 
@@ -197,3 +197,73 @@ def distance_to(mask: Array) -> Array:
     free = (mask == 0).astype(np.uint8).T  # cv2: distance to the nearest zero pixel
     dist = cv2.distanceTransform(np.ascontiguousarray(free), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
     return np.ascontiguousarray(dist.T)
+
+
+class RasterError(ValueError):
+    """A raster file that cannot serve as a layer: ``field`` names the world-file key that pointed at it."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message
+
+
+def read_raster(path: str, width: int, height: int, field: str, kind: str) -> Array:
+    """A PNG or ``.npy`` image as a [x, y] layer of the extent (row 0 of the image is the north edge, column 0 the
+    west edge: maps are drawn north up). ``kind`` ``unit``: values in [0, 1] (PNG levels scale to it), resampled
+    bilinearly; ``mask``: non-zero = set, resampled by nearest cell. The aspect ratio must be the extent's (2 %)."""
+    if path.endswith(".npy"):
+        try:
+            img = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as exc:
+            raise RasterError(field, f"cannot read {path} as .npy: {exc}") from None
+        if img.ndim != 2 or img.dtype.kind not in "biuf":
+            raise RasterError(field, f"needs a 2-D numeric array, not {img.dtype} of shape {img.shape}")
+        img = img.astype(np.float64)
+        if not np.isfinite(img).all():
+            raise RasterError(field, "holds NaN or infinite values")
+    else:
+        raw = cv2.imread(path, cv2.IMREAD_UNCHANGED)
+        if raw is None:
+            raise RasterError(field, f"cannot read {path} as an image (PNG or .npy)")
+        if raw.ndim == 3:
+            raw = cv2.cvtColor(raw[..., :3], cv2.COLOR_BGR2GRAY)
+        img = raw.astype(np.float64) / float(np.iinfo(raw.dtype).max if raw.dtype.kind in "iu" else 1.0)
+    rows, cols = img.shape
+    if rows < 2 or cols < 2:
+        raise RasterError(field, f"is {cols} x {rows} pixels; it needs at least 2 x 2")
+    if abs(cols / rows - width / height) > 0.02 * (width / height):
+        raise RasterError(field, f"is {cols} x {rows} pixels (width x height) but the extent is {width} x {height} "
+                                 "cells: the aspect ratios must match (within 2 %)")
+    if kind == "unit":
+        if img.min() < 0.0 or img.max() > 1.0:
+            raise RasterError(field, f"values must lie in [0, 1]; they span [{img.min():g}, {img.max():g}]")
+        out = cv2.resize(img.astype(np.float32), (width, height), interpolation=cv2.INTER_LINEAR)
+        out = np.clip(out, 0.0, 1.0)
+    else:
+        out = cv2.resize((img != 0).astype(np.uint8), (width, height), interpolation=cv2.INTER_NEAREST)
+    return np.ascontiguousarray(out[::-1].T)
+
+
+def visibility_raster(width: int, height: int, cfg: TerrainConfig) -> Array:
+    return read_raster(cfg.raster, width, height, "visibility.file", "unit").astype(np.float32)
+
+
+def obstacle_mask(width: int, height: int, layer: ObstacleLayer) -> Array:
+    """The impassable cells of an obstacle layer, [x, y] uint8 (discs and polygons filled, cell centres inside)."""
+    mask_hw = np.zeros((height, width), dtype=np.uint8)  # cv2 works in (row = y, col = x)
+    for x, y, r in layer.circles:
+        cv2.circle(mask_hw, (int(round(x)), int(round(y))), int(round(r)), 1, thickness=-1)
+    for poly in layer.polygons:
+        cv2.fillPoly(mask_hw, [np.rint(np.asarray(poly)).astype(np.int32).reshape(-1, 1, 2)], 1)
+    mask = np.ascontiguousarray(mask_hw.T)
+    if layer.mask:
+        mask |= read_raster(layer.mask, width, height, "obstacles.mask", "mask")
+    return mask
+
+
+def polygon_cells(width: int, height: int, polygon: tuple[tuple[float, float], ...]) -> Array:
+    """[x, y] uint8 mask of the cells inside a polygon."""
+    mask_hw = np.zeros((height, width), dtype=np.uint8)
+    cv2.fillPoly(mask_hw, [np.rint(np.asarray(polygon)).astype(np.int32).reshape(-1, 1, 2)], 1)
+    return np.ascontiguousarray(mask_hw.T)

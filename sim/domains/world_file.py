@@ -1,0 +1,435 @@
+"""World files: a world of the user's own, described in TOML, checked by pydantic, compiled to a ``DomainConfig``.
+
+The frame, the one convention of the whole project: positions are in cells (``cell_size_m`` metres each); x grows
+east and is the first array axis, y grows north and is the second; the origin is the south-west (bottom-left)
+corner. Raster files are images drawn north up: their first row is the north edge, their first column the west
+edge. ``docs/worlds.md`` is the reference of every key; ``worlds/`` holds the shipped worlds.
+
+Loading reports every problem at once, each naming its key and, where it can be found, the line
+(``WorldFileError``). Problems that need the built layers (a hideout inside an obstacle, a blocked spawn region, a
+hideout no path reaches) are found by ``sim.world.checks`` before anything is trained.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
+
+from .config import (
+    Camera,
+    CircleObstacle,
+    DomainConfig,
+    HeuristicConfig,
+    ObstacleLayer,
+    PursuerType,
+    RewardConfig,
+    SeededCameras,
+    TerrainConfig,
+)
+
+NAME_PATTERN = r"^[a-z][a-z0-9_]{1,62}$"
+MAX_EXTENT = 20_000  # cells per side: 20,000² float32 visibility is 1.6 GB, the most a 24 GB machine should hold
+MAX_BYTES = 4 << 20  # a world file is text; anything bigger is a mistake or an attack
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+Point = tuple[Finite, Finite]
+
+
+class WorldFileError(ValueError):
+    """Every problem of a world file: ``problems`` holds (key, line or None, message)."""
+
+    def __init__(self, path: str | Path, problems: list[tuple[str, int | None, str]]) -> None:
+        self.path = str(path)
+        self.problems = problems
+        lines = [f"{self.path}:{line}: {key}: {msg}" if line else f"{self.path}: {key}: {msg}"
+                 for key, line, msg in problems]
+        super().__init__("invalid world file\n  " + "\n  ".join(lines))
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class Extent(_Strict):
+    width: int = Field(ge=16, le=MAX_EXTENT, description="cells along x (east)")
+    height: int = Field(ge=16, le=MAX_EXTENT, description="cells along y (north)")
+
+
+class Visibility(_Strict):
+    """The visibility layer c_v in [0, 1]: how easily something on a cell is seen."""
+
+    kind: Literal["raster", "uniform", "value_noise", "sea", "fallback"]
+    file: str | None = Field(None, description="raster: a PNG or .npy image, relative to the world file")
+    value: Unit = Field(1.0, description="uniform: the value everywhere; fallback: the centre square's")
+    seed: int = Field(0, ge=0, description="value_noise, sea: the synthesis seed")
+    recipe: dict[str, Any] = Field(default_factory=dict, description="value_noise, sea: recipe constants")
+
+    @model_validator(mode="after")
+    def _file_for_raster(self) -> Visibility:
+        if (self.kind == "raster") != (self.file is not None):
+            raise ValueError("'file' is required with kind = 'raster' and only then")
+        return self
+
+
+class Disc(_Strict):
+    center: Point
+    radius: Positive
+
+
+class Obstacles(_Strict):
+    """Impassable cells: discs, polygons and a raster mask (non-zero = obstacle), all drawn into one mask."""
+
+    circles: list[Disc] = Field(default_factory=list)
+    polygons: list[Annotated[list[Point], Field(min_length=3)]] = Field(default_factory=list)
+    mask: str | None = None
+    # The reference's mountain: movers slide around its radii, its plus-shaped mask is blocked, its centre is in the
+    # observation. For Prisoner Escape; new worlds want ``circles``.
+    deflecting_circles: list[CircleObstacle] = Field(default_factory=list)
+
+
+class Cameras(_Strict):
+    known: list[Point] = Field(default_factory=list, description="cameras whose positions the evader observes")
+    unknown: list[Point] = Field(default_factory=list)
+    seeded: SeededCameras | None = Field(None, description="a seeded layout added to the fixed ones, all unknown")
+    beta: Positive = Field(0.5, description="the cameras' detection coefficient")
+    at_start: bool = Field(True, description="a camera at the evader's start position")
+
+
+class Hideouts(_Strict):
+    known: list[Point] = Field(min_length=0)
+    unknown: list[Point] = Field(default_factory=list)
+    known_drawn: int = Field(1, ge=0, description="known candidates drawn per episode")
+    unknown_drawn: int = Field(2, ge=0, description="unknown candidates drawn per episode")
+    reach_radius: Positive = Field(61.0, description="cells from a hideout that count as reaching it")
+
+    @model_validator(mode="after")
+    def _enough(self) -> Hideouts:
+        if self.known_drawn > len(self.known):
+            raise ValueError(f"known_drawn = {self.known_drawn} but only {len(self.known)} known candidates")
+        if self.unknown_drawn > len(self.unknown):
+            raise ValueError(f"unknown_drawn = {self.unknown_drawn} but only {len(self.unknown)} unknown candidates")
+        if self.known_drawn + self.unknown_drawn < 1:
+            raise ValueError("at least one hideout must be drawn per episode")
+        return self
+
+
+class Spawn(_Strict):
+    """Where the evader starts: a box [x0, x1, y0, y1] (inclusive cells) or a polygon; free cells only."""
+
+    box: tuple[int, int, int, int] | None = None
+    polygon: Annotated[list[Point], Field(min_length=3)] | None = None
+
+    @model_validator(mode="after")
+    def _one(self) -> Spawn:
+        if (self.box is None) == (self.polygon is None):
+            raise ValueError("give exactly one of 'box' or 'polygon'")
+        if self.box is not None and (self.box[0] > self.box[1] or self.box[2] > self.box[3]):
+            raise ValueError("box is [x0, x1, y0, y1] with x0 <= x1 and y0 <= y1")
+        return self
+
+
+class Evader(_Strict):
+    speed: Positive = Field(description="cells per step at full throttle")
+    avoids_obstacles: bool = True
+
+
+class Pursuers(_Strict):
+    """One type of pursuer; ``count`` units of it (named name_1, name_2, ... when more than one)."""
+
+    name: str = Field(pattern=r"^[a-z][a-z0-9_]{0,31}$")
+    count: int = Field(1, ge=1, le=16)
+    speed: Positive
+    beta: Positive = Field(description="detection coefficient: how far this unit sees")
+    evader_beta: Positive = Field(description="how far the evader sees this unit (local view)")
+    evader_speed: Positive | None = Field(None, description="speed in the evader's sighting formula (default: speed)")
+    crosses_obstacles: bool = Field(False, description="true for aircraft: obstacles do not stop it")
+    destinations: Literal["free", "anywhere"] = "free"
+    spawn: Literal["free", "anywhere"] = "anywhere"
+    battery: int | None = Field(None, ge=1, description="steps in operation before a recharge; none = always on")
+    recharge: int = Field(0, ge=0)
+    can_capture: bool = False
+
+
+class Detection(_Strict):
+    gain: Positive = 12.0
+    offset: Finite = 3.0
+    cv_at_detector: bool = True
+    local_eta: Finite = 0.5
+    capture_radius: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
+
+
+class Rules(_Strict):
+    hideout_latch: bool = True
+    pursuer_latency: bool = True
+    circle_deflection: bool = True
+    rendezvous: list[Point] = Field(default_factory=list)
+    rendezvous_radius: Positive = 120.0
+
+
+class Observation(_Strict):
+    scale: Point | None = Field(None, description="divisor of positions in the observation (default: the extent)")
+    obstacle_rays: int | None = Field(None, ge=0, le=64, description="rays sensing obstacles (default: 8 with "
+                                      "obstacles, 0 without)")
+    ray_cap: Positive = 1000.0
+    waypoints: int = Field(10, ge=2, le=64)
+
+
+class WorldFile(_Strict):
+    name: str = Field(pattern=NAME_PATTERN)
+    description: str = Field("", max_length=2000)
+    extends: str | None = Field(None, description="another world (a shipped name or a file) this one changes")
+    cell_size_m: Positive = 21.0
+    extent: Extent
+    horizon: int = Field(ge=10, le=100_000, description="steps before an episode times out")
+    visibility: Visibility
+    obstacles: Obstacles = Field(default_factory=Obstacles)
+    cameras: Cameras = Field(default_factory=Cameras)
+    hideouts: Hideouts
+    spawn: Spawn
+    evader: Evader
+    pursuers: list[Pursuers] = Field(min_length=1, max_length=16)
+    detection: Detection = Field(default_factory=Detection)
+    rules: Rules = Field(default_factory=Rules)
+    observation: Observation = Field(default_factory=Observation)
+    reward: RewardConfig = Field(default_factory=RewardConfig)
+    heuristic: HeuristicConfig = Field(default_factory=HeuristicConfig)
+    models_from: str | None = Field(None, pattern=NAME_PATTERN,
+                                    description="reuse this world's planner and low level (same map, new sensors)")
+    version: str = "1"
+
+
+# --------------------------------------------------------------------------------------------------- lines
+_HEADER = re.compile(r"^\s*(\[\[?)\s*([A-Za-z0-9_.\-\s\"]+?)\s*\]\]?\s*(#.*)?$")
+_KEY = re.compile(r"^\s*([A-Za-z0-9_\-]+)\s*=")
+
+
+def _key_lines(text: str) -> dict[tuple[str | int, ...], int]:
+    """Line (1-based) of every table header and ``key =`` in a TOML text, by its path; arrays of tables count."""
+    lines: dict[tuple[str | int, ...], int] = {}
+    counts: dict[tuple[str | int, ...], int] = {}
+    table: tuple[str | int, ...] = ()
+    for n, raw in enumerate(text.splitlines(), start=1):
+        header = _HEADER.match(raw)
+        if header:
+            path = tuple(p.strip().strip('"') for p in header.group(2).split("."))
+            if header.group(1) == "[[":
+                index = counts.get(path, 0)
+                counts[path] = index + 1
+                table = (*path, index)
+            else:
+                table = path
+            lines.setdefault(table, n)
+            continue
+        key = _KEY.match(raw)
+        if key:
+            lines.setdefault((*table, key.group(1)), n)
+    return lines
+
+
+def _line_of(lines: dict[tuple[str | int, ...], int], loc: tuple[str | int, ...]) -> int | None:
+    for end in range(len(loc), 0, -1):
+        if loc[:end] in lines:
+            return lines[loc[:end]]
+    return None
+
+
+def _dotted(loc: tuple[str | int, ...]) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out or "(top level)"
+
+
+def _loc(key: str) -> tuple[str | int, ...]:
+    """``a.b[3].c`` as the path ``("a", "b", 3, "c")``."""
+    return tuple(int(p) if p.isdigit() else p for p in re.split(r"[.\[\]]+", key) if p)
+
+
+# --------------------------------------------------------------------------------------------------- loading
+def shipped_worlds_dir() -> Path:
+    """The shipped world files: ``worlds/`` beside the packages (``$DRP_WORLDS_DIR`` overrides)."""
+    import os
+
+    env = os.environ.get("DRP_WORLDS_DIR")
+    return Path(env) if env else Path(__file__).resolve().parents[2] / "worlds"
+
+
+def _read_toml(path: Path) -> tuple[dict[str, Any], str]:
+    if not path.is_file():
+        raise WorldFileError(path, [("(file)", None, "no such world file")])
+    if path.stat().st_size > MAX_BYTES:
+        raise WorldFileError(path, [("(file)", None, f"larger than {MAX_BYTES >> 20} MB")])
+    text = path.read_text(encoding="utf-8", errors="replace")
+    try:
+        return tomllib.loads(text), text
+    except tomllib.TOMLDecodeError as exc:
+        match = re.search(r"line (\d+)", str(exc))
+        raise WorldFileError(path, [("(syntax)", int(match.group(1)) if match else None, str(exc))]) from None
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``over`` on top of ``base``: tables merge key by key, everything else (arrays included) is replaced."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _resolve_extends(ref: str, here: Path) -> Path:
+    if re.fullmatch(NAME_PATTERN, ref):
+        return shipped_worlds_dir() / f"{ref}.toml"
+    return (here.parent / ref).resolve()
+
+
+def _non_finite(data: Any, loc: tuple[str | int, ...] = ()) -> list[tuple[str | int, ...]]:
+    """TOML allows nan and inf literals; no world value may be one."""
+    if isinstance(data, float) and not math.isfinite(data):
+        return [loc]
+    if isinstance(data, dict):
+        return [p for k, v in data.items() for p in _non_finite(v, (*loc, k))]
+    if isinstance(data, list):
+        return [p for i, v in enumerate(data) for p in _non_finite(v, (*loc, i))]
+    return []
+
+
+def _asset(folder: Path, ref: str, key: str, problems: list[tuple[str, str]]) -> tuple[str, str]:
+    """Absolute path and sha256 of a raster named in the file, which must lie in the world file's folder."""
+    rel = Path(ref)
+    if rel.is_absolute() or ".." in rel.parts:
+        problems.append((key, "must be a path relative to the world file's folder, without '..'"))
+        return "", ""
+    if rel.suffix.lower() not in (".png", ".npy"):
+        problems.append((key, "must be a .png or .npy file"))
+        return "", ""
+    path = folder / rel
+    if not path.is_file():
+        problems.append((key, f"{ref} does not exist beside the world file"))
+        return "", ""
+    return str(path.resolve()), hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def parse_world(data: dict[str, Any], path: Path, text: str = "") -> DomainConfig:
+    """A validated world (already merged with what it extends) as the engine's config."""
+    lines = _key_lines(text)
+    problems = [(loc, "must be a finite number, not nan or inf") for loc in _non_finite(data)]
+    if problems:
+        raise WorldFileError(path, [(_dotted(loc), _line_of(lines, loc), msg) for loc, msg in problems])
+    try:
+        w = WorldFile.model_validate(data)
+    except ValidationError as exc:
+        raise WorldFileError(path, [(_dotted(tuple(e["loc"])), _line_of(lines, tuple(e["loc"])), e["msg"])
+                                    for e in exc.errors()]) from None
+    later: list[tuple[str, str]] = []
+    cfg = _compile(w, path.parent, later)
+    if later:
+        raise WorldFileError(path, [(key, _line_of(lines, _loc(key)), msg) for key, msg in later])
+    return cfg
+
+
+def _inside(points: list[Point], key: str, w: WorldFile, problems: list[tuple[str, str]]) -> None:
+    for i, (x, y) in enumerate(points):
+        if not (0 <= x < w.extent.width and 0 <= y < w.extent.height):
+            problems.append((f"{key}[{i}]", f"({x:g}, {y:g}) lies outside the extent "
+                                            f"{w.extent.width} x {w.extent.height}"))
+
+
+def _compile(w: WorldFile, folder: Path, problems: list[tuple[str, str]]) -> DomainConfig:
+    width, height = w.extent.width, w.extent.height
+    _inside(w.hideouts.known, "hideouts.known", w, problems)
+    _inside(w.hideouts.unknown, "hideouts.unknown", w, problems)
+    _inside(w.cameras.known + w.cameras.unknown, "cameras", w, problems)
+    _inside(w.rules.rendezvous, "rules.rendezvous", w, problems)
+
+    vis = w.visibility
+    terrain_fields: dict[str, Any] = {"kind": vis.kind, "map_seed": vis.seed, "value": vis.value, **vis.recipe}
+    for key in ("raster", "raster_sha256"):
+        if key in vis.recipe:
+            problems.append((f"visibility.recipe.{key}", "unknown key (use visibility.file)"))
+    if vis.file is not None:
+        terrain_fields["raster"], terrain_fields["raster_sha256"] = _asset(folder, vis.file, "visibility.file",
+                                                                           problems)
+    try:
+        terrain = TypeAdapter(TerrainConfig).validate_python(terrain_fields)
+    except ValidationError as exc:
+        problems += [("visibility.recipe." + _dotted(tuple(e["loc"])), e["msg"]) for e in exc.errors()]
+        terrain = TerrainConfig()
+    if vis.kind == "sea" and len(terrain.coast) < 2:
+        problems.append(("visibility.recipe.coast", "the sea recipe needs a coast polyline of 2 or more points"))
+
+    obs = w.obstacles
+    mask, mask_sha = _asset(folder, obs.mask, "obstacles.mask", problems) if obs.mask else ("", "")
+    layer = ObstacleLayer(circles=tuple((c.center[0], c.center[1], c.radius) for c in obs.circles),
+                          polygons=tuple(tuple(p) for p in obs.polygons), mask=mask, mask_sha256=mask_sha)
+
+    if w.spawn.box is not None:
+        x0, x1, y0, y1 = w.spawn.box
+        if x0 < 0 or y0 < 0 or x1 >= width or y1 >= height:
+            problems.append(("spawn.box", f"{list(w.spawn.box)} does not fit the extent {width} x {height}"))
+        spawn_box, polygon = w.spawn.box, ()
+    else:
+        polygon = tuple(w.spawn.polygon or ())
+        xs, ys = [p[0] for p in polygon], [p[1] for p in polygon]
+        spawn_box = (max(0, int(min(xs))), min(width - 1, int(max(xs))), max(0, int(min(ys))),
+                     min(height - 1, int(max(ys))))
+
+    pursuers: list[PursuerType] = []
+    for p in w.pursuers:
+        for k in range(p.count):
+            pursuers.append(PursuerType(
+                name=p.name if p.count == 1 else f"{p.name}_{k + 1}", max_speed=p.speed, beta=p.beta,
+                evader_beta=p.evader_beta, evader_speed=p.evader_speed or p.speed,
+                avoids_land=not p.crosses_obstacles, destinations=p.destinations, spawn=p.spawn,
+                battery=p.battery, recharge=p.recharge, can_capture=p.can_capture))
+    has_land = vis.kind == "sea" or bool(layer)
+    rays = w.observation.obstacle_rays if w.observation.obstacle_rays is not None else (8 if has_land else 0)
+    scale = w.observation.scale or (float(width), float(height))
+    return DomainConfig(
+        name=w.name, width=width, height=height, horizon=w.horizon, terrain=terrain,
+        hideouts_known=tuple(w.hideouts.known), hideouts_unknown=tuple(w.hideouts.unknown),
+        cameras=tuple(Camera(x, y, known=True) for x, y in w.cameras.known)
+        + tuple(Camera(x, y, known=False) for x, y in w.cameras.unknown),
+        pursuers=tuple(pursuers), evader_speed=w.evader.speed, spawn_box=spawn_box,
+        n_known_drawn=w.hideouts.known_drawn, n_unknown_drawn=w.hideouts.unknown_drawn,
+        reach_radius=w.hideouts.reach_radius, hideout_latch=w.rules.hideout_latch,
+        pursuer_latency=w.rules.pursuer_latency, circle_deflection=w.rules.circle_deflection,
+        camera_beta=w.cameras.beta, start_camera=w.cameras.at_start, seeded_cameras=w.cameras.seeded,
+        circles=tuple(obs.deflecting_circles), evader_avoids_land=w.evader.avoids_obstacles,
+        capture_radius=w.detection.capture_radius, rendezvous=tuple(w.rules.rendezvous),
+        rendezvous_radius=w.rules.rendezvous_radius, detection_gain=w.detection.gain,
+        detection_offset=w.detection.offset, cv_at_detector=w.detection.cv_at_detector,
+        local_eta=w.detection.local_eta, obs_scale=scale, land_rays=rays, land_ray_cap=w.observation.ray_cap,
+        num_waypoints=w.observation.waypoints, heuristic=w.heuristic, reward=w.reward, version=w.version,
+        spawn_polygon=polygon, obstacles=layer, cell_size_m=w.cell_size_m, description=w.description,
+        models_from=w.models_from,
+    )
+
+
+def read_world_data(path: str | Path, _seen: tuple[Path, ...] = ()) -> tuple[dict[str, Any], str]:
+    """The world file's table merged onto what it ``extends`` (recursively), and its own text (for line numbers)."""
+    path = Path(path).resolve()
+    if path in _seen:
+        raise WorldFileError(path, [("extends", None, "worlds extend each other in a cycle")])
+    data, text = _read_toml(path)
+    ref = data.pop("extends", None)
+    if ref is None:
+        return data, text
+    if not isinstance(ref, str):
+        raise WorldFileError(path, [("extends", _line_of(_key_lines(text), ("extends",)), "must be a string")])
+    base, _ = read_world_data(_resolve_extends(ref, path), (*_seen, path))
+    return _merge(base, data), text
+
+
+def load_world_file(path: str | Path, bundle_dir: str = "") -> DomainConfig:
+    """Read, merge, validate and compile one world file (``WorldFileError`` lists every problem)."""
+    path = Path(path)
+    data, text = read_world_data(path)
+    cfg = parse_world(data, path, text)
+    return cfg.with_options(bundle_dir=bundle_dir) if bundle_dir else cfg

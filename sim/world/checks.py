@@ -1,0 +1,70 @@
+"""Checks a world must pass before anything is trained on it, on its built layers.
+
+A world file can be valid TOML with every value in range and still be unplayable: a hideout inside a polygon, a
+spawn box under a building, a harbour basin no channel reaches. These checks find that in about a second, so a fit
+does not discover it an hour later as an RRT* that never finds a path.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from ..domains.config import DomainConfig
+from . import World, build_world
+
+# RRT* (models.dataset, the scripted baselines) keeps this far from obstacles; a route must exist at that clearance.
+PLANNER_CLEARANCE = 20.0
+
+
+def world_problems(cfg: DomainConfig, world: World | None = None) -> list[tuple[str, str]]:
+    """(world-file key, message) for every problem of a built world; empty when it is playable."""
+    world = world or build_world(cfg)
+    land = world.land
+    problems: list[tuple[str, str]] = []
+    candidates = [("hideouts.known", i, h) for i, h in enumerate(cfg.hideouts_known)] + \
+                 [("hideouts.unknown", i, h) for i, h in enumerate(cfg.hideouts_unknown)]
+    if land is not None and cfg.evader_avoids_land:
+        for key, i, (x, y) in candidates:
+            if land[int(x), int(y)]:
+                problems.append((f"{key}[{i}]", f"({x:g}, {y:g}) is inside an obstacle"))
+    x0, x1, y0, y1 = cfg.spawn_box
+    cut = cfg.spawn_polygon or (land is not None and land[x0:x1 + 1, y0:y1 + 1].any())
+    if cut and len(world.spawn_cells) == 0:
+        what = "polygon" if cfg.spawn_polygon else "box"
+        problems.append((f"spawn.{what}", "holds no free cell (empty, or entirely inside obstacles)"))
+        return problems
+    if problems or land is None or world.land_distance is None or not cfg.evader_avoids_land:
+        return problems
+    problems += _unreachable(cfg, world, candidates)
+    return problems
+
+
+def _unreachable(cfg: DomainConfig, world: World, candidates: list) -> list[tuple[str, str]]:
+    """Hideouts that no route from the spawn region reaches, keeping the planner's clearance from obstacles."""
+    assert world.land_distance is not None
+    open_cells = (world.land_distance > PLANNER_CLEARANCE).astype(np.uint8)
+    _, labels = cv2.connectedComponents(np.ascontiguousarray(open_cells.T), connectivity=8)  # (row = y, col = x)
+    labels = labels.T
+    if len(world.spawn_cells):
+        starts = world.spawn_cells
+    else:
+        x0, x1, y0, y1 = cfg.spawn_box
+        xs, ys = np.meshgrid(np.arange(x0, x1 + 1), np.arange(y0, y1 + 1), indexing="ij")
+        starts = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    reachable = set(np.unique(labels[starts[:, 0], starts[:, 1]]).tolist()) - {0}
+    if not reachable:
+        return [("spawn", f"every start cell is within {PLANNER_CLEARANCE:g} cells of an obstacle; no route can "
+                          "leave it at the planner's clearance")]
+    out = []
+    r = int(np.ceil(cfg.reach_radius))
+    for key, i, (x, y) in candidates:
+        xa, xb = max(0, int(x) - r), min(cfg.width, int(x) + r + 1)
+        ya, yb = max(0, int(y) - r), min(cfg.height, int(y) + r + 1)
+        gx, gy = np.meshgrid(np.arange(xa, xb), np.arange(ya, yb), indexing="ij")
+        disc = (gx - x) ** 2 + (gy - y) ** 2 <= cfg.reach_radius ** 2
+        near = set(np.unique(labels[xa:xb, ya:yb][disc]).tolist())
+        if not near & reachable:
+            out.append((f"{key}[{i}]", f"({x:g}, {y:g}) cannot be reached from the spawn region (no route keeps "
+                                       f"{PLANNER_CLEARANCE:g} cells from the obstacles)"))
+    return out
