@@ -176,7 +176,7 @@ def build(domain: str, view: str, episodes: int, batch: int, seed0: int = 0,
     events: list[np.ndarray] = []
     stats = {"episodes": 0, "success": 0.0, "detections": 0.0, "steps": 0}
     seeds = list(range(seed0, seed0 + episodes))
-    for a in tqdm(range(0, episodes, batch), desc=f"costmap rollouts {domain}", unit="batch"):
+    for a in tqdm(range(0, episodes, batch), desc=f"costmap rollouts {cfg.name}", unit="batch"):
         chunk = seeds[a:a + batch]
         engine, policy = prepare(domain, view, method, chunk, plugins=[f"{__package__}.learned_methods"])
         s = engine.state

@@ -43,7 +43,10 @@ def planner_settings(cfg: DomainConfig) -> RRTStarSettings:
         return RRTStarSettings(range=50.0, goal_bias=0.1, goal_tolerance=50.0, terrain_weight=0.0,
                                obstacle_center=c.center, obstacle_radius=150.0,
                                bounds=(0.0, cfg.width - 1.0, 0.0, cfg.height - 1.0))
-    return RRTStarSettings(range=100.0, goal_bias=0.1, goal_tolerance=100.0, terrain_weight=0.0,
+    # Narco's step of 100 cells; [O] a smaller world gets a step of 1/25 of its long side (at least 10), so a tree
+    # still threads a harbour entrance of a few hundred cells.
+    step = min(100.0, max(10.0, max(cfg.width, cfg.height) / 25.0))
+    return RRTStarSettings(range=step, goal_bias=0.1, goal_tolerance=step, terrain_weight=0.0,
                            obstacle_center=(0.0, 0.0), obstacle_radius=0.0,
                            bounds=(0.0, cfg.width - 1.0, 0.0, cfg.height - 1.0), land_clearance=20.0)
 
@@ -115,8 +118,9 @@ def _worker_init() -> None:
 
 def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard: int = 250,
           first_seed: int = 0) -> Path:
-    cfg = get_domain(domain)
-    shard_dir = out / f"{domain}_shards"
+    cfg = get_domain(domain)  # a name, a world file or a bundle folder; the files carry its name
+    name = cfg.name
+    shard_dir = out / f"{name}_shards"
     shard_dir.mkdir(parents=True, exist_ok=True)
     total = train + val
     jobs = []
@@ -125,7 +129,7 @@ def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard:
         file = shard_dir / f"{seeds[0]:07d}_{seeds[-1]:07d}.npz"
         if not file.exists():
             jobs.append((seeds, file))
-    bar = tqdm(total=total, initial=total - sum(len(s) for s, _ in jobs), desc=f"RRT* {domain}", unit="path")
+    bar = tqdm(total=total, initial=total - sum(len(s) for s, _ in jobs), desc=f"RRT* {name}", unit="path")
     t0 = time.perf_counter()
     if workers <= 1:
         for seeds, file in jobs:
@@ -142,14 +146,14 @@ def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard:
     split = np.array(["train"] * train + ["val"] * val)
     world = get_world(cfg)
     meta = {
-        "dataset_version": DATASET_VERSION, "domain": domain, "domain_version": cfg.version,
+        "dataset_version": DATASET_VERSION, "domain": name, "domain_version": cfg.version,
         "terrain_sha256": world.checksum(), "train": train, "val": val, "first_seed": first_seed,
         "seeds": "train: first_seed .. first_seed+train-1, val: the next val seeds",
         "planner": {"library": "ompl", "algorithm": "RRTstar", **asdict(planner_settings(cfg))},
         "downsampling": "every 4th node, cubic spline by chord length, equal arc length, trunc, exact endpoints",
         "command": "python -m models.dataset " + " ".join(sys.argv[1:]), "build_seconds": time.perf_counter() - t0,
     }
-    target = out / f"{domain}_paths.npz"
+    target = out / f"{name}_paths.npz"
     np.savez_compressed(target, split=split, meta=np.array(json.dumps(meta)), **data)
     return target
 

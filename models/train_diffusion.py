@@ -93,13 +93,14 @@ def main(argv: list[str] | None = None) -> int:
     args = Args(**vars(parser.parse_args(argv)))
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
-    cfg = get_domain(args.domain)
+    cfg = get_domain(args.domain)  # a name, a world file or a bundle folder
+    name = cfg.name
     world = get_world(cfg)
     geometry = PathGeometry.for_domain(cfg, world)
-    data_path = Path(args.data or f"data/{args.domain}_paths.npz")
+    data_path = Path(args.data or f"data/{name}_paths.npz")
     arrays, meta = load_dataset(data_path)
-    if meta["domain"] != args.domain:
-        raise SystemExit(f"{data_path} holds {meta['domain']} paths, not {args.domain}")
+    if meta["domain"] != name:
+        raise SystemExit(f"{data_path} holds {meta['domain']} paths, not {name}")
     train_x, train_c = tensors_of(arrays, arrays["split"] == "train", geometry)
     val_x, val_c = tensors_of(arrays, arrays["split"] == "val", geometry)
 
@@ -110,12 +111,12 @@ def main(argv: list[str] | None = None) -> int:
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
     out = Path(args.out) if args.out else checkpoint_dir(args.domain)
     out.mkdir(parents=True, exist_ok=True)
-    log_path = out / f"{args.domain}_diffusion_log.csv"
+    log_path = out / f"{name}_diffusion_log.csv"
     gen = torch.Generator().manual_seed(args.seed)
     best, best_state, best_epoch, stale = float("inf"), None, 0, 0
     history = []
     t0 = time.perf_counter()
-    bar = tqdm(range(1, args.epochs + 1), desc=f"diffusion {args.domain}", unit="epoch")
+    bar = tqdm(range(1, args.epochs + 1), desc=f"diffusion {name}", unit="epoch")
     for epoch in bar:
         model.train()
         perm = torch.randperm(len(train_x), generator=gen)
@@ -151,10 +152,10 @@ def main(argv: list[str] | None = None) -> int:
         writer.writeheader()
         writer.writerows(history)
     sampling = SchedulerConfig(args.num_train_timesteps, args.inference_steps, args.noise_scale)
-    planner = DiffusionPlanner(model, geometry, sampling, domain=args.domain)
+    planner = DiffusionPlanner(model, geometry, sampling, domain=name)
     validity = sample_validity(planner, arrays, arrays["split"] == "val")
     manifest = {
-        "kind": "diffusion", "domain": args.domain, "format": "safetensors", "model": config.to_dict(),
+        "kind": "diffusion", "domain": name, "format": "safetensors", "model": config.to_dict(),
         "inference_steps": args.inference_steps, "noise_scale": args.noise_scale,
         "geometry": {"obstacle_clearance": geometry.obstacle_clearance, "projection_radius": geometry.projection_radius,
                      "land_clearance": geometry.land_clearance},
@@ -171,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
                     "val_sample_validity_first_round": validity,
                     "parameters": sum(p.numel() for p in model.parameters())},
     }
-    manifest = save_checkpoint(out / f"{args.domain}_diffusion.safetensors", model, manifest)
+    manifest = save_checkpoint(out / f"{name}_diffusion.safetensors", model, manifest)
     print(json.dumps(manifest["metrics"], indent=2))
     return 0
 

@@ -41,6 +41,7 @@ from torch import nn
 from tqdm import tqdm
 
 import sim
+from sim.domains import get_domain
 
 from . import diffusion_waypoints
 from .checkpoint import checkpoint_dir, save_checkpoint
@@ -143,8 +144,8 @@ def run_name(args: Args) -> str:
     if args.name:
         return args.name
     if args.reward == "piece":
-        return f"{args.domain}_{args.algo}_{args.view}"
-    return f"{args.domain}_{args.algo}_rl_{args.view}"
+        return f"{get_domain(args.domain).name}_{args.algo}_{args.view}"
+    return f"{get_domain(args.domain).name}_{args.algo}_rl_{args.view}"
 
 
 class Replay:
@@ -403,7 +404,7 @@ def _save(weights: Path, agent: Agent, args: Args, name: str, step: int, episode
     bundle.register_buffer("log_alpha", agent.log_alpha.detach().clone())
     actor = agent.actor
     save_checkpoint(weights, bundle, {
-        "kind": args.algo, "domain": args.domain, "view": args.view, "name": name,
+        "kind": args.algo, "domain": get_domain(args.domain).name, "view": args.view, "name": name,
         "obs_dim": actor.spec.obs_dim, "features": actor.spec.to_dict(), "hidden": args.hidden,
         "train_args": dataclasses.asdict(args),
         "command": "python -m models.train_sac " + " ".join(sys.argv[1:] if argv is None else argv),

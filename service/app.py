@@ -26,7 +26,7 @@ from .errors import (
     store_unavailable,
     validation_handler,
 )
-from .routers import costmaps, episodes, health, plans, served_models
+from .routers import costmaps, domains, episodes, health, plans, served_models
 
 
 class LimitsAndMetrics:
@@ -118,13 +118,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = ServiceApp(title="Evasive motion planning service", version="0.1.0", lifespan=lifespan,
                   description="Diffusion waypoint paths, detection-risk costmaps with danger zones, and a served "
-                              "low-level policy for the Prisoner Escape and Narco Interdiction domains.")
+                              "low-level policy, on the paper's Prisoner Escape and Narco Interdiction worlds and on "
+                              "any world fitted with python -m models.fit (GET /v1/domains lists them).")
     app.state.services = Services(settings)
     app.add_middleware(LimitsAndMetrics)
     app.add_exception_handler(HttpError, http_error_handler)
     app.add_exception_handler(RequestValidationError, validation_handler)
     app.add_exception_handler(StarletteHTTPException, starlette_error_handler)
     app.add_exception_handler(sqlite3.DatabaseError, _store_error_handler)
-    for module in (health, served_models, plans, costmaps, episodes):
+    for module in (health, domains, served_models, plans, costmaps, episodes):
         app.include_router(module.router)
     return app

@@ -16,6 +16,9 @@ class Settings(BaseSettings):
     data_dir: Path = Field(Path("var"), description="where the SQLite store lives (relative to the working folder)")
     api_key: str | None = Field(None, description="when set, every write needs it in the X-API-Key header")
     domains: tuple[str, ...] = ("prisoner_escape", "narco_interdiction")
+    bundles_dir: Path | None = Field(Path(__file__).resolve().parents[1] / "bundles",
+                                     description="every fitted bundle (a folder with world.toml, from "
+                                     "python -m models.fit) under it is served too; the shipped ones by default")
     default_samples: int = 30
     max_samples: int = 200
     max_hideouts: int = 12

@@ -27,7 +27,7 @@ class Services:
         torch.set_num_threads(settings.torch_threads)
         self.telemetry = Telemetry()
         self.store = Store(settings.db_path)  # first: a store that cannot be used stops the start before any load
-        self.served = ServedModels(settings.domains)
+        self.served = ServedModels(settings.domains, settings.bundles_dir)
         self.costmaps = Costmaps(settings, self.store, self.served)
         for dom in self.served.domains.values():
             self.costmaps.install_default(dom)

@@ -52,7 +52,7 @@ class EpisodeAdvance:
 
 @dataclass
 class StepJob:
-    domain: str
+    dom: ServedDomain  # as served when the request came: a reload in between does not change its policy
     view: str
     obs: np.ndarray  # (n, obs size) with the waypoint entries
     noise: np.ndarray | None = None  # (n, 2) the actor's Gaussian draws; None: zeros, the deterministic action
@@ -96,8 +96,8 @@ class Episodes:
         """One actor pass per (domain, view) in the batch, then every served episode's next state in one
         transaction; each job gets back the rows it sent."""
         results: list[StepOutcome] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
-        for (domain, view), idx in groups((j.domain, j.view) for j in jobs).items():
-            dom = self.served.domains[domain]
+        for (_, view), idx in groups((id(j.dom), j.view) for j in jobs).items():
+            dom = jobs[idx[0]].dom
             acts = dom.policies[view].act(np.concatenate([jobs[k].obs for k in idx]),
                                           self._noise([jobs[k] for k in idx]))
             polar = vector_to_polar(acts, dom.config.evader_speed)
@@ -164,7 +164,7 @@ class Episodes:
         step = ep.steps
         after = replace(ep, waypoint_index=nxt, finished=finished, steps=step + 1)
         noise = None if ep.deterministic else episode_noise(ep.seed, step // NOISE_BLOCK)[step % NOISE_BLOCK][None]
-        res = await self._act(StepJob(ep.domain, ep.view, full[None], noise, EpisodeAdvance(step, after)))
+        res = await self._act(StepJob(dom, ep.view, full[None], noise, EpisodeAdvance(step, after)))
         if not res.committed:  # committed before the answer leaves, or not at all
             raise HttpError(409, "episode_conflict", f"episode {eid!r} was stepped or ended by another request "
                             f"while this step ran; this step did not count", None)
@@ -174,7 +174,7 @@ class Episodes:
     async def _act(self, job: StepJob) -> StepOutcome:
         """A learned policy's rows join the step micro-batch; a scripted one costs microseconds, less than the
         trip through the batcher."""
-        policy = self.served.domains[job.domain].policies[job.view]
+        policy = job.dom.policies[job.view]
         if policy.batched:
             return await self.batcher.submit(job)
         return self.act_batch([job])[0]
@@ -187,5 +187,5 @@ class Episodes:
         if seeds is not None:
             assert steps is not None  # the schema asks for both
             noise = policy_noise(np.asarray(seeds, np.uint64), np.asarray(steps, np.uint64))
-        res = await self._act(StepJob(domain, view, arrs, noise))
+        res = await self._act(StepJob(dom, view, arrs, noise))
         return [_action(v, p) for v, p in zip(res.vectors, res.polar, strict=True)]

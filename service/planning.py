@@ -24,7 +24,7 @@ from .errors import invalid, not_found
 from .records import PlanRecord
 from .schemas.costmap import Zone
 from .schemas.plan import Candidate, PlanRequest, PlanResponse, Timings
-from .served_models import ServedModels
+from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .telemetry import Telemetry
 
@@ -36,6 +36,7 @@ class PlanJob:
     num_samples: int
     seed: int | None
     domain: str
+    dom: ServedDomain  # as served when the request came: a reload in between does not change its models
     grid: np.ndarray  # the costmap with its live zones; jobs that share the same array are scored together
     resolution: float
     hard: list[Zone]  # impassable zones
@@ -73,8 +74,8 @@ class Planning:
         would get alone (seeded noise per request, row-wise scoring)."""
         t0 = time.perf_counter()
         samples: list[PlanSamples] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
-        for name, idx in groups(j.domain for j in jobs).items():
-            results = self.served.domains[name].planner.sample_many(
+        for idx in groups(id(j.dom) for j in jobs).values():
+            results = jobs[idx[0]].dom.planner.sample_many(
                 [(jobs[k].start, jobs[k].hideouts, jobs[k].num_samples, jobs[k].seed) for k in idx])
             for k, smp in zip(idx, results, strict=True):
                 samples[k] = smp
@@ -122,8 +123,8 @@ class Planning:
                           "costmap_id")
         grid, live = self.costmaps.effective(cm)
         hard = [z for z in live if z.impassable]
-        res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, grid, cm.resolution, hard,
-                                                req.model_dump(mode="json"), cm.id, cm.version,
+        res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, dom, grid, cm.resolution,
+                                                hard, req.model_dump(mode="json"), cm.id, cm.version,
                                                 req.return_candidates))
         if res.plan_id is None:
             raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after {res.samples.rounds} "

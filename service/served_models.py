@@ -11,7 +11,9 @@ from __future__ import annotations
 import json
 import logging
 import math
+import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -19,12 +21,13 @@ import models
 from models.checkpoint import CheckpointError, checkpoint_dir
 from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid
 from models.diffusion.planner import DiffusionPlanner
-from sim.domains import DomainConfig, get_domain
+from sim.domains import BUNDLE_WORLD, DomainConfig, WorldFileError, get_domain, load_world
 from sim.policies.common import ObservationReader
 from sim.world import World, get_world
 
-from .errors import invalid
+from .errors import HttpError, invalid
 from .schemas.common import ModelInfo
+from .schemas.domain import CameraInfo, Disc, DomainInfo, Extent, Hideouts, Obstacles, PursuerInfo, SpawnRegion
 from .served_policy import ServedPolicy, load_policy
 
 
@@ -64,6 +67,7 @@ class ServedDomain:
     reader: ObservationReader  # decodes the observations its episodes send
     default_costmap: DefaultGrid  # what ``costmaps.Costmaps.install_default`` puts in the store at start
     policies: dict[str, ServedPolicy] = field(default_factory=dict)
+    planner_manifest: dict = field(default_factory=dict)  # read when the planner was loaded, as it was then
 
     def check_point(self, p: tuple[float, float], field_name: str) -> np.ndarray:
         """A point a request names (a start, a hideout, a waypoint): finite, on the map, clear of obstacles."""
@@ -85,24 +89,60 @@ class ServedDomain:
 
 
 class ServedModels:
-    def __init__(self, domain_names: tuple[str, ...]) -> None:
+    """The served domains: the built-in worlds named in ``DRP_DOMAINS`` and every fitted bundle under
+    ``DRP_BUNDLES_DIR``. A bundle that does not load is reported in ``problems``, not fatal; a built-in one is."""
+
+    def __init__(self, domain_names: tuple[str, ...], bundles_dir: Path | None = None) -> None:
         self.domains: dict[str, ServedDomain] = {}
         self.problems: list[str] = []  # shipped models that are not served (damaged files): /readyz says degraded
+        self._reload_lock = threading.Lock()
         for name in domain_names:
-            cfg = get_domain(name)
-            world = get_world(cfg)
-            planner = models.load_planner(name)
-            policies: dict[str, ServedPolicy] = {}
-            for view in ("global", "local"):
-                policies[view], problem = load_policy(cfg, view)
-                if problem is not None:
-                    self.problems.append(problem)
-            default = default_grid(cfg, world)
-            if default.problem is not None:
-                self.problems.append(default.problem)
-            dom = ServedDomain(cfg, world, planner, ObservationReader.for_domain(cfg), default, policies)
-            self.domains[name] = dom
-            dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
+            self.domains[name] = self._load(get_domain(name))
+        for folder in sorted(bundles_dir.iterdir()) if bundles_dir is not None and bundles_dir.is_dir() else []:
+            if not (folder / BUNDLE_WORLD).is_file():
+                continue
+            try:
+                cfg = load_world(folder)
+                self.domains[cfg.name] = self._load(cfg)
+            except (WorldFileError, CheckpointError, OSError) as exc:
+                self.problems.append(f"bundle {folder} not served: {exc}")
+                logging.getLogger("service").error("bundle %s not served: %s", folder, exc)
+
+    def _load(self, cfg: DomainConfig) -> ServedDomain:
+        """Everything one domain serves, loaded fresh (the planner, each view's policy, the default costmap)."""
+        world = get_world(cfg)
+        planner = models.load_planner(cfg.name)
+        policies: dict[str, ServedPolicy] = {}
+        for view in ("global", "local"):
+            policies[view], problem = load_policy(cfg, view)
+            if problem is not None:
+                self.problems.append(problem)
+        default = default_grid(cfg, world)
+        if default.problem is not None:
+            self.problems.append(default.problem)
+        owner = cfg.model_domain
+        manifest = json.loads((checkpoint_dir(owner) / f"{owner}_diffusion.json").read_text())
+        dom = ServedDomain(cfg, world, planner, ObservationReader.for_domain(cfg), default, policies, manifest)
+        dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
+        return dom
+
+    def reload(self, name: str) -> ServedDomain:
+        """Load a domain's world and models again (a refitted bundle) and serve them from now on. Work already
+        holding the old ``ServedDomain`` (batched plans and steps capture it when submitted) finishes on it."""
+        old = self.domain(name)
+        with self._reload_lock:  # two reloads of one bundle at once would load it twice
+            try:
+                cfg = load_world(old.config.bundle_dir) if old.config.bundle_dir else old.config
+                if (cfg.width, cfg.height) != (old.config.width, old.config.height):
+                    raise HttpError(409, "extent_changed", f"the refitted {name!r} has a new extent ({cfg.width} x "
+                                    f"{cfg.height}, was {old.config.width} x {old.config.height}); its stored "
+                                    "costmaps no longer fit: restart the service to serve it", None)
+                new = self._load(cfg)
+            except (WorldFileError, CheckpointError, OSError) as exc:
+                raise HttpError(422, "bundle_invalid", f"{name!r} was not reloaded, the old models are still "
+                                f"served: {exc}", None) from None
+            self.domains[name] = new
+        return new
 
     def domain(self, name: str, field_name: str = "domain") -> ServedDomain:
         dom = self.domains.get(name)
@@ -113,34 +153,60 @@ class ServedModels:
 
     def catalog(self) -> list[ModelInfo]:
         """Every served model with its manifest's summary; stand-ins are listed too, labelled untrained."""
+        return [m for name, dom in list(self.domains.items()) for m in self.models_of(name, dom)]
+
+    def describe(self, name: str) -> DomainInfo:
+        """A served world as ``GET /v1/domains/{name}`` tells it."""
+        dom = self.domain(name, "name")
+        cfg, world = dom.config, dom.world
+        o = cfg.obstacles
+        blocked = int(world.land.sum()) if world.land is not None else int(world.blocked.sum())
+        return DomainInfo(
+            name=cfg.name, description=cfg.description, source=cfg.bundle_dir or "built-in",
+            extent=Extent(width=cfg.width, height=cfg.height), cell_size_m=cfg.cell_size_m, horizon=cfg.horizon,
+            evader_speed=cfg.evader_speed, num_waypoints=cfg.num_waypoints,
+            obstacles=Obstacles(circles=[Disc(center=(x, y), radius=r) for x, y, r in o.circles],
+                                polygons=[list(poly) for poly in o.polygons], mask=bool(o.mask),
+                                deflecting_circles=[Disc(center=c.center, radius=c.deflect_inner)
+                                                    for c in cfg.circles], obstacle_cells=blocked),
+            cameras=[CameraInfo(position=(c.x, c.y), known=c.known) for c in world.cameras],
+            hideouts=Hideouts(known=list(cfg.hideouts_known), unknown=list(cfg.hideouts_unknown),
+                              known_drawn=cfg.n_known_drawn, unknown_drawn=cfg.n_unknown_drawn,
+                              reach_radius=cfg.reach_radius),
+            spawn=SpawnRegion(box=cfg.spawn_box, polygon=list(cfg.spawn_polygon) or None),
+            pursuers=[PursuerInfo(name=p.name, speed=p.max_speed, beta=p.beta, crosses_obstacles=not p.avoids_land)
+                      for p in cfg.pursuers],
+            models_from=cfg.models_from, models=self.models_of(name, dom))
+
+    @staticmethod
+    def models_of(name: str, dom: ServedDomain) -> list[ModelInfo]:
         out = []
-        for name, dom in self.domains.items():
-            manifest = json.loads((checkpoint_dir(name) / f"{name}_diffusion.json").read_text())
-            out.append(ModelInfo(name=f"{name}_diffusion", domain=name, kind="diffusion",
-                                 version=manifest["sha256"][:12], sha256=manifest["sha256"],
-                                 parameters=manifest["parameters"], trained=True,
-                                 summary={"metrics": manifest.get("metrics"), "command": manifest.get("command"),
-                                          "training_seconds": manifest.get("training_seconds"),
-                                          "inference_steps": manifest.get("inference_steps"),
-                                          "data": {k: manifest.get("data", {}).get(k) for k in ("file", "train",
-                                                                                                "val")}}))
-            for view, policy in dom.policies.items():
-                pm: dict = getattr(policy, "manifest", {})
-                actor = getattr(policy, "actor", None)  # the served network only, not the critics kept for resuming
-                out.append(ModelInfo(name=f"{name}_policy_{view}", domain=name, kind="policy",
-                                     version=pm.get("sha256", "scripted")[:12], sha256=pm.get("sha256", ""),
-                                     parameters=sum(p.numel() for p in actor.parameters()) if actor else 0,
-                                     trained=policy.trained,
-                                     summary={"policy": policy.name, "metrics": pm.get("metrics"),
-                                              "command": pm.get("command"),
-                                              "training_seconds": pm.get("training_seconds")}))
-            cm = dom.default_costmap.manifest
-            if cm is not None:
-                out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version=cm["sha256"][:12],
-                                     sha256=cm["sha256"], parameters=int(cm["parameters"]), trained=True,
-                                     summary={"metrics": cm.get("metrics"), "command": cm.get("command")}))
-            else:  # the obstacle-only grid: nothing learned, and labelled so
-                out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version="stand-in",
-                                     sha256="", parameters=0, trained=False,
-                                     summary={"costmap": "obstacle-only stand-in (no learned costmap is served)"}))
+        manifest = dom.planner_manifest
+        out.append(ModelInfo(name=f"{name}_diffusion", domain=name, kind="diffusion",
+                             version=manifest["sha256"][:12], sha256=manifest["sha256"],
+                             parameters=manifest["parameters"], trained=True,
+                             summary={"metrics": manifest.get("metrics"), "command": manifest.get("command"),
+                                      "training_seconds": manifest.get("training_seconds"),
+                                      "inference_steps": manifest.get("inference_steps"),
+                                      "data": {k: manifest.get("data", {}).get(k) for k in ("file", "train",
+                                                                                            "val")}}))
+        for view, policy in dom.policies.items():
+            pm: dict = getattr(policy, "manifest", {})
+            actor = getattr(policy, "actor", None)  # the served network only, not the critics kept for resuming
+            out.append(ModelInfo(name=f"{name}_policy_{view}", domain=name, kind="policy",
+                                 version=pm.get("sha256", "scripted")[:12], sha256=pm.get("sha256", ""),
+                                 parameters=sum(p.numel() for p in actor.parameters()) if actor else 0,
+                                 trained=policy.trained,
+                                 summary={"policy": policy.name, "metrics": pm.get("metrics"),
+                                          "command": pm.get("command"),
+                                          "training_seconds": pm.get("training_seconds")}))
+        cm = dom.default_costmap.manifest
+        if cm is not None:
+            out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version=cm["sha256"][:12],
+                                 sha256=cm["sha256"], parameters=int(cm["parameters"]), trained=True,
+                                 summary={"metrics": cm.get("metrics"), "command": cm.get("command")}))
+        else:  # the obstacle-only grid: nothing learned, and labelled so
+            out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version="stand-in",
+                                 sha256="", parameters=0, trained=False,
+                                 summary={"costmap": "obstacle-only stand-in (no learned costmap is served)"}))
         return out

@@ -138,3 +138,26 @@ def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: int = 20) -
     finally:
         writer.release()
     return path
+
+
+def draw_world(world: World, long_side: int = 900, paths: Sequence[np.ndarray] = ()) -> np.ndarray:
+    """The static world as an RGB image: visibility, obstacles, cameras (known filled, unknown hollow), every
+    hideout candidate (known red, unknown green), the spawn region (yellow) and optional waypoint paths (cyan)."""
+    cfg = world.config
+    c = Canvas(world, long_side)
+    for cam in world.cameras:
+        x, y = c.px(cam.x, cam.y)
+        cv2.rectangle(c.image, (x - 3, y - 3), (x + 3, y + 3), (40, 90, 230), -1 if cam.known else 1)
+    for hideouts, colour in ((cfg.hideouts_known, (220, 30, 30)), (cfg.hideouts_unknown, (30, 200, 60))):
+        for h in hideouts:
+            cv2.circle(c.image, c.px(*h), max(c.radius(cfg.reach_radius), 4), colour, 2)
+    if cfg.spawn_polygon:
+        corners = [c.px(x, y) for x, y in cfg.spawn_polygon]
+    else:
+        x0, x1, y0, y1 = cfg.spawn_box
+        corners = [c.px(x0, y0), c.px(x1, y0), c.px(x1, y1), c.px(x0, y1)]
+    cv2.polylines(c.image, [np.array(corners, np.int32).reshape(-1, 1, 2)], True, (250, 230, 40), 2, cv2.LINE_AA)
+    for path in paths:
+        pts = np.array([c.px(x, y) for x, y in path], dtype=np.int32)
+        cv2.polylines(c.image, [pts.reshape(-1, 1, 2)], False, (0, 220, 230), 1, cv2.LINE_AA)
+    return c.image

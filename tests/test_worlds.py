@@ -16,6 +16,8 @@ from sim.engine import BatchedEngine
 from sim.world import build_world, get_world
 from sim.world.checks import world_problems
 
+from .tiny_world import write_world
+
 # Fingerprints of 16 episodes per shipped world, taken from the Python configs these files replaced (commit aac6695):
 # every step's evader and pursuer positions, detections, score, done flags and observation, the terrain bytes and
 # the camera layout. A world file that changes any episode changes its fingerprint.
@@ -48,52 +50,6 @@ def episodes_fingerprint(cfg, n: int = 16) -> str:
 @pytest.mark.parametrize("name", sorted(FINGERPRINTS))
 def test_shipped_world_files_play_the_same_episodes_as_the_configs_they_replaced(name: str) -> None:
     assert episodes_fingerprint(DOMAINS[name]) == FINGERPRINTS[name]
-
-
-TINY = """
-name = "tiny_yard"
-cell_size_m = 5.0
-extent = {{ width = 400, height = 300 }}
-horizon = 120
-
-[visibility]
-{visibility}
-
-[obstacles]
-polygons = [[[150, 0], [170, 0], [170, 200], [150, 200]]]
-circles = [{{ center = [300, 220], radius = 30 }}]
-
-[cameras]
-unknown = [[100, 150], [250, 100]]
-
-[hideouts]
-known = {known}
-unknown = [[250, 60], [360, 150]]
-known_drawn = 1
-unknown_drawn = 1
-reach_radius = 15
-
-[spawn]
-{spawn}
-
-[evader]
-speed = 6.0
-
-[[pursuers]]
-name = "guard"
-count = 2
-speed = 8.0
-beta = 0.75
-evader_beta = 3.5
-spawn = "free"
-"""
-
-
-def write_world(folder: Path, visibility: str = 'kind = "uniform"\nvalue = 0.6', known: str = "[[350, 40]]",
-                spawn: str = "box = [10, 60, 10, 60]", extra: str = "") -> Path:
-    path = folder / "world.toml"
-    path.write_text(TINY.format(visibility=visibility, known=known, spawn=spawn) + extra)
-    return path
 
 
 def problems_of(path: Path) -> list[tuple[str, int | None, str]]:

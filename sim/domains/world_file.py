@@ -16,6 +16,7 @@ import hashlib
 import math
 import re
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -329,6 +330,11 @@ def parse_world(data: dict[str, Any], path: Path, text: str = "") -> DomainConfi
                                     for e in exc.errors()]) from None
     later: list[tuple[str, str]] = []
     cfg = _compile(w, path.parent, later)
+    given = data.get("reward", {})
+    if "distance_norm" not in given:  # Prisoner's 2428 is its side: a world's default is its own long side
+        cfg = cfg.with_options(reward=replace(cfg.reward, distance_norm=float(max(cfg.width, cfg.height))))
+    if "land_penalty" not in given and cfg.obstacles:  # Narco's rule: touching an obstacle costs what land does
+        cfg = cfg.with_options(reward=replace(cfg.reward, land_penalty=1.0))
     if later:
         raise WorldFileError(path, [(key, _line_of(lines, _loc(key)), msg) for key, msg in later])
     return cfg

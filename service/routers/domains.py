@@ -1,0 +1,42 @@
+"""``/v1/domains``: the worlds this service plans on (built in, or fitted bundles), and reloading a refitted one."""
+
+from __future__ import annotations
+
+import asyncio
+
+from fastapi import APIRouter, Depends
+
+from ..core import Services
+from ..deps import get_services, require_write
+from ..errors import not_found
+from ..schemas.common import ErrorResponse
+from ..schemas.domain import DomainInfo
+
+router = APIRouter(prefix="/v1/domains", tags=["domains"])
+ERRORS = {k: {"model": ErrorResponse} for k in (401, 403, 404, 409, 422)}
+
+
+@router.get("", response_model=list[DomainInfo])
+async def list_domains(services: Services = Depends(get_services)) -> list[DomainInfo]:
+    """Every served world: its extent and frame, obstacles, cameras, hideout candidates, spawn region, pursuers,
+    and the models trained for it with their versions."""
+    return [services.served.describe(name) for name in sorted(services.served.domains)]
+
+
+@router.get("/{name}", response_model=DomainInfo, responses=ERRORS)
+async def get_domain(name: str, services: Services = Depends(get_services)) -> DomainInfo:
+    if name not in services.served.domains:
+        raise not_found("domain", name)
+    return services.served.describe(name)
+
+
+@router.post("/{name}/reload", response_model=DomainInfo, dependencies=[Depends(require_write)], responses=ERRORS)
+async def reload_domain(name: str, services: Services = Depends(get_services)) -> DomainInfo:
+    """Load the world's files again (a bundle refitted by ``python -m models.fit``) and serve the new models from
+    now on, without a restart. Plans and steps already in flight finish on the models they started with; a bundle
+    that does not load leaves the old models served (422)."""
+    if name not in services.served.domains:
+        raise not_found("domain", name)
+    dom = await asyncio.to_thread(services.served.reload, name)  # seconds of loading, off the event loop
+    services.costmaps.install_default(dom)  # a new learned default costmap becomes the default's next version
+    return services.served.describe(name)

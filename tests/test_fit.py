@@ -1,0 +1,104 @@
+"""``python -m models.fit``: a tiny world fitted end to end, skipped when nothing changed, and served by the API."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from models import fit
+from sim.domains import DOMAINS
+from sim.world import get_world
+
+from .service.common import make_client
+from .tiny_world import write_world
+
+TINY_FIT = ["--paths", "60", "--diffusion-minutes", "0.05", "--sac-steps", "256", "--num-envs", "32",
+            "--costmap-episodes", "20", "--eval-episodes", "2", "--workers", "2"]
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    src = tmp_path_factory.mktemp("world")
+    out = tmp_path_factory.mktemp("bundles") / "tiny_yard"
+    assert fit.main([str(write_world(src)), "--out", str(out), *TINY_FIT]) == 0
+    return out
+
+
+def test_every_stage_runs_and_leaves_its_files(bundle: Path) -> None:
+    record = json.loads((bundle / "fit.json").read_text())
+    assert list(record["stages"]) == list(fit.STAGES)
+    for stage in record["stages"].values():
+        assert len(stage["inputs_sha256"]) == 64 and stage["seconds"] >= 0
+    for f in ("world.toml", "tiny_yard_diffusion.safetensors", "tiny_yard_sac_global.safetensors",
+              "tiny_yard_sac_local.safetensors", "tiny_yard_costmap.safetensors", "evaluation.md", "report.md",
+              "report/world.png", "report/sample_paths.png"):
+        assert (bundle / f).is_file(), f
+    assert record["stages"]["dataset"]["metrics"]["paths"] == 60
+    assert "| diffusion_rl_map |" in (bundle / "evaluation.md").read_text()
+    manifest = json.loads((bundle / "tiny_yard_sac_global.json").read_text())
+    assert manifest["domain"] == "tiny_yard" and manifest["metrics"]["env_steps"] >= 256
+
+
+def test_a_second_fit_skips_what_has_not_changed(bundle: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    before = json.loads((bundle / "fit.json").read_text())["stages"]
+    assert fit.main([str(bundle / "world.toml"), "--out", str(bundle), *TINY_FIT]) == 0
+    printed = capsys.readouterr().out
+    for stage in ("dataset", "diffusion", "sac", "costmap", "evaluate"):
+        assert f"stage {stage}: up to date" in printed
+    after = json.loads((bundle / "fit.json").read_text())["stages"]
+    assert after["sac"] == before["sac"]
+
+
+def test_a_bad_world_stops_before_any_training(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    world = write_world(tmp_path, known="[[160, 100]]")  # inside the wall
+    assert fit.main([str(world), "--out", str(tmp_path / "b"), *TINY_FIT]) == 2
+    err = capsys.readouterr().err
+    assert "hideouts.known[0]" in err and "inside an obstacle" in err
+    assert not (tmp_path / "b" / "data").exists()
+
+
+def test_the_service_serves_the_fitted_bundle(bundle: Path, tmp_path: Path) -> None:
+    with make_client(tmp_path, domains=(), bundles_dir=bundle.parent) as client:
+        listed = client.get("/v1/domains").json()
+        assert [d["name"] for d in listed] == ["tiny_yard"]
+        info = client.get("/v1/domains/tiny_yard").json()
+        assert info["extent"] == {"width": 400, "height": 300} and info["cell_size_m"] == 5.0
+        assert info["source"] == str(bundle.resolve()) and len(info["obstacles"]["polygons"]) == 1
+        assert {m["kind"] for m in info["models"] if m["trained"]} == {"diffusion", "policy", "costmap"}
+        r = client.post("/v1/plan", json={"domain": "tiny_yard", "start": [30, 30], "hideouts": [[350, 40]],
+                                          "seed": 0})
+        assert r.status_code == 200, r.text
+        path = np.asarray(r.json()["best"]["waypoints"])
+        assert np.allclose(path[0], [30, 30]) and np.allclose(path[-1], [350, 40])
+        land = get_world(DOMAINS["tiny_yard"]).land
+        dense = np.concatenate([np.linspace(a, b, 50) for a, b in itertools.pairwise(path)])
+        assert not land[dense[:, 0].astype(int), dense[:, 1].astype(int)].any()  # around the wall, not through
+        assert client.get("/v1/domains/elsewhere").status_code == 404
+
+
+def test_a_refitted_bundle_is_served_after_a_reload_without_a_restart(bundle: Path, tmp_path: Path) -> None:
+    with make_client(tmp_path, domains=(), bundles_dir=bundle.parent, api_key="k") as client:
+        key = {"X-API-Key": "k"}
+        old = {m["name"]: m["version"] for m in client.get("/v1/domains/tiny_yard").json()["models"]}
+        default_before = client.get("/v1/costmaps/tiny_yard-default", headers=key).json()
+        assert client.post("/v1/domains/tiny_yard/reload").status_code == 401
+        # a refit of the costmap from more rollouts: another grid, another file
+        refit = [*TINY_FIT, "--stages", "costmap", "--force"]
+        refit[refit.index("--costmap-episodes") + 1] = "24"
+        assert fit.main([str(bundle / "world.toml"), "--out", str(bundle), *refit]) == 0
+        r = client.post("/v1/domains/tiny_yard/reload", headers=key)
+        assert r.status_code == 200, r.text
+        new = {m["name"]: m["version"] for m in r.json()["models"]}
+        manifest = json.loads((bundle / "tiny_yard_costmap.json").read_text())
+        assert new["tiny_yard_costmap"] == manifest["sha256"][:12] != old["tiny_yard_costmap"]
+        assert new["tiny_yard_diffusion"] == old["tiny_yard_diffusion"]  # what was not refitted is unchanged
+        default_after = client.get("/v1/costmaps/tiny_yard-default", headers=key).json()
+        assert default_after["version"] == default_before["version"] + 1
+        assert manifest["sha256"][:12] in default_after["source"]
+        plan = client.post("/v1/plan", headers=key,
+                           json={"domain": "tiny_yard", "start": [30, 30], "hideouts": [[350, 40]], "seed": 0})
+        assert plan.status_code == 200
