@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: serve demo test test-all lint bench bench-service table1 table2 clean
+.PHONY: serve demo test test-all lint bench bench-service table1 table2 fit train-all clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -64,6 +64,21 @@ table2: $(STAMP)
 	$(PY) -m sim.bench --domain $(VARIANT) --plugin models.learned_methods --methods diffusion_rl_map_old_costmap \
 	  --view global --episodes 100 --workers 2 --out $(T2)_old_costmap
 	$(PY) benchmarks/table2.py $(T2) --extra $(T2)_old_costmap
+
+# Fit the whole hierarchy to a world file (docs/worlds.md): `make fit WORLD=worlds/harbour.toml` writes the bundle
+# bundles/harbour (world copy, checkpoints, costmap, report.md) in about BUDGET minutes on 2 cores; `make serve`
+# then serves it. Stages whose inputs did not change are skipped, an interrupted fit resumes.
+WORLD ?= worlds/harbour.toml
+BUDGET ?= 45
+fit: $(STAMP)
+	$(PY) -m models.fit $(WORLD) --out bundles/$(basename $(notdir $(WORLD))) --budget-minutes $(BUDGET)
+
+# Rebuild every shipped bundle from scratch (BUDGET minutes each). The paper domains' checkpoints in
+# models/checkpoints are rebuilt by the commands their manifests record (benchmarks/RESULTS.md).
+train-all: $(STAMP)
+	for world in bundles/*/world.toml; do \
+	  $(PY) -m models.fit $$world --out $$(dirname $$world) --budget-minutes $(BUDGET) --force || exit 1; \
+	done
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

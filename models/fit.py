@@ -205,7 +205,7 @@ def stage_sac(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> dict
         cmd = [sys.executable, "-m", "models.train_sac", "--domain", str(bundle.out), "--view", view,
                "--total-steps", str(steps), "--num-envs", str(plan.num_envs), "--threads", "1",
                "--out", str(bundle.out), "--resume", "--cd-end", str(CD_END),
-               "--checkpoint-every", str(50 * plan.num_envs)]
+               "--checkpoint-every", str(max(50 * plan.num_envs, steps // 20))]
         with (logs / f"sac_{view}.log").open("a") as log:
             procs.append((view, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)))
         if workers < 2:

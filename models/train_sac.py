@@ -294,6 +294,7 @@ class Progress:
     episodes: int = 0
     seconds_before: float = 0.0  # training time of the earlier sessions of this run
     history: list[dict[str, Any]] = field(default_factory=list)  # the earlier sessions' commands
+    init_from: dict[str, Any] | None = None  # the checkpoint a fine-tune started from (its sha256, command, steps)
 
 
 def restore(agent: Agent, args: Args, weights: Path) -> Progress:
@@ -302,13 +303,18 @@ def restore(agent: Agent, args: Args, weights: Path) -> Progress:
     if source is None:
         return Progress()
     agent.load(load_file(str(source)))
-    if source != weights:
-        return Progress()
+    if source != weights:  # a fine-tune: its own count starts at 0, the lineage records what it started from
+        earlier = json.loads(source.with_suffix(".json").read_text())
+        return Progress(init_from={"sha256": earlier.get("sha256"), "command": earlier.get("command"),
+                                   "env_steps": int(earlier["metrics"].get("total_env_steps",
+                                                                           earlier["metrics"]["env_steps"])),
+                                   "history": earlier.get("history", [])})
     previous = json.loads(weights.with_suffix(".json").read_text())
     step = int(previous["metrics"]["env_steps"])
     # the clock and the history carry over, so the manifest describes the whole run
     return Progress(step, int(previous["metrics"].get("episodes", 0)), float(previous.get("training_seconds", 0.0)),
-                    [*previous.get("history", []), {"command": previous.get("command"), "until_env_steps": step}])
+                    [*previous.get("history", []), {"command": previous.get("command"), "until_env_steps": step}],
+                    previous.get("init_from"))
 
 
 def detection_reweighted(env: Any, rew: np.ndarray, done: np.ndarray, info: dict[str, Any], before: np.ndarray,
@@ -389,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
             bar.set_postfix(ret=f"{ret:.1f}", succ=f"{succ:.2f}", det=f"{det:.0f}")
             recent = []
         if step % args.checkpoint_every < args.num_envs or step >= args.total_steps:
-            _save(weights, agent, args, name, step, episodes, t0, argv, progress.history)
+            _save(weights, agent, args, name, step, episodes, t0, argv, progress)
     bar.close()
     log_file.close()
     _plot(log_path, out / f"{name}_curve.png")
@@ -397,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _save(weights: Path, agent: Agent, args: Args, name: str, step: int, episodes: int, t0: float,
-          argv: list[str] | None, history: list[dict]) -> None:
+          argv: list[str] | None, progress: Progress) -> None:
     # the bundle's names (actor., critic., critic_t., log_alpha) are the checkpoint format ``load_actor`` reads
     bundle = nn.Module()
     bundle.actor, bundle.critic, bundle.critic_t = agent.actor, agent.critic, agent.critic_target
@@ -408,8 +414,10 @@ def _save(weights: Path, agent: Agent, args: Args, name: str, step: int, episode
         "obs_dim": actor.spec.obs_dim, "features": actor.spec.to_dict(), "hidden": args.hidden,
         "train_args": dataclasses.asdict(args),
         "command": "python -m models.train_sac " + " ".join(sys.argv[1:] if argv is None else argv),
-        "training_seconds": round(time.perf_counter() - t0, 1), "torch": torch.__version__, "history": history,
-        "metrics": {"env_steps": step, "episodes": episodes},
+        "training_seconds": round(time.perf_counter() - t0, 1), "torch": torch.__version__, "history": progress.history,
+        "init_from": progress.init_from,
+        "metrics": {"env_steps": step, "episodes": episodes,  # this run's; with a fine-tune's start, in all:
+                    "total_env_steps": step + (progress.init_from["env_steps"] if progress.init_from else 0)},
     })
 
 

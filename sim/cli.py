@@ -34,7 +34,7 @@ def render_episode(domain: str, policy_name: str, seed: int, out: Path, view: st
         engine.step(policy.act(engine.obs))
         trail.append(engine.state.evader_pos[0].copy())
         frames.append(draw_state(engine, 0, trail=np.asarray(trail)))
-    stem = out / f"{domain}_{policy_name}_{seed}"
+    stem = out / f"{engine.config.name}_{policy_name}_{seed}"
     write_png(stem.with_suffix(".png"), frames[-1])
     write_video(stem.with_suffix(".mp4"), frames, fps=fps)
     return engine.metrics(0)

@@ -159,6 +159,13 @@ def test_smoke_run_trains_saves_and_resumes(tmp_path) -> None:
     assert all(torch.isfinite(v).all() for v in state.values())
     assert main([*common, "--total-steps", "384", "--resume"]) == 0
     assert json.loads(weights.with_suffix(".json").read_text())["metrics"]["env_steps"] == 384
+    first = json.loads(weights.with_suffix(".json").read_text())
+    tuned = tmp_path / "tuned"  # a fine-tune from it: its own count, and the lineage of what it started from
+    assert main([*common[:-4], "--out", str(tuned), "--threads", "1", "--total-steps", "128", "--init-from",
+                 str(weights), "--cd-start", "0.6", "--cd-end", "0.6"]) == 0
+    fine = json.loads((tuned / "prisoner_escape_sac_global.json").read_text())
+    assert fine["metrics"]["env_steps"] == 128 and fine["metrics"]["total_env_steps"] == 128 + 384
+    assert fine["init_from"]["sha256"] == first["sha256"] and fine["init_from"]["env_steps"] == 384
     rows = (tmp_path / "prisoner_escape_sac_global_log.csv").read_text().splitlines()
     assert rows[0].startswith("env_steps") and (tmp_path / "prisoner_escape_sac_global_curve.png").exists()
     trained = load_actor("prisoner_escape", "global", checkpoint=weights)

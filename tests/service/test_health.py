@@ -29,7 +29,8 @@ def test_health_ready_models_metrics(client: TestClient) -> None:
             assert actor_path(domain, view).exists()
             p = policies[f"{domain}_policy_{view}"]
             assert p["trained"] and len(p["sha256"]) == 64 and p["parameters"] > 70_000
-            assert p["summary"]["metrics"]["env_steps"] >= 4_000_000
+            steps = p["summary"]["metrics"]  # a fine-tune counts its own steps and, in all, what it started from
+            assert steps.get("total_env_steps", steps["env_steps"]) >= 4_000_000
         assert costmap_path(domain).exists()  # the shipped learned costmap is the default one
         costmap = next(m for m in models if m["kind"] == "costmap" and m["domain"] == domain)
         assert costmap["trained"] and len(costmap["sha256"]) == 64
@@ -47,7 +48,7 @@ def test_openapi_document_lists_every_route_with_examples(client: TestClient) ->
     assert {"/v1/plan", "/v1/costmaps", "/v1/costmaps/{costmap_id}", "/v1/costmaps/{costmap_id}/zones",
             "/v1/costmaps/{costmap_id}/zones/{zone_id}", "/v1/costmaps/{costmap_id}/image.png", "/v1/episodes",
             "/v1/episodes/{episode_id}/step", "/v1/policy/act", "/v1/models", "/healthz", "/readyz",
-            "/metrics"} <= paths
+            "/metrics", "/v1/domains", "/v1/domains/{name}", "/v1/domains/{name}/reload"} <= paths
     schemas = doc["components"]["schemas"]
     assert schemas["PlanRequest"].get("examples") and schemas["ZoneIn"].get("examples")
     assert "ErrorResponse" in schemas

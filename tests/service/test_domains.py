@@ -1,0 +1,49 @@
+"""/v1/domains (``service.served_models``, ``routers/domains``): the served worlds as a user sees them."""
+
+from __future__ import annotations
+
+import warnings
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+from .common import make_client
+
+
+def test_the_paper_worlds_are_described_with_their_models(client: TestClient) -> None:
+    listed = {d["name"]: d for d in client.get("/v1/domains").json()}
+    assert {"prisoner_escape", "narco_interdiction"} <= set(listed)
+    pe = client.get("/v1/domains/prisoner_escape").json()
+    assert pe == listed["prisoner_escape"]
+    assert pe["extent"] == {"width": 2428, "height": 2428} and pe["source"] == "built-in"
+    assert pe["obstacles"]["deflecting_circles"] == [{"center": [1600.0, 1800.0], "radius": 140.0}]
+    assert len(pe["cameras"]) == 49 and not any(c["known"] for c in pe["cameras"])
+    assert pe["spawn"] == {"box": [2078, 2427, 2078, 2427], "polygon": None}
+    assert [p["name"] for p in pe["pursuers"]] == ["helicopter", "search_party"]
+    assert "south-west" in pe["frame"]
+    versions = {m["name"]: m["version"] for m in pe["models"]}
+    assert set(versions) == {"prisoner_escape_diffusion", "prisoner_escape_policy_global",
+                             "prisoner_escape_policy_local", "prisoner_escape_costmap"}
+    assert all(len(v) == 12 for v in versions.values())
+    narco = listed["narco_interdiction"]
+    assert narco["obstacles"]["obstacle_cells"] > 1_000_000  # the land
+    assert [p["crosses_obstacles"] for p in narco["pursuers"]] == [True, False, False]  # the plane flies over
+
+
+def test_an_unknown_domain_is_a_404(client: TestClient) -> None:
+    for r in (client.get("/v1/domains/atlantis"), client.post("/v1/domains/atlantis/reload")):
+        assert r.status_code == 404 and r.json()["error"]["code"] == "not_found"
+
+
+def test_a_reload_needs_the_key_and_swaps_in_fresh_models(tmp_path) -> None:
+    with make_client(tmp_path, domains=("prisoner_escape",), bundles_dir=None, api_key="k") as c:
+        assert c.post("/v1/domains/prisoner_escape/reload").status_code == 401
+        assert c.post("/v1/domains/prisoner_escape/reload", headers={"X-API-Key": "no"}).status_code == 403
+        before = c.app.state.services.served.domains["prisoner_escape"]
+        r = c.post("/v1/domains/prisoner_escape/reload", headers={"X-API-Key": "k"})
+        assert r.status_code == 200
+        after = c.app.state.services.served.domains["prisoner_escape"]
+        assert after is not before and after.planner is not before.planner  # loaded again, not the same objects
+        assert [m["version"] for m in r.json()["models"]] == \
+            [m["version"] for m in c.get("/v1/domains/prisoner_escape").json()["models"]]  # the same files
