@@ -53,17 +53,21 @@ table1: $(STAMP)
 	  $(PY) benchmarks/table1.py benchmarks/results --domain $(DOMAIN) --suffix "$$3"; \
 	done
 
-# The paper's Table II: a new sensor layout, only the costmap rebuilt (Algorithm 3), the planner and the low level
-# reused; the original costmap as an extra row. `make table2 DOMAIN=narco_interdiction` for Narco's new sensors.
+# The paper's Table II: a new sensor layout, only the costmap rebuilt (Algorithm 3; built once, `rm` it to rebuild),
+# the planner and the low level reused; the original costmap as an extra row. Both seed sets, as Table I (folders
+# table2_<domain>[_heldout], the table in table2.md). `make table2 DOMAIN=narco_interdiction` for Narco's sensors.
 VARIANT = $(if $(filter narco_interdiction,$(DOMAIN)),narco_interdiction_new_sensors,prisoner_escape_new_cameras)
 T2 = benchmarks/results/table2_$(if $(filter narco_interdiction,$(DOMAIN)),narco,prisoner)
 table2: $(STAMP)
-	$(PY) -m models.costmap --domain $(VARIANT) --episodes 1500 --batch 250 --threads 1
-	$(PY) -m sim.bench --domain $(VARIANT) --plugin models.learned_methods --methods $(TABLE1) --view global \
-	  --episodes 100 --workers 2 --out $(T2)
-	$(PY) -m sim.bench --domain $(VARIANT) --plugin models.learned_methods --methods diffusion_rl_map_old_costmap \
-	  --view global --episodes 100 --workers 2 --out $(T2)_old_costmap
-	$(PY) benchmarks/table2.py $(T2) --extra $(T2)_old_costmap
+	test -f models/checkpoints/$(VARIANT)_costmap.safetensors || \
+	  $(PY) -m models.costmap --domain $(VARIANT) --episodes 1500 --batch 250 --threads 1
+	for set in "1000001 100 " "8000001 300 _heldout"; do set -- $$set; \
+	  $(PY) -m sim.bench --domain $(VARIANT) --plugin models.learned_methods --methods $(TABLE1) --view global \
+	    --episodes $$2 --first-seed $$1 --workers 2 --out $(T2)$$3 || exit 1; \
+	  $(PY) -m sim.bench --domain $(VARIANT) --plugin models.learned_methods --methods diffusion_rl_map_old_costmap \
+	    --view global --episodes $$2 --first-seed $$1 --workers 2 --out $(T2)$$3_old_costmap || exit 1; \
+	  $(PY) benchmarks/table2.py $(T2)$$3 --extra $(T2)$$3_old_costmap > $(T2)$$3/table2.md || exit 1; \
+	done
 
 # Fit the whole hierarchy to a world file (docs/worlds.md): `make fit WORLD=worlds/harbour.toml` writes the bundle
 # bundles/harbour (world copy, checkpoints, costmap, report.md) in about BUDGET minutes on 2 cores; `make serve`

@@ -354,7 +354,11 @@ def main(argv: list[str] | None = None) -> int:
     bundle = Bundle(a.out)
     bundle.record.update({"world": str(a.world), "world_sha256": world_sha,
                           "command": "python -m models.fit " + " ".join(sys.argv[1:] if argv is None else argv),
-                          "budget_minutes": a.budget_minutes, "workers": a.workers})
+                          "budget_minutes": a.budget_minutes, "workers": a.workers,
+                          "seeds": {"dataset": "train 0.., then val (models.dataset)", "diffusion": 0,
+                                    "sac": "0 (networks, exploration, environments)",
+                                    "costmap": f"0..{plan.costmap_episodes - 1}",
+                                    "evaluate": f"{EVAL_SEEDS}..{EVAL_SEEDS + plan.eval_episodes - 1} (held out)"}})
     bundle.save()
     name = bundle.name
     data = f"data/{name}_paths.npz"

@@ -9,7 +9,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
+import sim
 from sim.domains import DOMAINS, WorldFileError, get_domain, load_world
 from sim.domains.world_file import load_world_file
 from sim.engine import BatchedEngine
@@ -184,3 +186,15 @@ def test_a_bundle_folder_resolves_by_path_and_then_by_name(tmp_path: Path) -> No
     assert cfg.bundle_dir == str(tmp_path.resolve())
     assert get_domain("tiny_yard") is cfg and get_domain(str(tmp_path)).name == "tiny_yard"
     DOMAINS.pop("tiny_yard")
+
+
+def test_the_harbour_world_is_playable_and_a_gymnasium_env() -> None:
+    cfg = get_domain("harbour")
+    assert world_problems(cfg) == []
+    assert len(cfg.hideouts_known) + len(cfg.hideouts_unknown) >= 6 and len(cfg.pursuers) == 3
+    assert cfg.obstacles.polygons and get_world(cfg).land is not None
+    env = sim.make("worlds/harbour.toml", view="local", reward="rl")
+    check_env(env, skip_render_check=True)
+    _, info = env.reset(seed=3)
+    x, y = info["evader_position"]
+    assert 40 <= x <= 260 and 40 <= y <= 220  # the spawn box in the open sea

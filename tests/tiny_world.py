@@ -19,6 +19,7 @@ polygons = [[[150, 0], [170, 0], [170, 200], [150, 200]]]
 circles = [{{ center = [300, 220], radius = 30 }}]
 
 [cameras]
+known = [[200, 260]]
 unknown = [[100, 150], [250, 100]]
 
 [hideouts]

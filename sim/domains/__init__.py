@@ -7,6 +7,7 @@ name on first use, so the name works from then on.
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from .cameras import format_cameras, load_cameras, parse_cameras
@@ -71,8 +72,6 @@ def get_domain(name: str | DomainConfig) -> DomainConfig:
 
 def domain_arg(value: str) -> str:
     """argparse type of ``--domain``: a registered name, a world file or a bundle folder (checked now)."""
-    import argparse
-
     try:
         get_domain(value)
     except (ValueError, OSError) as exc:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import re
 import tomllib
 from dataclasses import replace
@@ -257,8 +258,6 @@ def _loc(key: str) -> tuple[str | int, ...]:
 # --------------------------------------------------------------------------------------------------- loading
 def shipped_worlds_dir() -> Path:
     """The shipped world files: ``worlds/`` beside the packages (``$DRP_WORLDS_DIR`` overrides)."""
-    import os
-
     env = os.environ.get("DRP_WORLDS_DIR")
     return Path(env) if env else Path(__file__).resolve().parents[2] / "worlds"
 

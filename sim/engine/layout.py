@@ -14,7 +14,10 @@ class ObservationLayout:
     blocks: tuple[tuple[str, int], ...]
 
     @classmethod
-    def for_domain(cls, cfg: DomainConfig, waypoints: bool, num_cameras_known: int = 0) -> ObservationLayout:
+    def for_domain(cls, cfg: DomainConfig, waypoints: bool, num_cameras_known: int | None = None) -> ObservationLayout:
+        """The observation's blocks; known cameras default to the config's (seeded layouts are all unknown)."""
+        if num_cameras_known is None:
+            num_cameras_known = len(cfg.cameras_known)
         blocks: list[tuple[str, int]] = [("time", 1)]
         if num_cameras_known:
             blocks.append(("known_cameras", 2 * num_cameras_known))

@@ -52,7 +52,7 @@ class ObservationReader:
 
     @classmethod
     def for_domain(cls, cfg: DomainConfig) -> ObservationReader:
-        """The reader of a domain's plain observation (no known cameras, no waypoint), as served episodes send it."""
+        """The reader of a domain's plain observation (no waypoint), as served episodes send it."""
         return cls(cfg, ObservationLayout.for_domain(cfg, waypoints=False))
 
     def position(self, obs: np.ndarray) -> np.ndarray:
