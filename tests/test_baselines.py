@@ -213,3 +213,20 @@ def test_observation_reader_decodes_and_inserts_the_waypoint_as_the_engine_does(
     with pytest.raises(ValueError, match="already has a waypoint"):
         ObservationReader.for_engine(full).with_waypoint(obs_full[0], paths[0, 1])
 
+
+
+def test_in_a_world_with_walls_the_escape_baselines_route_around_them(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The reference's straight moves ignore obstacles (the paper domains keep that); in the harbour they pinned
+    A*(escape) against the breakwater. There a blocked straight line becomes the planner's route."""
+    from sim.policies import escape
+
+    seeds = list(range(2_000_001, 2_000_013))
+    engine, _ = prepare("prisoner_escape", "global", "a_star", seeds[:1])
+    assert not escape.EscapeConfig.for_engine(engine, 3).detour_blocked_straight  # the reference's, in the paper's
+    routed = [e["success"] for e in run_episodes("harbour", "global", "a_star", seeds)]
+    assert np.mean(routed) >= 0.9
+    original = escape.EscapeConfig.for_engine
+    monkeypatch.setattr(escape.EscapeConfig, "for_engine", classmethod(
+        lambda cls, engine, n: replace(original(engine, n), detour_blocked_straight=False)))
+    pinned = [e["success"] for e in run_episodes("harbour", "global", "a_star", seeds)]
+    assert np.mean(pinned) < np.mean(routed) - 0.3

@@ -32,6 +32,11 @@ class EscapeConfig:
     fallback: tuple[float, float] = (1500.0, 1500.0)
     patch_min_count: int = 3  # A*(escape): a 6x6 window with more than 2 dark cells; RRT*(escape): >= 18
     forest_min_count: int = 18  # "dense forest": more than 17 of the 36 cells are dark
+    # [O] The reference's straight moves (to the closest known hideout, when both pursuers are near) ignore land:
+    # in Prisoner nothing but the mountain is in the way, and its wrapper handles that. In a world with obstacles of
+    # its own they pin the evader against the first wall, so there a blocked straight line becomes the planner's
+    # route instead. Off for the paper domains, which keep the reference's behaviour.
+    detour_blocked_straight: bool = False
 
     @classmethod
     def for_engine(cls, engine: BatchedEngine, patch_min_count: int) -> EscapeConfig:
@@ -39,7 +44,8 @@ class EscapeConfig:
         s = cfg.evader_speed / 15.0
         fx, fy = 1500.0 / 2428.0 * cfg.width, 1500.0 / 2428.0 * cfg.height
         return cls(scale=s, heli_proxy=2000.0 * s, party_proxy=1000.0 * s, slow=7.5 * s, patch_box=int(250 * s),
-                   fallback=(round(fx), round(fy)), patch_min_count=patch_min_count)
+                   fallback=(round(fx), round(fy)), patch_min_count=patch_min_count,
+                   detour_blocked_straight=bool(cfg.obstacles))
 
 
 @dataclass
@@ -71,6 +77,11 @@ class EscapePolicy:
         self.heli = self.reader.names.index(engine.config.pursuers[0].name)
         self.party = 1 if len(engine.config.pursuers) > 1 else 0
         self.episodes = [_Episode() for _ in range(engine.batch_size)]
+        # The reference stands still within 50 cells (x scale) of a hideout, inside its reach radius (61 in Prisoner,
+        # 120 in Narco at scale 2). A world whose reach radius is smaller would strand the evader short of its
+        # hideout for good, so there it stops at half the radius, where the episode has already ended.
+        reach = engine.config.reach_radius
+        self.stop = 50.0 * cfg.scale if 50.0 * cfg.scale < reach else 0.5 * reach
 
     def reset(self, engine: BatchedEngine, indices: np.ndarray, seeds: np.ndarray | None = None) -> None:
         for k, i in enumerate(indices):
@@ -99,8 +110,7 @@ class EscapePolicy:
         closest_unknown = unknown[np.argmin(np.hypot(*(unknown - p).T))]
         closest_known = known[np.argmin(np.hypot(*(known - p).T))]
         if heli and party and recent100 > 50:  # branch 2 (branch 1 needs a known camera: none exist)
-            ep.following = False
-            return self._straight(seen, closest_known, c.slow)
+            return self._straight(ep, seen, closest_known, c.slow)
         if heli and recent10 >= 7:
             return self._evade(ep, seen, d_heli, 100 * c.scale, 50 * c.scale, 5 * c.scale, closest_unknown,
                                closest_known)
@@ -124,7 +134,7 @@ class EscapePolicy:
             return self._wrap(seen, 1.0 * c.scale, ep.heading)
         if ep.evading:
             if sum(ep.tracked) > 180:
-                return self._straight(seen, closest_known, c.slow)
+                return self._straight(ep, seen, closest_known, c.slow)
             return self._wrap(seen, c.slow, ep.heading)
         ep.evading = True
         patch = nearest_in_box(self.patch, p, c.patch_box)
@@ -132,14 +142,13 @@ class EscapePolicy:
         ep.heading = heading_to(p, target)
         return self._wrap(seen, start_speed, ep.heading)
 
-    def _follow(self, ep: _Episode, seen: Seen, target: np.ndarray) -> tuple[float, float]:
+    def _follow(self, ep: _Episode, seen: Seen, target: np.ndarray, detour: bool = False) -> tuple[float, float]:
         p = seen.position
         ep.evading = ep.almost_evaded = False
-        if self.near_mountain_straight:
+        if self.near_mountain_straight and not detour:
             for circ in self.world.config.circles:
                 if math.dist(p, circ.center) <= 150.0:
-                    ep.following = False
-                    return self._straight(seen, target, self.cfg.slow)
+                    return self._straight(ep, seen, target, self.cfg.slow)
         if not ep.following or not ep.queue:
             path = self.planner(p, target, ep.seed * 1000 + ep.plans)
             ep.plans += 1
@@ -149,13 +158,26 @@ class EscapePolicy:
             return 0.0, 0.0
         return ep.queue.popleft()
 
-    def _straight(self, seen: Seen, target: np.ndarray, speed: float) -> tuple[float, float]:
+    def _straight(self, ep: _Episode, seen: Seen, target: np.ndarray, speed: float) -> tuple[float, float]:
+        if self.cfg.detour_blocked_straight and self._blocked(seen.position, target):
+            return self._follow(ep, seen, target, detour=True)
+        ep.following = False
         return self._wrap(seen, speed, heading_to(seen.position, target))
+
+    def _blocked(self, p: np.ndarray, target: np.ndarray) -> bool:
+        """Whether the straight segment to ``target`` crosses an obstacle cell (sampled every 2 cells)."""
+        land = self.world.land
+        if land is None:
+            return False
+        n = max(2, int(math.dist(p, target) / 2.0))
+        xs = np.clip(np.linspace(p[0], target[0], n).astype(int), 0, land.shape[0] - 1)
+        ys = np.clip(np.linspace(p[1], target[1], n).astype(int), 0, land.shape[1] - 1)
+        return bool(land[xs, ys].any())
 
     def _wrap(self, seen: Seen, speed: float, heading: float) -> tuple[float, float]:
         p = seen.position
         closest = seen.hideouts[np.argmin(np.hypot(*(seen.hideouts - p).T))]
-        return wrap_straight(self.world, p, closest, speed, heading, self.cfg.slow, stop=50.0 * self.cfg.scale)
+        return wrap_straight(self.world, p, closest, speed, heading, self.cfg.slow, stop=self.stop)
 
 
 def _dist(seen: Seen, u: int) -> float:
