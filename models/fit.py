@@ -225,14 +225,15 @@ def stage_sac(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> dict
     for view in ("global", "local"):
         rows = list(csv.DictReader((bundle.out / f"{name}_sac_{view}_log.csv").open()))
         out[view] = {k: float(rows[-1][k]) for k in ("success", "detections", "return_mean")} if rows else {}
+        # the training clock over every resume of the run (this stage's own seconds count only this invocation)
+        manifest = json.loads((bundle.out / f"{name}_sac_{view}.json").read_text())
+        out[view]["training_seconds"] = manifest.get("training_seconds")
     return out
 
 
 def _last_steps(log: Path) -> int:
-    if not log.exists():
-        return 0
-    last = log.read_text().strip().splitlines()[-1]
-    return int(last.split(",")[0]) if last[:1].isdigit() else 0
+    lines = log.read_text().strip().splitlines() if log.exists() else []  # empty until the first row is flushed
+    return int(lines[-1].split(",")[0]) if lines and lines[-1][:1].isdigit() else 0
 
 
 def stage_costmap(bundle: Bundle, plan: Plan, threads: int) -> dict[str, Any]:

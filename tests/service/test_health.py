@@ -18,7 +18,7 @@ from .common import PLAN
 def test_health_ready_models_metrics(client: TestClient) -> None:
     assert client.get("/healthz").json() == {"status": "ok"}
     ready = client.get("/readyz").json()
-    assert ready["ready"] and ready["models"] == ["narco_interdiction", "prisoner_escape"]
+    assert ready["ready"] and ready["models"] == ["harbour", "narco_interdiction", "prisoner_escape"]  # + bundles/
     models = client.get("/v1/models").json()
     diff = [m for m in models if m["kind"] == "diffusion"]
     assert {m["domain"] for m in diff} == {"prisoner_escape", "narco_interdiction"}
