@@ -84,7 +84,7 @@ class ServedDomain:
                 raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) lies within {g.obstacle_clearance:g} "
                               f"cells of the obstacle at ({cx:g}, {cy:g})", field_name)
         if self.world.land is not None and self.world.land[int(round(x)), int(round(y))]:
-            raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) is on land", field_name)
+            raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) is inside an obstacle (or on land)", field_name)
         return np.array([x, y])
 
 

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 import models
-from models.checkpoint import CheckpointError, save_checkpoint, sha256_file
+from models.checkpoint import CHECKPOINT_DIR, CheckpointError, save_checkpoint, sha256_file
 from models.dataset import build, downsample, load_dataset
 from models.diffusion.geometry import PathGeometry, densify
 from models.diffusion.network import DenoiserConfig, PathDenoiser
@@ -177,8 +177,8 @@ def test_checkpoint_round_trip_and_refusals(tmp_path, geometry: PathGeometry) ->
 @pytest.mark.parametrize("domain", ["prisoner_escape", "narco_interdiction"])
 def test_shipped_planner_samples_valid_paths(domain: str) -> None:
     planner = models.load_planner(domain)
-    manifest = json.loads((models.CHECKPOINT_DIR / f"{domain}_diffusion.json").read_text())
-    assert manifest["sha256"] == sha256_file(models.CHECKPOINT_DIR / f"{domain}_diffusion.safetensors")
+    manifest = json.loads((CHECKPOINT_DIR / f"{domain}_diffusion.json").read_text())
+    assert manifest["sha256"] == sha256_file(CHECKPOINT_DIR / f"{domain}_diffusion.safetensors")
     cfg = PRISONER_ESCAPE if domain == "prisoner_escape" else NARCO_INTERDICTION
     from models.dataset import episode_conditions
 

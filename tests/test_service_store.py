@@ -21,8 +21,6 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
 
-import models.costmap
-import models.trained_actor
 from models.checkpoint import CHECKPOINT_DIR
 from service.app import create_app
 from service.byte_cache import ByteBoundedCache
@@ -30,11 +28,15 @@ from service.config import Settings
 from service.records import PlanRecord
 from service.schemas.plan import Candidate
 from service.store import Store, StoreError
+from sim.domains import DOMAINS
 
 PLAN = {"domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],
         "seed": 0}
 DEFAULT = "prisoner_escape-default"
 GRID_JSON = {"content-type": "application/json"}
+
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _client(tmp_path: Path, **kw) -> TestClient:
@@ -156,14 +158,20 @@ def test_an_empty_api_key_is_refused_at_startup() -> None:
 
 
 # ---------------------------------------------------------------------------------------------------- damage
-def _damaged_copy(tmp_path: Path, name: str, damage: Callable[[bytes], bytes]) -> Path:
-    """A checkpoint folder holding only ``name``'s manifest and its weights, damaged."""
+def _damaged_copy(tmp_path: Path, name: str, damage: Callable[[bytes], bytes], monkeypatch) -> Path:
+    """A bundles folder holding Prisoner Escape as a bundle: the shipped files linked, ``name``'s weights damaged.
+    Returns the folder to serve as DRP_BUNDLES_DIR (with no built-in domain). Serving it registers the bundle as
+    the process's ``prisoner_escape``; the built-in one is put back after the test."""
+    monkeypatch.setitem(DOMAINS, "prisoner_escape", DOMAINS["prisoner_escape"])
     shipped = CHECKPOINT_DIR / f"{name}.safetensors"
-    ckpts = tmp_path / "ckpt"
-    ckpts.mkdir()
-    shutil.copy(shipped.with_suffix(".json"), ckpts)
-    (ckpts / shipped.name).write_bytes(damage(shipped.read_bytes()))
-    return ckpts
+    bundle = tmp_path / "bundles" / "prisoner_escape"
+    bundle.mkdir(parents=True)
+    shutil.copy(ROOT / "worlds" / "prisoner_escape.toml", bundle / "world.toml")
+    for f in CHECKPOINT_DIR.glob("prisoner_escape_*"):
+        if f.name != shipped.name:
+            (bundle / f.name).symlink_to(f)
+    (bundle / shipped.name).write_bytes(damage(shipped.read_bytes()))
+    return bundle.parent
 
 
 def test_a_damaged_learned_costmap_is_a_labelled_stand_in_and_readyz_says_degraded(tmp_path: Path,
@@ -173,9 +181,8 @@ def test_a_damaged_learned_costmap_is_a_labelled_stand_in_and_readyz_says_degrad
         out[len(out) // 2] ^= 0xFF
         return bytes(out)
 
-    ckpts = _damaged_copy(tmp_path, "prisoner_escape_costmap", flip_a_byte)
-    monkeypatch.setattr(models.costmap, "CHECKPOINT_DIR", ckpts)
-    with _client(tmp_path / "data") as c:
+    bundles = _damaged_copy(tmp_path, "prisoner_escape_costmap", flip_a_byte, monkeypatch)
+    with _client(tmp_path / "data", domains=(), bundles_dir=bundles) as c:
         costmap = next(m for m in c.get("/v1/models").json() if m["name"] == "prisoner_escape_costmap")
         assert costmap["trained"] is False
         assert not c.get(f"/v1/costmaps/{DEFAULT}").json()["source"].startswith("learned")
@@ -192,9 +199,8 @@ def _bulky_plans() -> list[PlanRecord]:
 
 def test_a_damaged_policy_checkpoint_is_a_labelled_stand_in_and_readyz_says_degraded(tmp_path: Path,
                                                                                      monkeypatch) -> None:
-    ckpts = _damaged_copy(tmp_path, "prisoner_escape_sac_global", lambda data: data[:-100])  # truncated
-    monkeypatch.setattr(models.trained_actor, "CHECKPOINT_DIR", ckpts)  # the other policies are simply not there
-    with _client(tmp_path / "data") as c:
+    bundles = _damaged_copy(tmp_path, "prisoner_escape_sac_global", lambda data: data[:-100], monkeypatch)
+    with _client(tmp_path / "data", domains=(), bundles_dir=bundles) as c:
         policies = {m["name"]: m for m in c.get("/v1/models").json() if m["kind"] == "policy"}
         damaged = policies["prisoner_escape_policy_global"]
         assert damaged["trained"] is False and "stand-in" in damaged["summary"]["policy"]

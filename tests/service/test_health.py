@@ -21,7 +21,7 @@ def test_health_ready_models_metrics(client: TestClient) -> None:
     assert ready["ready"] and ready["models"] == ["harbour", "narco_interdiction", "prisoner_escape"]  # + bundles/
     models = client.get("/v1/models").json()
     diff = [m for m in models if m["kind"] == "diffusion"]
-    assert {m["domain"] for m in diff} == {"prisoner_escape", "narco_interdiction"}
+    assert {m["domain"] for m in diff} == {"prisoner_escape", "narco_interdiction", "harbour"}
     assert all(len(m["sha256"]) == 64 and m["parameters"] > 100_000 and m["trained"] for m in diff)
     policies = {m["name"]: m for m in models if m["kind"] == "policy"}
     for domain in ("prisoner_escape", "narco_interdiction"):
