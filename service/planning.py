@@ -19,7 +19,7 @@ from models.path_scoring import path_costs, rank
 
 from .batching import MicroBatcher, groups, split_rows
 from .config import Settings
-from .costmaps import Costmaps, blocked_by, default_costmap_id
+from .costmaps import Costmaps, blocked_by, default_costmap_id, zones_cut
 from .errors import invalid, not_found
 from .records import PlanRecord
 from .schemas.costmap import Zone
@@ -123,12 +123,25 @@ class Planning:
                           "costmap_id")
         grid, live = self.costmaps.effective(cm)
         hard = [z for z in live if z.impassable]
+        cut: list[int] = []
+        if hard:  # a reason before sampling: the start in a zone, or zones that cut every route
+            inside, cut = zones_cut(start, hideouts, hard, dom.obstacle_pixels(grid.shape, cm.resolution),
+                                    cm.resolution)
+            if inside is not None:
+                raise invalid("start_in_zone", f"start ({start[0]:g}, {start[1]:g}) lies inside the impassable zone "
+                              f"{inside.id!r}", "start")
+            if len(cut) == len(hideouts):
+                raise invalid("no_route", "the impassable zones " + ", ".join(repr(z.id) for z in hard) +
+                              " cut every route from the start to the hideouts", "hideouts")
         res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, dom, grid, cm.resolution,
                                                 hard, req.model_dump(mode="json"), cm.id, cm.version,
                                                 req.return_candidates))
         if res.plan_id is None:
+            reachable = [k for k in range(len(hideouts)) if k not in cut]
             raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after {res.samples.rounds} "
-                          "sampling rounds" + (", impassable zones included)" if hard else ")"), None)
+                          "sampling rounds" + (", impassable zones included)" if hard else ")") +
+                          (f"; hideouts {cut} cannot be reached around the impassable zones, hideouts {reachable} "
+                           "can" if cut else ""), None)
         return PlanResponse(plan_id=res.plan_id, domain=req.domain, best=res.candidates[0],
                             candidates=res.candidates if req.return_candidates else None, costmap_id=cm.id,
                             costmap_version=cm.version,

@@ -15,6 +15,7 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 import models
@@ -68,6 +69,18 @@ class ServedDomain:
     default_costmap: DefaultGrid  # what ``costmaps.Costmaps.install_default`` puts in the store at start
     policies: dict[str, ServedPolicy] = field(default_factory=dict)
     planner_manifest: dict = field(default_factory=dict)  # read when the planner was loaded, as it was then
+    _obstacles: dict = field(default_factory=dict, repr=False)  # obstacle pixels by (grid shape, resolution)
+
+    def obstacle_pixels(self, shape: tuple[int, int], resolution: float) -> np.ndarray:
+        """The obstacle pixels of a costmap grid of this shape and resolution (bool, row 0 at the north edge)."""
+        key = (shape, float(resolution))
+        if key not in self._obstacles:
+            grid = obstacle_grid(self.config, self.world, resolution) > 0
+            if grid.shape != shape:  # an uploaded grid of another size: the nearest pixel of the domain's own
+                grid = cv2.resize(grid.astype(np.uint8), (shape[1], shape[0]),
+                                  interpolation=cv2.INTER_NEAREST).astype(bool)
+            self._obstacles[key] = grid
+        return self._obstacles[key]
 
     def check_point(self, p: tuple[float, float], field_name: str) -> np.ndarray:
         """A point a request names (a start, a hideout, a waypoint): finite, on the map, clear of obstacles."""
