@@ -44,6 +44,46 @@ class PlanJob:
     costmap_id: str
     costmap_version: int
     all_candidates: bool
+    alternatives: int = 0  # 0: none asked for
+    per_hideout: bool = False
+    separation: float = 0.0  # cells between alternatives (mean waypoint distance)
+
+
+@dataclass
+class Extras:
+    alternatives: list[Candidate] | None
+    best_per_hideout: list[Candidate | None] | None
+
+
+def candidate(scored: tuple[PlanSamples, np.ndarray, np.ndarray, np.ndarray], k: int) -> Candidate:
+    """Sample ``k`` of a job as the API returns it; ``scored``: the samples, their costs, lengths and validity."""
+    smp, cost, length, ok = scored
+    return Candidate(waypoints=[(float(x), float(y)) for x, y in smp.paths[k]],
+                     hideout_index=int(smp.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
+                     length=float(length[k]), valid=bool(ok[k]))
+
+
+def distinct(paths: np.ndarray, order: np.ndarray, ok: np.ndarray, k: int, separation: float) -> list[int]:
+    """Up to ``k`` valid paths in rank order, each at a mean waypoint distance of at least ``separation`` from every
+    one already kept (the waypoints share their parameterisation: start first, hideout last)."""
+    kept: list[int] = []
+    for i in order:
+        if not ok[i]:
+            break  # ``rank`` puts every invalid path after the valid ones
+        if all(np.linalg.norm(paths[i] - paths[j], axis=1).mean() >= separation for j in kept):
+            kept.append(int(i))
+            if len(kept) == k:
+                break
+    return kept
+
+
+def best_each(hideout_index: np.ndarray, order: np.ndarray, ok: np.ndarray, n: int) -> list[int | None]:
+    """The best valid path to each of the ``n`` hideouts (None where none is valid)."""
+    best: list[int | None] = [None] * n
+    for i in order:
+        if ok[i] and best[int(hideout_index[i])] is None:
+            best[int(hideout_index[i])] = int(i)
+    return best
 
 
 @dataclass
@@ -54,6 +94,12 @@ class PlanResult:
     sample_ms: float
     score_ms: float
     batch_size: int
+    extras: Extras | None = None
+
+
+# [O] Alternatives must differ by a mean waypoint distance of 5 % of the map's long side (121 cells in Prisoner):
+# raw candidates are typically 36-40 cells apart, the width of one corridor.
+SEPARATION = 0.05
 
 
 class Planning:
@@ -91,19 +137,22 @@ class Planning:
         for job, smp, (cost, length) in zip(jobs, samples, scores, strict=True):
             ok = smp.valid & ~blocked_by(smp.paths, job.grid.shape, job.resolution, job.hard)
             order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
-            cands = [Candidate(waypoints=[(float(x), float(y)) for x, y in smp.paths[k]],
-                               hideout_index=int(smp.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
-                               length=float(length[k]), valid=bool(ok[k]))
-                     for k in (order if job.all_candidates else order[:1])]
+            scored = (smp, cost, length, ok)
+            cands = [candidate(scored, k) for k in (order if job.all_candidates else order[:1])]
+            extra = Extras(
+                [candidate(scored, k) for k in distinct(smp.paths, order, ok, job.alternatives, job.separation)]
+                if job.alternatives else None,
+                [None if k is None else candidate(scored, k)
+                 for k in best_each(smp.hideout_index, order, ok, len(job.hideouts))] if job.per_hideout else None)
             plan_id = uuid.uuid4().hex if ok.any() else None
-            ranked.append((cands, plan_id))
+            ranked.append((cands, plan_id, extra))
             if plan_id is not None:
                 records.append(PlanRecord(plan_id, job.domain, job.request, job.costmap_id,
                                           job.costmap_version, cands[0]))
         self.store.put_plans(records)  # committed before any answer leaves
         score_ms = (time.perf_counter() - t1) * 1e3
-        return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs))
-                for smp, (cands, pid) in zip(samples, ranked, strict=True)]
+        return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs), extra)
+                for smp, (cands, pid, extra) in zip(samples, ranked, strict=True)]
 
     async def plan(self, req: PlanRequest) -> PlanResponse:
         t0 = time.perf_counter()
@@ -135,7 +184,8 @@ class Planning:
                               " cut every route from the start to the hideouts", "hideouts")
         res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, dom, grid, cm.resolution,
                                                 hard, req.model_dump(mode="json"), cm.id, cm.version,
-                                                req.return_candidates))
+                                                req.return_candidates, req.alternatives or 0, req.best_per_hideout,
+                                                SEPARATION * max(dom.config.width, dom.config.height)))
         if res.plan_id is None:
             reachable = [k for k in range(len(hideouts)) if k not in cut]
             raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after {res.samples.rounds} "
@@ -143,7 +193,9 @@ class Planning:
                           (f"; hideouts {cut} cannot be reached around the impassable zones, hideouts {reachable} "
                            "can" if cut else ""), None)
         return PlanResponse(plan_id=res.plan_id, domain=req.domain, best=res.candidates[0],
-                            candidates=res.candidates if req.return_candidates else None, costmap_id=cm.id,
+                            candidates=res.candidates if req.return_candidates else None,
+                            alternatives=res.extras.alternatives if res.extras else None,
+                            best_per_hideout=res.extras.best_per_hideout if res.extras else None, costmap_id=cm.id,
                             costmap_version=cm.version,
                             timings=Timings(sample_ms=res.sample_ms, score_ms=res.score_ms,
                                             total_ms=(time.perf_counter() - t0) * 1e3, batch_size=res.batch_size))

@@ -19,6 +19,11 @@ class PlanRequest(BaseModel):
                                    description="default: the domain's default costmap")
     seed: Seed | None = None
     return_candidates: Flag = False
+    alternatives: Count | None = Field(None, ge=1, le=10, description="up to this many routes that really differ, "
+                                       "best first: each keeps a mean distance of at least 5 % of the map's long "
+                                       "side from every other (raw candidates are often a few cells apart)")
+    best_per_hideout: Flag = Field(False, description="also the cheapest valid route to each hideout (null where "
+                                   "none was valid), in the order of `hideouts`")
 
 
 class Candidate(BaseModel):
@@ -41,6 +46,10 @@ class PlanResponse(BaseModel):
     domain: str
     best: Candidate
     candidates: list[Candidate] | None = None
+    alternatives: list[Candidate] | None = Field(None, description="with `alternatives`: routes that differ, best "
+                                                 "first")
+    best_per_hideout: list[Candidate | None] | None = Field(None, description="with `best_per_hideout`: one per "
+                                                            "requested hideout")
     costmap_id: str
     costmap_version: int
     timings: Timings

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import itertools
 import warnings
 from collections.abc import Iterator
 
+import numpy as np
 import pytest
 
 with warnings.catch_warnings():
@@ -52,3 +54,26 @@ def test_a_hideout_cut_off_by_zones_is_left_out_and_the_others_planned(client: T
     only = client.post("/v1/plan", json={**PLAN, "hideouts": [[323, 1623]]})
     assert only.status_code == 422 and only.json()["error"]["code"] == "no_route"
     _zones(client)
+
+
+def test_alternatives_really_differ_and_each_hideout_gets_its_best(client: TestClient) -> None:
+    r = client.post("/v1/plan", json={**PLAN, "num_samples": 60, "alternatives": 4, "best_per_hideout": True,
+                                      "return_candidates": True})
+    assert r.status_code == 200, r.text
+    body = r.json()
+    alts = [np.asarray(a["waypoints"]) for a in body["alternatives"]]
+    assert 2 <= len(alts) <= 4 and body["alternatives"][0] == body["best"]
+    for i, j in itertools.combinations(range(len(alts)), 2):  # 5 % of 2428 cells, as documented
+        assert np.linalg.norm(alts[i] - alts[j], axis=1).mean() >= 0.05 * 2428
+    raw = [np.asarray(c["waypoints"]) for c in body["candidates"][:len(alts)]]  # the top raw samples do not
+    assert min(np.linalg.norm(a - b, axis=1).mean() for a, b in itertools.combinations(raw, 2)) < 0.05 * 2428
+    per = body["best_per_hideout"]
+    assert len(per) == 3 and all(p is None or p["valid"] for p in per)
+    valid = [c for c in body["candidates"] if c["valid"]]
+    for h, p in enumerate(per):  # the cheapest valid candidate to that hideout
+        mine = [c for c in valid if c["hideout_index"] == h]
+        assert (p is None) == (not mine) and (p is None or p == mine[0])
+    plain = client.post("/v1/plan", json=PLAN).json()
+    assert plain["alternatives"] is None and plain["best_per_hideout"] is None
+    for bad in ({"alternatives": 0}, {"alternatives": 11}, {"alternatives": "2"}, {"best_per_hideout": 1}):
+        assert client.post("/v1/plan", json={**PLAN, **bad}).status_code == 422
