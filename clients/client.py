@@ -22,7 +22,9 @@ import httpx
 from pydantic import BaseModel
 
 from service.schemas.costmap import CostmapInfo, ZoneIn
+from service.schemas.domain import DomainInfo
 from service.schemas.episode import ActResponse, Episode, StepResponse
+from service.schemas.path import PathScore, PathScoreRequest
 from service.schemas.plan import PlanRequest, PlanResponse
 
 M = TypeVar("M", bound=BaseModel)
@@ -148,6 +150,22 @@ class PlannerClient(_Base):
              costmap_id: str | None = None, seed: int | None = None, return_candidates: bool = False) -> PlanResponse:
         body = _plan_body(domain, start, hideouts, num_samples, costmap_id, seed, return_candidates)
         return self._get(PlanResponse, "POST", "/v1/plan", json=body)
+
+    def domains(self) -> list[DomainInfo]:
+        """Every served world: extent, frame, obstacles, cameras, hideouts, spawn, pursuers, models."""
+        return [DomainInfo.model_validate(d) for d in self._request("GET", "/v1/domains").json()]
+
+    def domain(self, name: str) -> DomainInfo:
+        return self._get(DomainInfo, "GET", f"/v1/domains/{name}")
+
+    def reload_domain(self, name: str) -> DomainInfo:
+        """Serve a refitted bundle's files without a restart (needs the API key when one is set)."""
+        return self._get(DomainInfo, "POST", f"/v1/domains/{name}/reload")
+
+    def score_path(self, domain: str, waypoints: Sequence[Point], costmap_id: str | None = None) -> PathScore:
+        """Any path scored as plans are: valid or its first violation, cost per segment, zones crossed."""
+        body = PathScoreRequest(domain=domain, waypoints=list(waypoints), costmap_id=costmap_id)
+        return self._get(PathScore, "POST", "/v1/paths/score", json=body.model_dump(mode="json"))
 
     def costmaps(self) -> list[CostmapInfo]:
         return [CostmapInfo.model_validate(c) for c in self._request("GET", "/v1/costmaps").json()]

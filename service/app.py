@@ -26,7 +26,7 @@ from .errors import (
     store_unavailable,
     validation_handler,
 )
-from .routers import costmaps, domains, episodes, health, plans, served_models
+from .routers import costmaps, domains, episodes, health, paths, plans, served_models
 
 
 class LimitsAndMetrics:
@@ -126,6 +126,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RequestValidationError, validation_handler)
     app.add_exception_handler(StarletteHTTPException, starlette_error_handler)
     app.add_exception_handler(sqlite3.DatabaseError, _store_error_handler)
-    for module in (health, domains, served_models, plans, costmaps, episodes):
+    for module in (health, domains, served_models, plans, paths, costmaps, episodes):
         app.include_router(module.router)
     return app

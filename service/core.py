@@ -14,6 +14,7 @@ import torch
 from .config import Settings
 from .costmaps import Costmaps
 from .episodes import Episodes
+from .path_scores import PathScores
 from .planning import Planning
 from .retention import Retention
 from .served_models import ServedModels
@@ -31,6 +32,7 @@ class Services:
         self.costmaps = Costmaps(settings, self.store, self.served)
         for dom in self.served.domains.values():
             self.costmaps.install_default(dom)
+        self.path_scores = PathScores(self.served, self.costmaps)
         self.planning = Planning(settings, self.store, self.served, self.costmaps, self.telemetry)
         self.episodes = Episodes(settings, self.store, self.served, self.planning, self.telemetry)
         self.retention = Retention(settings, self.store)

@@ -74,6 +74,13 @@ def test_sync_client_round_trip(server: str) -> None:
         c.end_episode(ep.episode_id)
         with pytest.raises(NotFoundError):
             c.step(ep.episode_id, obs.tolist())
+        scored = c.score_path("prisoner_escape", plan.best.waypoints)
+        assert scored.valid and abs(scored.cost - (plan.best.cost or 0.0)) < 1e-6 * max(1.0, scored.cost)
+        assert {d.name for d in c.domains()} >= {"prisoner_escape", "narco_interdiction"}
+        assert c.domain("prisoner_escape").extent.width == 2428
+        assert c.reload_domain("prisoner_escape").name == "prisoner_escape"
+        with pytest.raises(NotFoundError):
+            c.domain("atlantis")
         with pytest.raises(ValidationError) as err:
             c.plan("prisoner_escape", start=(9999, 0), hideouts=HIDEOUTS)
         assert err.value.code == "off_map" and err.value.field == "start"

@@ -1,0 +1,45 @@
+"""``POST /v1/paths/score``: any path, scored the way plans are."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from .common import Point
+from .types import COSTMAP_ID_PATTERN, StrictPoint
+
+
+class PathScoreRequest(BaseModel):
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "domain": "prisoner_escape", "waypoints": [[2300, 2200], [1400, 1300], [323, 1623]]}]})
+
+    domain: str = Field(examples=["prisoner_escape"])
+    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN,
+                                   description="default: the domain's default costmap")
+    waypoints: list[StrictPoint] = Field(min_length=2, max_length=64, description="cells, x east and y north; "
+                                         "straight segments between them, start first")
+
+
+class Violation(BaseModel):
+    kind: str = Field(examples=["obstacle"], description="off_map, obstacle (or land) or impassable_zone")
+    segment: int = Field(description="index of the segment (waypoint k to k+1) where it happens")
+    at: Point = Field(description="the first point of the path where it happens")
+    zone: str | None = Field(None, description="the impassable zone's id")
+
+
+class ZoneCrossing(BaseModel):
+    zone: str
+    impassable: bool
+    length: float = Field(description="cells of the path inside the zone")
+
+
+class PathScore(BaseModel):
+    valid: bool = Field(description="on the map, clear of obstacles and of impassable zones")
+    violation: Violation | None = Field(None, description="the first one along the path; null when valid")
+    length: float = Field(description="cells")
+    cost: float = Field(description="the plans' cost: the sum of the costmap's values at the path's 100 dense "
+                        "points times its length (zones included)")
+    segment_costs: list[float] = Field(description="each segment's share of `cost` (its dense points' sum times "
+                                       "the path's length); they add up to `cost`")
+    zones: list[ZoneCrossing] = Field(description="the live zones the path enters, with the length inside each")
+    costmap_id: str
+    costmap_version: int
