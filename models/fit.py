@@ -85,13 +85,24 @@ class Bundle:
 
     def up_to_date(self, stage: str, inputs: str) -> bool:
         done = self.record["stages"].get(stage)
-        return bool(done and done["inputs_sha256"] == inputs
+        return bool(done and "finished" in done and done["inputs_sha256"] == inputs
                     and all((self.out / f).exists() for f in done.get("outputs", [])))
+
+    def start(self, stage: str, inputs: str, scratch: list[str], fresh: bool) -> None:
+        """Record that ``stage`` runs on ``inputs``. What an earlier run of it left (``scratch``: globs of its
+        outputs and partial work) is kept for resuming only if that run had the same inputs; else, or when
+        ``fresh``, it is deleted first, so no shard or checkpoint of an older world or planner is resumed."""
+        before = self.record["stages"].get(stage)
+        if fresh or (before is not None and before["inputs_sha256"] != inputs):
+            for pattern in scratch:
+                for path in self.out.glob(pattern):
+                    shutil.rmtree(path) if path.is_dir() else path.unlink()
+        self.record["stages"][stage] = {"inputs_sha256": inputs, "started": _now()}
+        self.save()
 
     def finish(self, stage: str, inputs: str, seconds: float, outputs: list[str], metrics: dict[str, Any]) -> None:
         self.record["stages"][stage] = {"inputs_sha256": inputs, "seconds": round(seconds, 1), "outputs": outputs,
-                                        "metrics": metrics, "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ",
-                                                                                      time.gmtime())}
+                                        "metrics": metrics, "finished": _now()}
         self.save()
 
     def save(self) -> None:
@@ -106,6 +117,10 @@ class Bundle:
             digest.update(f.encode())
             digest.update(sha256_file(self.out / f).encode())
         return digest.hexdigest()
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
 def _hash(*parts: Any) -> str:
@@ -176,7 +191,7 @@ def stage_dataset(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> 
         make_shard(str(bundle.out), list(range(10_000_000, 10_000_010)), str(probe))
         per_path = (time.perf_counter() - t0) / 10
         paths = int(np.clip(SHARES["dataset"] * budget_s * workers / per_path, 300, 10_000))
-    val = max(50, paths // 10)
+    val = max(min(50, paths // 5), paths // 10, 1)  # a tenth, at least 50 when there are 250 or more
     target = build(str(bundle.out), paths - val, val, bundle.out / "data", workers=workers, shard=100)
     return {"paths": paths, "train": paths - val, "val": val, "file": str(target.relative_to(bundle.out))}
 
@@ -379,6 +394,8 @@ def main(argv: list[str] | None = None) -> int:
                       f"{name}_sac_local.safetensors", f"{name}_costmap.safetensors"], ["evaluation.md"]),
         "report": (lambda: stage_report(bundle), [], ["report.md"]),
     }
+    # what a stage's earlier run may have left besides its outputs: RRT* shards, SAC checkpoints, logs and curves
+    scratch = {"dataset": ["data"], "sac": [f"{name}_sac_*", "logs/sac_*"]}
     t_fit = time.perf_counter()
     for stage in STAGES:
         if stage not in stages:
@@ -395,6 +412,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"stage {stage}: up to date (inputs unchanged), skipped")
             continue
         print(f"stage {stage} ...", flush=True)
+        bundle.start(stage, inputs, scratch.get(stage, []) + writes, fresh=a.force)
         t0 = time.perf_counter()
         try:
             metrics = run()

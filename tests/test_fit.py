@@ -102,3 +102,14 @@ def test_a_refitted_bundle_is_served_after_a_reload_without_a_restart(bundle: Pa
         plan = client.post("/v1/plan", headers=key,
                            json={"domain": "tiny_yard", "start": [30, 30], "hideouts": [[350, 40]], "seed": 0})
         assert plan.status_code == 200
+
+
+def test_a_stage_whose_inputs_changed_starts_afresh(tmp_path: Path) -> None:
+    world, out = write_world(tmp_path), tmp_path / "b"
+    for paths in ("20", "30"):
+        assert fit.main([str(world), "--out", str(out), "--stages", "check,dataset", "--paths", paths]) == 0
+    shards = sorted(p.name for p in (out / "data" / "tiny_yard_shards").iterdir())
+    assert shards == ["0000000_0000029.npz"]  # the 20-path run's shard is gone, not mixed into the new dataset
+    record = json.loads((out / "fit.json").read_text())["stages"]["dataset"]
+    assert record["metrics"]["paths"] == 30 and "finished" in record
+    assert (record["metrics"]["train"], record["metrics"]["val"]) == (24, 6)
