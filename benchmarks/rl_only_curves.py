@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex="col")
     rows = [f"RL-only baselines on {a.domain}: env-steps trained so far against the low level's budget "
             f"(logs from `{a.runs.relative_to(ROOT) if a.runs.is_relative_to(ROOT) else a.runs}`)", "",
-            "| run | env-steps | low level's budget | share | last success | last detections |",
+            "| run | env-steps (checkpoint) | low level's budget | share | last success | last detections |",
             "|---|---|---|---|---|---|"]
     for col, view in enumerate(("global", "local")):
         limit = budget(a.domain, view)
@@ -53,7 +53,9 @@ def main(argv: list[str] | None = None) -> int:
             for row, key in enumerate(("success", "detections")):
                 axes[row, col].plot(x, [float(r[key]) for r in data], label=algo.upper())
             last = data[-1]
-            rows.append(f"| {name} | {int(last['env_steps']):,} | {limit:,} | {int(last['env_steps']) / limit:.0%} | "
+            # the checkpoint a resume starts from (the log runs on to the moment the run was stopped)
+            steps = int(json.loads(log.parent.joinpath(f"{name}.json").read_text())["metrics"]["env_steps"])
+            rows.append(f"| {name} | {steps:,} | {limit:,} | {steps / limit:.0%} | "
                         f"{float(last['success']):.2f} | {float(last['detections']):.1f} |")
         for row, key in enumerate(("success", "detections per episode")):
             ax = axes[row, col]

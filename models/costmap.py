@@ -119,7 +119,7 @@ def save_costmap(path: Path, grid: np.ndarray, manifest: dict[str, Any]) -> dict
 def load_costmap(domain: str, path: str | Path | None = None) -> tuple[np.ndarray, float, dict[str, Any]]:
     """(grid, resolution, manifest) of the shipped learned costmap; CheckpointError if missing or bad."""
     path = Path(path) if path is not None else costmap_path(domain)
-    tensors, manifest = load_weights(path, kind="costmap", domain=domain)
+    tensors, manifest = load_weights(path, kind="costmap", domain=get_domain(domain).name)
     grid = tensors.get("grid")
     cfg = get_domain(domain)
     resolution = float(manifest.get("resolution", RESOLUTION))

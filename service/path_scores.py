@@ -42,6 +42,7 @@ class PathScores:
                  for z in live if masks[z.id].any()]
         violation = first_violation(dom, dense, seg_of_point, live, masks)
         return PathScore(valid=violation is None, violation=violation, length=float(length[0]), cost=float(cost[0]),
+                         expected_detections=dom.expected(cm.source, live, float(cost[0])),
                          segment_costs=segment_costs, zones=zones, costmap_id=cm.id, costmap_version=cm.version)
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -47,6 +47,8 @@ class PlanJob:
     alternatives: int = 0  # 0: none asked for
     per_hideout: bool = False
     separation: float = 0.0  # cells between alternatives (mean waypoint distance)
+    source: str = ""  # the costmap's source and live zones: whether its costs are calibrated
+    live: list[Zone] = field(default_factory=list)
 
 
 @dataclass
@@ -55,12 +57,13 @@ class Extras:
     best_per_hideout: list[Candidate | None] | None
 
 
-def candidate(scored: tuple[PlanSamples, np.ndarray, np.ndarray, np.ndarray], k: int) -> Candidate:
-    """Sample ``k`` of a job as the API returns it; ``scored``: the samples, their costs, lengths and validity."""
-    smp, cost, length, ok = scored
+def candidate(scored: tuple[PlanSamples, np.ndarray, np.ndarray, np.ndarray, PlanJob], k: int) -> Candidate:
+    """Sample ``k`` of a job as the API returns it; ``scored``: the samples, their costs, lengths, validity, job."""
+    smp, cost, length, ok, job = scored
     return Candidate(waypoints=[(float(x), float(y)) for x, y in smp.paths[k]],
                      hideout_index=int(smp.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
-                     length=float(length[k]), valid=bool(ok[k]))
+                     length=float(length[k]), valid=bool(ok[k]),
+                     expected_detections=job.dom.expected(job.source, job.live, float(cost[k])) if ok[k] else None)
 
 
 def distinct(paths: np.ndarray, order: np.ndarray, ok: np.ndarray, k: int, separation: float) -> list[int]:
@@ -137,7 +140,7 @@ class Planning:
         for job, smp, (cost, length) in zip(jobs, samples, scores, strict=True):
             ok = smp.valid & ~blocked_by(smp.paths, job.grid.shape, job.resolution, job.hard)
             order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
-            scored = (smp, cost, length, ok)
+            scored = (smp, cost, length, ok, job)
             cands = [candidate(scored, k) for k in (order if job.all_candidates else order[:1])]
             extra = Extras(
                 [candidate(scored, k) for k in distinct(smp.paths, order, ok, job.alternatives, job.separation)]
@@ -185,7 +188,8 @@ class Planning:
         res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, dom, grid, cm.resolution,
                                                 hard, req.model_dump(mode="json"), cm.id, cm.version,
                                                 req.return_candidates, req.alternatives or 0, req.best_per_hideout,
-                                                SEPARATION * max(dom.config.width, dom.config.height)))
+                                                SEPARATION * max(dom.config.width, dom.config.height), cm.source,
+                                                live))
         if res.plan_id is None:
             reachable = [k for k in range(len(hideouts)) if k not in cut]
             raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after {res.samples.rounds} "

@@ -21,6 +21,7 @@ import numpy as np
 import models
 from models.checkpoint import CheckpointError, checkpoint_dir
 from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid
+from models.costmap_calibration import calibration_path
 from models.diffusion.planner import DiffusionPlanner
 from sim.domains import BUNDLE_WORLD, DomainConfig, WorldFileError, get_domain, load_world
 from sim.policies.common import ObservationReader
@@ -60,6 +61,28 @@ def default_grid(cfg: DomainConfig, world: World) -> DefaultGrid:
                        f"learned from rollouts ({manifest['weights']}, sha256 {manifest['sha256'][:12]})", manifest)
 
 
+# [O] Below this R² on the check seeds a calibration is not served: the harbour's costmap (R² -0.03) says nothing of
+# the detections its paths will see, Prisoner's (0.25) and Narco's (0.14) something.
+MIN_CALIBRATION_R2 = 0.1
+
+
+def load_calibration(cfg: DomainConfig, default: DefaultGrid) -> tuple[float, float] | None:
+    """The learned costmap's calibration (``models.costmap_calibration``), if one was fitted on this costmap."""
+    path = calibration_path(cfg.name)
+    if default.manifest is None or not path.exists():
+        return None
+    try:
+        cal = json.loads(path.read_text())
+        if cal.get("costmap_sha256") != default.manifest["sha256"]:
+            return None  # fitted on another build of the costmap
+        if float(cal["check"]["r2"]) < MIN_CALIBRATION_R2:
+            return None  # the cost does not predict detections on the check seeds: no number is better than a guess
+        return float(cal["intercept"]), float(cal["slope"])
+    except (ValueError, KeyError, TypeError):
+        logging.getLogger("service").error("costmap calibration %s unreadable; not served", path)
+        return None
+
+
 @dataclass
 class ServedDomain:
     config: DomainConfig
@@ -70,6 +93,14 @@ class ServedDomain:
     policies: dict[str, ServedPolicy] = field(default_factory=dict)
     planner_manifest: dict = field(default_factory=dict)  # read when the planner was loaded, as it was then
     _obstacles: dict = field(default_factory=dict, repr=False)  # obstacle pixels by (grid shape, resolution)
+    calibration: tuple[float, float] | None = None  # (intercept, slope) of the learned default costmap's calibration
+
+    def expected(self, source: str, zones: list, cost: float) -> float | None:
+        """Expected detected steps for a path of ``cost`` on a costmap of ``source`` with live ``zones``: only on the
+        learned default costmap the calibration was fitted on, without zones (their costs were never calibrated)."""
+        if self.calibration is None or zones or source != self.default_costmap.source:
+            return None
+        return max(0.0, self.calibration[0] + self.calibration[1] * cost)
 
     def obstacle_pixels(self, shape: tuple[int, int], resolution: float) -> np.ndarray:
         """The obstacle pixels of a costmap grid of this shape and resolution (bool, row 0 at the north edge)."""
@@ -135,7 +166,8 @@ class ServedModels:
             self.problems.append(default.problem)
         owner = cfg.model_domain
         manifest = json.loads((checkpoint_dir(owner) / f"{owner}_diffusion.json").read_text())
-        dom = ServedDomain(cfg, world, planner, ObservationReader.for_domain(cfg), default, policies, manifest)
+        dom = ServedDomain(cfg, world, planner, ObservationReader.for_domain(cfg), default, policies, manifest,
+                           calibration=load_calibration(cfg, default))
         dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
         return dom
 

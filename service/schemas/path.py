@@ -38,6 +38,9 @@ class PathScore(BaseModel):
     length: float = Field(description="cells")
     cost: float = Field(description="the plans' cost: the sum of the costmap's values at the path's 100 dense "
                         "points times its length (zones included)")
+    expected_detections: float | None = Field(None, description="detected steps expected under the low level "
+                                              "(the learned costmap's calibration); null on other costmaps or with "
+                                              "live zones")
     segment_costs: list[float] = Field(description="each segment's share of `cost` (its dense points' sum times "
                                        "the path's length); they add up to `cost`")
     zones: list[ZoneCrossing] = Field(description="the live zones the path enters, with the length inside each")

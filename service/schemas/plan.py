@@ -32,6 +32,9 @@ class Candidate(BaseModel):
     cost: float | None = Field(description="costmap cost (sum along the densified path × length); null if invalid")
     length: float = Field(description="path length in cells")
     valid: bool
+    expected_detections: float | None = Field(None, description="detected steps expected when the low level "
+                                              "follows it (the learned costmap's calibration); null on other "
+                                              "costmaps, with live zones, or for invalid paths")
 
 
 class Timings(BaseModel):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import warnings
 
 import numpy as np
@@ -10,6 +11,8 @@ import pytest
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
+
+from models.checkpoint import CHECKPOINT_DIR
 
 from .common import DEFAULT, PLAN, make_client
 
@@ -57,3 +60,16 @@ def test_the_first_violation_and_the_zones_crossed(client: TestClient) -> None:
 def test_bad_requests_name_their_field(client: TestClient, body: dict, field: str) -> None:
     r = client.post("/v1/paths/score", json=body)
     assert r.status_code == 422 and r.json()["error"]["field"].startswith(field)
+
+
+def test_expected_detections_come_from_the_calibration_and_only_where_it_holds(client: TestClient) -> None:
+    cal = json.loads((CHECKPOINT_DIR / "prisoner_escape_costmap_calibration.json").read_text())
+    assert cal["costmap_sha256"] == json.loads((CHECKPOINT_DIR / "prisoner_escape_costmap.json").read_text())["sha256"]
+    best = client.post("/v1/plan", json=PLAN).json()["best"]
+    assert best["expected_detections"] == pytest.approx(cal["intercept"] + cal["slope"] * best["cost"])
+    scored = client.post("/v1/paths/score", json={"domain": "prisoner_escape", "waypoints": best["waypoints"]}).json()
+    assert scored["expected_detections"] == pytest.approx(best["expected_detections"])
+    zone = {"id": "z", "shape": "circle", "center": [100, 100], "radius": 50, "cost": 0.5}  # zones: not calibrated
+    assert client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": [zone]}).status_code == 200
+    assert client.post("/v1/plan", json=PLAN).json()["best"]["expected_detections"] is None
+    assert client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": []}).status_code == 200
