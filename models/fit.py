@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from sim.domains import BUNDLE_WORLD, WorldFileError, get_domain, load_world
+from sim.domains import BUNDLE_WORLD, DomainConfig, WorldFileError, load_world
 from sim.domains.world_file import read_world_data
 from sim.world import get_world
 from sim.world.checks import world_problems
@@ -73,15 +73,13 @@ class Plan:
 class Bundle:
     """The bundle folder and its record of finished stages (``fit.json``)."""
 
-    def __init__(self, out: Path) -> None:
+    def __init__(self, out: Path, config: DomainConfig) -> None:
         self.out = out
+        self.config = config  # the world as loaded from the bundle (registered under its name)
+        self.name = config.name
         self.record_path = out / "fit.json"
         self.record: dict[str, Any] = json.loads(self.record_path.read_text()) if self.record_path.exists() \
             else {"stages": {}}
-
-    @property
-    def name(self) -> str:
-        return get_domain(str(self.out)).name
 
     def up_to_date(self, stage: str, inputs: str) -> bool:
         done = self.record["stages"].get(stage)
@@ -172,7 +170,7 @@ def _to_toml(data: dict[str, Any], prefix: str = "") -> str:
 
 # ------------------------------------------------------------------------------------------------ stages
 def stage_check(bundle: Bundle) -> dict[str, Any]:
-    cfg = get_domain(str(bundle.out))
+    cfg = bundle.config
     problems = world_problems(cfg, get_world(cfg))
     if problems:
         raise WorldFileError(bundle.out / BUNDLE_WORLD, [(k, None, m) for k, m in problems])
@@ -283,8 +281,7 @@ def stage_report(bundle: Bundle) -> dict[str, Any]:
 
     from . import shipped_planner
 
-    name, out = bundle.name, bundle.out
-    cfg = get_domain(str(out))
+    name, out, cfg = bundle.name, bundle.out, bundle.config
     world = get_world(cfg)
     pictures = out / "report"
     pictures.mkdir(exist_ok=True)
@@ -363,11 +360,11 @@ def main(argv: list[str] | None = None) -> int:
     budget_s = a.budget_minutes * 60
     try:
         world_sha = copy_world(a.world, a.out)
-        load_world(a.out)  # registered under its name, with the bundle as the home of its checkpoints
+        config = load_world(a.out)  # registered under its name, with the bundle as the home of its checkpoints
     except WorldFileError as exc:
         print(exc, file=sys.stderr)
         return 2
-    bundle = Bundle(a.out)
+    bundle = Bundle(a.out, config)
     bundle.record.update({"world": str(a.world), "world_sha256": world_sha,
                           "command": "python -m models.fit " + " ".join(sys.argv[1:] if argv is None else argv),
                           "budget_minutes": a.budget_minutes, "workers": a.workers,

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -39,7 +39,7 @@ class PlanJob:
     dom: ServedDomain  # as served when the request came: a reload in between does not change its models
     grid: np.ndarray  # the costmap with its live zones; jobs that share the same array are scored together
     resolution: float
-    hard: list[Zone]  # impassable zones
+    live: list[Zone]  # the costmap's live zones
     request: dict[str, Any]  # the request as JSON, what the plan's record keeps
     costmap_id: str
     costmap_version: int
@@ -47,8 +47,12 @@ class PlanJob:
     alternatives: int = 0  # 0: none asked for
     per_hideout: bool = False
     separation: float = 0.0  # cells between alternatives (mean waypoint distance)
-    source: str = ""  # the costmap's source and live zones: whether its costs are calibrated
-    live: list[Zone] = field(default_factory=list)
+    source: str = ""  # the costmap's source: with ``live``, whether its costs are calibrated
+
+    @property
+    def hard(self) -> list[Zone]:
+        """The impassable zones."""
+        return [z for z in self.live if z.impassable]
 
 
 @dataclass
@@ -186,10 +190,9 @@ class Planning:
                 raise invalid("no_route", "the impassable zones " + ", ".join(repr(z.id) for z in hard) +
                               " cut every route from the start to the hideouts", "hideouts")
         res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, dom, grid, cm.resolution,
-                                                hard, req.model_dump(mode="json"), cm.id, cm.version,
+                                                live, req.model_dump(mode="json"), cm.id, cm.version,
                                                 req.return_candidates, req.alternatives or 0, req.best_per_hideout,
-                                                SEPARATION * max(dom.config.width, dom.config.height), cm.source,
-                                                live))
+                                                SEPARATION * max(dom.config.width, dom.config.height), cm.source))
         if res.plan_id is None:
             reachable = [k for k in range(len(hideouts)) if k not in cut]
             raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after {res.samples.rounds} "

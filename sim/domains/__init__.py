@@ -40,12 +40,24 @@ NARCO_INTERDICTION_NEW_SENSORS = DOMAINS["narco_interdiction_new_sensors"]
 NARCO_INTERDICTION_RENDEZVOUS = DOMAINS["narco_interdiction_rendezvous"]
 
 
+# Worlds loaded from files in this process, by the resolved file: the stamp of its files when read, and the config.
+_LOADED: dict[Path, tuple[tuple[int, ...], DomainConfig]] = {}
+
+
+def _stamp(file: Path, cfg: DomainConfig | None = None) -> tuple[int, ...]:
+    """Modification times of a world file and of the rasters its config reads (what a change would show in)."""
+    files = [file] + ([Path(f) for f in (cfg.terrain.raster, cfg.obstacles.mask) if f] if cfg else [])
+    return tuple(f.stat().st_mtime_ns if f.exists() else -1 for f in files)
+
+
 def load_world(path: str | Path) -> DomainConfig:
     """A world file, or a bundle folder (its ``world.toml``, with the folder as the home of its checkpoints),
-    compiled and registered under its name."""
+    read afresh, compiled and registered under its name."""
     path = Path(path)
     cfg = load_world_file(path / BUNDLE_WORLD, bundle_dir=str(path.resolve())) if path.is_dir() \
         else load_world_file(path)
+    file = (path / BUNDLE_WORLD if path.is_dir() else path).resolve()
+    _LOADED[file] = (_stamp(file, cfg), cfg)
     return register_domain(cfg)
 
 
@@ -66,6 +78,12 @@ def get_domain(name: str | DomainConfig) -> DomainConfig:
     if name in DOMAINS:
         return DOMAINS[name]
     if is_world_path(name):
+        # the trainers and loaders resolve their --domain many times (every checkpoint names it): read it once
+        path = Path(name)
+        file = (path / BUNDLE_WORLD if path.is_dir() else path).resolve()
+        seen = _LOADED.get(file)
+        if seen is not None and _stamp(file, seen[1]) == seen[0]:
+            return register_domain(seen[1])
         return load_world(name)
     raise ValueError(f"unknown domain {name!r}; known: {sorted(DOMAINS)} (or give a world file or a bundle folder)")
 

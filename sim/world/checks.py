@@ -47,12 +47,11 @@ def _unreachable(cfg: DomainConfig, world: World, candidates: list) -> list[tupl
     _, labels = cv2.connectedComponents(np.ascontiguousarray(open_cells.T), connectivity=8)  # (row = y, col = x)
     labels = labels.T
     if len(world.spawn_cells):
-        starts = world.spawn_cells
+        at_start = labels[world.spawn_cells[:, 0], world.spawn_cells[:, 1]]
     else:
         x0, x1, y0, y1 = cfg.spawn_box
-        xs, ys = np.meshgrid(np.arange(x0, x1 + 1), np.arange(y0, y1 + 1), indexing="ij")
-        starts = np.stack([xs.ravel(), ys.ravel()], axis=1)
-    reachable = set(np.unique(labels[starts[:, 0], starts[:, 1]]).tolist()) - {0}
+        at_start = labels[x0:x1 + 1, y0:y1 + 1]
+    reachable = set(np.unique(at_start).tolist()) - {0}
     if not reachable:
         return [("spawn", f"every start cell is within {PLANNER_CLEARANCE:g} cells of an obstacle; no route can "
                           "leave it at the planner's clearance")]
