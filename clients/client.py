@@ -78,9 +78,9 @@ def _raise_for(response: httpx.Response) -> None:
 
 
 def _plan_body(domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None,
-               costmap_id: str | None, seed: int | None, return_candidates: bool) -> dict[str, Any]:
+               costmap_id: str | None, seed: int | None, return_candidates: bool, planner: str) -> dict[str, Any]:
     return PlanRequest(domain=domain, start=start, hideouts=list(hideouts), num_samples=num_samples,
-                       costmap_id=costmap_id, seed=seed, return_candidates=return_candidates
+                       costmap_id=costmap_id, seed=seed, return_candidates=return_candidates, planner=planner
                        ).model_dump(mode="json", exclude_none=True)
 
 
@@ -147,8 +147,10 @@ class PlannerClient(_Base):
         return self._request("GET", "/v1/models").json()
 
     def plan(self, domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None = None,
-             costmap_id: str | None = None, seed: int | None = None, return_candidates: bool = False) -> PlanResponse:
-        body = _plan_body(domain, start, hideouts, num_samples, costmap_id, seed, return_candidates)
+             costmap_id: str | None = None, seed: int | None = None, return_candidates: bool = False,
+             planner: str = "auto") -> PlanResponse:
+        """``planner``: auto (the service picks, and says which in the answer's ``planner``), diffusion, fallback."""
+        body = _plan_body(domain, start, hideouts, num_samples, costmap_id, seed, return_candidates, planner)
         return self._get(PlanResponse, "POST", "/v1/plan", json=body)
 
     def domains(self) -> list[DomainInfo]:
@@ -252,8 +254,8 @@ class AsyncPlannerClient(_Base):
 
     async def plan(self, domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None = None,
                    costmap_id: str | None = None, seed: int | None = None,
-                   return_candidates: bool = False) -> PlanResponse:
-        body = _plan_body(domain, start, hideouts, num_samples, costmap_id, seed, return_candidates)
+                   return_candidates: bool = False, planner: str = "auto") -> PlanResponse:
+        body = _plan_body(domain, start, hideouts, num_samples, costmap_id, seed, return_candidates, planner)
         return PlanResponse.model_validate((await self._request("POST", "/v1/plan", json=body)).json())
 
     async def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,

@@ -44,9 +44,9 @@ class ServedPolicy:
             hideouts = [tuple(map(float, h)) for h in s.hideouts[i]]
             if self.mode == "only":
                 target = hideouts[int(np.random.default_rng(seed).integers(len(hideouts)))]
-                plan = self.client.plan(domain, start, [target], num_samples=1, seed=seed)
+                plan = self.client.plan(domain, start, [target], num_samples=1, seed=seed, planner="diffusion")
             else:
-                plan = self.client.plan(domain, start, hideouts, num_samples=30, seed=seed)
+                plan = self.client.plan(domain, start, hideouts, num_samples=30, seed=seed, planner="diffusion")
             self.episodes[i] = self.client.create_episode(domain, view=engine.view, plan_id=plan.plan_id,
                                                           seed=seed).episode_id
 

@@ -195,13 +195,14 @@ def stage_dataset(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> 
 
 
 def stage_diffusion(bundle: Bundle, plan: Plan, budget_s: float, threads: int) -> dict[str, Any]:
-    from . import train_diffusion
+    from . import train_diffusion, training_support
 
     name = bundle.name
     minutes = plan.diffusion_minutes or SHARES["diffusion"] * budget_s / 60
     train_diffusion.main(["--domain", str(bundle.out), "--data", str(bundle.out / "data" / f"{name}_paths.npz"),
                           "--out", str(bundle.out), "--max-minutes", f"{minutes:.2f}", "--threads", str(threads)])
     manifest = json.loads((bundle.out / f"{name}_diffusion.json").read_text())
+    training_support.main(["--domain", str(bundle.out), "--dataset", str(bundle.out / "data" / f"{name}_paths.npz")])
     return manifest["metrics"]
 
 
@@ -380,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
         "check": (lambda: stage_check(bundle), [], []),
         "dataset": (lambda: stage_dataset(bundle, plan, budget_s, a.workers), [], [data]),
         "diffusion": (lambda: stage_diffusion(bundle, plan, budget_s, a.workers), [data],
-                      [f"{name}_diffusion.safetensors"]),
+                      [f"{name}_diffusion.safetensors", f"{name}_support.json"]),
         "sac": (lambda: stage_sac(bundle, plan, budget_s, a.workers), [f"{name}_diffusion.safetensors"],
                 [f"{name}_sac_global.safetensors", f"{name}_sac_local.safetensors"]),
         "costmap": (lambda: stage_costmap(bundle, plan, a.workers),

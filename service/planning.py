@@ -1,8 +1,13 @@
 """Planning: ``POST /v1/plan`` and the plans it keeps.
 
 A request is checked (``Planning.plan``), then joins the plan micro-batch; ``Planning.plan_batch`` runs a whole
-batch: one diffusion pass per domain (``DiffusionPlanner.sample_many``), one scoring pass per costmap
-(``models.path_scoring.path_costs`` and ``rank``), and one store transaction for every plan that found a valid path.
+batch: one diffusion pass per domain (``DiffusionPlanner.sample_many``), the classical planner for every request
+(``models.costmap_planner``), one scoring pass per costmap (``models.path_scoring.path_costs`` and ``rank``), and one
+store transaction for every plan that found a valid path.
+
+Who answers (docs/planning.md): a request outside the diffusion planner's training distribution
+(``models.training_support``) gets the classical planner's routes; so does one whose best sampled path is much
+worse than the classical route (``models.costmap_planner.shortfall``) or has no valid sample at all.
 """
 
 from __future__ import annotations
@@ -14,12 +19,13 @@ from typing import Any
 
 import numpy as np
 
+from models.costmap_planner import GridRoute, plan_on_grid, shortfall
 from models.diffusion.planner import PlanSamples
 from models.path_scoring import path_costs, rank
 
 from .batching import MicroBatcher, groups, split_rows
 from .config import Settings
-from .costmaps import Costmaps, blocked_by, default_costmap_id, zones_cut
+from .costmaps import Costmaps, blocked_by, default_costmap_id, zone_mask, zones_cut
 from .errors import invalid, not_found
 from .records import PlanRecord
 from .schemas.costmap import Zone
@@ -48,6 +54,8 @@ class PlanJob:
     per_hideout: bool = False
     separation: float = 0.0  # cells between alternatives (mean waypoint distance)
     source: str = ""  # the costmap's source: with ``live``, whether its costs are calibrated
+    outside: str | None = None  # why the request lies outside the planner's training distribution (None: inside)
+    mode: str = "auto"  # the request's ``planner``
 
     @property
     def hard(self) -> list[Zone]:
@@ -64,10 +72,21 @@ class Extras:
 def candidate(scored: tuple[PlanSamples, np.ndarray, np.ndarray, np.ndarray, PlanJob], k: int) -> Candidate:
     """Sample ``k`` of a job as the API returns it; ``scored``: the samples, their costs, lengths, validity, job."""
     smp, cost, length, ok, job = scored
+    expected = job.dom.expected(job.source, job.live, float(cost[k])) if ok[k] else None
     return Candidate(waypoints=[(float(x), float(y)) for x, y in smp.paths[k]],
                      hideout_index=int(smp.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
-                     length=float(length[k]), valid=bool(ok[k]),
-                     expected_detections=job.dom.expected(job.source, job.live, float(cost[k])) if ok[k] else None)
+                     length=float(length[k]), valid=bool(ok[k]), expected_detections=expected)
+
+
+def route_samples(job: PlanJob, route: GridRoute) -> PlanSamples:
+    """The classical planner's routes, one per hideout, as samples (an unreachable hideout: a straight line marked
+    invalid, ranked last)."""
+    paths = route.paths.copy()
+    lost = ~route.reached
+    paths[lost] = np.linspace(job.start, job.hideouts[lost], paths.shape[1], axis=1) if lost.any() else paths[lost]
+    margin = job.dom.planner.geometry.clearance(paths)
+    valid = route.reached & (margin > 0)
+    return PlanSamples(paths, np.arange(len(paths)), valid, 0, margin, valid.copy())
 
 
 def distinct(paths: np.ndarray, order: np.ndarray, ok: np.ndarray, k: int, separation: float) -> list[int]:
@@ -102,6 +121,9 @@ class PlanResult:
     score_ms: float
     batch_size: int
     extras: Extras | None = None
+    planner: str = "diffusion"
+    reason: str | None = None
+    fallback_ms: float = 0.0
 
 
 # [O] Alternatives must differ by a mean waypoint distance of 5 % of the map's long side (121 cells in Prisoner):
@@ -117,22 +139,93 @@ class Planning:
         self.served = served
         self.costmaps = costmaps
         s = settings
+        self._blocked: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per effective grid: (grid, blocked pixels)
         self.batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
             "plan", self.plan_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, telemetry.batch,
             gather_ms=s.plan_batch_gather_ms)
 
+    def route_blocked(self, job: PlanJob) -> np.ndarray:
+        """The pixels the classical planner avoids on a job's grid: obstacles with their clearance and the
+        impassable zones; kept per effective grid (a new costmap version or zone set is a new grid array)."""
+        key = id(job.grid)
+        hit = self._blocked.get(key)
+        if hit is None or hit[0] is not job.grid:
+            blocked = job.dom.route_blocked(job.grid.shape, job.resolution).copy()
+            for z in job.hard:
+                blocked |= zone_mask(z, *job.grid.shape, job.resolution)
+            hit = (job.grid, blocked)
+            self._blocked[key] = hit
+            while len(self._blocked) > 16:
+                self._blocked.pop(next(iter(self._blocked)))
+        return hit[1]
+
     def plan_batch(self, jobs: list[PlanJob]) -> list[PlanResult]:
-        """The whole plan for a micro-batch: one diffusion pass per domain, one scoring pass per costmap, one
-        transaction for every plan that found a valid path. Results in the jobs' order; each is what the job
-        would get alone (seeded noise per request, row-wise scoring)."""
+        """The whole plan for a micro-batch: one diffusion pass per domain, the classical route of every job, one
+        scoring pass per costmap, one transaction for every plan that found a valid path. Results in the jobs'
+        order; each is what the job would get alone (seeded noise per request, row-wise scoring)."""
         t0 = time.perf_counter()
         samples: list[PlanSamples] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
-        for idx in groups(id(j.dom) for j in jobs).values():
+        for key, idx in groups(id(j.dom) if j.outside is None else None for j in jobs).items():
+            if key is None:
+                continue  # outside the training distribution: the classical planner answers
             results = jobs[idx[0]].dom.planner.sample_many(
                 [(jobs[k].start, jobs[k].hideouts, jobs[k].num_samples, jobs[k].seed) for k in idx])
             for k, smp in zip(idx, results, strict=True):
                 samples[k] = smp
         t1 = time.perf_counter()
+        routes: list[tuple[GridRoute, PlanSamples] | None] = []
+        fallback_ms = []
+        for k, job in enumerate(jobs):
+            tr = time.perf_counter()
+            if job.mode == "diffusion":
+                routes.append(None)  # asked for the diffusion planner alone: no classical route, no check
+            else:
+                route = plan_on_grid(job.grid, self.route_blocked(job), job.resolution, job.start, job.hideouts,
+                                     job.dom.planner.num_waypoints)
+                routes.append((route, route_samples(job, route)))
+                if job.outside is not None:
+                    samples[k] = routes[-1][1]
+            fallback_ms.append((time.perf_counter() - tr) * 1e3)
+        t2 = time.perf_counter()
+        scores = self.score(jobs, samples)
+        ranked, records = [], []
+        for k, (job, classical) in enumerate(zip(jobs, routes, strict=True)):
+            smp, (cost, length) = samples[k], scores[k]
+            ok = smp.valid & ~blocked_by(smp.paths, job.grid.shape, job.resolution, job.hard)
+            order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
+            reason = job.outside
+            if reason is None and classical is not None:
+                route, fallback = classical
+                usable = fallback.valid & ~blocked_by(fallback.paths, job.grid.shape, job.resolution, job.hard)
+                best = order[0]
+                reason = ("no sampled path was valid" if usable.any() else None) if not ok[best] else shortfall(
+                    smp.paths[best], int(smp.hideout_index[best]), route, usable, job.grid, job.resolution)
+                if reason is not None:
+                    smp = samples[k] = fallback
+                    (cost, length), = self.score([job], [fallback])
+                    ok = usable
+                    order = rank(cost, length, ok)
+            planner = "diffusion" if reason is None else "fallback"
+            scored = (smp, cost, length, ok, job)
+            cands = [candidate(scored, i) for i in (order if job.all_candidates else order[:1])]
+            extra = Extras(
+                [candidate(scored, i) for i in distinct(smp.paths, order, ok, job.alternatives, job.separation)]
+                if job.alternatives else None,
+                [None if i is None else candidate(scored, i)
+                 for i in best_each(smp.hideout_index, order, ok, len(job.hideouts))] if job.per_hideout else None)
+            plan_id = uuid.uuid4().hex if ok.any() else None
+            ranked.append((cands, plan_id, extra, planner, reason))
+            if plan_id is not None:
+                records.append(PlanRecord(plan_id, job.domain, job.request, job.costmap_id,
+                                          job.costmap_version, cands[0]))
+        self.store.put_plans(records)  # committed before any answer leaves
+        score_ms = (time.perf_counter() - t2) * 1e3
+        return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs), extra, planner, reason, ms)
+                for smp, (cands, pid, extra, planner, reason), ms in zip(samples, ranked, fallback_ms, strict=True)]
+
+    @staticmethod
+    def score(jobs: list[PlanJob], samples: list[PlanSamples]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(cost, length) of every job's paths: one ``path_costs`` pass per costmap grid."""
         scores: list[tuple[np.ndarray, np.ndarray]] = [(np.empty(0), np.empty(0))] * len(jobs)
         for idx in groups(id(j.grid) for j in jobs).values():
             cost, length = path_costs(np.concatenate([samples[k].paths for k in idx]), jobs[idx[0]].grid,
@@ -140,26 +233,7 @@ class Planning:
             sizes = [len(samples[k].paths) for k in idx]
             for k, c, n in zip(idx, split_rows(cost, sizes), split_rows(length, sizes), strict=True):
                 scores[k] = c, n
-        ranked, records = [], []
-        for job, smp, (cost, length) in zip(jobs, samples, scores, strict=True):
-            ok = smp.valid & ~blocked_by(smp.paths, job.grid.shape, job.resolution, job.hard)
-            order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
-            scored = (smp, cost, length, ok, job)
-            cands = [candidate(scored, k) for k in (order if job.all_candidates else order[:1])]
-            extra = Extras(
-                [candidate(scored, k) for k in distinct(smp.paths, order, ok, job.alternatives, job.separation)]
-                if job.alternatives else None,
-                [None if k is None else candidate(scored, k)
-                 for k in best_each(smp.hideout_index, order, ok, len(job.hideouts))] if job.per_hideout else None)
-            plan_id = uuid.uuid4().hex if ok.any() else None
-            ranked.append((cands, plan_id, extra))
-            if plan_id is not None:
-                records.append(PlanRecord(plan_id, job.domain, job.request, job.costmap_id,
-                                          job.costmap_version, cands[0]))
-        self.store.put_plans(records)  # committed before any answer leaves
-        score_ms = (time.perf_counter() - t1) * 1e3
-        return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs), extra)
-                for smp, (cands, pid, extra) in zip(samples, ranked, strict=True)]
+        return scores
 
     async def plan(self, req: PlanRequest) -> PlanResponse:
         t0 = time.perf_counter()
@@ -192,20 +266,35 @@ class Planning:
         res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, dom, grid, cm.resolution,
                                                 live, req.model_dump(mode="json"), cm.id, cm.version,
                                                 req.return_candidates, req.alternatives or 0, req.best_per_hideout,
-                                                SEPARATION * max(dom.config.width, dom.config.height), cm.source))
+                                                SEPARATION * max(dom.config.width, dom.config.height), cm.source,
+                                                self.outside(dom, start, hideouts, req.planner), req.planner))
         if res.plan_id is None:
             reachable = [k for k in range(len(hideouts)) if k not in cut]
-            raise invalid("no_valid_path", f"none of {n} sampled paths is valid (after {res.samples.rounds} "
-                          "sampling rounds" + (", impassable zones included)" if hard else ")") +
-                          (f"; hideouts {cut} cannot be reached around the impassable zones, hideouts {reachable} "
-                           "can" if cut else ""), None)
-        return PlanResponse(plan_id=res.plan_id, domain=req.domain, best=res.candidates[0],
+            tried = (f"the classical planner found no valid route ({res.reason})" if res.samples.rounds == 0 else
+                     f"none of {n} sampled paths is valid (after {res.samples.rounds} sampling rounds"
+                     + (", impassable zones included)" if hard else ")") + ", nor is a classical route")
+            raise invalid("no_valid_path", tried + (f"; hideouts {cut} cannot be reached around the impassable "
+                                                    f"zones, hideouts {reachable} can" if cut else ""), None)
+        return PlanResponse(plan_id=res.plan_id, domain=req.domain, planner=res.planner, reason=res.reason,
+                            best=res.candidates[0],
                             candidates=res.candidates if req.return_candidates else None,
                             alternatives=res.extras.alternatives if res.extras else None,
                             best_per_hideout=res.extras.best_per_hideout if res.extras else None, costmap_id=cm.id,
                             costmap_version=cm.version,
                             timings=Timings(sample_ms=res.sample_ms, score_ms=res.score_ms,
-                                            total_ms=(time.perf_counter() - t0) * 1e3, batch_size=res.batch_size))
+                                            total_ms=(time.perf_counter() - t0) * 1e3, batch_size=res.batch_size,
+                                            fallback_ms=res.fallback_ms))
+
+    @staticmethod
+    def outside(dom: ServedDomain, start: np.ndarray, hideouts: np.ndarray, mode: str) -> str | None:
+        """Why the classical planner answers before any sampling: asked for, or a request outside the training
+        distribution (with ``auto``); None: the diffusion planner samples."""
+        if mode == "fallback":
+            return "asked for (planner: fallback)"
+        if mode == "auto" and dom.support is not None:
+            found = dom.support.outside(start, hideouts)
+            return None if found is None else f"outside the diffusion planner's training distribution: {found}"
+        return None
 
     def get(self, plan_id: str) -> PlanRecord:
         plan = self.store.get_plan(plan_id)

@@ -22,7 +22,9 @@ import models
 from models.checkpoint import CheckpointError, checkpoint_dir
 from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid
 from models.costmap_calibration import calibration_path
+from models.costmap_planner import blocked_pixels
 from models.diffusion.planner import DiffusionPlanner
+from models.training_support import TrainingSupport, load_support
 from sim.domains import BUNDLE_WORLD, DomainConfig, WorldFileError, get_domain, load_world
 from sim.policies.common import ObservationReader
 from sim.world import World, get_world
@@ -94,6 +96,8 @@ class ServedDomain:
     planner_manifest: dict = field(default_factory=dict)  # read when the planner was loaded, as it was then
     _obstacles: dict = field(default_factory=dict, repr=False)  # obstacle pixels by (grid shape, resolution)
     calibration: tuple[float, float] | None = None  # (intercept, slope) of the learned default costmap's calibration
+    support: TrainingSupport | None = None  # the planner's training distribution; None: not recorded, all inside
+    _blocked: dict = field(default_factory=dict, repr=False)  # the classical planner's blocked pixels, likewise
 
     def expected(self, source: str, zones: list, cost: float) -> float | None:
         """Expected detected steps for a path of ``cost`` on a costmap of ``source`` with live ``zones``: only on the
@@ -112,6 +116,13 @@ class ServedDomain:
                                   interpolation=cv2.INTER_NEAREST).astype(bool)
             self._obstacles[key] = grid
         return self._obstacles[key]
+
+    def route_blocked(self, shape: tuple[int, int], resolution: float) -> np.ndarray:
+        """The pixels the classical planner's routes may not enter on a grid of this shape (zones aside)."""
+        key = (shape, float(resolution))
+        if key not in self._blocked:
+            self._blocked[key] = blocked_pixels(self.planner.geometry, shape, resolution)
+        return self._blocked[key]
 
     def check_point(self, p: tuple[float, float], field_name: str) -> np.ndarray:
         """A point a request names (a start, a hideout, a waypoint): finite, on the map, clear of obstacles."""
@@ -167,7 +178,7 @@ class ServedModels:
         owner = cfg.model_domain
         manifest = json.loads((checkpoint_dir(owner) / f"{owner}_diffusion.json").read_text())
         dom = ServedDomain(cfg, world, planner, ObservationReader.for_domain(cfg), default, policies, manifest,
-                           calibration=load_calibration(cfg, default))
+                           calibration=load_calibration(cfg, default), support=load_support(cfg.name))
         dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
         return dom
 

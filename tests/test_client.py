@@ -54,8 +54,12 @@ def server(tmp_path_factory):
 def test_sync_client_round_trip(server: str) -> None:
     with PlannerClient(server, api_key="k") as c:
         assert c.health() == {"status": "ok"} and c.ready()["ready"]
-        plan = c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, seed=3, return_candidates=True)
-        assert isinstance(plan, PlanResponse) and len(plan.candidates or []) == 30
+        plan = c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, seed=3, return_candidates=True,
+                      planner="diffusion")
+        assert isinstance(plan, PlanResponse) and len(plan.candidates or []) == 30 and plan.planner == "diffusion"
+        classical = c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, planner="fallback",
+                           return_candidates=True)
+        assert classical.planner == "fallback" and len(classical.candidates or []) == len(HIDEOUTS)
         info = c.costmap(plan.costmap_id)
         added = c.add_zone(info.id, {"shape": "circle", "center": (1000, 1600), "radius": 300}, if_match=info.etag)
         assert added.version == info.version + 1

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 from .common import Point
@@ -24,6 +26,10 @@ class PlanRequest(BaseModel):
                                        "side from every other (raw candidates are often a few cells apart)")
     best_per_hideout: Flag = Field(False, description="also the cheapest valid route to each hideout (null where "
                                    "none was valid), in the order of `hideouts`")
+    planner: Literal["auto", "diffusion", "fallback"] = Field(
+        "auto", description="auto: the diffusion planner inside its training distribution unless its best sample "
+        "is much worse than the classical route, the classical planner otherwise; diffusion or fallback: that one "
+        "alone (docs/planning.md)")
 
 
 class Candidate(BaseModel):
@@ -42,11 +48,17 @@ class Timings(BaseModel):
     score_ms: float
     total_ms: float
     batch_size: int = Field(description="requests that shared this diffusion pass")
+    fallback_ms: float = Field(0.0, description="the classical planner's search (run for every plan: as the answer "
+                               "or as the check on the sampled paths)")
 
 
 class PlanResponse(BaseModel):
     plan_id: str
     domain: str
+    planner: Literal["diffusion", "fallback"] = Field(description="who answered: the diffusion planner, or the "
+                                                      "classical planner on the same costmap (docs/planning.md)")
+    reason: str | None = Field(None, description="with the fallback: why (the request lies outside the diffusion "
+                               "planner's training distribution, or its best sample was much worse)")
     best: Candidate
     candidates: list[Candidate] | None = None
     alternatives: list[Candidate] | None = Field(None, description="with `alternatives`: routes that differ, best "

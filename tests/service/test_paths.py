@@ -65,11 +65,11 @@ def test_bad_requests_name_their_field(client: TestClient, body: dict, field: st
 def test_expected_detections_come_from_the_calibration_and_only_where_it_holds(client: TestClient) -> None:
     cal = json.loads((CHECKPOINT_DIR / "prisoner_escape_costmap_calibration.json").read_text())
     assert cal["costmap_sha256"] == json.loads((CHECKPOINT_DIR / "prisoner_escape_costmap.json").read_text())["sha256"]
-    best = client.post("/v1/plan", json=PLAN).json()["best"]
+    best = client.post("/v1/plan", json={**PLAN, "planner": "diffusion"}).json()["best"]
     assert best["expected_detections"] == pytest.approx(cal["intercept"] + cal["slope"] * best["cost"])
     scored = client.post("/v1/paths/score", json={"domain": "prisoner_escape", "waypoints": best["waypoints"]}).json()
     assert scored["expected_detections"] == pytest.approx(best["expected_detections"])
     zone = {"id": "z", "shape": "circle", "center": [100, 100], "radius": 50, "cost": 0.5}  # zones: not calibrated
     assert client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": [zone]}).status_code == 200
-    assert client.post("/v1/plan", json=PLAN).json()["best"]["expected_detections"] is None
+    assert client.post("/v1/plan", json={**PLAN, "planner": "diffusion"}).json()["best"]["expected_detections"] is None
     assert client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": []}).status_code == 200

@@ -43,7 +43,12 @@ def test_zones_that_cut_every_route_are_named_before_sampling(client: TestClient
     assert r.json()["error"]["code"] == "no_route" and "'wall'" in r.json()["error"]["message"]
     gap = {**wall, "points": [[1900, 0], [2000, 0], [2000, 2200], [1900, 2200]]}  # open at the north end
     _zones(client, gap)
-    assert client.post("/v1/plan", json=PLAN).json()["error"]["code"] != "no_route"
+    r = client.post("/v1/plan", json=PLAN)
+    assert r.status_code == 200, r.json()  # the classical planner finds the gap when no sample does
+    wp = np.array(r.json()["best"]["waypoints"])
+    k = int(np.argmax(wp[:, 0] < 1950))  # the first waypoint west of the wall's middle
+    crossing = wp[k - 1, 1] + (wp[k, 1] - wp[k - 1, 1]) * (1950 - wp[k - 1, 0]) / (wp[k, 0] - wp[k - 1, 0])
+    assert crossing > 2190  # through the gap, north of the wall (its edge at 2200, the mask within a pixel)
 
 
 def test_a_hideout_cut_off_by_zones_is_left_out_and_the_others_planned(client: TestClient) -> None:

@@ -14,9 +14,10 @@ from .common import DEFAULT, PLAN
 
 
 def test_plan_happy_path_and_determinism(client: TestClient) -> None:
-    r = client.post("/v1/plan", json={**PLAN, "return_candidates": True, "num_samples": 30})
+    r = client.post("/v1/plan", json={**PLAN, "return_candidates": True, "num_samples": 30, "planner": "diffusion"})
     assert r.status_code == 200
     body = r.json()
+    assert body["planner"] == "diffusion" and body["reason"] is None
     assert body["costmap_id"] == DEFAULT and body["costmap_version"] >= 1
     cands = body["candidates"]
     assert len(cands) == 30 and body["best"] == cands[0]
@@ -24,8 +25,9 @@ def test_plan_happy_path_and_determinism(client: TestClient) -> None:
     assert costs == sorted(costs)
     best = body["best"]
     assert best["waypoints"][0] == [2300.0, 2200.0] and best["waypoints"][-1] == PLAN["hideouts"][best["hideout_index"]]
-    assert set(body["timings"]) == {"sample_ms", "score_ms", "total_ms", "batch_size"}
-    again = client.post("/v1/plan", json={**PLAN, "return_candidates": True, "num_samples": 30}).json()
+    assert set(body["timings"]) == {"sample_ms", "score_ms", "total_ms", "batch_size", "fallback_ms"}
+    again = client.post("/v1/plan", json={**PLAN, "return_candidates": True, "num_samples": 30,
+                                          "planner": "diffusion"}).json()
     assert again["best"] == best and again["plan_id"] != body["plan_id"]
 
 

@@ -1,0 +1,397 @@
+"""The classical planner: the cheapest route on a costmap's pixel grid.
+
+The service answers with it where the diffusion planner was not trained (``models.training_support``) or where its
+best sample is much worse, and the benchmark measures every answer against it (``benchmarks/fallback_planner.py``).
+
+The objective is the line integral of ``cost + LENGTH_WEIGHT`` along the path, in cells: the costmap's risk, plus a
+small price per cell travelled. A* runs on the pixel grid with 16 neighbours (the 8 adjacent pixels and the 8
+knight moves, so a straight line is at most 2.7 % longer than the grid's path, against 8 % with 8 neighbours). The
+pixel path is then pulled straight wherever a direct segment is clear and no dearer, and spread over the planner's
+waypoint count, with the waypoints as evenly spaced as the corners allow, so that the paper's scoring (100 points
+equally spaced over the waypoints, ``models.path_scoring``) reads it as it reads a diffusion path.
+
+Pixels follow ``models.costmap``: ``grid[row, col]``, row 0 at the north edge, ``resolution`` cells per pixel; a
+point (x, y) in cells lies in pixel (rows - 1 - y // resolution, x // resolution).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .diffusion.geometry import PathGeometry
+
+# [O] A price of 0.3 per cell travelled, chosen by how the low level fares on the routes (validation seeds 2,000,001+,
+# benchmarks/RESULTS.md, "classical planner"). A learned costmap is a heat map of the risk events its rollouts met:
+# 0 where they never went, which is no evidence of safety. The near-pure-risk optimum (price 0.001) runs there and is
+# detected 2.4 times as often as Diffusion-RL-Map's path (42.2 against 17.3 per Prisoner episode, success 0.85). At
+# 0.3 the route keeps near the short way round and still bends around the hot spots: 25.8 detections in Prisoner and
+# 152 in Narco (Diffusion-RL-Map: 17.3 and 168), success 1.00 in both; 0.1 gave 25.9 and 163.
+LENGTH_WEIGHT = 0.3
+
+# The 16 moves: (d_row, d_col), and for each the two pixels a knight move passes between (the adjacent moves use
+# their own end twice, so one loop serves both).
+_MOVES = np.array([(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1),
+                   (-1, -2), (-1, 2), (1, -2), (1, 2), (-2, -1), (-2, 1), (2, -1), (2, 1)], dtype=np.int64)
+
+
+def _between(dr: int, dc: int) -> tuple[tuple[int, int], tuple[int, int]]:
+    if abs(dr) + abs(dc) < 3:
+        return (dr, dc), (dr, dc)
+    if abs(dc) == 2:
+        return (0, dc // 2), (dr, dc // 2)
+    return (dr // 2, 0), (dr // 2, dc)
+
+
+_VIA = np.array([[*a, *b] for a, b in (_between(int(r), int(c)) for r, c in _MOVES)], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class GridRoute:
+    """One route per target: ``paths`` (k, W, 2) cells (NaN rows where a target cannot be reached), ``reached`` (k,),
+    ``objective`` (k,) the line integral of cost + LENGTH_WEIGHT of the returned waypoints, and the search's own
+    optimum on the pixel graph (``grid_objective``, k), which the pulled path may beat by cutting the grid's corners."""
+
+    paths: np.ndarray
+    reached: np.ndarray
+    objective: np.ndarray
+    grid_objective: np.ndarray
+
+
+def pixel_of(point: np.ndarray, rows: int, cols: int, resolution: float) -> tuple[int, int]:
+    """(row, col) of the pixel a point in cells lies in, clipped into the grid."""
+    return (min(max(rows - 1 - int(point[1] // resolution), 0), rows - 1),
+            min(max(int(point[0] // resolution), 0), cols - 1))
+
+
+def blocked_pixels(geometry: PathGeometry, shape: tuple[int, int], resolution: float,
+                   extra: np.ndarray | None = None) -> np.ndarray:
+    """Pixels a route may not enter: those whose centre lies within the validity clearance of an obstacle disc or of
+    land (``PathGeometry.clearance``'s rules), widened by three quarters of a pixel so that a segment between free
+    pixel centres stays clear, plus ``extra`` (the impassable zones' pixels)."""
+    rows, cols = shape
+    xs = (np.arange(cols) + 0.5) * resolution
+    ys = (rows - 1 - np.arange(rows) + 0.5) * resolution
+    margin = 0.75 * resolution
+    blocked = np.zeros(shape, dtype=bool)
+    for cx, cy in geometry.circles:
+        blocked |= np.hypot(xs[None, :] - cx, ys[:, None] - cy) <= geometry.obstacle_clearance + margin
+    if geometry.land_distance is not None:
+        nx, ny = geometry.land_distance.shape
+        xi = np.clip(np.rint(xs).astype(np.int64), 0, nx - 1)
+        yi = np.clip(np.rint(ys).astype(np.int64), 0, ny - 1)
+        blocked |= geometry.land_distance[xi[None, :], yi[:, None]] <= geometry.land_clearance + margin
+    if extra is not None:
+        blocked |= extra
+    return blocked
+
+
+@njit(cache=True, nogil=True)
+def _nearest(r, c, target_r, target_c):
+    """Straight distance in pixels from (r, c) to the nearest target pixel."""
+    best = np.inf
+    for k in range(target_r.shape[0]):
+        best = min(best, math.hypot(r - target_r[k], c - target_c[k]))
+    return best
+
+
+@njit(cache=True, nogil=True)
+def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, weight, resolution):
+    """A* from one pixel until every target pixel is settled; returns (distance, parent) over the grid. The
+    heuristic, ``weight`` times the straight distance to the nearest target, never overestimates (an edge costs at
+    least ``weight`` per cell of its length), so a settled target's distance is its optimum. A blocked pixel is never
+    entered, except a target itself; the start may lie on one."""
+    rows, cols = cost.shape
+    n = rows * cols
+    dist = np.full(n, np.inf)
+    parent = np.full(n, -1, np.int64)
+    done = np.zeros(n, np.bool_)
+    is_target = np.zeros(n, np.bool_)
+    for k in range(target_r.shape[0]):
+        is_target[target_r[k] * cols + target_c[k]] = True
+    left = 0
+    for k in range(n):
+        if is_target[k]:
+            left += 1
+    cap = 16 * n + 16
+    heap_key = np.empty(cap)
+    heap_node = np.empty(cap, np.int64)
+    size = 0
+    s = start_r * cols + start_c
+    dist[s] = 0.0
+    heap_key[0] = _nearest(start_r, start_c, target_r, target_c) * resolution * weight
+    heap_node[0] = s
+    size = 1
+    lengths = np.empty(moves.shape[0])
+    for m in range(moves.shape[0]):
+        lengths[m] = math.hypot(moves[m, 0], moves[m, 1]) * resolution
+    while size > 0 and left > 0:
+        u = heap_node[0]
+        size -= 1
+        if size > 0:  # sift the last entry down from the root
+            k_last, n_last = heap_key[size], heap_node[size]
+            i = 0
+            while True:
+                child = 2 * i + 1
+                if child >= size:
+                    break
+                if child + 1 < size and heap_key[child + 1] < heap_key[child]:
+                    child += 1
+                if heap_key[child] >= k_last:
+                    break
+                heap_key[i] = heap_key[child]
+                heap_node[i] = heap_node[child]
+                i = child
+            heap_key[i] = k_last
+            heap_node[i] = n_last
+        if done[u]:
+            continue
+        done[u] = True
+        if is_target[u]:
+            left -= 1
+        ur, uc = u // cols, u % cols
+        if blocked[ur, uc] and u != s:
+            continue  # a target inside the blocked margin: reached, but no route goes on through it
+        for m in range(moves.shape[0]):
+            vr, vc = ur + moves[m, 0], uc + moves[m, 1]
+            if vr < 0 or vr >= rows or vc < 0 or vc >= cols:
+                continue
+            v = vr * cols + vc
+            if done[v] or (blocked[vr, vc] and not is_target[v]):
+                continue
+            ar, ac, br, bc = ur + via[m, 0], uc + via[m, 1], ur + via[m, 2], uc + via[m, 3]
+            if (blocked[ar, ac] and not is_target[ar * cols + ac]) or (blocked[br, bc]
+                                                                        and not is_target[br * cols + bc]):
+                continue
+            w = lengths[m] * (0.25 * (cost[ur, uc] + cost[ar, ac] + cost[br, bc] + cost[vr, vc]) + weight)
+            nd = dist[u] + w
+            if nd < dist[v]:
+                dist[v] = nd
+                parent[v] = u
+                nd += _nearest(vr, vc, target_r, target_c) * resolution * weight  # the heap orders by f = g + h
+                i = size  # sift up
+                size += 1
+                while i > 0:
+                    p = (i - 1) // 2
+                    if heap_key[p] <= nd:
+                        break
+                    heap_key[i] = heap_key[p]
+                    heap_node[i] = heap_node[p]
+                    i = p
+                heap_key[i] = nd
+                heap_node[i] = v
+    return dist, parent
+
+
+@njit(cache=True, nogil=True)
+def _segment(cost, blocked, x0, y0, x1, y1, weight, resolution, check):
+    """Line integral of cost + weight along one segment, sampled every half pixel at the midpoints of its pieces;
+    inf if ``check`` and a sample falls on a blocked pixel (the segment's own end pixels excepted)."""
+    rows, cols = cost.shape
+    length = math.hypot(x1 - x0, y1 - y0)
+    if length == 0.0:
+        return 0.0
+    steps = max(1, int(math.ceil(length / (0.5 * resolution))))
+    r0 = min(max(rows - 1 - int(y0 // resolution), 0), rows - 1)
+    c0 = min(max(int(x0 // resolution), 0), cols - 1)
+    r1 = min(max(rows - 1 - int(y1 // resolution), 0), rows - 1)
+    c1 = min(max(int(x1 // resolution), 0), cols - 1)
+    total = 0.0
+    for k in range(steps):
+        t = (k + 0.5) / steps
+        x = x0 + (x1 - x0) * t
+        y = y0 + (y1 - y0) * t
+        r = min(max(rows - 1 - int(y // resolution), 0), rows - 1)
+        c = min(max(int(x // resolution), 0), cols - 1)
+        if check and blocked[r, c] and not (r == r0 and c == c0) and not (r == r1 and c == c1):
+            return np.inf
+        total += cost[r, c] + weight
+    return total * length / steps
+
+
+@njit(cache=True, nogil=True)
+def _integrals(paths, cost, weight, resolution):
+    out = np.zeros(paths.shape[0])
+    dummy = np.zeros((1, 1), np.bool_)
+    for b in range(paths.shape[0]):
+        for i in range(paths.shape[1] - 1):
+            out[b] += _segment(cost, dummy, paths[b, i, 0], paths[b, i, 1], paths[b, i + 1, 0], paths[b, i + 1, 1],
+                               weight, resolution, False)
+    return out
+
+
+def line_integral(paths: np.ndarray, grid: np.ndarray, resolution: float,
+                  weight: float = LENGTH_WEIGHT) -> np.ndarray:
+    """Per path (N, W, 2): the line integral of ``grid + weight`` along its segments, in cells, sampled every half
+    pixel: the measure the benchmark holds every planner's answer to, the classical planner's own included."""
+    return _integrals(np.ascontiguousarray(paths, dtype=np.float64), np.ascontiguousarray(grid, dtype=np.float64),
+                      float(weight), float(resolution))
+
+
+@njit(cache=True, nogil=True)
+def _pull(points, cost, blocked, weight, resolution, slack):
+    """String pulling: from each kept point, jump to the farthest later point whose direct segment is clear and
+    costs at most (1 + slack) times the stretch of path it replaces. Returns the kept indices."""
+    n = points.shape[0]
+    along = np.zeros(n)  # objective from point 0 along the pixel path
+    for i in range(1, n):
+        along[i] = along[i - 1] + _segment(cost, blocked, points[i - 1, 0], points[i - 1, 1], points[i, 0],
+                                           points[i, 1], weight, resolution, False)
+    kept = [0]
+    i = 0
+    while i < n - 1:
+        best = i + 1
+        for j in range(n - 1, i + 1, -1):
+            direct = _segment(cost, blocked, points[i, 0], points[i, 1], points[j, 0], points[j, 1], weight,
+                              resolution, True)
+            if direct <= (along[j] - along[i]) * (1.0 + slack) + 1e-12:
+                best = j
+                break
+        kept.append(best)
+        i = best
+    return np.array(kept, np.int64)
+
+
+def spread(polyline: np.ndarray, count: int) -> np.ndarray:
+    """``count`` waypoints on a polyline that keep its corners: each edge gets a share of the ``count - 1`` segments
+    in proportion to its length (largest remainder, at least one each), split evenly. A polyline with more corners
+    than ``count`` is cut down to its ``count`` most turning ones first (the caller checks the result)."""
+    pts = np.asarray(polyline, dtype=np.float64)
+    while len(pts) > count:  # drop the corner whose removal shortens the path least
+        a, b, c = pts[:-2], pts[1:-1], pts[2:]
+        gain = np.hypot(*(b - a).T) + np.hypot(*(c - b).T) - np.hypot(*(c - a).T)
+        pts = np.delete(pts, 1 + int(np.argmin(gain)), axis=0)
+    edges = np.hypot(*np.diff(pts, axis=0).T)
+    segments = count - 1
+    share = np.ones(len(edges), dtype=np.int64)
+    extra = segments - len(edges)
+    if extra > 0:
+        want = edges / max(edges.sum(), 1e-9) * segments - 1.0
+        base = np.floor(np.maximum(want, 0.0)).astype(np.int64)
+        while base.sum() > extra:
+            base[int(np.argmax(base))] -= 1
+        share += base
+        rest = extra - int(base.sum())
+        if rest:
+            share[np.argsort(-(want - base), kind="stable")[:rest]] += 1
+    out = [pts[0]]
+    for (p, q), k in zip(itertools.pairwise(pts), share, strict=True):
+        for s in range(1, k + 1):
+            out.append(p + (q - p) * s / k)
+    return np.array(out)
+
+
+# [O] The search runs on pixels pooled so that it sees about 20,000 of them (Prisoner's 243 x 243 in 2 x 2 blocks,
+# Narco's 354 x 789 in 4 x 4, the harbour's 120 x 160 as they are). The straightening that follows reads the full
+# grid, so the route's corners and its cost are the full grid's: over 40 Prisoner requests the mean objective moved
+# by 0.1 % from the full-grid search, which took 22 ms against 8 (benchmarks/fallback_planner.py).
+SEARCH_PIXELS = 20_000
+# A route with more corners than the planner has waypoints is straightened again, trading up to this much more
+# objective per shortcut, before corners are dropped outright (which can cross an obstacle; the caller checks).
+_LOOSER = (0.05, 0.1, 0.25, 0.5, 1.0, np.inf)
+
+
+def search_factor(shape: tuple[int, int]) -> int:
+    """How many pixels on a side the search pools into one (1: the costmap's own)."""
+    return max(1, round(math.sqrt(shape[0] * shape[1] / SEARCH_PIXELS)))
+
+
+def pooled(grid: np.ndarray, blocked: np.ndarray, factor: int) -> tuple[np.ndarray, np.ndarray]:
+    """``factor`` x ``factor`` blocks: the mean cost of each, blocked where any of its pixels is (so a segment
+    between free block centres crosses only free pixels). Edge blocks are padded with their edge pixels."""
+    if factor == 1:
+        return grid, blocked
+    rows, cols = grid.shape
+    pr, pc = -rows % factor, -cols % factor
+    g = np.pad(grid, ((0, pr), (0, pc)), mode="edge").reshape(-1, factor, (cols + pc) // factor, factor)
+    b = np.pad(blocked, ((0, pr), (0, pc)), mode="edge").reshape(g.shape)
+    return np.ascontiguousarray(g.mean(axis=(1, 3))), np.ascontiguousarray(b.any(axis=(1, 3)))
+
+
+def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start: np.ndarray, targets: np.ndarray,
+                 num_waypoints: int, weight: float = LENGTH_WEIGHT, slack: float = 0.02,
+                 factor: int | None = None) -> GridRoute:
+    """The cheapest route from ``start`` to each of ``targets`` (cells) on ``grid`` around ``blocked`` pixels, as
+    ``num_waypoints`` waypoints with exact endpoints. The search runs on blocks of ``factor`` pixels a side (default
+    ``search_factor``; 1 for the costmap's own pixels), the straightening and the objective on the full grid."""
+    grid = np.ascontiguousarray(grid, dtype=np.float64)
+    factor = search_factor(grid.shape) if factor is None else int(factor)
+    coarse, coarse_blocked = pooled(grid, blocked, factor)
+    rows, cols = coarse.shape
+    step = resolution * factor
+    # Pooled rows count from the north edge of a grid padded at the south: a block's centre in cells is
+    # ((col + 0.5) * step, height_padded - (row + 0.5) * step), with height_padded = rows * step.
+    top = grid.shape[0] * resolution
+
+    def block_of(p: np.ndarray) -> tuple[int, int]:
+        return (min(max(int((top - p[1]) // step), 0), rows - 1), min(max(int(p[0] // step), 0), cols - 1))
+
+    targets = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+    sr, sc = block_of(start)
+    tp = np.array([block_of(t) for t in targets], dtype=np.int64).reshape(-1, 2)
+    dist, parent = _search(coarse, coarse_blocked, sr, sc, tp[:, 0].copy(), tp[:, 1].copy(), _MOVES, _VIA,
+                           float(weight), float(step))
+    k = len(targets)
+    paths = np.full((k, num_waypoints, 2), np.nan)
+    reached = np.zeros(k, dtype=bool)
+    grid_obj = np.full(k, np.inf)
+    for t, (tr, tc) in enumerate(tp):
+        node = int(tr) * cols + int(tc)
+        if not np.isfinite(dist[node]):
+            continue
+        chain = [node]
+        while chain[-1] != sr * cols + sc:
+            chain.append(int(parent[chain[-1]]))
+        chain.reverse()
+        rr, cc = np.divmod(np.array(chain, dtype=np.int64), cols)
+        pts = np.stack([(cc + 0.5) * step, top - (rr + 0.5) * step], axis=1)
+        pts[0], pts[-1] = start, targets[t]
+        if len(pts) == 1:
+            pts = np.stack([start, targets[t]])
+        for give in (slack, *_LOOSER):  # fewer corners than waypoints, each segment still clear
+            kept = _pull(pts, grid, blocked, float(weight), float(resolution), float(give))
+            if len(kept) <= num_waypoints:
+                break
+        paths[t] = spread(pts[kept], num_waypoints)
+        reached[t] = True
+        grid_obj[t] = dist[node]
+    objective = np.full(k, np.inf)
+    if reached.any():
+        objective[reached] = line_integral(paths[reached], grid, resolution, weight)
+    return GridRoute(paths, reached, objective, grid_obj)
+
+
+# [O] The bounds past which a sampled path counts as much worse than the classical route: an objective 10 % above the
+# cheapest route's (the issue's goal for the median; the measured share of requests that then fall back is in
+# benchmarks/RESULTS.md), or a path 1.5 times as long as the route to the same hideout (the absurd paths of the
+# issue were 1.56 times the straight distance; the training paths' 99th-percentile detour is 1.47 in Prisoner).
+COST_RATIO = 1.10
+LENGTH_RATIO = 1.5
+
+
+def polyline_length(paths: np.ndarray) -> np.ndarray:
+    """(N, W, 2) -> (N,) summed segment lengths."""
+    return np.hypot(*np.diff(np.asarray(paths, dtype=np.float64), axis=1).transpose(2, 0, 1)).sum(axis=1)
+
+
+def shortfall(path: np.ndarray, hideout: int, route: GridRoute, usable: np.ndarray, grid: np.ndarray,
+              resolution: float) -> str | None:
+    """Why a sampled ``path`` (W, 2) to ``hideout`` is much worse than the classical routes (those where ``usable``),
+    or None when it is not."""
+    if not usable.any():
+        return None
+    objective = float(line_integral(path[None], grid, resolution)[0])
+    best = float(route.objective[usable].min())
+    if objective > COST_RATIO * best:
+        return (f"the best sampled path's objective is {objective / best:.2f} times the classical route's "
+                f"(bound {COST_RATIO:g})")
+    if usable[hideout]:
+        length, ref = float(polyline_length(path[None])[0]), float(polyline_length(route.paths[hideout:hideout + 1])[0])
+        if length > LENGTH_RATIO * ref:
+            return (f"the best sampled path is {length / ref:.2f} times as long as the classical route to the same "
+                    f"hideout (bound {LENGTH_RATIO:g})")
+    return None
