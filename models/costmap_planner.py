@@ -366,9 +366,11 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
 
 
 # [O] The bounds past which a sampled path counts as much worse than the classical route: an objective 10 % above the
-# cheapest route's (the issue's goal for the median; the measured share of requests that then fall back is in
-# benchmarks/RESULTS.md), or a path 1.5 times as long as the route to the same hideout (the absurd paths of the
-# issue were 1.56 times the straight distance; the training paths' 99th-percentile detour is 1.47 in Prisoner).
+# cheapest route's (the issue's goal for the median), or a path 1.5 times as long as the route to the same hideout
+# (the absurd paths of the issue were 1.56 times the straight distance; the training paths' 99th-percentile detour is
+# 1.47 in Prisoner), or a route that is no longer (within 10 %) yet at least 10 % cheaper on the costmap alone. The
+# objective's price per cell outweighs most risk (the game chose it so), so the third rule is what catches a sampled
+# path across a costly zone that a route of the same length goes around.
 COST_RATIO = 1.10
 LENGTH_RATIO = 1.5
 
@@ -385,13 +387,21 @@ def shortfall(path: np.ndarray, hideout: int, route: GridRoute, usable: np.ndarr
     if not usable.any():
         return None
     objective = float(line_integral(path[None], grid, resolution)[0])
-    best = float(route.objective[usable].min())
+    cheapest = int(np.flatnonzero(usable)[np.argmin(route.objective[usable])])
+    best = float(route.objective[cheapest])
     if objective > COST_RATIO * best:
         return (f"the best sampled path's objective is {objective / best:.2f} times the classical route's "
                 f"(bound {COST_RATIO:g})")
+    length = float(polyline_length(path[None])[0])
     if usable[hideout]:
-        length, ref = float(polyline_length(path[None])[0]), float(polyline_length(route.paths[hideout:hideout + 1])[0])
+        ref = float(polyline_length(route.paths[hideout:hideout + 1])[0])
         if length > LENGTH_RATIO * ref:
             return (f"the best sampled path is {length / ref:.2f} times as long as the classical route to the same "
                     f"hideout (bound {LENGTH_RATIO:g})")
+    risk = float(line_integral(path[None], grid, resolution, 0.0)[0])
+    ref_risk = float(line_integral(route.paths[cheapest:cheapest + 1], grid, resolution, 0.0)[0])
+    ref_length = float(polyline_length(route.paths[cheapest:cheapest + 1])[0])
+    if risk > COST_RATIO * ref_risk and ref_length <= COST_RATIO * length:
+        return (f"the classical route is no longer and the best sampled path's cost is "
+                f"{risk / max(ref_risk, 1e-12):.2f} times its (bound {COST_RATIO:g})")
     return None

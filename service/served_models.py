@@ -22,7 +22,7 @@ import models
 from models.checkpoint import CheckpointError, checkpoint_dir
 from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid
 from models.costmap_calibration import calibration_path
-from models.costmap_planner import blocked_pixels
+from models.costmap_planner import blocked_pixels, plan_on_grid
 from models.diffusion.planner import DiffusionPlanner
 from models.training_support import TrainingSupport, load_support
 from sim.domains import BUNDLE_WORLD, DomainConfig, WorldFileError, get_domain, load_world
@@ -180,6 +180,8 @@ class ServedModels:
         dom = ServedDomain(cfg, world, planner, ObservationReader.for_domain(cfg), default, policies, manifest,
                            calibration=load_calibration(cfg, default), support=load_support(cfg.name))
         dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
+        plan_on_grid(np.zeros((3, 3)), np.zeros((3, 3), bool), 1.0, np.array([0.5, 0.5]), np.array([[2.5, 2.5]]),
+                     planner.num_waypoints)  # the classical planner's kernels compiled (or read from numba's cache)
         return dom
 
     def reload(self, name: str) -> ServedDomain:

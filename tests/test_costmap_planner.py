@@ -1,0 +1,129 @@
+"""The classical planner (``models.costmap_planner``) and the training support (``models.training_support``)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from models.costmap_planner import (
+    COST_RATIO,
+    LENGTH_WEIGHT,
+    blocked_pixels,
+    line_integral,
+    plan_on_grid,
+    polyline_length,
+    pooled,
+    shortfall,
+    spread,
+)
+from models.dataset import episode_conditions
+from models.diffusion.geometry import PathGeometry
+from models.training_support import load_support
+from sim.domains import get_domain
+
+RES = 10.0
+
+
+def _open(rows: int = 60, cols: int = 80) -> tuple[np.ndarray, np.ndarray]:
+    return np.zeros((rows, cols)), np.zeros((rows, cols), dtype=bool)
+
+
+def test_on_an_empty_grid_the_route_is_the_straight_line() -> None:
+    grid, blocked = _open()
+    start, goal = np.array([15.0, 25.0]), np.array([765.0, 555.0])
+    route = plan_on_grid(grid, blocked, RES, start, goal[None], 10, factor=1)
+    assert route.reached.all()
+    straight = float(np.hypot(*(goal - start)))
+    assert polyline_length(route.paths)[0] == pytest.approx(straight, rel=1e-6)
+    assert route.objective[0] == pytest.approx(LENGTH_WEIGHT * straight, rel=1e-6)
+    assert np.array_equal(route.paths[0, 0], start) and np.array_equal(route.paths[0, -1], goal)
+    gaps = np.hypot(*np.diff(route.paths[0], axis=0).T)
+    assert gaps.max() - gaps.min() < 1e-6  # evenly spaced: the paper's scoring reads it as a line integral
+
+
+def test_a_wall_is_passed_through_its_gap_and_never_crossed() -> None:
+    grid, blocked = _open()
+    blocked[:, 40] = True
+    blocked[5:7, 40] = False  # the gap, near the north edge (rows count from the north)
+    route = plan_on_grid(grid, blocked, RES, np.array([100.0, 300.0]), np.array([[700.0, 300.0]]), 10, factor=1)
+    path = route.paths[0]
+    dense = np.concatenate([np.linspace(a, b, 200) for a, b in itertools.pairwise(path)])
+    rows = (60 - 1 - dense[:, 1] // RES).astype(int)
+    cols = (dense[:, 0] // RES).astype(int)
+    assert not blocked[rows, cols].any()
+    assert rows[np.argmin(np.abs(cols - 40))] in (5, 6)
+
+
+def test_risk_is_avoided_when_the_detour_is_cheaper_and_taken_when_not() -> None:
+    grid, blocked = _open()
+    grid[:, 38:42] = 1.0  # a risky band north to south, no gap
+    grid[50:, 38:42] = 0.0  # except in the south
+    start, goal = np.array([100.0, 450.0]), np.array([700.0, 450.0])
+    # At 0.01 per cell, 700 cells of detour (7) are cheaper than 40 cells of risk 1 (40): down to the safe crossing.
+    around = plan_on_grid(grid, blocked, RES, start, goal[None], 10, factor=1, weight=0.01)
+    assert around.paths[0, :, 1].min() < 100
+    # At the default 0.3 per cell the detour costs 210: straight across.
+    through = plan_on_grid(grid, blocked, RES, start, goal[None], 10, factor=1)
+    assert polyline_length(through.paths)[0] < 1.01 * 600
+    assert around.objective[0] < line_integral(through.paths, grid, RES, 0.01)[0]
+    assert through.objective[0] < line_integral(around.paths, grid, RES)[0]
+
+
+def test_an_unreachable_target_is_reported_not_invented() -> None:
+    grid, blocked = _open()
+    blocked[:, 40] = True
+    route = plan_on_grid(grid, blocked, RES, np.array([100.0, 300.0]), np.array([[700.0, 300.0], [200.0, 100.0]]), 10)
+    assert route.reached.tolist() == [False, True] and np.isnan(route.paths[0]).all()
+
+
+def test_pooling_keeps_blocked_blocks_and_mean_costs() -> None:
+    grid, blocked = _open(5, 5)
+    grid[0, 0], blocked[4, 4] = 4.0, True
+    g, b = pooled(grid, blocked, 2)
+    assert g.shape == (3, 3) and g[0, 0] == 1.0 and b[2, 2] and b.sum() == 1
+
+
+def test_spread_keeps_corners_and_gives_long_edges_more_waypoints() -> None:
+    corner = np.array([[0.0, 0.0], [900.0, 0.0], [900.0, 100.0]])
+    out = spread(corner, 10)
+    assert len(out) == 10 and any(np.array_equal(p, [900.0, 0.0]) for p in out)
+    assert sum(p[1] == 0.0 for p in out) == 9  # nine of ten on the long edge (the corner included)
+
+
+def test_shortfall_names_a_much_worse_path_and_passes_a_good_one() -> None:
+    grid, blocked = _open()
+    start, goal = np.array([100.0, 300.0]), np.array([700.0, 300.0])
+    route = plan_on_grid(grid, blocked, RES, start, goal[None], 10)
+    usable = np.array([True])
+    assert shortfall(route.paths[0], 0, route, usable, grid, RES) is None
+    zigzag = np.linspace(start, goal, 10)
+    zigzag[1:-1:2, 1] += 250.0
+    reason = shortfall(zigzag, 0, route, usable, grid, RES)
+    assert reason is not None and f"bound {COST_RATIO:g}" in reason
+
+
+@pytest.mark.parametrize("domain", ["prisoner_escape", "narco_interdiction"])
+def test_the_paper_domains_routes_keep_the_planners_clearance(domain: str) -> None:
+    from models import load_planner
+
+    cfg = get_domain(domain)
+    planner = load_planner(domain)
+    geometry: PathGeometry = planner.geometry
+    rows, cols = int(np.ceil(cfg.height / RES)), int(np.ceil(cfg.width / RES))
+    blocked = blocked_pixels(geometry, (rows, cols), RES)
+    starts, hideouts, _ = episode_conditions(cfg, np.arange(5_000_000, 5_000_008))
+    for s, h in zip(starts, hideouts, strict=True):
+        route = plan_on_grid(np.full((rows, cols), 0.01), blocked, RES, s, h, planner.num_waypoints)
+        assert route.reached.all() and (geometry.clearance(route.paths) > 0).all()
+
+
+def test_training_support_holds_its_own_requests_and_names_what_lies_outside() -> None:
+    cfg = get_domain("prisoner_escape")
+    support = load_support("prisoner_escape")
+    assert support is not None
+    starts, hideouts, _ = episode_conditions(cfg, np.arange(0, 20))  # training seeds
+    assert all(support.outside(s, h) is None for s, h in zip(starts, hideouts, strict=True))
+    assert "start (200, 200)" in (support.outside(np.array([200.0, 200.0]), hideouts[0]) or "")
+    assert "hideouts.1" in (support.outside(starts[0], np.array([hideouts[0, 0], [1200.0, 1200.0]])) or "")
