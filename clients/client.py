@@ -23,7 +23,7 @@ from pydantic import BaseModel
 
 from service.schemas.costmap import CostmapInfo, ZoneIn
 from service.schemas.domain import DomainInfo
-from service.schemas.episode import ActResponse, Episode, StepResponse
+from service.schemas.episode import ActResponse, Episode, EpisodePlanSwitch, StepResponse
 from service.schemas.path import PathScore, PathScoreRequest
 from service.schemas.plan import PlanRequest, PlanResponse
 
@@ -82,6 +82,18 @@ def _plan_body(domain: str, start: Point, hideouts: Sequence[Point], num_samples
     return PlanRequest(domain=domain, start=start, hideouts=list(hideouts), num_samples=num_samples,
                        costmap_id=costmap_id, seed=seed, return_candidates=return_candidates, planner=planner
                        ).model_dump(mode="json", exclude_none=True)
+
+
+def _replan_body(domain: str, plan_id: str, position: Point, waypoint_index: int | None,
+                 hideouts: Sequence[Point] | None, seed: int | None, planner: str) -> dict[str, Any]:
+    return PlanRequest(domain=domain, start=position, from_plan_id=plan_id, waypoint_index=waypoint_index,
+                       hideouts=list(hideouts) if hideouts is not None else None, seed=seed, planner=planner
+                       ).model_dump(mode="json", exclude_none=True)
+
+
+def _switch_body(plan_id: str, waypoint_index: int | None) -> dict[str, Any]:
+    return EpisodePlanSwitch(plan_id=plan_id, waypoint_index=waypoint_index).model_dump(mode="json",
+                                                                                        exclude_none=True)
 
 
 class _Base:
@@ -196,6 +208,18 @@ class PlannerClient(_Base):
         body = _episode_body(domain, view, plan_id, waypoints, seed, deterministic)
         return self._get(Episode, "POST", "/v1/episodes", json=body)
 
+    def replan(self, domain: str, plan_id: str, position: Point, waypoint_index: int | None = None,
+               hideouts: Sequence[Point] | None = None, seed: int | None = None,
+               planner: str = "auto") -> PlanResponse:
+        """A plan that goes on from ``position`` against the latest costmap, with the old path's rest scored too."""
+        return self._get(PlanResponse, "POST", "/v1/plan",
+                         json=_replan_body(domain, plan_id, position, waypoint_index, hideouts, seed, planner))
+
+    def switch_plan(self, episode_id: str, plan_id: str, waypoint_index: int | None = None) -> Episode:
+        """Have a served episode follow another plan from now on, without restarting it."""
+        return self._get(Episode, "PUT", f"/v1/episodes/{episode_id}/plan",
+                         json=_switch_body(plan_id, waypoint_index))
+
     def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
         return self._get(StepResponse, "POST", f"/v1/episodes/{episode_id}/step",
                          json={"observation": [float(v) for v in observation]})
@@ -263,6 +287,17 @@ class AsyncPlannerClient(_Base):
                              deterministic: bool = False) -> Episode:
         body = _episode_body(domain, view, plan_id, waypoints, seed, deterministic)
         return Episode.model_validate((await self._request("POST", "/v1/episodes", json=body)).json())
+
+    async def replan(self, domain: str, plan_id: str, position: Point, waypoint_index: int | None = None,
+                     hideouts: Sequence[Point] | None = None, seed: int | None = None,
+                     planner: str = "auto") -> PlanResponse:
+        body = _replan_body(domain, plan_id, position, waypoint_index, hideouts, seed, planner)
+        return PlanResponse.model_validate((await self._request("POST", "/v1/plan", json=body)).json())
+
+    async def switch_plan(self, episode_id: str, plan_id: str, waypoint_index: int | None = None) -> Episode:
+        body = _switch_body(plan_id, waypoint_index)
+        return Episode.model_validate((await self._request("PUT", f"/v1/episodes/{episode_id}/plan",
+                                                           json=body)).json())
 
     async def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
         r = await self._request("POST", f"/v1/episodes/{episode_id}/step",

@@ -25,13 +25,14 @@ from numba import njit
 
 from .diffusion.geometry import PathGeometry
 
-# [O] A price of 0.3 per cell travelled, chosen by how the low level fares on the routes (validation seeds 2,000,001+,
-# benchmarks/RESULTS.md, "classical planner"). A learned costmap is a heat map of the risk events its rollouts met:
-# 0 where they never went, which is no evidence of safety. The near-pure-risk optimum (price 0.001) runs there and is
-# detected 2.4 times as often as Diffusion-RL-Map's path (42.2 against 17.3 per Prisoner episode, success 0.85). At
-# 0.3 the route keeps near the short way round and still bends around the hot spots: 25.8 detections in Prisoner and
-# 152 in Narco (Diffusion-RL-Map: 17.3 and 168), success 1.00 in both; 0.1 gave 25.9 and 163.
-LENGTH_WEIGHT = 0.3
+# [O] A price of 1 per cell travelled, chosen by how the low level fares on the routes (validation seeds 2,000,001+,
+# 100 episodes per domain, global view; benchmarks/RESULTS.md, "Who answers a plan"). A learned costmap is a heat map
+# of the risk events its rollouts met: 0 where they never went, which is no evidence of safety. The near-pure-risk
+# optimum (0.001 per cell) runs there and is detected 36.2 times per Prisoner episode (success 0.89) against
+# Diffusion-RL-Map's 17.3. Of the prices 0.001 to 1, 1 gave the best summed score over the two paper domains
+# (21.4 in Prisoner, -97.3 in Narco; 0.3 gave 22.1 and -102.7): the route keeps to the short way round, and the
+# costmap's risk (at most 1 per cell) still bends it around the hot spots and the users' zones.
+LENGTH_WEIGHT = 1.0
 
 # The 16 moves: (d_row, d_col), and for each the two pixels a knight move passes between (the adjacent moves use
 # their own end twice, so one loop serves both).

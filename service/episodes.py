@@ -140,6 +140,25 @@ class Episodes:
         self.store.put_episode(ep)
         return Episode.model_validate(ep.body())
 
+    def switch_plan(self, eid: str, plan_id: str, waypoint_index: int | None = None) -> Episode:
+        """Follow another plan from now on (a replanned one) without restarting: the steps, the seed and the noise
+        stream go on; the waypoint bookkeeping starts on the new path. A step that read the episode before the
+        switch does not write after it (compare-and-swap on the path version), and vice versa: 409 then."""
+        ep = self.get(eid)
+        plan = self.planning.get(plan_id)
+        if plan.domain != ep.domain:
+            raise invalid("plan_domain", f"plan {plan_id!r} is for {plan.domain!r}, the episode for {ep.domain!r}",
+                          "plan_id")
+        path = [(float(x), float(y)) for x, y in plan.best.waypoints]
+        k = 1 if waypoint_index is None else waypoint_index
+        if not 1 <= k < len(path):
+            raise invalid("invalid_request", f"waypoint_index must lie in 1..{len(path) - 1}", "waypoint_index")
+        after = replace(ep, waypoints=path, waypoint_index=k, finished=False, path_version=ep.path_version + 1)
+        if not self.store.advance_episodes([(ep.steps, after)], [ep.path_version])[0]:
+            raise HttpError(409, "episode_conflict", f"episode {eid!r} was stepped, switched or ended by another "
+                            "request meanwhile; the switch did not happen", None)
+        return Episode.model_validate(after.body())
+
     def get(self, eid: str) -> EpisodeRecord:
         ep = self.store.get_episode(eid)
         if ep is None:

@@ -26,10 +26,10 @@ from models.path_scoring import path_costs, rank
 from .batching import MicroBatcher, groups, split_rows
 from .config import Settings
 from .costmaps import Costmaps, blocked_by, default_costmap_id, zone_mask, zones_cut
-from .errors import invalid, not_found
+from .errors import HttpError, invalid, not_found
 from .records import PlanRecord
 from .schemas.costmap import Zone
-from .schemas.plan import Candidate, PlanRequest, PlanResponse, Timings
+from .schemas.plan import Candidate, PlanRequest, PlanResponse, Replanned, Timings
 from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .telemetry import Telemetry
@@ -204,7 +204,10 @@ class Planning:
                     smp = samples[k] = fallback
                     (cost, length), = self.score([job], [fallback])
                     ok = usable
-                    order = rank(cost, length, ok)
+            if classical is not None and smp is classical[1]:
+                # the classical routes rank by their own objective: by the costmap alone, a long route through
+                # riskless pixels to a far hideout would beat a short one to a near hideout
+                order = rank(classical[0].objective, length, ok)
             planner = "diffusion" if reason is None else "fallback"
             scored = (smp, cost, length, ok, job)
             cands = [candidate(scored, i) for i in (order if job.all_candidates else order[:1])]
@@ -242,12 +245,16 @@ class Planning:
         n = req.num_samples if req.num_samples is not None else s.default_samples
         if n > s.max_samples:
             raise invalid("too_many_samples", f"num_samples {n} exceeds the limit {s.max_samples}", "num_samples")
-        if len(req.hideouts) > s.max_hideouts:
+        if req.hideouts is not None and len(req.hideouts) > s.max_hideouts:
             raise invalid("too_many_hideouts", f"{len(req.hideouts)} hideouts exceed the limit {s.max_hideouts}",
                           "hideouts")
+        old = self.earlier(req)
         start = dom.check_point(req.start, "start")
-        hideouts = np.stack([dom.check_point(h, f"hideouts.{i}") for i, h in enumerate(req.hideouts)])
-        cm = self.costmaps.get(req.costmap_id or default_costmap_id(req.domain))
+        wanted = req.hideouts if req.hideouts is not None else old.request["hideouts"] if old else None
+        if wanted is None:
+            raise invalid("invalid_request", "hideouts: required unless replanning with from_plan_id", "hideouts")
+        hideouts = np.stack([dom.check_point(h, f"hideouts.{i}") for i, h in enumerate(wanted)])
+        cm = self.costmaps.get(req.costmap_id or (old.costmap_id if old else default_costmap_id(req.domain)))
         if cm.domain != req.domain:
             raise invalid("costmap_domain", f"costmap {cm.id!r} belongs to {cm.domain!r}, not {req.domain!r}",
                           "costmap_id")
@@ -264,7 +271,8 @@ class Planning:
                 raise invalid("no_route", "the impassable zones " + ", ".join(repr(z.id) for z in hard) +
                               " cut every route from the start to the hideouts", "hideouts")
         res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, dom, grid, cm.resolution,
-                                                live, req.model_dump(mode="json"), cm.id, cm.version,
+                                                live, {**req.model_dump(mode="json"), "hideouts": hideouts.tolist()},
+                                                cm.id, cm.version,
                                                 req.return_candidates, req.alternatives or 0, req.best_per_hideout,
                                                 SEPARATION * max(dom.config.width, dom.config.height), cm.source,
                                                 self.outside(dom, start, hideouts, req.planner), req.planner))
@@ -275,15 +283,53 @@ class Planning:
                      + (", impassable zones included)" if hard else ")") + ", nor is a classical route")
             raise invalid("no_valid_path", tried + (f"; hideouts {cut} cannot be reached around the impassable "
                                                     f"zones, hideouts {reachable} can" if cut else ""), None)
+        replanned = self.rest_of(old, req, dom, start, grid, cm.resolution, hard) if old else None
         return PlanResponse(plan_id=res.plan_id, domain=req.domain, planner=res.planner, reason=res.reason,
                             best=res.candidates[0],
                             candidates=res.candidates if req.return_candidates else None,
                             alternatives=res.extras.alternatives if res.extras else None,
                             best_per_hideout=res.extras.best_per_hideout if res.extras else None, costmap_id=cm.id,
-                            costmap_version=cm.version,
+                            costmap_version=cm.version, replanned_from=replanned,
                             timings=Timings(sample_ms=res.sample_ms, score_ms=res.score_ms,
                                             total_ms=(time.perf_counter() - t0) * 1e3, batch_size=res.batch_size,
                                             fallback_ms=res.fallback_ms))
+
+    def earlier(self, req: PlanRequest) -> PlanRecord | None:
+        """The plan a replanning request goes on from (None when it is not replanning)."""
+        if req.from_plan_id is None:
+            if req.waypoint_index is not None:
+                raise invalid("invalid_request", "waypoint_index: only with from_plan_id", "waypoint_index")
+            return None
+        old = self.store.get_plan(req.from_plan_id)
+        if old is None:
+            raise HttpError(404, "not_found", f"plan {req.from_plan_id!r} does not exist (or has expired)",
+                            "from_plan_id")
+        if old.domain != req.domain:
+            raise invalid("plan_domain", f"plan {req.from_plan_id!r} is for {old.domain!r}, not {req.domain!r}",
+                          "from_plan_id")
+        n = len(old.best.waypoints)
+        if req.waypoint_index is not None and not 1 <= req.waypoint_index < n:
+            raise invalid("invalid_request", f"waypoint_index must lie in 1..{n - 1} (the old path's waypoints "
+                          "after its start)", "waypoint_index")
+        return old
+
+    @staticmethod
+    def rest_of(old: PlanRecord, req: PlanRequest, dom: ServedDomain, start: np.ndarray, grid: np.ndarray,
+                resolution: float, hard: list[Zone]) -> Replanned:
+        """The old path from the current position on, scored on the latest costmap: what replanning is weighed
+        against."""
+        wps = np.asarray(old.best.waypoints, dtype=np.float64)
+        k = req.waypoint_index
+        if k is None:  # the waypoint after the nearest one, unless the nearest is the hideout itself
+            k = min(int(np.argmin(np.hypot(*(wps - start).T))) + 1, len(wps) - 1)
+        rest = np.concatenate([start[None], wps[k:]])[None]
+        cost, length = path_costs(rest, grid, resolution)
+        ok = bool(dom.planner.geometry.clearance(rest)[0] > 0 and
+                  not blocked_by(rest, grid.shape, resolution, hard)[0])
+        return Replanned(plan_id=old.plan_id, costmap_version=old.costmap_version,
+                         remaining=[(float(x), float(y)) for x, y in rest[0]],
+                         remaining_cost=float(cost[0]) if ok else None, remaining_length=float(length[0]),
+                         remaining_valid=ok)
 
     @staticmethod
     def outside(dom: ServedDomain, start: np.ndarray, hideouts: np.ndarray, mode: str) -> str | None:

@@ -96,13 +96,14 @@ class EpisodeRecord:
     seed: int
     deterministic: bool
     created_at: str  # ISO 8601
+    path_version: int = 0  # +1 at every switch to a new plan: a step read before a switch must not write after it
 
     def body(self) -> dict[str, Any]:
         # Written out: dataclasses.asdict deep-copies every waypoint tuple, about a tenth of a served step's CPU.
         return {"episode_id": self.episode_id, "domain": self.domain, "view": self.view,
                 "waypoints": self.waypoints, "waypoint_index": self.waypoint_index, "finished": self.finished,
                 "policy": self.policy, "steps": self.steps, "seed": self.seed, "deterministic": self.deterministic,
-                "created_at": self.created_at}
+                "created_at": self.created_at, "path_version": self.path_version}
 
     @classmethod
     def from_body(cls, body: dict[str, Any]) -> EpisodeRecord:
@@ -110,7 +111,8 @@ class EpisodeRecord:
         return cls(body["episode_id"], body["domain"], body["view"], [(float(x), float(y)) for x, y in
                                                                       body["waypoints"]],
                    int(body["waypoint_index"]), bool(body["finished"]), body["policy"], int(body["steps"]),
-                   int(body.get("seed", 0)), bool(body.get("deterministic", False)), body.get("created_at", ""))
+                   int(body.get("seed", 0)), bool(body.get("deterministic", False)), body.get("created_at", ""),
+                   int(body.get("path_version", 0)))
 
 
 @dataclass(frozen=True)

@@ -222,15 +222,21 @@ class Store:
             row = self._db.execute("SELECT body FROM episodes WHERE id = ?", (eid,)).fetchone()
         return EpisodeRecord.from_body(json.loads(row[0])) if row else None
 
-    def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]]) -> list[bool]:
+    def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
+                         ) -> list[bool]:
         """(the step count it was read at, its new state) for a whole micro-batch of steps, in one transaction (one
-        commit instead of one per step). An update whose episode has moved on (another request stepped it
-        meanwhile) or was deleted is not applied; its entry is False."""
+        commit instead of one per step). An update whose episode has moved on (another request stepped it or
+        switched its plan meanwhile) or was deleted is not applied; its entry is False. ``path_read_at``: the path
+        version each was read at (default: the new state's own, as a step keeps it)."""
         now = datetime.now(UTC).isoformat()
-        rows = [(json.dumps(ep.body()), now, ep.episode_id, read_at) for read_at, ep in updates]
+        versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
+        rows = [(json.dumps(ep.body()), now, ep.episode_id, read_at, v)
+                for (read_at, ep), v in zip(updates, versions, strict=True)]
         with self._write(transaction=True) as db:
             return [db.execute("UPDATE episodes SET body = ?, updated_at = ? WHERE id = ? AND "
-                               "json_extract(body, '$.steps') = ?", row).rowcount == 1 for row in rows]
+                               "json_extract(body, '$.steps') = ? AND "
+                               "coalesce(json_extract(body, '$.path_version'), 0) = ?", row).rowcount == 1
+                    for row in rows]
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int) -> Purged:

@@ -60,6 +60,10 @@ def test_sync_client_round_trip(server: str) -> None:
         classical = c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, planner="fallback",
                            return_candidates=True)
         assert classical.planner == "fallback" and len(classical.candidates or []) == len(HIDEOUTS)
+        here = plan.best.waypoints[3]
+        again = c.replan("prisoner_escape", plan.plan_id, here, waypoint_index=4, seed=0)
+        assert again.replanned_from is not None and again.replanned_from.plan_id == plan.plan_id
+        assert tuple(again.best.waypoints[0]) == tuple(here) and again.replanned_from.remaining_valid
         info = c.costmap(plan.costmap_id)
         added = c.add_zone(info.id, {"shape": "circle", "center": (1000, 1600), "radius": 300}, if_match=info.etag)
         assert added.version == info.version + 1
@@ -75,6 +79,8 @@ def test_sync_client_round_trip(server: str) -> None:
         ep = c.create_episode("prisoner_escape", plan_id=plan.plan_id)
         step = c.step(ep.episode_id, obs.tolist())
         assert 0 <= step.action.speed <= 15 and step.step == 1
+        moved = c.switch_plan(ep.episode_id, again.plan_id)
+        assert moved.path_version == 1 and moved.waypoints == again.best.waypoints and moved.steps == 1
         c.end_episode(ep.episode_id)
         with pytest.raises(NotFoundError):
             c.step(ep.episode_id, obs.tolist())

@@ -64,7 +64,7 @@ def test_risk_is_avoided_when_the_detour_is_cheaper_and_taken_when_not() -> None
     # At 0.01 per cell, 700 cells of detour (7) are cheaper than 40 cells of risk 1 (40): down to the safe crossing.
     around = plan_on_grid(grid, blocked, RES, start, goal[None], 10, factor=1, weight=0.01)
     assert around.paths[0, :, 1].min() < 100
-    # At the default 0.3 per cell the detour costs 210: straight across.
+    # At the default 1 per cell the detour costs 700: straight across.
     through = plan_on_grid(grid, blocked, RES, start, goal[None], 10, factor=1)
     assert polyline_length(through.paths)[0] < 1.01 * 600
     assert around.objective[0] < line_integral(through.paths, grid, RES, 0.01)[0]
@@ -127,3 +127,16 @@ def test_training_support_holds_its_own_requests_and_names_what_lies_outside() -
     assert all(support.outside(s, h) is None for s, h in zip(starts, hideouts, strict=True))
     assert "start (200, 200)" in (support.outside(np.array([200.0, 200.0]), hideouts[0]) or "")
     assert "hideouts.1" in (support.outside(starts[0], np.array([hideouts[0, 0], [1200.0, 1200.0]])) or "")
+
+
+def test_shortfall_names_a_path_as_long_as_the_route_but_through_more_risk() -> None:
+    grid, blocked = _open()
+    grid[28:31, :] = 0.05  # a faintly risky strip, rows 28-30 (y 290 to 320), along the way east
+    start, goal = np.array([100.0, 280.0]), np.array([700.0, 280.0])
+    route = plan_on_grid(grid, blocked, RES, start, goal[None], 10)
+    assert route.paths[0, :, 1].max() < 290  # the route stays south of the strip
+    strip = np.linspace(start, goal, 10)
+    strip[1:-1, 1] = 305.0  # same start and goal, most of the way inside the strip: a few % dearer objective
+    assert line_integral(strip[None], grid, RES)[0] < COST_RATIO * route.objective[0]
+    reason = shortfall(strip, 0, route, np.array([True]), grid, RES)
+    assert reason is not None and "no longer" in reason

@@ -7,7 +7,15 @@ from ..deps import get_services, require_write
 from ..errors import invalid, not_found
 from ..fastlane import HotRoute
 from ..schemas.common import ErrorResponse
-from ..schemas.episode import ActRequest, ActResponse, Episode, EpisodeCreate, StepRequest, StepResponse
+from ..schemas.episode import (
+    ActRequest,
+    ActResponse,
+    Episode,
+    EpisodeCreate,
+    EpisodePlanSwitch,
+    StepRequest,
+    StepResponse,
+)
 from ..validation import JsonRoute
 
 router = APIRouter(prefix="/v1", tags=["episodes"], route_class=JsonRoute)
@@ -39,6 +47,13 @@ async def step(episode_id: str, body: StepRequest, services: Services = Depends(
 
 
 router.include_router(_hot)
+
+
+@router.put("/episodes/{episode_id}/plan", response_model=Episode, dependencies=[Depends(require_write)],
+            responses={**ERRORS, 409: {"model": ErrorResponse, "description": "stepped or switched meanwhile"}})
+async def switch_plan(episode_id: str, body: EpisodePlanSwitch, services: Services = Depends(get_services)) -> Episode:
+    """Follow another plan from now on, without restarting the episode (its steps and seed go on)."""
+    return services.episodes.switch_plan(episode_id, body.plan_id, body.waypoint_index)
 
 
 @router.delete("/episodes/{episode_id}", status_code=204, dependencies=[Depends(require_write)], responses=ERRORS)

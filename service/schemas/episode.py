@@ -24,6 +24,12 @@ class EpisodeCreate(BaseModel):
         return self
 
 
+class EpisodePlanSwitch(BaseModel):
+    plan_id: str = Field(description="the plan to follow from now on (typically one replanned with from_plan_id)")
+    waypoint_index: int | None = Field(None, ge=1, strict=True, description="the new path's waypoint to head for "
+                                       "(default 1, the first after its start)")
+
+
 class Episode(BaseModel):
     episode_id: str
     domain: str
@@ -35,6 +41,7 @@ class Episode(BaseModel):
     steps: int
     seed: int = 0
     deterministic: bool = False
+    path_version: int = Field(0, description="how many times the episode switched to another plan")
 
 
 class StepRequest(BaseModel):

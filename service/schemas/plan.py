@@ -15,7 +15,8 @@ class PlanRequest(BaseModel):
 
     domain: str = Field(examples=["prisoner_escape"])
     start: StrictPoint
-    hideouts: list[StrictPoint] = Field(min_length=1)
+    hideouts: list[StrictPoint] | None = Field(None, min_length=1, description="required, except when replanning "
+                                               "(`from_plan_id`): then the earlier plan's")
     num_samples: Count | None = Field(None, ge=1, description="default 30, capped by the server (DRP_MAX_SAMPLES)")
     costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN,
                                    description="default: the domain's default costmap")
@@ -26,10 +27,18 @@ class PlanRequest(BaseModel):
                                        "side from every other (raw candidates are often a few cells apart)")
     best_per_hideout: Flag = Field(False, description="also the cheapest valid route to each hideout (null where "
                                    "none was valid), in the order of `hideouts`")
+    from_plan_id: str | None = Field(None, pattern=r"^[0-9a-f]{32}$", description="replan: go on from `start` (the "
+                                     "current position) against the latest version of that plan's costmap, to its "
+                                     "hideouts unless `hideouts` is given; the answer scores the old path's rest "
+                                     "too (`replanned_from`)")
+    waypoint_index: Count | None = Field(None, ge=0, description="with `from_plan_id`: the waypoint of the old path "
+                                         "being headed for (default: the one after the old waypoint nearest "
+                                         "`start`)")
     planner: Literal["auto", "diffusion", "fallback"] = Field(
         "auto", description="auto: the diffusion planner inside its training distribution unless its best sample "
         "is much worse than the classical route, the classical planner otherwise; diffusion or fallback: that one "
         "alone (docs/planning.md)")
+
 
 
 class Candidate(BaseModel):
@@ -52,6 +61,16 @@ class Timings(BaseModel):
                                "or as the check on the sampled paths)")
 
 
+class Replanned(BaseModel):
+    plan_id: str = Field(description="the plan this one goes on from")
+    costmap_version: int = Field(description="the costmap version that plan was made on")
+    remaining: list[Point] = Field(description="the old path from `start` on: start, then its waypoints from "
+                                   "`waypoint_index`")
+    remaining_cost: float | None = Field(description="that rest's cost on the latest costmap (null if invalid)")
+    remaining_length: float
+    remaining_valid: bool = Field(description="whether the rest is still valid (zones added since may cut it)")
+
+
 class PlanResponse(BaseModel):
     plan_id: str
     domain: str
@@ -67,4 +86,5 @@ class PlanResponse(BaseModel):
                                                             "requested hideout")
     costmap_id: str
     costmap_version: int
+    replanned_from: Replanned | None = None
     timings: Timings

@@ -34,19 +34,18 @@ def test_inside_the_distribution_a_good_sample_answers_and_a_bad_one_is_replaced
     first = client.post("/v1/plan", json={**PLAN, "hideouts": [[323, 1623]]}).json()
     assert first["planner"] == "diffusion" and first["reason"] is None and first["timings"]["fallback_ms"] > 0
     # A costly band over the straight way west, open to the south: the samples cross it, the classical route goes
-    # round its southern end at about the same length, and the sampled best is now far dearer on the costmap.
+    # round its southern end, and the sampled best is now dearer than the bound allows.
     band = {"id": "band", "shape": "polygon", "cost": 1.0,
-            "points": [[1000, 1500], [1300, 1500], [1300, 2427], [1000, 2427]]}
+            "points": [[1000, 1500], [1700, 1500], [1700, 2427], [1000, 2427]]}
     assert client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": [band]}).status_code == 200
     try:
         sampled = client.post("/v1/plan", json={**PLAN, "hideouts": [[323, 1623]], "planner": "diffusion"}).json()
         auto = client.post("/v1/plan", json={**PLAN, "hideouts": [[323, 1623]]}).json()
     finally:
         client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": []})
-    assert auto["planner"] == "fallback" and "classical route is no longer" in auto["reason"]
-    assert f"bound {COST_RATIO:g}" in auto["reason"]
+    assert auto["planner"] == "fallback" and f"bound {COST_RATIO:g}" in auto["reason"]
     assert auto["best"]["cost"] < sampled["best"]["cost"]
-    assert min(y for x, y in auto["best"]["waypoints"] if 1000 <= x <= 1300) < 1500  # south of the band
+    assert min(y for x, y in auto["best"]["waypoints"] if 1000 <= x <= 1700) < 1500  # south of the band
 
 
 def test_the_planner_can_be_chosen_and_a_bad_choice_is_named(client: TestClient) -> None:
