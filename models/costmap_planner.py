@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,15 +35,19 @@ from .diffusion.geometry import PathGeometry
 # costmap's risk (at most 1 per cell) still bends it around the hot spots and the users' zones.
 LENGTH_WEIGHT = 1.0
 
-# The 16 moves: (d_row, d_col), and for each the two pixels a knight move passes between (the adjacent moves use
-# their own end twice, so one loop serves both).
+# The 16 moves: (d_row, d_col), and for each the two pixels whose costs, with its ends', price it (the mean of the
+# four): a straight move its own two ends again, a diagonal the two pixels beside it, a knight move the two it passes
+# between. Every move and its reverse read the same four pixels, so a search from a hideout finds the same costs as
+# one towards it; the pixels beside a diagonal or a knight move must be free too (no cutting a blocked corner).
 _MOVES = np.array([(-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1),
                    (-1, -2), (-1, 2), (1, -2), (1, 2), (-2, -1), (-2, 1), (2, -1), (2, 1)], dtype=np.int64)
 
 
 def _between(dr: int, dc: int) -> tuple[tuple[int, int], tuple[int, int]]:
-    if abs(dr) + abs(dc) < 3:
-        return (dr, dc), (dr, dc)
+    if abs(dr) + abs(dc) == 1:
+        return (0, 0), (dr, dc)
+    if abs(dr) == abs(dc):
+        return (dr, 0), (0, dc)
     if abs(dc) == 2:
         return (0, dc // 2), (dr, dc // 2)
     return (dr // 2, 0), (dr // 2, dc)
@@ -101,11 +106,15 @@ def _nearest(r, c, target_r, target_c):
 
 
 @njit(cache=True, nogil=True)
-def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, weight, resolution):
+def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, weight, resolution, field):
     """A* from one pixel until every target pixel is settled; returns (distance, parent) over the grid. The
     heuristic, ``weight`` times the straight distance to the nearest target, never overestimates (an edge costs at
     least ``weight`` per cell of its length), so a settled target's distance is its optimum. A blocked pixel is never
-    entered, except a target itself; the start may lie on one."""
+    entered, except a target itself; the start may lie on one.
+
+    ``field``: Dijkstra over the whole grid instead (no targets, no heuristic), where any blocked pixel may be
+    entered but not left: run from a hideout, it holds the route to it from every start, a blocked one included
+    (the edges are symmetric, so each pixel's parent is its next step towards the hideout)."""
     rows, cols = cost.shape
     n = rows * cols
     dist = np.full(n, np.inf)
@@ -124,13 +133,13 @@ def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, wei
     size = 0
     s = start_r * cols + start_c
     dist[s] = 0.0
-    heap_key[0] = _nearest(start_r, start_c, target_r, target_c) * resolution * weight
+    heap_key[0] = 0.0 if field else _nearest(start_r, start_c, target_r, target_c) * resolution * weight
     heap_node[0] = s
     size = 1
     lengths = np.empty(moves.shape[0])
     for m in range(moves.shape[0]):
         lengths[m] = math.hypot(moves[m, 0], moves[m, 1]) * resolution
-    while size > 0 and left > 0:
+    while size > 0 and (left > 0 or field):
         u = heap_node[0]
         size -= 1
         if size > 0:  # sift the last entry down from the root
@@ -162,18 +171,20 @@ def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, wei
             if vr < 0 or vr >= rows or vc < 0 or vc >= cols:
                 continue
             v = vr * cols + vc
-            if done[v] or (blocked[vr, vc] and not is_target[v]):
+            if done[v] or (blocked[vr, vc] and not is_target[v] and not field):
                 continue
             ar, ac, br, bc = ur + via[m, 0], uc + via[m, 1], ur + via[m, 2], uc + via[m, 3]
-            if (blocked[ar, ac] and not is_target[ar * cols + ac]) or (blocked[br, bc]
-                                                                        and not is_target[br * cols + bc]):
+            a, b = ar * cols + ac, br * cols + bc
+            if (blocked[ar, ac] and not is_target[a] and a != v and a != u) or (
+                    blocked[br, bc] and not is_target[b] and b != v and b != u):
                 continue
             w = lengths[m] * (0.25 * (cost[ur, uc] + cost[ar, ac] + cost[br, bc] + cost[vr, vc]) + weight)
             nd = dist[u] + w
             if nd < dist[v]:
                 dist[v] = nd
                 parent[v] = u
-                nd += _nearest(vr, vc, target_r, target_c) * resolution * weight  # the heap orders by f = g + h
+                if not field:
+                    nd += _nearest(vr, vc, target_r, target_c) * resolution * weight  # the heap orders by f = g + h
                 i = size  # sift up
                 size += 1
                 while i > 0:
@@ -313,12 +324,38 @@ def pooled(grid: np.ndarray, blocked: np.ndarray, factor: int) -> tuple[np.ndarr
     return np.ascontiguousarray(g.mean(axis=(1, 3))), np.ascontiguousarray(b.any(axis=(1, 3)))
 
 
+class FieldCache:
+    """Whole-grid searches from targets, by (block row, block col, price), least recently used out past
+    ``capacity`` (one is ~16 bytes per searched pixel: 270 kB at the default pooling)."""
+
+    def __init__(self, capacity: int = 32) -> None:
+        self.capacity = capacity
+        self._items: OrderedDict[tuple[int, int, float], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+
+    def get(self, key: tuple[int, int, float]) -> tuple[np.ndarray, np.ndarray] | None:
+        hit = self._items.get(key)
+        if hit is not None:
+            self._items.move_to_end(key)
+        return hit
+
+    def put(self, key: tuple[int, int, float], value: tuple[np.ndarray, np.ndarray]) -> None:
+        self._items[key] = value
+        while len(self._items) > self.capacity:
+            self._items.popitem(last=False)
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
 def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start: np.ndarray, targets: np.ndarray,
                  num_waypoints: int, weight: float = LENGTH_WEIGHT, slack: float = 0.02,
-                 factor: int | None = None) -> GridRoute:
+                 factor: int | None = None, fields: FieldCache | None = None) -> GridRoute:
     """The cheapest route from ``start`` to each of ``targets`` (cells) on ``grid`` around ``blocked`` pixels, as
     ``num_waypoints`` waypoints with exact endpoints. The search runs on blocks of ``factor`` pixels a side (default
-    ``search_factor``; 1 for the costmap's own pixels), the straightening and the objective on the full grid."""
+    ``search_factor``; 1 for the costmap's own pixels), the straightening and the objective on the full grid.
+
+    ``fields``: whole-grid searches from each target, which the caller keeps per (grid, blocked, factor): a request
+    to a hideout seen before then costs a walk down its search, not a search."""
     grid = np.ascontiguousarray(grid, dtype=np.float64)
     factor = search_factor(grid.shape) if factor is None else int(factor)
     coarse, coarse_blocked = pooled(grid, blocked, factor)
@@ -333,22 +370,46 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
 
     targets = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
     sr, sc = block_of(start)
+    s = sr * cols + sc
     tp = np.array([block_of(t) for t in targets], dtype=np.int64).reshape(-1, 2)
-    dist, parent = _search(coarse, coarse_blocked, sr, sc, tp[:, 0].copy(), tp[:, 1].copy(), _MOVES, _VIA,
-                           float(weight), float(step))
+    chains: list[tuple[list[int], float] | None] = []
+    if fields is None:
+        dist, parent = _search(coarse, coarse_blocked, sr, sc, tp[:, 0].copy(), tp[:, 1].copy(), _MOVES, _VIA,
+                               float(weight), float(step), False)
+        for tr, tc in tp:
+            node = int(tr) * cols + int(tc)
+            if not np.isfinite(dist[node]):
+                chains.append(None)
+                continue
+            chain = [node]
+            while chain[-1] != s:
+                chain.append(int(parent[chain[-1]]))
+            chains.append((chain[::-1], float(dist[node])))
+    else:
+        none = np.zeros(0, np.int64)
+        for tr, tc in tp:
+            key = (int(tr), int(tc), float(weight))
+            hit = fields.get(key)
+            if hit is None:
+                hit = _search(coarse, coarse_blocked, int(tr), int(tc), none, none, _MOVES, _VIA, float(weight),
+                              float(step), True)
+                fields.put(key, hit)
+            dist, parent = hit
+            if not np.isfinite(dist[s]):
+                chains.append(None)
+                continue
+            chain, node = [s], int(tr) * cols + int(tc)
+            while chain[-1] != node:
+                chain.append(int(parent[chain[-1]]))
+            chains.append((chain, float(dist[s])))
     k = len(targets)
     paths = np.full((k, num_waypoints, 2), np.nan)
     reached = np.zeros(k, dtype=bool)
     grid_obj = np.full(k, np.inf)
-    for t, (tr, tc) in enumerate(tp):
-        node = int(tr) * cols + int(tc)
-        if not np.isfinite(dist[node]):
+    for t, found in enumerate(chains):
+        if found is None:
             continue
-        chain = [node]
-        while chain[-1] != sr * cols + sc:
-            chain.append(int(parent[chain[-1]]))
-        chain.reverse()
-        rr, cc = np.divmod(np.array(chain, dtype=np.int64), cols)
+        rr, cc = np.divmod(np.array(found[0], dtype=np.int64), cols)
         pts = np.stack([(cc + 0.5) * step, top - (rr + 0.5) * step], axis=1)
         pts[0], pts[-1] = start, targets[t]
         if len(pts) == 1:
@@ -359,7 +420,7 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
                 break
         paths[t] = spread(pts[kept], num_waypoints)
         reached[t] = True
-        grid_obj[t] = dist[node]
+        grid_obj[t] = found[1]
     objective = np.full(k, np.inf)
     if reached.any():
         objective[reached] = line_integral(paths[reached], grid, resolution, weight)

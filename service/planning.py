@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from models.costmap_planner import GridRoute, plan_on_grid, shortfall
+from models.costmap_planner import FieldCache, GridRoute, plan_on_grid, shortfall
 from models.diffusion.planner import PlanSamples
 from models.path_scoring import path_costs, rank
 
@@ -139,25 +139,26 @@ class Planning:
         self.served = served
         self.costmaps = costmaps
         s = settings
-        self._blocked: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # per effective grid: (grid, blocked pixels)
+        self._routes: dict[int, tuple[np.ndarray, np.ndarray, FieldCache]] = {}  # see ``route_cache``
         self.batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
             "plan", self.plan_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, telemetry.batch,
             gather_ms=s.plan_batch_gather_ms)
 
-    def route_blocked(self, job: PlanJob) -> np.ndarray:
-        """The pixels the classical planner avoids on a job's grid: obstacles with their clearance and the
-        impassable zones; kept per effective grid (a new costmap version or zone set is a new grid array)."""
+    def route_cache(self, job: PlanJob) -> tuple[np.ndarray, FieldCache]:
+        """The classical planner's blocked pixels on a job's grid (obstacles with their clearance, the impassable
+        zones) and its searches from each hideout seen so far, kept per effective grid (a new costmap version or
+        zone set is a new grid array): a request to a known hideout then walks down a stored search."""
         key = id(job.grid)
-        hit = self._blocked.get(key)
+        hit = self._routes.get(key)
         if hit is None or hit[0] is not job.grid:
             blocked = job.dom.route_blocked(job.grid.shape, job.resolution).copy()
             for z in job.hard:
                 blocked |= zone_mask(z, *job.grid.shape, job.resolution)
-            hit = (job.grid, blocked)
-            self._blocked[key] = hit
-            while len(self._blocked) > 16:
-                self._blocked.pop(next(iter(self._blocked)))
-        return hit[1]
+            hit = (job.grid, blocked, FieldCache())
+            self._routes[key] = hit
+            while len(self._routes) > 8:
+                self._routes.pop(next(iter(self._routes)))
+        return hit[1], hit[2]
 
     def plan_batch(self, jobs: list[PlanJob]) -> list[PlanResult]:
         """The whole plan for a micro-batch: one diffusion pass per domain, the classical route of every job, one
@@ -180,8 +181,9 @@ class Planning:
             if job.mode == "diffusion":
                 routes.append(None)  # asked for the diffusion planner alone: no classical route, no check
             else:
-                route = plan_on_grid(job.grid, self.route_blocked(job), job.resolution, job.start, job.hideouts,
-                                     job.dom.planner.num_waypoints)
+                blocked, fields = self.route_cache(job)
+                route = plan_on_grid(job.grid, blocked, job.resolution, job.start, job.hideouts,
+                                     job.dom.planner.num_waypoints, fields=fields)
                 routes.append((route, route_samples(job, route)))
                 if job.outside is not None:
                     samples[k] = routes[-1][1]

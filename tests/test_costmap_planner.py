@@ -10,6 +10,7 @@ import pytest
 from models.costmap_planner import (
     COST_RATIO,
     LENGTH_WEIGHT,
+    FieldCache,
     blocked_pixels,
     line_integral,
     plan_on_grid,
@@ -140,3 +141,18 @@ def test_shortfall_names_a_path_as_long_as_the_route_but_through_more_risk() -> 
     assert line_integral(strip[None], grid, RES)[0] < COST_RATIO * route.objective[0]
     reason = shortfall(strip, 0, route, np.array([True]), grid, RES)
     assert reason is not None and "no longer" in reason
+
+
+def test_a_stored_search_from_the_hideout_gives_the_forward_searchs_route() -> None:
+    rng = np.random.default_rng(3)
+    grid = rng.uniform(0.0, 1.0, (60, 80))
+    blocked = np.zeros(grid.shape, dtype=bool)
+    blocked[10:50, 30] = True
+    fields = FieldCache(capacity=2)
+    goal = np.array([[700.0, 300.0]])
+    for start in (np.array([100.0, 300.0]), np.array([150.0, 500.0]), np.array([50.0, 50.0])):
+        forward = plan_on_grid(grid, blocked, RES, start, goal, 10)
+        stored = plan_on_grid(grid, blocked, RES, start, goal, 10, fields=fields)
+        assert stored.grid_objective[0] == pytest.approx(forward.grid_objective[0], rel=1e-9)
+        assert stored.objective[0] == pytest.approx(forward.objective[0], rel=0.02)
+    assert len(fields) == 1  # one search from the hideout served all three starts
