@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 from starlette.concurrency import run_in_threadpool
 
+from models.costmap_planner import pixel_of
 from models.path_scoring import path_pixels
 
 from .byte_cache import ByteBoundedCache
@@ -81,18 +82,13 @@ def blocked_by(paths: np.ndarray, shape: tuple[int, int], resolution: float, har
     return blocked
 
 
-def _pixel(p: np.ndarray, rows: int, cols: int, resolution: float) -> tuple[int, int]:
-    return (min(max(rows - 1 - int(p[1] // resolution), 0), rows - 1),
-            min(max(int(p[0] // resolution), 0), cols - 1))
-
-
 def zones_cut(start: np.ndarray, hideouts: np.ndarray, hard: list[Zone], obstacles: np.ndarray,
               resolution: float) -> tuple[Zone | None, list[int]]:
     """The impassable zone the start lies in (or None), and the hideouts no route reaches from the start around
     the impassable zones and the obstacles (``obstacles``: the grid's obstacle pixels), on the costmap's pixels."""
     rows, cols = obstacles.shape
     blocked = obstacles.copy()
-    r, c = _pixel(start, rows, cols, resolution)
+    r, c = pixel_of(start, rows, cols, resolution)
     for z in hard:
         m = zone_mask(z, rows, cols, resolution)
         if m[r, c]:
@@ -102,7 +98,7 @@ def zones_cut(start: np.ndarray, hideouts: np.ndarray, hard: list[Zone], obstacl
 
     def near(p: np.ndarray) -> set[int]:
         # a point next to an obstacle may sit on a pixel the coarse grid marks blocked: look one pixel around it
-        i, j = _pixel(p, rows, cols, resolution)
+        i, j = pixel_of(p, rows, cols, resolution)
         return set(labels[max(i - 1, 0):i + 2, max(j - 1, 0):j + 2].ravel().tolist()) - {0}
 
     mine = near(start)
