@@ -90,7 +90,7 @@ def run(domain: str, n: int) -> dict:
             for i, (s, h) in enumerate(tqdm(requests, desc=f"{domain} {name}", unit="plan")):
                 body = {"domain": domain, "start": s.tolist(), "hideouts": h.tolist(), "seed": i}
                 r = client.post("/v1/plan", json=body)
-                optimum = plan_on_grid(grid, blocked, res, s, h, dom.planner.num_waypoints, factor=1)
+                optimum = plan_on_grid(grid, blocked, res, s, h, dom.planner.num_waypoints, factor=1)  # no cache
                 best_opt = float(optimum.objective[optimum.reached].min()) if optimum.reached.any() else np.nan
                 if r.status_code != 200:
                     recs.append({"status": r.status_code, "code": r.json()["error"]["code"]})
@@ -120,6 +120,10 @@ def summarise(recs: list[dict]) -> dict:
         why[r["why"]] = why.get(r["why"], 0) + 1
     out["why"] = why
     ratio = np.array([r["ratio"] for r in ok])
+    # No grid optimum: the full-resolution search cannot leave a start (or reach a hideout) that lies within the
+    # blocked margin on every side, where the pooled search the service runs still can. Counted, not averaged.
+    out["no_grid_optimum"] = int((~np.isfinite(ratio)).sum())
+    ratio = ratio[np.isfinite(ratio)]
     out["ratio"] = {"median": float(np.median(ratio)), "p95": float(np.percentile(ratio, 95)),
                     "max": float(ratio.max()), "min": float(ratio.min())}
     return out
@@ -137,15 +141,18 @@ def main(argv: list[str] | None = None) -> int:
                                                                       else ""),
                "length_weight": LENGTH_WEIGHT, "cost_ratio": COST_RATIO, "length_ratio": LENGTH_RATIO,
                "resolution": RESOLUTION, "domains": {}}
-    lines = ["| domain | requests | diffusion answers | fallback answers (why) | ratio median | ratio p95 | ratio max |"
-             " diffusion p50 ms | fallback p50 ms | fallback p95 ms |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| domain | requests | diffusion answers | fallback answers (why) | no valid path | ratio median |"
+             " ratio p95 | ratio max | diffusion p50 ms | fallback p50 ms | fallback p95 ms |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for domain in a.domains.split(","):
         for name, recs in run(domain, a.requests).items():
             s = summarise(recs)
             summary["domains"].setdefault(domain, {})[name] = s
             why = ", ".join(f"{k} {v}" for k, v in sorted(s["why"].items()) if k != "diffusion")
             d, f = s["diffusion"], s["fallback"]
+            lost = s["requests"] - s["answered"]
             lines.append(f"| {domain} | {name} ({s['requests']}) | {d['share']:.2f} | {f['share']:.2f} ({why}) | "
+                         f"{lost} | "
                          f"{s['ratio']['median']:.3f} | {s['ratio']['p95']:.3f} | {s['ratio']['max']:.3f} | "
                          f"{d.get('p50_ms', float('nan')):.1f} | {f.get('p50_ms', float('nan')):.1f} | "
                          f"{f.get('p95_ms', float('nan')):.1f} |")

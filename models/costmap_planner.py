@@ -29,9 +29,9 @@ from .diffusion.geometry import PathGeometry
 # [O] A price of 1 per cell travelled, chosen by how the low level fares on the routes (validation seeds 2,000,001+,
 # 100 episodes per domain, global view; benchmarks/RESULTS.md, "Who answers a plan"). A learned costmap is a heat map
 # of the risk events its rollouts met: 0 where they never went, which is no evidence of safety. The near-pure-risk
-# optimum (0.001 per cell) runs there and is detected 36.2 times per Prisoner episode (success 0.89) against
+# optimum (0.001 per cell) runs there and is detected 30.4 times per Prisoner episode (success 0.86) against
 # Diffusion-RL-Map's 17.3. Of the prices 0.001 to 1, 1 gave the best summed score over the two paper domains
-# (21.4 in Prisoner, -97.3 in Narco; 0.3 gave 22.1 and -102.7): the route keeps to the short way round, and the
+# (22.2 in Prisoner, -97.2 in Narco; 0.3 gave 22.4 and -102.7): the route keeps to the short way round, and the
 # costmap's risk (at most 1 per cell) still bends it around the hot spots and the users' zones.
 LENGTH_WEIGHT = 1.0
 
