@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from numba import njit
@@ -106,6 +106,45 @@ def _nearest(r, c, target_r, target_c):
 
 
 @njit(cache=True, nogil=True)
+def _push(key, node, size, k, v):
+    """Add (k, v) to the binary min-heap held in key[:size], node[:size]; returns the new size."""
+    i = size
+    while i > 0:
+        p = (i - 1) // 2
+        if key[p] <= k:
+            break
+        key[i] = key[p]
+        node[i] = node[p]
+        i = p
+    key[i] = k
+    node[i] = v
+    return size + 1
+
+
+@njit(cache=True, nogil=True)
+def _pop(key, node, size):
+    """Remove the root of the heap (read it first); returns the new size."""
+    size -= 1
+    if size > 0:  # sift the last entry down from the root
+        k_last, n_last = key[size], node[size]
+        i = 0
+        while True:
+            child = 2 * i + 1
+            if child >= size:
+                break
+            if child + 1 < size and key[child + 1] < key[child]:
+                child += 1
+            if key[child] >= k_last:
+                break
+            key[i] = key[child]
+            node[i] = node[child]
+            i = child
+        key[i] = k_last
+        node[i] = n_last
+    return size
+
+
+@njit(cache=True, nogil=True)
 def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, weight, resolution, field):
     """A* from one pixel until every target pixel is settled; returns (distance, parent) over the grid. The
     heuristic, ``weight`` times the straight distance to the nearest target, never overestimates (an edge costs at
@@ -130,34 +169,16 @@ def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, wei
     cap = 16 * n + 16
     heap_key = np.empty(cap)
     heap_node = np.empty(cap, np.int64)
-    size = 0
     s = start_r * cols + start_c
     dist[s] = 0.0
-    heap_key[0] = 0.0 if field else _nearest(start_r, start_c, target_r, target_c) * resolution * weight
-    heap_node[0] = s
-    size = 1
+    size = _push(heap_key, heap_node, 0, 0.0 if field else _nearest(start_r, start_c, target_r, target_c)
+                 * resolution * weight, s)
     lengths = np.empty(moves.shape[0])
     for m in range(moves.shape[0]):
         lengths[m] = math.hypot(moves[m, 0], moves[m, 1]) * resolution
     while size > 0 and (left > 0 or field):
         u = heap_node[0]
-        size -= 1
-        if size > 0:  # sift the last entry down from the root
-            k_last, n_last = heap_key[size], heap_node[size]
-            i = 0
-            while True:
-                child = 2 * i + 1
-                if child >= size:
-                    break
-                if child + 1 < size and heap_key[child + 1] < heap_key[child]:
-                    child += 1
-                if heap_key[child] >= k_last:
-                    break
-                heap_key[i] = heap_key[child]
-                heap_node[i] = heap_node[child]
-                i = child
-            heap_key[i] = k_last
-            heap_node[i] = n_last
+        size = _pop(heap_key, heap_node, size)
         if done[u]:
             continue
         done[u] = True
@@ -185,17 +206,7 @@ def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, wei
                 parent[v] = u
                 if not field:
                     nd += _nearest(vr, vc, target_r, target_c) * resolution * weight  # the heap orders by f = g + h
-                i = size  # sift up
-                size += 1
-                while i > 0:
-                    p = (i - 1) // 2
-                    if heap_key[p] <= nd:
-                        break
-                    heap_key[i] = heap_key[p]
-                    heap_node[i] = heap_node[p]
-                    i = p
-                heap_key[i] = nd
-                heap_node[i] = v
+                size = _push(heap_key, heap_node, size, nd, v)
     return dist, parent
 
 
@@ -324,41 +335,32 @@ def pooled(grid: np.ndarray, blocked: np.ndarray, factor: int) -> tuple[np.ndarr
     return np.ascontiguousarray(g.mean(axis=(1, 3))), np.ascontiguousarray(b.any(axis=(1, 3)))
 
 
-class FieldCache:
-    """Whole-grid searches from targets, by (block row, block col, price), least recently used out past
-    ``capacity`` (one is ~16 bytes per searched pixel: 270 kB at the default pooling)."""
+class SearchCache(Protocol):
+    """What ``plan_on_grid`` keeps for reuse on one (grid, blocked) pair: the pooled grid and the whole-grid
+    searches from each target, by key, with their sizes (``service.byte_cache.ByteBoundedCache`` is one)."""
 
-    def __init__(self, capacity: int = 32) -> None:
-        self.capacity = capacity
-        self._items: OrderedDict[tuple[int, int, float], tuple[np.ndarray, np.ndarray]] = OrderedDict()
+    def get(self, key: str) -> Any: ...
 
-    def get(self, key: tuple[int, int, float]) -> tuple[np.ndarray, np.ndarray] | None:
-        hit = self._items.get(key)
-        if hit is not None:
-            self._items.move_to_end(key)
-        return hit
-
-    def put(self, key: tuple[int, int, float], value: tuple[np.ndarray, np.ndarray]) -> None:
-        self._items[key] = value
-        while len(self._items) > self.capacity:
-            self._items.popitem(last=False)
-
-    def __len__(self) -> int:
-        return len(self._items)
+    def put(self, key: str, value: Any, nbytes: int) -> None: ...
 
 
 def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start: np.ndarray, targets: np.ndarray,
                  num_waypoints: int, weight: float = LENGTH_WEIGHT, slack: float = 0.02,
-                 factor: int | None = None, fields: FieldCache | None = None) -> GridRoute:
+                 factor: int | None = None, cache: SearchCache | None = None) -> GridRoute:
     """The cheapest route from ``start`` to each of ``targets`` (cells) on ``grid`` around ``blocked`` pixels, as
     ``num_waypoints`` waypoints with exact endpoints. The search runs on blocks of ``factor`` pixels a side (default
     ``search_factor``; 1 for the costmap's own pixels), the straightening and the objective on the full grid.
 
-    ``fields``: whole-grid searches from each target, which the caller keeps per (grid, blocked, factor): a request
-    to a hideout seen before then costs a walk down its search, not a search."""
+    ``cache``: what the caller keeps per (grid, blocked) pair: the pooled grid, and the whole-grid searches from each
+    target, so that a request to a hideout seen before costs a walk down its search, not a search."""
     grid = np.ascontiguousarray(grid, dtype=np.float64)
     factor = search_factor(grid.shape) if factor is None else int(factor)
-    coarse, coarse_blocked = pooled(grid, blocked, factor)
+    hit = cache.get(f"pooled/{factor}") if cache is not None else None
+    if hit is None:
+        hit = pooled(grid, blocked, factor)
+        if cache is not None:
+            cache.put(f"pooled/{factor}", hit, hit[0].nbytes + hit[1].nbytes)
+    coarse, coarse_blocked = hit
     rows, cols = coarse.shape
     step = resolution * factor
     # Pooled rows count from the north edge of a grid padded at the south: a block's centre in cells is
@@ -373,7 +375,7 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
     s = sr * cols + sc
     tp = np.array([block_of(t) for t in targets], dtype=np.int64).reshape(-1, 2)
     chains: list[tuple[list[int], float] | None] = []
-    if fields is None:
+    if cache is None:
         dist, parent = _search(coarse, coarse_blocked, sr, sc, tp[:, 0].copy(), tp[:, 1].copy(), _MOVES, _VIA,
                                float(weight), float(step), False)
         for tr, tc in tp:
@@ -388,13 +390,13 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
     else:
         none = np.zeros(0, np.int64)
         for tr, tc in tp:
-            key = (int(tr), int(tc), float(weight))
-            hit = fields.get(key)
-            if hit is None:
-                hit = _search(coarse, coarse_blocked, int(tr), int(tc), none, none, _MOVES, _VIA, float(weight),
-                              float(step), True)
-                fields.put(key, hit)
-            dist, parent = hit
+            key = f"search/{factor}/{int(tr)},{int(tc)}/{float(weight)!r}"
+            field = cache.get(key)
+            if field is None:
+                field = _search(coarse, coarse_blocked, int(tr), int(tc), none, none, _MOVES, _VIA, float(weight),
+                                float(step), True)
+                cache.put(key, field, field[0].nbytes + field[1].nbytes)
+            dist, parent = field
             if not np.isfinite(dist[s]):
                 chains.append(None)
                 continue

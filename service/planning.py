@@ -19,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from models.costmap_planner import FieldCache, GridRoute, plan_on_grid, shortfall
+from models.costmap_planner import GridRoute, plan_on_grid, shortfall
 from models.diffusion.planner import PlanSamples
 from models.path_scoring import path_costs, rank
 
 from .batching import MicroBatcher, groups, split_rows
+from .byte_cache import ByteBoundedCache
 from .config import Settings
 from .costmaps import Costmaps, blocked_by, default_costmap_id, zone_mask, zones_cut
 from .errors import HttpError, invalid, not_found
@@ -126,6 +127,10 @@ class PlanResult:
     fallback_ms: float = 0.0
 
 
+# [O] The classical planner keeps up to 8 MiB per effective grid (the pooled grid and ~30 searches from hideouts at
+# ~270 kB each), for the last 8 grids: a domain's hideout candidates all fit, requests to new points age out.
+ROUTE_CACHE_BYTES = 8 * 2**20
+
 # [O] Alternatives must differ by a mean waypoint distance of 5 % of the map's long side (121 cells in Prisoner):
 # raw candidates are typically 36-40 cells apart, the width of one corridor.
 SEPARATION = 0.05
@@ -139,22 +144,23 @@ class Planning:
         self.served = served
         self.costmaps = costmaps
         s = settings
-        self._routes: dict[int, tuple[np.ndarray, np.ndarray, FieldCache]] = {}  # see ``route_cache``
+        self._routes: dict[int, tuple[np.ndarray, np.ndarray, ByteBoundedCache]] = {}  # see ``route_cache``
         self.batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
             "plan", self.plan_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, telemetry.batch,
             gather_ms=s.plan_batch_gather_ms)
 
-    def route_cache(self, job: PlanJob) -> tuple[np.ndarray, FieldCache]:
+    def route_cache(self, job: PlanJob) -> tuple[np.ndarray, ByteBoundedCache]:
         """The classical planner's blocked pixels on a job's grid (obstacles with their clearance, the impassable
         zones) and its searches from each hideout seen so far, kept per effective grid (a new costmap version or
-        zone set is a new grid array): a request to a known hideout then walks down a stored search."""
+        zone set is a new grid array), with the pooled grid: a request to a known hideout then walks down a stored
+        search."""
         key = id(job.grid)
         hit = self._routes.get(key)
         if hit is None or hit[0] is not job.grid:
             blocked = job.dom.route_blocked(job.grid.shape, job.resolution).copy()
             for z in job.hard:
                 blocked |= zone_mask(z, *job.grid.shape, job.resolution)
-            hit = (job.grid, blocked, FieldCache())
+            hit = (job.grid, blocked, ByteBoundedCache[Any](ROUTE_CACHE_BYTES))
             self._routes[key] = hit
             while len(self._routes) > 8:
                 self._routes.pop(next(iter(self._routes)))
@@ -183,7 +189,7 @@ class Planning:
             else:
                 blocked, fields = self.route_cache(job)
                 route = plan_on_grid(job.grid, blocked, job.resolution, job.start, job.hideouts,
-                                     job.dom.planner.num_waypoints, fields=fields)
+                                     job.dom.planner.num_waypoints, cache=fields)
                 routes.append((route, route_samples(job, route)))
                 if job.outside is not None:
                     samples[k] = routes[-1][1]

@@ -10,7 +10,6 @@ import pytest
 from models.costmap_planner import (
     COST_RATIO,
     LENGTH_WEIGHT,
-    FieldCache,
     blocked_pixels,
     line_integral,
     plan_on_grid,
@@ -22,6 +21,7 @@ from models.costmap_planner import (
 from models.dataset import episode_conditions
 from models.diffusion.geometry import PathGeometry
 from models.training_support import load_support
+from service.byte_cache import ByteBoundedCache
 from sim.domains import get_domain
 
 RES = 10.0
@@ -148,11 +148,11 @@ def test_a_stored_search_from_the_hideout_gives_the_forward_searchs_route() -> N
     grid = rng.uniform(0.0, 1.0, (60, 80))
     blocked = np.zeros(grid.shape, dtype=bool)
     blocked[10:50, 30] = True
-    fields = FieldCache(capacity=2)
+    fields = ByteBoundedCache[object](2**20)
     goal = np.array([[700.0, 300.0]])
     for start in (np.array([100.0, 300.0]), np.array([150.0, 500.0]), np.array([50.0, 50.0])):
         forward = plan_on_grid(grid, blocked, RES, start, goal, 10)
-        stored = plan_on_grid(grid, blocked, RES, start, goal, 10, fields=fields)
+        stored = plan_on_grid(grid, blocked, RES, start, goal, 10, cache=fields)
         assert stored.grid_objective[0] == pytest.approx(forward.grid_objective[0], rel=1e-9)
         assert stored.objective[0] == pytest.approx(forward.objective[0], rel=0.02)
-    assert len(fields) == 1  # one search from the hideout served all three starts
+    assert len(fields) == 2  # the pooled grid and one search from the hideout, which served all three starts
