@@ -14,18 +14,20 @@ retried with backoff, a bounded number of times.
 from __future__ import annotations
 
 import asyncio
+import io
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any, TypeVar
 
 import httpx
+import numpy as np
 from pydantic import BaseModel
 
 from service.schemas.costmap import CostmapInfo, ZoneIn
 from service.schemas.domain import DomainInfo
-from service.schemas.episode import ActResponse, Episode, EpisodePlanSwitch, StepResponse
+from service.schemas.episode import ActResponse, Episode, EpisodePage, EpisodePlanSwitch, StepResponse
 from service.schemas.path import PathScore, PathScoreRequest
-from service.schemas.plan import PlanRequest, PlanResponse
+from service.schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
 
 M = TypeVar("M", bound=BaseModel)
 Point = tuple[float, float]
@@ -181,11 +183,51 @@ class PlannerClient(_Base):
         body = PathScoreRequest(domain=domain, waypoints=list(waypoints), costmap_id=costmap_id)
         return self._get(PathScore, "POST", "/v1/paths/score", json=body.model_dump(mode="json"))
 
+    def get_plan(self, plan_id: str) -> Plan:
+        """A stored plan: the request, who answered, the seed, the chosen path and the best-ranked others."""
+        return self._get(Plan, "GET", f"/v1/plans/{plan_id}")
+
+    def plans(self, domain: str | None = None, limit: int = 20, cursor: str | None = None) -> PlanPage:
+        """One page of the stored plans, newest first; pass the page's ``next_cursor`` for the next."""
+        return self._get(PlanPage, "GET", "/v1/plans", params=_page(domain, limit, cursor))
+
+    def all_plans(self, domain: str | None = None, limit: int = 100) -> Iterator[Plan]:
+        """Every stored plan, newest first, a page at a time."""
+        return _walk(lambda cursor: self.plans(domain, limit, cursor))
+
     def costmaps(self) -> list[CostmapInfo]:
         return [CostmapInfo.model_validate(c) for c in self._request("GET", "/v1/costmaps").json()]
 
     def costmap(self, costmap_id: str) -> CostmapInfo:
         return self._get(CostmapInfo, "GET", f"/v1/costmaps/{costmap_id}")
+
+    def upload_grid(self, costmap_id: str, domain: str, grid: np.ndarray | bytes, content_type: str | None = None,
+                    resolution: float | None = None, if_match: str | None = None) -> CostmapInfo:
+        """Create a costmap or replace its grid (zones kept): an array (row 0 = the map's north edge, values in
+        [0, 1]) is sent as .npy; bytes are sent as they are, PNG unless ``content_type`` says otherwise."""
+        if isinstance(grid, np.ndarray):
+            buf = io.BytesIO()
+            np.save(buf, np.asarray(grid, dtype=np.float64), allow_pickle=False)
+            body, kind = buf.getvalue(), "application/octet-stream"
+        else:
+            body, kind = grid, content_type or "image/png"
+        params: dict[str, Any] = {"domain": domain, **({"resolution": resolution} if resolution else {})}
+        return self._get(CostmapInfo, "PUT", f"/v1/costmaps/{costmap_id}", content=body, params=params,
+                         headers={"Content-Type": kind, **_if_match(if_match)})
+
+    def copy_costmap(self, costmap_id: str, new_id: str | None = None) -> CostmapInfo:
+        """A scratch copy with the zones (id ``<id>-copy-<8 hex>`` unless ``new_id``), to try zones on."""
+        return self._get(CostmapInfo, "POST", f"/v1/costmaps/{costmap_id}/copy",
+                         json={"id": new_id} if new_id else None)
+
+    def delete_costmap(self, costmap_id: str, if_match: str | None = None) -> None:
+        """Not a domain's default (409)."""
+        self._request("DELETE", f"/v1/costmaps/{costmap_id}", headers=_if_match(if_match))
+
+    def image(self, costmap_id: str, plan_id: str | None = None) -> bytes:
+        """The costmap as a PNG, with a plan drawn on it when ``plan_id`` is given."""
+        params = {"plan_id": plan_id} if plan_id else None
+        return self._request("GET", f"/v1/costmaps/{costmap_id}/image.png", params=params).content
 
     def put_zones(self, costmap_id: str, zones: Sequence[ZoneIn | dict[str, Any]],
                   if_match: str | None = None) -> CostmapInfo:
@@ -226,6 +268,16 @@ class PlannerClient(_Base):
 
     def end_episode(self, episode_id: str) -> None:
         self._request("DELETE", f"/v1/episodes/{episode_id}")
+
+    def get_episode(self, episode_id: str) -> Episode:
+        return self._get(Episode, "GET", f"/v1/episodes/{episode_id}")
+
+    def episodes(self, domain: str | None = None, limit: int = 20, cursor: str | None = None) -> EpisodePage:
+        """One page of the served episodes, newest first; pass the page's ``next_cursor`` for the next."""
+        return self._get(EpisodePage, "GET", "/v1/episodes", params=_page(domain, limit, cursor))
+
+    def all_episodes(self, domain: str | None = None, limit: int = 100) -> Iterator[Episode]:
+        return _walk(lambda cursor: self.episodes(domain, limit, cursor))
 
     def act(self, domain: str, observations: Sequence[Sequence[float]], view: str = "global") -> ActResponse:
         return self._get(ActResponse, "POST", "/v1/policy/act",
@@ -306,6 +358,20 @@ class AsyncPlannerClient(_Base):
 
     async def costmap(self, costmap_id: str) -> CostmapInfo:
         return CostmapInfo.model_validate((await self._request("GET", f"/v1/costmaps/{costmap_id}")).json())
+
+
+def _page(domain: str | None, limit: int, cursor: str | None) -> dict[str, Any]:
+    return {"limit": limit, **({"domain": domain} if domain else {}), **({"cursor": cursor} if cursor else {})}
+
+
+def _walk(page: Any) -> Iterator[Any]:
+    cursor = None
+    while True:
+        got = page(cursor)
+        yield from got.items
+        cursor = got.next_cursor
+        if cursor is None:
+            return
 
 
 def _if_match(etag: str | None) -> dict[str, str]:

@@ -9,12 +9,14 @@ API key, if any, in ``DRP_API_KEY``) and plays ``served_<m>`` for every requeste
 - ``served_diffusion_rl_map``: 30 candidates over the three hideouts, the cheapest on the served default costmap
   (zones included), stepped by the served policy.
 
-Served episodes are created with the episode seed, so the served policy draws the same action noise as the
+The episodes are deleted from the server when the run ends (and when an index is reset). Served episodes are
+created with the episode seed, so the served policy draws the same action noise as the
 in-process one (``models.trained_actor.policy_noise``): the same seeds give the same numbers.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
@@ -22,7 +24,7 @@ import numpy as np
 from sim.engine import BatchedEngine
 from sim.policies import Method, register
 
-from .client import PlannerClient
+from .client import NotFoundError, PlannerClient
 
 
 class ServedPolicy:
@@ -47,8 +49,22 @@ class ServedPolicy:
                 plan = self.client.plan(domain, start, [target], num_samples=1, seed=seed, planner="diffusion")
             else:
                 plan = self.client.plan(domain, start, hideouts, num_samples=30, seed=seed, planner="diffusion")
+            self._end(int(i))
             self.episodes[i] = self.client.create_episode(domain, view=engine.view, plan_id=plan.plan_id,
                                                           seed=seed).episode_id
+
+    def _end(self, i: int) -> None:
+        eid = self.episodes[i]
+        if eid is not None:
+            with contextlib.suppress(NotFoundError):  # retention removed it already
+                self.client.end_episode(eid)
+            self.episodes[i] = None
+
+    def close(self) -> None:
+        """The benchmark's episodes are over: delete them from the server, then close the connection."""
+        for i in range(len(self.episodes)):
+            self._end(i)
+        self.client.close()
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         out = np.zeros((len(obs), 2))

@@ -14,7 +14,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from . import fastlane
+from . import fastlane, openapi
 from .config import Settings
 from .core import Services
 from .errors import (
@@ -116,10 +116,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         finally:
             await app.state.services.stop()
 
-    app = ServiceApp(title="Evasive motion planning service", version="0.1.0", lifespan=lifespan,
-                  description="Diffusion waypoint paths, detection-risk costmaps with danger zones, and a served "
-                              "low-level policy, on the paper's Prisoner Escape and Narco Interdiction worlds and on "
-                              "any world fitted with python -m models.fit (GET /v1/domains lists them).")
+    app = ServiceApp(
+        title="Evasive motion planning service", version="0.1.0", lifespan=lifespan, docs_url=None, redoc_url=None,
+        description="Diffusion waypoint paths, detection-risk costmaps with danger zones, and a served low-level "
+        "policy, on the paper's Prisoner Escape and Narco Interdiction worlds and on any world fitted with "
+        "python -m models.fit (GET /v1/domains lists them).\n\n**Conventions.** Points are in cells: x east "
+        "(right), y north (up), origin at the map's south-west corner; metres = cells x the domain's cell_size_m; "
+        "an uploaded grid's row 0 is the map's north (top) edge; headings are radians counter-clockwise from +x; "
+        "a plan has the domain's num_waypoints waypoints (10 on the paper's worlds), start first and hideout last. "
+        "GET /v1/domains gives each map's extent.\n\n**Errors** are `{\"error\": {\"code\", \"message\", "
+        "\"field\"}}`, `field` naming the request field at fault. With DRP_API_KEY set, every write needs the "
+        "X-API-Key header.")
     app.state.services = Services(settings)
     app.add_middleware(LimitsAndMetrics)
     app.add_exception_handler(HttpError, http_error_handler)
@@ -128,4 +135,5 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(sqlite3.DatabaseError, _store_error_handler)
     for module in (health, domains, served_models, plans, paths, costmaps, episodes):
         app.include_router(module.router)
+    openapi.install(app)
     return app

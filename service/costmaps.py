@@ -175,7 +175,8 @@ class Costmaps:
         zones = [Zone.model_validate({**z.model_dump(), "active": z.id in live}) for z in cm.zones]
         rows, cols = (cm.grid.shape if isinstance(cm, Costmap) else (cm.rows, cm.cols))
         return CostmapInfo(id=cm.id, domain=cm.domain, version=cm.version, etag=cm.etag, source=cm.source,
-                           rows=rows, cols=cols, resolution=cm.resolution, zones=zones, updated_at=cm.updated_at)
+                           rows=rows, cols=cols, resolution=cm.resolution, zones=zones, updated_at=cm.updated_at,
+                           default=cm.id == default_costmap_id(cm.domain))
 
     def list_infos(self) -> list[CostmapInfo]:
         return [self.info(cm) for cm in self.store.list_costmaps()]
@@ -185,21 +186,54 @@ class Costmaps:
         """One read-modify-write against the stored version, under every worker's write lock, so concurrent
         writers never lose each other's changes, If-Match or not. With If-Match (other than *), the stored ETag
         must be the one given: 412 otherwise. ``change`` sees the stored costmap and may raise an HttpError."""
-        expected = None
-        if if_match is not None and if_match.strip() != "*":
-            m = re.fullmatch(r'(?:W/)?"(.+)-v(\d{1,18})"', if_match.strip())
-            if m is None or m[1] != cid:
-                raise HttpError(412, "etag_mismatch", f"If-Match {if_match} is not an ETag of costmap {cid!r}",
-                                "If-Match")
-            expected = int(m[2])
         try:
-            stored = self.store.update_costmap(cid, change, expected)
+            stored = self.store.update_costmap(cid, change, self._expected_version(cid, if_match))
         except VersionConflictError as exc:
-            now = costmap_etag(cid, exc.current) if exc.current else "(none: the costmap does not exist)"
-            raise HttpError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag {now}",
-                            "If-Match") from None
+            raise self._stale(cid, if_match, exc) from None
         self._by_id.put(stored.id, stored, stored.grid.nbytes)
         return stored
+
+    @staticmethod
+    def _expected_version(cid: str, if_match: str | None) -> int | None:
+        if if_match is None or if_match.strip() == "*":
+            return None
+        m = re.fullmatch(r'(?:W/)?"(.+)-v(\d{1,18})"', if_match.strip())
+        if m is None or m[1] != cid:
+            raise HttpError(412, "etag_mismatch", f"If-Match {if_match} is not an ETag of costmap {cid!r}",
+                            "If-Match")
+        return int(m[2])
+
+    @staticmethod
+    def _stale(cid: str, if_match: str | None, exc: VersionConflictError) -> HttpError:
+        now = costmap_etag(cid, exc.current) if exc.current else "(none: the costmap does not exist)"
+        return HttpError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag {now}",
+                         "If-Match")
+
+    def copy(self, source: str, target: str | None) -> Costmap:
+        """``POST /v1/costmaps/{id}/copy``: a scratch copy with the zones, to try zones on without touching the
+        shared costmap. 409 if ``target`` exists."""
+        target = target or f"{source}-copy-{uuid.uuid4().hex[:8]}"[-64:]
+        try:
+            made = self.store.copy_costmap(source, target, f"copy of {source}")
+        except KeyError:
+            raise not_found("costmap", source) from None
+        if made is None:
+            raise HttpError(409, "costmap_exists", f"costmap {target!r} exists already: choose another id, or "
+                            "delete it first", "id")
+        return made
+
+    def delete(self, cid: str, if_match: str | None) -> None:
+        """``DELETE /v1/costmaps/{id}``; a domain's default is refused (409): plans default to it."""
+        cm = self.get(cid)
+        if cid == default_costmap_id(cm.domain):
+            raise HttpError(409, "default_costmap", f"{cid!r} is {cm.domain}'s default costmap and cannot be "
+                            "deleted (upload a grid to replace it, or delete its zones)", None)
+        try:
+            found = self.store.delete_costmap(cid, self._expected_version(cid, if_match))
+        except VersionConflictError as exc:
+            raise self._stale(cid, if_match, exc) from None
+        if not found:
+            raise not_found("costmap", cid)
 
     def put_grid(self, cid: str, domain: str, grid: np.ndarray, resolution: float, if_match: str | None) -> Costmap:
         """Upload a whole grid: the stored zones are kept (or none for a new costmap)."""

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import hmac
 
-from fastapi import Header, Request
+from fastapi import Request, Security
+from fastapi.security import APIKeyHeader
 
 from .core import Services
 from .errors import HttpError
@@ -15,7 +16,13 @@ async def get_services(request: Request) -> Services:
     return request.app.state.services
 
 
-async def require_write(request: Request, x_api_key: str | None = Header(None)) -> None:
+# The OpenAPI document's securitySchemes entry, so that generated clients can carry the key. auto_error=False: the
+# check below answers, in the service's error shape, and only when the server runs with a key.
+API_KEY = APIKeyHeader(name="X-API-Key", auto_error=False, scheme_name="ApiKey",
+                       description="needed by every write when the server runs with DRP_API_KEY; reads never")
+
+
+async def require_write(request: Request, x_api_key: str | None = Security(API_KEY)) -> None:
     """With ``DRP_API_KEY`` set, writes need it: 401 when missing, 403 when wrong, 400 when sent twice."""
     # ``x_api_key`` documents the header; the check reads every copy of it, as the fast lane does
     check_api_key(request.app.state.services.settings.api_key, request.headers.getlist("x-api-key"))

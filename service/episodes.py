@@ -23,12 +23,14 @@ from sim.envs import vector_to_polar
 from .batching import MicroBatcher, groups, split_rows
 from .config import Settings
 from .errors import HttpError, invalid, not_found
+from .pages import make_cursor, read_cursor
 from .planning import Planning
 from .records import EpisodeRecord
-from .schemas.episode import Action, Episode, StepResponse
+from .schemas.episode import Action, Episode, EpisodePage, StepResponse
 from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .telemetry import Telemetry
+from .validation import check_hex_id
 
 NOISE_BLOCK = 256
 
@@ -138,7 +140,19 @@ class Episodes:
                            seed=int(seed) if seed is not None else secrets.randbits(63),
                            deterministic=deterministic, created_at=datetime.now(UTC).isoformat())
         self.store.put_episode(ep)
-        return Episode.model_validate(ep.body())
+        return self.describe(ep)
+
+    @staticmethod
+    def describe(ep: EpisodeRecord) -> Episode:
+        return Episode.model_validate({**ep.body(), "created_at": ep.created_at or None})
+
+    def page(self, domain: str | None, limit: int, cursor: str | None) -> EpisodePage:
+        """Newest first, ``limit`` at a time, optionally one domain's."""
+        episodes = self.store.list_episodes(domain, limit + 1, read_cursor(cursor))
+        more = len(episodes) > limit
+        episodes = episodes[:limit]
+        return EpisodePage(items=[self.describe(e) for e in episodes],
+                           next_cursor=make_cursor(episodes[-1].created_at, episodes[-1].episode_id) if more else None)
 
     def switch_plan(self, eid: str, plan_id: str, waypoint_index: int | None = None) -> Episode:
         """Follow another plan from now on (a replanned one) without restarting: the steps, the seed and the noise
@@ -157,9 +171,10 @@ class Episodes:
         if not self.store.advance_episodes([(ep.steps, after)], [ep.path_version])[0]:
             raise HttpError(409, "episode_conflict", f"episode {eid!r} was stepped, switched or ended by another "
                             "request meanwhile; the switch did not happen", None)
-        return Episode.model_validate(after.body())
+        return self.describe(after)
 
     def get(self, eid: str) -> EpisodeRecord:
+        check_hex_id(eid, "episode_id")
         ep = self.store.get_episode(eid)
         if ep is None:
             raise not_found("episode", eid)

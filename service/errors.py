@@ -59,6 +59,8 @@ def validation_error(errors: list) -> HttpError:
     if loc and loc[0] in _PARTS:  # FastAPI's part of the request: the field is what a client knows by name
         loc = loc[1:]
     msg = first.get("msg")
+    if first.get("type") == "extra_forbidden":  # a typo (num_sample) must not pass with the default in force
+        msg = "unknown field (GET /openapi.json or /docs lists this request's fields)"
     if first.get("type") == "json_invalid":  # a broken body has no field; its location is a byte offset
         loc, msg = [], f"the body is not valid JSON ({first.get('ctx', {}).get('error') or msg})"
     field = ".".join(str(p) for p in loc) or None

@@ -12,6 +12,7 @@ worse than the classical route (``models.costmap_planner.shortfall``) or has no 
 
 from __future__ import annotations
 
+import secrets
 import time
 import uuid
 from dataclasses import dataclass
@@ -28,12 +29,14 @@ from .byte_cache import ByteBoundedCache
 from .config import Settings
 from .costmaps import Costmaps, blocked_by, default_costmap_id, zone_mask, zones_cut
 from .errors import HttpError, invalid, not_found
+from .pages import make_cursor, read_cursor
 from .records import PlanRecord
 from .schemas.costmap import Zone
-from .schemas.plan import Candidate, PlanRequest, PlanResponse, Replanned, Timings
+from .schemas.plan import Candidate, Plan, PlanPage, PlanRequest, PlanResponse, Replanned, Timings
 from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .telemetry import Telemetry
+from .validation import check_hex_id
 
 
 @dataclass
@@ -41,7 +44,7 @@ class PlanJob:
     start: np.ndarray
     hideouts: np.ndarray
     num_samples: int
-    seed: int | None
+    seed: int  # the request's, or one drawn for it: the answer says which, so a plan can be replayed
     domain: str
     dom: ServedDomain  # as served when the request came: a reload in between does not change its models
     grid: np.ndarray  # the costmap with its live zones; jobs that share the same array are scored together
@@ -130,6 +133,10 @@ class PlanResult:
 # [O] The classical planner keeps up to 8 MiB per effective grid (the pooled grid and ~30 searches from hideouts at
 # ~270 kB each), for the last 8 grids: a domain's hideout candidates all fit, requests to new points age out.
 ROUTE_CACHE_BYTES = 8 * 2**20
+
+# [O] A stored plan keeps its 16 best-ranked paths for the costmap image (about 2 kB of JSON a plan): enough to
+# show what the choice was made among, without storing all of up to 200 samples.
+DRAWN_PATHS = 16
 
 # [O] Alternatives must differ by a mean waypoint distance of 5 % of the map's long side (121 cells in Prisoner):
 # raw candidates are typically 36-40 cells apart, the width of one corridor.
@@ -227,8 +234,9 @@ class Planning:
             plan_id = uuid.uuid4().hex if ok.any() else None
             ranked.append((cands, plan_id, extra, planner, reason))
             if plan_id is not None:
-                records.append(PlanRecord(plan_id, job.domain, job.request, job.costmap_id,
-                                          job.costmap_version, cands[0]))
+                drawn = np.round(smp.paths[order[:DRAWN_PATHS]], 2).tolist()
+                records.append(PlanRecord(plan_id, job.domain, job.request, job.costmap_id, job.costmap_version,
+                                          cands[0], planner, reason, job.seed, drawn))
         self.store.put_plans(records)  # committed before any answer leaves
         score_ms = (time.perf_counter() - t2) * 1e3
         return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs), extra, planner, reason, ms)
@@ -278,7 +286,8 @@ class Planning:
             if len(cut) == len(hideouts):
                 raise invalid("no_route", "the impassable zones " + ", ".join(repr(z.id) for z in hard) +
                               " cut every route from the start to the hideouts", "hideouts")
-        res = await self.batcher.submit(PlanJob(start, hideouts, n, req.seed, req.domain, dom, grid, cm.resolution,
+        seed = req.seed if req.seed is not None else secrets.randbits(63)
+        res = await self.batcher.submit(PlanJob(start, hideouts, n, seed, req.domain, dom, grid, cm.resolution,
                                                 live, {**req.model_dump(mode="json"), "hideouts": hideouts.tolist()},
                                                 cm.id, cm.version,
                                                 req.return_candidates, req.alternatives or 0, req.best_per_hideout,
@@ -293,7 +302,7 @@ class Planning:
                                                     f"zones, hideouts {reachable} can" if cut else ""), None)
         replanned = self.rest_of(old, req, dom, start, grid, cm.resolution, hard) if old else None
         return PlanResponse(plan_id=res.plan_id, domain=req.domain, planner=res.planner, reason=res.reason,
-                            best=res.candidates[0],
+                            seed=seed, best=res.candidates[0],
                             candidates=res.candidates if req.return_candidates else None,
                             alternatives=res.extras.alternatives if res.extras else None,
                             best_per_hideout=res.extras.best_per_hideout if res.extras else None, costmap_id=cm.id,
@@ -350,8 +359,25 @@ class Planning:
             return None if found is None else f"outside the diffusion planner's training distribution: {found}"
         return None
 
-    def get(self, plan_id: str) -> PlanRecord:
+    def get(self, plan_id: str, field: str = "plan_id") -> PlanRecord:
+        check_hex_id(plan_id, field)
         plan = self.store.get_plan(plan_id)
         if plan is None:
             raise not_found("plan", plan_id)
         return plan
+
+    @staticmethod
+    def describe(plan: PlanRecord) -> Plan:
+        return Plan(plan_id=plan.plan_id, domain=plan.domain, created_at=plan.created_at or None,
+                    planner=plan.planner, reason=plan.reason, seed=plan.seed, request=plan.request,
+                    costmap_id=plan.costmap_id, costmap_version=plan.costmap_version, best=plan.best,
+                    candidate_paths=plan.candidate_paths)
+
+    def page(self, domain: str | None, limit: int, cursor: str | None) -> PlanPage:
+        """Newest first, ``limit`` at a time, optionally one domain's."""
+        after = read_cursor(cursor)
+        plans = self.store.list_plans(domain, limit + 1, after)
+        more = len(plans) > limit
+        plans = plans[:limit]
+        return PlanPage(items=[self.describe(p) for p in plans],
+                        next_cursor=make_cursor(plans[-1].created_at, plans[-1].plan_id) if more else None)

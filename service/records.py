@@ -62,23 +62,31 @@ class CostmapSummary:
 
 @dataclass(frozen=True)
 class PlanRecord:
-    """A plan that found a valid path: what was asked, on which costmap version, and the path chosen."""
+    """A plan that found a valid path: what was asked, on which costmap version, who answered, and the paths."""
 
     plan_id: str
     domain: str
-    request: dict[str, Any]  # the PlanRequest as JSON, kept as it was answered (it is read back by nobody)
+    request: dict[str, Any]  # the PlanRequest as JSON, kept as it was answered (replanning reads its hideouts)
     costmap_id: str
     costmap_version: int
     best: Candidate
+    planner: str = "diffusion"
+    reason: str | None = None
+    seed: int | None = None  # None: a plan stored before seeds were kept
+    candidate_paths: list[list[tuple[float, float]]] = field(default_factory=list)  # best first, for drawing
+    created_at: str = ""  # ISO 8601; the store's column, not the body
 
     def body(self) -> dict[str, Any]:
         return {"request": self.request, "costmap_id": self.costmap_id, "costmap_version": self.costmap_version,
-                "best": self.best.model_dump(mode="json")}
+                "best": self.best.model_dump(mode="json"), "planner": self.planner, "reason": self.reason,
+                "seed": self.seed, "candidate_paths": self.candidate_paths}
 
     @classmethod
-    def from_body(cls, plan_id: str, domain: str, body: dict[str, Any]) -> PlanRecord:
+    def from_body(cls, plan_id: str, domain: str, body: dict[str, Any], created_at: str = "") -> PlanRecord:
         return cls(plan_id, domain, body["request"], body["costmap_id"], int(body["costmap_version"]),
-                   Candidate.model_validate(body["best"]))
+                   Candidate.model_validate(body["best"]), body.get("planner", "diffusion"), body.get("reason"),
+                   body.get("seed"), [[(float(x), float(y)) for x, y in p] for p in body.get("candidate_paths", [])],
+                   created_at)
 
 
 @dataclass(frozen=True)

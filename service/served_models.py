@@ -31,7 +31,18 @@ from sim.world import World, get_world
 
 from .errors import HttpError, invalid
 from .schemas.common import ModelInfo
-from .schemas.domain import CameraInfo, Disc, DomainInfo, Extent, Hideouts, Obstacles, PursuerInfo, SpawnRegion
+from .schemas.domain import (
+    CameraInfo,
+    Disc,
+    DomainInfo,
+    Extent,
+    Hideouts,
+    ObservationBlock,
+    ObservationInfo,
+    Obstacles,
+    PursuerInfo,
+    SpawnRegion,
+)
 from .served_policy import ServedPolicy, load_policy
 
 
@@ -234,6 +245,9 @@ class ServedModels:
             spawn=SpawnRegion(box=cfg.spawn_box, polygon=list(cfg.spawn_polygon) or None),
             pursuers=[PursuerInfo(name=p.name, speed=p.max_speed, beta=p.beta, crosses_obstacles=not p.avoids_land)
                       for p in cfg.pursuers],
+            observation=ObservationInfo(blocks=[ObservationBlock(name=b, size=n) for b, n in dom.reader.layout.blocks],
+                                        size=dom.reader.size, size_with_waypoint=dom.reader.size_with_waypoint,
+                                        scale=(float(dom.reader.scale[0]), float(dom.reader.scale[1]))),
             models_from=cfg.models_from, models=self.models_of(name, dom))
 
     @staticmethod

@@ -36,10 +36,19 @@ CREATE TABLE IF NOT EXISTS costmaps (
     zones TEXT NOT NULL, updated_at TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS plans (id TEXT PRIMARY KEY, domain TEXT NOT NULL, body TEXT NOT NULL,
     created_at TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL);
-CREATE INDEX IF NOT EXISTS plans_created ON plans (created_at);
+CREATE TABLE IF NOT EXISTS episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL,
+    created_at TEXT NOT NULL DEFAULT '');
+DROP INDEX IF EXISTS plans_created;  -- plans_listed serves the retention sweep as well
 CREATE INDEX IF NOT EXISTS episodes_updated ON episodes (updated_at);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE INDEX IF NOT EXISTS plans_listed ON plans (created_at, id);
+CREATE INDEX IF NOT EXISTS plans_listed_by_domain ON plans (domain, created_at, id);
+"""
+# Episodes got a created_at column for their listing (older files are migrated at open, from the body's copy). A
+# column rather than an index on the body's JSON: a step rewrites the body, and SQLite then recomputes every index
+# on it, but never one on a column the step leaves alone.
+EPISODES_LISTED = """
+CREATE INDEX IF NOT EXISTS episodes_listed ON episodes (created_at, id);
 """
 
 
@@ -71,6 +80,12 @@ class Store:
             self._lock = threading.Lock()
             with self._write():
                 self._db.executescript(SCHEMA)
+                columns = {row[1] for row in self._db.execute("PRAGMA table_info(episodes)")}
+                if "created_at" not in columns:
+                    self._db.executescript("BEGIN; ALTER TABLE episodes ADD COLUMN created_at TEXT NOT NULL "
+                                           "DEFAULT ''; UPDATE episodes SET created_at = coalesce(json_extract(body, "
+                                           "'$.created_at'), ''); COMMIT;")
+                self._db.executescript(EPISODES_LISTED)
             problem = self.check()
         except (sqlite3.Error, OSError) as exc:  # SQLite's own messages name no file
             raise StoreError(f"cannot open the store {self.path}: {exc}; {way_out}") from None
@@ -141,6 +156,39 @@ class Store:
             row = self._db.execute("SELECT version FROM costmaps WHERE id = ?", (cid,)).fetchone()
         return int(row[0]) if row else None
 
+    def copy_costmap(self, source: str, target: str, label: str) -> Costmap | None:
+        """A new costmap ``target`` with ``source``'s grid and zones, at its first version, in one statement (the
+        grid is copied inside SQLite, never decoded). None if ``target`` exists already; KeyError if ``source`` does
+        not."""
+        now = datetime.now(UTC).isoformat()
+        with self._write(transaction=True) as db:
+            if db.execute("SELECT 1 FROM costmaps WHERE id = ?", (target,)).fetchone() is not None:
+                return None
+            copied = db.execute("INSERT INTO costmaps SELECT ?, domain, ?, ?, resolution, rows, cols, grid, zones, ? "
+                                "FROM costmaps WHERE id = ?",
+                                (target, self._first_version(target), label, now, source)).rowcount
+            if copied == 0:
+                raise KeyError(source)
+            return self._row_to_costmap(db.execute("SELECT * FROM costmaps WHERE id = ?", (target,)).fetchone())
+
+    def delete_costmap(self, cid: str, expected_version: int | None = None) -> bool:
+        """False if there is none; VersionConflictError when ``expected_version`` (If-Match) is not the stored one."""
+        with self._write(transaction=True) as db:
+            row = db.execute("SELECT version FROM costmaps WHERE id = ?", (cid,)).fetchone()
+            if row is None:
+                return False
+            if expected_version is not None and row[0] != expected_version:
+                raise VersionConflictError(row[0])
+            db.execute("DELETE FROM costmaps WHERE id = ?", (cid,))
+            db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (f"deleted_costmap_version:{cid}", str(row[0])))
+            return True
+
+    def _first_version(self, cid: str) -> int:
+        """1, or one past the last version of a deleted costmap of that id: versions of an id never repeat, so an
+        ETag (or another worker's cached copy) of the deleted one never matches its successor."""
+        row = self._db.execute("SELECT value FROM meta WHERE key = ?", (f"deleted_costmap_version:{cid}",)).fetchone()
+        return int(row[0]) + 1 if row else 1
+
     def list_costmaps(self) -> list[CostmapSummary]:
         """Every costmap's metadata and zones; the grids stay on disk (one is 8 MB at 1000 x 1000)."""
         with self._lock:
@@ -179,7 +227,7 @@ class Store:
                             zones: str, grid: np.ndarray) -> Costmap:
         cur = self._db.execute("SELECT version FROM costmaps WHERE id = ?", (cm.id,)).fetchone()
         if cur is None:
-            version = 1
+            version = self._first_version(cm.id)
             self._db.execute("INSERT INTO costmaps VALUES (?,?,?,?,?,?,?,?,?,?)",
                              (cm.id, cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(),
                               zones, now.isoformat()))
@@ -209,13 +257,42 @@ class Store:
 
     def get_plan(self, pid: str) -> PlanRecord | None:
         with self._lock:
-            row = self._db.execute("SELECT domain, body FROM plans WHERE id = ?", (pid,)).fetchone()
-        return PlanRecord.from_body(pid, row[0], json.loads(row[1])) if row else None
+            row = self._db.execute("SELECT domain, body, created_at FROM plans WHERE id = ?", (pid,)).fetchone()
+        return PlanRecord.from_body(pid, row[0], json.loads(row[1]), row[2]) if row else None
+
+    def list_plans(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[PlanRecord]:
+        """Newest first; ``after``: the (created_at, id) of the last plan of the page before."""
+        where, args = self._listing(domain, "domain", after)
+        with self._lock:
+            rows = self._db.execute(f"SELECT id, domain, body, created_at FROM plans {where} "
+                                    "ORDER BY created_at DESC, id DESC LIMIT ?", (*args, limit)).fetchall()
+        return [PlanRecord.from_body(pid, dom, json.loads(body), created) for pid, dom, body, created in rows]
+
+    def list_episodes(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[EpisodeRecord]:
+        """Newest first, as ``list_plans``."""
+        where, args = self._listing(domain, "json_extract(body, '$.domain')", after)
+        with self._lock:
+            rows = self._db.execute(f"SELECT body FROM episodes {where} "
+                                    "ORDER BY created_at DESC, id DESC LIMIT ?", (*args, limit)).fetchall()
+        return [EpisodeRecord.from_body(json.loads(body)) for body, in rows]
+
+    @staticmethod
+    def _listing(domain: str | None, domain_column: str, after: tuple[str, str] | None) -> tuple[str, list[str]]:
+        # the clauses are fixed text; the values travel as parameters
+        clauses, args = [], []
+        if domain is not None:
+            clauses.append(f"{domain_column} = ?")
+            args.append(domain)
+        if after is not None:
+            clauses.append("(created_at, id) < (?, ?)")
+            args.extend(after)
+        return ("WHERE " + " AND ".join(clauses)) if clauses else "", args
 
     def put_episode(self, episode: EpisodeRecord) -> None:
         with self._write() as db:
-            db.execute("INSERT OR REPLACE INTO episodes VALUES (?,?,?)",
-                       (episode.episode_id, json.dumps(episode.body()), datetime.now(UTC).isoformat()))
+            db.execute("INSERT OR REPLACE INTO episodes (id, body, updated_at, created_at) VALUES (?,?,?,?)",
+                       (episode.episode_id, json.dumps(episode.body()), datetime.now(UTC).isoformat(),
+                        episode.created_at))
 
     def get_episode(self, eid: str) -> EpisodeRecord | None:
         with self._lock:

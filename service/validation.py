@@ -22,10 +22,19 @@ from sim.domains import DomainConfig
 
 from .errors import invalid, validation_error
 from .schemas.costmap import ZoneIn
-from .schemas.types import COSTMAP_ID_PATTERN
+from .schemas.types import COSTMAP_ID_PATTERN, HEX_ID_PATTERN
 
 M = TypeVar("M", bound=BaseModel)
 _COSTMAP_ID = re.compile(COSTMAP_ID_PATTERN)
+_HEX_ID = re.compile(HEX_ID_PATTERN)
+
+
+def check_hex_id(ident: str, field: str) -> str:
+    """Plan and episode ids: 32 lower-case hex characters (what the service makes); anything else is a 422 that
+    names the field, on every route and in both lanes."""
+    if _HEX_ID.fullmatch(ident) is None:
+        raise invalid("bad_id", f"{field} must be 32 lower-case hex characters, got {ident[:80]!r}", field)
+    return ident
 
 
 def check_costmap_id(cid: str, field: str = "costmap_id") -> str:

@@ -37,6 +37,11 @@ def run_episodes(domain: str | DomainConfig, view: str, method: str, seeds: Sequ
                  plugins: Sequence[str] = ()) -> list[dict[str, Any]]:
     """Play one batch of episodes of a method to the end; one dict of metrics (and the seed) per episode."""
     engine, policy = prepare(domain, view, method, seeds, plugins)
-    while not engine.state.done.all():
-        engine.step_live(policy.act(engine.obs))
+    try:
+        while not engine.state.done.all():
+            engine.step_live(policy.act(engine.obs))
+    finally:
+        close = getattr(policy, "close", None)  # a policy that holds outside resources (served episodes) frees them
+        if close is not None:
+            close()
     return [{"seed": int(seed), **engine.metrics(i)} for i, seed in enumerate(seeds)]

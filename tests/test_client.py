@@ -8,6 +8,7 @@ import threading
 import time
 
 import httpx
+import numpy as np
 import pytest
 import uvicorn
 
@@ -137,8 +138,73 @@ def test_benchmark_through_the_server_matches_in_process(server: str, monkeypatc
     monkeypatch.setenv("DRP_BENCH_SERVER", server)
     monkeypatch.setenv("DRP_API_KEY", "k")
     seeds = [1_000_001, 1_000_002]
+    with PlannerClient(server, api_key="k") as c:
+        before = {e.episode_id for e in c.all_episodes()}
     for method in ("diffusion_rl", "diffusion_rl_map"):
         served = run_episodes("prisoner_escape", "global", f"served_{method}", seeds,
                               plugins=["clients.served_methods"])
         local = run_episodes("prisoner_escape", "global", method, seeds, plugins=["models.learned_methods"])
         assert served == local, method
+    with PlannerClient(server, api_key="k") as c:
+        assert {e.episode_id for e in c.all_episodes()} == before  # the benchmark deleted the episodes it made
+
+
+def test_the_client_covers_every_route(server: str) -> None:
+    """Each route of the OpenAPI document has its client method (the names below), with pages and errors."""
+    covered = {("GET", "/healthz"): "health", ("GET", "/readyz"): "ready", ("GET", "/metrics"): None,
+               ("GET", "/v1/models"): "models", ("GET", "/v1/domains"): "domains",
+               ("GET", "/v1/domains/{name}"): "domain", ("POST", "/v1/domains/{name}/reload"): "reload_domain",
+               ("POST", "/v1/plan"): "plan", ("GET", "/v1/plans"): "plans", ("GET", "/v1/plans/{plan_id}"): "get_plan",
+               ("POST", "/v1/paths/score"): "score_path", ("GET", "/v1/costmaps"): "costmaps",
+               ("GET", "/v1/costmaps/{costmap_id}"): "costmap", ("PUT", "/v1/costmaps/{costmap_id}"): "upload_grid",
+               ("DELETE", "/v1/costmaps/{costmap_id}"): "delete_costmap",
+               ("POST", "/v1/costmaps/{costmap_id}/copy"): "copy_costmap",
+               ("PUT", "/v1/costmaps/{costmap_id}/zones"): "put_zones",
+               ("POST", "/v1/costmaps/{costmap_id}/zones"): "add_zone",
+               ("DELETE", "/v1/costmaps/{costmap_id}/zones/{zone_id}"): "delete_zone",
+               ("GET", "/v1/costmaps/{costmap_id}/image.png"): "image", ("POST", "/v1/episodes"): "create_episode",
+               ("GET", "/v1/episodes"): "episodes", ("GET", "/v1/episodes/{episode_id}"): "get_episode",
+               ("DELETE", "/v1/episodes/{episode_id}"): "end_episode",
+               ("POST", "/v1/episodes/{episode_id}/step"): "step",
+               ("PUT", "/v1/episodes/{episode_id}/plan"): "switch_plan", ("POST", "/v1/policy/act"): "act"}
+    routes = {(m.upper(), p) for p, ops in httpx.get(f"{server}/openapi.json").json()["paths"].items() for m in ops}
+    assert routes == set(covered)  # a new route needs its client method (or None, for /metrics' scrapers)
+    assert all(hasattr(PlannerClient, name) for name in covered.values() if name)
+
+    with PlannerClient(server, api_key="k") as c:
+        made = [c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, num_samples=4, seed=s)
+                for s in (11, 12, 13)]
+        assert c.get_plan(made[0].plan_id).best == made[0].best
+        page = c.plans("prisoner_escape", limit=2)
+        assert len(page.items) == 2 and page.next_cursor is not None
+        listed = [p.plan_id for p in c.all_plans("prisoner_escape", limit=2)]
+        assert listed[:3] == [p.plan_id for p in reversed(made)] and len(listed) == len(set(listed))
+        with pytest.raises(NotFoundError):
+            c.get_plan("0" * 32)
+        with pytest.raises(ValidationError) as bad:
+            c.plans(cursor="nonsense")
+        assert bad.value.field == "cursor"
+
+        copy = c.copy_costmap("prisoner_escape-default", "client-scratch")
+        assert copy.id == "client-scratch" and not copy.default
+        with pytest.raises(ConflictError):
+            c.copy_costmap("prisoner_escape-default", "client-scratch")
+        grid = np.zeros((copy.rows, copy.cols))
+        grid[: copy.rows // 2] = 0.5  # the north half, row 0 being the north edge
+        up = c.upload_grid("client-scratch", "prisoner_escape", grid, resolution=copy.resolution,
+                           if_match=copy.etag)
+        assert up.version == copy.version + 1 and up.source == "uploaded"
+        png = c.image("client-scratch", plan_id=made[0].plan_id)
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+        c.delete_costmap("client-scratch", if_match=up.etag)
+        with pytest.raises(NotFoundError):
+            c.costmap("client-scratch")
+        with pytest.raises(ConflictError):
+            c.delete_costmap("prisoner_escape-default")
+
+        ep = c.create_episode("prisoner_escape", plan_id=made[0].plan_id, seed=1)
+        assert c.get_episode(ep.episode_id).waypoints == ep.waypoints
+        assert ep.episode_id in {e.episode_id for e in c.all_episodes("prisoner_escape")}
+        c.end_episode(ep.episode_id)
+        with pytest.raises(NotFoundError):
+            c.get_episode(ep.episode_id)

@@ -258,7 +258,7 @@ def test_a_store_error_during_a_request_is_a_503_that_names_the_store(tmp_path: 
             raise sqlite3.DatabaseError("database disk image is malformed")
 
         monkeypatch.setattr(Store, "get_episode", malformed)
-        r = c.get("/v1/episodes/abc")
+        r = c.get(f"/v1/episodes/{'a' * 32}")
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
         assert str(tmp_path / "service.sqlite3") in r.json()["error"]["message"]
 
@@ -270,7 +270,7 @@ def test_a_store_error_on_a_hot_route_is_the_same_503(tmp_path: Path, monkeypatc
             raise sqlite3.DatabaseError("database disk image is malformed")
 
         monkeypatch.setattr(Store, "get_episode", malformed)
-        r = c.post("/v1/episodes/abc/step", json={"observation": [0.0] * 25})
+        r = c.post(f"/v1/episodes/{'a' * 32}/step", json={"observation": [0.0] * 25})
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
 
 
@@ -284,3 +284,25 @@ def test_an_episode_record_body_holds_every_field_in_order_and_round_trips() -> 
     body = ep.body()
     assert list(body) == [f.name for f in dataclasses.fields(EpisodeRecord)]  # a new field must reach the store
     assert EpisodeRecord.from_body(json.loads(json.dumps(body))) == ep
+
+
+def test_a_store_from_before_the_episode_listing_is_migrated_at_open(tmp_path: Path) -> None:
+    """An older file's episodes table has no created_at column: opening it adds the column from each body's copy,
+    so the listing shows the old episodes in their order."""
+    path = tmp_path / "service.sqlite3"
+    db = sqlite3.connect(path)
+    db.execute("CREATE TABLE episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL)")
+    for k, created in enumerate(("2026-01-01T00:00:00+00:00", "2026-02-01T00:00:00+00:00")):
+        body = {"episode_id": f"{k:032x}", "domain": "prisoner_escape", "view": "global", "waypoints": [[0, 0]],
+                "waypoint_index": 1, "finished": False, "policy": "p", "steps": 0, "created_at": created}
+        db.execute("INSERT INTO episodes VALUES (?, ?, ?)", (f"{k:032x}", json.dumps(body), created))
+    db.commit()
+    db.close()
+    store = Store(path)
+    try:
+        listed = store.list_episodes(None, 10, None)
+        assert [e.episode_id for e in listed] == [f"{1:032x}", f"{0:032x}"]  # newest first
+        assert store.list_episodes(None, 10, (listed[0].created_at, listed[0].episode_id))[0].episode_id == \
+            f"{0:032x}"
+    finally:
+        store.close()

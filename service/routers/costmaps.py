@@ -8,25 +8,42 @@ from sim.render import Canvas
 
 from ..core import Services
 from ..deps import get_services, require_write
+from ..errors import invalid
 from ..records import Costmap
-from ..schemas.common import ErrorResponse
-from ..schemas.costmap import CostmapInfo, ZoneIn, ZoneList
+from ..schemas.costmap import CostmapCopy, CostmapInfo, ZoneIn, ZoneList
 from ..validation import JsonRoute, costmap_id_path
+from .statuses import WRITE, errors
 
 router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"], route_class=JsonRoute)
-ERRORS = {k: {"model": ErrorResponse} for k in (401, 403, 404, 412, 413, 422)}
+CHANGE = errors(*WRITE, 404, 412, 413, 422, 503)  # a change of a costmap (If-Match applies)
+IF_MATCH = Header(None, description="the ETag of the version this change applies to; 412 if the costmap has "
+                  "changed since (leave it out to apply the change to whatever version is current)")
+# The grid upload's body, which FastAPI cannot infer from a raw request body: documented here, so /docs can send it.
+GRID_BODY = {"requestBody": {"required": True, "description": "the grid, row 0 the map's north (top) edge, values "
+                             "in [0, 1], at most DRP_MAX_COSTMAP_CELLS (1,000,000) pixels; the grid must cover the "
+                             "map at `resolution` cells per pixel",
+                             "content": {
+                                 "image/png": {"schema": {"type": "string", "format": "binary"},
+                                               "description": "8- or 16-bit greyscale: 0 = no risk, white = 1"},
+                                 "application/octet-stream": {"schema": {"type": "string", "format": "binary"},
+                                                              "description": "a NumPy .npy file of a 2-D float "
+                                                              "array (no pickles)"},
+                                 "application/json": {"schema": {"type": "array", "items": {
+                                     "type": "array", "items": {"type": "number", "minimum": 0, "maximum": 1}}},
+                                     "example": [[0.0, 0.2], [0.5, 1.0]],
+                                     "description": "a list of rows of numbers"}}}}
 
 
 def _etag(response: Response, cm: Costmap) -> None:
     response.headers["ETag"] = cm.etag
 
 
-@router.get("", response_model=list[CostmapInfo])
+@router.get("", response_model=list[CostmapInfo], responses=errors(503))
 async def list_costmaps(services: Services = Depends(get_services)) -> list[CostmapInfo]:
     return services.costmaps.list_infos()
 
 
-@router.get("/{costmap_id}", response_model=CostmapInfo, responses=ERRORS)
+@router.get("/{costmap_id}", response_model=CostmapInfo, responses=errors(404, 422, 503))
 async def get_costmap(response: Response, costmap_id: str = Depends(costmap_id_path),
                       services: Services = Depends(get_services)) -> CostmapInfo:
     cm = services.costmaps.get(costmap_id)
@@ -34,13 +51,16 @@ async def get_costmap(response: Response, costmap_id: str = Depends(costmap_id_p
     return services.costmaps.info(cm)
 
 
-@router.put("/{costmap_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)], responses=ERRORS)
+@router.put("/{costmap_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)], responses=CHANGE,
+            openapi_extra=GRID_BODY)
 async def put_costmap(request: Request, response: Response, costmap_id: str = Depends(costmap_id_path),
-                      domain: str = Query(..., description="the domain the grid covers"),
+                      domain: str = Query(..., description="the domain the grid covers", examples=["prisoner_escape"]),
                       resolution: float | None = Query(None, gt=0, allow_inf_nan=False,
-                                                       description="cells per pixel (default: fits the map)"),
-                      if_match: str | None = Header(None), services: Services = Depends(get_services)) -> CostmapInfo:
-    """Upload a whole grid (row 0 = top of the map, values in [0, 1]) as PNG, .npy or JSON. Zones are kept."""
+                                                       description="cells per pixel (default: the smallest whole "
+                                                       "number that fits the map)"),
+                      if_match: str | None = IF_MATCH, services: Services = Depends(get_services)) -> CostmapInfo:
+    """Upload a whole grid (row 0 = the north edge of the map, values in [0, 1]) as PNG, .npy or JSON, creating
+    the costmap or replacing its grid. Its zones are kept."""
     stored = await services.costmaps.upload(costmap_id, domain, await request.body(),
                                             request.headers.get("content-type", ""), resolution, if_match)
     _etag(response, stored)
@@ -48,19 +68,19 @@ async def put_costmap(request: Request, response: Response, costmap_id: str = De
 
 
 @router.put("/{costmap_id}/zones", response_model=CostmapInfo, dependencies=[Depends(require_write)],
-            responses=ERRORS)
+            responses=CHANGE)
 async def put_zones(body: ZoneList, response: Response, costmap_id: str = Depends(costmap_id_path),
-                    if_match: str | None = Header(None), services: Services = Depends(get_services)) -> CostmapInfo:
-    """Replace the zone list."""
+                    if_match: str | None = IF_MATCH, services: Services = Depends(get_services)) -> CostmapInfo:
+    """Replace the zone list: ``{"zones": [...]}`` or the bare list ``[...]`` (``[]`` clears it)."""
     cm = services.costmaps.set_zones(costmap_id, body.zones, if_match)
     _etag(response, cm)
     return services.costmaps.info(cm)
 
 
 @router.post("/{costmap_id}/zones", response_model=CostmapInfo, status_code=201,
-             dependencies=[Depends(require_write)], responses=ERRORS)
+             dependencies=[Depends(require_write)], responses=CHANGE)
 async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(costmap_id_path),
-                   if_match: str | None = Header(None), services: Services = Depends(get_services)) -> CostmapInfo:
+                   if_match: str | None = IF_MATCH, services: Services = Depends(get_services)) -> CostmapInfo:
     """Add one zone (its id is generated unless given)."""
     cm, made = services.costmaps.add_zone(costmap_id, zone, if_match)
     _etag(response, cm)
@@ -69,16 +89,40 @@ async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(c
 
 
 @router.delete("/{costmap_id}/zones/{zone_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)],
-               responses=ERRORS)
+               responses=CHANGE)
 async def delete_zone(zone_id: str, response: Response, costmap_id: str = Depends(costmap_id_path),
-                      if_match: str | None = Header(None), services: Services = Depends(get_services),
+                      if_match: str | None = IF_MATCH, services: Services = Depends(get_services),
                       ) -> CostmapInfo:
     cm = services.costmaps.delete_zone(costmap_id, zone_id, if_match)
     _etag(response, cm)
     return services.costmaps.info(cm)
 
 
-@router.get("/{costmap_id}/image.png", response_class=Response, responses={404: {"model": ErrorResponse}})
+@router.delete("/{costmap_id}", status_code=204, dependencies=[Depends(require_write)],
+               responses=errors(*WRITE, 404, 412, 422, 503, why={409: "a domain's default costmap cannot be deleted"}))
+async def delete_costmap(costmap_id: str = Depends(costmap_id_path), if_match: str | None = IF_MATCH,
+                         services: Services = Depends(get_services)) -> Response:
+    """Delete a costmap and its zones (plans made on it keep their paths). Not a domain's default (409)."""
+    services.costmaps.delete(costmap_id, if_match)
+    return Response(status_code=204)
+
+
+@router.post("/{costmap_id}/copy", response_model=CostmapInfo, status_code=201,
+             dependencies=[Depends(require_write)],
+             responses=errors(*WRITE, 404, 413, 422, 503, why={409: "the copy's id exists already"}))
+async def copy_costmap(response: Response, body: CostmapCopy | None = None,
+                       costmap_id: str = Depends(costmap_id_path),
+                       services: Services = Depends(get_services)) -> CostmapInfo:
+    """A scratch copy of the costmap with its zones, to try zones on without touching the shared one (plan with
+    its id as `costmap_id`; delete it when done). The body may be left out."""
+    made = services.costmaps.copy(costmap_id, body.id if body else None)
+    _etag(response, made)
+    response.headers["Location"] = f"/v1/costmaps/{made.id}"
+    return services.costmaps.info(made)
+
+
+@router.get("/{costmap_id}/image.png", response_class=Response,
+            responses={200: {"content": {"image/png": {}}, "description": "a PNG picture"}, **errors(404, 422, 503)})
 def costmap_image(costmap_id: str = Depends(costmap_id_path),
                   plan_id: str | None = Query(None, description="draw this plan's path"),
                   services: Services = Depends(get_services)) -> Response:
@@ -90,6 +134,9 @@ def costmap_image(costmap_id: str = Depends(costmap_id_path),
     canvas.overlay(grid)
     if plan_id is not None:
         plan = services.planning.get(plan_id)
+        if plan.domain != cm.domain:
+            raise invalid("plan_domain", f"plan {plan_id!r} is for {plan.domain!r}, costmap {cm.id!r} for "
+                          f"{cm.domain!r}", "plan_id")
         pts = np.array([canvas.px(x, y) for x, y in plan.best.waypoints], dtype=np.int32)
         cv2.polylines(canvas.image, [pts.reshape(-1, 1, 2)], False, (0, 220, 230), 2, cv2.LINE_AA)
     _, png = cv2.imencode(".png", canvas.image[..., ::-1])

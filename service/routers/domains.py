@@ -9,11 +9,10 @@ from fastapi import APIRouter, Depends
 from ..core import Services
 from ..deps import get_services, require_write
 from ..errors import not_found
-from ..schemas.common import ErrorResponse
 from ..schemas.domain import DomainInfo
+from .statuses import WRITE, errors
 
 router = APIRouter(prefix="/v1/domains", tags=["domains"])
-ERRORS = {k: {"model": ErrorResponse} for k in (401, 403, 404, 409, 422)}
 
 
 @router.get("", response_model=list[DomainInfo])
@@ -23,14 +22,15 @@ async def list_domains(services: Services = Depends(get_services)) -> list[Domai
     return [services.served.describe(name) for name in sorted(services.served.domains)]
 
 
-@router.get("/{name}", response_model=DomainInfo, responses=ERRORS)
+@router.get("/{name}", response_model=DomainInfo, responses=errors(404))
 async def get_domain(name: str, services: Services = Depends(get_services)) -> DomainInfo:
     if name not in services.served.domains:
         raise not_found("domain", name)
     return services.served.describe(name)
 
 
-@router.post("/{name}/reload", response_model=DomainInfo, dependencies=[Depends(require_write)], responses=ERRORS)
+@router.post("/{name}/reload", response_model=DomainInfo, dependencies=[Depends(require_write)],
+             responses=errors(*WRITE, 404, 422, 503))
 async def reload_domain(name: str, services: Services = Depends(get_services)) -> DomainInfo:
     """Load the world's files again (a bundle refitted by ``python -m models.fit``) and serve the new models from
     now on, without a restart. Plans and steps already in flight finish on the models they started with; a bundle

@@ -1,69 +1,89 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Response
+from fastapi import APIRouter, Depends, Path, Query, Response
 
 from ..core import Services
 from ..deps import get_services, require_write
 from ..errors import invalid, not_found
 from ..fastlane import HotRoute
-from ..schemas.common import ErrorResponse
+from ..pages import PAGE_CURSOR, PAGE_LIMIT
 from ..schemas.episode import (
     ActRequest,
     ActResponse,
     Episode,
     EpisodeCreate,
+    EpisodePage,
     EpisodePlanSwitch,
     StepRequest,
     StepResponse,
 )
+from ..schemas.types import HEX_ID_PATTERN
 from ..validation import JsonRoute
+from .statuses import WRITE, errors
 
 router = APIRouter(prefix="/v1", tags=["episodes"], route_class=JsonRoute)
-_hot = APIRouter(route_class=HotRoute)  # included below, under this router's prefix and tags
-ERRORS = {k: {"model": ErrorResponse} for k in (401, 403, 404, 422)}
+EPISODE_ID = Path(pattern=HEX_ID_PATTERN, description="32 hex characters")
+CONFLICT = {409: "stepped, switched or ended by another request meanwhile (that request won)"}
 
 
 @router.post("/episodes", response_model=Episode, status_code=201, dependencies=[Depends(require_write)],
-             responses=ERRORS)
-async def create_episode(body: EpisodeCreate, services: Services = Depends(get_services)) -> Episode:
-    """Start a served episode on a plan's chosen path (or explicit waypoints)."""
-    return services.episodes.create(body.domain, body.view, body.plan_id, body.waypoints, body.seed,
-                                   body.deterministic)
+             responses=errors(*WRITE, 404, 413, 422, 503))
+async def create_episode(body: EpisodeCreate, response: Response,
+                         services: Services = Depends(get_services)) -> Episode:
+    """Start a served episode on a plan's chosen path (or explicit waypoints). 404: an unknown `plan_id`; 422
+    `plan_domain`: a plan of another domain."""
+    made = services.episodes.create(body.domain, body.view, body.plan_id, body.waypoints, body.seed,
+                                    body.deterministic)
+    response.headers["Location"] = f"/v1/episodes/{made.episode_id}"
+    return made
 
 
-@router.get("/episodes/{episode_id}", response_model=Episode, responses=ERRORS)
-async def get_episode(episode_id: str, services: Services = Depends(get_services)) -> Episode:
-    return Episode.model_validate(services.episodes.get(episode_id).body())
+@router.get("/episodes", response_model=EpisodePage, responses=errors(422, 503))
+async def list_episodes(domain: str | None = Query(None, max_length=200, description="only this domain's"),
+                        limit: int = PAGE_LIMIT, cursor: str | None = PAGE_CURSOR,
+                        services: Services = Depends(get_services)) -> EpisodePage:
+    """The served episodes, newest first (an episode is kept DRP_EPISODE_TTL_S, a day by default, after its last
+    step)."""
+    return services.episodes.page(domain, limit, cursor)
 
 
-@_hot.post("/episodes/{episode_id}/step", response_model=StepResponse, dependencies=[Depends(require_write)],
-           responses={**ERRORS, 409: {"model": ErrorResponse, "description": "stepped by another request meanwhile"},
-                      400: {"model": ErrorResponse}, 413: {"model": ErrorResponse}})
-async def step(episode_id: str, body: StepRequest, services: Services = Depends(get_services)) -> StepResponse:
+@router.get("/episodes/{episode_id}", response_model=Episode, responses=errors(404, 422, 503))
+async def get_episode(episode_id: str = EPISODE_ID, services: Services = Depends(get_services)) -> Episode:
+    return services.episodes.describe(services.episodes.get(episode_id))
+
+
+async def step(body: StepRequest, episode_id: str = EPISODE_ID,
+               services: Services = Depends(get_services)) -> StepResponse:
     """The next action for the evader's current observation; the server keeps the waypoint bookkeeping. 409 when
     another request stepped the same episode meanwhile (that step did not count)."""
     # Documentation only: a HotRoute answers with service.fastlane.respond, the fast lane's own code.
     raise NotImplementedError
 
 
-router.include_router(_hot)
+# A HotRoute on this router itself (see service.routers.plans)
+router.add_api_route("/episodes/{episode_id}/step", step, methods=["POST"], response_model=StepResponse,
+                     route_class_override=HotRoute, dependencies=[Depends(require_write)],
+                     responses=errors(*WRITE, 404, 413, 422, 503, why=CONFLICT))
 
 
 @router.put("/episodes/{episode_id}/plan", response_model=Episode, dependencies=[Depends(require_write)],
-            responses={**ERRORS, 409: {"model": ErrorResponse, "description": "stepped or switched meanwhile"}})
-async def switch_plan(episode_id: str, body: EpisodePlanSwitch, services: Services = Depends(get_services)) -> Episode:
+            responses=errors(*WRITE, 404, 413, 422, 503, why=CONFLICT))
+async def switch_plan(body: EpisodePlanSwitch, episode_id: str = EPISODE_ID,
+                      services: Services = Depends(get_services)) -> Episode:
     """Follow another plan from now on, without restarting the episode (its steps and seed go on)."""
     return services.episodes.switch_plan(episode_id, body.plan_id, body.waypoint_index)
 
 
-@router.delete("/episodes/{episode_id}", status_code=204, dependencies=[Depends(require_write)], responses=ERRORS)
-async def end_episode(episode_id: str, services: Services = Depends(get_services)) -> Response:
+@router.delete("/episodes/{episode_id}", status_code=204, dependencies=[Depends(require_write)],
+               responses=errors(*WRITE, 404, 422, 503))
+async def end_episode(episode_id: str = EPISODE_ID, services: Services = Depends(get_services)) -> Response:
     if not services.episodes.end(episode_id):
         raise not_found("episode", episode_id)
     return Response(status_code=204)
 
 
-@router.post("/policy/act", response_model=ActResponse, dependencies=[Depends(require_write)], responses=ERRORS)
+@router.post("/policy/act", response_model=ActResponse, dependencies=[Depends(require_write)],
+             responses=errors(*WRITE, 404, 413, 422))
 async def act(body: ActRequest, services: Services = Depends(get_services)) -> ActResponse:
     """Stateless and batched: observations that already hold the waypoint entries -> actions."""
     if len(body.observations) > services.settings.step_batch_size:

@@ -30,8 +30,11 @@ async def readyz(response: Response, services: Services = Depends(get_services))
                  store=str(services.settings.db_path), problems=problems)
 
 
-@router.get("/metrics", response_class=Response)
+@router.get("/metrics", response_class=Response,
+            responses={200: {"content": {"text/plain; version=0.0.4": {}},
+                             "description": "Prometheus text exposition format"}})
 async def metrics(services: Services = Depends(get_services)) -> Response:
+    """Request counts and latencies per route, batch sizes, queue depths (of the worker that answers)."""
     m = services.telemetry
     m.queue_depth.labels("plan").set(services.planning.batcher.depth)
     m.queue_depth.labels("step").set(services.episodes.batcher.depth)

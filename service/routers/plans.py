@@ -1,20 +1,44 @@
+"""``POST /v1/plan`` (a hot route, see ``service.fastlane``) and the stored plans, ``GET /v1/plans``."""
+
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Path, Query
 
 from ..core import Services
 from ..deps import get_services, require_write
 from ..fastlane import HotRoute
-from ..schemas.common import ErrorResponse
-from ..schemas.plan import PlanRequest, PlanResponse
+from ..pages import PAGE_CURSOR, PAGE_LIMIT
+from ..schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
+from ..schemas.types import HEX_ID_PATTERN
+from .statuses import WRITE, errors
 
-router = APIRouter(prefix="/v1", tags=["plans"], route_class=HotRoute)
+router = APIRouter(prefix="/v1", tags=["plans"])
 
 
-@router.post("/plan", response_model=PlanResponse, dependencies=[Depends(require_write)],
-             responses={k: {"model": ErrorResponse} for k in (400, 401, 403, 404, 413, 422)})
 async def plan(req: PlanRequest, services: Services = Depends(get_services)) -> PlanResponse:
     """Sample candidate paths in one batched diffusion pass, score them on the costmap (zones included) and return
-    the cheapest valid one (and, with ``return_candidates``, all of them ranked)."""
+    the cheapest valid one (and, with ``return_candidates``, all of them ranked). 404: an unknown `costmap_id` or
+    `from_plan_id`; 422 `no_valid_path` when neither planner finds a valid path."""
     # Documentation only: a HotRoute answers with service.fastlane.respond, the fast lane's own code.
     raise NotImplementedError
+
+
+# A HotRoute on this router itself (not an included router: FastAPI keeps those apart, and the route would then
+# carry only its own part of the path, which is what /metrics labels requests with).
+router.add_api_route("/plan", plan, methods=["POST"], response_model=PlanResponse, route_class_override=HotRoute,
+                     dependencies=[Depends(require_write)], responses=errors(*WRITE, 404, 413, 422, 503))
+
+
+@router.get("/plans", response_model=PlanPage, responses=errors(422, 503))
+async def list_plans(domain: str | None = Query(None, max_length=200, description="only this domain's plans"),
+                     limit: int = PAGE_LIMIT, cursor: str | None = PAGE_CURSOR,
+                     services: Services = Depends(get_services)) -> PlanPage:
+    """The stored plans, newest first (plans are kept for DRP_PLAN_TTL_S, 7 days by default)."""
+    return services.planning.page(domain, limit, cursor)
+
+
+@router.get("/plans/{plan_id}", response_model=Plan, responses=errors(404, 422, 503))
+async def get_plan(plan_id: str = Path(pattern=HEX_ID_PATTERN, description="32 hex characters"),
+                   services: Services = Depends(get_services)) -> Plan:
+    """A stored plan: the request, who answered and why, the seed, the chosen path and the best-ranked others."""
+    return services.planning.describe(services.planning.get(plan_id))

@@ -1,14 +1,16 @@
+"""Costmaps and their danger zones (``/v1/costmaps``)."""
+
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .types import Flag, Moment, Real, StrictPoint
+from .types import COSTMAP_ID_PATTERN, MAX_POLYGON_VERTICES, MAX_ZONES, Flag, Moment, Real, RequestModel, StrictPoint
 
 
-class ZoneIn(BaseModel):
+class ZoneIn(RequestModel):
     """A danger zone: a circle or a polygon, with a cost in (0, 1] or impassable."""
 
     model_config = ConfigDict(json_schema_extra={"examples": [
@@ -16,15 +18,24 @@ class ZoneIn(BaseModel):
         {"shape": "polygon", "points": [[500, 500], [900, 500], [700, 900]], "impassable": True,
          "expires_at": "2030-01-01T00:00:00Z"}]})
 
-    id: str | None = Field(None, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
-    shape: Literal["circle", "polygon"]
-    center: StrictPoint | None = None
-    radius: Real | None = Field(None, gt=0)
-    points: list[StrictPoint] | None = None
-    cost: Real = Field(1.0, gt=0, le=1)
-    impassable: Flag = False
-    label: str | None = Field(None, max_length=200)
-    expires_at: Moment | None = None
+    id: str | None = Field(None, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$", examples=["patrol-north"],
+                           description="unique within the costmap; generated (12 hex characters) when left "
+                           "out")
+    shape: Literal["circle", "polygon"] = Field(description="with `center` and `radius`, or with `points`")
+    center: StrictPoint | None = Field(None, examples=[[1000, 1600]],
+                                       description="a circle's centre, in cells (x east, y north)")
+    radius: Real | None = Field(None, gt=0, examples=[300], description="a circle's radius, in cells")
+    points: list[StrictPoint] | None = Field(
+        None, json_schema_extra={"minItems": 3, "maxItems": MAX_POLYGON_VERTICES},
+        examples=[[[500, 500], [900, 500], [700, 900]]],
+        description=f"a polygon's vertices in order, in cells; 3 to {MAX_POLYGON_VERTICES} "
+        "(DRP_MAX_POLYGON_VERTICES)")
+    cost: Real = Field(1.0, gt=0, le=1, examples=[0.8], description="the costmap value inside (the higher of it "
+                       "and the map's own value counts), 0 < cost <= 1")
+    impassable: Flag = Field(False, description="no path may enter it (plans route around it)")
+    label: str | None = Field(None, max_length=200, examples=["patrol"], description="shown on the costmap image")
+    expires_at: Moment | None = Field(None, examples=["2030-01-01T00:00:00Z"], description="ISO 8601 with a time "
+                                      "zone: the zone stops counting then (it stays listed, inactive)")
 
     @model_validator(mode="after")
     def _shape_fields(self) -> ZoneIn:
@@ -36,22 +47,44 @@ class ZoneIn(BaseModel):
 
 
 class Zone(ZoneIn):
-    id: str  # type: ignore[assignment]
+    id: str = Field(examples=["patrol-north"], description="unique within the costmap")  # type: ignore[assignment]
     active: bool = Field(True, description="false once expired")
 
 
 class CostmapInfo(BaseModel):
-    id: str
-    domain: str
-    version: int
-    etag: str
-    source: str = Field(examples=["obstacle-only default", "uploaded", "learned"])
-    rows: int
-    cols: int
-    resolution: float = Field(description="cells per pixel")
-    zones: list[Zone]
-    updated_at: datetime
+    id: str = Field(examples=["prisoner_escape-default"], description="1 to 64 of A-Z a-z 0-9 . - _; "
+                    "`<domain>-default` is the domain's default")
+    domain: str = Field(examples=["prisoner_escape"], description="the world it covers")
+    version: int = Field(description="increases with every change; If-Match takes the ETag", examples=[3])
+    etag: str = Field(examples=['"prisoner_escape-default-v3"'], description="send it as If-Match to change "
+                      "only this version (412 otherwise)")
+    source: str = Field(examples=["obstacle-only default", "uploaded", "learned", "copy of prisoner_escape-default"],
+                        description="where its grid came from")
+    rows: int = Field(description="grid rows (row 0 is the map's north edge)")
+    cols: int = Field(description="grid columns (column 0 is the west edge)")
+    resolution: float = Field(description="cells per pixel", examples=[2.0])
+    zones: list[Zone] = Field(description="its danger zones, expired ones included (`active` false)")
+    updated_at: datetime = Field(description="UTC")
+    default: bool = Field(False, description="the domain's default costmap (it cannot be deleted)")
 
 
-class ZoneList(BaseModel):
-    zones: list[ZoneIn] = Field(max_length=10_000)
+class ZoneList(RequestModel):
+    """The whole zone list: ``{"zones": [...]}``, or the bare list ``[...]``."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{"zones": [
+        {"shape": "circle", "center": [1000, 1600], "radius": 300, "cost": 0.8, "label": "patrol"}]}]})
+
+    zones: list[ZoneIn] = Field(max_length=10_000, json_schema_extra={"maxItems": MAX_ZONES},
+                                examples=[[{"shape": "circle", "center": [1000, 1600], "radius": 300}]],
+                                description=f"at most {MAX_ZONES} (DRP_MAX_ZONES)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _bare_list(cls, data: Any) -> Any:
+        return {"zones": data} if isinstance(data, list) else data
+
+
+class CostmapCopy(RequestModel):
+    id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, examples=["my-scratch"],
+                           description="the copy's id (1 to 64 of A-Z a-z 0-9 . - _); default: "
+                           "`<source id>-copy-<8 hex>`")

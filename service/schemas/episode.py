@@ -1,20 +1,32 @@
+"""Served episodes (``/v1/episodes``) and stateless acting (``POST /v1/policy/act``)."""
+
 from __future__ import annotations
 
+from datetime import datetime
 from typing import Literal
 
 from pydantic import BaseModel, Field, model_validator
 
 from .common import Point
-from .types import Flag, ObservationValue, Seed, StrictPoint
+from .types import HEX_ID_PATTERN, Flag, ObservationValue, RequestModel, Seed, StrictPoint
+
+VIEW = ("global: the low level trained with every pursuer's position in its observation; local: only those it "
+        "detects (the paper's two settings)")
 
 
-class EpisodeCreate(BaseModel):
-    domain: str = Field(examples=["prisoner_escape"])
-    view: Literal["global", "local"] = "global"
-    plan_id: str | None = None
-    waypoints: list[StrictPoint] | None = None
-    seed: Seed | None = Field(None, description="seeds the policy's stochastic actions (step k draws "
-                             "its noise from (seed, k)), so an episode replays exactly; default: a random seed")
+class EpisodeCreate(RequestModel):
+    domain: str = Field(examples=["prisoner_escape"], description="a served world (GET /v1/domains)")
+    view: Literal["global", "local"] = Field("global", description=VIEW)
+    plan_id: str | None = Field(None, pattern=HEX_ID_PATTERN, examples=["3f2a9c0d4b5e6f708192a3b4c5d6e7f8"],
+                                description="follow this plan's chosen path (a plan of the same domain)")
+    waypoints: list[StrictPoint] | None = Field(
+        None, examples=[[[2300, 2200], [2100, 2100], [1900, 2000], [1700, 1900], [1500, 1800], [1300, 1700],
+                         [1100, 1650], [900, 1630], [600, 1625], [323, 1623]]],
+        description="or follow these: exactly the domain's `num_waypoints` points (10 for the paper's worlds), "
+        "start first and hideout last, in cells (x east, y north). Give exactly one of `plan_id` and `waypoints`")
+    seed: Seed | None = Field(None, examples=[7], description="seeds the policy's stochastic actions (step k "
+                              "draws its noise from (seed, k)), so an episode replays exactly; default: a random "
+                              "seed, returned in the answer")
     deterministic: Flag = Field(False, description="act with the policy's mean instead of sampling")
 
     @model_validator(mode="after")
@@ -24,53 +36,68 @@ class EpisodeCreate(BaseModel):
         return self
 
 
-class EpisodePlanSwitch(BaseModel):
-    plan_id: str = Field(description="the plan to follow from now on (typically one replanned with from_plan_id)")
-    waypoint_index: int | None = Field(None, ge=1, strict=True, description="the new path's waypoint to head for "
-                                       "(default 1, the first after its start)")
+class EpisodePlanSwitch(RequestModel):
+    plan_id: str = Field(pattern=HEX_ID_PATTERN, examples=["3f2a9c0d4b5e6f708192a3b4c5d6e7f8"],
+                         description="the plan to follow from now on (typically one replanned with from_plan_id; "
+                         "of the episode's domain)")
+    waypoint_index: int | None = Field(None, ge=1, strict=True, examples=[1], description="the new path's waypoint "
+                                       "to head for (default 1, the first after its start)")
 
 
 class Episode(BaseModel):
-    episode_id: str
-    domain: str
-    view: str
-    waypoints: list[Point]
-    waypoint_index: int
-    finished: bool
-    policy: str
-    steps: int
-    seed: int = 0
-    deterministic: bool = False
+    episode_id: str = Field(description="32 hex characters", examples=["9b1f2e3d4c5b6a798877665544332211"])
+    domain: str = Field(examples=["prisoner_escape"], description="the world it plays in")
+    view: str = Field(description=VIEW, examples=["global"])
+    waypoints: list[Point] = Field(description="the path followed, in cells (x east, y north)")
+    waypoint_index: int = Field(description="the waypoint headed for (1 after the start)", examples=[1])
+    finished: bool = Field(description="the evader reached the path's last point (the hideout)")
+    policy: str = Field(description="the served low-level policy's name", examples=["prisoner_escape_sac_global"])
+    steps: int = Field(description="steps answered so far", examples=[0])
+    seed: int = Field(0, description="the seed of the policy's noise", examples=[7])
+    deterministic: bool = Field(False, description="whether it acts with the policy's mean")
     path_version: int = Field(0, description="how many times the episode switched to another plan")
+    created_at: datetime | None = Field(None, description="when it was created (UTC)")
 
 
-class StepRequest(BaseModel):
-    observation: list[ObservationValue] = Field(description="the evader observation as the simulator defines it "
-                                                "(no waypoint)")
+class EpisodePage(BaseModel):
+    items: list[Episode] = Field(description="newest first")
+    next_cursor: str | None = Field(description="pass as `cursor` for the next page; null on the last one")
+
+
+class StepRequest(RequestModel):
+    observation: list[ObservationValue] = Field(
+        description="the evader's observation as the simulator defines it, without the waypoint entries: the "
+        "blocks that GET /v1/domains/{name} lists under `observation` (time, hideouts, position, last action, "
+        "pursuers, ...), in that order, each scaled into [-1, 1]",
+        examples=[[0.0] * 25])
 
 
 class Action(BaseModel):
-    speed: float
-    heading: float
-    vector: tuple[float, float] = Field(description="the policy's 2-D output (norm <= 1)")
+    speed: float = Field(description="cells per step, at most the evader's speed", examples=[15.0])
+    heading: float = Field(description="radians, counter-clockwise from +x (east)", examples=[3.61])
+    vector: tuple[float, float] = Field(description="the policy's 2-D output (norm <= 1): speed / max speed "
+                                        "times (cos heading, sin heading)", examples=[[-0.88, -0.45]])
 
 
 class StepResponse(BaseModel):
     action: Action
-    waypoint_index: int
-    finished: bool
-    step: int
+    waypoint_index: int = Field(description="the waypoint headed for after this step")
+    finished: bool = Field(description="this observation shows the evader at the hideout")
+    step: int = Field(description="steps answered so far, this one included")
 
 
-class ActRequest(BaseModel):
-    domain: str
-    view: Literal["global", "local"] = "global"
-    observations: list[list[ObservationValue]] = Field(min_length=1,
-                                                       description="observations WITH the waypoint entries")
-    seeds: list[Seed] | None = Field(None, description="per observation: its episode's seed; with ``steps`` the "
-                                    "stochastic action of that episode's step (as served episodes draw it); "
-                                    "without both, the deterministic action")
-    steps: list[Seed] | None = Field(None, description="per observation: the step index within its episode")
+class ActRequest(RequestModel):
+    domain: str = Field(examples=["prisoner_escape"], description="a served world (GET /v1/domains)")
+    view: Literal["global", "local"] = Field("global", description=VIEW)
+    observations: list[list[ObservationValue]] = Field(
+        min_length=1, examples=[[[0.0] * 27]], description="observations WITH the waypoint entries (the "
+        "simulator's full observation, `observation.size_with_waypoint` values); at most DRP_STEP_BATCH_SIZE (256) "
+        "per call")
+    seeds: list[Seed] | None = Field(None, examples=[[7]], description="per observation: its episode's seed; "
+                                     "with ``steps`` the stochastic action of that episode's step (as served "
+                                     "episodes draw it); without both, the deterministic action")
+    steps: list[Seed] | None = Field(None, examples=[[0]], description="per observation: the step index within "
+                                     "its episode")
 
     @model_validator(mode="after")
     def _noise(self) -> ActRequest:
@@ -84,5 +111,5 @@ class ActRequest(BaseModel):
 
 
 class ActResponse(BaseModel):
-    actions: list[Action]
-    policy: str
+    actions: list[Action] = Field(description="one per observation, in order")
+    policy: str = Field(description="the served policy that acted", examples=["prisoner_escape_sac_global"])

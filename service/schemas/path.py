@@ -5,17 +5,18 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from .common import Point
-from .types import COSTMAP_ID_PATTERN, StrictPoint
+from .types import COSTMAP_ID_PATTERN, RequestModel, StrictPoint
 
 
-class PathScoreRequest(BaseModel):
+class PathScoreRequest(RequestModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{
         "domain": "prisoner_escape", "waypoints": [[2300, 2200], [1400, 1300], [323, 1623]]}]})
 
-    domain: str = Field(examples=["prisoner_escape"])
-    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN,
+    domain: str = Field(examples=["prisoner_escape"], description="a served world (GET /v1/domains)")
+    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, examples=["prisoner_escape-default"],
                                    description="default: the domain's default costmap")
-    waypoints: list[StrictPoint] = Field(min_length=2, max_length=64, description="cells, x east and y north; "
+    waypoints: list[StrictPoint] = Field(min_length=2, max_length=64, examples=[[[2300, 2200], [323, 1623]]],
+                                         description="cells, x east and y north; "
                                          "straight segments between them, start first")
 
 
@@ -27,8 +28,8 @@ class Violation(BaseModel):
 
 
 class ZoneCrossing(BaseModel):
-    zone: str
-    impassable: bool
+    zone: str = Field(description="the zone's id")
+    impassable: bool = Field(description="whether the zone is impassable")
     length: float = Field(description="cells of the path inside the zone")
 
 
@@ -44,5 +45,5 @@ class PathScore(BaseModel):
     segment_costs: list[float] = Field(description="each segment's share of `cost` (its dense points' sum times "
                                        "the path's length); they add up to `cost`")
     zones: list[ZoneCrossing] = Field(description="the live zones the path enters, with the length inside each")
-    costmap_id: str
-    costmap_version: int
+    costmap_id: str = Field(description="the costmap it was scored on")
+    costmap_version: int = Field(description="that costmap's version")

@@ -1,90 +1,152 @@
+"""``POST /v1/plan`` and ``GET /v1/plans``: what a plan request says, and what a plan is."""
+
 from __future__ import annotations
 
-from typing import Literal
+from datetime import datetime
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from .common import Point
-from .types import COSTMAP_ID_PATTERN, Count, Flag, Seed, StrictPoint
+from .types import (
+    COSTMAP_ID_PATTERN,
+    DEFAULT_SAMPLES,
+    HEX_ID_PATTERN,
+    MAX_HIDEOUTS,
+    MAX_SAMPLES,
+    Count,
+    Flag,
+    RequestModel,
+    Seed,
+    StrictPoint,
+)
+
+POINT = "cells: x east, y north, origin at the map's south-west corner (GET /v1/domains gives the extent)"
 
 
-class PlanRequest(BaseModel):
+class PlanRequest(RequestModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{
         "domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],
         "num_samples": 30, "seed": 0, "return_candidates": False}]})
 
-    domain: str = Field(examples=["prisoner_escape"])
-    start: StrictPoint
-    hideouts: list[StrictPoint] | None = Field(None, min_length=1, description="required, except when replanning "
-                                               "(`from_plan_id`): then the earlier plan's")
-    num_samples: Count | None = Field(None, ge=1, description="default 30, capped by the server (DRP_MAX_SAMPLES)")
-    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN,
-                                   description="default: the domain's default costmap")
-    seed: Seed | None = None
-    return_candidates: Flag = False
-    alternatives: Count | None = Field(None, ge=1, le=10, description="up to this many routes that really differ, "
-                                       "best first: each keeps a mean distance of at least 5 % of the map's long "
-                                       "side from every other (raw candidates are often a few cells apart)")
+    domain: str = Field(examples=["prisoner_escape"], description="a served world (GET /v1/domains)")
+    start: StrictPoint = Field(description=f"where the path starts, in {POINT}", examples=[[2300, 2200]])
+    hideouts: list[StrictPoint] | None = Field(
+        None, min_length=1, json_schema_extra={"maxItems": MAX_HIDEOUTS}, examples=[[[323, 1623], [909, 510]]],
+        description=f"the candidate goals, in {POINT}; the plan ends at one of them. At most {MAX_HIDEOUTS} (the "
+        "server's DRP_MAX_HIDEOUTS). Required, except when replanning (`from_plan_id`): then the earlier plan's")
+    num_samples: Count | None = Field(
+        None, ge=1, json_schema_extra={"maximum": MAX_SAMPLES}, examples=[30],
+        description=f"diffusion paths to sample, spread over the hideouts; default {DEFAULT_SAMPLES}, at most "
+        f"{MAX_SAMPLES} (DRP_DEFAULT_SAMPLES, DRP_MAX_SAMPLES)")
+    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, examples=["prisoner_escape-default"],
+                                   description="the costmap that rates the paths; default: the domain's default "
+                                   "costmap (`<domain>-default`), or the earlier plan's when replanning")
+    seed: Seed | None = Field(None, examples=[0], description="seeds the sampling, so the same request gives the "
+                              "same paths. Without it the sampling is random; the answer's `seed` says which seed "
+                              "was used, to replay it")
+    return_candidates: Flag = Field(False, description="also return every sampled path, ranked")
+    alternatives: Count | None = Field(None, ge=1, le=10, examples=[3], description="up to this many routes that "
+                                       "really differ, best first: each keeps a mean distance of at least 5 % of "
+                                       "the map's long side from every other (raw candidates are often a few cells "
+                                       "apart)")
     best_per_hideout: Flag = Field(False, description="also the cheapest valid route to each hideout (null where "
                                    "none was valid), in the order of `hideouts`")
-    from_plan_id: str | None = Field(None, pattern=r"^[0-9a-f]{32}$", description="replan: go on from `start` (the "
-                                     "current position) against the latest version of that plan's costmap, to its "
-                                     "hideouts unless `hideouts` is given; the answer scores the old path's rest "
-                                     "too (`replanned_from`)")
-    waypoint_index: Count | None = Field(None, ge=0, description="with `from_plan_id`: the waypoint of the old path "
-                                         "being headed for (default: the one after the old waypoint nearest "
-                                         "`start`)")
+    from_plan_id: str | None = Field(None, pattern=HEX_ID_PATTERN, examples=["3f2a9c0d4b5e6f708192a3b4c5d6e7f8"],
+                                     description="replan: go on from `start` (the current position) against the "
+                                     "latest version of that plan's costmap, to its hideouts unless `hideouts` is "
+                                     "given; the answer scores the old path's rest too (`replanned_from`). The plan "
+                                     "must belong to the same domain")
+    waypoint_index: Count | None = Field(None, ge=0, examples=[4], description="with `from_plan_id`: the waypoint "
+                                         "of the old path being headed for (default: the one after the old "
+                                         "waypoint nearest `start`)")
     planner: Literal["auto", "diffusion", "fallback"] = Field(
         "auto", description="auto: the diffusion planner inside its training distribution unless its best sample "
         "is much worse than the classical route, the classical planner otherwise; diffusion or fallback: that one "
         "alone (docs/planning.md)")
 
 
-
 class Candidate(BaseModel):
-    waypoints: list[Point]
-    hideout_index: int
-    cost: float | None = Field(description="costmap cost (sum along the densified path × length); null if invalid")
-    length: float = Field(description="path length in cells")
-    valid: bool
+    waypoints: list[Point] = Field(description=f"the path's waypoints in {POINT}: the start first, the hideout "
+                                   "last (the domain's `num_waypoints` of them); straight segments between them",
+                                   examples=[[[2300, 2200], [1900, 2000], [323, 1623]]])
+    hideout_index: int = Field(description="which of the request's `hideouts` the path ends at (0-based)",
+                               examples=[0])
+    cost: float | None = Field(description="costmap cost: the sum of the costmap's values (0 to 1) at the path's "
+                               "100 evenly spaced points, times its length in cells; lower is better; null if "
+                               "invalid",
+                               examples=[412.7])
+    length: float = Field(description="path length in cells", examples=[2093.4])
+    valid: bool = Field(description="on the map, clear of obstacles and of impassable zones")
     expected_detections: float | None = Field(None, description="detected steps expected when the low level "
                                               "follows it (the learned costmap's calibration); null on other "
-                                              "costmaps, with live zones, or for invalid paths")
+                                              "costmaps, with live zones, or for invalid paths", examples=[3.2])
 
 
 class Timings(BaseModel):
-    sample_ms: float
-    score_ms: float
-    total_ms: float
+    sample_ms: float = Field(description="milliseconds of the diffusion pass (shared by the batch)")
+    score_ms: float = Field(description="milliseconds of scoring the paths on the costmap")
+    total_ms: float = Field(description="milliseconds from the request's arrival to its answer")
     batch_size: int = Field(description="requests that shared this diffusion pass")
-    fallback_ms: float = Field(0.0, description="the classical planner's search (run for every plan: as the answer "
-                               "or as the check on the sampled paths)")
+    fallback_ms: float = Field(0.0, description="milliseconds of the classical planner's search (run for every "
+                               "plan: as the answer or as the check on the sampled paths)")
 
 
 class Replanned(BaseModel):
     plan_id: str = Field(description="the plan this one goes on from")
     costmap_version: int = Field(description="the costmap version that plan was made on")
     remaining: list[Point] = Field(description="the old path from `start` on: start, then its waypoints from "
-                                   "`waypoint_index`")
+                                   "`waypoint_index` (cells)")
     remaining_cost: float | None = Field(description="that rest's cost on the latest costmap (null if invalid)")
-    remaining_length: float
+    remaining_length: float = Field(description="cells")
     remaining_valid: bool = Field(description="whether the rest is still valid (zones added since may cut it)")
 
 
 class PlanResponse(BaseModel):
-    plan_id: str
-    domain: str
+    plan_id: str = Field(description="32 hex characters: start an episode with it (POST /v1/episodes), read it "
+                         "back (GET /v1/plans/{plan_id}) or draw it (GET /v1/costmaps/{id}/image.png?plan_id=)",
+                         examples=["3f2a9c0d4b5e6f708192a3b4c5d6e7f8"])
+    domain: str = Field(examples=["prisoner_escape"], description="the world it was planned on")
     planner: Literal["diffusion", "fallback"] = Field(description="who answered: the diffusion planner, or the "
                                                       "classical planner on the same costmap (docs/planning.md)")
     reason: str | None = Field(None, description="with the fallback: why (the request lies outside the diffusion "
                                "planner's training distribution, or its best sample was much worse)")
-    best: Candidate
-    candidates: list[Candidate] | None = None
+    seed: int = Field(description="the seed the sampling used: the request's, or the one drawn for it; send it "
+                      "back as `seed` to get the same paths", examples=[0])
+    best: Candidate = Field(description="the cheapest valid path")
+    candidates: list[Candidate] | None = Field(None, description="with `return_candidates`: every path, ranked")
     alternatives: list[Candidate] | None = Field(None, description="with `alternatives`: routes that differ, best "
                                                  "first")
     best_per_hideout: list[Candidate | None] | None = Field(None, description="with `best_per_hideout`: one per "
                                                             "requested hideout")
-    costmap_id: str
-    costmap_version: int
-    replanned_from: Replanned | None = None
+    costmap_id: str = Field(description="the costmap the paths were scored on", examples=["prisoner_escape-default"])
+    costmap_version: int = Field(description="its version at the time (it increases with every change)",
+                                 examples=[1])
+    replanned_from: Replanned | None = Field(None, description="when replanning: the old path's rest, scored on "
+                                             "the latest costmap")
     timings: Timings
+
+
+class Plan(BaseModel):
+    """A stored plan, as ``GET /v1/plans/{plan_id}`` returns it (plans are kept for DRP_PLAN_TTL_S, 7 days by
+    default)."""
+
+    plan_id: str = Field(examples=["3f2a9c0d4b5e6f708192a3b4c5d6e7f8"], description="32 hex characters")
+    domain: str = Field(examples=["prisoner_escape"], description="the world it was planned on")
+    created_at: datetime | None = Field(description="when it was made (UTC)")
+    planner: Literal["diffusion", "fallback"] = Field(description="who answered")
+    reason: str | None = Field(None, description="with the fallback: why")
+    seed: int | None = Field(description="the seed the sampling used (null for plans stored before seeds were kept)")
+    request: dict[str, Any] = Field(description="the request as it was answered (its hideouts filled in when "
+                                    "replanning)")
+    costmap_id: str = Field(description="the costmap the paths were scored on")
+    costmap_version: int = Field(description="its version at the time")
+    best: Candidate = Field(description="the path chosen")
+    candidate_paths: list[list[Point]] = Field(default_factory=list, description="the best-ranked sampled (or "
+                                               "classical) paths' waypoints, up to 16, best first: what the "
+                                               "costmap image draws")
+
+
+class PlanPage(BaseModel):
+    items: list[Plan] = Field(description="newest first")
+    next_cursor: str | None = Field(description="pass as `cursor` for the next page; null on the last one")

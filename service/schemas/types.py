@@ -12,7 +12,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any
 
-from pydantic import AllowInfNan, BeforeValidator, Field, Strict
+from pydantic import AllowInfNan, BaseModel, BeforeValidator, ConfigDict, Field, Strict
 
 Real = Annotated[float, Strict(), AllowInfNan(False)]
 # The simulator scales every observation entry into [-1, 1] (its observation space); far outside it the policy's
@@ -24,6 +24,15 @@ Flag = Annotated[bool, Strict()]
 # Seeds and step indices become uint64 noise keys; the top bit is left free so they also fit a signed column.
 Seed = Annotated[int, Strict(), Field(ge=0, lt=2**63)]
 COSTMAP_ID_PATTERN = r"^[A-Za-z0-9._-]{1,64}$"  # ASCII only: ids travel in the ETag and Location headers
+HEX_ID_PATTERN = r"^[0-9a-f]{32}$"  # plan and episode ids
+
+# The request limits' defaults (``service.config.Settings`` can lower or raise each with DRP_*). The schemas show
+# them as constraints; the service enforces the configured value.
+DEFAULT_SAMPLES = 30
+MAX_SAMPLES = 200
+MAX_HIDEOUTS = 12
+MAX_ZONES = 100
+MAX_POLYGON_VERTICES = 64
 
 
 def _timestamp_text(v: Any) -> Any:
@@ -34,3 +43,10 @@ def _timestamp_text(v: Any) -> Any:
 
 
 Moment = Annotated[datetime, BeforeValidator(_timestamp_text)]
+
+
+class RequestModel(BaseModel):
+    """A request body: a field it does not know is refused (422 naming it), so a typo such as ``num_sample`` is
+    not silently ignored, leaving the default in force."""
+
+    model_config = ConfigDict(extra="forbid")

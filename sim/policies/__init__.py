@@ -2,7 +2,9 @@
 
 A policy sees a batch of observations and returns (speed, heading) actions, one row per episode; ``reset`` tells
 it which episodes restarted and with which seeds (scripted policies also read the episode's geometry from the
-engine then). Higher layers (models, service) add learned methods with ``register``; ``sim`` never imports them.
+engine then). A policy that holds resources outside the process (the served methods' episodes on a server) may
+also have ``close()``, which the runner calls when its episodes are over. Higher layers (models, service) add
+learned methods with ``register``; ``sim`` never imports them.
 """
 
 from __future__ import annotations

@@ -112,3 +112,40 @@ def test_a_new_default_costmap_replaces_the_stored_one_and_keeps_the_zones(tmp_p
         assert [z["id"] for z in info["zones"]] == ["keep"]
     with make_client(tmp_path) as c:  # an unchanged checkpoint is not a new version
         assert c.get(f"/v1/costmaps/{DEFAULT}").json()["version"] == 2
+
+
+def test_a_scratch_copy_takes_zones_without_touching_the_default_and_deletes(tmp_path) -> None:
+    zone = {"shape": "circle", "center": [1000, 1600], "radius": 300, "cost": 0.9, "label": "patrol"}
+    with make_client(tmp_path) as c:
+        c.post(f"/v1/costmaps/{DEFAULT}/zones", json={**zone, "id": "shared"})
+        made = c.post(f"/v1/costmaps/{DEFAULT}/copy")
+        assert made.status_code == 201 and made.headers["location"] == f"/v1/costmaps/{made.json()['id']}"
+        copy = made.json()
+        assert copy["id"].startswith(f"{DEFAULT}-copy-") and not copy["default"]
+        assert [z["id"] for z in copy["zones"]] == ["shared"]  # the zones come along
+        cid = copy["id"]
+        assert c.put(f"/v1/costmaps/{cid}/zones", json=[zone]).status_code == 200  # a bare list is a zone list
+        assert len(c.get(f"/v1/costmaps/{cid}").json()["zones"]) == 1
+        assert [z["id"] for z in c.get(f"/v1/costmaps/{DEFAULT}").json()["zones"]] == ["shared"]  # untouched
+        plan = c.post("/v1/plan", json={**PLAN, "costmap_id": cid, "num_samples": 6}).json()
+        assert plan["costmap_id"] == cid
+
+        named = c.post(f"/v1/costmaps/{DEFAULT}/copy", json={"id": "mine"})
+        assert named.status_code == 201 and named.json()["id"] == "mine"
+        again = c.post(f"/v1/costmaps/{DEFAULT}/copy", json={"id": "mine"})
+        assert again.status_code == 409 and again.json()["error"]["field"] == "id"
+        assert c.post("/v1/costmaps/nothing/copy").status_code == 404
+        assert c.post(f"/v1/costmaps/{DEFAULT}/copy", json={"id": "bad id"}).json()["error"]["field"] == "id"
+
+        refused = c.delete(f"/v1/costmaps/{DEFAULT}")
+        assert refused.status_code == 409 and refused.json()["error"]["code"] == "default_costmap"
+        etag = c.get("/v1/costmaps/mine").headers["etag"]
+        assert c.delete("/v1/costmaps/mine", headers={"If-Match": '"mine-v7"'}).status_code == 412
+        assert c.delete("/v1/costmaps/mine", headers={"If-Match": etag}).status_code == 204
+        assert c.get("/v1/costmaps/mine").status_code == 404
+        assert c.delete("/v1/costmaps/mine").status_code == 404
+        # a new costmap of the deleted one's id starts past its versions: its old ETag never matches the new one
+        again = c.post(f"/v1/costmaps/{DEFAULT}/copy", json={"id": "mine"}).json()
+        assert again["version"] == 2 and again["etag"] != etag
+        assert c.delete(f"/v1/costmaps/{cid}").status_code == 204
+        assert [m["id"] for m in c.get("/v1/costmaps").json()].count(cid) == 0

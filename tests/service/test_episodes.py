@@ -217,3 +217,19 @@ def test_the_service_stand_in_is_the_simulators_waypoint_follower() -> None:
     assert polar[0, 0] == 0.0 and (polar[1:, 0] > 0).all()
     moving = polar[1:, 0] > 0
     np.testing.assert_allclose(np.arctan2(vectors[1:, 1], vectors[1:, 0])[moving], polar[1:, 1][moving], atol=1e-12)
+
+
+def test_episodes_list_newest_first_by_page(tmp_path) -> None:
+    _, path = episode_path()
+    with make_client(tmp_path) as c:
+        made = [c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path, "seed": s})
+                for s in range(3)]
+        assert made[0].headers["location"] == f"/v1/episodes/{made[0].json()['episode_id']}"
+        first = c.get("/v1/episodes", params={"limit": 2}).json()
+        rest = c.get("/v1/episodes", params={"limit": 2, "cursor": first["next_cursor"]}).json()
+        listed = [e["episode_id"] for e in first["items"] + rest["items"]]
+        assert listed == [m.json()["episode_id"] for m in reversed(made)] and rest["next_cursor"] is None
+        assert first["items"][0]["created_at"] is not None
+        assert c.get("/v1/episodes", params={"domain": "narco_interdiction"}).json()["items"] == []
+        assert c.delete(f"/v1/episodes/{listed[0]}").status_code == 204
+        assert [e["episode_id"] for e in c.get("/v1/episodes").json()["items"]] == listed[1:]

@@ -28,13 +28,15 @@ def test_step_fast_path_checks_like_the_documented_route(tmp_path) -> None:
                 {"observation": "x"}, {"observation": [True] * 25}, {}, {"observation": obs[:3]})]
             got.append(c.post(url, content=b"{not json", headers={**key, "Content-Type": "application/json"}))
             got.append(c.post("/v1/episodes/nope/step", json={"observation": obs}, headers=key))
+            got.append(c.post(f"/v1/episodes/{'f' * 32}/step", json={"observation": obs}, headers=key))
             got.append(c.post(url, json={"observation": obs}, headers=key))
             assert "/v1/episodes/{episode_id}/step" in c.get("/openapi.json").json()["paths"]
             answers[fast] = got
     fast_lane, documented = answers[True], answers[False]
-    assert [r.status_code for r in documented] == [401, 403, 422, 422, 422, 422, 422, 404, 200]
+    assert [r.status_code for r in documented] == [401, 403, 422, 422, 422, 422, 422, 422, 404, 200]
     assert [r.json()["error"]["field"].split(".")[0] for r in documented[2:6]] == ["observation"] * 4
-    assert documented[6].json()["error"]["code"] == "invalid_request" and documented[8].json()["step"] == 1
+    assert documented[6].json()["error"]["code"] == "invalid_request" and documented[9].json()["step"] == 1
+    assert documented[7].json()["error"]["field"] == "episode_id"  # not an id at all: 422; an unknown one: 404
     for f, d in zip(fast_lane[:-1], documented[:-1], strict=True):  # errors: the same bytes
         assert (f.status_code, f.content) == (d.status_code, d.content)
     assert fast_lane[-1].json() == documented[-1].json()  # the same action for the same episode and step

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import warnings
 
+import numpy as np
 import pytest
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
 
-from .common import DEFAULT, PLAN
+from .common import DEFAULT, PLAN, make_client
 
 
 def test_plan_happy_path_and_determinism(client: TestClient) -> None:
@@ -55,3 +56,48 @@ def test_unknown_costmap_is_404(client: TestClient) -> None:
     assert client.get("/v1/nothing-here").json()["error"]["code"] == "not_found"
     wrong = client.get("/v1/plan")
     assert wrong.status_code == 405 and wrong.json()["error"]["code"] == "method_not_allowed"
+
+
+def test_a_plan_without_seed_returns_the_seed_that_replays_it(client: TestClient) -> None:
+    ask = {k: v for k, v in PLAN.items() if k != "seed"} | {"num_samples": 8, "planner": "diffusion",
+                                                           "return_candidates": True}
+    first, second = client.post("/v1/plan", json=ask).json(), client.post("/v1/plan", json=ask).json()
+    assert first["seed"] != second["seed"]  # random without a seed (63 bits: equal by chance ~never)
+    again = client.post("/v1/plan", json={**ask, "seed": first["seed"]}).json()
+    assert again["seed"] == first["seed"]
+    assert [c["waypoints"] for c in again["candidates"]] == [c["waypoints"] for c in first["candidates"]]
+    assert [c["waypoints"] for c in second["candidates"]] != [c["waypoints"] for c in first["candidates"]]
+
+
+def test_stored_plans_read_back_and_list_newest_first_by_page(tmp_path) -> None:
+    with make_client(tmp_path) as c:
+        made = [c.post("/v1/plan", json={**PLAN, "seed": s, "num_samples": 6}).json() for s in range(5)]
+        world = c.get("/v1/domains/narco_interdiction").json()
+        x0, x1, y0, y1 = world["spawn"]["box"]
+        narco = c.post("/v1/plan", json={"domain": "narco_interdiction", "start": [(x0 + x1) / 2, (y0 + y1) / 2],
+                                         "hideouts": world["hideouts"]["known"][:1], "num_samples": 4}).json()
+        one = c.get(f"/v1/plans/{made[2]['plan_id']}").json()
+        assert one["best"] == made[2]["best"] and one["seed"] == 2 and one["planner"] == made[2]["planner"]
+        assert one["request"]["hideouts"] == PLAN["hideouts"] and one["costmap_id"] == DEFAULT
+        assert np.allclose(one["candidate_paths"][0], made[2]["best"]["waypoints"], atol=0.01)  # kept to 0.01 cell
+        assert c.get(f"/v1/plans/{'0' * 32}").status_code == 404
+        bad = c.get("/v1/plans/not-an-id")
+        assert bad.status_code == 422 and bad.json()["error"]["field"] == "plan_id"
+
+        seen, cursor = [], None
+        while True:
+            page = c.get("/v1/plans", params={"domain": "prisoner_escape", "limit": 2,
+                                              **({"cursor": cursor} if cursor else {})}).json()
+            assert len(page["items"]) <= 2
+            seen += [p["plan_id"] for p in page["items"]]
+            cursor = page["next_cursor"]
+            if cursor is None:
+                break
+        assert seen == [p["plan_id"] for p in reversed(made)]  # newest first, each once, narco's left out
+        everything = c.get("/v1/plans", params={"limit": 100}).json()
+        assert everything["items"][0]["plan_id"] == narco["plan_id"]
+        assert len(everything["items"]) == 6 and everything["next_cursor"] is None
+        for params, field in (({"cursor": "garbage!"}, "cursor"), ({"limit": 0}, "limit"),
+                              ({"limit": 101}, "limit")):
+            r = c.get("/v1/plans", params=params)
+            assert r.status_code == 422 and r.json()["error"]["field"] == field

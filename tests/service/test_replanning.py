@@ -90,4 +90,5 @@ def test_a_replan_from_another_domain_or_past_the_path_is_refused(client: TestCl
     ep = client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": old["plan_id"]}).json()
     bad = client.put(f"/v1/episodes/{ep['episode_id']}/plan", json={"plan_id": old["plan_id"], "waypoint_index": 0})
     assert bad.status_code == 422 and bad.json()["error"]["field"] == "waypoint_index"
-    assert client.put("/v1/episodes/nope/plan", json={"plan_id": old["plan_id"]}).status_code == 404
+    assert client.put("/v1/episodes/nope/plan", json={"plan_id": old["plan_id"]}).status_code == 422  # not an id
+    assert client.put(f"/v1/episodes/{'f' * 32}/plan", json={"plan_id": old["plan_id"]}).status_code == 404

@@ -1,0 +1,39 @@
+"""Pagination of the listings (``GET /v1/plans``, ``GET /v1/episodes``): newest first, by keyset.
+
+A cursor is the (created_at, id) of the last item of the page before, opaque to clients (base64 of JSON). Keyset
+rather than offset: a page stays correct while plans are added or purged in between, and each costs one index
+range read however deep the listing goes.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import json
+
+from fastapi import Query
+
+from .errors import invalid
+
+Cursor = tuple[str, str]
+
+PAGE_LIMIT = Query(20, ge=1, le=100, description="items per page (1 to 100)")
+PAGE_CURSOR = Query(None, max_length=200, description="the `next_cursor` of the page before; omit for the first")
+
+
+def make_cursor(created_at: str, ident: str) -> str:
+    return base64.urlsafe_b64encode(json.dumps([created_at, ident]).encode()).decode().rstrip("=")
+
+
+def read_cursor(cursor: str | None) -> Cursor | None:
+    if cursor is None:
+        return None
+    try:
+        raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4))
+        created_at, ident = json.loads(raw)
+        if isinstance(created_at, str) and isinstance(ident, str):
+            return created_at, ident
+    except (binascii.Error, ValueError, TypeError):
+        pass
+    raise invalid("bad_cursor", "cursor: not a cursor this service made (pass a page's next_cursor as it is)",
+                  "cursor")

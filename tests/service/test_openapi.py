@@ -1,0 +1,87 @@
+"""The OpenAPI document as a product: every field described, limits and statuses declared, the API key as a
+security scheme, media types, and /docs and /redoc that need no outside host."""
+
+from __future__ import annotations
+
+import re
+import warnings
+from typing import Any
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+READS = ("/v1/paths/score",)  # a POST that writes nothing: no key needed
+REQUESTS = ("PlanRequest", "PathScoreRequest", "ZoneIn", "ZoneList", "EpisodeCreate", "EpisodePlanSwitch",
+            "StepRequest", "ActRequest", "CostmapCopy")
+
+
+def _properties(schemas: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
+    return [(name, field, prop) for name, schema in schemas.items()
+            for field, prop in schema.get("properties", {}).items()]
+
+
+def test_every_field_is_described_and_every_request_field_has_an_example(client: TestClient) -> None:
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    undocumented = [f"{n}.{f}" for n, f, p in _properties(schemas)
+                    if not p.get("description") and "$ref" not in p and n not in ("HTTPValidationError",
+                                                                                   "ValidationError")]
+    assert undocumented == []
+    flags_and_choices = ("boolean",)
+    no_example = [f"{n}.{f}" for n, f, p in _properties(schemas) if n in REQUESTS and not p.get("examples")
+                  and p.get("type") not in flags_and_choices and "enum" not in p and "default" not in p
+                  and "$ref" not in p]
+    assert no_example == []
+
+
+def test_limits_are_schema_constraints_with_integer_bounds(client: TestClient) -> None:
+    doc = client.get("/openapi.json")
+    assert "e+18" not in doc.text  # the seed bound is written as an integer, not as 9.223372036854776e+18
+    schemas = doc.json()["components"]["schemas"]
+    plan = schemas["PlanRequest"]["properties"]
+    assert plan["hideouts"]["maxItems"] == 12
+    seed = next(s for s in plan["seed"]["anyOf"] if s.get("type") == "integer")
+    assert seed["exclusiveMaximum"] == 2**63 and isinstance(seed["minimum"], int)
+    assert "200" in plan["num_samples"]["description"]
+    assert schemas["ZoneList"]["properties"]["zones"]["maxItems"] == 100
+    assert schemas["ZoneIn"]["properties"]["points"]["maxItems"] == 64
+
+
+def test_every_route_declares_its_statuses_media_types_and_the_key(client: TestClient) -> None:
+    doc = client.get("/openapi.json").json()
+    assert doc["components"]["securitySchemes"]["ApiKey"] == {
+        "type": "apiKey", "in": "header", "name": "X-API-Key",
+        "description": doc["components"]["securitySchemes"]["ApiKey"]["description"]}
+    paths = doc["paths"]
+    plan = paths["/v1/plan"]["post"]
+    assert {"400", "401", "403", "404", "413", "422", "503"} <= set(plan["responses"])
+    assert plan["security"] == [{"ApiKey": []}]
+    assert "security" not in paths["/v1/plans"]["get"]  # reads need no key
+    for path, ops in paths.items():
+        for method, op in ops.items():
+            codes = set(op["responses"])
+            if "requestBody" in op:
+                assert {"413", "422"} <= codes, (method, path)
+            if method != "get" and path not in READS:
+                assert {"401", "403"} <= codes and op.get("security") == [{"ApiKey": []}], (method, path)
+            if "{" in path:
+                assert "404" in codes, (method, path)
+    assert "image/png" in paths["/v1/costmaps/{costmap_id}/image.png"]["get"]["responses"]["200"]["content"]
+    assert "text/plain; version=0.0.4" in paths["/metrics"]["get"]["responses"]["200"]["content"]
+    upload = paths["/v1/costmaps/{costmap_id}"]["put"]["requestBody"]["content"]
+    assert {"image/png", "application/octet-stream", "application/json"} <= set(upload)
+    for route in ("/v1/plans", "/v1/plans/{plan_id}", "/v1/episodes", "/v1/domains"):
+        assert "get" in paths[route]
+    assert "delete" in paths["/v1/costmaps/{costmap_id}"] and "post" in paths["/v1/costmaps/{costmap_id}/copy"]
+
+
+def test_docs_and_redoc_need_no_outside_host(client: TestClient) -> None:
+    for page in ("/docs", "/redoc"):
+        html = client.get(page)
+        assert html.status_code == 200
+        assert re.findall(r"(?:https?:)?//[a-z0-9.-]+\.[a-z]{2,}", html.text) == [], page
+        assets = re.findall(r"""(?:src|href)=["'](/[^"']+)""", html.text) + re.findall(r"""url: ?['"](/[^'"]+)""",
+                                                                                     html.text)
+        assert assets, page
+        for asset in assets:
+            assert client.get(asset).status_code == 200, asset
