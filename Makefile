@@ -12,9 +12,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# The API on 127.0.0.1:8000 with the shipped checkpoints and the SQLite store under var/ (DRP_* to configure).
+# The API on 127.0.0.1:8000 (DRP_HOST, DRP_PORT and every DRP_* setting apply) with the shipped checkpoints and
+# the SQLite store under var/.
 serve: $(STAMP)
-	$(PY) -m service --host 127.0.0.1 --port 8000
+	$(PY) -m service
 
 demo: $(STAMP)
 	$(PY) -m sim run --domain prisoner_escape --policy straight --episodes 5 --render out/demo

@@ -34,8 +34,8 @@ def _sem(eps: list[dict], key: str) -> float:
 
 
 def rows() -> list[str]:
-    out = ["| setting | seeds | Diffusion-RL-Map score / detections / success | best other method (score) | "
-           "RRT* detections | detections ÷ RRT*'s | goal met |", "|---|---|---|---|---|---|---|"]
+    out = ["| setting | seeds | Diffusion-RL-Map score ↑ / detections ↓ / success ↑ | best other method (score) | "
+           "RRT* detections | detections ÷ RRT*'s ↓ | goal met |", "|---|---|---|---|---|---|---|"]
     for title, prefix, view in SETTINGS:
         for suffix, label in SEED_SETS:
             path = RESULTS / f"{prefix}table1_{view}{suffix}" / "episodes.json"

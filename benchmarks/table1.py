@@ -17,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+from sim.metrics import SCORE_FORMULA
+
 ORDER = ["a_star", "rrt_star", "vo", "ddpg", "sac", "diffusion_only", "diffusion_rl", "diffusion_rl_map"]
 EXTRA = ["diffusion_rl_det", "diffusion_rl_map_det"]
 # results.md §5: score, detections, success (Prisoner, global view, seeds 1,000,001-1,000,100)
@@ -76,7 +78,8 @@ def main(root: Path, domain: str = "prisoner_escape", suffix: str = "") -> int:
         methods = [m for m in ORDER if m in episodes]
         norm = normalised(episodes, methods)
         print(f"#### {title}, {view} view ({n} episodes, seeds {first:,}-{first + n - 1:,})\n")
-        head = "| method | score | detections | success | time |"
+        print(f"↑ higher is better, ↓ lower; {SCORE_FORMULA}.\n")
+        head = "| method | score ↑ | detections ↓ | success ↑ | time ↓ |"
         with_raw_ref = view == "global" and domain == "prisoner_escape" and first == 1_000_001
         if with_raw_ref:
             head += " reference score / detections / success |"

@@ -17,6 +17,8 @@ import json
 import sys
 from pathlib import Path
 
+from sim.metrics import SCORE_FORMULA
+
 ORDER = ["a_star", "rrt_star", "vo", "ddpg", "sac", "diffusion_only", "diffusion_rl", "diffusion_rl_map"]
 EXTRA = ["diffusion_rl_map_old_costmap"]
 # results.md §3: normalised score / detection / goal-reaching, mean ± std (Prisoner, global view, new cameras)
@@ -61,7 +63,8 @@ def main(folder: Path, extra: Path | None = None) -> int:
     rows = methods + [m for m in EXTRA if m in episodes]
     n, first = len(episodes[methods[0]]), int(raw["seeds"][0])
     print(f"#### Table II: {raw['domain']}, {raw['view']} view ({n} episodes, seeds {first:,}-{first + n - 1:,})\n")
-    print("| method | score | detections | success |")
+    print(f"↑ higher is better, ↓ lower; {SCORE_FORMULA}.\n")
+    print("| method | score ↑ | detections ↓ | success ↑ |")
     print("|---|---|---|---|")
     for m in rows:
         s = {k: _mean_std([float(e[k]) for e in episodes[m]]) for k in KEYS}

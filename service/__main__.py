@@ -12,6 +12,7 @@ from pydantic import ValidationError
 from .config import Settings
 from .connections import GuardedHttpToolsProtocol
 from .store import Store, StoreError
+from .telemetry import log_to_stderr
 
 
 def _settings_or_exit() -> Settings:
@@ -23,6 +24,7 @@ def _settings_or_exit() -> Settings:
 
 
 def main() -> None:
+    log_to_stderr()  # the service's own lines (what it loaded, store errors) beside uvicorn's
     settings = _settings_or_exit()
     parser = argparse.ArgumentParser(prog="python -m service", description=__doc__)
     parser.add_argument("--host", default=settings.host)
@@ -37,7 +39,7 @@ def main() -> None:
               "limit_concurrency": settings.max_connections, "log_level": "info",
               "access_log": settings.access_log}
     if args.workers > 1:  # each worker builds its own app from the same environment
-        uvicorn.run("service.app:create_app", factory=True, host=args.host, port=args.port, workers=args.workers,
+        uvicorn.run("service.app:create_worker_app", factory=True, host=args.host, port=args.port, workers=args.workers,
                     **limits)
     else:
         from .app import create_app

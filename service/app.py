@@ -18,6 +18,7 @@ from . import fastlane, openapi
 from .config import Settings
 from .core import Services
 from .errors import (
+    BodyTooLargeError,
     HttpError,
     body_too_large,
     error_body,
@@ -27,6 +28,7 @@ from .errors import (
     validation_handler,
 )
 from .routers import costmaps, domains, episodes, health, paths, plans, served_models
+from .telemetry import log_to_stderr
 
 
 class LimitsAndMetrics:
@@ -55,7 +57,7 @@ class LimitsAndMetrics:
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
                 if seen > limit:
-                    raise _BodyTooLargeError
+                    raise BodyTooLargeError
             return message
 
         status = {"code": 500}
@@ -68,17 +70,13 @@ class LimitsAndMetrics:
         t0 = time.perf_counter()
         try:
             await self.app(scope, limited_receive, tracking_send)
-        except _BodyTooLargeError:
+        except BodyTooLargeError:
             await _too_large(limit)(scope, receive, send)
             status["code"] = 413
         route = scope.get("route")
         name = getattr(route, "path", "unmatched")
         method = scope.get("method", "")
         services.telemetry.request(name, method, status["code"], time.perf_counter() - t0)
-
-
-class _BodyTooLargeError(Exception):
-    pass
 
 
 def _too_large(limit: int) -> JSONResponse:
@@ -105,6 +103,12 @@ class ServiceApp(FastAPI):
         await super().__call__(scope, receive, send)
 
 
+def create_worker_app() -> FastAPI:
+    """The app of one of several worker processes (``python -m service --workers N``), logging as the parent."""
+    log_to_stderr()
+    return create_app()
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
 
@@ -118,6 +122,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = ServiceApp(
         title="Evasive motion planning service", version="0.1.0", lifespan=lifespan, docs_url=None, redoc_url=None,
+        redirect_slashes=False,  # a trailing slash is a 404, not a redirect to whatever Host the client sent
+        # operation ids are the endpoints' names (plan, get_plan, list_plans, ...): what a generated client's
+        # functions are called, instead of FastAPI's plan_v1_plan_post
+        generate_unique_id_function=lambda route: route.name,
         description="Diffusion waypoint paths, detection-risk costmaps with danger zones, and a served low-level "
         "policy, on the paper's Prisoner Escape and Narco Interdiction worlds and on any world fitted with "
         "python -m models.fit (GET /v1/domains lists them).\n\n**Conventions.** Points are in cells: x east "

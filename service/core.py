@@ -8,6 +8,7 @@ over ``served_models`` (what each domain loads). The routers and ``fastlane`` on
 from __future__ import annotations
 
 import gc
+import logging
 
 import torch
 
@@ -37,7 +38,30 @@ class Services:
         self.episodes = Episodes(settings, self.store, self.served, self.planning, self.telemetry)
         self.retention = Retention(settings, self.store)
 
+    def report(self) -> list[str]:
+        """What this worker serves, for the start-up log: the models with their versions, the store, the settings
+        that change answers or capacity (never the API key itself)."""
+        s = self.settings
+        lines = []
+        for name in sorted(self.served.domains):
+            models = ", ".join(f"{m.kind} {m.name} {m.version}{'' if m.trained else ' (stand-in)'}"
+                               for m in self.served.models_of(name, self.served.domains[name]))
+            lines.append(f"domain {name}: {models}")
+        lines += [f"problem: {p}" for p in self.served.problems]
+        counts = self.store.counts()
+        lines.append(f"store {s.db_path.resolve()}: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
+        lines.append(f"settings: api key {'required for writes' if s.api_key else 'off (writes are open)'}, "
+                     f"workers {s.workers}, batching {'on' if s.batching else 'off'} (plans {s.plan_batch_size}, "
+                     f"steps {s.step_batch_size}), fast lane {'on' if s.fast_lane else 'off'}, samples "
+                     f"{s.default_samples} (max {s.max_samples}), max hideouts {s.max_hideouts}, max zones "
+                     f"{s.max_zones}, body limit {s.max_body_bytes} B, plan ttl {s.plan_ttl_s:g} s, episode ttl "
+                     f"{s.episode_ttl_s:g} s, torch threads {s.torch_threads}")
+        return lines
+
     async def start(self) -> None:
+        log = logging.getLogger("service")
+        for line in self.report():
+            log.info(line)
         await self.planning.batcher.start()
         await self.episodes.batcher.start()
         self.retention.start()

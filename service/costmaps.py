@@ -12,6 +12,7 @@ import math
 import re
 import uuid
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import UTC, datetime
 
 import cv2
@@ -28,7 +29,7 @@ from .grids import decode
 from .records import Costmap, CostmapSummary, costmap_etag
 from .schemas.costmap import CostmapInfo, Zone, ZoneIn
 from .served_models import ServedDomain, ServedModels
-from .store import Store, VersionConflictError
+from .store import Store
 from .validation import check_zone
 
 __all__ = ["Costmap", "Costmaps", "active_zones", "blocked_by", "default_costmap_id", "effective_grid"]
@@ -115,6 +116,40 @@ def decode_grid(body: bytes, content_type: str, max_cells: int) -> np.ndarray:
     return grid
 
 
+@dataclass(frozen=True)
+class IfMatch:
+    """An If-Match header, compared as RFC 9110 says: ``*`` matches any stored version (not a costmap that does not
+    exist); otherwise a comma-separated list of entity tags, compared strongly, so a weak tag (``W/"..."``) never
+    matches, nor does a tag of another costmap."""
+
+    cid: str
+    header: str
+    anything: bool
+    versions: frozenset[int]
+
+    @classmethod
+    def parse(cls, cid: str, header: str | None) -> IfMatch | None:
+        if header is None:
+            return None
+        if header.strip() == "*":
+            return cls(cid, header, True, frozenset())
+        tags = [t.strip() for t in header.split(",")]  # costmap ids hold no comma, so neither do their tags
+        parsed = [re.fullmatch(r'(W/)?"(.+)-v(\d{1,18})"', t) for t in tags]
+        if not tags or any(m is None for m in parsed):
+            raise HttpError(412, "etag_mismatch", f"If-Match {header[:200]} is not a list of ETags of costmap "
+                            f"{cid!r}", "If-Match")
+        return cls(cid, header, False, frozenset(int(m[3]) for m in parsed if m and not m[1] and m[2] == cid))
+
+    def check(self, current: int | None) -> None:
+        """Raise the 412 unless the stored version (None: no costmap) satisfies the header."""
+        if current is not None and (self.anything or current in self.versions):
+            return
+        now = costmap_etag(self.cid, current) if current is not None else "(none: the costmap does not exist)"
+        raise HttpError(412, "etag_mismatch", f"If-Match {self.header[:200]} does not match the current ETag {now}"
+                        + (" (weak tags never match: If-Match compares strongly)" if "W/" in self.header else ""),
+                        "If-Match")
+
+
 class Costmaps:
     """Costmaps and their zones. The store is the truth; other worker processes may write it too. Costmaps are
     cached by version (one cheap version read per use), least recently used first out past DRP_COSTMAP_CACHE_MB,
@@ -184,30 +219,19 @@ class Costmaps:
     def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap], if_match: str | None,
                        ) -> Costmap:
         """One read-modify-write against the stored version, under every worker's write lock, so concurrent
-        writers never lose each other's changes, If-Match or not. With If-Match (other than *), the stored ETag
-        must be the one given: 412 otherwise. ``change`` sees the stored costmap and may raise an HttpError."""
-        try:
-            stored = self.store.update_costmap(cid, change, self._expected_version(cid, if_match))
-        except VersionConflictError as exc:
-            raise self._stale(cid, if_match, exc) from None
+        writers never lose each other's changes, If-Match or not. If-Match is checked against the stored version
+        inside that write (``IfMatch``): 412 when it fails. ``change`` sees the stored costmap and may raise an
+        HttpError."""
+        precondition = IfMatch.parse(cid, if_match)
+
+        def checked(cur: Costmap | None) -> Costmap:
+            if precondition is not None:
+                precondition.check(cur.version if cur else None)
+            return change(cur)
+
+        stored = self.store.update_costmap(cid, checked)
         self._by_id.put(stored.id, stored, stored.grid.nbytes)
         return stored
-
-    @staticmethod
-    def _expected_version(cid: str, if_match: str | None) -> int | None:
-        if if_match is None or if_match.strip() == "*":
-            return None
-        m = re.fullmatch(r'(?:W/)?"(.+)-v(\d{1,18})"', if_match.strip())
-        if m is None or m[1] != cid:
-            raise HttpError(412, "etag_mismatch", f"If-Match {if_match} is not an ETag of costmap {cid!r}",
-                            "If-Match")
-        return int(m[2])
-
-    @staticmethod
-    def _stale(cid: str, if_match: str | None, exc: VersionConflictError) -> HttpError:
-        now = costmap_etag(cid, exc.current) if exc.current else "(none: the costmap does not exist)"
-        return HttpError(412, "etag_mismatch", f"If-Match {if_match} does not match the current ETag {now}",
-                         "If-Match")
 
     def copy(self, source: str, target: str | None) -> Costmap:
         """``POST /v1/costmaps/{id}/copy``: a scratch copy with the zones, to try zones on without touching the
@@ -228,20 +252,29 @@ class Costmaps:
         if cid == default_costmap_id(cm.domain):
             raise HttpError(409, "default_costmap", f"{cid!r} is {cm.domain}'s default costmap and cannot be "
                             "deleted (upload a grid to replace it, or delete its zones)", None)
-        try:
-            found = self.store.delete_costmap(cid, self._expected_version(cid, if_match))
-        except VersionConflictError as exc:
-            raise self._stale(cid, if_match, exc) from None
-        if not found:
+        precondition = IfMatch.parse(cid, if_match)
+        if not self.store.delete_costmap(cid, precondition.check if precondition else None):
             raise not_found("costmap", cid)
 
-    def put_grid(self, cid: str, domain: str, grid: np.ndarray, resolution: float, if_match: str | None) -> Costmap:
-        """Upload a whole grid: the stored zones are kept (or none for a new costmap)."""
-        return self.update_costmap(cid, lambda cur: Costmap(cid, domain, grid, resolution, source="uploaded",
-                                                            zones=cur.zones if cur else []), if_match)
+    def put_grid(self, cid: str, domain: str, grid: np.ndarray, resolution: float,
+                 if_match: str | None) -> tuple[Costmap, bool]:
+        """Upload a whole grid: the stored zones are kept (or none for a new costmap). A costmap keeps its domain
+        (409 otherwise: its zones, and the plans that default to it, belong to that map). Also says whether the
+        costmap is new."""
+        created = False
+
+        def change(cur: Costmap | None) -> Costmap:
+            nonlocal created
+            if cur is not None and cur.domain != domain:
+                raise HttpError(409, "costmap_domain", f"costmap {cid!r} covers {cur.domain!r}, not {domain!r}: "
+                                "upload a grid of that domain, or use another id", "domain")
+            created = cur is None
+            return Costmap(cid, domain, grid, resolution, source="uploaded", zones=cur.zones if cur else [])
+
+        return self.update_costmap(cid, change, if_match), created
 
     async def upload(self, cid: str, domain: str, body: bytes, content_type: str, resolution: float | None,
-                     if_match: str | None) -> Costmap:
+                     if_match: str | None) -> tuple[Costmap, bool]:
         """``PUT /v1/costmaps/{id}``: the body decoded and checked, its resolution fitted to the domain's map."""
         cfg = self.served.domain(domain).config
         # A worker thread: decoding a large grid takes up to a second of CPU that must not stall the event loop.

@@ -35,6 +35,11 @@ def store_unavailable(path: object, exc: Exception) -> HttpError:
     return HttpError(503, "store_unavailable", f"the store {path} cannot be used ({exc})")
 
 
+class BodyTooLargeError(Exception):
+    """Raised by the app's middleware while a body streams in past the limit (a chunked body declares no
+    length); whoever reads the body turns it into the 413."""
+
+
 def body_too_large(limit: int) -> HttpError:
     return HttpError(413, "body_too_large", f"request bodies are limited to {limit} bytes")
 
@@ -47,7 +52,8 @@ async def http_error_handler(_: Request, exc: Exception) -> JSONResponse:
 async def starlette_error_handler(_: Request, exc: Exception) -> JSONResponse:
     """Starlette's own errors (unknown route, wrong method) in the same typed shape as ours."""
     assert isinstance(exc, StarletteHTTPException)
-    code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, f"http_{exc.status_code}")
+    code = {404: "not_found", 405: "method_not_allowed", 413: "body_too_large"}.get(exc.status_code,
+                                                                                   f"http_{exc.status_code}")
     return JSONResponse(error_body(code, str(exc.detail), None), status_code=exc.status_code,
                         headers=getattr(exc, "headers", None))
 

@@ -14,23 +14,25 @@ import fastapi_offline
 from fastapi import FastAPI
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import HTMLResponse
+from fastapi.responses import HTMLResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 ASSETS = Path(fastapi_offline.__file__).parent / "static"
 ASSETS_URL = "/docs-assets"
+# ReDoc's sidebar shows its maker's logo from a CDN: the one outside host the page would ask (for a picture only)
+REDOC_LOGO = "https://cdn.redoc.ly/redoc/logo-mini.svg"
+BLANK_IMAGE = "data:image/gif;base64,R0lGODlhAQABAIAAAAAAAP///yH5BAEAAAAALAAAAAABAAEAAAIBRAA7"  # 1 x 1, clear
 _BOUNDS = ("minimum", "maximum", "exclusiveMinimum", "exclusiveMaximum", "multipleOf")
 
 
 def integer_bounds(node: Any) -> Any:
     """FastAPI's OpenAPI model types every bound as a float, so a seed's ``< 2**63`` came out as
-    ``9.223372036854776e+18``; on integer schemas the bounds are written back as integers (2**63 is exact in a
-    float, and every bound the schemas set is a whole number)."""
+    ``9.223372036854776e+18``; whole-number bounds are written back as integers (2**63 is exact in a float, and
+    every integer bound the schemas set is a power of two or small)."""
     if isinstance(node, dict):
-        if node.get("type") == "integer":
-            for key in _BOUNDS:
-                if isinstance(node.get(key), float) and node[key].is_integer():
-                    node[key] = int(node[key])
+        for key in _BOUNDS:  # a whole-number bound is written as one on any schema: 200, not 200.0
+            if isinstance(node.get(key), float) and node[key].is_integer():
+                node[key] = int(node[key])
         for value in node.values():
             integer_bounds(value)
     elif isinstance(node, list):
@@ -51,6 +53,12 @@ def install(app: FastAPI) -> None:
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]
+    redoc_js = (ASSETS / "redoc.standalone.js").read_text(encoding="utf-8").replace(REDOC_LOGO, BLANK_IMAGE)
+
+    @app.get(f"{ASSETS_URL}/redoc.standalone.js", include_in_schema=False)
+    async def redoc_script() -> Response:  # before the mount, which would serve the file as it is
+        return Response(redoc_js, media_type="text/javascript")
+
     app.mount(ASSETS_URL, StaticFiles(directory=ASSETS), name="docs-assets")
 
     @app.get("/docs", include_in_schema=False)

@@ -171,14 +171,15 @@ class Store:
                 raise KeyError(source)
             return self._row_to_costmap(db.execute("SELECT * FROM costmaps WHERE id = ?", (target,)).fetchone())
 
-    def delete_costmap(self, cid: str, expected_version: int | None = None) -> bool:
-        """False if there is none; VersionConflictError when ``expected_version`` (If-Match) is not the stored one."""
+    def delete_costmap(self, cid: str, check: Callable[[int], None] | None = None) -> bool:
+        """False if there is none. ``check`` (If-Match) sees the stored version inside the same transaction and
+        raises to refuse the delete."""
         with self._write(transaction=True) as db:
             row = db.execute("SELECT version FROM costmaps WHERE id = ?", (cid,)).fetchone()
             if row is None:
                 return False
-            if expected_version is not None and row[0] != expected_version:
-                raise VersionConflictError(row[0])
+            if check is not None:
+                check(int(row[0]))
             db.execute("DELETE FROM costmaps WHERE id = ?", (cid,))
             db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (f"deleted_costmap_version:{cid}", str(row[0])))
             return True

@@ -3,6 +3,8 @@ something else: the episode statistics of the benchmarks.)"""
 
 from __future__ import annotations
 
+import logging
+
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
 
 
@@ -28,3 +30,14 @@ class Telemetry:
 
     def render(self) -> bytes:
         return generate_latest(self.registry)
+
+
+def log_to_stderr() -> None:
+    """The ``service`` logger's lines (what a worker loaded, store errors) on stderr beside uvicorn's, once per
+    process: uvicorn configures only its own loggers."""
+    log = logging.getLogger("service")
+    if not log.handlers:
+        handler = logging.StreamHandler()
+        handler.setFormatter(logging.Formatter("%(levelname)s:     %(name)s: %(message)s"))  # uvicorn's look
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)

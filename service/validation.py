@@ -17,12 +17,13 @@ import pydantic_core
 from fastapi import Path, Request, Response
 from fastapi.routing import APIRoute
 from pydantic import BaseModel, ValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from sim.domains import DomainConfig
 
-from .errors import invalid, validation_error
+from .errors import BodyTooLargeError, invalid, validation_error
 from .schemas.costmap import ZoneIn
-from .schemas.types import COSTMAP_ID_PATTERN, HEX_ID_PATTERN
+from .schemas.types import COSTMAP_ID_MAX, COSTMAP_ID_PATTERN, HEX_ID_PATTERN
 
 M = TypeVar("M", bound=BaseModel)
 _COSTMAP_ID = re.compile(COSTMAP_ID_PATTERN)
@@ -38,8 +39,9 @@ def check_hex_id(ident: str, field: str) -> str:
 
 
 def check_costmap_id(cid: str, field: str = "costmap_id") -> str:
-    if _COSTMAP_ID.fullmatch(cid) is None:  # fullmatch: "$" alone would let a trailing newline through
-        raise invalid("bad_id", f"costmap ids are 1 to 64 ASCII letters, digits, '.', '-' or '_'; got {cid!r}", field)
+    if len(cid) > COSTMAP_ID_MAX or _COSTMAP_ID.fullmatch(cid) is None:  # fullmatch: "$" lets a newline through
+        raise invalid("bad_id", f"costmap ids are 1 to 64 ASCII letters, digits, '.', '-' or '_', not dots alone; "
+                      f"got {cid[:80]!r}", field)
     return cid
 
 
@@ -100,7 +102,15 @@ def check_zone(cfg: DomainConfig, z: ZoneIn, where: str, now: datetime | None = 
 
 class JsonRequest(Request):
     """A request whose JSON body is read by pydantic's parser: Python's json module raises RecursionError on a
-    deeply nested body, which FastAPI answers with an untyped 400."""
+    deeply nested body, which FastAPI answers with an untyped 400. A body that streams past the limit is the
+    413 here too: FastAPI would turn any error while reading it into a 400."""
+
+    async def body(self) -> bytes:
+        try:
+            return await super().body()
+        except BodyTooLargeError:
+            raise StarletteHTTPException(413, "request bodies are limited to "
+                                         f"{self.app.state.services.settings.max_body_bytes} bytes") from None
 
     async def json(self) -> Any:
         if not hasattr(self, "_json"):
@@ -112,12 +122,17 @@ class JsonRequest(Request):
 
 
 class JsonRoute(APIRoute):
-    """The routes with JSON bodies that FastAPI parses (all but the two hot ones, see ``HotRoute``)."""
+    """The routes with JSON bodies that FastAPI parses (all but the two hot ones, see ``HotRoute``): a body
+    that says it is not JSON is refused as the hot routes refuse it (FastAPI would hand its bytes to the schema,
+    and answer that a string is not an object)."""
 
     def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
         handler = super().get_route_handler()
+        takes_json = self.body_field is not None
 
         async def route_handler(request: Request) -> Response:
+            if takes_json:
+                check_json_content_type(request.headers.get("content-type"))
             return await handler(JsonRequest(request.scope, request.receive))
 
         return route_handler

@@ -31,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .domains import DomainConfig, domain_arg, get_domain
-from .metrics import METRICS, summarize
+from .metrics import METRICS, SCORE_FORMULA, header, summarize
 from .policies import policy_names
 from .runner import run_episodes
 
@@ -98,13 +98,13 @@ def markdown(results: dict[str, list[dict[str, Any]]], title: str) -> str:
     raw = {m: summarize(eps) for m, eps in results.items()}
     norm = normalise(results)
     ranges = pooled_ranges(results)
-    lines = [f"### {title}", "", "Raw (mean ± population std):", "",
-             "| method | " + " | ".join(METRICS) + " |", "|---" * (len(METRICS) + 1) + "|"]
+    lines = [f"### {title}", "", f"Raw (mean ± population std; ↑ higher is better, ↓ lower; {SCORE_FORMULA}):", "",
+             header(METRICS), "|---" * (len(METRICS) + 1) + "|"]
     for m, s in raw.items():
         lines.append(f"| {m} | " + " | ".join(f"{s[k][0]:.2f} ± {s[k][1]:.2f}" for k in METRICS) + " |")
     lines += ["", "Normalised across the methods of this run (pooled ranges: "
               + ", ".join(f"{k} [{lo:g}, {hi:g}]" for k, (lo, hi) in ranges.items()) + "):", "",
-              "| method | " + " | ".join(LABELS[k] for k in NORMALISED) + " |", "|---" * (len(NORMALISED) + 1) + "|"]
+              header(NORMALISED, LABELS), "|---" * (len(NORMALISED) + 1) + "|"]
     for m, s in norm.items():
         lines.append(f"| {m} | " + " | ".join(f"{s[k][0]:.3f} ± {s[k][1]:.3f}" for k in NORMALISED) + " |")
     return "\n".join(lines) + "\n"

@@ -26,7 +26,7 @@ def play(domain: str, policy_name: str, seeds: list[int], view: str = "global",
 
 def render_episode(domain: str, policy_name: str, seed: int, out: Path, view: str = "global",
                    fps: int = 20) -> dict[str, float]:
-    """Replay one episode alone (same seed, so the same episode) and write its final PNG and an MP4."""
+    """Replay one episode alone (same seed, so the same episode) and write its final PNG and a WebM video."""
     engine, policy = prepare(domain, view, policy_name, [seed])
     trail = [engine.state.evader_pos[0].copy()]
     frames = [draw_state(engine, 0, trail=np.asarray(trail))]
@@ -36,7 +36,7 @@ def render_episode(domain: str, policy_name: str, seed: int, out: Path, view: st
         frames.append(draw_state(engine, 0, trail=np.asarray(trail)))
     stem = out / f"{engine.config.name}_{policy_name}_{seed}"
     write_png(stem.with_suffix(".png"), frames[-1])
-    write_video(stem.with_suffix(".mp4"), frames, fps=fps)
+    write_video(stem.with_suffix(".webm"), frames, fps=fps)
     return engine.metrics(0)
 
 
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--view", default="global", choices=["global", "local"])
     run.add_argument("--episodes", type=int, default=5)
     run.add_argument("--first-seed", type=int, default=1_000_001)
-    run.add_argument("--render", type=Path, default=None, help="folder for a PNG and an MP4 per episode")
+    run.add_argument("--render", type=Path, default=None, help="folder for a PNG and a WebM video per episode")
     run.add_argument("--plugin", action="append", default=[], help="module that registers more methods "
                      "(models.learned_methods: the learned ones)")
     args = parser.parse_args(argv)

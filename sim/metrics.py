@@ -7,6 +7,16 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 METRICS = ("score", "detections", "success", "time", "closest_distance")
+# Which way is better, for every table's header: more score, fewer detections, more success, less time, more
+# distance from the nearest pursuer.
+BETTER = {"score": "↑", "detections": "↓", "success": "↑", "time": "↓", "closest_distance": "↑"}
+SCORE_FORMULA = ("score = +50 on reaching a hideout, −50 at the time-out, −1 per detected step (50·success − "
+                 "50·(1 − success) − detections); time in steps, closest_distance in cells")
+
+
+def header(names: Sequence[str], labels: Mapping[str, str] | None = None) -> str:
+    """A table's header row, each metric with the way that is better."""
+    return "| method | " + " | ".join(f"{(labels or {}).get(k, k)} {BETTER[k]}" for k in names) + " |"
 
 
 def summarize(episodes: Sequence[Mapping[str, float]]) -> dict[str, tuple[float, float]]:
@@ -22,7 +32,7 @@ def summarize(episodes: Sequence[Mapping[str, float]]) -> dict[str, tuple[float,
 
 def format_table(rows: Mapping[str, Mapping[str, tuple[float, float]]]) -> str:
     """A markdown table: one row per method, mean ± std per metric."""
-    head = "| method | " + " | ".join(METRICS) + " |"
+    head = header(METRICS)
     sep = "|---" * (len(METRICS) + 1) + "|"
     lines = [head, sep]
     for name, summary in rows.items():

@@ -1,4 +1,4 @@
-"""Pictures of states and episodes with OpenCV: PNG frames and MP4 videos.
+"""Pictures of states and episodes with OpenCV: PNG frames and WebM (VP9) videos that browsers play.
 
 Images are RGB uint8 with north up. Colours: terrain from dark green (c_v low, hard to see from) to pale (open),
 land brown, obstacle mask grey, known hideouts red, unknown hideouts green, cameras blue, pursuers magenta/orange
@@ -123,13 +123,16 @@ def write_png(path: str | Path, image: np.ndarray) -> Path:
 
 
 def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: int = 20) -> Path:
-    """Write RGB frames to an MP4 (mp4v codec)."""
+    """Write RGB frames to a WebM video (VP9), which browsers play in a ``<video>`` tag. (OpenCV's FFmpeg has no
+    H.264 encoder, and its MPEG-4 Part 2 ``mp4v`` files play in no browser.) ``path`` must end in ``.webm``."""
     path = Path(path)
+    if path.suffix != ".webm":
+        raise ValueError(f"videos are WebM (VP9): give a .webm path, not {path.name}")
     path.parent.mkdir(parents=True, exist_ok=True)
     if not frames:
         raise ValueError("no frames to write")
     h, w = frames[0].shape[:2]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"VP90"), fps, (w, h))
     if not writer.isOpened():
         raise OSError(f"OpenCV cannot open a video writer for {path}")
     try:

@@ -21,17 +21,24 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+ROOT = Path(__file__).resolve().parent.parent
+
+
 class Server:
-    def __init__(self, data_dir: Path, workers: int = 1, **env: str) -> None:
+    def __init__(self, data_dir: Path, workers: int = 1, make_serve: bool = False, **env: str) -> None:
+        """``make_serve``: started as the README says, ``make serve``, on the port given in DRP_PORT."""
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.log = data_dir / f"server-{self.port}.log"
         data_dir.mkdir(parents=True, exist_ok=True)
         full_env = {**os.environ, "DRP_DATA_DIR": str(data_dir), "DRP_WORKERS": str(workers), **env}
+        command = [sys.executable, "-m", "service", "--port", str(self.port)]
+        if make_serve:
+            command, full_env["DRP_PORT"] = ["make", "--no-print-directory", "serve"], str(self.port)
         with self.log.open("wb") as log:
             # its own process group: kill -9 must reach every worker, as it would on a crash of the whole service
-            self.proc = subprocess.Popen([sys.executable, "-m", "service", "--port", str(self.port)], env=full_env,
-                                         stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+            self.proc = subprocess.Popen(command, env=full_env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                                         start_new_session=True)
 
     def wait_ready(self, timeout: float = 180.0) -> None:
         deadline = time.monotonic() + timeout
@@ -58,8 +65,8 @@ class Server:
 
 
 @contextlib.contextmanager
-def running(data_dir: Path, workers: int = 1, **env: str) -> Iterator[Server]:
-    server = Server(data_dir, workers, **env)
+def running(data_dir: Path, workers: int = 1, make_serve: bool = False, **env: str) -> Iterator[Server]:
+    server = Server(data_dir, workers, make_serve, **env)
     try:
         server.wait_ready()
         yield server

@@ -1,5 +1,6 @@
 """The README's quick start, exactly as written: its ``bash quickstart`` blocks run in order in one shell against a
-real server (``python -m service``, a fresh store), and their printed answers are checked."""
+real server started as the README says (``make serve``, on the port in DRP_PORT, a fresh store), and their printed
+answers are checked, as is what the server logged at start."""
 
 from __future__ import annotations
 
@@ -35,7 +36,8 @@ def test_the_readme_quick_start_runs_as_written(tmp_path: Path) -> None:
     assert len(blocks) == 3, "the quick start has three uses: plan, a danger zone and a replan, a served episode"
     assert all(README_URL in b for b in blocks), "each block talks to the server of `make serve`"
 
-    with running(tmp_path / "data") as server:
+    with running(tmp_path / "data", make_serve=True) as server:
+        started = server.log.read_text()
         done = run_blocks(blocks, server.url, tmp_path)
         assert done.returncode == 0, done.stderr
         lines = done.stdout.splitlines()
@@ -72,6 +74,12 @@ def test_the_readme_quick_start_runs_as_written(tmp_path: Path) -> None:
         assert math.isclose(math.hypot(*action["vector"]) * 15, action["speed"], rel_tol=1e-6)
         assert step["waypoint_index"] == 1 and step["step"] == 1 and step["finished"] is False
         assert lines[5] == "end the episode: 204"
+
+    # what the server said it loaded: every domain's models with their versions, the store, the settings
+    for domain in ("prisoner_escape", "narco_interdiction"):
+        assert re.search(rf"service: domain {domain}: diffusion {domain}_diffusion [0-9a-f]{{12}}, policy ", started)
+    assert f"service: store {(tmp_path / 'data').resolve()}" in started
+    assert "settings: api key off (writes are open), workers 1" in started
 
 
 def test_the_harness_fails_on_a_broken_block(tmp_path: Path) -> None:

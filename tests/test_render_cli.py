@@ -6,6 +6,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 import sim
 from sim.cli import main, play
@@ -31,14 +32,22 @@ def test_state_png_shows_the_scene(tmp_path: Path) -> None:
     assert tuple(img[int(round(799 - y)), int(round(x))]) == (250, 230, 40)
 
 
-def test_video_is_written(tmp_path: Path) -> None:
+def test_the_video_is_a_webm_that_browsers_play_and_decodes_frame_for_frame(tmp_path: Path) -> None:
     frames = [np.full((64, 96, 3), i * 20, dtype=np.uint8) for i in range(10)]
-    path = write_video(tmp_path / "ep.mp4", frames, fps=5)
+    path = write_video(tmp_path / "ep.webm", frames, fps=5)
+    head = path.read_bytes()[:4096]
+    assert head.startswith(b"\x1a\x45\xdf\xa3") and b"webm" in head and b"V_VP9" in head  # EBML, WebM, VP9
     cap = cv2.VideoCapture(str(path))
-    count = 0
-    while cap.read()[0]:
-        count += 1
-    assert count == 10
+    decoded = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        decoded.append(frame[..., ::-1])
+    assert len(decoded) == 10
+    assert [int(round(f.mean())) for f in decoded] == pytest.approx([i * 20 for i in range(10)], abs=8)  # lossy, YUV
+    with pytest.raises(ValueError, match="webm"):
+        write_video(tmp_path / "ep.mp4", frames)
 
 
 def test_cli_run_prints_the_table_and_renders(tmp_path: Path, capsys) -> None:
@@ -46,7 +55,7 @@ def test_cli_run_prints_the_table_and_renders(tmp_path: Path, capsys) -> None:
                  "--render", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "| straight |" in out and "1000001" in out
-    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".mp4", ".mp4", ".png", ".png"]
+    assert sorted(p.suffix for p in tmp_path.iterdir()) == [".png", ".png", ".webm", ".webm"]
 
 
 def test_straight_policy_reaches_the_nearest_hideout() -> None:

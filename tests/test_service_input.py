@@ -80,7 +80,7 @@ def lanes(tmp_path_factory) -> Iterator[Lanes]:
         slow.app.state.services.store.put_episode(twin)  # the same episode in both: same answers
         zoned = fast.put(f"/v1/costmaps/{ZONED}?domain=prisoner_escape", content=_npy(np.zeros((243, 243))),
                          headers=NPY)
-        assert zoned.status_code == 200, zoned.text
+        assert zoned.status_code == 201, zoned.text
         _, npath = _path_from("narco_interdiction", 1)
         r = fast.post("/v1/episodes", json={"domain": "narco_interdiction", "waypoints": npath}, headers=W)
         assert r.status_code == 201, r.text
@@ -141,7 +141,7 @@ def test_png_past_the_cell_limit_is_refused_from_its_header_without_decoding(lan
     assert lanes.fast.get("/v1/costmaps/bomb").status_code == 404
     # the same header check lets a grid within the limit through, decoded once
     ok = _grid_put(lanes.fast, "small-png", _png_zeros(243, 243), PNG)
-    assert ok.status_code == 200 and ok.json()["rows"] == 243 and decoded == [1]
+    assert ok.status_code == 201 and ok.json()["rows"] == 243 and decoded == [1]
 
 
 def test_npy_header_claiming_a_huge_shape_is_refused_before_loading(lanes: Lanes) -> None:
@@ -178,8 +178,8 @@ def test_npz_archives_are_refused(lanes: Lanes) -> None:
 @pytest.mark.parametrize("dtype", [bool, np.uint8, np.int64, np.float16, np.float32, ">f8"])
 def test_npy_grids_of_plain_numbers_are_accepted(lanes: Lanes, dtype: Any) -> None:
     grid = np.zeros((243, 243), dtype=dtype)
-    r = _grid_put(lanes.fast, "npy-ok", _npy(grid), NPY)
-    assert r.status_code == 200 and (r.json()["rows"], r.json()["cols"]) == (243, 243)
+    r = _grid_put(lanes.fast, f"npy-ok-{np.dtype(dtype).name}", _npy(grid), NPY)  # a new costmap each
+    assert r.status_code == 201 and (r.json()["rows"], r.json()["cols"]) == (243, 243)
 
 
 def test_grid_decoding_leaves_the_event_loop_free(lanes: Lanes, monkeypatch) -> None:
@@ -205,7 +205,7 @@ def test_grid_decoding_leaves_the_event_loop_free(lanes: Lanes, monkeypatch) -> 
     healthz_answered.set()
     upload.join(timeout=60)
     assert seen["healthz answered while decoding"] is True
-    assert seen["put"].status_code == 200
+    assert seen["put"].status_code == 201
 
 
 # ----------------------------------------------------------------------------------------------- item 6: ids
@@ -233,7 +233,7 @@ def test_costmap_ids_outside_ascii_are_refused_before_any_write(lanes: Lanes, ci
 def test_ascii_ids_with_dots_dashes_and_underscores_are_accepted(lanes: Lanes) -> None:
     cid = "Team_7.north-" + "x" * 51  # 64 characters
     r = _grid_put(lanes.fast, cid, _npy(np.zeros((243, 243))), NPY)
-    assert r.status_code == 200 and r.headers["ETag"] == f'"{cid}-v1"'
+    assert r.status_code == 201 and r.headers["ETag"] == f'"{cid}-v1"'
     assert lanes.fast.get(f"/v1/costmaps/{cid}").status_code == 200
 
 
@@ -392,7 +392,7 @@ def test_json_grids_of_anything_but_numbers_are_refused(lanes: Lanes, grid: Any,
 def test_json_grids_of_ints_and_floats_are_accepted(lanes: Lanes) -> None:
     r = lanes.fast.put("/v1/costmaps/g-ints?domain=prisoner_escape&resolution=100",
                        json={"grid": [[0, 1] * 12 + [0.5]] * 25}, headers=W)
-    assert r.status_code == 200 and r.json()["cols"] == 25
+    assert r.status_code == 201 and r.json()["cols"] == 25
 
 
 @pytest.mark.parametrize("ext", [".jpg", ".bmp", ".tiff", ".webp"])

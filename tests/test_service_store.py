@@ -102,7 +102,7 @@ def test_the_costmap_cache_is_bounded_and_listing_reads_no_grid(tmp_path: Path, 
         grid = json.dumps(np.full((243, 243), 0.2).tolist())  # 472 KB as float64
         for k in range(6):
             assert c.put(f"/v1/costmaps/up{k}?domain=prisoner_escape", content=grid, headers=GRID_JSON
-                         ).status_code == 200
+                         ).status_code == 201  # created
             c.post("/v1/plan", json={**PLAN, "costmap_id": f"up{k}"})
         services = c.app.state.services
         assert services.costmaps._by_id.nbytes <= 2**20 and services.costmaps._effective.nbytes <= 2**20

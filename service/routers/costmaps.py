@@ -1,14 +1,11 @@
 from __future__ import annotations
 
-import cv2
-import numpy as np
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
-
-from sim.render import Canvas
 
 from ..core import Services
 from ..deps import get_services, require_write
 from ..errors import invalid
+from ..pictures import costmap_png
 from ..records import Costmap
 from ..schemas.costmap import CostmapCopy, CostmapInfo, ZoneIn, ZoneList
 from ..validation import JsonRoute, costmap_id_path
@@ -28,10 +25,13 @@ GRID_BODY = {"requestBody": {"required": True, "description": "the grid, row 0 t
                                  "application/octet-stream": {"schema": {"type": "string", "format": "binary"},
                                                               "description": "a NumPy .npy file of a 2-D float "
                                                               "array (no pickles)"},
-                                 "application/json": {"schema": {"type": "array", "items": {
-                                     "type": "array", "items": {"type": "number", "minimum": 0, "maximum": 1}}},
-                                     "example": [[0.0, 0.2], [0.5, 1.0]],
-                                     "description": "a list of rows of numbers"}}}}
+                                 "application/json": {"schema": {
+                                     "type": "object", "required": ["grid"], "properties": {"grid": {
+                                         "type": "array", "description": "rows, the north edge first",
+                                         "items": {"type": "array", "items": {"type": "number", "minimum": 0,
+                                                                              "maximum": 1}}}}},
+                                     "example": {"grid": [[0.0, 0.2], [0.5, 1.0]]},
+                                     "description": "{\"grid\": rows of numbers}, or the bare list of rows"}}}}
 
 
 def _etag(response: Response, cm: Costmap) -> None:
@@ -51,7 +51,9 @@ async def get_costmap(response: Response, costmap_id: str = Depends(costmap_id_p
     return services.costmaps.info(cm)
 
 
-@router.put("/{costmap_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)], responses=CHANGE,
+@router.put("/{costmap_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)],
+            responses={**errors(*WRITE, 404, 412, 413, 422, 503, why={409: "the costmap belongs to another domain"}),
+                       201: {"model": CostmapInfo, "description": "created"}},
             openapi_extra=GRID_BODY)
 async def put_costmap(request: Request, response: Response, costmap_id: str = Depends(costmap_id_path),
                       domain: str = Query(..., description="the domain the grid covers", examples=["prisoner_escape"]),
@@ -60,9 +62,12 @@ async def put_costmap(request: Request, response: Response, costmap_id: str = De
                                                        "number that fits the map)"),
                       if_match: str | None = IF_MATCH, services: Services = Depends(get_services)) -> CostmapInfo:
     """Upload a whole grid (row 0 = the north edge of the map, values in [0, 1]) as PNG, .npy or JSON, creating
-    the costmap or replacing its grid. Its zones are kept."""
-    stored = await services.costmaps.upload(costmap_id, domain, await request.body(),
-                                            request.headers.get("content-type", ""), resolution, if_match)
+    the costmap (201) or replacing its grid (200). Its zones are kept; its domain cannot change (409)."""
+    stored, created = await services.costmaps.upload(costmap_id, domain, await request.body(),
+                                                     request.headers.get("content-type", ""), resolution, if_match)
+    if created:
+        response.status_code = 201
+        response.headers["Location"] = f"/v1/costmaps/{costmap_id}"
     _etag(response, stored)
     return services.costmaps.info(stored)
 
@@ -122,22 +127,22 @@ async def copy_costmap(response: Response, body: CostmapCopy | None = None,
 
 
 @router.get("/{costmap_id}/image.png", response_class=Response,
-            responses={200: {"content": {"image/png": {}}, "description": "a PNG picture"}, **errors(404, 422, 503)})
+            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
+                             "description": "a PNG picture"}, **errors(404, 422, 503)})
 def costmap_image(costmap_id: str = Depends(costmap_id_path),
-                  plan_id: str | None = Query(None, description="draw this plan's path"),
+                  plan_id: str | None = Query(None, description="draw this plan: its start, hideouts, candidates "
+                                              "and the chosen path (a plan of the costmap's domain)"),
                   services: Services = Depends(get_services)) -> Response:
-    """The costmap (zones included) over the terrain; with ``plan_id``, the plan's chosen path in cyan."""
+    """The costmap (zones included) over the terrain, with a colour bar and a legend, its live zones outlined and
+    labelled; with ``plan_id``, the plan's start, hideouts, best-ranked candidates and chosen path."""
     cm = services.costmaps.get(costmap_id)
-    dom = services.served.domain(cm.domain)
-    grid, _ = services.costmaps.effective(cm)
-    canvas = Canvas(dom.world)
-    canvas.overlay(grid)
+    plan = None
     if plan_id is not None:
         plan = services.planning.get(plan_id)
         if plan.domain != cm.domain:
             raise invalid("plan_domain", f"plan {plan_id!r} is for {plan.domain!r}, costmap {cm.id!r} for "
                           f"{cm.domain!r}", "plan_id")
-        pts = np.array([canvas.px(x, y) for x, y in plan.best.waypoints], dtype=np.int32)
-        cv2.polylines(canvas.image, [pts.reshape(-1, 1, 2)], False, (0, 220, 230), 2, cv2.LINE_AA)
-    _, png = cv2.imencode(".png", canvas.image[..., ::-1])
-    return Response(png.tobytes(), media_type="image/png")
+    grid, live = services.costmaps.effective(cm)
+    shown = Costmap(cm.id, cm.domain, cm.grid, cm.resolution, cm.version, cm.source, live, cm.updated_at)
+    png = costmap_png(services.served.domain(cm.domain), shown, grid, plan)
+    return Response(png, media_type="image/png")

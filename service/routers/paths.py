@@ -7,9 +7,10 @@ from fastapi import APIRouter, Depends
 from ..core import Services
 from ..deps import get_services
 from ..schemas.path import PathScore, PathScoreRequest
+from ..validation import JsonRoute
 from .statuses import errors
 
-router = APIRouter(prefix="/v1/paths", tags=["paths"])
+router = APIRouter(prefix="/v1/paths", tags=["paths"], route_class=JsonRoute)
 
 
 @router.post("/score", response_model=PathScore, responses=errors(404, 413, 422, 503))

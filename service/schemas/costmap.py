@@ -3,11 +3,21 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
-from .types import COSTMAP_ID_PATTERN, MAX_POLYGON_VERTICES, MAX_ZONES, Flag, Moment, Real, RequestModel, StrictPoint
+from .types import (
+    COSTMAP_ID_MAX,
+    COSTMAP_ID_PATTERN,
+    MAX_POLYGON_VERTICES,
+    MAX_ZONES,
+    Flag,
+    Moment,
+    Real,
+    RequestModel,
+    StrictPoint,
+)
 
 
 class ZoneIn(RequestModel):
@@ -25,9 +35,9 @@ class ZoneIn(RequestModel):
     center: StrictPoint | None = Field(None, examples=[[1000, 1600]],
                                        description="a circle's centre, in cells (x east, y north)")
     radius: Real | None = Field(None, gt=0, examples=[300], description="a circle's radius, in cells")
-    points: list[StrictPoint] | None = Field(
-        None, json_schema_extra={"minItems": 3, "maxItems": MAX_POLYGON_VERTICES},
-        examples=[[[500, 500], [900, 500], [700, 900]]],
+    points: Annotated[list[StrictPoint], Field(json_schema_extra={"minItems": 3, "maxItems": MAX_POLYGON_VERTICES})
+                      ] | None = Field(
+        None, examples=[[[500, 500], [900, 500], [700, 900]]],
         description=f"a polygon's vertices in order, in cells; 3 to {MAX_POLYGON_VERTICES} "
         "(DRP_MAX_POLYGON_VERTICES)")
     cost: Real = Field(1.0, gt=0, le=1, examples=[0.8], description="the costmap value inside (the higher of it "
@@ -36,6 +46,26 @@ class ZoneIn(RequestModel):
     label: str | None = Field(None, max_length=200, examples=["patrol"], description="shown on the costmap image")
     expires_at: Moment | None = Field(None, examples=["2030-01-01T00:00:00Z"], description="ISO 8601 with a time "
                                       "zone: the zone stops counting then (it stays listed, inactive)")
+
+    @field_validator("center", "radius")
+    @classmethod
+    def _circle_only(cls, v: Any, info: ValidationInfo) -> Any:
+        if v is not None and info.data.get("shape") == "polygon":
+            raise ValueError(f"a polygon has no '{info.field_name}' (it has 'points')")
+        return v
+
+    @field_validator("points")
+    @classmethod
+    def _polygon_only(cls, v: list[tuple[float, float]] | None, info: ValidationInfo) -> Any:
+        if v is None:
+            return v
+        if info.data.get("shape") == "circle":
+            raise ValueError("a circle has no 'points' (it has 'center' and 'radius')")
+        if len(v) >= 3:
+            twice_area = sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(v, v[1:] + v[:1], strict=True))
+            if abs(twice_area) < 1e-9:  # every vertex on one line: a zone that covers nothing
+                raise ValueError("the polygon encloses no area (its vertices lie on one line)")
+        return v
 
     @model_validator(mode="after")
     def _shape_fields(self) -> ZoneIn:
@@ -85,6 +115,7 @@ class ZoneList(RequestModel):
 
 
 class CostmapCopy(RequestModel):
-    id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, examples=["my-scratch"],
+    id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, max_length=COSTMAP_ID_MAX,
+                           examples=["my-scratch"],
                            description="the copy's id (1 to 64 of A-Z a-z 0-9 . - _); default: "
                            "`<source id>-copy-<8 hex>`")

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from .common import Point
 from .types import (
+    COSTMAP_ID_MAX,
     COSTMAP_ID_PATTERN,
     DEFAULT_SAMPLES,
     HEX_ID_PATTERN,
@@ -31,15 +32,16 @@ class PlanRequest(RequestModel):
 
     domain: str = Field(examples=["prisoner_escape"], description="a served world (GET /v1/domains)")
     start: StrictPoint = Field(description=f"where the path starts, in {POINT}", examples=[[2300, 2200]])
-    hideouts: list[StrictPoint] | None = Field(
-        None, min_length=1, json_schema_extra={"maxItems": MAX_HIDEOUTS}, examples=[[[323, 1623], [909, 510]]],
+    hideouts: Annotated[list[StrictPoint], Field(min_length=1, json_schema_extra={"maxItems": MAX_HIDEOUTS})] | None = (
+        Field(None, examples=[[[323, 1623], [909, 510]]],
         description=f"the candidate goals, in {POINT}; the plan ends at one of them. At most {MAX_HIDEOUTS} (the "
-        "server's DRP_MAX_HIDEOUTS). Required, except when replanning (`from_plan_id`): then the earlier plan's")
-    num_samples: Count | None = Field(
-        None, ge=1, json_schema_extra={"maximum": MAX_SAMPLES}, examples=[30],
+        "server's DRP_MAX_HIDEOUTS). Required, except when replanning (`from_plan_id`): then the earlier plan's"))
+    num_samples: Annotated[Count, Field(ge=1, json_schema_extra={"maximum": MAX_SAMPLES})] | None = Field(
+        None, examples=[30],
         description=f"diffusion paths to sample, spread over the hideouts; default {DEFAULT_SAMPLES}, at most "
         f"{MAX_SAMPLES} (DRP_DEFAULT_SAMPLES, DRP_MAX_SAMPLES)")
-    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, examples=["prisoner_escape-default"],
+    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, max_length=COSTMAP_ID_MAX,
+                                   examples=["prisoner_escape-default"],
                                    description="the costmap that rates the paths; default: the domain's default "
                                    "costmap (`<domain>-default`), or the earlier plan's when replanning")
     seed: Seed | None = Field(None, examples=[0], description="seeds the sampling, so the same request gives the "
@@ -137,8 +139,8 @@ class Plan(BaseModel):
     planner: Literal["diffusion", "fallback"] = Field(description="who answered")
     reason: str | None = Field(None, description="with the fallback: why")
     seed: int | None = Field(description="the seed the sampling used (null for plans stored before seeds were kept)")
-    request: dict[str, Any] = Field(description="the request as it was answered (its hideouts filled in when "
-                                    "replanning)")
+    request: PlanRequest = Field(description="the request as it was answered (its hideouts filled in when "
+                                 "replanning)")
     costmap_id: str = Field(description="the costmap the paths were scored on")
     costmap_version: int = Field(description="its version at the time")
     best: Candidate = Field(description="the path chosen")

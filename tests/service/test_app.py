@@ -7,6 +7,7 @@ import numpy as np
 import sim
 
 from .common import DEFAULT, PLAN, make_client
+from .common import episode_path as _episode
 
 
 def test_api_key_and_body_limit(tmp_path) -> None:
@@ -53,3 +54,29 @@ def test_two_workers_sharing_the_store_stay_consistent(tmp_path) -> None:
             body = (a if k % 2 else b).post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()}).json()
             assert body["step"] == k + 1
             obs, *_ = env.step(np.array([body["action"]["speed"], body["action"]["heading"]]))
+
+
+def test_a_streamed_body_past_the_limit_is_a_413_on_every_json_route(tmp_path) -> None:
+    """A chunked body declares no length: the limit is met while it streams in, and every route answers that
+    with the 413, as it does for a declared length (FastAPI turned it into a 400 on the routes it parses)."""
+    _, path = _episode()
+    with make_client(tmp_path, max_body_bytes=4096) as c:
+        ep = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()["episode_id"]
+        routes = [("post", f"/v1/costmaps/{DEFAULT}/copy"), ("put", f"/v1/costmaps/{DEFAULT}/zones"),
+                  ("post", "/v1/episodes"), ("post", "/v1/paths/score"), ("post", "/v1/plan"),
+                  ("post", f"/v1/episodes/{ep}/step"), ("put", f"/v1/episodes/{ep}/plan")]
+        for method, url in routes:
+            chunks = (b'{"pad": "' + b"x" * 1000 + b'"' if i == 0 else b"x" * 1000 for i in range(8))
+            r = c.request(method.upper(), url, content=chunks, headers={"content-type": "application/json"})
+            assert (r.status_code, r.json()["error"]["code"]) == (413, "body_too_large"), url
+
+
+def test_json_routes_refuse_a_body_that_says_it_is_not_json_and_slashes_do_not_redirect(client) -> None:
+    for url, body in ((f"/v1/costmaps/{DEFAULT}/copy", b'{"id": "x"}'),
+                      ("/v1/episodes", b'{"domain": "prisoner_escape", "waypoints": []}'),
+                      (f"/v1/costmaps/{DEFAULT}/zones", b"[]"), ("/v1/plan", b"{}")):
+        method = "PUT" if url.endswith("zones") else "POST"
+        r = client.request(method, url, content=body, headers={"content-type": "text/plain"})
+        assert (r.status_code, r.json()["error"]["field"]) == (422, "Content-Type"), url
+    r = client.get(f"/v1/costmaps/{DEFAULT}/", follow_redirects=False)
+    assert r.status_code == 404 and "location" not in r.headers

@@ -29,13 +29,13 @@ def test_costmap_upload_formats_and_errors(client: TestClient) -> None:
     np.save(buf, grid)
     r = client.put("/v1/costmaps/mine?domain=prisoner_escape", content=buf.getvalue(),
                    headers={"content-type": "application/x-npy"})
-    assert r.status_code == 200 and r.json()["version"] == 1 and r.headers["ETag"] == '"mine-v1"'
+    assert r.status_code == 201 and r.json()["version"] == 1 and r.headers["ETag"] == '"mine-v1"'
     png = cv2.imencode(".png", (grid * 255).astype(np.uint8))[1].tobytes()
     r = client.put("/v1/costmaps/mine?domain=prisoner_escape", content=png, headers={"content-type": "image/png"})
     assert r.status_code == 200 and r.json()["version"] == 2
     r = client.put("/v1/costmaps/small?domain=prisoner_escape&resolution=100", content=json.dumps(
         {"grid": np.full((25, 25), 0.1).tolist()}), headers={"content-type": "application/json"})
-    assert r.status_code == 200 and r.json()["resolution"] == 100
+    assert r.status_code == 201 and r.json()["resolution"] == 100
     bad = [("text/plain", b"x", "bad_content_type"), ("application/json", json.dumps([[2.0]]).encode(), "bad_grid"),
            ("application/json", json.dumps({"grid": [[[0.1]]]}).encode(), "bad_grid"),
            ("application/x-npy", b"not an array", "bad_grid")]
@@ -73,7 +73,8 @@ def test_zone_etags_expiry_and_selection(client: TestClient) -> None:
     assert np.hypot(*(dense - mid).T).min() > 140 and not np.array_equal(path, best)
     # Duplicate ids, vertex caps and bad shapes.
     assert client.post(f"/v1/costmaps/{DEFAULT}/zones", json=zone).status_code == 409
-    poly = {"shape": "polygon", "points": [[i, i * 2] for i in range(100)]}
+    ring = np.arange(100) * 2 * np.pi / 100
+    poly = {"shape": "polygon", "points": np.stack([1000 + 300 * np.cos(ring), 1000 + 300 * np.sin(ring)], 1).tolist()}
     assert client.post(f"/v1/costmaps/{DEFAULT}/zones", json=poly).json()["error"]["code"] == "too_many_vertices"
     r = client.post(f"/v1/costmaps/{DEFAULT}/zones", json={"shape": "circle", "radius": 3})
     assert r.status_code == 422 and "center" in r.json()["error"]["message"]
@@ -149,3 +150,76 @@ def test_a_scratch_copy_takes_zones_without_touching_the_default_and_deletes(tmp
         assert again["version"] == 2 and again["etag"] != etag
         assert c.delete(f"/v1/costmaps/{cid}").status_code == 204
         assert [m["id"] for m in c.get("/v1/costmaps").json()].count(cid) == 0
+
+
+def test_the_costmap_picture_draws_zones_the_plan_a_legend_and_a_colour_bar(tmp_path) -> None:
+    def decode(r) -> np.ndarray:
+        assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+        return cv2.imdecode(np.frombuffer(r.content, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
+
+    def share(img: np.ndarray, colour: tuple[int, int, int]) -> int:
+        return int((np.abs(img.astype(int) - colour).sum(axis=2) < 30).sum())
+
+    with make_client(tmp_path) as c:
+        c.post(f"/v1/costmaps/{DEFAULT}/copy", json={"id": "pic"})
+        c.post("/v1/costmaps/pic/zones", json={"shape": "circle", "center": [1400, 1950], "radius": 250,
+                                               "impassable": True, "label": "roadblock"})
+        bare = decode(c.get("/v1/costmaps/pic/image.png"))
+        plan = c.post("/v1/plan", json={**PLAN, "costmap_id": "pic", "planner": "diffusion"}).json()
+        drawn = decode(c.get(f"/v1/costmaps/pic/image.png?plan_id={plan['plan_id']}"))
+    assert bare.shape == drawn.shape == (800, 800 + 260, 3)  # the map, and the legend panel beside it
+    scale = 800 / 2428
+    east = (int(round((1400 + 250) * scale)), int(round((2427 - 1950) * scale)))  # the zone's east edge
+    assert share(bare[east[1] - 2:east[1] + 3, east[0] - 2:east[0] + 3], (230, 30, 30)) > 0  # outlined in red
+    assert share(bare[:, :800], (0, 220, 230)) == 0 and share(drawn[:, :800], (0, 220, 230)) > 500  # the path
+    sx, sy = (int(round(v * scale)) for v in (2300, 2427 - 2200))
+    assert share(drawn[sy - 2:sy + 3, sx - 2:sx + 3], (255, 255, 255)) > 0  # the start's white dot
+    panel = drawn[:, 800:]
+    assert share(panel, (245, 245, 240)) > 0.5 * panel.shape[0] * panel.shape[1]  # a paper-coloured legend
+    assert share(panel[:200], (0, 220, 230)) > 20 and share(bare[:, 800:200 + 800], (0, 220, 230)) == 0
+    bar = panel[:, 14:40]
+    top = cv2.applyColorMap(np.array([[255]], np.uint8), cv2.COLORMAP_INFERNO)[0, 0, ::-1]
+    bottom = cv2.applyColorMap(np.array([[0]], np.uint8), cv2.COLORMAP_INFERNO)[0, 0, ::-1]
+    assert share(bar, tuple(int(v) for v in top)) > 0 and share(bar, tuple(int(v) for v in bottom)) > 0
+
+
+def test_a_costmap_keeps_its_domain_and_ids_are_never_dots_alone(tmp_path) -> None:
+    with make_client(tmp_path) as c:
+        moved = c.put("/v1/costmaps/harbour-default?domain=prisoner_escape", json=[[0.1]])
+        assert moved.status_code == 409 and moved.json()["error"] == {
+            "code": "costmap_domain", "field": "domain", "message": moved.json()["error"]["message"]}
+        assert c.get("/v1/costmaps/harbour-default").json()["domain"] == "harbour"  # untouched
+        for dots in (".", ".."):
+            r = c.post(f"/v1/costmaps/{DEFAULT}/copy", json={"id": dots})
+            assert r.status_code == 422 and r.json()["error"]["field"] == "id", dots
+            assert c.put(f"/v1/costmaps/{'%2e' * len(dots)}?domain=prisoner_escape", json=[[0.1]]).status_code == 422
+        assert c.post(f"/v1/costmaps/{DEFAULT}/copy", json={"id": ".a."}).status_code == 201  # dots among others
+
+
+def test_if_match_compares_strongly_takes_lists_and_star_needs_an_existing_costmap(tmp_path) -> None:
+    zone = {"shape": "circle", "center": [1000, 1600], "radius": 300}
+    with make_client(tmp_path) as c:
+        etag = c.post(f"/v1/costmaps/{DEFAULT}/copy", json={"id": "im"}).headers["etag"]  # "im-v1"
+        weak = c.put("/v1/costmaps/im/zones", json=[zone], headers={"If-Match": f"W/{etag}"})
+        assert weak.status_code == 412 and "weak" in weak.json()["error"]["message"]
+        listed = c.put("/v1/costmaps/im/zones", json=[zone], headers={"If-Match": f'"im-v7", {etag}'})
+        assert listed.status_code == 200 and listed.json()["version"] == 2
+        stale = c.put("/v1/costmaps/im/zones", json=[], headers={"If-Match": f'"other-v2", {etag}'})
+        assert stale.status_code == 412 and stale.json()["error"]["field"] == "If-Match"
+        star = c.put("/v1/costmaps/nothing-yet?domain=prisoner_escape", json=[[0.1]], headers={"If-Match": "*"})
+        assert star.status_code == 412 and c.get("/v1/costmaps/nothing-yet").status_code == 404
+        assert c.delete("/v1/costmaps/im", headers={"If-Match": 'W/"im-v2"'}).status_code == 412
+        assert c.delete("/v1/costmaps/im", headers={"If-Match": "*"}).status_code == 204
+
+
+def test_a_zone_with_fields_of_the_other_shape_or_no_area_is_refused(client: TestClient) -> None:
+    cases = [({"shape": "circle", "center": [900, 900], "radius": 50, "points": [[0, 0], [9, 0], [0, 9]]},
+              "points"),
+             ({"shape": "polygon", "points": [[0, 0], [90, 0], [0, 90]], "radius": 5}, "radius"),
+             ({"shape": "polygon", "points": [[0, 0], [90, 0], [0, 90]], "center": [1, 1]}, "center"),
+             ({"shape": "polygon", "points": [[0, 0], [0, 0], [0, 0]]}, "points"),
+             ({"shape": "polygon", "points": [[0, 0], [50, 50], [100, 100]]}, "points")]
+    for zone, field in cases:
+        r = client.post(f"/v1/costmaps/{DEFAULT}/zones", json=zone)
+        assert (r.status_code, r.json()["error"]["field"]) == (422, field), zone
+    assert client.get(f"/v1/costmaps/{DEFAULT}").json()["zones"] == []

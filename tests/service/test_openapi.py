@@ -39,12 +39,19 @@ def test_limits_are_schema_constraints_with_integer_bounds(client: TestClient) -
     assert "e+18" not in doc.text  # the seed bound is written as an integer, not as 9.223372036854776e+18
     schemas = doc.json()["components"]["schemas"]
     plan = schemas["PlanRequest"]["properties"]
-    assert plan["hideouts"]["maxItems"] == 12
+    array = next(s for s in plan["hideouts"]["anyOf"] if s.get("type") == "array")
+    assert array["maxItems"] == 12 and array["minItems"] == 1  # on the array itself, where generators read it
+    count = next(s for s in plan["num_samples"]["anyOf"] if s.get("type") == "integer")
+    assert count["maximum"] == 200 and isinstance(count["maximum"], int)
     seed = next(s for s in plan["seed"]["anyOf"] if s.get("type") == "integer")
     assert seed["exclusiveMaximum"] == 2**63 and isinstance(seed["minimum"], int)
     assert "200" in plan["num_samples"]["description"]
     assert schemas["ZoneList"]["properties"]["zones"]["maxItems"] == 100
-    assert schemas["ZoneIn"]["properties"]["points"]["maxItems"] == 64
+    points = next(s for s in schemas["ZoneIn"]["properties"]["points"]["anyOf"] if s.get("type") == "array")
+    assert points["maxItems"] == 64
+    assert schemas["Plan"]["properties"]["request"] == {"$ref": "#/components/schemas/PlanRequest",
+                                                          **{k: v for k, v in schemas["Plan"]["properties"][
+                                                              "request"].items() if k != "$ref"}}
 
 
 def test_every_route_declares_its_statuses_media_types_and_the_key(client: TestClient) -> None:
@@ -85,3 +92,7 @@ def test_docs_and_redoc_need_no_outside_host(client: TestClient) -> None:
         assert assets, page
         for asset in assets:
             assert client.get(asset).status_code == 200, asset
+    # the scripts themselves fetch nothing outside either: ReDoc's one picture from its CDN is replaced
+    redoc = client.get("/docs-assets/redoc.standalone.js")
+    assert redoc.status_code == 200 and "cdn.redoc.ly" not in redoc.text and len(redoc.text) > 500_000
+    assert "validatorUrl" in client.get("/docs").text  # Swagger UI asks no validator.swagger.io for a badge
