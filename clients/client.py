@@ -25,7 +25,14 @@ from pydantic import BaseModel
 
 from service.schemas.costmap import CostmapInfo, ZoneIn
 from service.schemas.domain import DomainInfo
-from service.schemas.episode import ActResponse, Episode, EpisodePage, EpisodePlanSwitch, StepResponse
+from service.schemas.episode import (
+    ActResponse,
+    Episode,
+    EpisodePage,
+    EpisodePlanSwitch,
+    EpisodeTrail,
+    StepResponse,
+)
 from service.schemas.path import PathScore, PathScoreRequest
 from service.schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
 
@@ -224,6 +231,14 @@ class PlannerClient(_Base):
         """Not a domain's default (409)."""
         self._request("DELETE", f"/v1/costmaps/{costmap_id}", headers=_if_match(if_match))
 
+    def map_image(self, domain: str, size: int = 1024) -> bytes:
+        """The world's terrain as a PNG, north up, ``size`` pixels along its longer side."""
+        return self._request("GET", f"/v1/domains/{domain}/map.png", params={"size": size}).content
+
+    def heat_image(self, costmap_id: str) -> bytes:
+        """The effective costmap as a see-through RGBA PNG, one pixel per grid pixel."""
+        return self._request("GET", f"/v1/costmaps/{costmap_id}/heat.png").content
+
     def image(self, costmap_id: str, plan_id: str | None = None) -> bytes:
         """The costmap as a PNG, with a plan drawn on it when ``plan_id`` is given."""
         params = {"plan_id": plan_id} if plan_id else None
@@ -275,6 +290,10 @@ class PlannerClient(_Base):
     def episodes(self, domain: str | None = None, limit: int = 20, cursor: str | None = None) -> EpisodePage:
         """One page of the served episodes, newest first; pass the page's ``next_cursor`` for the next."""
         return self._get(EpisodePage, "GET", "/v1/episodes", params=_page(domain, limit, cursor))
+
+    def episode_trail(self, episode_id: str, after: int = -1) -> EpisodeTrail:
+        """The episode and where its evader was at each step after ``after``."""
+        return self._get(EpisodeTrail, "GET", f"/v1/episodes/{episode_id}/trail", params={"after": after})
 
     def all_episodes(self, domain: str | None = None, limit: int = 100) -> Iterator[Episode]:
         return _walk(lambda cursor: self.episodes(domain, limit, cursor))

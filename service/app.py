@@ -27,7 +27,7 @@ from .errors import (
     store_unavailable,
     validation_handler,
 )
-from .routers import costmaps, domains, episodes, health, paths, plans, served_models
+from .routers import console, costmaps, domains, episodes, health, paths, plans, served_models
 from .telemetry import log_to_stderr
 
 
@@ -143,5 +143,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(sqlite3.DatabaseError, _store_error_handler)
     for module in (health, domains, served_models, plans, paths, costmaps, episodes):
         app.include_router(module.router)
+    app.include_router(console.router)
+    app.mount("/console/static", console.static, name="console")
     openapi.install(app)
     return app

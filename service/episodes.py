@@ -26,7 +26,7 @@ from .errors import HttpError, invalid, not_found
 from .pages import make_cursor, read_cursor
 from .planning import Planning
 from .records import EpisodeRecord
-from .schemas.episode import Action, Episode, EpisodePage, StepResponse
+from .schemas.episode import Action, Episode, EpisodePage, EpisodeTrail, StepResponse
 from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .telemetry import Telemetry
@@ -50,6 +50,7 @@ class EpisodeAdvance:
 
     read_at: int  # its step count when it was read: the write applies only if nobody stepped it since
     next: EpisodeRecord
+    position: tuple[float, float] | None = None  # where the evader was at the step read
 
 
 @dataclass
@@ -108,7 +109,8 @@ class Episodes:
                 results[k] = StepOutcome(a, p)
         writes = [(r, j.episode) for r, j in zip(results, jobs, strict=True) if j.episode is not None]
         if writes:
-            done = self.store.advance_episodes([(e.read_at, e.next) for _, e in writes])
+            done = self.store.advance_episodes([(e.read_at, e.next) for _, e in writes],
+                                               positions=[e.position for _, e in writes])
             for (r, _), ok in zip(writes, done, strict=True):
                 r.committed = ok
         return results
@@ -180,6 +182,12 @@ class Episodes:
             raise not_found("episode", eid)
         return ep
 
+    def trail(self, eid: str, after: int = -1) -> EpisodeTrail:
+        """``GET /v1/episodes/{id}/trail``: the episode's state and where its evader was at each step."""
+        ep = self.get(eid)
+        return EpisodeTrail(episode=self.describe(ep), first_step=after + 1,
+                            positions=self.store.episode_positions(eid, after))
+
     def end(self, eid: str) -> bool:
         return self.store.delete_episode(eid)
 
@@ -198,7 +206,8 @@ class Episodes:
         step = ep.steps
         after = replace(ep, waypoint_index=nxt, finished=finished, steps=step + 1)
         noise = None if ep.deterministic else episode_noise(ep.seed, step // NOISE_BLOCK)[step % NOISE_BLOCK][None]
-        res = await self._act(StepJob(dom, ep.view, full[None], noise, EpisodeAdvance(step, after)))
+        res = await self._act(StepJob(dom, ep.view, full[None], noise,
+                                      EpisodeAdvance(step, after, (float(pos[0]), float(pos[1])))))
         if not res.committed:  # committed before the answer leaves, or not at all
             raise HttpError(409, "episode_conflict", f"episode {eid!r} was stepped or ended by another request "
                             f"while this step ran; this step did not count", None)

@@ -96,6 +96,27 @@ def _panel(height: int, cm: Costmap, plan: PlanRecord | None, zones: list[Zone])
     return panel
 
 
+def _png(image: np.ndarray) -> bytes:
+    ok, png = cv2.imencode(".png", image)
+    assert ok
+    return png.tobytes()
+
+
+def terrain_png(dom: ServedDomain, long_side: int) -> bytes:
+    """The world alone, north up, ``long_side`` pixels along its longer side: what the console draws its layers
+    over (the terrain's visibility shading, land or obstacles)."""
+    return _png(Canvas(dom.world, long_side).image[..., ::-1])
+
+
+def heat_png(grid: np.ndarray) -> bytes:
+    """A costmap grid (row 0 north) as an RGBA layer: the overlay's colour map, opaque in proportion to the
+    value, clear below 0.01, one pixel per grid pixel (the browser scales it over the terrain)."""
+    g = np.clip(grid, 0.0, 1.0).astype(np.float32)
+    heat = cv2.applyColorMap((g * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)  # BGR
+    alpha = np.where(g > 0.01, 90 + 140 * g, 0).astype(np.uint8)
+    return _png(np.dstack([heat, alpha]))
+
+
 def costmap_png(dom: ServedDomain, cm: Costmap, grid: np.ndarray, plan: PlanRecord | None) -> bytes:
     """The picture of ``grid`` (``cm``'s effective grid, zones rasterised) with its zones and, optionally, a plan."""
     canvas = Canvas(dom.world)
@@ -124,6 +145,4 @@ def costmap_png(dom: ServedDomain, cm: Costmap, grid: np.ndarray, plan: PlanReco
         width = cv2.getTextSize(text, FONT, 0.45, 1)[0][0]
         _text(canvas.image, text, (x - width // 2, y), 0.45, (255, 255, 255), boxed=True)
     picture = np.concatenate([canvas.image, _panel(canvas.image.shape[0], cm, plan, zones)], axis=1)
-    ok, png = cv2.imencode(".png", picture[..., ::-1])
-    assert ok
-    return png.tobytes()
+    return _png(picture[..., ::-1])

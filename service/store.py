@@ -50,6 +50,14 @@ CREATE INDEX IF NOT EXISTS plans_listed_by_domain ON plans (domain, created_at, 
 EPISODES_LISTED = """
 CREATE INDEX IF NOT EXISTS episodes_listed ON episodes (created_at, id);
 """
+# Where a served episode's evader was at each step (read from the step's observation), for watching it: one row a
+# step, written in the step's own transaction; gone with the episode (deleted or purged), by the trigger.
+POSITIONS = """
+CREATE TABLE IF NOT EXISTS episode_positions (episode_id TEXT NOT NULL, step INTEGER NOT NULL, x REAL NOT NULL,
+    y REAL NOT NULL, PRIMARY KEY (episode_id, step)) WITHOUT ROWID;
+CREATE TRIGGER IF NOT EXISTS episode_positions_go_with_the_episode AFTER DELETE ON episodes BEGIN
+    DELETE FROM episode_positions WHERE episode_id = OLD.id; END;
+"""
 
 
 class StoreError(RuntimeError):
@@ -86,6 +94,7 @@ class Store:
                                            "DEFAULT ''; UPDATE episodes SET created_at = coalesce(json_extract(body, "
                                            "'$.created_at'), ''); COMMIT;")
                 self._db.executescript(EPISODES_LISTED)
+                self._db.executescript(POSITIONS)
             problem = self.check()
         except (sqlite3.Error, OSError) as exc:  # SQLite's own messages name no file
             raise StoreError(f"cannot open the store {self.path}: {exc}; {way_out}") from None
@@ -301,20 +310,33 @@ class Store:
         return EpisodeRecord.from_body(json.loads(row[0])) if row else None
 
     def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
-                         ) -> list[bool]:
+                         positions: list[tuple[float, float] | None] | None = None) -> list[bool]:
         """(the step count it was read at, its new state) for a whole micro-batch of steps, in one transaction (one
         commit instead of one per step). An update whose episode has moved on (another request stepped it or
         switched its plan meanwhile) or was deleted is not applied; its entry is False. ``path_read_at``: the path
-        version each was read at (default: the new state's own, as a step keeps it)."""
+        version each was read at (default: the new state's own, as a step keeps it). ``positions``: where each
+        episode's evader was at the step read (kept, with the update, in ``episode_positions``)."""
         now = datetime.now(UTC).isoformat()
         versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
         rows = [(json.dumps(ep.body()), now, ep.episode_id, read_at, v)
                 for (read_at, ep), v in zip(updates, versions, strict=True)]
         with self._write(transaction=True) as db:
-            return [db.execute("UPDATE episodes SET body = ?, updated_at = ? WHERE id = ? AND "
+            done = [db.execute("UPDATE episodes SET body = ?, updated_at = ? WHERE id = ? AND "
                                "json_extract(body, '$.steps') = ? AND "
                                "coalesce(json_extract(body, '$.path_version'), 0) = ?", row).rowcount == 1
                     for row in rows]
+            if positions is not None:
+                db.executemany("INSERT OR REPLACE INTO episode_positions VALUES (?, ?, ?, ?)",
+                               [(ep.episode_id, read_at, *p) for (read_at, ep), p, ok in
+                                zip(updates, positions, done, strict=True) if ok and p is not None])
+            return done
+
+    def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
+        """The evader's positions of an episode's steps after ``after``, in step order."""
+        with self._lock:
+            rows = self._db.execute("SELECT x, y FROM episode_positions WHERE episode_id = ? AND step > ? "
+                                    "ORDER BY step", (eid, after)).fetchall()
+        return [(float(x), float(y)) for x, y in rows]
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int) -> Purged:

@@ -33,7 +33,7 @@ from tqdm import tqdm
 from .domains import DomainConfig, domain_arg, get_domain
 from .metrics import METRICS, SCORE_FORMULA, header, summarize
 from .policies import policy_names
-from .runner import run_episodes
+from .runner import record_trails, run_episodes
 
 NORMALISED = ("score", "detections", "success")
 LABELS = {"score": "score", "detections": "detection", "success": "goal-reaching"}
@@ -152,6 +152,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="folder for JSON, markdown and the box plot")
     parser.add_argument("--map-seed", type=int, default=None, help="synthesize the map from this seed instead")
     parser.add_argument("--plugin", action="append", default=[], help="module that registers more methods")
+    parser.add_argument("--trails", type=int, default=0, metavar="N", help="also write trails.json under --out: "
+                        "the first N episodes of each method step by step, for the console's replay")
     parser.add_argument("--server", default=None, help="play the served methods through this API (loads the "
                         "client's plugin 'clients.served_methods' by name)")
     args = parser.parse_args(argv)
@@ -197,6 +199,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows += [f"{m},{e['seed']}," + ",".join(str(e[k]) for k in METRICS) for m, eps in results.items() for e in eps]
         (args.out / "episodes.csv").write_text("\n".join(rows) + "\n")
         boxplot(results, args.out / "boxplot.png", title)
+        if args.trails:  # played again alone, same seeds, so the same episodes
+            trails = {m: record_trails(domain, args.view, m, seeds[:args.trails], args.plugin) for m in methods}
+            (args.out / "trails.json").write_text(json.dumps({**meta, "episodes": trails}))
         print(f"written to {args.out}/")
     return 0
 

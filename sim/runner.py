@@ -45,3 +45,28 @@ def run_episodes(domain: str | DomainConfig, view: str, method: str, seeds: Sequ
         if close is not None:
             close()
     return [{"seed": int(seed), **engine.metrics(i)} for i, seed in enumerate(seeds)]
+
+
+def record_trails(domain: str | DomainConfig, view: str, method: str, seeds: Sequence[int],
+                  plugins: Sequence[str] = ()) -> list[dict[str, Any]]:
+    """The same episodes as ``run_episodes``, with where everyone was at every step: per episode its seed, the
+    evader's positions (cells), the pursuers' positions per step, and the waypoints it followed (if any). What
+    the console replays (``python -m sim.bench --trails N``)."""
+    engine, policy = prepare(domain, view, method, seeds, plugins)
+    s = engine.state
+    evader = [[s.evader_pos[i].tolist()] for i in range(len(seeds))]
+    pursuers = [[s.pursuer_pos[i].tolist()] for i in range(len(seeds))]
+    try:
+        while not s.done.all():
+            live = ~s.done
+            engine.step_live(policy.act(engine.obs))
+            for i in np.flatnonzero(live):
+                evader[i].append(s.evader_pos[i].tolist())
+                pursuers[i].append(s.pursuer_pos[i].tolist())
+    finally:
+        close = getattr(policy, "close", None)
+        if close is not None:
+            close()
+    return [{"seed": int(seed), "evader": evader[i], "pursuers": pursuers[i],
+             "waypoints": s.waypoints[i].tolist() if engine.with_waypoints else None, **engine.metrics(i)}
+            for i, seed in enumerate(seeds)]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import json
 import math
 from dataclasses import replace
 
@@ -230,3 +231,19 @@ def test_in_a_world_with_walls_the_escape_baselines_route_around_them(monkeypatc
         lambda cls, engine, n: replace(original(engine, n), detour_blocked_straight=False)))
     pinned = [e["success"] for e in run_episodes("harbour", "global", "a_star", seeds)]
     assert np.mean(pinned) < np.mean(routed) - 0.3
+
+
+def test_the_benchmark_writes_step_by_step_trails_of_the_same_episodes(tmp_path) -> None:
+    from sim.bench import main
+
+    assert main(["--methods", "straight", "--episodes", "3", "--trails", "2", "--out", str(tmp_path)]) == 0
+    trails = json.loads((tmp_path / "trails.json").read_text())
+    played = json.loads((tmp_path / "episodes.json").read_text())["episodes"]["straight"]
+    assert [e["seed"] for e in trails["episodes"]["straight"]] == [1_000_001, 1_000_002]
+    for trail, episode in zip(trails["episodes"]["straight"], played, strict=False):
+        assert trail["time"] == episode["time"] and trail["detections"] == episode["detections"]  # the same one
+        assert len(trail["evader"]) == len(trail["pursuers"]) == episode["time"] + 1  # the start, then each step
+        assert len(trail["pursuers"][0]) == 2  # the helicopter and the search party
+        step = np.hypot(*np.diff(np.array(trail["evader"]), axis=0).T)
+        # it moves, never faster than the evader can (positions are whole cells: up to half a diagonal of rounding)
+        assert step.max() <= 15 + math.sqrt(0.5) + 1e-6 and step.mean() > 5

@@ -163,6 +163,9 @@ def test_the_client_covers_every_route(server: str) -> None:
                ("POST", "/v1/costmaps/{costmap_id}/zones"): "add_zone",
                ("DELETE", "/v1/costmaps/{costmap_id}/zones/{zone_id}"): "delete_zone",
                ("GET", "/v1/costmaps/{costmap_id}/image.png"): "image", ("POST", "/v1/episodes"): "create_episode",
+               ("GET", "/v1/costmaps/{costmap_id}/heat.png"): "heat_image",
+               ("GET", "/v1/domains/{name}/map.png"): "map_image",
+               ("GET", "/v1/episodes/{episode_id}/trail"): "episode_trail",
                ("GET", "/v1/episodes"): "episodes", ("GET", "/v1/episodes/{episode_id}"): "get_episode",
                ("DELETE", "/v1/episodes/{episode_id}"): "end_episode",
                ("POST", "/v1/episodes/{episode_id}/step"): "step",
@@ -202,8 +205,15 @@ def test_the_client_covers_every_route(server: str) -> None:
         with pytest.raises(ConflictError):
             c.delete_costmap("prisoner_escape-default")
 
+        assert c.map_image("prisoner_escape", size=300)[:4] == b"\x89PNG"
+        assert c.heat_image("prisoner_escape-default")[:4] == b"\x89PNG"
         ep = c.create_episode("prisoner_escape", plan_id=made[0].plan_id, seed=1)
         assert c.get_episode(ep.episode_id).waypoints == ep.waypoints
+        obs, info = sim.make("prisoner_escape").reset(seed=4)
+        c.step(ep.episode_id, obs.tolist())
+        trail = c.episode_trail(ep.episode_id)
+        assert trail.positions == [tuple(map(float, info["evader_position"]))] and trail.episode.steps == 1
+        assert c.episode_trail(ep.episode_id, after=0).positions == []
         assert ep.episode_id in {e.episode_id for e in c.all_episodes("prisoner_escape")}
         c.end_episode(ep.episode_id)
         with pytest.raises(NotFoundError):

@@ -5,7 +5,7 @@ from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from ..core import Services
 from ..deps import get_services, require_write
 from ..errors import invalid
-from ..pictures import costmap_png
+from ..pictures import costmap_png, heat_png
 from ..records import Costmap
 from ..schemas.costmap import CostmapCopy, CostmapInfo, ZoneIn, ZoneList
 from ..validation import JsonRoute, costmap_id_path
@@ -124,6 +124,18 @@ async def copy_costmap(response: Response, body: CostmapCopy | None = None,
     _etag(response, made)
     response.headers["Location"] = f"/v1/costmaps/{made.id}"
     return services.costmaps.info(made)
+
+
+@router.get("/{costmap_id}/heat.png", response_class=Response,
+            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
+                             "description": "an RGBA PNG, one pixel per grid pixel, row 0 the north edge"},
+                       **errors(404, 422, 503)})
+def costmap_heat(costmap_id: str = Depends(costmap_id_path), services: Services = Depends(get_services)) -> Response:
+    """The effective costmap (zones included) as a see-through heat layer to lay over the terrain
+    (``GET /v1/domains/{name}/map.png``): the colour map of ``image.png``, clear where the value is below 0.01."""
+    cm = services.costmaps.get(costmap_id)
+    grid, _ = services.costmaps.effective(cm)
+    return Response(heat_png(grid), media_type="image/png", headers={"ETag": cm.etag})
 
 
 @router.get("/{costmap_id}/image.png", response_class=Response,

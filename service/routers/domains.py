@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import asyncio
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Query, Response
 
 from ..core import Services
 from ..deps import get_services, require_write
 from ..errors import not_found
+from ..pictures import terrain_png
 from ..schemas.domain import DomainInfo
 from .statuses import WRITE, errors
 
@@ -27,6 +28,20 @@ async def get_domain(name: str, services: Services = Depends(get_services)) -> D
     if name not in services.served.domains:
         raise not_found("domain", name)
     return services.served.describe(name)
+
+
+@router.get("/{name}/map.png", response_class=Response,
+            responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
+                             "description": "the terrain, north up"}, **errors(404, 422)})
+async def domain_map(name: str, size: int = Query(1024, ge=64, le=4096, description="pixels along the map's "
+                                                 "longer side"),
+                     services: Services = Depends(get_services)) -> Response:
+    """The world's terrain alone (visibility shading; land or obstacles), north up: the base layer of the
+    console, with the costmap's ``heat.png`` and the zones, paths and markers drawn over it."""
+    if name not in services.served.domains:
+        raise not_found("domain", name)
+    png = await asyncio.to_thread(terrain_png, services.served.domain(name), size)
+    return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=3600"})
 
 
 @router.post("/{name}/reload", response_model=DomainInfo, dependencies=[Depends(require_write)],

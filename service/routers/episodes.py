@@ -14,6 +14,7 @@ from ..schemas.episode import (
     EpisodeCreate,
     EpisodePage,
     EpisodePlanSwitch,
+    EpisodeTrail,
     StepRequest,
     StepResponse,
 )
@@ -45,6 +46,15 @@ async def list_episodes(domain: str | None = Query(None, max_length=200, descrip
     """The served episodes, newest first (an episode is kept DRP_EPISODE_TTL_S, a day by default, after its last
     step)."""
     return services.episodes.page(domain, limit, cursor)
+
+
+@router.get("/episodes/{episode_id}/trail", response_model=EpisodeTrail, responses=errors(404, 422, 503))
+async def episode_trail(episode_id: str = EPISODE_ID,
+                        after: int = Query(-1, ge=-1, le=2**31, description="only the steps after this one (for "
+                                           "polling: the last step seen)"),
+                        services: Services = Depends(get_services)) -> EpisodeTrail:
+    """The episode and where its evader was at every step so far: what the console draws as it plays."""
+    return services.episodes.trail(episode_id, after)
 
 
 @router.get("/episodes/{episode_id}", response_model=Episode, responses=errors(404, 422, 503))

@@ -59,6 +59,13 @@ class Episode(BaseModel):
     created_at: datetime | None = Field(None, description="when it was created (UTC)")
 
 
+class EpisodeTrail(BaseModel):
+    episode: Episode
+    first_step: int = Field(description="the step of `positions[0]` (the request's `after` + 1)", examples=[0])
+    positions: list[Point] = Field(description="where the evader was at each step from `first_step` on, read "
+                                   "from the step's observation (cells, x east, y north)")
+
+
 class EpisodePage(BaseModel):
     items: list[Episode] = Field(description="newest first")
     next_cursor: str | None = Field(description="pass as `cursor` for the next page; null on the last one")

@@ -233,3 +233,27 @@ def test_episodes_list_newest_first_by_page(tmp_path) -> None:
         assert c.get("/v1/episodes", params={"domain": "narco_interdiction"}).json()["items"] == []
         assert c.delete(f"/v1/episodes/{listed[0]}").status_code == 204
         assert [e["episode_id"] for e in c.get("/v1/episodes").json()["items"]] == listed[1:]
+
+
+def test_an_episode_trail_keeps_each_steps_position_and_goes_with_the_episode(tmp_path) -> None:
+    env = sim.make("prisoner_escape")
+    obs, info = env.reset(seed=9)
+    _, path = episode_path(9)
+    with make_client(tmp_path) as c:
+        eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path,
+                                           "deterministic": True}).json()["episode_id"]
+        seen = []
+        for _ in range(4):
+            seen.append(tuple(float(v) for v in env.engine.state.evader_pos[0]))
+            step = c.post(f"/v1/episodes/{eid}/step", json={"observation": obs.tolist()}).json()
+            obs, *_ = env.step(np.array([step["action"]["speed"], step["action"]["heading"]]))
+        trail = c.get(f"/v1/episodes/{eid}/trail").json()
+        assert [tuple(p) for p in trail["positions"]] == seen and trail["episode"]["steps"] == 4
+        assert seen[0] == tuple(map(float, info["evader_position"])) and seen[3] != seen[0]  # it moved
+        later = c.get(f"/v1/episodes/{eid}/trail", params={"after": 1}).json()
+        assert later["first_step"] == 2 and [tuple(p) for p in later["positions"]] == seen[2:]
+        assert c.get(f"/v1/episodes/{eid}/trail", params={"after": -2}).status_code == 422
+        c.delete(f"/v1/episodes/{eid}")
+        assert c.get(f"/v1/episodes/{eid}/trail").status_code == 404
+        store = c.app.state.services.store
+        assert store.episode_positions(eid) == []  # the trigger took them with the episode

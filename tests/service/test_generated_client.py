@@ -25,8 +25,9 @@ def _generate(doc: dict, where: Path) -> str:
     # what the generator could not express (logged as warnings) is only the PNG bodies, as docs/clients.md says
     said = done.stdout + done.stderr
     warned = [line for line in said.splitlines() if line.startswith("WARNING parsing")]
-    assert warned == ["WARNING parsing PUT /v1/costmaps/{costmap_id} within costmaps.",
-                      "WARNING parsing GET /v1/costmaps/{costmap_id}/image.png within costmaps."], said
+    pngs = {"PUT /v1/costmaps/{costmap_id} within costmaps", "GET /v1/costmaps/{costmap_id}/image.png within costmaps",
+            "GET /v1/costmaps/{costmap_id}/heat.png within costmaps", "GET /v1/domains/{name}/map.png within domains"}
+    assert {w.removeprefix("WARNING parsing ").rstrip(".") for w in warned} == pngs, said
     assert "duplicate" not in said
     sys.path.insert(0, str(where))
     return "gen_client"

@@ -1,0 +1,135 @@
+"""The operator console in a real browser: Debian's Chromium, driven by Playwright, against a served instance
+with an API key. It draws a zone, plans, moves the zone and plans again (``benchmarks/console_screenshot.py``'s
+steps), resolves an edit conflict, watches a served episode and replays a benchmark's trails, and the browser
+logs no error on the way."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+from pathlib import Path
+
+import httpx
+import pytest
+
+import sim
+from sim.runner import record_trails
+
+from .servers import running
+
+ROOT = Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("console_screenshot", ROOT / "benchmarks" / "console_screenshot.py")
+steps = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(steps)  # type: ignore[union-attr]
+KEY = {"X-API-Key": "k"}
+
+
+@pytest.fixture(scope="module")
+def browser():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        chromium = pw.chromium.launch(executable_path=steps.CHROMIUM, args=["--no-sandbox"])
+        yield chromium
+        chromium.close()
+
+
+def test_the_console_draws_plans_resolves_conflicts_and_plays_episodes(tmp_path: Path, browser) -> None:
+    with running(tmp_path / "data", DRP_API_KEY="k") as server:
+        page = browser.new_page(viewport={"width": 1400, "height": 860})
+        problems: list[str] = []
+        page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: problems.append(f"uncaught: {e}"))
+
+        done = steps.drive(page, server.url, api_key="k")
+
+        # the scratch copy, and the zone drawn with the mouse: in the page's state and on the server
+        cid = done["copied"]["costmap"]["id"]
+        assert cid.startswith("prisoner_escape-default-copy-") and done["copied"]["zones"] == []
+        zone = done["zoned"]["zones"][0]
+        assert zone["impassable"] and zone["label"] == "roadblock" and zone["shape"] == "circle"
+        assert math.dist(zone["center"], steps.ZONE_CENTRE) < 15 and abs(zone["radius"] - 250) < 15
+        stored = httpx.get(f"{server.url}/v1/costmaps/{cid}").json()
+        assert [z["id"] for z in stored["zones"]] == [zone["id"]]
+        assert httpx.get(f"{server.url}/v1/costmaps/prisoner_escape-default").json()["zones"] == []
+
+        # the plan: every candidate faint, the best strong, its cost broken down by segment
+        plan = done["planned"]["plan"]
+        assert len(plan["candidates"]) == 30 and len(plan["best"]["waypoints"]) == 10 and plan["best"]["valid"]
+        assert math.dist(plan["best"]["waypoints"][0], steps.START) < 10
+        score = done["planned"]["score"]
+        assert math.isclose(sum(score["segment_costs"]), score["cost"], rel_tol=1e-6) and score["zones"] == []
+
+        # the zone dragged, a new version; planned again, the old best kept for comparison
+        moved = done["moved"]["zones"][0]
+        assert math.dist(moved["center"], (steps.ZONE_CENTRE[0] - 300, steps.ZONE_CENTRE[1] - 250)) < 20
+        assert done["moved"]["costmap"]["version"] == done["zoned"]["costmap"]["version"] + 1
+        again = done["replanned"]
+        assert again["before"] == plan["best"] and again["plan"]["plan_id"] != plan["plan_id"]
+        drawn = page.get_attribute("#best-path", "points").split()
+        assert len(drawn) == 10 and page.locator("#zones circle[data-zone]").count() == 1
+        assert page.locator("#candidates polyline").count() == 30 and page.locator("#before polyline").count() == 1
+
+        # someone else edits first: the console shows their version and asks before deleting on top of it
+        other = httpx.post(f"{server.url}/v1/costmaps/{cid}/zones", headers=KEY,
+                           json={"id": "theirs", "shape": "circle", "center": [600, 600], "radius": 100})
+        assert other.status_code == 201
+        page.click(f"#zones circle[data-zone='{moved['id']}']")
+        page.click("#zone-delete")
+        page.wait_for_selector("#conflict[open]")
+        assert "version" in page.inner_text("#conflict-text")
+        page.click("#conflict-apply")
+        page.wait_for_function("() => window.consoleState.zones.length === 1")
+        final = page.evaluate("() => window.consoleState")
+        assert final["conflicts"] == 1 and [z["id"] for z in final["zones"]] == ["theirs"]
+        assert [z["id"] for z in httpx.get(f"{server.url}/v1/costmaps/{cid}").json()["zones"]] == ["theirs"]
+
+        # a polygon, clicked vertex by vertex and closed with a double click
+        steps.choose_tool(page, "polygon")
+        corners = [(1800, 600), (2200, 600), (2000, 1000)]
+        for x, y in corners[:-1]:
+            page.mouse.click(*steps.screen_point(page, x, y))
+        page.mouse.dblclick(*steps.screen_point(page, *corners[-1]))
+        page.wait_for_function("() => window.consoleState.zones.length === 2")
+        polygon = next(z for z in page.evaluate("() => window.consoleState.zones") if z["shape"] == "polygon")
+        assert len(polygon["points"]) == 3
+        assert all(math.dist(p, q) < 15 for p, q in zip(polygon["points"], corners, strict=True))
+
+        # a served episode, watched from the store as it steps
+        env = sim.make("prisoner_escape")
+        obs, _ = env.reset(seed=5)
+        eid = httpx.post(f"{server.url}/v1/episodes", headers=KEY, json={
+            "domain": "prisoner_escape", "plan_id": plan["plan_id"], "seed": 1}).json()["episode_id"]
+        for _ in range(3):
+            act = httpx.post(f"{server.url}/v1/episodes/{eid}/step", headers=KEY,
+                             json={"observation": obs.tolist()}).json()["action"]
+            obs, *_ = env.step([act["speed"], act["heading"]])
+        page.click("#refresh-episodes")
+        page.wait_for_function("() => document.querySelectorAll('#episode-list option').length === 1")
+        page.select_option("#episode-list", eid)
+        page.click("#watch")
+        page.wait_for_function("() => window.consoleState.episode && window.consoleState.episode.steps === 3")
+        assert len(page.evaluate("() => window.consoleState.episode.positions")) == 3
+        page.click("#stop-watch")
+
+        # a benchmark's trails replayed step by step
+        trails = tmp_path / "trails.json"
+        played = record_trails("prisoner_escape", "global", "a_star", [1_000_001])
+        trails.write_text(json.dumps({"domain": "prisoner_escape", "view": "global",
+                                      "episodes": {"a_star": played}}))
+        page.set_input_files("#trails-file", str(trails))
+        page.wait_for_function("() => window.consoleState.episode && window.consoleState.episode.replay")
+        page.fill("#replay-step", "5")
+        page.dispatch_event("#replay-step", "input")
+        assert page.evaluate("() => window.consoleState.episode.step") == 5
+        assert page.locator("#episode circle.pursuer").count() == len(played[0]["pursuers"][5])
+
+        # the key stays for the browser session
+        page.reload()
+        steps.wait_ready(page)
+        assert page.input_value("#api-key") == "k"
+        page.close()
+    # the only errors the browser logged: the one 412 the conflict was (Chromium logs every 4xx it fetched)
+    assert [p for p in problems if "status of 412" not in p] == [], problems
+    assert sum("status of 412" in p for p in problems) == 1
