@@ -37,7 +37,7 @@ CREATE TABLE IF NOT EXISTS costmaps (
 CREATE TABLE IF NOT EXISTS plans (id TEXT PRIMARY KEY, domain TEXT NOT NULL, body TEXT NOT NULL,
     created_at TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL,
-    created_at TEXT NOT NULL DEFAULT '');
+    created_at TEXT NOT NULL DEFAULT '', trail TEXT NOT NULL DEFAULT '');
 DROP INDEX IF EXISTS plans_created;  -- plans_listed serves the retention sweep as well
 CREATE INDEX IF NOT EXISTS episodes_updated ON episodes (updated_at);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -50,14 +50,11 @@ CREATE INDEX IF NOT EXISTS plans_listed_by_domain ON plans (domain, created_at, 
 EPISODES_LISTED = """
 CREATE INDEX IF NOT EXISTS episodes_listed ON episodes (created_at, id);
 """
-# Where a served episode's evader was at each step (read from the step's observation), for watching it: one row a
-# step, written in the step's own transaction; gone with the episode (deleted or purged), by the trigger.
-POSITIONS = """
-CREATE TABLE IF NOT EXISTS episode_positions (episode_id TEXT NOT NULL, step INTEGER NOT NULL, x REAL NOT NULL,
-    y REAL NOT NULL, PRIMARY KEY (episode_id, step)) WITHOUT ROWID;
-CREATE TRIGGER IF NOT EXISTS episode_positions_go_with_the_episode AFTER DELETE ON episodes BEGIN
-    DELETE FROM episode_positions WHERE episode_id = OLD.id; END;
-"""
+# Where a served episode's evader was at each step (read from the step's observation), for watching it: the
+# episode row's `trail`, "x,y;" a step (whole cells, as the simulator keeps positions), appended by the step's own
+# UPDATE. In the row the step rewrites anyway it costs no page of its own (a table of one row a step doubled the
+# store's time per step: its inserts dirtied pages all over its B-tree), and it goes when the episode goes. Text,
+# because SQLite's || concatenates text, not blobs.
 
 
 class StoreError(RuntimeError):
@@ -93,8 +90,9 @@ class Store:
                     self._db.executescript("BEGIN; ALTER TABLE episodes ADD COLUMN created_at TEXT NOT NULL "
                                            "DEFAULT ''; UPDATE episodes SET created_at = coalesce(json_extract(body, "
                                            "'$.created_at'), ''); COMMIT;")
+                if "trail" not in columns:  # episodes from before have no positions kept
+                    self._db.execute("ALTER TABLE episodes ADD COLUMN trail TEXT NOT NULL DEFAULT ''")
                 self._db.executescript(EPISODES_LISTED)
-                self._db.executescript(POSITIONS)
             problem = self.check()
         except (sqlite3.Error, OSError) as exc:  # SQLite's own messages name no file
             raise StoreError(f"cannot open the store {self.path}: {exc}; {way_out}") from None
@@ -315,28 +313,28 @@ class Store:
         commit instead of one per step). An update whose episode has moved on (another request stepped it or
         switched its plan meanwhile) or was deleted is not applied; its entry is False. ``path_read_at``: the path
         version each was read at (default: the new state's own, as a step keeps it). ``positions``: where each
-        episode's evader was at the step read (kept, with the update, in ``episode_positions``)."""
+        episode's evader was at the step read (appended to its ``trail`` by the same UPDATE)."""
         now = datetime.now(UTC).isoformat()
         versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
-        rows = [(json.dumps(ep.body()), now, ep.episode_id, read_at, v)
-                for (read_at, ep), v in zip(updates, versions, strict=True)]
+        where = positions if positions is not None else [None] * len(updates)
+        rows = [(json.dumps(ep.body()), now, f"{p[0]:.6g},{p[1]:.6g};" if p is not None else "", ep.episode_id,
+                 read_at, v)
+                for (read_at, ep), v, p in zip(updates, versions, where, strict=True)]
         with self._write(transaction=True) as db:
-            done = [db.execute("UPDATE episodes SET body = ?, updated_at = ? WHERE id = ? AND "
+            return [db.execute("UPDATE episodes SET body = ?, updated_at = ?, trail = trail || ? WHERE id = ? AND "
                                "json_extract(body, '$.steps') = ? AND "
                                "coalesce(json_extract(body, '$.path_version'), 0) = ?", row).rowcount == 1
                     for row in rows]
-            if positions is not None:
-                db.executemany("INSERT OR REPLACE INTO episode_positions VALUES (?, ?, ?, ?)",
-                               [(ep.episode_id, read_at, *p) for (read_at, ep), p, ok in
-                                zip(updates, positions, done, strict=True) if ok and p is not None])
-            return done
 
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
-        """The evader's positions of an episode's steps after ``after``, in step order."""
+        """The evader's positions of an episode's steps after ``after``, in step order (step k is the k-th entry:
+        a step's position is appended only when the step itself is)."""
         with self._lock:
-            rows = self._db.execute("SELECT x, y FROM episode_positions WHERE episode_id = ? AND step > ? "
-                                    "ORDER BY step", (eid, after)).fetchall()
-        return [(float(x), float(y)) for x, y in rows]
+            row = self._db.execute("SELECT trail FROM episodes WHERE id = ?", (eid,)).fetchone()
+        if row is None:
+            return []
+        pairs = [p.split(",") for p in row[0].split(";")[after + 1:] if p]
+        return [(float(x), float(y)) for x, y in pairs]
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int) -> Purged:

@@ -256,4 +256,4 @@ def test_an_episode_trail_keeps_each_steps_position_and_goes_with_the_episode(tm
         c.delete(f"/v1/episodes/{eid}")
         assert c.get(f"/v1/episodes/{eid}/trail").status_code == 404
         store = c.app.state.services.store
-        assert store.episode_positions(eid) == []  # the trigger took them with the episode
+        assert store.episode_positions(eid) == []  # they went with the episode
