@@ -320,7 +320,7 @@ def restore(agent: Agent, args: Args, weights: Path) -> Progress:
 def detection_reweighted(env: Any, rew: np.ndarray, done: np.ndarray, info: dict[str, Any], before: np.ndarray,
                          penalty: float) -> np.ndarray:
     """The reward with each detected step costing ``penalty`` instead of the environment's 1."""
-    after = np.where(done, info["episode"]["detections"], env.engine.state.detections) if done.any() \
+    after = np.where(done, info["final_info"]["metrics"]["detections"], env.engine.state.detections) if done.any() \
         else env.engine.state.detections
     return rew - (penalty - 1.0) * (after - before)
 
@@ -372,9 +372,10 @@ def main(argv: list[str] | None = None) -> int:
             rew = detection_reweighted(env, rew, done, info, before, args.detection_penalty)
         real_next_obs = next_obs.copy()  # the stored transition ends where the episode did, not at the reset
         if done.any():
-            real_next_obs[done] = info["final_obs"][done]
+            real_next_obs[done] = np.stack(info["final_obs"][done])  # SAME_STEP: the ended sub-envs' last obs
+            metrics = info["final_info"]["metrics"]
             for i in np.flatnonzero(done):
-                recent.append((returns[i] + rew[i], info["episode"]["success"][i], info["episode"]["detections"][i]))
+                recent.append((returns[i] + rew[i], metrics["success"][i], metrics["detections"][i]))
             episodes += int(done.sum())
         returns = np.where(done, 0.0, returns + rew)
         buffer.add(obs, act, rew.astype(np.float32), real_next_obs, done.astype(np.float32))

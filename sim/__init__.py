@@ -18,10 +18,12 @@ use_writable_numba_cache()  # before the engine's kernels are decorated: numba c
 
 from .domains import DOMAINS, DomainConfig, get_domain  # noqa: E402
 from .engine import BatchedEngine  # noqa: E402
-from .envs import EvaderEnv, EvaderVectorEnv, make, make_vec, vector_to_polar  # noqa: E402
+from .envs import ENV_IDS, EvaderEnv, EvaderVectorEnv, make, make_vec, register_envs, vector_to_polar  # noqa: E402
 from .world import World, get_world  # noqa: E402
 
+register_envs()  # gym.make("PrisonerEscape-v0"), gym.make_vec(..., vectorization_mode="vector_entry_point")
+
 __all__ = [
-    "DOMAINS", "BatchedEngine", "DomainConfig", "EvaderEnv", "EvaderVectorEnv", "World", "cache_root", "get_domain",
-    "get_world", "make", "make_vec", "vector_to_polar",
+    "DOMAINS", "ENV_IDS", "BatchedEngine", "DomainConfig", "EvaderEnv", "EvaderVectorEnv", "World", "cache_root",
+    "get_domain", "get_world", "make", "make_vec", "register_envs", "vector_to_polar",
 ]

@@ -97,7 +97,7 @@ def test_benchmark_metrics_agree_with_the_engine_info() -> None:
         while not done:
             obs, _, term, trunc, info = env.step(policy.act(obs[None])[0])
             done = term or trunc
-        assert info["episode"] == {k: v for k, v in row.items() if k != "seed"}
+        assert info["metrics"] == {k: v for k, v in row.items() if k != "seed"}
 
 
 def test_normalisation_on_a_hand_made_example() -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -14,10 +15,17 @@ import sim
 @pytest.mark.parametrize("domain", ["prisoner_escape", "narco_interdiction"])
 @pytest.mark.parametrize(("view", "reward", "mode"), [("global", "rl", "polar"), ("local", "piece", "vector")])
 def test_env_checker_passes(domain, view, reward, mode) -> None:
-    env = sim.make(domain, view=view, reward=reward, action_mode=mode)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        check_env(env)
+    """Gymnasium's checker with its warnings as errors: the vector action mode passes clean; the polar one warns
+    about its asymmetric box and nothing else (it is for scripted policies; learners get the vector mode)."""
+    env = gym.make(sim.ENV_IDS[domain], view=view, reward=reward, action_mode=mode, render_mode="rgb_array")
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    said = [str(w.message) for w in seen]
+    if mode == "vector":
+        assert said == []
+    else:
+        assert len(said) == 1 and "symmetric and normalized" in said[0]
     size = env.observation_space.shape[0]
     base = 25 if domain == "prisoner_escape" else 35
     assert size == base + (2 if reward == "piece" else 0)
@@ -40,7 +48,7 @@ def test_episode_runs_to_the_end_with_metrics_in_info() -> None:
         assert r == want, info
         total, detections, done = total + r, info["detections"], term or trunc
         assert env.observation_space.contains(obs)
-    m = info["episode"]
+    m = info["metrics"]
     assert set(m) == {"score", "detections", "success", "time", "closest_distance"}
     assert m["detections"] == info["detections"]
     # This episode ends in a hideout after the latch step: +50 twice, and one -1 per detection (score + 50).
@@ -104,6 +112,6 @@ def test_vector_env_same_step_autoreset_and_seeding_matches_single_env() -> None
     acts = np.tile([0.0, 0.0], (3, 1))
     venv.step(acts)
     _, _, term, _, info = venv.step(acts)
-    assert term[0] and "final_obs" in info and info["_final"][0]
-    assert info["episode"]["success"][0] == 1.0
+    assert term[0] and info["_final_obs"].tolist() == [True, False, False] and info["final_obs"][1] is None
+    assert info["final_info"]["metrics"]["success"][0] == 1.0 and info["final_info"]["_metrics"][0]
     assert venv.engine.state.t[0] == 0  # already reset

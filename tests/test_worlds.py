@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import warnings
 from pathlib import Path
 
 import cv2
@@ -193,8 +194,10 @@ def test_the_harbour_world_is_playable_and_a_gymnasium_env() -> None:
     assert world_problems(cfg) == []
     assert len(cfg.hideouts_known) + len(cfg.hideouts_unknown) >= 6 and len(cfg.pursuers) == 3
     assert cfg.obstacles.polygons and get_world(cfg).land is not None
-    env = sim.make("worlds/harbour.toml", view="local", reward="rl")
-    check_env(env, skip_render_check=True)
+    env = sim.make("worlds/harbour.toml", view="local", reward="rl", action_mode="vector")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a warning of Gymnasium's checker fails the test
+        check_env(env, skip_render_check=True)
     _, info = env.reset(seed=3)
     x, y = info["evader_position"]
     assert 40 <= x <= 260 and 40 <= y <= 220  # the spawn box in the open sea

@@ -48,7 +48,7 @@ def test_served_episode_follows_the_plan(client: TestClient) -> None:
         twin.step(want)
         obs, _, term, trunc, info = env.step(np.array([body["action"]["speed"], body["action"]["heading"]]))
         done, t = term or trunc, t + 1
-    assert index == sorted(index) and (info["episode"]["success"] == 0.0 or index[-1] == 9)
+    assert index == sorted(index) and (info["metrics"]["success"] == 0.0 or index[-1] == 9)
     assert client.get(f"/v1/episodes/{eid}").json()["steps"] == len(index)
     bad = client.post(f"/v1/episodes/{eid}/step", json={"observation": [0.0] * 24})
     assert bad.status_code == 422 and bad.json()["error"]["code"] == "bad_observation"
