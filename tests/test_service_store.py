@@ -67,15 +67,17 @@ def test_plans_and_episodes_past_their_ttl_or_the_caps_are_purged(tmp_path: Path
 
 
 def test_expired_zones_never_block_a_live_one_and_are_dropped_first(tmp_path: Path) -> None:
-    past = (datetime.now(UTC) + timedelta(seconds=2)).isoformat()
     with _client(tmp_path, max_zones=5) as c:
+        # after the app has started (loading the models takes seconds on a busy machine): still to come when sent
+        soon = datetime.now(UTC) + timedelta(seconds=2)
+        past = soon.isoformat()
         for k in range(5):
             r = c.post(f"/v1/costmaps/{DEFAULT}/zones", json={"id": f"old{k}", "shape": "circle",
                                                               "center": [500, 500 + k], "radius": 50,
                                                               "expires_at": past})
             assert r.status_code == 201
         services = c.app.state.services
-        time.sleep(2.1)  # the five zones expire
+        time.sleep(max(0.0, (soon - datetime.now(UTC)).total_seconds()) + 0.1)  # the five zones expire
         r = c.post(f"/v1/costmaps/{DEFAULT}/zones", json={"id": "live", "shape": "circle", "center": [900, 900],
                                                           "radius": 50})
         assert r.status_code == 201, r.json()
