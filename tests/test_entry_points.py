@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 MODULES = ["sim", "sim.bench", "models.dataset", "models.train_diffusion", "models.train_sac", "models.costmap",
            "service"]
-SCRIPTS = ["console_screenshot", "plan_quality", "plan_speed", "rl_libraries", "service_load", "service_wrk", "sim_speed",
-           "zone_ablation"]
+SCRIPTS = ["console_screenshot", "plan_quality", "plan_speed", "rl_libraries", "service_load", "service_wrk",
+           "sim_speed", "zone_ablation"]
 
 
 def _help(run, target: str, monkeypatch, capsys) -> str:

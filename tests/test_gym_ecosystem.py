@@ -39,8 +39,9 @@ def test_every_domain_is_registered_with_a_time_limit_and_the_env_checker(domain
     assert vec.unwrapped.engine.config.name == domain
 
 
-def test_gymnasium_statistics_wrappers_and_the_projects_metrics_live_side_by_side() -> None:
-    env = RecordEpisodeStatistics(gym.make("PrisonerEscape-v0"))
+@pytest.mark.parametrize("domain", ["prisoner_escape", "narco_interdiction"])
+def test_gymnasium_statistics_wrappers_and_the_projects_metrics_live_side_by_side(domain: str) -> None:
+    env = RecordEpisodeStatistics(gym.make(sim.ENV_IDS[domain]))
     env.reset(seed=1_000_001)
     total, done, info = 0.0, False, {}
     rng = np.random.default_rng(0)
@@ -51,7 +52,8 @@ def test_gymnasium_statistics_wrappers_and_the_projects_metrics_live_side_by_sid
     assert info["metrics"]["score"] == info["score"]
 
     for mode in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-        venv = sim.make_vec(SHORT, num_envs=3, action_mode="vector", autoreset_mode=mode)
+        short = sim.get_domain(domain).with_options(horizon=40)
+        venv = sim.make_vec(short, num_envs=3, action_mode="vector", autoreset_mode=mode)
         wrapped = VectorEpisodeStatistics(venv)
         wrapped.reset(seed=5)
         ended = 0

@@ -62,15 +62,17 @@ def test_sb3_learns_through_the_batched_engine(algo) -> None:
     assert action.shape == (8, 2) and np.abs(action).max() <= 1.0
 
 
+@pytest.mark.parametrize("domain", ["prisoner_escape", "narco_interdiction"])
 @pytest.mark.parametrize("mode", ["Disabled", "SameStep"])
-def test_torchrl_wraps_the_batched_engine(mode: str) -> None:
+def test_torchrl_wraps_the_batched_engine(mode: str, domain: str) -> None:
     from torchrl.envs import GymWrapper
     from torchrl.envs.utils import check_env_specs
 
-    env = GymWrapper(sim.make_vec(SHORT, num_envs=4, action_mode="vector", autoreset_mode=mode))
+    short = sim.get_domain(domain).with_options(horizon=30)
+    env = GymWrapper(sim.make_vec(short, num_envs=4, action_mode="vector", autoreset_mode=mode))
     check_env_specs(env)
     rollout = env.rollout(40, break_when_any_done=False)
     assert tuple(rollout.batch_size) == (4, 40)
     assert int(rollout["next", "done"].sum()) >= 4  # every sub-env's 30-step episode ended inside the rollout
-    single = GymWrapper(gym.make("PrisonerEscape-v0"))
+    single = GymWrapper(gym.make(sim.ENV_IDS[domain]))
     check_env_specs(single)
