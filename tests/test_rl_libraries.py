@@ -76,3 +76,25 @@ def test_torchrl_wraps_the_batched_engine(mode: str, domain: str) -> None:
     assert int(rollout["next", "done"].sum()) >= 4  # every sub-env's 30-step episode ended inside the rollout
     single = GymWrapper(gym.make(sim.ENV_IDS[domain]))
     check_env_specs(single)
+
+
+def test_gymnasiums_video_recorders_record_the_single_and_the_vector_env(tmp_path) -> None:
+    from gymnasium.wrappers import RecordVideo
+    from gymnasium.wrappers.vector import RecordVideo as VectorRecordVideo
+
+    short = sim.get_domain("prisoner_escape").with_options(horizon=20)
+    vector = VectorRecordVideo(sim.make_vec(short, num_envs=2, render_mode="rgb_array", action_mode="vector"),
+                               video_folder=str(tmp_path / "vector"), episode_trigger=lambda _: True)
+    vector.reset(seed=0)
+    for _ in range(22):
+        vector.step(np.zeros((2, 2), np.float32))
+    vector.close()
+    single = RecordVideo(sim.make(short, render_mode="rgb_array", action_mode="vector"),
+                         video_folder=str(tmp_path / "single"), episode_trigger=lambda _: True)
+    single.reset(seed=0)
+    for _ in range(20):
+        single.step(np.zeros(2, np.float32))
+    single.close()
+    for folder in ("vector", "single"):
+        videos = sorted((tmp_path / folder).glob("*.mp4"))
+        assert videos and all(v.stat().st_size > 5_000 for v in videos), folder
