@@ -41,10 +41,14 @@ def run_episodes(domain: str | DomainConfig, view: str, method: str, seeds: Sequ
         while not engine.state.done.all():
             engine.step_live(policy.act(engine.obs))
     finally:
-        close = getattr(policy, "close", None)  # a policy that holds outside resources (served episodes) frees them
-        if close is not None:
-            close()
+        _close(policy)
     return [{"seed": int(seed), **engine.metrics(i)} for i, seed in enumerate(seeds)]
+
+
+def _close(policy: Policy) -> None:
+    close = getattr(policy, "close", None)  # a policy that holds outside resources (served episodes) frees them
+    if close is not None:
+        close()
 
 
 def record_trails(domain: str | DomainConfig, view: str, method: str, seeds: Sequence[int],
@@ -64,9 +68,7 @@ def record_trails(domain: str | DomainConfig, view: str, method: str, seeds: Seq
                 evader[i].append(s.evader_pos[i].tolist())
                 pursuers[i].append(s.pursuer_pos[i].tolist())
     finally:
-        close = getattr(policy, "close", None)
-        if close is not None:
-            close()
+        _close(policy)
     return [{"seed": int(seed), "evader": evader[i], "pursuers": pursuers[i],
              "waypoints": s.waypoints[i].tolist() if engine.with_waypoints else None, **engine.metrics(i)}
             for i, seed in enumerate(seeds)]
