@@ -40,6 +40,50 @@ def learning(algo, env, steps: int, **kw) -> float:
     return steps / (time.perf_counter() - t)
 
 
+def torchrl_ppo(domain: str = "prisoner_escape", num_envs: int = 16, frames: int = 20_480,
+                per_batch: int = 2048) -> tuple[float, list[float]]:
+    """PPO written with TorchRL's own parts (collector, GAE, clipped loss) on its ``GymWrapper`` of the batched
+    engine; env-steps/s over the whole training, and the loss after each batch."""
+    from tensordict.nn import NormalParamExtractor, TensorDictModule
+    from torch import nn
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+    from torchrl.envs import GymWrapper
+    from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+
+    torch.manual_seed(0)
+    env = GymWrapper(sim.make_vec(domain, num_envs=num_envs, action_mode="vector", autoreset_mode="SameStep"))
+    size = env.observation_spec["observation"].shape[-1]
+    net = nn.Sequential(MLP(in_features=size, out_features=4, num_cells=[64, 64]), NormalParamExtractor())
+    policy = ProbabilisticActor(TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"]),
+                                spec=env.action_spec, in_keys=["loc", "scale"], distribution_class=TanhNormal,
+                                distribution_kwargs={"low": -1.0, "high": 1.0}, return_log_prob=True)
+    value = ValueOperator(MLP(in_features=size, out_features=1, num_cells=[64, 64]), in_keys=["observation"])
+    collector = Collector(env, policy, frames_per_batch=per_batch, total_frames=frames,
+                          auto_register_policy_transforms=False)  # the policy needs none
+    buffer = ReplayBuffer(storage=LazyTensorStorage(per_batch), sampler=SamplerWithoutReplacement())
+    advantage = GAE(gamma=0.99, lmbda=0.95, value_network=value, average_gae=True)
+    loss = ClipPPOLoss(policy, value)
+    optimiser = torch.optim.Adam(loss.parameters(), 3e-4)
+    losses, seen, t = [], 0, time.perf_counter()
+    for data in collector:
+        seen += data.numel()
+        advantage(data)
+        buffer.extend(data.reshape(-1))
+        for _ in range(per_batch // 256):
+            out = loss(buffer.sample(256))
+            total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+            optimiser.zero_grad()
+            total.backward()
+            optimiser.step()
+        losses.append(float(total.detach()))
+    collector.shutdown()
+    return seen / (time.perf_counter() - t), losses
+
+
 def main(argv: list[str] | None = None) -> int:
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
@@ -66,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     wrapped.rollout(500, break_when_any_done=False)
     rows.append(("TorchRL GymWrapper rollout (random actions)", "make_vec, autoreset DISABLED",
                  n * 500 / (time.perf_counter() - t)))
+    rows.append(("PPO learning (TorchRL's collector, GAE and clipped loss, 20k env-steps)",
+                 "TorchRL GymWrapper of make_vec, autoreset SAME_STEP", torchrl_ppo(num_envs=n)[0]))
     table = [f"Prisoner Escape, {n} episodes at once, one process, one torch thread "
              f"(`python benchmarks/rl_libraries.py --envs {n}`); env-steps/s ↑", "",
              "| what | through | env-steps/s |", "|---|---|---|"]

@@ -98,3 +98,15 @@ def test_gymnasiums_video_recorders_record_the_single_and_the_vector_env(tmp_pat
     for folder in ("vector", "single"):
         videos = sorted((tmp_path / folder).glob("*.mp4"))
         assert videos and all(v.stat().st_size > 5_000 for v in videos), folder
+
+
+def test_torchrl_trains_ppo_through_its_wrapper_of_the_batched_engine() -> None:
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "rl_libraries", Path(__file__).resolve().parent.parent / "benchmarks" / "rl_libraries.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)  # type: ignore[union-attr]
+    rate, losses = bench.torchrl_ppo(num_envs=8, frames=1024, per_batch=512)
+    assert len(losses) == 2 and all(np.isfinite(losses)) and rate > 0
