@@ -206,18 +206,15 @@ class Store:
                                [Zone.model_validate(z) for z in json.loads(zones)], datetime.fromisoformat(updated))
                 for cid, domain, version, source, res, r, c, zones, updated in rows]
 
-    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap],
-                       expected_version: int | None = None) -> Costmap:
+    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap]) -> Costmap:
         """One read-modify-write of a costmap under every worker's write lock: ``change`` gets the stored costmap
         (None if there is none) and returns what to store. Two writers can therefore never both start from the
-        same version, with or without If-Match. ``expected_version`` (from If-Match) is checked against the
-        stored version first; ``change`` may raise to refuse the write, and nothing is written then."""
+        same version, with or without If-Match. ``change`` may raise to refuse the write (an If-Match that the
+        stored version does not satisfy: ``service.costmaps.IfMatch``), and nothing is written then."""
         now = datetime.now(UTC)
         with self._write(transaction=True) as db:
             row = db.execute("SELECT * FROM costmaps WHERE id = ?", (cid,)).fetchone()
             current = self._row_to_costmap(row) if row else None
-            if expected_version is not None and (current is None or current.version != expected_version):
-                raise VersionConflictError(current.version if current else 0)
             new = change(current)
             zones = json.dumps([z.model_dump(mode="json") for z in new.zones])
             grid = np.ascontiguousarray(new.grid, dtype=np.float64)
