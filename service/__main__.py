@@ -1,5 +1,5 @@
 """``python -m service [--host H] [--port P] [--workers N]``: serve the API with the shipped checkpoints and the
-SQLite store."""
+embedded SQLite store (or the PostgreSQL one that ``DRP_STORE_URL`` names)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pydantic import ValidationError
 
 from .config import Settings
 from .connections import GuardedHttpToolsProtocol
-from .store import Store, StoreError
+from .store import StoreError, open_store
 from .telemetry import log_to_stderr
 
 
@@ -32,7 +32,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=settings.workers, help="server processes (DRP_WORKERS)")
     args = parser.parse_args()
     try:  # a damaged or unwritable store is one line that names the file, not a traceback from every worker
-        Store(settings.db_path).close()
+        open_store(settings).close()
     except StoreError as exc:
         sys.exit(f"error: {exc}")
     limits = {"http": GuardedHttpToolsProtocol, "timeout_keep_alive": int(max(1, round(settings.keep_alive_s))),

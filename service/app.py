@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import sqlite3
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -28,6 +27,7 @@ from .errors import (
     validation_handler,
 )
 from .routers import console, costmaps, domains, episodes, health, paths, plans, served_models
+from .store import store_errors
 from .telemetry import log_to_stderr
 
 
@@ -87,7 +87,7 @@ def _too_large(limit: int) -> JSONResponse:
 async def _store_error_handler(request: Request, exc: Exception) -> JSONResponse:
     """503 with the file named, instead of a bare 500 (and /readyz says unavailable)."""
     logging.getLogger("service").error("store error on %s: %s", request.url.path, exc)
-    err = store_unavailable(request.app.state.services.settings.db_path, exc)
+    err = store_unavailable(request.app.state.services.store.location, exc)
     return JSONResponse(error_body(err.code, err.message, err.field), status_code=err.status)
 
 
@@ -140,7 +140,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(HttpError, http_error_handler)
     app.add_exception_handler(RequestValidationError, validation_handler)
     app.add_exception_handler(StarletteHTTPException, starlette_error_handler)
-    app.add_exception_handler(sqlite3.DatabaseError, _store_error_handler)
+    for error in store_errors():
+        app.add_exception_handler(error, _store_error_handler)
     for module in (health, domains, served_models, plans, paths, costmaps, episodes):
         app.include_router(module.router)
     app.include_router(console.router)

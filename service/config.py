@@ -14,6 +14,9 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     data_dir: Path = Field(Path("var"), description="where the SQLite store lives (relative to the working folder)")
+    store_url: str | None = Field(None, description="postgresql://user:password@host:port/db: a PostgreSQL store "
+                                  "that several replicas share, instead of the SQLite file in data_dir")
+    store_pool_size: int = Field(4, ge=1, le=64, description="PostgreSQL connections per worker process")
     api_key: str | None = Field(None, description="when set, every write needs it in the X-API-Key header")
     domains: tuple[str, ...] = ("prisoner_escape", "narco_interdiction")
     bundles_dir: Path | None = Field(Path(__file__).resolve().parents[1] / "bundles",
@@ -65,6 +68,15 @@ class Settings(BaseSettings):
             raise ValueError("DRP_API_KEY is set but empty: unset it to serve without a key, or give a key")
         if v is not None and not v.isascii():
             raise ValueError("DRP_API_KEY must be ASCII (HTTP header values are compared as bytes)")
+        return v
+
+    @field_validator("store_url")
+    @classmethod
+    def _postgres_url(cls, v: str | None) -> str | None:
+        if v is not None and not v.strip():
+            return None  # an empty DRP_STORE_URL (a compose file's unset variable) means the embedded store
+        if v is not None and not v.startswith(("postgresql://", "postgres://")):
+            raise ValueError("DRP_STORE_URL must be a postgresql:// URL (unset it for the embedded SQLite store)")
         return v
 
     @property

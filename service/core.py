@@ -19,7 +19,7 @@ from .path_scores import PathScores
 from .planning import Planning
 from .retention import Retention
 from .served_models import ServedModels
-from .store import Store
+from .store import open_store
 from .telemetry import Telemetry
 
 
@@ -28,7 +28,7 @@ class Services:
         self.settings = settings
         torch.set_num_threads(settings.torch_threads)
         self.telemetry = Telemetry()
-        self.store = Store(settings.db_path)  # first: a store that cannot be used stops the start before any load
+        self.store = open_store(settings)  # first: a store that cannot be used stops the start before any load
         self.served = ServedModels(settings.domains, settings.bundles_dir)
         self.costmaps = Costmaps(settings, self.store, self.served)
         for dom in self.served.domains.values():
@@ -49,7 +49,7 @@ class Services:
             lines.append(f"domain {name}: {models}")
         lines += [f"problem: {p}" for p in self.served.problems]
         counts = self.store.counts()
-        lines.append(f"store {s.db_path.resolve()}: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
+        lines.append(f"store {self.store.location}: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
         lines.append(f"settings: api key {'required for writes' if s.api_key else 'off (writes are open)'}, "
                      f"workers {s.workers}, batching {'on' if s.batching else 'off'} (plans {s.plan_batch_size}, "
                      f"steps {s.step_batch_size}), fast lane {'on' if s.fast_lane else 'off'}, samples "

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import logging
 import re
-import sqlite3
 import time
 from collections.abc import Awaitable, Callable, Coroutine, Iterable
 from dataclasses import dataclass
@@ -78,9 +77,9 @@ async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: b
         return 200, await route.handler(services, m, raw), None
     except HttpError as exc:  # rendered as the app's error handler renders it, byte for byte
         return exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, exc.headers
-    except sqlite3.DatabaseError as exc:  # as the app's store error handler answers
+    except services.store.errors as exc:  # as the app's store error handler answers
         logging.getLogger("service").error("store error on %s: %s", route.name, exc)
-        err = store_unavailable(services.settings.db_path, exc)
+        err = store_unavailable(services.store.location, exc)
         return err.status, JSONResponse(error_body(err.code, err.message, err.field)).body, None
     except Exception:  # never a bare connection drop: a typed 500, and the trace logged
         logging.getLogger("service").exception("%s failed", route.name)

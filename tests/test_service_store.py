@@ -27,7 +27,7 @@ from service.byte_cache import ByteBoundedCache
 from service.config import Settings
 from service.records import PlanRecord
 from service.schemas.plan import Candidate
-from service.store import Store, StoreError
+from service.store import SqliteStore, StoreError
 from sim.domains import DOMAINS
 
 PLAN = {"domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],
@@ -113,7 +113,7 @@ def test_the_costmap_cache_is_bounded_and_listing_reads_no_grid(tmp_path: Path, 
         def no_grids(*_):  # listing must not decode any stored grid
             raise AssertionError("a grid was read")
 
-        monkeypatch.setattr(Store, "_row_to_costmap", no_grids)
+        monkeypatch.setattr("service.store.sqlite.costmap_from_row", no_grids)
         listed = c.get("/v1/costmaps").json()
         assert {f"up{k}" for k in range(6)} <= {x["id"] for x in listed}
         assert all(x["rows"] == 243 for x in listed if x["id"].startswith("up"))
@@ -137,7 +137,7 @@ def test_a_changed_shipped_costmap_replaces_an_upload_once(tmp_path: Path) -> No
     upload = json.dumps(np.full((243, 243), 0.3).tolist())
     with _client(tmp_path) as c:
         c.put(f"/v1/costmaps/{DEFAULT}?domain=prisoner_escape", content=upload, headers=GRID_JSON)
-    store = Store(tmp_path / "service.sqlite3")  # as if an older checkpoint had been installed
+    store = SqliteStore(tmp_path / "service.sqlite3")  # as if an older checkpoint had been installed
     store.set_meta(f"installed_default:{DEFAULT}", "learned from rollouts (an older file)")
     store.close()
     with _client(tmp_path) as c:
@@ -213,7 +213,7 @@ def test_a_damaged_policy_checkpoint_is_a_labelled_stand_in_and_readyz_says_degr
 
 
 def _filled_store(path: Path) -> None:
-    store = Store(path)
+    store = SqliteStore(path)
     store.put_plans(_bulky_plans())
     store.close()
 
@@ -246,7 +246,7 @@ def test_a_bad_store_is_one_line_that_names_the_file(tmp_path: Path, damage: str
     else:
         db.mkdir()
     with pytest.raises(StoreError) as err:
-        Store(db)
+        SqliteStore(db)
     assert str(db) in str(err.value) and "DRP_DATA_DIR" in str(err.value)
     out = subprocess.run([sys.executable, "-m", "service"], env={"DRP_DATA_DIR": str(tmp_path), "PATH": "/usr/bin"},
                          capture_output=True, text=True, timeout=300)
@@ -259,7 +259,7 @@ def test_a_store_error_during_a_request_is_a_503_that_names_the_store(tmp_path: 
         def malformed(*_):
             raise sqlite3.DatabaseError("database disk image is malformed")
 
-        monkeypatch.setattr(Store, "get_episode", malformed)
+        monkeypatch.setattr(SqliteStore, "get_episode", malformed)
         r = c.get(f"/v1/episodes/{'a' * 32}")
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
         assert str(tmp_path / "service.sqlite3") in r.json()["error"]["message"]
@@ -271,7 +271,7 @@ def test_a_store_error_on_a_hot_route_is_the_same_503(tmp_path: Path, monkeypatc
         def malformed(*_):
             raise sqlite3.DatabaseError("database disk image is malformed")
 
-        monkeypatch.setattr(Store, "get_episode", malformed)
+        monkeypatch.setattr(SqliteStore, "get_episode", malformed)
         r = c.post(f"/v1/episodes/{'a' * 32}/step", json={"observation": [0.0] * 25})
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
 
@@ -300,7 +300,7 @@ def test_a_store_from_before_the_episode_listing_is_migrated_at_open(tmp_path: P
         db.execute("INSERT INTO episodes VALUES (?, ?, ?)", (f"{k:032x}", json.dumps(body), created))
     db.commit()
     db.close()
-    store = Store(path)
+    store = SqliteStore(path)
     try:
         listed = store.list_episodes(None, 10, None)
         assert [e.episode_id for e in listed] == [f"{1:032x}", f"{0:032x}"]  # newest first

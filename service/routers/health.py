@@ -22,12 +22,12 @@ async def readyz(response: Response, services: Services = Depends(get_services))
     """Reads the whole store (SQLite's quick_check, off the event loop), so a damaged page shows here before a
     request hits it."""
     problem = await asyncio.to_thread(services.store.check)
-    problems = [*services.served.problems, *([f"store {services.settings.db_path}: {problem}"] if problem else [])]
+    problems = [*services.served.problems, *([f"store {services.store.location}: {problem}"] if problem else [])]
     if problem is not None:
         response.status_code = 503
     status = "unavailable" if problem else "degraded" if problems else "ok"
     return Ready(ready=problem is None, status=status, models=sorted(services.served.domains),
-                 store=str(services.settings.db_path), problems=problems)
+                 store=services.store.location, problems=problems)
 
 
 @router.get("/metrics", response_class=Response,

@@ -99,9 +99,9 @@ def test_zone_etags_expiry_and_selection(client: TestClient) -> None:
 def test_a_new_default_costmap_replaces_the_stored_one_and_keeps_the_zones(tmp_path) -> None:
     from service.records import Costmap
     from service.schemas.costmap import Zone
-    from service.store import Store
+    from service.store import SqliteStore
 
-    store = Store(tmp_path / "service.sqlite3")  # a store from before the learned costmap was shipped
+    store = SqliteStore(tmp_path / "service.sqlite3")  # a store from before the learned costmap was shipped
     zone = Zone(id="keep", shape="circle", center=(1000, 1600), radius=100)
     store.put_costmap(Costmap(DEFAULT, "prisoner_escape", np.zeros((243, 243)), 10.0, source="obstacle-only old",
                               zones=[zone]))

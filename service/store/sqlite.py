@@ -1,4 +1,5 @@
-"""SQLite store (one file, WAL, synchronous=NORMAL): costmaps with their zones, plans and episodes.
+"""The SQLite store, the embedded default: one file (WAL, synchronous=NORMAL) with costmaps and their zones, plans
+and episodes.
 
 Every acknowledged write is committed before the response leaves, so a restart, even after kill -9, keeps it.
 Costmap writes are compare-and-swap on the version, which is what the API's If-Match/ETag exposes; episode steps
@@ -21,8 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
-from .records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
-from .schemas.costmap import Zone
+from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
+from .base import (
+    COSTMAP_COLUMNS,
+    StoreError,
+    VersionConflictError,
+    costmap_from_row,
+    grid_of,
+    listing,
+    summary_from_row,
+    trail_entry,
+    trail_positions,
+    zones_text,
+)
 
 try:
     import fcntl
@@ -57,19 +69,12 @@ CREATE INDEX IF NOT EXISTS episodes_listed ON episodes (created_at, id);
 # because SQLite's || concatenates text, not blobs.
 
 
-class StoreError(RuntimeError):
-    """The store file cannot be used: the message names the file and the way out."""
+class SqliteStore:
+    errors: tuple[type[Exception], ...] = (sqlite3.DatabaseError,)
 
-
-class VersionConflictError(Exception):
-    def __init__(self, current: int) -> None:
-        super().__init__(f"current version is {current}")
-        self.current = current
-
-
-class Store:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        self.location = str(self.path)
         way_out = (f"move {self.path} (and its -wal and -shm files) aside to start with an empty store, or point "
                    "DRP_DATA_DIR at a writable folder")
         try:
@@ -148,15 +153,10 @@ class Store:
             db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
 
     # ------------------------------------------------------------------ costmaps
-    def _row_to_costmap(self, row: tuple) -> Costmap:
-        cid, domain, version, source, res, rows, cols, grid, zones, updated = row
-        return Costmap(cid, domain, np.frombuffer(grid, dtype=np.float64).reshape(rows, cols).copy(), res, version,
-                       source, [Zone.model_validate(z) for z in json.loads(zones)], datetime.fromisoformat(updated))
-
     def get_costmap(self, cid: str) -> Costmap | None:
         with self._lock:
-            row = self._db.execute("SELECT * FROM costmaps WHERE id = ?", (cid,)).fetchone()
-        return self._row_to_costmap(row) if row else None
+            row = self._db.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = ?", (cid,)).fetchone()
+        return costmap_from_row(row) if row else None
 
     def costmap_version(self, cid: str) -> int | None:
         with self._lock:
@@ -176,7 +176,8 @@ class Store:
                                 (target, self._first_version(target), label, now, source)).rowcount
             if copied == 0:
                 raise KeyError(source)
-            return self._row_to_costmap(db.execute("SELECT * FROM costmaps WHERE id = ?", (target,)).fetchone())
+            return costmap_from_row(db.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = ?",
+                                               (target,)).fetchone())
 
     def delete_costmap(self, cid: str, check: Callable[[int], None] | None = None) -> bool:
         """False if there is none. ``check`` (If-Match) sees the stored version inside the same transaction and
@@ -202,9 +203,7 @@ class Store:
         with self._lock:
             rows = self._db.execute("SELECT id, domain, version, source, resolution, rows, cols, zones, updated_at "
                                     "FROM costmaps ORDER BY id").fetchall()
-        return [CostmapSummary(cid, domain, int(version), source, float(res), int(r), int(c),
-                               [Zone.model_validate(z) for z in json.loads(zones)], datetime.fromisoformat(updated))
-                for cid, domain, version, source, res, r, c, zones, updated in rows]
+        return [summary_from_row(row) for row in rows]
 
     def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap]) -> Costmap:
         """One read-modify-write of a costmap under every worker's write lock: ``change`` gets the stored costmap
@@ -213,18 +212,16 @@ class Store:
         stored version does not satisfy: ``service.costmaps.IfMatch``), and nothing is written then."""
         now = datetime.now(UTC)
         with self._write(transaction=True) as db:
-            row = db.execute("SELECT * FROM costmaps WHERE id = ?", (cid,)).fetchone()
-            current = self._row_to_costmap(row) if row else None
+            row = db.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = ?", (cid,)).fetchone()
+            current = costmap_from_row(row) if row else None
             new = change(current)
-            zones = json.dumps([z.model_dump(mode="json") for z in new.zones])
-            grid = np.ascontiguousarray(new.grid, dtype=np.float64)
-            return self._put_costmap_locked(new, current.version if current else None, False, now, zones, grid)
+            return self._put_costmap_locked(new, current.version if current else None, False, now,
+                                            zones_text(new.zones), grid_of(new))
 
     def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
         """Insert, or replace when ``expected_version`` matches (None: unconditional). Returns what was stored."""
         now = datetime.now(UTC)
-        zones = json.dumps([z.model_dump(mode="json") for z in cm.zones])
-        grid = np.ascontiguousarray(cm.grid, dtype=np.float64)
+        zones, grid = zones_text(cm.zones), grid_of(cm)
         with self._write(transaction=True):  # the version check and the write as one transaction
             return self._put_costmap_locked(cm, expected_version, create_only, now, zones, grid)
 
@@ -238,7 +235,7 @@ class Store:
                               zones, now.isoformat()))
         else:
             if create_only:
-                return self._row_to_costmap(self._db.execute("SELECT * FROM costmaps WHERE id = ?",
+                return costmap_from_row(self._db.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = ?",
                                                              (cm.id,)).fetchone())
             if expected_version is not None and cur[0] != expected_version:
                 raise VersionConflictError(cur[0])
@@ -267,7 +264,7 @@ class Store:
 
     def list_plans(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[PlanRecord]:
         """Newest first; ``after``: the (created_at, id) of the last plan of the page before."""
-        where, args = self._listing(domain, "domain", after)
+        where, args = listing(domain, "domain", after, "?")
         with self._lock:
             rows = self._db.execute(f"SELECT id, domain, body, created_at FROM plans {where} "
                                     "ORDER BY created_at DESC, id DESC LIMIT ?", (*args, limit)).fetchall()
@@ -275,23 +272,12 @@ class Store:
 
     def list_episodes(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[EpisodeRecord]:
         """Newest first, as ``list_plans``."""
-        where, args = self._listing(domain, "json_extract(body, '$.domain')", after)
+        where, args = listing(domain, "json_extract(body, '$.domain')", after, "?")
         with self._lock:
             rows = self._db.execute(f"SELECT body FROM episodes {where} "
                                     "ORDER BY created_at DESC, id DESC LIMIT ?", (*args, limit)).fetchall()
         return [EpisodeRecord.from_body(json.loads(body)) for body, in rows]
 
-    @staticmethod
-    def _listing(domain: str | None, domain_column: str, after: tuple[str, str] | None) -> tuple[str, list[str]]:
-        # the clauses are fixed text; the values travel as parameters
-        clauses, args = [], []
-        if domain is not None:
-            clauses.append(f"{domain_column} = ?")
-            args.append(domain)
-        if after is not None:
-            clauses.append("(created_at, id) < (?, ?)")
-            args.extend(after)
-        return ("WHERE " + " AND ".join(clauses)) if clauses else "", args
 
     def put_episode(self, episode: EpisodeRecord) -> None:
         with self._write() as db:
@@ -304,6 +290,15 @@ class Store:
             row = self._db.execute("SELECT body FROM episodes WHERE id = ?", (eid,)).fetchone()
         return EpisodeRecord.from_body(json.loads(row[0])) if row else None
 
+    def get_episodes(self, eids: list[str]) -> dict[str, EpisodeRecord]:
+        """The episodes of these ids that exist, by id, in one query (a batched step reads them all at once)."""
+        unique = list(dict.fromkeys(eids))
+        with self._lock:
+            rows = self._db.execute(f"SELECT body FROM episodes WHERE id IN ({','.join('?' * len(unique))})",
+                                    unique).fetchall() if unique else []
+        found = [EpisodeRecord.from_body(json.loads(body)) for body, in rows]
+        return {e.episode_id: e for e in found}
+
     def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
                          positions: list[tuple[float, float] | None] | None = None) -> list[bool]:
         """(the step count it was read at, its new state) for a whole micro-batch of steps, in one transaction (one
@@ -314,7 +309,7 @@ class Store:
         now = datetime.now(UTC).isoformat()
         versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
         where = positions if positions is not None else [None] * len(updates)
-        rows = [(json.dumps(ep.body()), now, f"{p[0]:.6g},{p[1]:.6g};" if p is not None else "", ep.episode_id,
+        rows = [(json.dumps(ep.body()), now, trail_entry(p), ep.episode_id,
                  read_at, v)
                 for (read_at, ep), v, p in zip(updates, versions, where, strict=True)]
         with self._write(transaction=True) as db:
@@ -330,8 +325,7 @@ class Store:
             row = self._db.execute("SELECT trail FROM episodes WHERE id = ?", (eid,)).fetchone()
         if row is None:
             return []
-        pairs = [p.split(",") for p in row[0].split(";")[after + 1:] if p]
-        return [(float(x), float(y)) for x, y in pairs]
+        return trail_positions(row[0], after)
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int) -> Purged:

@@ -1,0 +1,1 @@
+"""Running the service beyond one process: PostgreSQL, replicas and a proxy (``deploy.local``)."""

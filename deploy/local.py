@@ -1,0 +1,236 @@
+"""The replicated service on one machine without Docker: a throwaway PostgreSQL, N API replicas, HAProxy in front.
+
+    python -m deploy.local [--replicas 2] [--port 8080]
+
+It serves until Ctrl-C, then stops everything and deletes the database. The same parts run the replica tests
+(tests/test_replicas.py) and the scale-out benchmark (benchmarks/scale_out.py); ``docker-compose.yml``'s
+``replicas`` profile is the same layout in containers. Needs Debian's ``postgresql`` and ``haproxy`` packages.
+
+PostgreSQL refuses to run as root: as root, the cluster's folder belongs to the ``postgres`` user (which Debian's
+package creates) and its commands run as that user.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import glob
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import httpx
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait(what: str, ready: Callable[[], bool], proc: subprocess.Popen | None, log: Path, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"{what} exited with {proc.returncode}:\n{log.read_text()[-3000:]}")
+        if ready():
+            return
+        time.sleep(0.2)
+    raise TimeoutError(f"{what} not ready after {timeout:g} s:\n{log.read_text()[-3000:]}")
+
+
+# ------------------------------------------------------------------------------------------------ PostgreSQL
+def postgres_bin(name: str) -> str:
+    """A PostgreSQL server program: on the PATH, else Debian's /usr/lib/postgresql/<version>/bin."""
+    found = shutil.which(name) or next(iter(sorted(glob.glob(f"/usr/lib/postgresql/*/bin/{name}"), reverse=True)),
+                                       None)
+    if found is None:
+        raise RuntimeError(f"PostgreSQL's {name} is not installed (Debian: apt-get install postgresql)")
+    return found
+
+
+class LocalPostgres:
+    """A PostgreSQL cluster in a temporary folder, on a loopback port, trusting local connections: for tests and
+    benchmarks only (no password; gone when stopped)."""
+
+    def __init__(self, port: int | None = None) -> None:
+        self.port = port or free_port()
+        self.dir = Path(tempfile.mkdtemp(prefix="drp-pg-"))
+        self.data = self.dir / "data"
+        self.log = self.dir / "postgres.log"
+        self._as_user: list[str] = []
+        if os.geteuid() == 0:
+            self._as_user = ["runuser", "-u", "postgres", "--"]
+            shutil.chown(self.dir, "postgres")
+        self.url = f"postgresql://postgres@127.0.0.1:{self.port}/postgres"
+
+    def _run(self, *command: str) -> None:
+        done = subprocess.run([*self._as_user, *command], capture_output=True, text=True, cwd=self.dir)
+        if done.returncode != 0:
+            raise RuntimeError(f"{' '.join(command)} failed:\n{done.stdout}{done.stderr}")
+
+    def start(self) -> LocalPostgres:
+        self._run(postgres_bin("initdb"), "-D", str(self.data), "-U", "postgres", "--auth=trust", "-E", "UTF8",
+                  "--locale=C.UTF-8", "--no-sync")
+        # fsync stays on (the default): a commit is on disk before the service acknowledges the write
+        self._run(postgres_bin("pg_ctl"), "-D", str(self.data), "-l", str(self.log), "-w", "-t", "60", "-o",
+                  f"-p {self.port} -c listen_addresses=127.0.0.1 -k {self.dir} -c max_connections=200 "
+                  "-c shared_buffers=128MB", "start")
+        return self
+
+    def stop(self) -> None:
+        with contextlib.suppress(RuntimeError):
+            self._run(postgres_bin("pg_ctl"), "-D", str(self.data), "-m", "immediate", "-w", "stop")
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+# ------------------------------------------------------------------------------------------------ the API
+class ServiceProcess:
+    """``python -m service`` in its own process group (kill -9 reaches every worker, as a crash would)."""
+
+    def __init__(self, data_dir: Path, workers: int = 1, port: int | None = None, command: list[str] | None = None,
+                 **env: str) -> None:
+        self.port = port or free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        data_dir.mkdir(parents=True, exist_ok=True)
+        self.log = data_dir / f"server-{self.port}.log"
+        full_env = {**os.environ, "DRP_DATA_DIR": str(data_dir), "DRP_WORKERS": str(workers),
+                    "DRP_PORT": str(self.port), **env}
+        with self.log.open("wb") as log:
+            self.proc = subprocess.Popen(command or [sys.executable, "-m", "service", "--port", str(self.port)],
+                                         env=full_env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                                         start_new_session=True)
+
+    def ready(self) -> bool:
+        with contextlib.suppress(httpx.HTTPError):
+            return httpx.get(self.url + "/readyz", timeout=2).status_code == 200
+        return False
+
+    def wait_ready(self, timeout: float = 180.0) -> None:
+        _wait("server", self.ready, self.proc, self.log, timeout)
+
+    def kill9(self) -> None:
+        os.killpg(self.proc.pid, signal.SIGKILL)
+        self.proc.wait(30)
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.kill9()
+
+
+# ------------------------------------------------------------------------------------------------ the proxy
+HAPROXY_CONFIG = """\
+global
+    maxconn 4096
+defaults
+    mode http
+    timeout connect 2s
+    timeout client 60s
+    timeout server 60s
+    timeout http-keep-alive 10s
+    # a connection a dead replica refuses is tried again on another one (the request was never sent, so no
+    # write can happen twice); a request that reached a replica that then died answers 502 and was not acknowledged
+    retries 3
+    option redispatch 1
+    retry-on conn-failure
+frontend api
+    bind 127.0.0.1:{port}
+    default_backend replicas
+backend replicas
+    balance roundrobin
+    option httpchk GET /readyz
+    http-check expect status 200
+    default-server inter 1s fall 2 rise 1
+{servers}
+"""
+
+
+class Haproxy:
+    """HAProxy on a loopback port in front of the replicas, health-checking each on /readyz."""
+
+    def __init__(self, backends: list[str], port: int | None = None) -> None:
+        self.port = port or free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.dir = Path(tempfile.mkdtemp(prefix="drp-haproxy-"))
+        self.config = self.dir / "haproxy.cfg"
+        servers = "\n".join(f"    server replica{k + 1} {b.removeprefix('http://')} check"
+                            for k, b in enumerate(backends))
+        self.config.write_text(HAPROXY_CONFIG.format(port=self.port, servers=servers))
+        self.log = self.dir / "haproxy.log"
+        binary = shutil.which("haproxy") or "/usr/sbin/haproxy"
+        if not Path(binary).exists():
+            raise RuntimeError("haproxy is not installed (Debian: apt-get install haproxy)")
+        with self.log.open("wb") as log:
+            self.proc = subprocess.Popen([binary, "-db", "-f", str(self.config)], stdout=log,
+                                         stderr=subprocess.STDOUT)
+
+    def ready(self) -> bool:
+        with contextlib.suppress(httpx.HTTPError):
+            return httpx.get(self.url + "/healthz", timeout=2).status_code == 200
+        return False
+
+    def wait_ready(self, timeout: float = 30.0) -> None:
+        _wait("haproxy", self.ready, self.proc, self.log, timeout)
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def replicated(replicas: int = 2, port: int | None = None, workers: int = 1,
+               **env: str) -> Iterator[tuple[LocalPostgres, list[ServiceProcess], Haproxy]]:
+    """PostgreSQL, ``replicas`` API processes on it, HAProxy in front; everything stopped on exit."""
+    pg = LocalPostgres().start()
+    servers: list[ServiceProcess] = []
+    proxy = None
+    data = Path(tempfile.mkdtemp(prefix="drp-replicas-"))
+    try:
+        servers = [ServiceProcess(data / f"replica{k + 1}", workers, DRP_STORE_URL=pg.url, **env)
+                   for k in range(replicas)]
+        for s in servers:
+            s.wait_ready()
+        proxy = Haproxy([s.url for s in servers], port)
+        proxy.wait_ready()
+        yield pg, servers, proxy
+    finally:
+        if proxy is not None:
+            proxy.stop()
+        for s in servers:
+            s.stop()
+        pg.stop()
+        shutil.rmtree(data, ignore_errors=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(prog="python -m deploy.local", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--replicas", type=int, default=2)
+    parser.add_argument("--port", type=int, default=8080, help="the proxy's port")
+    args = parser.parse_args()
+    with replicated(args.replicas, args.port) as (pg, servers, proxy):
+        print(f"PostgreSQL {pg.url}\n" + "".join(f"replica {s.url} (log {s.log})\n" for s in servers)
+              + f"serving on {proxy.url} (HAProxy); Ctrl-C stops", flush=True)
+        with contextlib.suppress(KeyboardInterrupt):
+            signal.pause()
+
+
+if __name__ == "__main__":
+    main()

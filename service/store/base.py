@@ -1,0 +1,121 @@
+"""What every store backend offers (``Store``), the errors they raise, and the row conversions they share.
+
+Two backends keep the same records with the same semantics: ``sqlite.SqliteStore`` (one file, the embedded
+default) and ``postgres.PostgresStore`` (a shared PostgreSQL, for replicas on several machines). Both commit every
+acknowledged write before the response leaves; costmap writes are compare-and-swap on the version and episode
+steps compare-and-swap on the step count (and the path version); a micro-batch of plans or steps is one
+transaction. ``tests/test_store_contract.py`` runs one suite against both.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from datetime import datetime
+from typing import Protocol
+
+import numpy as np
+
+from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
+from ..schemas.costmap import Zone
+
+
+class StoreError(RuntimeError):
+    """The store cannot be used: the message names it and the way out."""
+
+
+class VersionConflictError(Exception):
+    def __init__(self, current: int) -> None:
+        super().__init__(f"current version is {current}")
+        self.current = current
+
+
+class Store(Protocol):
+    """The service's persistent state. Every method is safe to call from several threads, and from several
+    processes (or machines, for PostgreSQL) sharing the same store."""
+
+    location: str  # the file or the database, for messages (never a password)
+    errors: tuple[type[Exception], ...]  # what a failing backend raises: the service answers 503 store_unavailable
+
+    def check(self) -> str | None: ...
+    def close(self) -> None: ...
+    def get_meta(self, key: str) -> str | None: ...
+    def set_meta(self, key: str, value: str) -> None: ...
+
+    def get_costmap(self, cid: str) -> Costmap | None: ...
+    def costmap_version(self, cid: str) -> int | None: ...
+    def copy_costmap(self, source: str, target: str, label: str) -> Costmap | None: ...
+    def delete_costmap(self, cid: str, check: Callable[[int], None] | None = None) -> bool: ...
+    def list_costmaps(self) -> list[CostmapSummary]: ...
+    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap]) -> Costmap: ...
+    def put_costmap(self, cm: Costmap, expected_version: int | None = None,
+                    create_only: bool = False) -> Costmap: ...
+
+    def put_plans(self, plans: list[PlanRecord]) -> None: ...
+    def get_plan(self, pid: str) -> PlanRecord | None: ...
+    def list_plans(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[PlanRecord]: ...
+
+    def put_episode(self, episode: EpisodeRecord) -> None: ...
+    def get_episode(self, eid: str) -> EpisodeRecord | None: ...
+    def get_episodes(self, eids: list[str]) -> dict[str, EpisodeRecord]: ...
+    def list_episodes(self, domain: str | None, limit: int,
+                      after: tuple[str, str] | None) -> list[EpisodeRecord]: ...
+    def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
+                         positions: list[tuple[float, float] | None] | None = None) -> list[bool]: ...
+    def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]: ...
+    def delete_episode(self, eid: str) -> bool: ...
+
+    def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
+              max_episodes: int) -> Purged: ...
+    def counts(self) -> dict[str, int]: ...
+
+
+# ---------------------------------------------------------------------------------------------- shared rows
+COSTMAP_COLUMNS = "id, domain, version, source, resolution, rows, cols, grid, zones, updated_at"
+
+
+def costmap_from_row(row: tuple) -> Costmap:
+    """A row of ``COSTMAP_COLUMNS``."""
+    cid, domain, version, source, res, rows, cols, grid, zones, updated = row
+    return Costmap(cid, domain, np.frombuffer(grid, dtype=np.float64).reshape(rows, cols).copy(), float(res),
+                   int(version), source, [Zone.model_validate(z) for z in json.loads(zones)],
+                   datetime.fromisoformat(updated))
+
+
+def summary_from_row(row: tuple) -> CostmapSummary:
+    """A row of ``COSTMAP_COLUMNS`` without ``grid``."""
+    cid, domain, version, source, res, rows, cols, zones, updated = row
+    return CostmapSummary(cid, domain, int(version), source, float(res), int(rows), int(cols),
+                          [Zone.model_validate(z) for z in json.loads(zones)], datetime.fromisoformat(updated))
+
+
+def zones_text(zones: list[Zone]) -> str:
+    return json.dumps([z.model_dump(mode="json") for z in zones])
+
+
+def grid_of(cm: Costmap) -> np.ndarray:
+    return np.ascontiguousarray(cm.grid, dtype=np.float64)
+
+
+def trail_entry(position: tuple[float, float] | None) -> str:
+    """What a step appends to its episode's ``trail`` column: "x,y;" (nothing for a step without a position)."""
+    return f"{position[0]:.6g},{position[1]:.6g};" if position is not None else ""
+
+
+def trail_positions(trail: str, after: int) -> list[tuple[float, float]]:
+    pairs = [p.split(",") for p in trail.split(";")[after + 1:] if p]
+    return [(float(x), float(y)) for x, y in pairs]
+
+
+def listing(domain: str | None, domain_column: str, after: tuple[str, str] | None,
+            mark: str) -> tuple[str, list[str]]:
+    """The WHERE clause of a newest-first page (``mark``: the backend's parameter placeholder). The clauses are
+    fixed text; the values travel as parameters."""
+    clauses, args = [], []
+    if domain is not None:
+        clauses.append(f"{domain_column} = {mark}")
+        args.append(domain)
+    if after is not None:
+        clauses.append(f"(created_at, id) < ({mark}, {mark})")
+        args.extend(after)
+    return ("WHERE " + " AND ".join(clauses)) if clauses else "", args

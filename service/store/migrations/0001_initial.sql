@@ -1,0 +1,43 @@
+-- The PostgreSQL store's tables: the SQLite store's, with the values a step compares and swaps (steps,
+-- path_version) and an episode's domain as columns of their own, where SQLite reads them from the JSON body.
+-- Ids and times sort bytewise (COLLATE "C"), as in SQLite: pages are keyset ranges over (created_at, id), and a
+-- language's collation would order them differently from one database to the next (and more slowly).
+CREATE TABLE costmaps (
+    id TEXT COLLATE "C" PRIMARY KEY,
+    domain TEXT NOT NULL,
+    version BIGINT NOT NULL,
+    source TEXT NOT NULL,
+    resolution DOUBLE PRECISION NOT NULL,
+    "rows" INTEGER NOT NULL,
+    cols INTEGER NOT NULL,
+    grid BYTEA NOT NULL,
+    zones TEXT NOT NULL,
+    updated_at TEXT COLLATE "C" NOT NULL
+);
+
+CREATE TABLE plans (
+    id TEXT COLLATE "C" PRIMARY KEY,
+    domain TEXT NOT NULL,
+    body TEXT NOT NULL,
+    created_at TEXT COLLATE "C" NOT NULL
+);
+CREATE INDEX plans_listed ON plans (created_at, id);
+CREATE INDEX plans_listed_by_domain ON plans (domain, created_at, id);
+
+CREATE TABLE episodes (
+    id TEXT COLLATE "C" PRIMARY KEY,
+    domain TEXT NOT NULL,
+    steps INTEGER NOT NULL,
+    path_version INTEGER NOT NULL,
+    body TEXT NOT NULL,
+    updated_at TEXT COLLATE "C" NOT NULL,
+    created_at TEXT COLLATE "C" NOT NULL,
+    trail TEXT NOT NULL DEFAULT ''
+);
+CREATE INDEX episodes_updated ON episodes (updated_at);
+CREATE INDEX episodes_listed ON episodes (created_at, id);
+
+CREATE TABLE meta (
+    key TEXT COLLATE "C" PRIMARY KEY,
+    value TEXT NOT NULL
+);

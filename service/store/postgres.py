@@ -1,0 +1,309 @@
+"""The PostgreSQL store: the state that several replicas (on one machine or many) share.
+
+The same records and semantics as the SQLite store, on a real database server (``DRP_STORE_URL=postgresql://...``):
+
+- Connections come from a psycopg 3 pool, in autocommit mode: a single statement is its own transaction, one round
+  trip, and the writes that need several statements open an explicit transaction.
+- A costmap's read-modify-write holds a transaction-scoped advisory lock on its id, so two replicas never both
+  start from the same version; the version compare-and-swap in the UPDATE stays as a second guard.
+- A micro-batch of episode steps is one UPDATE over ``unnest`` arrays (one statement text whatever the batch size,
+  so the server prepares it once), each row applied only where the step count and the path version are still the
+  ones the step read. ``RETURNING`` says which rows won.
+- The schema is plain SQL files in ``migrations/`` (``0001_initial.sql``, ...), applied in order at start under an
+  advisory lock, so replicas starting together apply each file once; ``schema_migrations`` records them.
+- Other replicas' writes are seen through the version check every costmap use makes (``Costmaps.get``): a cached
+  grid is reused only while its version is the stored one, so no invalidation message is needed.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import threading
+from collections.abc import Callable
+from datetime import UTC, datetime
+from importlib import resources
+
+from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
+from .base import (
+    COSTMAP_COLUMNS,
+    StoreError,
+    VersionConflictError,
+    costmap_from_row,
+    grid_of,
+    listing,
+    summary_from_row,
+    trail_entry,
+    trail_positions,
+    zones_text,
+)
+
+try:
+    import psycopg
+    from psycopg_pool import ConnectionPool
+except ImportError:  # pragma: no cover - psycopg is a dependency; this names it if an install lacks it
+    psycopg = None  # type: ignore[assignment]
+
+MIGRATION_LOCK = 7_243_001  # the advisory lock key that serialises migrations across replicas
+COSTMAP_LOCK = "SELECT pg_advisory_xact_lock(hashtextextended(%s, 7243))"
+
+ADVANCE = """
+UPDATE episodes AS e SET body = v.body, updated_at = %s, trail = e.trail || v.trail, steps = v.steps,
+       path_version = v.path_version
+FROM unnest(%s::text[], %s::text[], %s::text[], %s::int[], %s::int[], %s::int[], %s::int[])
+     AS v(id, body, trail, read_at, path_read_at, steps, path_version)
+WHERE e.id = v.id AND e.steps = v.read_at AND e.path_version = v.path_read_at
+RETURNING e.id"""
+ADVANCE_ONE = """
+UPDATE episodes SET body = %s, updated_at = %s, trail = trail || %s, steps = %s, path_version = %s
+WHERE id = %s AND steps = %s AND path_version = %s"""
+
+
+def redacted(url: str) -> str:
+    """The URL without its password, for logs and messages."""
+    return re.sub(r"(://[^:/@]+):[^@]*@", r"\1:***@", url)
+
+
+class PostgresStore:
+    def __init__(self, url: str, pool_size: int = 4) -> None:
+        self.location = redacted(url)
+        if psycopg is None:
+            raise StoreError("DRP_STORE_URL names PostgreSQL but psycopg is not installed: pip install "
+                             "'psycopg[binary,pool]'")
+        self.errors: tuple[type[Exception], ...] = (psycopg.Error,)
+        self._closed = threading.Event()
+        try:
+            self._pool = ConnectionPool(url, min_size=1, max_size=max(1, pool_size), open=False,
+                                        kwargs={"autocommit": True}, name="drp-store")
+            self._pool.open(wait=True, timeout=15)
+            self._migrate()
+        except Exception as exc:  # psycopg's own message names the host; the way out is ours
+            if hasattr(self, "_pool"):
+                self._pool.close()
+            raise StoreError(f"cannot open the store {self.location}: {exc}; check DRP_STORE_URL and that the "
+                             "server accepts connections") from None
+
+    # ------------------------------------------------------------------ plumbing
+    def _migrate(self) -> None:
+        files = sorted((f for f in resources.files(__package__).joinpath("migrations").iterdir()
+                        if f.name.endswith(".sql")), key=lambda f: f.name)
+        with self._pool.connection() as conn, conn.transaction():
+            conn.execute("SELECT pg_advisory_xact_lock(%s)", (MIGRATION_LOCK,))
+            conn.execute("CREATE TABLE IF NOT EXISTS schema_migrations (name TEXT PRIMARY KEY, "
+                         "applied_at TIMESTAMPTZ NOT NULL DEFAULT now())")
+            done = {row[0] for row in conn.execute("SELECT name FROM schema_migrations")}
+            for f in files:
+                if f.name not in done:
+                    conn.execute(f.read_text())
+                    conn.execute("INSERT INTO schema_migrations (name) VALUES (%s)", (f.name,))
+
+    def _one(self, sql: str, args: tuple | list = ()) -> tuple | None:
+        with self._pool.connection() as conn:
+            return conn.execute(sql, args).fetchone()
+
+    def _all(self, sql: str, args: tuple | list = ()) -> list[tuple]:
+        with self._pool.connection() as conn:
+            return conn.execute(sql, args).fetchall()
+
+    def _count(self, sql: str, args: tuple | list = ()) -> int:
+        with self._pool.connection() as conn:
+            return conn.execute(sql, args).rowcount
+
+    def check(self) -> str | None:
+        try:
+            row = self._one("SELECT count(*) FROM schema_migrations")
+        except psycopg.Error as exc:
+            return str(exc).strip()
+        return None if row and row[0] > 0 else "no schema"
+
+    def close(self) -> None:
+        if not self._closed.is_set():
+            self._closed.set()
+            self._pool.close()
+
+    def get_meta(self, key: str) -> str | None:
+        row = self._one("SELECT value FROM meta WHERE key = %s", (key,))
+        return row[0] if row else None
+
+    def set_meta(self, key: str, value: str) -> None:
+        self._count("INSERT INTO meta VALUES (%s, %s) ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+                    (key, value))
+
+    # ------------------------------------------------------------------ costmaps
+    def get_costmap(self, cid: str) -> Costmap | None:
+        row = self._one(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = %s", (cid,))
+        return costmap_from_row(row) if row else None
+
+    def costmap_version(self, cid: str) -> int | None:
+        row = self._one("SELECT version FROM costmaps WHERE id = %s", (cid,))
+        return int(row[0]) if row else None
+
+    def copy_costmap(self, source: str, target: str, label: str) -> Costmap | None:
+        now = datetime.now(UTC).isoformat()
+        with self._pool.connection() as conn, conn.transaction():
+            conn.execute(COSTMAP_LOCK, (target,))
+            if conn.execute("SELECT 1 FROM costmaps WHERE id = %s", (target,)).fetchone() is not None:
+                return None
+            copied = conn.execute(f"INSERT INTO costmaps ({COSTMAP_COLUMNS}) SELECT %s, domain, %s, %s, resolution, "
+                                  "rows, cols, grid, zones, %s FROM costmaps WHERE id = %s",
+                                  (target, self._first_version(conn, target), label, now, source)).rowcount
+            if copied == 0:
+                raise KeyError(source)
+            row = conn.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = %s", (target,)).fetchone()
+            return costmap_from_row(row)
+
+    def delete_costmap(self, cid: str, check: Callable[[int], None] | None = None) -> bool:
+        with self._pool.connection() as conn, conn.transaction():
+            conn.execute(COSTMAP_LOCK, (cid,))
+            row = conn.execute("SELECT version FROM costmaps WHERE id = %s", (cid,)).fetchone()
+            if row is None:
+                return False
+            if check is not None:
+                check(int(row[0]))
+            conn.execute("DELETE FROM costmaps WHERE id = %s", (cid,))
+            conn.execute("INSERT INTO meta VALUES (%s, %s) ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+                         (f"deleted_costmap_version:{cid}", str(row[0])))
+            return True
+
+    @staticmethod
+    def _first_version(conn: psycopg.Connection, cid: str) -> int:
+        """As the SQLite store's: versions of an id never repeat after a delete."""
+        row = conn.execute("SELECT value FROM meta WHERE key = %s", (f"deleted_costmap_version:{cid}",)).fetchone()
+        return int(row[0]) + 1 if row else 1
+
+    def list_costmaps(self) -> list[CostmapSummary]:
+        rows = self._all("SELECT id, domain, version, source, resolution, rows, cols, zones, updated_at "
+                         "FROM costmaps ORDER BY id")
+        return [summary_from_row(row) for row in rows]
+
+    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap]) -> Costmap:
+        """As the SQLite store's: ``change`` sees the stored costmap, under the costmap's lock, and may raise."""
+        now = datetime.now(UTC)
+        with self._pool.connection() as conn, conn.transaction():
+            conn.execute(COSTMAP_LOCK, (cid,))
+            row = conn.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = %s", (cid,)).fetchone()
+            current = costmap_from_row(row) if row else None
+            new = change(current)
+            return self._put_locked(conn, new, current.version if current else None, False, now)
+
+    def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
+        now = datetime.now(UTC)
+        with self._pool.connection() as conn, conn.transaction():
+            conn.execute(COSTMAP_LOCK, (cm.id,))
+            return self._put_locked(conn, cm, expected_version, create_only, now)
+
+    def _put_locked(self, conn: psycopg.Connection, cm: Costmap, expected_version: int | None, create_only: bool,
+                    now: datetime) -> Costmap:
+        grid, zones = grid_of(cm), zones_text(cm.zones)
+        cur = conn.execute("SELECT version FROM costmaps WHERE id = %s", (cm.id,)).fetchone()
+        if cur is None:
+            version = self._first_version(conn, cm.id)
+            conn.execute(f"INSERT INTO costmaps ({COSTMAP_COLUMNS}) VALUES (%s,%s,%s,%s,%s,%s,%s,%s,%s,%s)",
+                         (cm.id, cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
+                          now.isoformat()))
+        else:
+            if create_only:
+                row = conn.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = %s", (cm.id,)).fetchone()
+                return costmap_from_row(row)
+            if expected_version is not None and cur[0] != expected_version:
+                raise VersionConflictError(int(cur[0]))
+            version = int(cur[0]) + 1
+            conn.execute("UPDATE costmaps SET domain=%s, version=%s, source=%s, resolution=%s, rows=%s, cols=%s, "
+                         "grid=%s, zones=%s, updated_at=%s WHERE id=%s AND version=%s",
+                         (cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
+                          now.isoformat(), cm.id, cur[0]))
+        return Costmap(cm.id, cm.domain, grid, cm.resolution, version, cm.source, cm.zones, now)
+
+    # ------------------------------------------------------------------ plans
+    def put_plans(self, plans: list[PlanRecord]) -> None:
+        if not plans:
+            return
+        now = datetime.now(UTC).isoformat()
+        # one statement over arrays: one round trip and one commit for the whole micro-batch
+        self._count("INSERT INTO plans (id, domain, body, created_at) SELECT id, domain, body, %s "
+                    "FROM unnest(%s::text[], %s::text[], %s::text[]) AS p(id, domain, body)",
+                    (now, [p.plan_id for p in plans], [p.domain for p in plans],
+                     [json.dumps(p.body()) for p in plans]))
+
+    def get_plan(self, pid: str) -> PlanRecord | None:
+        row = self._one("SELECT domain, body, created_at FROM plans WHERE id = %s", (pid,))
+        return PlanRecord.from_body(pid, row[0], json.loads(row[1]), row[2]) if row else None
+
+    def list_plans(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[PlanRecord]:
+        where, args = listing(domain, "domain", after, "%s")
+        rows = self._all(f"SELECT id, domain, body, created_at FROM plans {where} "
+                         "ORDER BY created_at DESC, id DESC LIMIT %s", (*args, limit))
+        return [PlanRecord.from_body(pid, dom, json.loads(body), created) for pid, dom, body, created in rows]
+
+    # ------------------------------------------------------------------ episodes
+    def put_episode(self, episode: EpisodeRecord) -> None:
+        self._count("INSERT INTO episodes (id, domain, steps, path_version, body, updated_at, created_at) "
+                    "VALUES (%s,%s,%s,%s,%s,%s,%s) ON CONFLICT (id) DO UPDATE SET domain = excluded.domain, "
+                    "steps = excluded.steps, path_version = excluded.path_version, body = excluded.body, "
+                    "updated_at = excluded.updated_at, created_at = excluded.created_at, trail = ''",
+                    (episode.episode_id, episode.domain, episode.steps, episode.path_version,
+                     json.dumps(episode.body()), datetime.now(UTC).isoformat(), episode.created_at))
+
+    def get_episode(self, eid: str) -> EpisodeRecord | None:
+        row = self._one("SELECT body FROM episodes WHERE id = %s", (eid,))
+        return EpisodeRecord.from_body(json.loads(row[0])) if row else None
+
+    def get_episodes(self, eids: list[str]) -> dict[str, EpisodeRecord]:
+        if not eids:
+            return {}
+        found = [EpisodeRecord.from_body(json.loads(body))
+                 for body, in self._all("SELECT body FROM episodes WHERE id = ANY(%s)", (list(set(eids)),))]
+        return {e.episode_id: e for e in found}
+
+    def list_episodes(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[EpisodeRecord]:
+        where, args = listing(domain, "domain", after, "%s")
+        rows = self._all(f"SELECT body FROM episodes {where} ORDER BY created_at DESC, id DESC LIMIT %s",
+                         (*args, limit))
+        return [EpisodeRecord.from_body(json.loads(body)) for body, in rows]
+
+    def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
+                         positions: list[tuple[float, float] | None] | None = None) -> list[bool]:
+        """As the SQLite store's: one transaction for the micro-batch, each row a compare-and-swap."""
+        if not updates:
+            return []
+        now = datetime.now(UTC).isoformat()
+        versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
+        where = positions if positions is not None else [None] * len(updates)
+        ids = [ep.episode_id for _, ep in updates]
+        bodies = [json.dumps(ep.body()) for _, ep in updates]
+        trails = [trail_entry(p) for p in where]
+        if len(set(ids)) == len(ids):
+            won = {row[0] for row in self._all(ADVANCE, (now, ids, bodies, trails, [r for r, _ in updates], versions,
+                                                          [ep.steps for _, ep in updates],
+                                                          [ep.path_version for _, ep in updates]))}
+            return [i in won for i in ids]
+        # The same episode twice in one batch: in order, as SQLite applies them, so the second sees the first
+        with self._pool.connection() as conn, conn.transaction():
+            return [conn.execute(ADVANCE_ONE, (body, now, trail, ep.steps, ep.path_version, ep.episode_id, read_at,
+                                               v)).rowcount == 1
+                    for (read_at, ep), body, trail, v in zip(updates, bodies, trails, versions, strict=True)]
+
+    def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
+        row = self._one("SELECT trail FROM episodes WHERE id = %s", (eid,))
+        return trail_positions(row[0], after) if row else []
+
+    def delete_episode(self, eid: str) -> bool:
+        return self._count("DELETE FROM episodes WHERE id = %s", (eid,)) > 0
+
+    # ------------------------------------------------------------------ retention
+    def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
+              max_episodes: int) -> Purged:
+        with self._pool.connection() as conn, conn.transaction():
+            plans = conn.execute("DELETE FROM plans WHERE created_at < %s", (plans_before.isoformat(),)).rowcount
+            episodes = conn.execute("DELETE FROM episodes WHERE updated_at < %s",
+                                    (episodes_before.isoformat(),)).rowcount
+            plans += conn.execute("DELETE FROM plans WHERE id IN (SELECT id FROM plans ORDER BY created_at DESC "
+                                  "OFFSET %s)", (max_plans,)).rowcount
+            episodes += conn.execute("DELETE FROM episodes WHERE id IN (SELECT id FROM episodes ORDER BY "
+                                     "updated_at DESC OFFSET %s)", (max_episodes,)).rowcount
+        return Purged(plans, episodes)
+
+    def counts(self) -> dict[str, int]:
+        return {t: int(self._one(f"SELECT count(*) FROM {t}")[0])  # type: ignore[index]  # fixed names
+                for t in ("costmaps", "plans", "episodes")}
+

@@ -1,0 +1,268 @@
+"""One contract, both store backends: SQLite (a file) and PostgreSQL (a throwaway cluster from Debian's packages,
+started by ``deploy.local.LocalPostgres``). Every test runs on each; the concurrent ones use two store objects on
+the same data, as two worker processes or two replicas would."""
+
+from __future__ import annotations
+
+import threading
+import uuid
+from collections.abc import Callable, Iterator
+from dataclasses import replace
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+import psycopg
+import pytest
+
+from deploy.local import LocalPostgres
+from service.records import Costmap, EpisodeRecord, PlanRecord
+from service.schemas.costmap import Zone
+from service.schemas.plan import Candidate
+from service.store import SqliteStore, Store, VersionConflictError
+from service.store.postgres import PostgresStore
+
+StoreFactory = Callable[[], Store]
+
+
+@pytest.fixture(scope="session")
+def postgres() -> Iterator[LocalPostgres]:
+    pg = LocalPostgres().start()
+    yield pg
+    pg.stop()
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def open_store(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[StoreFactory]:
+    """A function that opens another store object on the same, initially empty, data."""
+    opened: list[Store] = []
+    if request.param == "sqlite":
+        def make() -> Store:
+            opened.append(SqliteStore(tmp_path / "service.sqlite3"))
+            return opened[-1]
+    else:
+        pg: LocalPostgres = request.getfixturevalue("postgres")
+        name = f"t{uuid.uuid4().hex[:12]}"
+        with psycopg.connect(pg.url, autocommit=True) as conn:
+            conn.execute(f"CREATE DATABASE {name}")
+        url = pg.url.rsplit("/", 1)[0] + "/" + name
+
+        def make() -> Store:
+            opened.append(PostgresStore(url, pool_size=4))
+            return opened[-1]
+    yield make
+    for s in opened:
+        s.close()
+
+
+@pytest.fixture
+def store(open_store: StoreFactory) -> Store:
+    return open_store()
+
+
+def _costmap(cid: str = "c1", zones: list[Zone] | None = None) -> Costmap:
+    grid = np.linspace(0, 1, 12).reshape(3, 4)
+    return Costmap(cid, "prisoner_escape", grid, 10.0, source="uploaded", zones=zones or [])
+
+
+def _zone(zid: str) -> Zone:
+    return Zone(id=zid, shape="circle", center=(100.0, 100.0), radius=20.0, cost=0.5)
+
+
+def _plan(k: int, domain: str = "prisoner_escape") -> PlanRecord:
+    best = Candidate(waypoints=[(0.0, 0.0), (1.0, 1.0)], hideout_index=0, cost=0.1, length=1.4, valid=True)
+    return PlanRecord(f"{k:032x}", domain, {"k": k}, f"{domain}-default", 1, best, seed=k,
+                      candidate_paths=[[(0.0, 0.0), (1.0, 1.0)]])
+
+
+def _episode(eid: str | None = None, domain: str = "prisoner_escape") -> EpisodeRecord:
+    return EpisodeRecord(eid or uuid.uuid4().hex, domain, "global", [(0.0, 0.0), (5.0, 5.0)], 1, False, "sac", 0,
+                         7, False, datetime.now(UTC).isoformat())
+
+
+# ---------------------------------------------------------------------------------------------------- costmaps
+def test_a_costmap_reads_back_as_written_and_each_write_is_a_new_version(store: Store) -> None:
+    first = store.put_costmap(_costmap(zones=[_zone("z1")]))
+    assert first.version == 1 and store.costmap_version("c1") == 1
+    got = store.get_costmap("c1")
+    assert got is not None and np.array_equal(got.grid, _costmap().grid) and got.resolution == 10.0
+    assert [z.id for z in got.zones] == ["z1"] and got.domain == "prisoner_escape"
+    second = store.put_costmap(_costmap(), expected_version=1)
+    assert second.version == 2 and store.get_costmap("c1").zones == []  # type: ignore[union-attr]
+    with pytest.raises(VersionConflictError) as conflict:
+        store.put_costmap(_costmap(), expected_version=1)
+    assert conflict.value.current == 2
+    kept = store.put_costmap(_costmap(zones=[_zone("other")]), create_only=True)
+    assert kept.version == 2 and kept.zones == []  # create_only never replaces
+    assert store.get_costmap("nope") is None and store.costmap_version("nope") is None
+
+
+def test_a_refused_change_writes_nothing(store: Store) -> None:
+    store.put_costmap(_costmap())
+
+    def refuse(cur: Costmap | None) -> Costmap:
+        raise PermissionError("no")
+
+    with pytest.raises(PermissionError):
+        store.update_costmap("c1", refuse)
+    assert store.costmap_version("c1") == 1
+
+
+def test_concurrent_read_modify_writes_from_two_stores_lose_nothing(open_store: StoreFactory) -> None:
+    a, b = open_store(), open_store()
+    a.put_costmap(_costmap())
+    errors: list[BaseException] = []
+
+    def add(s: Store, zid: str) -> None:
+        def change(cur: Costmap | None) -> Costmap:
+            assert cur is not None
+            cur.zones = [*cur.zones, _zone(zid)]
+            return cur
+        try:
+            s.update_costmap("c1", change)
+        except BaseException as exc:
+            errors.append(exc)
+
+    threads = [threading.Thread(target=add, args=(a if k % 2 else b, f"z{k}")) for k in range(24)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    final = b.get_costmap("c1")
+    assert final is not None and final.version == 25
+    assert sorted(z.id for z in final.zones) == sorted(f"z{k}" for k in range(24))
+
+
+def test_versions_never_repeat_after_a_delete(store: Store) -> None:
+    store.put_costmap(_costmap())
+    store.put_costmap(_costmap())
+    refused: list[int] = []
+
+    def check(version: int) -> None:
+        refused.append(version)
+        raise PermissionError
+
+    with pytest.raises(PermissionError):
+        store.delete_costmap("c1", check)
+    assert refused == [2] and store.costmap_version("c1") == 2
+    assert store.delete_costmap("c1") and not store.delete_costmap("c1")
+    assert store.put_costmap(_costmap()).version == 3
+
+
+def test_a_copy_takes_grid_and_zones_and_never_overwrites(store: Store) -> None:
+    store.put_costmap(_costmap(zones=[_zone("z1")]))
+    made = store.copy_costmap("c1", "c2", "copy of c1")
+    assert made is not None and made.version == 1 and made.source == "copy of c1"
+    assert np.array_equal(made.grid, _costmap().grid) and [z.id for z in made.zones] == ["z1"]
+    assert store.copy_costmap("c1", "c2", "again") is None
+    with pytest.raises(KeyError):
+        store.copy_costmap("missing", "c3", "x")
+    listed = store.list_costmaps()
+    assert [(c.id, c.rows, c.cols, c.version) for c in listed] == [("c1", 3, 4, 1), ("c2", 3, 4, 1)]
+
+
+def test_meta_values_replace(store: Store) -> None:
+    assert store.get_meta("k") is None
+    store.set_meta("k", "1")
+    store.set_meta("k", "2")
+    assert store.get_meta("k") == "2"
+
+
+# ---------------------------------------------------------------------------------------------------- plans
+def test_plans_page_newest_first_by_domain(store: Store) -> None:
+    store.put_plans([_plan(k) for k in range(3)])
+    store.put_plans([_plan(k, "narco_interdiction") for k in range(3, 5)])
+    got = store.get_plan(f"{1:032x}")
+    assert got is not None and got.request == {"k": 1} and got.seed == 1 and got.created_at
+    assert got.candidate_paths == [[(0.0, 0.0), (1.0, 1.0)]]
+    first = store.list_plans(None, 3, None)
+    rest = store.list_plans(None, 3, (first[-1].created_at, first[-1].plan_id))
+    assert [p.plan_id for p in first + rest] == [f"{k:032x}" for k in (4, 3, 2, 1, 0)]
+    assert [p.plan_id for p in store.list_plans("narco_interdiction", 10, None)] == [f"{k:032x}" for k in (4, 3)]
+    assert store.get_plan("0" * 31 + "f") is None
+
+
+# ---------------------------------------------------------------------------------------------------- episodes
+def test_a_step_counts_once_whoever_writes_it(open_store: StoreFactory) -> None:
+    a, b = open_store(), open_store()
+    ep = _episode()
+    a.put_episode(ep)
+    nxt = replace(ep, steps=1)
+    assert a.advance_episodes([(0, nxt)], positions=[(1.0, 2.0)]) == [True]
+    assert b.advance_episodes([(0, nxt)], positions=[(9.0, 9.0)]) == [False]  # read at step 0 too: lost
+    assert b.get_episode(ep.episode_id) == nxt
+    assert b.episode_positions(ep.episode_id) == [(1.0, 2.0)]
+
+
+def test_a_batch_applies_each_row_on_its_own(store: Store) -> None:
+    eps = [_episode() for _ in range(3)]
+    for e in eps:
+        store.put_episode(e)
+    assert store.delete_episode(eps[2].episode_id)
+    batch = [(0, replace(eps[0], steps=1)), (5, replace(eps[1], steps=6)), (0, replace(eps[2], steps=1))]
+    assert store.advance_episodes(batch, positions=[(1.0, 1.0), (2.0, 2.0), (3.0, 3.0)]) == [True, False, False]
+    # the same episode twice in one batch, both read at step 1: the first wins, the second sees it
+    twice = [(1, replace(eps[0], steps=2)), (1, replace(eps[0], steps=2))]
+    assert store.advance_episodes(twice, positions=[(4.0, 4.0), (5.0, 5.0)]) == [True, False]
+    assert store.episode_positions(eps[0].episode_id) == [(1.0, 1.0), (4.0, 4.0)]
+    assert store.episode_positions(eps[0].episode_id, after=0) == [(4.0, 4.0)]
+    found = store.get_episodes([eps[0].episode_id, eps[1].episode_id, eps[2].episode_id, eps[0].episode_id])
+    assert sorted(found) == sorted([eps[0].episode_id, eps[1].episode_id]) and found[eps[0].episode_id].steps == 2
+    assert store.get_episodes([]) == {}
+
+
+def test_a_switch_of_plan_and_a_step_read_before_it_cannot_both_count(store: Store) -> None:
+    ep = _episode()
+    store.put_episode(ep)
+    switched = replace(ep, waypoints=[(0.0, 0.0), (9.0, 9.0)], path_version=1)
+    assert store.advance_episodes([(0, switched)], [0]) == [True]
+    assert store.advance_episodes([(0, replace(ep, steps=1))]) == [False]  # read at path version 0
+    assert store.advance_episodes([(0, replace(switched, steps=1))]) == [True]
+
+
+def test_concurrent_steppers_on_two_stores_keep_an_exact_count(open_store: StoreFactory) -> None:
+    a, b = open_store(), open_store()
+    ep = _episode()
+    a.put_episode(ep)
+    won = [0, 0]
+
+    def stepper(k: int, s: Store) -> None:
+        for _ in range(60):
+            cur = s.get_episode(ep.episode_id)
+            assert cur is not None
+            if s.advance_episodes([(cur.steps, replace(cur, steps=cur.steps + 1))], positions=[(k, cur.steps)])[0]:
+                won[k] += 1
+
+    threads = [threading.Thread(target=stepper, args=(k, s)) for k, s in enumerate((a, b))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    final = a.get_episode(ep.episode_id)
+    assert final is not None and final.steps == sum(won) > 0
+    trail = b.episode_positions(ep.episode_id)
+    assert [y for _, y in trail] == list(range(sum(won)))  # one position per counted step, in step order
+
+
+def test_episodes_page_newest_first_by_domain(store: Store) -> None:
+    eps = [_episode(f"{k:032x}", "narco_interdiction" if k % 2 else "prisoner_escape") for k in range(5)]
+    for e in eps:
+        store.put_episode(e)
+    first = store.list_episodes(None, 2, None)
+    rest = store.list_episodes(None, 10, (first[-1].created_at, first[-1].episode_id))
+    assert [e.episode_id for e in first + rest] == [e.episode_id for e in reversed(eps)]
+    assert [e.episode_id for e in store.list_episodes("narco_interdiction", 10, None)] == \
+           [eps[3].episode_id, eps[1].episode_id]
+
+
+# ---------------------------------------------------------------------------------------------------- retention
+def test_purge_applies_the_ages_then_the_caps(store: Store) -> None:
+    store.put_plans([_plan(k) for k in range(5)])
+    for _ in range(3):
+        store.put_episode(_episode())
+    now = datetime.now(UTC)
+    assert store.purge(now - timedelta(hours=1), now - timedelta(hours=1), 2, 10).plans == 3
+    assert store.counts() == {"costmaps": 0, "plans": 2, "episodes": 3}
+    gone = store.purge(now + timedelta(hours=1), now + timedelta(hours=1), 10, 10)
+    assert (gone.plans, gone.episodes) == (2, 3) and store.check() is None
