@@ -10,7 +10,21 @@ from .client import (
     PreconditionFailedError,
     ServiceUnavailableError,
     ValidationError,
+    result_of,
 )
+from .streams import AsyncStepStream, StepStream
 
-__all__ = ["ApiError", "AsyncPlannerClient", "AuthError", "ConflictError", "NotFoundError", "PlannerClient",
-           "PreconditionFailedError", "ServiceUnavailableError", "ValidationError"]
+__all__ = [
+    "ApiError",
+    "AsyncPlannerClient",
+    "AsyncStepStream",
+    "AuthError",
+    "ConflictError",
+    "NotFoundError",
+    "PlannerClient",
+    "PreconditionFailedError",
+    "ServiceUnavailableError",
+    "StepStream",
+    "ValidationError",
+    "result_of",
+]

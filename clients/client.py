@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import io
+import json
 import time
 from collections.abc import Iterator, Sequence
 from typing import Any, TypeVar
@@ -30,13 +31,18 @@ from service.schemas.episode import (
     Episode,
     EpisodePage,
     EpisodePlanSwitch,
+    EpisodeStepResult,
     EpisodeTrail,
+    StepManyResponse,
     StepResponse,
 )
 from service.schemas.path import PathScore, PathScoreRequest
 from service.schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
 
+from .streams import AsyncStepStream, StepStream
+
 M = TypeVar("M", bound=BaseModel)
+_JSON = {"content-type": "application/json"}
 Point = tuple[float, float]
 
 
@@ -75,6 +81,11 @@ _BY_STATUS = {401: AuthError, 403: AuthError, 404: NotFoundError, 409: ConflictE
               422: ValidationError, 503: ServiceUnavailableError}
 
 
+def api_error(status: int, code: str, message: str, field: str | None = None) -> ApiError:
+    """The typed error of an answer with this status (``NotFoundError`` for 404, ...)."""
+    return _BY_STATUS.get(status, ApiError)(status, code, message, field)
+
+
 def _raise_for(response: httpx.Response) -> None:
     if response.status_code < 400:
         return
@@ -83,7 +94,25 @@ def _raise_for(response: httpx.Response) -> None:
         code, message, field = err.get("code", "error"), err.get("message", response.text), err.get("field")
     except (ValueError, KeyError, TypeError):
         code, message, field = "http_error", response.text[:500], None
-    raise _BY_STATUS.get(response.status_code, ApiError)(response.status_code, code, message, field)
+    raise api_error(response.status_code, code, message, field)
+
+
+def result_of(entry: EpisodeStepResult) -> StepResponse:
+    """One entry of a batched or streamed step: its answer, or its error raised (``ConflictError`` for a 409)."""
+    if entry.step is not None:
+        return entry.step
+    err = entry.error
+    raise api_error(entry.status, err.code if err else "error", err.message if err else "no answer",
+                    err.field if err else None)
+
+
+StepEntry = tuple[str, Sequence[float] | np.ndarray]
+
+
+def _step_many_body(steps: Sequence[StepEntry]) -> bytes:
+    # one json.dumps of plain lists (numpy rows through tolist(), the fastest way out of an array)
+    return json.dumps({"steps": [{"episode_id": eid, "observation": obs.tolist() if isinstance(obs, np.ndarray)
+                                  else [float(v) for v in obs]} for eid, obs in steps]}).encode()
 
 
 def _plan_body(domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None,
@@ -281,6 +310,17 @@ class PlannerClient(_Base):
         return self._get(StepResponse, "POST", f"/v1/episodes/{episode_id}/step",
                          json={"observation": [float(v) for v in observation]})
 
+    def step_many(self, steps: Sequence[StepEntry]) -> list[EpisodeStepResult]:
+        """Many episodes' steps in one call: (episode_id, observation) pairs -> one result each, in order; an
+        entry's error (404, 409, 422) is its result's ``error``, not an exception (``result_of`` raises it)."""
+        r = self._request("POST", "/v1/episodes/step", content=_step_many_body(steps), headers=_JSON)
+        return StepManyResponse.model_validate_json(r.content).results
+
+    def stream(self, open_timeout: float = 10.0) -> StepStream:
+        """A WebSocket for a group of episodes (``/v1/episodes/stream``): ``with client.stream() as s:
+        s.step(episode_id, observation)``; see ``clients.streams``."""
+        return StepStream(self.base_url, self.headers, open_timeout)
+
     def end_episode(self, episode_id: str) -> None:
         self._request("DELETE", f"/v1/episodes/{episode_id}")
 
@@ -374,6 +414,14 @@ class AsyncPlannerClient(_Base):
         r = await self._request("POST", f"/v1/episodes/{episode_id}/step",
                                 json={"observation": [float(v) for v in observation]})
         return StepResponse.model_validate(r.json())
+
+    async def step_many(self, steps: Sequence[StepEntry]) -> list[EpisodeStepResult]:
+        r = await self._request("POST", "/v1/episodes/step", content=_step_many_body(steps), headers=_JSON)
+        return StepManyResponse.model_validate_json(r.content).results
+
+    def stream(self, open_timeout: float = 10.0) -> AsyncStepStream:
+        """``async with client.stream() as s: await s.step(episode_id, observation)``"""
+        return AsyncStepStream(self.base_url, self.headers, open_timeout)
 
     async def costmap(self, costmap_id: str) -> CostmapInfo:
         return CostmapInfo.model_validate((await self._request("GET", f"/v1/costmaps/{costmap_id}")).json())

@@ -37,7 +37,7 @@ def main() -> None:
         sys.exit(f"error: {exc}")
     limits = {"http": GuardedHttpToolsProtocol, "timeout_keep_alive": int(max(1, round(settings.keep_alive_s))),
               "limit_concurrency": settings.max_connections, "log_level": "info",
-              "access_log": settings.access_log}
+              "access_log": settings.access_log, "ws_max_size": settings.max_body_bytes}
     if args.workers > 1:  # each worker builds its own app from the same environment
         uvicorn.run("service.app:create_worker_app", factory=True, host=args.host, port=args.port, workers=args.workers,
                     **limits)

@@ -8,11 +8,11 @@ write a compare-and-swap on the step count it was read at.
 
 from __future__ import annotations
 
+import asyncio
 import functools
-import math
 import secrets
 import uuid
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 
 import numpy as np
@@ -26,7 +26,8 @@ from .errors import HttpError, invalid, not_found
 from .pages import make_cursor, read_cursor
 from .planning import Planning
 from .records import EpisodeRecord
-from .schemas.episode import Action, Episode, EpisodePage, EpisodeTrail, StepResponse
+from .schemas.common import ErrorBody
+from .schemas.episode import Action, Episode, EpisodePage, EpisodeStepResult, EpisodeTrail, StepResponse
 from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .telemetry import Telemetry
@@ -59,14 +60,24 @@ class StepJob:
     view: str
     obs: np.ndarray  # (n, obs size) with the waypoint entries
     noise: np.ndarray | None = None  # (n, 2) the actor's Gaussian draws; None: zeros, the deterministic action
-    episode: EpisodeAdvance | None = None
+    episodes: list[EpisodeAdvance] = field(default_factory=list)  # served steps: one per row (none for /act)
 
 
 @dataclass
 class StepOutcome:
     vectors: np.ndarray  # (n, 2) the policy's output, norm <= 1
     polar: np.ndarray  # (n, 2) speed, heading
-    committed: bool = True  # False: the episode's write lost to a concurrent step (or the episode was ended)
+    committed: list[bool] = field(default_factory=list)  # per episode row: False if its write lost to a
+    # concurrent step (or the episode was ended meanwhile)
+
+
+@dataclass
+class PreparedSteps:
+    """Served steps checked and turned into jobs (one per domain and view), and the entries refused on the way."""
+
+    jobs: list[StepJob]
+    rows: list[list[int]]  # per job: the entry each of its rows answers
+    refused: dict[int, HttpError]
 
 
 def check_observation(dom: ServedDomain, obs: list[float], with_waypoint: bool, field_name: str) -> np.ndarray:
@@ -82,6 +93,15 @@ def check_observation(dom: ServedDomain, obs: list[float], with_waypoint: bool, 
 
 def _action(vector: np.ndarray, polar: np.ndarray) -> Action:
     return Action(speed=float(polar[0]), heading=float(polar[1]), vector=(float(vector[0]), float(vector[1])))
+
+
+def _step_answer(vector: np.ndarray, polar: np.ndarray, after: EpisodeRecord) -> StepResponse:
+    # Built without validation (model_construct): every value is a float, int or bool made right here, and
+    # validating three models per step cost a third of a batched step's time.
+    action = Action.model_construct(speed=float(polar[0]), heading=float(polar[1]),
+                                    vector=(float(vector[0]), float(vector[1])))
+    return StepResponse.model_construct(action=action, waypoint_index=after.waypoint_index, finished=after.finished,
+                                        step=after.steps)
 
 
 class Episodes:
@@ -107,12 +127,12 @@ class Episodes:
             sizes = [len(jobs[k].obs) for k in idx]
             for k, a, p in zip(idx, split_rows(acts, sizes), split_rows(polar, sizes), strict=True):
                 results[k] = StepOutcome(a, p)
-        writes = [(r, j.episode) for r, j in zip(results, jobs, strict=True) if j.episode is not None]
+        writes = [e for j in jobs for e in j.episodes]
         if writes:
-            done = self.store.advance_episodes([(e.read_at, e.next) for _, e in writes],
-                                               positions=[e.position for _, e in writes])
-            for (r, _), ok in zip(writes, done, strict=True):
-                r.committed = ok
+            done = iter(self.store.advance_episodes([(e.read_at, e.next) for e in writes],
+                                                    positions=[e.position for e in writes]))
+            for r, j in zip(results, jobs, strict=True):
+                r.committed = [next(done) for _ in j.episodes]
         return results
 
     @staticmethod
@@ -191,28 +211,90 @@ class Episodes:
     def end(self, eid: str) -> bool:
         return self.store.delete_episode(eid)
 
+    def _prepare(self, ids: list[str], episodes: list[EpisodeRecord | None], observations: list[list[float]],
+                 fields: list[str]) -> PreparedSteps:
+        """Served steps as jobs: each observation checked, its waypoint entries added, its episode's next state
+        worked out (the engine's bookkeeping), for all rows of a domain and view at once. ``None`` episodes (not
+        found) and bad observations are refused, each with its own error."""
+        refused: dict[int, HttpError] = {}
+        by_key: dict[tuple[str, str], list[int]] = {}
+        for k, ep in enumerate(episodes):
+            if ep is None:
+                refused[k] = not_found("episode", ids[k])
+            else:
+                by_key.setdefault((ep.domain, ep.view), []).append(k)
+        jobs, rows = [], []
+        for (domain, view), idx in by_key.items():
+            dom = self.served.domain(domain)
+            size = dom.reader.size
+            for k in idx:
+                if len(observations[k]) != size:
+                    refused[k] = invalid("bad_observation", f"{fields[k]} must have {size} values for "
+                                         f"{dom.config.name}, got {len(observations[k])}", fields[k])
+            idx = [k for k in idx if k not in refused]
+            obs = np.asarray([observations[k] for k in idx], dtype=np.float64).reshape(len(idx), size)
+            finite = np.isfinite(obs).all(axis=1)
+            for k, ok in zip(idx, finite, strict=True):
+                if not ok:
+                    refused[k] = invalid("not_finite", f"{fields[k]} must be finite numbers", fields[k])
+            obs, idx = obs[finite].astype(np.float32), [k for k, ok in zip(idx, finite, strict=True) if ok]
+            if not idx:
+                continue
+            eps = [episodes[k] for k in idx]
+            heading = np.array([ep.waypoints[ep.waypoint_index] for ep in eps], dtype=np.float64)  # type: ignore[union-attr]
+            last = np.array([ep.waypoints[-1] for ep in eps], dtype=np.float64)  # type: ignore[union-attr]
+            pos = dom.reader.position(obs)
+            # This observation still shows the waypoint it reaches; the next one shows the next (as the engine).
+            reached = np.hypot(*(pos - heading).T) <= dom.config.reward.waypoint_threshold
+            finished = np.hypot(*(pos - last).T) <= dom.config.reach_radius
+            advances, noise = [], np.zeros((len(idx), 2), np.float32)
+            for j, ep in enumerate(eps):
+                assert ep is not None
+                step, k = ep.steps, ep.waypoint_index
+                nxt = min(k + 1, len(ep.waypoints) - 1) if step > 0 and reached[j] else k
+                after = replace(ep, waypoint_index=nxt, finished=bool(finished[j]), steps=step + 1)
+                advances.append(EpisodeAdvance(step, after, (float(pos[j, 0]), float(pos[j, 1]))))
+                if not ep.deterministic:
+                    noise[j] = episode_noise(ep.seed, step // NOISE_BLOCK)[step % NOISE_BLOCK]
+            jobs.append(StepJob(dom, view, dom.reader.with_waypoint(obs, heading), noise, advances))
+            rows.append(idx)
+        return PreparedSteps(jobs, rows, refused)
+
+    @staticmethod
+    def _answer(advance: EpisodeAdvance, res: StepOutcome, row: int) -> StepResponse:
+        if not res.committed[row]:  # committed before the answer leaves, or not at all
+            raise HttpError(409, "episode_conflict", f"episode {advance.next.episode_id!r} was stepped or ended by "
+                            "another request while this step ran; this step did not count", None)
+        return _step_answer(res.vectors[row], res.polar[row], advance.next)
+
     async def step(self, eid: str, observation: list[float]) -> StepResponse:
-        ep = self.get(eid)
-        dom = self.served.domain(ep.domain)
-        obs = check_observation(dom, observation, False, "observation")
-        wps = np.asarray(ep.waypoints, dtype=np.float64)
-        k = ep.waypoint_index
-        full = dom.reader.with_waypoint(obs, wps[k])
-        pos = dom.reader.position(obs)
-        # The engine's bookkeeping: this observation still shows the waypoint it reaches; the next shows the next.
-        reached = ep.steps > 0 and math.dist(pos, wps[k]) <= dom.config.reward.waypoint_threshold
-        nxt = min(k + 1, len(wps) - 1) if reached else k
-        finished = math.dist(pos, wps[-1]) <= dom.config.reach_radius
-        step = ep.steps
-        after = replace(ep, waypoint_index=nxt, finished=finished, steps=step + 1)
-        noise = None if ep.deterministic else episode_noise(ep.seed, step // NOISE_BLOCK)[step % NOISE_BLOCK][None]
-        res = await self._act(StepJob(dom, ep.view, full[None], noise,
-                                      EpisodeAdvance(step, after, (float(pos[0]), float(pos[1])))))
-        if not res.committed:  # committed before the answer leaves, or not at all
-            raise HttpError(409, "episode_conflict", f"episode {eid!r} was stepped or ended by another request "
-                            f"while this step ran; this step did not count", None)
-        return StepResponse(action=_action(res.vectors[0], res.polar[0]), waypoint_index=nxt, finished=finished,
-                            step=after.steps)
+        prepared = self._prepare([eid], [self.get(eid)], [observation], ["observation"])
+        if prepared.refused:
+            raise prepared.refused[0]
+        job = prepared.jobs[0]
+        return self._answer(job.episodes[0], await self._act(job), 0)
+
+    async def step_many(self, steps: list[tuple[str, list[float]]]) -> list[EpisodeStepResult]:
+        """``POST /v1/episodes/step``: many episodes' steps in one call, each checked and committed as a step of its
+        own would be (one store read for all, one micro-batch: one actor pass and one transaction), each entry
+        with its own answer or error."""
+        ids = [eid for eid, _ in steps]
+        found = self.store.get_episodes(ids)
+        prepared = self._prepare(ids, [found.get(eid) for eid in ids], [obs for _, obs in steps],
+                                 [f"steps.{k}.observation" for k in range(len(steps))])
+        answers: dict[int, StepResponse | HttpError] = dict(prepared.refused)
+        outcomes = await asyncio.gather(*(self._act(j) for j in prepared.jobs))
+        for job, idx, res in zip(prepared.jobs, prepared.rows, outcomes, strict=True):
+            for row, (k, advance) in enumerate(zip(idx, job.episodes, strict=True)):
+                try:
+                    answers[k] = self._answer(advance, res, row)
+                except HttpError as exc:
+                    answers[k] = exc
+        return [EpisodeStepResult.model_construct(episode_id=eid, status=200, step=a, error=None)
+                if isinstance(a, StepResponse) else
+                EpisodeStepResult(episode_id=eid, status=a.status, error=ErrorBody(code=a.code, message=a.message,
+                                                                                     field=a.field))
+                for eid, a in zip(ids, (answers[k] for k in range(len(ids))), strict=True)]
 
     async def _act(self, job: StepJob) -> StepOutcome:
         """A learned policy's rows join the step micro-batch; a scripted one costs microseconds, less than the

@@ -1,14 +1,15 @@
-"""The two hot routes, ``POST /v1/episodes/{episode_id}/step`` and ``POST /v1/plan``, answered straight from ASGI.
+"""The hot routes, ``POST /v1/episodes/{episode_id}/step``, ``POST /v1/episodes/step`` (many episodes at once) and
+``POST /v1/plan``, answered straight from ASGI.
 
-A served episode steps every simulator tick and a planner asks for a plan at every reset, so these two carry most
-of the requests. Through FastAPI and Starlette (three middlewares, the router's scan of every route, the
-dependency solver, request and response validation) a request cost about 0.4 ms of CPU: several times a step, and
-on the event loop's thread, where it competes with the planner's batch thread for the interpreter. Here a request
-costs a regular-expression match and ``respond``: the API key, the content type, the body's schema, then the
-resource module's call (``Episodes.step``, ``Planning.plan``). The FastAPI routes (``DRP_FAST_LANE=false``, and
-the OpenAPI document) are ``HotRoute``s, which run that same ``respond`` behind FastAPI's stack: one validation,
-so the two lanes answer byte for byte alike (a property test pins it), and /metrics counts them under the same
-route names.
+A served episode steps every simulator tick (a vector of them through the second route) and a planner asks for a
+plan at every reset, so these carry most of the requests. Through FastAPI and Starlette (three middlewares, the
+router's scan of every route, the dependency solver, request and response validation) a request cost about 0.4 ms of
+CPU: several times a step, and on the event loop's thread, where it competes with the planner's batch thread for the
+interpreter. Here a request costs a regular-expression match and ``respond``: the API key, the content type, the
+body's schema, then the resource module's call (``Episodes.step``, ``Planning.plan``). The FastAPI routes
+(``DRP_FAST_LANE=false``, and the OpenAPI document) are ``HotRoute``s, which run that same ``respond`` behind
+FastAPI's stack: one validation, so the two lanes answer byte for byte alike (a property test pins it), and /metrics
+counts them under the same route names.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from starlette.types import Receive, Scope, Send
 from .core import Services
 from .deps import check_api_key
 from .errors import HttpError, body_too_large, error_body, invalid, store_unavailable
-from .schemas.episode import StepRequest
+from .schemas.episode import StepManyRequest, StepManyResponse, StepRequest
 from .schemas.plan import PlanRequest
 from .validation import check_json_content_type, header_values, parse_body
 
@@ -38,6 +39,16 @@ _JSON = [(b"content-type", b"application/json")]
 async def _step(services: Services, match: re.Match[str], raw: bytes) -> bytes:
     req = parse_body(StepRequest, raw)
     return (await services.episodes.step(match[1], req.observation)).model_dump_json().encode()
+
+
+async def _step_many(services: Services, _: re.Match[str], raw: bytes) -> bytes:
+    req = parse_body(StepManyRequest, raw)
+    limit = services.settings.step_batch_size
+    if len(req.steps) > limit:
+        raise invalid("too_many_steps", f"at most {limit} steps per call (DRP_STEP_BATCH_SIZE), got {len(req.steps)}",
+                      "steps")
+    results = await services.episodes.step_many([(s.episode_id, s.observation) for s in req.steps])
+    return StepManyResponse(results=results).model_dump_json().encode()
 
 
 async def _plan(services: Services, match: re.Match[str], raw: bytes) -> bytes:
@@ -52,6 +63,7 @@ class FastRoute:
 
 
 ROUTES = (FastRoute("/v1/episodes/{episode_id}/step", re.compile(r"/v1/episodes/([^/]+)/step"), _step),
+          FastRoute("/v1/episodes/step", re.compile(r"/v1/episodes/step"), _step_many),
           FastRoute("/v1/plan", re.compile(r"/v1/plan"), _plan))
 
 

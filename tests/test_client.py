@@ -25,6 +25,8 @@ from clients import (
 from service.app import create_app
 from service.config import Settings
 from service.schemas.plan import PlanResponse
+from sim.domains import DOMAINS
+from sim.policies.common import ObservationReader
 
 HIDEOUTS = [(323, 1623), (376, 1190), (909, 510)]
 
@@ -168,7 +170,7 @@ def test_the_client_covers_every_route(server: str) -> None:
                ("GET", "/v1/episodes/{episode_id}/trail"): "episode_trail",
                ("GET", "/v1/episodes"): "episodes", ("GET", "/v1/episodes/{episode_id}"): "get_episode",
                ("DELETE", "/v1/episodes/{episode_id}"): "end_episode",
-               ("POST", "/v1/episodes/{episode_id}/step"): "step",
+               ("POST", "/v1/episodes/{episode_id}/step"): "step", ("POST", "/v1/episodes/step"): "step_many",
                ("PUT", "/v1/episodes/{episode_id}/plan"): "switch_plan", ("POST", "/v1/policy/act"): "act"}
     routes = {(m.upper(), p) for p, ops in httpx.get(f"{server}/openapi.json").json()["paths"].items() for m in ops}
     assert routes == set(covered)  # a new route needs its client method (or None, for /metrics' scrapers)
@@ -218,3 +220,60 @@ def test_the_client_covers_every_route(server: str) -> None:
         c.end_episode(ep.episode_id)
         with pytest.raises(NotFoundError):
             c.get_episode(ep.episode_id)
+
+
+def _walk_obs(k: int) -> np.ndarray:
+    """An observation of the evader at a position that moves with k (the rest zeros): steps see new positions."""
+    obs = np.zeros(25)
+    reader = ObservationReader.for_domain(DOMAINS["prisoner_escape"])
+    obs[reader.position_slice] = np.array([2300 - 7 * k, 2200 - 3 * k]) / reader.scale
+    return obs
+
+
+def test_batched_and_streamed_steps_answer_as_single_steps_do(server: str) -> None:
+    """The same seed and observations give the same actions, waypoint bookkeeping and step counts whether stepped
+    one call per step, many episodes per call, or over the stream; each entry's error stays its own."""
+    wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
+    with PlannerClient(server, api_key="k") as c:
+        single, batched, streamed = ([c.create_episode("prisoner_escape", waypoints=wps, seed=40 + k).episode_id
+                                      for k in range(3)] for _ in range(3))
+        want = [[c.step(e, _walk_obs(t)) for e in single] for t in range(4)]
+        got_batched = [c.step_many([(e, _walk_obs(t)) for e in batched]) for t in range(4)]
+        with c.stream() as s:
+            got_streamed = [s.step_many([(e, _walk_obs(t)) for e in streamed]) for t in range(4)]
+            with pytest.raises(NotFoundError):
+                s.step("0" * 32, _walk_obs(0))
+            bad = s.step_many([(streamed[0], [0.0] * 3), (streamed[1], _walk_obs(4))])
+            assert [b.status for b in bad] == [422, 200] and bad[0].error.field == "observation"
+        for t in range(4):
+            assert [r.step for r in got_batched[t]] == want[t] == [r.step for r in got_streamed[t]]
+        assert [c.get_episode(e).steps for e in batched] == [4, 4, 4]
+        mixed = c.step_many([(batched[0], _walk_obs(4)), ("0" * 32, _walk_obs(4)), (batched[1], [1.0] * 24),
+                             (batched[0], _walk_obs(5)), (batched[2], _walk_obs(4))])
+        assert [m.status for m in mixed] == [200, 404, 422, 409, 200]
+        assert mixed[2].error.field == "steps.2.observation" and mixed[3].error.code == "episode_conflict"
+        assert [c.get_episode(e).steps for e in batched] == [5, 4, 5]  # the refused entries did not count
+        with pytest.raises(ValidationError) as too_many:
+            c.step_many([(batched[0], _walk_obs(0))] * 257)
+        assert too_many.value.field == "steps"
+    with PlannerClient(server) as anonymous, pytest.raises(AuthError), anonymous.stream() as s:
+        s.step(batched[0], _walk_obs(6))
+    with PlannerClient(server) as anonymous, pytest.raises(AuthError):
+        anonymous.step_many([(batched[0], _walk_obs(6))])
+
+
+def test_async_stream_keeps_the_order_of_its_messages(server: str) -> None:
+    wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
+
+    async def run() -> list[int]:
+        async with AsyncPlannerClient(server, api_key="k") as c:
+            eps = [(await c.create_episode("prisoner_escape", waypoints=wps, seed=k)).episode_id for k in range(4)]
+            async with c.stream() as s:
+                for t in range(5):  # every episode's five steps sent before any answer is read
+                    for e in eps:
+                        await s.send(e, _walk_obs(t))
+                answers = [await s.receive() for _ in range(20)]
+            assert [a.episode_id for a in answers] == eps * 5
+            return [a.step.step for a in answers]
+
+    assert asyncio.run(run()) == [t + 1 for t in range(5) for _ in range(4)]

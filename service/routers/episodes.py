@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Path, Query, Response
+from fastapi import APIRouter, Depends, Path, Query, Response, WebSocket
 
 from ..core import Services
 from ..deps import get_services, require_write
@@ -15,10 +15,13 @@ from ..schemas.episode import (
     EpisodePage,
     EpisodePlanSwitch,
     EpisodeTrail,
+    StepManyRequest,
+    StepManyResponse,
     StepRequest,
     StepResponse,
 )
 from ..schemas.types import HEX_ID_PATTERN
+from ..streams import serve_step_stream
 from ..validation import JsonRoute
 from .statuses import WRITE, errors
 
@@ -74,6 +77,27 @@ async def step(body: StepRequest, episode_id: str = EPISODE_ID,
 router.add_api_route("/episodes/{episode_id}/step", step, methods=["POST"], response_model=StepResponse,
                      route_class_override=HotRoute, dependencies=[Depends(require_write)],
                      responses=errors(*WRITE, 404, 413, 422, 503, why=CONFLICT))
+
+
+async def step_many(body: StepManyRequest, services: Services = Depends(get_services)) -> StepManyResponse:
+    """Many served episodes' steps in one call, as a vector env steps its copies: each entry is checked and
+    committed as its own step would be (compare-and-swap on its step count), and gets its own answer or error
+    (`status` 404, 409 or 422 beside the others' 200s); the call itself fails only for a malformed body. One store
+    read, one actor pass and one transaction for all: a simulator of many episodes gets far more steps per second
+    than with one call per step. (Or one WebSocket for all: `/v1/episodes/stream`.)"""
+    raise NotImplementedError  # documentation only, as `step`
+
+
+router.add_api_route("/episodes/step", step_many, methods=["POST"], response_model=StepManyResponse,
+                     route_class_override=HotRoute, dependencies=[Depends(require_write)],
+                     responses=errors(*WRITE, 413, 422, 503))
+
+
+@router.websocket("/episodes/stream")
+async def step_stream(websocket: WebSocket) -> None:
+    """One WebSocket for a group of episodes: one message per observation, one per action, in order
+    (``service.streams``)."""
+    await serve_step_stream(websocket, websocket.app.state.services)
 
 
 @router.put("/episodes/{episode_id}/plan", response_model=Episode, dependencies=[Depends(require_write)],

@@ -7,7 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, Field, model_validator
 
-from .common import Point
+from .common import ErrorBody, Point
 from .types import HEX_ID_PATTERN, Flag, ObservationValue, RequestModel, Seed, StrictPoint
 
 VIEW = ("global: the low level trained with every pursuer's position in its observation; local: only those it "
@@ -91,6 +91,31 @@ class StepResponse(BaseModel):
     waypoint_index: int = Field(description="the waypoint headed for after this step")
     finished: bool = Field(description="this observation shows the evader at the hideout")
     step: int = Field(description="steps answered so far, this one included")
+
+
+class EpisodeStep(StepRequest):
+    episode_id: str = Field(pattern=HEX_ID_PATTERN, examples=["9b1f2e3d4c5b6a798877665544332211"],
+                            description="the served episode this observation belongs to")
+
+
+class StepManyRequest(RequestModel):
+    steps: list[EpisodeStep] = Field(min_length=1, description="one observation per episode (an episode listed "
+                                     "twice: its second entry is a 409, as two concurrent steps are); at most "
+                                     "DRP_STEP_BATCH_SIZE (256) per call")
+
+
+class EpisodeStepResult(BaseModel):
+    episode_id: str | None = Field(description="the entry's episode (null for a stream message that did not parse)")
+    status: int = Field(description="what the entry alone would have answered: 200, or 404 (no such episode), "
+                        "409 (stepped or ended meanwhile; this step did not count), 422 (a bad observation)",
+                        examples=[200])
+    step: StepResponse | None = Field(None, description="the step's answer when `status` is 200")
+    error: ErrorBody | None = Field(None, description="why not, otherwise (`field` names the entry: "
+                                    "`steps.3.observation`)")
+
+
+class StepManyResponse(BaseModel):
+    results: list[EpisodeStepResult] = Field(description="one per entry of `steps`, in order")
 
 
 class ActRequest(RequestModel):

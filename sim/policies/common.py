@@ -56,17 +56,18 @@ class ObservationReader:
         return cls(cfg, ObservationLayout.for_domain(cfg, waypoints=False))
 
     def position(self, obs: np.ndarray) -> np.ndarray:
-        """The evader's cell in one observation: positions are integers in the simulator, the float32 observation
-        rounds them."""
-        return np.rint(obs[self.position_slice].astype(np.float64) * self.scale)
+        """The evader's cell in an observation (or in each row of a stack of them): positions are integers in the
+        simulator, the float32 observation rounds them."""
+        return np.rint(obs[..., self.position_slice].astype(np.float64) * self.scale)
 
     def with_waypoint(self, obs: np.ndarray, waypoint: np.ndarray) -> np.ndarray:
-        """One observation with the waypoint's offset from the evader inserted where the low level expects it."""
+        """An observation (or a stack, with a waypoint per row) with the waypoint's offset from the evader inserted
+        where the low level expects it."""
         if self._waypoint_at is None:
             raise ValueError("this observation already has a waypoint block")
         at = self._waypoint_at
         rel = (np.asarray(waypoint, dtype=np.float64) - self.position(obs)) / self.scale
-        return np.concatenate([obs[:at], rel, obs[at:]]).astype(np.float32)
+        return np.concatenate([obs[..., :at], rel, obs[..., at:]], axis=-1).astype(np.float32)
 
     def read(self, obs: np.ndarray) -> Seen:
         p = self.position(obs)

@@ -1,0 +1,145 @@
+"""The step stream's client side: one WebSocket (``/v1/episodes/stream``) for a group of served episodes.
+
+    with client.stream() as s:
+        answer = s.step(episode_id, observation)          # one round trip
+        results = s.step_many([(eid, obs), ...])           # all sent, then all answers read, in order
+
+``send`` and ``receive`` are the two halves, for a simulator that keeps observations in flight. Answers come back
+in the order sent (``EpisodeStepResult``: ``step``, or ``error`` with its HTTP status); ``step`` raises the typed
+error (``ConflictError`` for a 409 ...) as the HTTP client would.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from websockets.asyncio.client import ClientConnection as AsyncConnection
+from websockets.asyncio.client import connect as async_connect
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import ClientConnection, connect
+
+from service.schemas.episode import EpisodeStepResult, StepResponse
+
+
+def stream_url(base_url: str) -> str:
+    return base_url.replace("https://", "wss://", 1).replace("http://", "ws://", 1) + "/v1/episodes/stream"
+
+
+def _message(episode_id: str, observation: Sequence[float] | np.ndarray) -> str:
+    obs = observation.tolist() if isinstance(observation, np.ndarray) else [float(v) for v in observation]
+    return json.dumps({"episode_id": episode_id, "observation": obs})
+
+
+def _closed(exc: ConnectionClosed) -> Exception:
+    from .client import api_error
+
+    rcvd = exc.rcvd
+    if rcvd is not None and 4000 <= rcvd.code < 5000:  # the server's refusal: 4000 + the HTTP status
+        return api_error(rcvd.code - 4000, rcvd.reason or "closed", f"the step stream was closed: {rcvd.reason}")
+    return ConnectionError(f"the step stream closed: {exc}")
+
+
+def _result(raw: str | bytes) -> EpisodeStepResult:
+    return EpisodeStepResult.model_validate_json(raw)
+
+
+class StepStream:
+    def __init__(self, base_url: str, headers: dict[str, str], open_timeout: float = 10.0) -> None:
+        self.url = stream_url(base_url)
+        self._headers, self._open_timeout = headers, open_timeout
+        self._ws: ClientConnection | None = None
+
+    def __enter__(self) -> StepStream:
+        # entered as its own context manager (what websockets asks of a connection that the caller closes)
+        self._ws = connect(self.url, additional_headers=self._headers, open_timeout=self._open_timeout,
+                           compression=None).__enter__()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._ws is not None:
+            self._ws.close()
+            self._ws = None
+
+    @property
+    def _conn(self) -> ClientConnection:
+        if self._ws is None:
+            raise RuntimeError("the stream is not open: use it as `with client.stream() as s:`")
+        return self._ws
+
+    def send(self, episode_id: str, observation: Sequence[float] | np.ndarray) -> None:
+        try:
+            self._conn.send(_message(episode_id, observation))
+        except ConnectionClosed as exc:
+            raise _closed(exc) from None
+
+    def receive(self) -> EpisodeStepResult:
+        try:
+            return _result(self._conn.recv())
+        except ConnectionClosed as exc:
+            raise _closed(exc) from None
+
+    def step(self, episode_id: str, observation: Sequence[float] | np.ndarray) -> StepResponse:
+        from .client import result_of
+
+        self.send(episode_id, observation)
+        return result_of(self.receive())
+
+    def step_many(self, steps: Sequence[tuple[str, Sequence[float] | np.ndarray]]) -> list[EpisodeStepResult]:
+        for eid, obs in steps:
+            self.send(eid, obs)
+        return [self.receive() for _ in steps]
+
+
+class AsyncStepStream:
+    def __init__(self, base_url: str, headers: dict[str, str], open_timeout: float = 10.0) -> None:
+        self.url = stream_url(base_url)
+        self._headers, self._open_timeout = headers, open_timeout
+        self._ws: AsyncConnection | None = None
+
+    async def __aenter__(self) -> AsyncStepStream:
+        self._ws = await async_connect(self.url, additional_headers=self._headers, open_timeout=self._open_timeout,
+                                       compression=None)
+        return self
+
+    async def __aexit__(self, *exc: Any) -> None:
+        await self.aclose()
+
+    async def aclose(self) -> None:
+        if self._ws is not None:
+            await self._ws.close()
+            self._ws = None
+
+    @property
+    def _conn(self) -> AsyncConnection:
+        if self._ws is None:
+            raise RuntimeError("the stream is not open: use it as `async with client.stream() as s:`")
+        return self._ws
+
+    async def send(self, episode_id: str, observation: Sequence[float] | np.ndarray) -> None:
+        try:
+            await self._conn.send(_message(episode_id, observation))
+        except ConnectionClosed as exc:
+            raise _closed(exc) from None
+
+    async def receive(self) -> EpisodeStepResult:
+        try:
+            return _result(await self._conn.recv())
+        except ConnectionClosed as exc:
+            raise _closed(exc) from None
+
+    async def step(self, episode_id: str, observation: Sequence[float] | np.ndarray) -> StepResponse:
+        from .client import result_of
+
+        await self.send(episode_id, observation)
+        return result_of(await self.receive())
+
+    async def step_many(self, steps: Sequence[tuple[str, Sequence[float] | np.ndarray]]) -> list[EpisodeStepResult]:
+        for eid, obs in steps:
+            await self.send(eid, obs)
+        return [await self.receive() for _ in steps]
