@@ -1,6 +1,8 @@
 # The service, and the benchmark as a one-shot client of it:
 #   docker compose up -d api
 #   docker compose run --rm bench
+# Replicas on a shared PostgreSQL behind HAProxy (port 8080), the layout deploy/local.py runs without Docker:
+#   docker compose --profile replicas up -d
 # torch comes from its CPU wheels; another index: TORCH_INDEX_URL=... docker compose build
 services:
   api:
@@ -37,6 +39,51 @@ services:
       - planner-cache:/cache
       - ./out/bench-served:/out
     profiles: ["bench"]
+  postgres:
+    image: postgres:16
+    environment:
+      POSTGRES_USER: planner
+      POSTGRES_PASSWORD: ${DRP_POSTGRES_PASSWORD:-planner}
+      POSTGRES_DB: planner
+    volumes:
+      - planner-postgres:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD", "pg_isready", "-U", "planner", "-d", "planner"]
+      interval: 5s
+      timeout: 5s
+      retries: 10
+    profiles: ["replicas"]
+  api-1: &replica
+    image: diffusion-rl-planner:latest
+    environment:
+      - DRP_API_KEY
+      - DRP_STORE_URL=postgresql://planner:${DRP_POSTGRES_PASSWORD:-planner}@postgres:5432/planner
+    volumes:
+      - planner-cache:/cache
+    depends_on:
+      postgres:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=4)"]
+      interval: 10s
+      timeout: 5s
+      retries: 3
+      start_period: 180s
+    profiles: ["replicas"]
+  api-2: *replica
+  proxy:
+    image: haproxy:2.8
+    volumes:
+      - ./deploy/haproxy.cfg:/usr/local/etc/haproxy/haproxy.cfg:ro
+    ports:
+      - "127.0.0.1:8080:8080"
+    depends_on:
+      api-1:
+        condition: service_healthy
+      api-2:
+        condition: service_healthy
+    profiles: ["replicas"]
 volumes:
   planner-data:
   planner-cache:
+  planner-postgres:

@@ -132,30 +132,15 @@ class ServiceProcess:
 
 
 # ------------------------------------------------------------------------------------------------ the proxy
-HAPROXY_CONFIG = """\
-global
-    maxconn 4096
-defaults
-    mode http
-    timeout connect 2s
-    timeout client 60s
-    timeout server 60s
-    timeout http-keep-alive 10s
-    # a connection a dead replica refuses is tried again on another one (the request was never sent, so no
-    # write can happen twice); a request that reached a replica that then died answers 502 and was not acknowledged
-    retries 3
-    option redispatch 1
-    retry-on conn-failure
-frontend api
-    bind 127.0.0.1:{port}
-    default_backend replicas
-backend replicas
-    balance roundrobin
-    option httpchk GET /readyz
-    http-check expect status 200
-    default-server inter 1s fall 2 rise 1
-{servers}
-"""
+HAPROXY_CONFIG = Path(__file__).with_name("haproxy.cfg")
+
+
+def haproxy_config(port: int, backends: list[str]) -> str:
+    """deploy/haproxy.cfg (what the compose profile runs) on a loopback port, with these replicas."""
+    lines = [line for line in HAPROXY_CONFIG.read_text().splitlines() if not line.strip().startswith("server ")]
+    lines = [f"    bind 127.0.0.1:{port}" if line.strip().startswith("bind ") else line for line in lines]
+    return "\n".join([*lines, *(f"    server replica{k + 1} {b.removeprefix('http://')} check"
+                                for k, b in enumerate(backends))]) + "\n"
 
 
 class Haproxy:
@@ -166,9 +151,7 @@ class Haproxy:
         self.url = f"http://127.0.0.1:{self.port}"
         self.dir = Path(tempfile.mkdtemp(prefix="drp-haproxy-"))
         self.config = self.dir / "haproxy.cfg"
-        servers = "\n".join(f"    server replica{k + 1} {b.removeprefix('http://')} check"
-                            for k, b in enumerate(backends))
-        self.config.write_text(HAPROXY_CONFIG.format(port=self.port, servers=servers))
+        self.config.write_text(haproxy_config(self.port, backends))
         self.log = self.dir / "haproxy.log"
         binary = shutil.which("haproxy") or "/usr/sbin/haproxy"
         if not Path(binary).exists():

@@ -38,4 +38,21 @@ def test_docker_compose_accepts_the_compose_file() -> None:
     done = subprocess.run(["docker-compose", "config"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert re.search(r"start_period: (3m|180s)", done.stdout)
-    assert done.stdout.count("planner-cache:/cache") == 2  # the api's and the bench's caches, on one volume
+    # the api's, the bench's and the two replicas' caches, on one volume
+    assert done.stdout.count("planner-cache:/cache") == 4
+
+
+def test_the_replicas_profile_puts_two_api_replicas_on_postgres_behind_haproxy() -> None:
+    done = subprocess.run(["docker-compose", "--profile", "replicas", "config"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
+    assert out.count("DRP_STORE_URL") == 2 and "postgresql://planner:" in out and "@postgres:5432/planner" in out
+    assert "haproxy.cfg" in out and "pg_isready" in out
+    haproxy = (ROOT / "deploy" / "haproxy.cfg").read_text()
+    # the proxy health-checks both replicas on /readyz and retries refused connections elsewhere
+    assert "option httpchk GET /readyz" in haproxy and "retry-on conn-failure" in haproxy
+    assert re.findall(r"^\s+server (api-\d) \1:8000 check$", haproxy, flags=re.M) == ["api-1", "api-2"]
+    checked = subprocess.run(["haproxy", "-c", "-f", str(ROOT / "deploy" / "haproxy.cfg")], capture_output=True,
+                             text=True, timeout=30)
+    assert checked.returncode == 0, checked.stdout + checked.stderr
