@@ -30,6 +30,7 @@ from .schemas.common import ErrorBody
 from .schemas.episode import Action, Episode, EpisodePage, EpisodeStepResult, EpisodeTrail, StepResponse
 from .served_models import ServedDomain, ServedModels
 from .store import Store
+from .store.base import with_state
 from .telemetry import Telemetry
 from .validation import check_hex_id
 
@@ -252,7 +253,7 @@ class Episodes:
                 assert ep is not None
                 step, k = ep.steps, ep.waypoint_index
                 nxt = min(k + 1, len(ep.waypoints) - 1) if step > 0 and reached[j] else k
-                after = replace(ep, waypoint_index=nxt, finished=bool(finished[j]), steps=step + 1)
+                after = with_state(ep, step + 1, nxt, finished[j], ep.path_version)
                 advances.append(EpisodeAdvance(step, after, (float(pos[j, 0]), float(pos[j, 1]))))
                 if not ep.deterministic:
                     noise[j] = episode_noise(ep.seed, step // NOISE_BLOCK)[step % NOISE_BLOCK]

@@ -10,6 +10,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
+from dataclasses import replace
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
@@ -289,14 +290,14 @@ def test_an_episode_record_body_holds_every_field_in_order_and_round_trips() -> 
 
 
 def test_a_store_from_before_the_episode_listing_is_migrated_at_open(tmp_path: Path) -> None:
-    """An older file's episodes table has no created_at column: opening it adds the column from each body's copy,
-    so the listing shows the old episodes in their order."""
+    """An older file's episodes table has no created_at column nor the step state's: opening it adds them from
+    each body's copy, so the listing shows the old episodes in their order and steps go on from their counts."""
     path = tmp_path / "service.sqlite3"
     db = sqlite3.connect(path)
     db.execute("CREATE TABLE episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL)")
     for k, created in enumerate(("2026-01-01T00:00:00+00:00", "2026-02-01T00:00:00+00:00")):
         body = {"episode_id": f"{k:032x}", "domain": "prisoner_escape", "view": "global", "waypoints": [[0, 0]],
-                "waypoint_index": 1, "finished": False, "policy": "p", "steps": 0, "created_at": created}
+                "waypoint_index": 1, "finished": False, "policy": "p", "steps": 5 * k, "created_at": created}
         db.execute("INSERT INTO episodes VALUES (?, ?, ?)", (f"{k:032x}", json.dumps(body), created))
     db.commit()
     db.close()
@@ -306,5 +307,10 @@ def test_a_store_from_before_the_episode_listing_is_migrated_at_open(tmp_path: P
         assert [e.episode_id for e in listed] == [f"{1:032x}", f"{0:032x}"]  # newest first
         assert store.list_episodes(None, 10, (listed[0].created_at, listed[0].episode_id))[0].episode_id == \
             f"{0:032x}"
+        # the step state moved into columns: a step compares against the migrated count
+        assert [e.steps for e in listed] == [5, 0]
+        assert store.advance_episodes([(5, replace(listed[0], steps=6))]) == [True]
+        assert store.advance_episodes([(5, replace(listed[0], steps=6))]) == [False]
+        assert store.get_episode(f"{1:032x}").steps == 6
     finally:
         store.close()

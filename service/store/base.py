@@ -10,6 +10,8 @@ transaction. ``tests/test_store_contract.py`` runs one suite against both.
 from __future__ import annotations
 
 import json
+import threading
+from collections import OrderedDict
 from collections.abc import Callable
 from datetime import datetime
 from typing import Protocol
@@ -119,3 +121,70 @@ def listing(domain: str | None, domain_column: str, after: tuple[str, str] | Non
         clauses.append(f"(created_at, id) < ({mark}, {mark})")
         args.extend(after)
     return ("WHERE " + " AND ".join(clauses)) if clauses else "", args
+
+
+# ---------------------------------------------------------------------------------------------- episodes
+# An episode row keeps what a step changes as columns (EPISODE_STATE) and the rest, which only a switch of plan
+# changes (and with it the path version), as the JSON body. A step then reads four integers and writes them back:
+# no JSON either way, once this worker has parsed the body of that (episode, path version).
+EPISODE_STATE = "steps, waypoint_index, finished, path_version"
+
+
+def with_state(static: EpisodeRecord, steps: int, waypoint_index: int, finished: bool | int,
+               path_version: int) -> EpisodeRecord:
+    """The episode with a row's state columns (written out: dataclasses.replace costs several times more)."""
+    return EpisodeRecord(static.episode_id, static.domain, static.view, static.waypoints, int(waypoint_index),
+                         bool(finished), static.policy, int(steps), static.seed, static.deterministic,
+                         static.created_at, int(path_version))
+
+
+class EpisodeBodies:
+    """Parsed episode bodies by (id, path version), least recently used out first. A body never changes under
+    one path version (a switch of plan writes a new body with the next version), so an entry is never stale,
+    whichever process wrote the row."""
+
+    def __init__(self, size: int = 8192) -> None:
+        self._size = size
+        self._by_key: OrderedDict[tuple[str, int], EpisodeRecord] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, eid: str, path_version: int) -> EpisodeRecord | None:
+        with self._lock:
+            hit = self._by_key.get((eid, path_version))
+            if hit is not None:
+                self._by_key.move_to_end((eid, path_version))
+            return hit
+
+    def parse(self, body: str, path_version: int) -> EpisodeRecord:
+        record = EpisodeRecord.from_body(json.loads(body))
+        with self._lock:
+            self._by_key[(record.episode_id, path_version)] = record
+            while len(self._by_key) > self._size:
+                self._by_key.popitem(last=False)
+        return record
+
+    def read(self, state_rows: list[tuple], bodies: Callable[[list[str]], list[tuple]]) -> dict[str, EpisodeRecord]:
+        """Episodes from rows of (id, EPISODE_STATE); ``bodies(ids)`` fetches (id, EPISODE_STATE, body) rows for
+        the ids whose body this worker has not parsed yet (their state is then taken from that same read)."""
+        found, missing = {}, []
+        for eid, steps, index, finished, version in state_rows:
+            static = self.get(eid, version)
+            if static is None:
+                missing.append(eid)
+            else:
+                found[eid] = with_state(static, steps, index, finished, version)
+        if missing:
+            for eid, steps, index, finished, version, body in bodies(missing):
+                found[eid] = with_state(self.parse(body, version), steps, index, finished, version)
+        return found
+
+
+def step_rows(updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None,
+              positions: list[tuple[float, float] | None] | None) -> list[tuple]:
+    """advance_episodes' rows: (steps, waypoint_index, finished, path_version, body or None, trail entry, id,
+    steps read, path version read); the body only where the path version changes (a switch of plan)."""
+    versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
+    where = positions if positions is not None else [None] * len(updates)
+    return [(ep.steps, ep.waypoint_index, ep.finished, ep.path_version,
+             json.dumps(ep.body()) if ep.path_version != v else None, trail_entry(p), ep.episode_id, read_at, v)
+            for (read_at, ep), v, p in zip(updates, versions, where, strict=True)]

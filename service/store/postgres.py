@@ -27,13 +27,15 @@ from importlib import resources
 from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
 from .base import (
     COSTMAP_COLUMNS,
+    EPISODE_STATE,
+    EpisodeBodies,
     StoreError,
     VersionConflictError,
     costmap_from_row,
     grid_of,
     listing,
+    step_rows,
     summary_from_row,
-    trail_entry,
     trail_positions,
     zones_text,
 )
@@ -48,14 +50,15 @@ MIGRATION_LOCK = 7_243_001  # the advisory lock key that serialises migrations a
 COSTMAP_LOCK = "SELECT pg_advisory_xact_lock(hashtextextended(%s, 7243))"
 
 ADVANCE = """
-UPDATE episodes AS e SET body = v.body, updated_at = %s, trail = e.trail || v.trail, steps = v.steps,
-       path_version = v.path_version
-FROM unnest(%s::text[], %s::text[], %s::text[], %s::int[], %s::int[], %s::int[], %s::int[])
-     AS v(id, body, trail, read_at, path_read_at, steps, path_version)
+UPDATE episodes AS e SET steps = v.steps, waypoint_index = v.waypoint_index, finished = v.finished,
+       path_version = v.path_version, body = coalesce(v.body, e.body), updated_at = %s, trail = e.trail || v.trail
+FROM unnest(%s::int[], %s::int[], %s::bool[], %s::int[], %s::text[], %s::text[], %s::text[], %s::int[], %s::int[])
+     AS v(steps, waypoint_index, finished, path_version, body, trail, id, read_at, path_read_at)
 WHERE e.id = v.id AND e.steps = v.read_at AND e.path_version = v.path_read_at
 RETURNING e.id"""
 ADVANCE_ONE = """
-UPDATE episodes SET body = %s, updated_at = %s, trail = trail || %s, steps = %s, path_version = %s
+UPDATE episodes SET steps = %s, waypoint_index = %s, finished = %s, path_version = %s, body = coalesce(%s, body),
+       updated_at = %s, trail = trail || %s
 WHERE id = %s AND steps = %s AND path_version = %s"""
 
 
@@ -72,6 +75,7 @@ class PostgresStore:
                              "'psycopg[binary,pool]'")
         self.errors: tuple[type[Exception], ...] = (psycopg.Error,)
         self._closed = threading.Event()
+        self._bodies = EpisodeBodies()
         try:
             self._pool = ConnectionPool(url, min_size=1, max_size=max(1, pool_size), open=False,
                                         kwargs={"autocommit": True}, name="drp-store")
@@ -237,29 +241,31 @@ class PostgresStore:
 
     # ------------------------------------------------------------------ episodes
     def put_episode(self, episode: EpisodeRecord) -> None:
-        self._count("INSERT INTO episodes (id, domain, steps, path_version, body, updated_at, created_at) "
-                    "VALUES (%s,%s,%s,%s,%s,%s,%s) ON CONFLICT (id) DO UPDATE SET domain = excluded.domain, "
-                    "steps = excluded.steps, path_version = excluded.path_version, body = excluded.body, "
-                    "updated_at = excluded.updated_at, created_at = excluded.created_at, trail = ''",
-                    (episode.episode_id, episode.domain, episode.steps, episode.path_version,
-                     json.dumps(episode.body()), datetime.now(UTC).isoformat(), episode.created_at))
+        e = episode
+        self._count(f"INSERT INTO episodes (id, domain, {EPISODE_STATE}, body, updated_at, created_at) "
+                    "VALUES (%s,%s,%s,%s,%s,%s,%s,%s,%s) ON CONFLICT (id) DO UPDATE SET domain = excluded.domain, "
+                    "steps = excluded.steps, waypoint_index = excluded.waypoint_index, finished = excluded.finished, "
+                    "path_version = excluded.path_version, body = excluded.body, updated_at = excluded.updated_at, "
+                    "created_at = excluded.created_at, trail = ''",
+                    (e.episode_id, e.domain, e.steps, e.waypoint_index, e.finished, e.path_version,
+                     json.dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at))
 
     def get_episode(self, eid: str) -> EpisodeRecord | None:
-        row = self._one("SELECT body FROM episodes WHERE id = %s", (eid,))
-        return EpisodeRecord.from_body(json.loads(row[0])) if row else None
+        return self.get_episodes([eid]).get(eid)
 
     def get_episodes(self, eids: list[str]) -> dict[str, EpisodeRecord]:
         if not eids:
             return {}
-        found = [EpisodeRecord.from_body(json.loads(body))
-                 for body, in self._all("SELECT body FROM episodes WHERE id = ANY(%s)", (list(set(eids)),))]
-        return {e.episode_id: e for e in found}
+        return self._bodies.read(
+            self._all(f"SELECT id, {EPISODE_STATE} FROM episodes WHERE id = ANY(%s)", (list(set(eids)),)),
+            lambda ids: self._all(f"SELECT id, {EPISODE_STATE}, body FROM episodes WHERE id = ANY(%s)", (ids,)))
 
     def list_episodes(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[EpisodeRecord]:
         where, args = listing(domain, "domain", after, "%s")
-        rows = self._all(f"SELECT body FROM episodes {where} ORDER BY created_at DESC, id DESC LIMIT %s",
-                         (*args, limit))
-        return [EpisodeRecord.from_body(json.loads(body)) for body, in rows]
+        rows = self._all(f"SELECT id, {EPISODE_STATE}, body FROM episodes {where} ORDER BY created_at DESC, id DESC "
+                         "LIMIT %s", (*args, limit))
+        found = self._bodies.read([r[:5] for r in rows], lambda _: rows)
+        return [found[r[0]] for r in rows]
 
     def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
                          positions: list[tuple[float, float] | None] | None = None) -> list[bool]:
@@ -267,21 +273,15 @@ class PostgresStore:
         if not updates:
             return []
         now = datetime.now(UTC).isoformat()
-        versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
-        where = positions if positions is not None else [None] * len(updates)
-        ids = [ep.episode_id for _, ep in updates]
-        bodies = [json.dumps(ep.body()) for _, ep in updates]
-        trails = [trail_entry(p) for p in where]
+        rows = step_rows(updates, path_read_at, positions)
+        ids = [r[6] for r in rows]
         if len(set(ids)) == len(ids):
-            won = {row[0] for row in self._all(ADVANCE, (now, ids, bodies, trails, [r for r, _ in updates], versions,
-                                                          [ep.steps for _, ep in updates],
-                                                          [ep.path_version for _, ep in updates]))}
+            columns = [list(c) for c in zip(*rows, strict=True)]
+            won = {row[0] for row in self._all(ADVANCE, (now, *columns))}
             return [i in won for i in ids]
         # The same episode twice in one batch: in order, as SQLite applies them, so the second sees the first
         with self._pool.connection() as conn, conn.transaction():
-            return [conn.execute(ADVANCE_ONE, (body, now, trail, ep.steps, ep.path_version, ep.episode_id, read_at,
-                                               v)).rowcount == 1
-                    for (read_at, ep), body, trail, v in zip(updates, bodies, trails, versions, strict=True)]
+            return [conn.execute(ADVANCE_ONE, (*row[:5], now, *row[5:])).rowcount == 1 for row in rows]
 
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
         row = self._one("SELECT trail FROM episodes WHERE id = %s", (eid,))

@@ -25,13 +25,15 @@ import numpy as np
 from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
 from .base import (
     COSTMAP_COLUMNS,
+    EPISODE_STATE,
+    EpisodeBodies,
     StoreError,
     VersionConflictError,
     costmap_from_row,
     grid_of,
     listing,
+    step_rows,
     summary_from_row,
-    trail_entry,
     trail_positions,
     zones_text,
 )
@@ -49,7 +51,9 @@ CREATE TABLE IF NOT EXISTS costmaps (
 CREATE TABLE IF NOT EXISTS plans (id TEXT PRIMARY KEY, domain TEXT NOT NULL, body TEXT NOT NULL,
     created_at TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL,
-    created_at TEXT NOT NULL DEFAULT '', trail TEXT NOT NULL DEFAULT '');
+    created_at TEXT NOT NULL DEFAULT '', trail TEXT NOT NULL DEFAULT '', domain TEXT NOT NULL DEFAULT '',
+    steps INTEGER NOT NULL DEFAULT 0, waypoint_index INTEGER NOT NULL DEFAULT 1,
+    finished INTEGER NOT NULL DEFAULT 0, path_version INTEGER NOT NULL DEFAULT 0);
 DROP INDEX IF EXISTS plans_created;  -- plans_listed serves the retention sweep as well
 CREATE INDEX IF NOT EXISTS episodes_updated ON episodes (updated_at);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -67,6 +71,23 @@ CREATE INDEX IF NOT EXISTS episodes_listed ON episodes (created_at, id);
 # UPDATE. In the row the step rewrites anyway it costs no page of its own (a table of one row a step doubled the
 # store's time per step: its inserts dirtied pages all over its B-tree), and it goes when the episode goes. Text,
 # because SQLite's || concatenates text, not blobs.
+# What a step changes is in columns of its own (base.EPISODE_STATE; files from before are migrated at open, from
+# the body): a step writes four integers and its trail entry, and compares-and-swaps on two of them, with no JSON.
+ADVANCE = """
+UPDATE episodes SET steps = v.steps, waypoint_index = v.waypoint_index, finished = v.finished,
+    path_version = v.path_version, body = coalesce(v.body, episodes.body), updated_at = ?1,
+    trail = episodes.trail || v.trail
+FROM (SELECT value ->> 0 AS steps, value ->> 1 AS waypoint_index, value ->> 2 AS finished,
+             value ->> 3 AS path_version, value ->> 4 AS body, value ->> 5 AS trail, value ->> 6 AS id,
+             value ->> 7 AS read_at, value ->> 8 AS path_read_at FROM json_each(?2)) AS v
+WHERE episodes.id = v.id AND episodes.steps = v.read_at AND episodes.path_version = v.path_read_at
+RETURNING episodes.id"""
+ADVANCE_ONE = """
+UPDATE episodes SET steps = ?, waypoint_index = ?, finished = ?, path_version = ?, body = coalesce(?, body),
+    updated_at = ?, trail = trail || ? WHERE id = ? AND steps = ? AND path_version = ?"""
+EPISODE_STATE_COLUMNS = {"domain": "TEXT NOT NULL DEFAULT ''", "steps": "INTEGER NOT NULL DEFAULT 0",
+                         "waypoint_index": "INTEGER NOT NULL DEFAULT 1", "finished": "INTEGER NOT NULL DEFAULT 0",
+                         "path_version": "INTEGER NOT NULL DEFAULT 0"}
 
 
 class SqliteStore:
@@ -88,6 +109,7 @@ class SqliteStore:
             self._db.execute("PRAGMA synchronous=NORMAL")
             self._db.execute("PRAGMA busy_timeout=10000")  # several worker processes may share the file
             self._lock = threading.Lock()
+            self._bodies = EpisodeBodies()
             with self._write():
                 self._db.executescript(SCHEMA)
                 columns = {row[1] for row in self._db.execute("PRAGMA table_info(episodes)")}
@@ -97,6 +119,15 @@ class SqliteStore:
                                            "'$.created_at'), ''); COMMIT;")
                 if "trail" not in columns:  # episodes from before have no positions kept
                     self._db.execute("ALTER TABLE episodes ADD COLUMN trail TEXT NOT NULL DEFAULT ''")
+                if "steps" not in columns:
+                    self._db.execute("BEGIN")
+                    for name, kind in EPISODE_STATE_COLUMNS.items():
+                        self._db.execute(f"ALTER TABLE episodes ADD COLUMN {name} {kind}")  # fixed names
+                    self._db.execute("UPDATE episodes SET domain = json_extract(body, '$.domain'), steps = "
+                                     "json_extract(body, '$.steps'), waypoint_index = json_extract(body, "
+                                     "'$.waypoint_index'), finished = json_extract(body, '$.finished'), "
+                                     "path_version = coalesce(json_extract(body, '$.path_version'), 0)")
+                    self._db.execute("COMMIT")
                 self._db.executescript(EPISODES_LISTED)
             problem = self.check()
         except (sqlite3.Error, OSError) as exc:  # SQLite's own messages name no file
@@ -272,32 +303,37 @@ class SqliteStore:
 
     def list_episodes(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[EpisodeRecord]:
         """Newest first, as ``list_plans``."""
-        where, args = listing(domain, "json_extract(body, '$.domain')", after, "?")
+        where, args = listing(domain, "domain", after, "?")
         with self._lock:
-            rows = self._db.execute(f"SELECT body FROM episodes {where} "
+            rows = self._db.execute(f"SELECT id, {EPISODE_STATE}, body FROM episodes {where} "
                                     "ORDER BY created_at DESC, id DESC LIMIT ?", (*args, limit)).fetchall()
-        return [EpisodeRecord.from_body(json.loads(body)) for body, in rows]
-
+        found = self._bodies.read([r[:5] for r in rows], lambda _: rows)
+        return [found[r[0]] for r in rows]
 
     def put_episode(self, episode: EpisodeRecord) -> None:
+        e = episode
         with self._write() as db:
-            db.execute("INSERT OR REPLACE INTO episodes (id, body, updated_at, created_at) VALUES (?,?,?,?)",
-                       (episode.episode_id, json.dumps(episode.body()), datetime.now(UTC).isoformat(),
-                        episode.created_at))
+            db.execute(f"INSERT OR REPLACE INTO episodes (id, body, updated_at, created_at, domain, {EPISODE_STATE}) "
+                       "VALUES (?,?,?,?,?,?,?,?,?)",
+                       (e.episode_id, json.dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at, e.domain,
+                        e.steps, e.waypoint_index, e.finished, e.path_version))
 
     def get_episode(self, eid: str) -> EpisodeRecord | None:
-        with self._lock:
-            row = self._db.execute("SELECT body FROM episodes WHERE id = ?", (eid,)).fetchone()
-        return EpisodeRecord.from_body(json.loads(row[0])) if row else None
+        return self.get_episodes([eid]).get(eid)
 
     def get_episodes(self, eids: list[str]) -> dict[str, EpisodeRecord]:
-        """The episodes of these ids that exist, by id, in one query (a batched step reads them all at once)."""
+        """The episodes of these ids that exist, by id, in one query (a batched step reads them all at once); a
+        body is parsed once per worker and path version (``base.EpisodeBodies``)."""
         unique = list(dict.fromkeys(eids))
-        with self._lock:
-            rows = self._db.execute(f"SELECT body FROM episodes WHERE id IN ({','.join('?' * len(unique))})",
-                                    unique).fetchall() if unique else []
-        found = [EpisodeRecord.from_body(json.loads(body)) for body, in rows]
-        return {e.episode_id: e for e in found}
+        if not unique:
+            return {}
+
+        def select(columns: str, ids: list[str]) -> list[tuple]:
+            with self._lock:
+                return self._db.execute(f"SELECT id, {columns} FROM episodes WHERE id IN ({','.join('?' * len(ids))})",
+                                        ids).fetchall()
+
+        return self._bodies.read(select(EPISODE_STATE, unique), lambda ids: select(f"{EPISODE_STATE}, body", ids))
 
     def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
                          positions: list[tuple[float, float] | None] | None = None) -> list[bool]:
@@ -306,17 +342,17 @@ class SqliteStore:
         switched its plan meanwhile) or was deleted is not applied; its entry is False. ``path_read_at``: the path
         version each was read at (default: the new state's own, as a step keeps it). ``positions``: where each
         episode's evader was at the step read (appended to its ``trail`` by the same UPDATE)."""
+        if not updates:
+            return []
         now = datetime.now(UTC).isoformat()
-        versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
-        where = positions if positions is not None else [None] * len(updates)
-        rows = [(json.dumps(ep.body()), now, trail_entry(p), ep.episode_id,
-                 read_at, v)
-                for (read_at, ep), v, p in zip(updates, versions, where, strict=True)]
+        rows = step_rows(updates, path_read_at, positions)
+        ids = [r[6] for r in rows]
         with self._write(transaction=True) as db:
-            return [db.execute("UPDATE episodes SET body = ?, updated_at = ?, trail = trail || ? WHERE id = ? AND "
-                               "json_extract(body, '$.steps') = ? AND "
-                               "coalesce(json_extract(body, '$.path_version'), 0) = ?", row).rowcount == 1
-                    for row in rows]
+            if len(set(ids)) == len(ids):  # one statement for the batch: the rows travel as one JSON array
+                won = {r[0] for r in db.execute(ADVANCE, (now, json.dumps(rows))).fetchall()}
+                return [i in won for i in ids]
+            # the same episode twice in one batch: in order, so that the second sees the first
+            return [db.execute(ADVANCE_ONE, (*row[:5], now, *row[5:])).rowcount == 1 for row in rows]
 
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
         """The evader's positions of an episode's steps after ``after``, in step order (step k is the k-th entry:

@@ -1,5 +1,5 @@
--- The PostgreSQL store's tables: the SQLite store's, with the values a step compares and swaps (steps,
--- path_version) and an episode's domain as columns of their own, where SQLite reads them from the JSON body.
+-- The PostgreSQL store's tables: the SQLite store's. An episode's state that a step changes (steps,
+-- waypoint_index, finished, path_version) is in columns; the body holds the rest (what a switch of plan changes).
 -- Ids and times sort bytewise (COLLATE "C"), as in SQLite: pages are keyset ranges over (created_at, id), and a
 -- language's collation would order them differently from one database to the next (and more slowly).
 CREATE TABLE costmaps (
@@ -28,6 +28,8 @@ CREATE TABLE episodes (
     id TEXT COLLATE "C" PRIMARY KEY,
     domain TEXT NOT NULL,
     steps INTEGER NOT NULL,
+    waypoint_index INTEGER NOT NULL,
+    finished BOOLEAN NOT NULL,
     path_version INTEGER NOT NULL,
     body TEXT NOT NULL,
     updated_at TEXT COLLATE "C" NOT NULL,
