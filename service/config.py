@@ -17,6 +17,11 @@ class Settings(BaseSettings):
     store_url: str | None = Field(None, description="postgresql://user:password@host:port/db: a PostgreSQL store "
                                   "that several replicas share, instead of the SQLite file in data_dir")
     store_pool_size: int = Field(4, ge=1, le=64, description="PostgreSQL connections per worker process")
+    store_synchronous_commit: bool = Field(True, description="PostgreSQL only. false: a commit is acknowledged "
+                                           "before its WAL is flushed to disk (as the SQLite store's "
+                                           "synchronous=NORMAL): a crash of a replica still loses nothing, a "
+                                           "crash of the database server or its machine may lose the last "
+                                           "fraction of a second of writes; commits stop waiting for the disk")
     api_key: str | None = Field(None, description="when set, every write needs it in the X-API-Key header")
     domains: tuple[str, ...] = ("prisoner_escape", "narco_interdiction")
     bundles_dir: Path | None = Field(Path(__file__).resolve().parents[1] / "bundles",

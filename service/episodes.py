@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import asyncio
 import functools
+import json
 import secrets
 import uuid
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
+from typing import Any
 
 import numpy as np
 
@@ -26,8 +28,7 @@ from .errors import HttpError, invalid, not_found
 from .pages import make_cursor, read_cursor
 from .planning import Planning
 from .records import EpisodeRecord
-from .schemas.common import ErrorBody
-from .schemas.episode import Action, Episode, EpisodePage, EpisodeStepResult, EpisodeTrail, StepResponse
+from .schemas.episode import Action, Episode, EpisodePage, EpisodeTrail
 from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .store.base import with_state
@@ -96,13 +97,18 @@ def _action(vector: np.ndarray, polar: np.ndarray) -> Action:
     return Action(speed=float(polar[0]), heading=float(polar[1]), vector=(float(vector[0]), float(vector[1])))
 
 
-def _step_answer(vector: np.ndarray, polar: np.ndarray, after: EpisodeRecord) -> StepResponse:
-    # Built without validation (model_construct): every value is a float, int or bool made right here, and
-    # validating three models per step cost a third of a batched step's time.
-    action = Action.model_construct(speed=float(polar[0]), heading=float(polar[1]),
-                                    vector=(float(vector[0]), float(vector[1])))
-    return StepResponse.model_construct(action=action, waypoint_index=after.waypoint_index, finished=after.finished,
-                                        step=after.steps)
+def _step_answer(vector: np.ndarray, polar: np.ndarray, after: EpisodeRecord) -> dict[str, Any]:
+    """A served step's answer as ``StepResponse``'s JSON, built as plain dicts: the step routes send it as it is,
+    since validating (or even constructing) three models per step cost a fifth of a batched step's time. The
+    routes' tests read every answer back through the schema."""
+    return {"action": {"speed": float(polar[0]), "heading": float(polar[1]),
+                       "vector": [float(vector[0]), float(vector[1])]},
+            "waypoint_index": after.waypoint_index, "finished": after.finished, "step": after.steps}
+
+
+def answer_json(answer: object) -> bytes:
+    """The step routes' answers on the wire: compact, as pydantic writes them."""
+    return json.dumps(answer, separators=(",", ":")).encode()
 
 
 class Episodes:
@@ -262,28 +268,30 @@ class Episodes:
         return PreparedSteps(jobs, rows, refused)
 
     @staticmethod
-    def _answer(advance: EpisodeAdvance, res: StepOutcome, row: int) -> StepResponse:
+    def _answer(advance: EpisodeAdvance, res: StepOutcome, row: int) -> dict[str, Any]:
         if not res.committed[row]:  # committed before the answer leaves, or not at all
             raise HttpError(409, "episode_conflict", f"episode {advance.next.episode_id!r} was stepped or ended by "
                             "another request while this step ran; this step did not count", None)
         return _step_answer(res.vectors[row], res.polar[row], advance.next)
 
-    async def step(self, eid: str, observation: list[float]) -> StepResponse:
+    async def step(self, eid: str, observation: list[float]) -> dict[str, Any]:
+        """``POST /v1/episodes/{id}/step``: ``StepResponse``'s JSON (see ``_step_answer``)."""
         prepared = self._prepare([eid], [self.get(eid)], [observation], ["observation"])
         if prepared.refused:
             raise prepared.refused[0]
         job = prepared.jobs[0]
         return self._answer(job.episodes[0], await self._act(job), 0)
 
-    async def step_many(self, steps: list[tuple[str, list[float]]]) -> list[EpisodeStepResult]:
+    async def step_many(self, steps: list[tuple[str, list[float]]],
+                        fields: list[str] | None = None) -> list[dict[str, Any]]:
         """``POST /v1/episodes/step``: many episodes' steps in one call, each checked and committed as a step of its
         own would be (one store read for all, one micro-batch: one actor pass and one transaction), each entry
-        with its own answer or error."""
+        with its own answer or error (``fields``: how each entry's observation is named in its error)."""
         ids = [eid for eid, _ in steps]
         found = self.store.get_episodes(ids)
         prepared = self._prepare(ids, [found.get(eid) for eid in ids], [obs for _, obs in steps],
-                                 [f"steps.{k}.observation" for k in range(len(steps))])
-        answers: dict[int, StepResponse | HttpError] = dict(prepared.refused)
+                                 fields or [f"steps.{k}.observation" for k in range(len(steps))])
+        answers: dict[int, dict[str, Any] | HttpError] = dict(prepared.refused)
         outcomes = await asyncio.gather(*(self._act(j) for j in prepared.jobs))
         for job, idx, res in zip(prepared.jobs, prepared.rows, outcomes, strict=True):
             for row, (k, advance) in enumerate(zip(idx, job.episodes, strict=True)):
@@ -291,10 +299,10 @@ class Episodes:
                     answers[k] = self._answer(advance, res, row)
                 except HttpError as exc:
                     answers[k] = exc
-        return [EpisodeStepResult.model_construct(episode_id=eid, status=200, step=a, error=None)
-                if isinstance(a, StepResponse) else
-                EpisodeStepResult(episode_id=eid, status=a.status, error=ErrorBody(code=a.code, message=a.message,
-                                                                                     field=a.field))
+        # each entry as EpisodeStepResult's JSON
+        return [{"episode_id": eid, "status": 200, "step": a, "error": None} if isinstance(a, dict) else
+                {"episode_id": eid, "status": a.status, "step": None,
+                 "error": {"code": a.code, "message": a.message, "field": a.field}}
                 for eid, a in zip(ids, (answers[k] for k in range(len(ids))), strict=True)]
 
     async def _act(self, job: StepJob) -> StepOutcome:

@@ -28,8 +28,9 @@ from starlette.types import Receive, Scope, Send
 
 from .core import Services
 from .deps import check_api_key
+from .episodes import answer_json
 from .errors import HttpError, body_too_large, error_body, invalid, store_unavailable
-from .schemas.episode import StepManyRequest, StepManyResponse, StepRequest
+from .schemas.episode import StepManyRequest, StepRequest
 from .schemas.plan import PlanRequest
 from .validation import check_json_content_type, header_values, parse_body
 
@@ -38,7 +39,7 @@ _JSON = [(b"content-type", b"application/json")]
 
 async def _step(services: Services, match: re.Match[str], raw: bytes) -> bytes:
     req = parse_body(StepRequest, raw)
-    return (await services.episodes.step(match[1], req.observation)).model_dump_json().encode()
+    return answer_json(await services.episodes.step(match[1], req.observation))
 
 
 async def _step_many(services: Services, _: re.Match[str], raw: bytes) -> bytes:
@@ -48,7 +49,7 @@ async def _step_many(services: Services, _: re.Match[str], raw: bytes) -> bytes:
         raise invalid("too_many_steps", f"at most {limit} steps per call (DRP_STEP_BATCH_SIZE), got {len(req.steps)}",
                       "steps")
     results = await services.episodes.step_many([(s.episode_id, s.observation) for s in req.steps])
-    return StepManyResponse(results=results).model_dump_json().encode()
+    return answer_json({"results": results})  # StepManyResponse's JSON
 
 
 async def _plan(services: Services, match: re.Match[str], raw: bytes) -> bytes:

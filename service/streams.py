@@ -7,7 +7,7 @@ order sent: ``{"episode_id", "status": 200, "step": {...}}`` or the entry's erro
 422). No connection set-up, headers or HTTP parsing per step, and every message that arrives while the previous
 ones are in the model joins the same micro-batch as HTTP steps do (``Episodes.step``, committed before its answer
 is sent). Steps of one episode run in the order sent, each after the one before it has committed; different
-episodes' steps run concurrently.
+episodes' steps waiting together are stepped together.
 
 The API key, when the server has one, goes in the handshake's ``X-API-Key`` header. A refused handshake is
 accepted, answered with the error message and closed with code 4000 + the HTTP status (4401 missing, 4403 wrong):
@@ -24,12 +24,14 @@ from fastapi import WebSocket, WebSocketDisconnect
 
 from .core import Services
 from .deps import check_api_key
+from .episodes import answer_json
 from .errors import HttpError
 from .schemas.common import ErrorBody
 from .schemas.episode import EpisodeStep, EpisodeStepResult
 from .validation import header_values, parse_body
 
 MAX_IN_FLIGHT = 1024  # messages read ahead of their answers: a client that never reads cannot grow the server
+# (past it the reader waits, and the socket's own flow control holds the client)
 
 
 def _error(eid: str | None, exc: HttpError) -> str:
@@ -45,55 +47,62 @@ async def serve_step_stream(websocket: WebSocket, services: Services) -> None:
         await websocket.send_text(_error(None, exc))
         await websocket.close(4000 + exc.status, exc.code)
         return
-    outbox: asyncio.Queue[asyncio.Task[str] | None] = asyncio.Queue(MAX_IN_FLIGHT)
-    last: dict[str, asyncio.Task[str]] = {}  # each episode's latest step: the next one waits for it
+    # The reader queues every message as it arrives; the stepper takes all that are waiting as one group and
+    # steps it as ``POST /v1/episodes/step`` does (one store read, one actor pass, one commit), so a client that
+    # sends its episodes' observations back to back gets them stepped together. A group ends before an episode
+    # that is already in it: that episode's next step runs after this one has committed.
+    inbox: asyncio.Queue[EpisodeStep | str | None] = asyncio.Queue(MAX_IN_FLIGHT)
 
-    async def one(req: EpisodeStep, before: asyncio.Task[str] | None) -> str:
-        if before is not None:
-            await asyncio.wait([before])
+    async def reader() -> None:
         try:
-            step = await services.episodes.step(req.episode_id, req.observation)
-        except HttpError as exc:
-            return _error(req.episode_id, exc)
-        except services.store.errors as exc:
-            logging.getLogger("service").error("store error on the step stream: %s", exc)
-            return _error(req.episode_id, HttpError(503, "store_unavailable", f"the store {services.store.location} "
-                                                    f"cannot be used ({exc})"))
-        return EpisodeStepResult(episode_id=req.episode_id, status=200, step=step).model_dump_json()
+            while True:
+                message = await websocket.receive()
+                if message["type"] == "websocket.disconnect":
+                    break
+                raw = message.get("text")
+                raw = raw.encode() if raw is not None else message.get("bytes") or b""
+                try:
+                    await inbox.put(parse_body(EpisodeStep, raw))
+                except HttpError as exc:
+                    await inbox.put(_error(None, exc))
+        finally:
+            await inbox.put(None)
 
-    async def parsed_error(text: str) -> str:
-        return text
-
-    async def writer() -> None:
-        while (task := await outbox.get()) is not None:
-            await websocket.send_text(await task)
-
-    sending = asyncio.create_task(writer())
+    reading = asyncio.create_task(reader())
     try:
-        while True:
-            message = await websocket.receive()
-            if message["type"] == "websocket.disconnect":
-                break
-            raw = message.get("text")
-            raw = raw.encode() if raw is not None else message.get("bytes") or b""
-            try:
-                req = parse_body(EpisodeStep, raw)
-            except HttpError as exc:
-                await outbox.put(asyncio.create_task(parsed_error(_error(None, exc))))
+        item = await inbox.get()
+        while item is not None:
+            if isinstance(item, str):  # a message that did not parse: its error, in its place
+                await websocket.send_text(item)
+                item = await inbox.get()
                 continue
-            task = asyncio.create_task(one(req, last.get(req.episode_id)))
-            last[req.episode_id] = task
-            task.add_done_callback(lambda t, eid=req.episode_id: last.pop(eid) if last.get(eid) is t else None)
-            await outbox.put(task)
-            if sending.done():  # the client went away while answers were being sent
-                break
-    except WebSocketDisconnect:
+            group, seen = [item], {item.episode_id}
+            item = None
+            while not inbox.empty():
+                item = inbox.get_nowait()
+                if not isinstance(item, EpisodeStep) or item.episode_id in seen:
+                    break
+                group.append(item)
+                seen.add(item.episode_id)
+                item = None
+            for answer in await _step_group(services, group):
+                await websocket.send_text(answer)
+            if item is None:
+                item = await inbox.get()
+    except (WebSocketDisconnect, RuntimeError):  # the client went away while answers were being sent
         pass
     finally:
-        with contextlib.suppress(asyncio.QueueFull):
-            outbox.put_nowait(None)
-        if not sending.done():
-            # answers already computed still go out when the client only closed its side; then the writer ends
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(sending, timeout=5)
-        sending.cancel()
+        reading.cancel()
+        with contextlib.suppress(asyncio.CancelledError, Exception):
+            await reading
+
+
+async def _step_group(services: Services, group: list[EpisodeStep]) -> list[str]:
+    try:
+        results = await services.episodes.step_many([(s.episode_id, s.observation) for s in group],
+                                                    ["observation"] * len(group))
+    except services.store.errors as exc:
+        logging.getLogger("service").error("store error on the step stream: %s", exc)
+        failed = HttpError(503, "store_unavailable", f"the store {services.store.location} cannot be used ({exc})")
+        return [_error(s.episode_id, failed) for s in group]
+    return [answer_json(r).decode() for r in results]

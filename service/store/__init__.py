@@ -15,7 +15,7 @@ def open_store(settings: Settings) -> Store:
     if settings.store_url:
         from .postgres import PostgresStore  # psycopg is loaded only where PostgreSQL is used
 
-        return PostgresStore(settings.store_url, settings.store_pool_size)
+        return PostgresStore(settings.store_url, settings.store_pool_size, settings.store_synchronous_commit)
     return SqliteStore(settings.db_path)
 
 

@@ -11,6 +11,8 @@ The same records and semantics as the SQLite store, on a real database server (`
   ones the step read. ``RETURNING`` says which rows won.
 - The schema is plain SQL files in ``migrations/`` (``0001_initial.sql``, ...), applied in order at start under an
   advisory lock, so replicas starting together apply each file once; ``schema_migrations`` records them.
+- Commits wait for the WAL to reach the disk, as PostgreSQL's default says; ``DRP_STORE_SYNCHRONOUS_COMMIT=false``
+  trades the last fraction of a second of writes, on a crash of the database server, for commits that do not.
 - Other replicas' writes are seen through the version check every costmap use makes (``Costmaps.get``): a cached
   grid is reused only while its version is the stored one, so no invalidation message is needed.
 """
@@ -68,7 +70,7 @@ def redacted(url: str) -> str:
 
 
 class PostgresStore:
-    def __init__(self, url: str, pool_size: int = 4) -> None:
+    def __init__(self, url: str, pool_size: int = 4, synchronous_commit: bool = True) -> None:
         self.location = redacted(url)
         if psycopg is None:
             raise StoreError("DRP_STORE_URL names PostgreSQL but psycopg is not installed: pip install "
@@ -77,8 +79,10 @@ class PostgresStore:
         self._closed = threading.Event()
         self._bodies = EpisodeBodies()
         try:
+            # synchronous_commit=off (DRP_STORE_SYNCHRONOUS_COMMIT=false) for this service's sessions only
+            options = {} if synchronous_commit else {"options": "-c synchronous_commit=off"}
             self._pool = ConnectionPool(url, min_size=1, max_size=max(1, pool_size), open=False,
-                                        kwargs={"autocommit": True}, name="drp-store")
+                                        kwargs={"autocommit": True, **options}, name="drp-store")
             self._pool.open(wait=True, timeout=15)
             self._migrate()
         except Exception as exc:  # psycopg's own message names the host; the way out is ours

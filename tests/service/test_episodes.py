@@ -117,7 +117,7 @@ def test_concurrent_steps_commit_together_and_a_double_step_is_refused(tmp_path)
 
     out = asyncio.run(run())
     assert sizes == [9]  # read in one loop iteration, run as one batch
-    assert [r.step for r in out[:8]] == [1] * 8
+    assert [r["step"] for r in out[:8]] == [1] * 8
     assert isinstance(out[8], HttpError) and out[8].status == 409 and out[8].code == "episode_conflict"
     reopened = Services(Settings(data_dir=tmp_path))  # what was acknowledged is in the file
     assert [reopened.episodes.get(e).steps for e in eids] == [1] * 8
