@@ -55,8 +55,10 @@ class Settings(BaseSettings):
                                         "a lone client is not kept waiting)")
     step_batch_size: int = 256
     step_batch_wait_ms: float = Field(0.0, description="0: a batch is what one event-loop iteration read")
-    step_batch_inline: bool = Field(True, description="run step batches on the event loop: an actor pass and "
-                                    "its commit take tens of microseconds, less than two thread switches")
+    step_batch_inline: bool | None = Field(None, description="run step batches (and the batched episode reads) "
+                                           "on the event loop: an actor pass and a SQLite commit take tens of "
+                                           "microseconds, less than two thread switches. Default: on for SQLite, "
+                                           "off for PostgreSQL, whose round trips would stall the loop")
     fast_lane: bool = Field(True, description="answer the step and plan routes ahead of FastAPI's stack "
                             "(service/fastlane.py); false routes them through FastAPI, for comparison")
     access_log: bool = Field(False, description="uvicorn's line per request (a few percent of the CPU at "

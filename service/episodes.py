@@ -30,7 +30,7 @@ from .planning import Planning
 from .records import EpisodeRecord
 from .schemas.episode import Action, Episode, EpisodePage, EpisodeTrail
 from .served_models import ServedDomain, ServedModels
-from .store import Store
+from .store import SqliteStore, Store
 from .store.base import with_state
 from .telemetry import Telemetry
 from .validation import check_hex_id
@@ -118,9 +118,14 @@ class Episodes:
         self.served = served
         self.planning = planning
         s = settings
+        self.inline = s.step_batch_inline if s.step_batch_inline is not None else isinstance(store, SqliteStore)
         self.batcher: MicroBatcher[StepJob, StepOutcome] = MicroBatcher(
             "step", self.act_batch, s.step_batch_size, s.step_batch_wait_ms, s.batching, telemetry.batch,
-            inline=s.step_batch_inline)
+            inline=self.inline)
+        # A step's read of its episode is batched too: every step request read in one loop iteration fetches its
+        # episode in one store call (one round trip to PostgreSQL instead of one per request)
+        self.reads: MicroBatcher[str, EpisodeRecord | None] = MicroBatcher(
+            "episode_read", self._read_batch, s.step_batch_size, 0.0, s.batching, inline=self.inline)
 
     def act_batch(self, jobs: list[StepJob]) -> list[StepOutcome]:
         """One actor pass per (domain, view) in the batch, then every served episode's next state in one
@@ -202,6 +207,18 @@ class Episodes:
                             "request meanwhile; the switch did not happen", None)
         return self.describe(after)
 
+    def _read_batch(self, ids: list[str]) -> list[EpisodeRecord | None]:
+        found = self.store.get_episodes(ids)
+        return [found.get(i) for i in ids]
+
+    async def read(self, eid: str) -> EpisodeRecord:
+        """``get``, through the read batcher (the step path)."""
+        check_hex_id(eid, "episode_id")
+        ep = await self.reads.submit(eid)
+        if ep is None:
+            raise not_found("episode", eid)
+        return ep
+
     def get(self, eid: str) -> EpisodeRecord:
         check_hex_id(eid, "episode_id")
         ep = self.store.get_episode(eid)
@@ -276,7 +293,7 @@ class Episodes:
 
     async def step(self, eid: str, observation: list[float]) -> dict[str, Any]:
         """``POST /v1/episodes/{id}/step``: ``StepResponse``'s JSON (see ``_step_answer``)."""
-        prepared = self._prepare([eid], [self.get(eid)], [observation], ["observation"])
+        prepared = self._prepare([eid], [await self.read(eid)], [observation], ["observation"])
         if prepared.refused:
             raise prepared.refused[0]
         job = prepared.jobs[0]
@@ -288,7 +305,9 @@ class Episodes:
         own would be (one store read for all, one micro-batch: one actor pass and one transaction), each entry
         with its own answer or error (``fields``: how each entry's observation is named in its error)."""
         ids = [eid for eid, _ in steps]
-        found = self.store.get_episodes(ids)
+        # one store call for all; off the event loop where it is a network round trip (PostgreSQL)
+        found = self.store.get_episodes(ids) if self.inline else await asyncio.to_thread(self.store.get_episodes,
+                                                                                          ids)
         prepared = self._prepare(ids, [found.get(eid) for eid in ids], [obs for _, obs in steps],
                                  fields or [f"steps.{k}.observation" for k in range(len(steps))])
         answers: dict[int, dict[str, Any] | HttpError] = dict(prepared.refused)

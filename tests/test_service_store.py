@@ -260,7 +260,7 @@ def test_a_store_error_during_a_request_is_a_503_that_names_the_store(tmp_path: 
         def malformed(*_):
             raise sqlite3.DatabaseError("database disk image is malformed")
 
-        monkeypatch.setattr(SqliteStore, "get_episode", malformed)
+        monkeypatch.setattr(SqliteStore, "get_episodes", malformed)
         r = c.get(f"/v1/episodes/{'a' * 32}")
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
         assert str(tmp_path / "service.sqlite3") in r.json()["error"]["message"]
@@ -272,8 +272,10 @@ def test_a_store_error_on_a_hot_route_is_the_same_503(tmp_path: Path, monkeypatc
         def malformed(*_):
             raise sqlite3.DatabaseError("database disk image is malformed")
 
-        monkeypatch.setattr(SqliteStore, "get_episode", malformed)
+        monkeypatch.setattr(SqliteStore, "get_episodes", malformed)  # what every episode read goes through
         r = c.post(f"/v1/episodes/{'a' * 32}/step", json={"observation": [0.0] * 25})
+        assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
+        r = c.post("/v1/episodes/step", json={"steps": [{"episode_id": "a" * 32, "observation": [0.0] * 25}]})
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
 
 
