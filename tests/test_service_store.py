@@ -316,3 +316,27 @@ def test_a_store_from_before_the_episode_listing_is_migrated_at_open(tmp_path: P
         assert store.get_episode(f"{1:032x}").steps == 6
     finally:
         store.close()
+
+
+def test_a_store_whose_trails_were_one_text_in_the_row_keeps_them(tmp_path: Path) -> None:
+    """Files from when an episode's trail was a text column of its row: opening moves it to the trail table, in
+    front of the steps that follow."""
+    path = tmp_path / "service.sqlite3"
+    db = sqlite3.connect(path)
+    db.execute("CREATE TABLE episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL, "
+               "created_at TEXT NOT NULL DEFAULT '', trail TEXT NOT NULL DEFAULT '')")
+    body = {"episode_id": "e" * 32, "domain": "prisoner_escape", "view": "global", "waypoints": [[0, 0], [9, 9]],
+            "waypoint_index": 1, "finished": False, "policy": "p", "steps": 2, "created_at": "2026-01-01"}
+    db.execute("INSERT INTO episodes VALUES (?, ?, ?, ?, ?)", ("e" * 32, json.dumps(body), "2026-01-01",
+                                                                "2026-01-01", "1,2;3,4;"))
+    db.commit()
+    db.close()
+    store = SqliteStore(path)
+    try:
+        assert store.episode_positions("e" * 32) == [(1.0, 2.0), (3.0, 4.0)]
+        ep = store.get_episode("e" * 32)
+        assert store.advance_episodes([(2, replace(ep, steps=3))], positions=[(5.0, 6.0)]) == [True]
+        assert store.episode_positions("e" * 32) == [(1.0, 2.0), (3.0, 4.0), (5.0, 6.0)]
+        assert store.delete_episode("e" * 32) and store.episode_positions("e" * 32) == []
+    finally:
+        store.close()

@@ -99,8 +99,11 @@ def grid_of(cm: Costmap) -> np.ndarray:
     return np.ascontiguousarray(cm.grid, dtype=np.float64)
 
 
+TRAIL_CHUNK = 32  # steps per row of episode_trails
+
+
 def trail_entry(position: tuple[float, float] | None) -> str:
-    """What a step appends to its episode's ``trail`` column: "x,y;" (nothing for a step without a position)."""
+    """What a step appends to its episode's trail: "x,y;" (nothing for a step without a position)."""
     return f"{position[0]:.6g},{position[1]:.6g};" if position is not None else ""
 
 
@@ -181,10 +184,14 @@ class EpisodeBodies:
 
 def step_rows(updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None,
               positions: list[tuple[float, float] | None] | None) -> list[tuple]:
-    """advance_episodes' rows: (steps, waypoint_index, finished, path_version, body or None, trail entry, id,
-    steps read, path version read); the body only where the path version changes (a switch of plan)."""
+    """advance_episodes' rows: (steps, waypoint_index, finished, path_version, body or None, id, steps read,
+    path version read, trail entry, trail chunk); the body only where the path version changes (a switch of
+    plan). A step's position goes to chunk (steps read) // TRAIL_CHUNK of the episode's trail: appending to a row
+    of at most TRAIL_CHUNK entries costs the same at every step, where one growing text rewrote kilobytes (and
+    SQLite's overflow pages) by the end of an episode."""
     versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
     where = positions if positions is not None else [None] * len(updates)
     return [(ep.steps, ep.waypoint_index, ep.finished, ep.path_version,
-             json.dumps(ep.body()) if ep.path_version != v else None, trail_entry(p), ep.episode_id, read_at, v)
+             json.dumps(ep.body()) if ep.path_version != v else None, ep.episode_id, read_at, v, trail_entry(p),
+             read_at // TRAIL_CHUNK)
             for (read_at, ep), v, p in zip(updates, versions, where, strict=True)]

@@ -51,17 +51,26 @@ except ImportError:  # pragma: no cover - psycopg is a dependency; this names it
 MIGRATION_LOCK = 7_243_001  # the advisory lock key that serialises migrations across replicas
 COSTMAP_LOCK = "SELECT pg_advisory_xact_lock(hashtextextended(%s, 7243))"
 
+# The step batch's CAS and its trail entries in one statement (one round trip): the trail rows only for the steps
+# that won (``won``).
 ADVANCE = """
-UPDATE episodes AS e SET steps = v.steps, waypoint_index = v.waypoint_index, finished = v.finished,
-       path_version = v.path_version, body = coalesce(v.body, e.body), updated_at = %s, trail = e.trail || v.trail
-FROM unnest(%s::int[], %s::int[], %s::bool[], %s::int[], %s::text[], %s::text[], %s::text[], %s::int[], %s::int[])
-     AS v(steps, waypoint_index, finished, path_version, body, trail, id, read_at, path_read_at)
-WHERE e.id = v.id AND e.steps = v.read_at AND e.path_version = v.path_read_at
-RETURNING e.id"""
+WITH v AS (SELECT * FROM unnest(%s::int[], %s::int[], %s::bool[], %s::int[], %s::text[], %s::text[], %s::int[],
+                                %s::int[], %s::text[], %s::int[])
+           AS v(steps, waypoint_index, finished, path_version, body, id, read_at, path_read_at, trail, chunk)),
+won AS (UPDATE episodes AS e SET steps = v.steps, waypoint_index = v.waypoint_index, finished = v.finished,
+               path_version = v.path_version, body = coalesce(v.body, e.body), updated_at = %s
+        FROM v WHERE e.id = v.id AND e.steps = v.read_at AND e.path_version = v.path_read_at RETURNING e.id),
+trails AS (INSERT INTO episode_trails (episode_id, chunk, positions)
+           SELECT v.id, v.chunk, v.trail FROM v JOIN won ON won.id = v.id WHERE v.trail <> ''
+           ON CONFLICT (episode_id, chunk) DO UPDATE SET positions = episode_trails.positions || excluded.positions)
+SELECT id FROM won"""
 ADVANCE_ONE = """
 UPDATE episodes SET steps = %s, waypoint_index = %s, finished = %s, path_version = %s, body = coalesce(%s, body),
-       updated_at = %s, trail = trail || %s
+       updated_at = %s
 WHERE id = %s AND steps = %s AND path_version = %s"""
+APPEND_TRAIL = """
+INSERT INTO episode_trails (episode_id, chunk, positions) VALUES (%s, %s, %s)
+ON CONFLICT (episode_id, chunk) DO UPDATE SET positions = episode_trails.positions || excluded.positions"""
 
 
 def redacted(url: str) -> str:
@@ -250,7 +259,7 @@ class PostgresStore:
                     "VALUES (%s,%s,%s,%s,%s,%s,%s,%s,%s) ON CONFLICT (id) DO UPDATE SET domain = excluded.domain, "
                     "steps = excluded.steps, waypoint_index = excluded.waypoint_index, finished = excluded.finished, "
                     "path_version = excluded.path_version, body = excluded.body, updated_at = excluded.updated_at, "
-                    "created_at = excluded.created_at, trail = ''",
+                    "created_at = excluded.created_at",
                     (e.episode_id, e.domain, e.steps, e.waypoint_index, e.finished, e.path_version,
                      json.dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at))
 
@@ -278,18 +287,22 @@ class PostgresStore:
             return []
         now = datetime.now(UTC).isoformat()
         rows = step_rows(updates, path_read_at, positions)
-        ids = [r[6] for r in rows]
+        ids = [r[5] for r in rows]
         if len(set(ids)) == len(ids):
-            columns = [list(c) for c in zip(*rows, strict=True)]
-            won = {row[0] for row in self._all(ADVANCE, (now, *columns))}
+            won = {row[0] for row in self._all(ADVANCE, (*[list(c) for c in zip(*rows, strict=True)], now))}
             return [i in won for i in ids]
         # The same episode twice in one batch: in order, as SQLite applies them, so the second sees the first
         with self._pool.connection() as conn, conn.transaction():
-            return [conn.execute(ADVANCE_ONE, (*row[:5], now, *row[5:])).rowcount == 1 for row in rows]
+            done = []
+            for row in rows:
+                done.append(conn.execute(ADVANCE_ONE, (*row[:5], now, *row[5:8])).rowcount == 1)
+                if done[-1] and row[8]:
+                    conn.execute(APPEND_TRAIL, (row[5], row[9], row[8]))
+            return done
 
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
-        row = self._one("SELECT trail FROM episodes WHERE id = %s", (eid,))
-        return trail_positions(row[0], after) if row else []
+        rows = self._all("SELECT positions FROM episode_trails WHERE episode_id = %s ORDER BY chunk", (eid,))
+        return trail_positions("".join(r[0] for r in rows), after)
 
     def delete_episode(self, eid: str) -> bool:
         return self._count("DELETE FROM episodes WHERE id = %s", (eid,)) > 0

@@ -51,7 +51,7 @@ CREATE TABLE IF NOT EXISTS costmaps (
 CREATE TABLE IF NOT EXISTS plans (id TEXT PRIMARY KEY, domain TEXT NOT NULL, body TEXT NOT NULL,
     created_at TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS episodes (id TEXT PRIMARY KEY, body TEXT NOT NULL, updated_at TEXT NOT NULL,
-    created_at TEXT NOT NULL DEFAULT '', trail TEXT NOT NULL DEFAULT '', domain TEXT NOT NULL DEFAULT '',
+    created_at TEXT NOT NULL DEFAULT '', domain TEXT NOT NULL DEFAULT '',
     steps INTEGER NOT NULL DEFAULT 0, waypoint_index INTEGER NOT NULL DEFAULT 1,
     finished INTEGER NOT NULL DEFAULT 0, path_version INTEGER NOT NULL DEFAULT 0);
 DROP INDEX IF EXISTS plans_created;  -- plans_listed serves the retention sweep as well
@@ -66,25 +66,33 @@ CREATE INDEX IF NOT EXISTS plans_listed_by_domain ON plans (domain, created_at, 
 EPISODES_LISTED = """
 CREATE INDEX IF NOT EXISTS episodes_listed ON episodes (created_at, id);
 """
-# Where a served episode's evader was at each step (read from the step's observation), for watching it: the
-# episode row's `trail`, "x,y;" a step (whole cells, as the simulator keeps positions), appended by the step's own
-# UPDATE. In the row the step rewrites anyway it costs no page of its own (a table of one row a step doubled the
-# store's time per step: its inserts dirtied pages all over its B-tree), and it goes when the episode goes. Text,
-# because SQLite's || concatenates text, not blobs.
 # What a step changes is in columns of its own (base.EPISODE_STATE; files from before are migrated at open, from
-# the body): a step writes four integers and its trail entry, and compares-and-swaps on two of them, with no JSON.
+# the body): a step writes four integers, and compares-and-swaps on two of them, with no JSON. Where the evader
+# was goes to episode_trails (TRAILS): a row per TRAIL_CHUNK steps, where a row per step doubled the store's time per
+# step (its inserts dirtied pages all over the B-tree) and one text in the episode row grew past a page.
 ADVANCE = """
 UPDATE episodes SET steps = v.steps, waypoint_index = v.waypoint_index, finished = v.finished,
-    path_version = v.path_version, body = coalesce(v.body, episodes.body), updated_at = ?1,
-    trail = episodes.trail || v.trail
+    path_version = v.path_version, body = coalesce(v.body, episodes.body), updated_at = ?1
 FROM (SELECT value ->> 0 AS steps, value ->> 1 AS waypoint_index, value ->> 2 AS finished,
-             value ->> 3 AS path_version, value ->> 4 AS body, value ->> 5 AS trail, value ->> 6 AS id,
-             value ->> 7 AS read_at, value ->> 8 AS path_read_at FROM json_each(?2)) AS v
+             value ->> 3 AS path_version, value ->> 4 AS body, value ->> 5 AS id, value ->> 6 AS read_at,
+             value ->> 7 AS path_read_at FROM json_each(?2)) AS v
 WHERE episodes.id = v.id AND episodes.steps = v.read_at AND episodes.path_version = v.path_read_at
 RETURNING episodes.id"""
 ADVANCE_ONE = """
 UPDATE episodes SET steps = ?, waypoint_index = ?, finished = ?, path_version = ?, body = coalesce(?, body),
-    updated_at = ?, trail = trail || ? WHERE id = ? AND steps = ? AND path_version = ?"""
+    updated_at = ? WHERE id = ? AND steps = ? AND path_version = ?"""
+APPEND_TRAILS = """
+INSERT INTO episode_trails (episode_id, chunk, positions)
+SELECT value ->> 0, value ->> 1, value ->> 2 FROM json_each(?) WHERE true
+ON CONFLICT (episode_id, chunk) DO UPDATE SET positions = positions || excluded.positions"""
+# A step's position, for watching it: rows of up to TRAIL_CHUNK "x,y;" entries (whole cells, as the simulator keeps
+# positions), appended in the step's own transaction, only for a step that counted; deleted with the episode.
+TRAILS = """
+CREATE TABLE IF NOT EXISTS episode_trails (episode_id TEXT NOT NULL, chunk INTEGER NOT NULL,
+    positions TEXT NOT NULL, PRIMARY KEY (episode_id, chunk));
+CREATE TRIGGER IF NOT EXISTS episode_trails_go AFTER DELETE ON episodes
+    BEGIN DELETE FROM episode_trails WHERE episode_id = old.id; END;
+"""
 EPISODE_STATE_COLUMNS = {"domain": "TEXT NOT NULL DEFAULT ''", "steps": "INTEGER NOT NULL DEFAULT 0",
                          "waypoint_index": "INTEGER NOT NULL DEFAULT 1", "finished": "INTEGER NOT NULL DEFAULT 0",
                          "path_version": "INTEGER NOT NULL DEFAULT 0"}
@@ -117,8 +125,7 @@ class SqliteStore:
                     self._db.executescript("BEGIN; ALTER TABLE episodes ADD COLUMN created_at TEXT NOT NULL "
                                            "DEFAULT ''; UPDATE episodes SET created_at = coalesce(json_extract(body, "
                                            "'$.created_at'), ''); COMMIT;")
-                if "trail" not in columns:  # episodes from before have no positions kept
-                    self._db.execute("ALTER TABLE episodes ADD COLUMN trail TEXT NOT NULL DEFAULT ''")
+                self._db.executescript(TRAILS)
                 if "steps" not in columns:
                     self._db.execute("BEGIN")
                     for name, kind in EPISODE_STATE_COLUMNS.items():
@@ -128,6 +135,10 @@ class SqliteStore:
                                      "'$.waypoint_index'), finished = json_extract(body, '$.finished'), "
                                      "path_version = coalesce(json_extract(body, '$.path_version'), 0)")
                     self._db.execute("COMMIT")
+                if "trail" in columns:  # a file from when the trail was one text in the row: chunk -1 sorts first
+                    self._db.executescript("BEGIN; INSERT OR IGNORE INTO episode_trails SELECT id, -1, trail FROM "
+                                           "episodes WHERE trail != ''; ALTER TABLE episodes DROP COLUMN trail; "
+                                           "COMMIT;")
                 self._db.executescript(EPISODES_LISTED)
             problem = self.check()
         except (sqlite3.Error, OSError) as exc:  # SQLite's own messages name no file
@@ -341,27 +352,30 @@ class SqliteStore:
         commit instead of one per step). An update whose episode has moved on (another request stepped it or
         switched its plan meanwhile) or was deleted is not applied; its entry is False. ``path_read_at``: the path
         version each was read at (default: the new state's own, as a step keeps it). ``positions``: where each
-        episode's evader was at the step read (appended to its ``trail`` by the same UPDATE)."""
+        episode's evader was at the step read (appended to its trail in the same transaction)."""
         if not updates:
             return []
         now = datetime.now(UTC).isoformat()
         rows = step_rows(updates, path_read_at, positions)
-        ids = [r[6] for r in rows]
+        ids = [r[5] for r in rows]
         with self._write(transaction=True) as db:
             if len(set(ids)) == len(ids):  # one statement for the batch: the rows travel as one JSON array
-                won = {r[0] for r in db.execute(ADVANCE, (now, json.dumps(rows))).fetchall()}
-                return [i in won for i in ids]
-            # the same episode twice in one batch: in order, so that the second sees the first
-            return [db.execute(ADVANCE_ONE, (*row[:5], now, *row[5:])).rowcount == 1 for row in rows]
+                won = {r[0] for r in db.execute(ADVANCE, (now, json.dumps([r[:8] for r in rows]))).fetchall()}
+                done = [i in won for i in ids]
+            else:  # the same episode twice in one batch: in order, so that the second sees the first
+                done = [db.execute(ADVANCE_ONE, (*row[:5], now, *row[5:8])).rowcount == 1 for row in rows]
+            trails = [(r[5], r[9], r[8]) for r, ok in zip(rows, done, strict=True) if ok and r[8]]
+            if trails:
+                db.execute(APPEND_TRAILS, (json.dumps(trails),))
+            return done
 
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
         """The evader's positions of an episode's steps after ``after``, in step order (step k is the k-th entry:
         a step's position is appended only when the step itself is)."""
         with self._lock:
-            row = self._db.execute("SELECT trail FROM episodes WHERE id = ?", (eid,)).fetchone()
-        if row is None:
-            return []
-        return trail_positions(row[0], after)
+            rows = self._db.execute("SELECT positions FROM episode_trails WHERE episode_id = ? ORDER BY chunk",
+                                    (eid,)).fetchall()
+        return trail_positions("".join(r[0] for r in rows), after)
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int) -> Purged:

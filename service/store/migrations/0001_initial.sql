@@ -33,11 +33,19 @@ CREATE TABLE episodes (
     path_version INTEGER NOT NULL,
     body TEXT NOT NULL,
     updated_at TEXT COLLATE "C" NOT NULL,
-    created_at TEXT COLLATE "C" NOT NULL,
-    trail TEXT NOT NULL DEFAULT ''
+    created_at TEXT COLLATE "C" NOT NULL
 );
 CREATE INDEX episodes_updated ON episodes (updated_at);
 CREATE INDEX episodes_listed ON episodes (created_at, id);
+
+-- Where the evader was at each step: "x,y;" entries, a row per 32 steps (chunk = step // 32), gone with the
+-- episode.
+CREATE TABLE episode_trails (
+    episode_id TEXT COLLATE "C" NOT NULL REFERENCES episodes (id) ON DELETE CASCADE,
+    chunk INTEGER NOT NULL,
+    positions TEXT NOT NULL,
+    PRIMARY KEY (episode_id, chunk)
+);
 
 CREATE TABLE meta (
     key TEXT COLLATE "C" PRIMARY KEY,
