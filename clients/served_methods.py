@@ -1,8 +1,9 @@
 """Served methods for the benchmark: ``python -m sim.bench --server URL --methods diffusion_rl_map,...``.
 
-Each episode plans through the API at reset and asks the server for every action, so the benchmark measures what a
-remote user gets. ``sim.bench --server`` loads this module by name, passes the URL in ``DRP_BENCH_SERVER`` (and an
-API key, if any, in ``DRP_API_KEY``) and plays ``served_<m>`` for every requested method ``m`` that has one.
+Each episode plans through the API at reset and asks the server for every action (all running episodes' steps in one
+``POST /v1/episodes/step`` a tick), so the benchmark measures what a remote user gets. ``sim.bench --server`` loads
+this module by name, passes the URL in ``DRP_BENCH_SERVER`` (and an API key, if any, in ``DRP_API_KEY``) and plays
+``served_<m>`` for every requested method ``m`` that has one.
 
 - ``served_diffusion_rl``: one path to a hideout drawn uniformly (the episode seed draws it and seeds the sampler,
   as in-process ``diffusion_rl``), stepped by the served policy.
@@ -24,7 +25,7 @@ import numpy as np
 from sim.engine import BatchedEngine
 from sim.policies import Method, register
 
-from .client import NotFoundError, PlannerClient
+from .client import NotFoundError, PlannerClient, result_of
 
 
 class ServedPolicy:
@@ -67,11 +68,15 @@ class ServedPolicy:
         self.client.close()
 
     def act(self, obs: np.ndarray) -> np.ndarray:
+        """Every running episode's step in one call (``step_many``, the fastest way in for a batch: one request,
+        one actor pass, one commit on the server); an entry's error is raised as the single step would raise it."""
         out = np.zeros((len(obs), 2))
-        for i, eid in enumerate(self.episodes):
-            if eid is None or self.engine.state.done[i]:
-                continue
-            a = self.client.step(eid, obs[i].tolist()).action
+        running = [i for i, eid in enumerate(self.episodes) if eid is not None and not self.engine.state.done[i]]
+        if not running:
+            return out
+        results = self.client.step_many([(self.episodes[i], obs[i]) for i in running])  # type: ignore[misc]
+        for i, r in zip(running, results, strict=True):
+            a = result_of(r).action
             out[i] = (a.speed, a.heading)
         return out
 

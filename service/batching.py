@@ -29,7 +29,8 @@ R = TypeVar("R")
 class MicroBatcher(Generic[T, R]):
     def __init__(self, name: str, fn: Callable[[list[T]], list[R]], max_size: int, max_wait_ms: float,
                  enabled: bool = True, on_batch: Callable[[str, int], None] | None = None,
-                 inline: bool = False, gather_ms: float = 0.0) -> None:
+                 inline: bool = False, gather_ms: float = 0.0,
+                 thread_setup: Callable[[], None] | None = None) -> None:
         self.name = name
         self.fn = fn
         self.max_size = max(1, max_size if enabled else 1)
@@ -44,7 +45,10 @@ class MicroBatcher(Generic[T, R]):
         self._timer: asyncio.Handle | None = None
         self._running = False
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._pool = None if inline else ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"batch-{name}")
+        # thread_setup runs once in the batch thread: per-thread state such as torch's OpenMP thread count, which a
+        # new thread does not inherit (it would start as many spinning OpenMP threads as there are cores)
+        self._pool = None if inline else ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"batch-{name}",
+                                                            initializer=thread_setup)
 
     @property
     def depth(self) -> int:

@@ -18,6 +18,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
+import torch
 
 from models.trained_actor import policy_noise
 from sim.envs import vector_to_polar
@@ -121,7 +122,7 @@ class Episodes:
         self.inline = s.step_batch_inline if s.step_batch_inline is not None else isinstance(store, SqliteStore)
         self.batcher: MicroBatcher[StepJob, StepOutcome] = MicroBatcher(
             "step", self.act_batch, s.step_batch_size, s.step_batch_wait_ms, s.batching, telemetry.batch,
-            inline=self.inline)
+            inline=self.inline, thread_setup=functools.partial(torch.set_num_threads, s.torch_threads))
         # A step's read of its episode is batched too: every step request read in one loop iteration fetches its
         # episode in one store call (one round trip to PostgreSQL instead of one per request)
         self.reads: MicroBatcher[str, EpisodeRecord | None] = MicroBatcher(

@@ -12,6 +12,7 @@ worse than the classical route (``models.costmap_planner.shortfall``) or has no 
 
 from __future__ import annotations
 
+import functools
 import secrets
 import time
 import uuid
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import torch
 
 from models.costmap_planner import GridRoute, plan_on_grid, shortfall
 from models.diffusion.planner import PlanSamples
@@ -154,7 +156,7 @@ class Planning:
         self._routes: dict[int, tuple[np.ndarray, np.ndarray, ByteBoundedCache]] = {}  # see ``route_cache``
         self.batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
             "plan", self.plan_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, telemetry.batch,
-            gather_ms=s.plan_batch_gather_ms)
+            gather_ms=s.plan_batch_gather_ms, thread_setup=functools.partial(torch.set_num_threads, s.torch_threads))
 
     def route_cache(self, job: PlanJob) -> tuple[np.ndarray, ByteBoundedCache]:
         """The classical planner's blocked pixels on a job's grid (obstacles with their clearance, the impassable

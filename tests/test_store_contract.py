@@ -266,3 +266,20 @@ def test_purge_applies_the_ages_then_the_caps(store: Store) -> None:
     assert store.counts() == {"costmaps": 0, "plans": 2, "episodes": 3}
     gone = store.purge(now + timedelta(hours=1), now + timedelta(hours=1), 10, 10)
     assert (gone.plans, gone.episodes) == (2, 3) and store.check() is None
+
+
+def test_synchronous_commit_off_applies_to_the_stores_sessions_only(postgres: LocalPostgres) -> None:
+    relaxed, default = PostgresStore(postgres.url, synchronous_commit=False), PostgresStore(postgres.url)
+    try:
+        assert relaxed._one("SHOW synchronous_commit") == ("off",)
+        assert default._one("SHOW synchronous_commit") == ("on",)
+    finally:
+        relaxed.close()
+        default.close()
+
+
+def test_a_postgres_url_that_cannot_be_reached_is_one_clear_error() -> None:
+    from service.store import StoreError
+
+    with pytest.raises(StoreError, match=r"cannot open the store postgresql://drp:\*\*\*@127\.0\.0\.1:9/x"):
+        PostgresStore("postgresql://drp:secret@127.0.0.1:9/x?connect_timeout=1")

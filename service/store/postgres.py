@@ -88,6 +88,9 @@ class PostgresStore:
         self._closed = threading.Event()
         self._bodies = EpisodeBodies()
         try:
+            # one connection first: its error says what is wrong (refused, unknown host, bad password), where the
+            # pool would retry for its whole timeout and then only say that it timed out
+            psycopg.connect(url, connect_timeout=10).close()
             # synchronous_commit=off (DRP_STORE_SYNCHRONOUS_COMMIT=false) for this service's sessions only
             options = {} if synchronous_commit else {"options": "-c synchronous_commit=off"}
             self._pool = ConnectionPool(url, min_size=1, max_size=max(1, pool_size), open=False,

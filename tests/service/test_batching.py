@@ -98,3 +98,25 @@ def test_micro_batcher_gathers_the_clients_it_answered() -> None:
     assert asyncio.run(closed_loop(1000.0)) == [4, 4, 4]
     assert min(asyncio.run(closed_loop(0.0))) < 4
     assert asyncio.run(lone())
+
+
+def test_the_batch_thread_is_set_up_before_its_first_batch() -> None:
+    """A batch thread gets ``thread_setup`` (the service sets torch's thread count there: a new thread does not
+    inherit it, and its OpenMP threads spun on every core) once, in that same thread, before it runs a batch."""
+    import asyncio
+    import threading
+
+    from service.batching import MicroBatcher
+
+    setups: list[str] = []
+
+    async def run() -> list[str]:
+        b = MicroBatcher("t", lambda items: [threading.current_thread().name for _ in items], max_size=4,
+                         max_wait_ms=0, thread_setup=lambda: setups.append(threading.current_thread().name))
+        await b.start()
+        names = [await b.submit(k) for k in range(3)]
+        await b.stop()
+        return names
+
+    names = asyncio.run(run())
+    assert setups == names[:1] and set(names) == {setups[0]} and setups[0] != threading.current_thread().name
