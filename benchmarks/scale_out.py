@@ -277,8 +277,41 @@ def store_costs(store: Store) -> dict[str, float]:
             "costmap version check": _time(lambda: store.costmap_version("none"), 500)}
 
 
+def thread_costs() -> dict[str, float]:
+    """µs of wall and of CPU per pass of an actor-sized MLP (32 rows) in a new thread, with and without torch's
+    thread count set in that thread (what the batch threads now do): the CPU beyond the wall is OpenMP spinning."""
+    import threading
+
+    import torch
+
+    torch.set_num_threads(1)
+    net = torch.nn.Sequential(torch.nn.Linear(37, 256), torch.nn.ReLU(), torch.nn.Linear(256, 256), torch.nn.ReLU(),
+                              torch.nn.Linear(256, 4))
+    x = torch.zeros(32, 37)
+    out: dict[str, float] = {}
+
+    def run(label: str, setup: bool) -> None:
+        if setup:
+            torch.set_num_threads(1)
+        c0, t0 = time.thread_time(), time.perf_counter()
+        with torch.inference_mode():
+            for _ in range(2000):
+                net(x)
+        out[f"{label}: wall"] = (time.perf_counter() - t0) / 2000 * 1e6
+        out[f"{label}: CPU of the process"] = 0.0  # filled below from the process clock
+        out[f"{label}: CPU of the thread"] = (time.thread_time() - c0) / 2000 * 1e6
+
+    for label, setup in (("thread without setup", False), ("thread with setup", True)):
+        p0 = time.process_time()
+        t = threading.Thread(target=run, args=(label, setup))
+        t.start()
+        t.join()
+        out[f"{label}: CPU of the process"] = (time.process_time() - p0) / 2000 * 1e6
+    return out
+
+
 def costs_part() -> dict[str, dict[str, float]]:
-    out = {}
+    out: dict[str, dict[str, float]] = {"threads": thread_costs()}
     with tempfile.TemporaryDirectory() as d:
         sqlite = SqliteStore(Path(d) / "service.sqlite3")
         out["sqlite"] = store_costs(sqlite)
@@ -336,6 +369,10 @@ def tables(runs: list[dict]) -> str:
                          f"{_median(clients, name, 'paced', 'p99_ms'):.2f} |")
         lines.append("")
     costs = [r["costs"] for r in runs if "costs" in r]
+    if costs and "threads" in costs[0]:
+        lines += ["| actor-sized MLP pass, 32 rows, in a new thread | µs |", "|---|---|"]
+        lines += [f"| {n} | {_median(costs, 'threads', n):,.0f} |" for n in costs[0]["threads"]]
+        lines.append("")
     if costs:
         names = list(costs[0]["sqlite"])
         lines += ["| store call (in-process) | SQLite µs ↓ | PostgreSQL µs ↓ |", "|---|---|---|"]
@@ -367,9 +404,12 @@ def main() -> int:
     table = tables(runs)
     print(f"\n{args.repeats} repeats of {args.seconds:g} s per row; medians\n\n{table}")
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "runs.json").write_text(json.dumps(runs, indent=1))
-    (args.out / "table.md").write_text(f"`python benchmarks/scale_out.py --seconds {args.seconds:g} --repeats "
-                                       f"{args.repeats}` ({datetime.now(UTC):%Y-%m-%d}; medians)\n\n{table}")
+    name = "" if len(parts) == 3 else "_" + "_".join(parts)  # a partial run does not replace the full tables
+    only = "".join(f" --only {p}" for p in parts) if name else ""
+    (args.out / f"runs{name}.json").write_text(json.dumps(runs, indent=1))
+    (args.out / f"table{name}.md").write_text(f"`python benchmarks/scale_out.py --seconds {args.seconds:g} --repeats "
+                                              f"{args.repeats}{only}` ({datetime.now(UTC):%Y-%m-%d}; medians)"
+                                              f"\n\n{table}")
     return 0
 
 
