@@ -1,11 +1,12 @@
 """Learning curves of the RL-only baselines against the low level's env-step budget (issue 13 item 4).
 
-    python benchmarks/rl_only_curves.py [--runs models/checkpoints/in_progress] [--domain prisoner_escape]
+    python benchmarks/rl_only_curves.py [--runs out/narco_rl_fair] [--domain prisoner_escape]
 
-Reads the training logs (``<domain>_{sac,ddpg}_rl_{global,local}_log.csv``) from ``--runs`` (falling back to the
-shipped ones in models/checkpoints), and the low level's manifests for its budget, and writes
-``benchmarks/results/rl_only_curves/<domain>.png`` (success and detections per training episode against env-steps,
-the low level's budget marked) and ``<domain>.md`` (each run's env-steps so far, as a share of that budget).
+Reads the training logs (``<domain>_{sac,ddpg}_rl_{global,local}_log.csv``) from ``--runs`` (default, and where a
+log is missing there: the shipped ones in models/checkpoints; a run still training writes its own folder), and the
+low level's manifests for its budget, and writes ``benchmarks/results/rl_only_curves/<domain>.png`` (success and
+detections per training episode against env-steps, the low level's budget marked) and ``<domain>.md`` (each run's
+env-steps so far, as a share of that budget).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--runs", type=Path, default=SHIPPED / "in_progress")
+    p.add_argument("--runs", type=Path, default=SHIPPED)
     p.add_argument("--domain", default="prisoner_escape")
     a = p.parse_args(argv)
     out = ROOT / "benchmarks" / "results" / "rl_only_curves"

@@ -14,6 +14,7 @@ retried with backoff, a bounded number of times.
 from __future__ import annotations
 
 import asyncio
+import http.client
 import io
 import json
 import time
@@ -39,6 +40,7 @@ from service.schemas.episode import (
 from service.schemas.path import PathScore, PathScoreRequest
 from service.schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
 
+from .keepalive import KeepAliveConnection
 from .streams import AsyncStepStream, StepStream
 
 M = TypeVar("M", bound=BaseModel)
@@ -160,6 +162,8 @@ class PlannerClient(_Base):
                  retries: int = 3, backoff: float = 0.2, transport: httpx.BaseTransport | None = None) -> None:
         super().__init__(base_url, api_key, retries, backoff)
         self._http = httpx.Client(base_url=self.base_url, timeout=timeout, headers=self.headers, transport=transport)
+        # the stepping calls on a lighter connection (clients.keepalive), unless a custom transport is to be used
+        self._fast = KeepAliveConnection(self.base_url, self.headers, timeout) if transport is None else None
 
     def __enter__(self) -> PlannerClient:
         return self
@@ -169,6 +173,25 @@ class PlannerClient(_Base):
 
     def close(self) -> None:
         self._http.close()
+        if self._fast is not None:
+            self._fast.close()
+
+    def _post_json(self, path: str, body: bytes) -> httpx.Response:
+        """A POST of a JSON body on the keep-alive connection, with the same retries and errors as ``_request``."""
+        if self._fast is None:
+            return self._request("POST", path, content=body, headers=_JSON)
+        for attempt in range(self.retries + 1):
+            response, error = None, None
+            try:
+                status, data = self._fast.post(path, body)
+                response = httpx.Response(status, content=data)
+            except (OSError, http.client.HTTPException) as exc:
+                error = httpx.TransportError(f"{type(exc).__name__}: {exc}")
+            outcome = self._settle(attempt, response, error)
+            if isinstance(outcome, httpx.Response):
+                return outcome
+            time.sleep(outcome)
+        raise AssertionError("unreachable")
 
     def _request(self, method: str, path: str, **kw: Any) -> httpx.Response:
         for attempt in range(self.retries + 1):
@@ -307,13 +330,13 @@ class PlannerClient(_Base):
                          json=_switch_body(plan_id, waypoint_index))
 
     def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
-        return self._get(StepResponse, "POST", f"/v1/episodes/{episode_id}/step",
-                         json={"observation": [float(v) for v in observation]})
+        body = json.dumps({"observation": [float(v) for v in observation]}).encode()
+        return StepResponse.model_validate_json(self._post_json(f"/v1/episodes/{episode_id}/step", body).content)
 
     def step_many(self, steps: Sequence[StepEntry]) -> list[EpisodeStepResult]:
         """Many episodes' steps in one call: (episode_id, observation) pairs -> one result each, in order; an
         entry's error (404, 409, 422) is its result's ``error``, not an exception (``result_of`` raises it)."""
-        r = self._request("POST", "/v1/episodes/step", content=_step_many_body(steps), headers=_JSON)
+        r = self._post_json("/v1/episodes/step", _step_many_body(steps))
         return StepManyResponse.model_validate_json(r.content).results
 
     def stream(self, open_timeout: float = 10.0) -> StepStream:

@@ -21,6 +21,7 @@ from clients import (
     PlannerClient,
     PreconditionFailedError,
     ValidationError,
+    result_of,
 )
 from service.app import create_app
 from service.config import Settings
@@ -277,3 +278,22 @@ def test_async_stream_keeps_the_order_of_its_messages(server: str) -> None:
             return [a.step.step for a in answers]
 
     assert asyncio.run(run()) == [t + 1 for t in range(5) for _ in range(4)]
+
+
+def test_the_stepping_connection_outlives_the_servers_keep_alive(server: str) -> None:
+    """step and step_many use one kept-alive connection (clients.keepalive); when the server closes it while idle
+    (uvicorn: after 5 s), the next call opens another instead of failing."""
+    wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
+    with PlannerClient(server, api_key="k") as c:
+        eid = c.create_episode("prisoner_escape", waypoints=wps, seed=1).episode_id
+        assert c.step(eid, _walk_obs(0)).step == 1
+        first = c._fast._conn
+        time.sleep(5.5)
+        assert c.step_many([(eid, _walk_obs(1))])[0].step.step == 2
+        assert c.step(eid, _walk_obs(2)).step == 3 and c._fast._conn is not first
+        twice = c.step_many([(eid, _walk_obs(3)), (eid, _walk_obs(3))])
+        assert [t.status for t in twice] == [200, 409]
+        with pytest.raises(ConflictError):  # result_of raises an entry's error as step would
+            result_of(twice[1])
+        with pytest.raises(NotFoundError):  # and step's own errors are typed through this connection too
+            c.step("0" * 32, _walk_obs(0))
