@@ -134,6 +134,14 @@ def step_many(url: str, eps: list[str], seconds: float) -> float:
         return _closed_loop(seconds, lambda k: len(c.step_many([(e, _observation(k)) for e in eps])))
 
 
+def step_many_httpx(url: str, eps: list[str], seconds: float) -> float:
+    """As ``step_many``, through httpx (a custom transport turns the client's keep-alive connection off)."""
+    import httpx
+
+    with PlannerClient(url, transport=httpx.HTTPTransport()) as c:
+        return _closed_loop(seconds, lambda k: len(c.step_many([(e, _observation(k)) for e in eps])))
+
+
 def step_many_two(url: str, eps: list[str], seconds: float) -> float:
     async def run() -> float:
         async with AsyncPlannerClient(url) as c:
@@ -220,6 +228,7 @@ def paced(url: str, eps: list[str], seconds: float, rate: float = 2000.0) -> dic
 
 WAYS = {"per_step": ("one call per step (async client, 32 at once)", per_step),
         "step_many": ("step_many, 32 per call", step_many),
+        "step_many_httpx": ("step_many, 32 per call, through httpx", step_many_httpx),
         "step_many_two": ("step_many, two calls of 16 in flight", step_many_two),
         "stream": ("stream, 32 per round", stream),
         "stream_two": ("stream, two sockets of 16", stream_two)}
