@@ -13,8 +13,8 @@ import json
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
-from datetime import datetime
-from typing import Protocol
+from datetime import UTC, datetime
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -124,6 +124,92 @@ def listing(domain: str | None, domain_column: str, after: tuple[str, str] | Non
         clauses.append(f"(created_at, id) < ({mark}, {mark})")
         args.extend(after)
     return ("WHERE " + " AND ".join(clauses)) if clauses else "", args
+
+
+# ---------------------------------------------------------------------------------------------- costmap writes
+# Both backends run the same costmap writes, inside the caller's transaction and lock (SQLite: the writers' flock;
+# PostgreSQL: the costmap's advisory lock). ``db`` is the open connection (sqlite3's and psycopg's both have
+# ``execute(sql, args)``); ``mark`` is the backend's parameter placeholder, "?" or "%s".
+class Connection(Protocol):
+    def execute(self, sql: Any, args: Any = ..., /) -> Any: ...
+
+
+def _sql(text: str, mark: str) -> str:
+    """A statement written with "?" placeholders, in the backend's (none of these statements holds a "?" or "%")."""
+    return text if mark == "?" else text.replace("?", mark)
+
+
+def _read_costmap(db: Connection, mark: str, cid: str) -> Costmap | None:
+    row = db.execute(_sql(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = ?", mark), (cid,)).fetchone()
+    return costmap_from_row(row) if row else None
+
+
+def first_version(db: Connection, mark: str, cid: str) -> int:
+    """1, or one past the last version of a deleted costmap of that id: versions of an id never repeat, so an
+    ETag (or another worker's cached copy) of the deleted one never matches its successor."""
+    row = db.execute(_sql("SELECT value FROM meta WHERE key = ?", mark),
+                     (f"deleted_costmap_version:{cid}",)).fetchone()
+    return int(row[0]) + 1 if row else 1
+
+
+def put_costmap_row(db: Connection, mark: str, cm: Costmap, expected_version: int | None, create_only: bool,
+                    now: datetime, zones: str, grid: np.ndarray) -> Costmap:
+    """Insert, or replace when ``expected_version`` matches (None: unconditional); ``create_only`` never replaces.
+    Returns what is stored. ``zones`` and ``grid``: the costmap's, encoded (``zones_text``, ``grid_of``)."""
+    cur = db.execute(_sql("SELECT version FROM costmaps WHERE id = ?", mark), (cm.id,)).fetchone()
+    if cur is None:
+        version = first_version(db, mark, cm.id)
+        db.execute(_sql(f"INSERT INTO costmaps ({COSTMAP_COLUMNS}) VALUES (?,?,?,?,?,?,?,?,?,?)", mark),
+                   (cm.id, cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
+                    now.isoformat()))
+    else:
+        if create_only:
+            return _read_costmap(db, mark, cm.id)  # type: ignore[return-value]  # the row exists: cur was read
+        if expected_version is not None and cur[0] != expected_version:
+            raise VersionConflictError(int(cur[0]))
+        version = int(cur[0]) + 1
+        db.execute(_sql("UPDATE costmaps SET domain=?, version=?, source=?, resolution=?, rows=?, cols=?, grid=?, "
+                        "zones=?, updated_at=? WHERE id=? AND version=?", mark),
+                   (cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
+                    now.isoformat(), cm.id, cur[0]))
+    return Costmap(cm.id, cm.domain, grid, cm.resolution, version, cm.source, cm.zones, now)
+
+
+def update_costmap_row(db: Connection, mark: str, cid: str, change: Callable[[Costmap | None], Costmap]) -> Costmap:
+    """One read-modify-write: ``change`` gets the stored costmap (None if there is none) and returns what to store;
+    it may raise to refuse the write, and nothing is written then."""
+    current = _read_costmap(db, mark, cid)
+    new = change(current)
+    return put_costmap_row(db, mark, new, current.version if current else None, False, datetime.now(UTC),
+                           zones_text(new.zones), grid_of(new))
+
+
+def copy_costmap_row(db: Connection, mark: str, source: str, target: str, label: str) -> Costmap | None:
+    """A new costmap ``target`` with ``source``'s grid and zones, at its first version, in one statement (the grid
+    is copied inside the database, never decoded). None if ``target`` exists; KeyError if ``source`` does not."""
+    if db.execute(_sql("SELECT 1 FROM costmaps WHERE id = ?", mark), (target,)).fetchone() is not None:
+        return None
+    copied = db.execute(_sql(f"INSERT INTO costmaps ({COSTMAP_COLUMNS}) SELECT ?, domain, ?, ?, resolution, rows, "
+                             "cols, grid, zones, ? FROM costmaps WHERE id = ?", mark),
+                        (target, first_version(db, mark, target), label, datetime.now(UTC).isoformat(),
+                         source)).rowcount
+    if copied == 0:
+        raise KeyError(source)
+    return _read_costmap(db, mark, target)
+
+
+def delete_costmap_row(db: Connection, mark: str, cid: str, check: Callable[[int], None] | None) -> bool:
+    """False if there is none. ``check`` (If-Match) sees the stored version and raises to refuse the delete. The
+    deleted version is recorded, so that the id's next costmap starts past it (``first_version``)."""
+    row = db.execute(_sql("SELECT version FROM costmaps WHERE id = ?", mark), (cid,)).fetchone()
+    if row is None:
+        return False
+    if check is not None:
+        check(int(row[0]))
+    db.execute(_sql("DELETE FROM costmaps WHERE id = ?", mark), (cid,))
+    db.execute(_sql("INSERT INTO meta VALUES (?, ?) ON CONFLICT (key) DO UPDATE SET value = excluded.value", mark),
+               (f"deleted_costmap_version:{cid}", str(row[0])))
+    return True
 
 
 # ---------------------------------------------------------------------------------------------- episodes

@@ -32,13 +32,16 @@ from .base import (
     EPISODE_STATE,
     EpisodeBodies,
     StoreError,
-    VersionConflictError,
+    copy_costmap_row,
     costmap_from_row,
+    delete_costmap_row,
     grid_of,
     listing,
+    put_costmap_row,
     step_rows,
     summary_from_row,
     trail_positions,
+    update_costmap_row,
     zones_text,
 )
 
@@ -159,37 +162,14 @@ class PostgresStore:
         return int(row[0]) if row else None
 
     def copy_costmap(self, source: str, target: str, label: str) -> Costmap | None:
-        now = datetime.now(UTC).isoformat()
         with self._pool.connection() as conn, conn.transaction():
             conn.execute(COSTMAP_LOCK, (target,))
-            if conn.execute("SELECT 1 FROM costmaps WHERE id = %s", (target,)).fetchone() is not None:
-                return None
-            copied = conn.execute(f"INSERT INTO costmaps ({COSTMAP_COLUMNS}) SELECT %s, domain, %s, %s, resolution, "
-                                  "rows, cols, grid, zones, %s FROM costmaps WHERE id = %s",
-                                  (target, self._first_version(conn, target), label, now, source)).rowcount
-            if copied == 0:
-                raise KeyError(source)
-            row = conn.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = %s", (target,)).fetchone()
-            return costmap_from_row(row)
+            return copy_costmap_row(conn, "%s", source, target, label)
 
     def delete_costmap(self, cid: str, check: Callable[[int], None] | None = None) -> bool:
         with self._pool.connection() as conn, conn.transaction():
             conn.execute(COSTMAP_LOCK, (cid,))
-            row = conn.execute("SELECT version FROM costmaps WHERE id = %s", (cid,)).fetchone()
-            if row is None:
-                return False
-            if check is not None:
-                check(int(row[0]))
-            conn.execute("DELETE FROM costmaps WHERE id = %s", (cid,))
-            conn.execute("INSERT INTO meta VALUES (%s, %s) ON CONFLICT (key) DO UPDATE SET value = excluded.value",
-                         (f"deleted_costmap_version:{cid}", str(row[0])))
-            return True
-
-    @staticmethod
-    def _first_version(conn: psycopg.Connection, cid: str) -> int:
-        """As the SQLite store's: versions of an id never repeat after a delete."""
-        row = conn.execute("SELECT value FROM meta WHERE key = %s", (f"deleted_costmap_version:{cid}",)).fetchone()
-        return int(row[0]) + 1 if row else 1
+            return delete_costmap_row(conn, "%s", cid, check)
 
     def list_costmaps(self) -> list[CostmapSummary]:
         rows = self._all("SELECT id, domain, version, source, resolution, rows, cols, zones, updated_at "
@@ -198,41 +178,16 @@ class PostgresStore:
 
     def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap]) -> Costmap:
         """As the SQLite store's: ``change`` sees the stored costmap, under the costmap's lock, and may raise."""
-        now = datetime.now(UTC)
         with self._pool.connection() as conn, conn.transaction():
             conn.execute(COSTMAP_LOCK, (cid,))
-            row = conn.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = %s", (cid,)).fetchone()
-            current = costmap_from_row(row) if row else None
-            new = change(current)
-            return self._put_locked(conn, new, current.version if current else None, False, now)
+            return update_costmap_row(conn, "%s", cid, change)
 
     def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
         now = datetime.now(UTC)
         with self._pool.connection() as conn, conn.transaction():
             conn.execute(COSTMAP_LOCK, (cm.id,))
-            return self._put_locked(conn, cm, expected_version, create_only, now)
-
-    def _put_locked(self, conn: psycopg.Connection, cm: Costmap, expected_version: int | None, create_only: bool,
-                    now: datetime) -> Costmap:
-        grid, zones = grid_of(cm), zones_text(cm.zones)
-        cur = conn.execute("SELECT version FROM costmaps WHERE id = %s", (cm.id,)).fetchone()
-        if cur is None:
-            version = self._first_version(conn, cm.id)
-            conn.execute(f"INSERT INTO costmaps ({COSTMAP_COLUMNS}) VALUES (%s,%s,%s,%s,%s,%s,%s,%s,%s,%s)",
-                         (cm.id, cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
-                          now.isoformat()))
-        else:
-            if create_only:
-                row = conn.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = %s", (cm.id,)).fetchone()
-                return costmap_from_row(row)
-            if expected_version is not None and cur[0] != expected_version:
-                raise VersionConflictError(int(cur[0]))
-            version = int(cur[0]) + 1
-            conn.execute("UPDATE costmaps SET domain=%s, version=%s, source=%s, resolution=%s, rows=%s, cols=%s, "
-                         "grid=%s, zones=%s, updated_at=%s WHERE id=%s AND version=%s",
-                         (cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
-                          now.isoformat(), cm.id, cur[0]))
-        return Costmap(cm.id, cm.domain, grid, cm.resolution, version, cm.source, cm.zones, now)
+            return put_costmap_row(conn, "%s", cm, expected_version, create_only, now, zones_text(cm.zones),
+                                   grid_of(cm))
 
     # ------------------------------------------------------------------ plans
     def put_plans(self, plans: list[PlanRecord]) -> None:

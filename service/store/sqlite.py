@@ -20,21 +20,22 @@ from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
-import numpy as np
-
 from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
 from .base import (
     COSTMAP_COLUMNS,
     EPISODE_STATE,
     EpisodeBodies,
     StoreError,
-    VersionConflictError,
+    copy_costmap_row,
     costmap_from_row,
+    delete_costmap_row,
     grid_of,
     listing,
+    put_costmap_row,
     step_rows,
     summary_from_row,
     trail_positions,
+    update_costmap_row,
     zones_text,
 )
 
@@ -206,39 +207,15 @@ class SqliteStore:
         return int(row[0]) if row else None
 
     def copy_costmap(self, source: str, target: str, label: str) -> Costmap | None:
-        """A new costmap ``target`` with ``source``'s grid and zones, at its first version, in one statement (the
-        grid is copied inside SQLite, never decoded). None if ``target`` exists already; KeyError if ``source`` does
-        not."""
-        now = datetime.now(UTC).isoformat()
+        """``base.copy_costmap_row`` under the writers' lock."""
         with self._write(transaction=True) as db:
-            if db.execute("SELECT 1 FROM costmaps WHERE id = ?", (target,)).fetchone() is not None:
-                return None
-            copied = db.execute("INSERT INTO costmaps SELECT ?, domain, ?, ?, resolution, rows, cols, grid, zones, ? "
-                                "FROM costmaps WHERE id = ?",
-                                (target, self._first_version(target), label, now, source)).rowcount
-            if copied == 0:
-                raise KeyError(source)
-            return costmap_from_row(db.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = ?",
-                                               (target,)).fetchone())
+            return copy_costmap_row(db, "?", source, target, label)
 
     def delete_costmap(self, cid: str, check: Callable[[int], None] | None = None) -> bool:
         """False if there is none. ``check`` (If-Match) sees the stored version inside the same transaction and
         raises to refuse the delete."""
         with self._write(transaction=True) as db:
-            row = db.execute("SELECT version FROM costmaps WHERE id = ?", (cid,)).fetchone()
-            if row is None:
-                return False
-            if check is not None:
-                check(int(row[0]))
-            db.execute("DELETE FROM costmaps WHERE id = ?", (cid,))
-            db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (f"deleted_costmap_version:{cid}", str(row[0])))
-            return True
-
-    def _first_version(self, cid: str) -> int:
-        """1, or one past the last version of a deleted costmap of that id: versions of an id never repeat, so an
-        ETag (or another worker's cached copy) of the deleted one never matches its successor."""
-        row = self._db.execute("SELECT value FROM meta WHERE key = ?", (f"deleted_costmap_version:{cid}",)).fetchone()
-        return int(row[0]) + 1 if row else 1
+            return delete_costmap_row(db, "?", cid, check)
 
     def list_costmaps(self) -> list[CostmapSummary]:
         """Every costmap's metadata and zones; the grids stay on disk (one is 8 MB at 1000 x 1000)."""
@@ -252,42 +229,15 @@ class SqliteStore:
         (None if there is none) and returns what to store. Two writers can therefore never both start from the
         same version, with or without If-Match. ``change`` may raise to refuse the write (an If-Match that the
         stored version does not satisfy: ``service.costmaps.IfMatch``), and nothing is written then."""
-        now = datetime.now(UTC)
         with self._write(transaction=True) as db:
-            row = db.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = ?", (cid,)).fetchone()
-            current = costmap_from_row(row) if row else None
-            new = change(current)
-            return self._put_costmap_locked(new, current.version if current else None, False, now,
-                                            zones_text(new.zones), grid_of(new))
+            return update_costmap_row(db, "?", cid, change)
 
     def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
         """Insert, or replace when ``expected_version`` matches (None: unconditional). Returns what was stored."""
         now = datetime.now(UTC)
         zones, grid = zones_text(cm.zones), grid_of(cm)
-        with self._write(transaction=True):  # the version check and the write as one transaction
-            return self._put_costmap_locked(cm, expected_version, create_only, now, zones, grid)
-
-    def _put_costmap_locked(self, cm: Costmap, expected_version: int | None, create_only: bool, now: datetime,
-                            zones: str, grid: np.ndarray) -> Costmap:
-        cur = self._db.execute("SELECT version FROM costmaps WHERE id = ?", (cm.id,)).fetchone()
-        if cur is None:
-            version = self._first_version(cm.id)
-            self._db.execute("INSERT INTO costmaps VALUES (?,?,?,?,?,?,?,?,?,?)",
-                             (cm.id, cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(),
-                              zones, now.isoformat()))
-        else:
-            if create_only:
-                return costmap_from_row(self._db.execute(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = ?",
-                                                             (cm.id,)).fetchone())
-            if expected_version is not None and cur[0] != expected_version:
-                raise VersionConflictError(cur[0])
-            version = cur[0] + 1
-            self._db.execute(
-                "UPDATE costmaps SET domain=?, version=?, source=?, resolution=?, rows=?, cols=?, grid=?, "
-                "zones=?, updated_at=? WHERE id=? AND version=?",
-                (cm.domain, version, cm.source, cm.resolution, *grid.shape, grid.tobytes(), zones,
-                 now.isoformat(), cm.id, cur[0]))
-        return Costmap(cm.id, cm.domain, grid, cm.resolution, version, cm.source, cm.zones, now)
+        with self._write(transaction=True) as db:  # the version check and the write as one transaction
+            return put_costmap_row(db, "?", cm, expected_version, create_only, now, zones, grid)
 
     # ------------------------------------------------------------------ plans and episodes
     def put_plans(self, plans: list[PlanRecord]) -> None:
