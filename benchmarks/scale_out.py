@@ -27,7 +27,7 @@ import sys
 import tempfile
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Awaitable, Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 from datetime import UTC, datetime
@@ -110,27 +110,32 @@ def _closed_loop(seconds: float, round_: Callable[[int], int]) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def per_step(url: str, eps: list[str], seconds: float) -> float:
+def _async_loops(url: str, parts: list[list[str]], seconds: float,
+                 loop: Callable[[AsyncPlannerClient, list[str], Callable[[], bool]], Awaitable[int]]) -> float:
+    """Steps/s of ``loop(client, part, running)`` run concurrently for each part, on one async client."""
     async def run() -> float:
         async with AsyncPlannerClient(url) as c:
-            done = 0
             t0 = time.perf_counter()
-
-            async def one(e: str) -> None:
-                nonlocal done
-                k = 0
-                while time.perf_counter() - t0 < seconds:
-                    await c.step(e, _observation(k))
-                    done, k = done + 1, k + 1
-
-            await asyncio.gather(*(one(e) for e in eps))
-            return done / (time.perf_counter() - t0)
+            done = await asyncio.gather(*(loop(c, part, lambda: time.perf_counter() - t0 < seconds)
+                                          for part in parts))
+            return sum(done) / (time.perf_counter() - t0)
 
     return asyncio.run(run())
 
 
-def step_many(url: str, eps: list[str], seconds: float) -> float:
-    with PlannerClient(url) as c:
+def per_step(url: str, eps: list[str], seconds: float) -> float:
+    async def one(c: AsyncPlannerClient, part: list[str], running: Callable[[], bool]) -> int:
+        k = 0
+        while running():
+            await c.step(part[0], _observation(k))
+            k += 1
+        return k
+
+    return _async_loops(url, [[e] for e in eps], seconds, one)
+
+
+def step_many(url: str, eps: list[str], seconds: float, client: PlannerClient | None = None) -> float:
+    with client or PlannerClient(url) as c:
         return _closed_loop(seconds, lambda k: len(c.step_many([(e, _observation(k)) for e in eps])))
 
 
@@ -138,27 +143,18 @@ def step_many_httpx(url: str, eps: list[str], seconds: float) -> float:
     """As ``step_many``, through httpx (a custom transport turns the client's keep-alive connection off)."""
     import httpx
 
-    with PlannerClient(url, transport=httpx.HTTPTransport()) as c:
-        return _closed_loop(seconds, lambda k: len(c.step_many([(e, _observation(k)) for e in eps])))
+    return step_many(url, eps, seconds, PlannerClient(url, transport=httpx.HTTPTransport()))
 
 
 def step_many_two(url: str, eps: list[str], seconds: float) -> float:
-    async def run() -> float:
-        async with AsyncPlannerClient(url) as c:
-            done = 0
-            t0 = time.perf_counter()
+    async def half(c: AsyncPlannerClient, part: list[str], running: Callable[[], bool]) -> int:
+        done = k = 0
+        while running():
+            done += len(await c.step_many([(e, _observation(k)) for e in part]))
+            k += 1
+        return done
 
-            async def half(part: list[str]) -> None:
-                nonlocal done
-                k = 0
-                while time.perf_counter() - t0 < seconds:
-                    done += len(await c.step_many([(e, _observation(k)) for e in part]))
-                    k += 1
-
-            await asyncio.gather(half(eps[:16]), half(eps[16:]))
-            return done / (time.perf_counter() - t0)
-
-    return asyncio.run(run())
+    return _async_loops(url, [eps[:16], eps[16:]], seconds, half)
 
 
 def stream(url: str, eps: list[str], seconds: float) -> float:
@@ -167,23 +163,15 @@ def stream(url: str, eps: list[str], seconds: float) -> float:
 
 
 def stream_two(url: str, eps: list[str], seconds: float) -> float:
-    async def run() -> float:
-        async with AsyncPlannerClient(url) as c:
-            done = 0
-            t0 = time.perf_counter()
+    async def half(c: AsyncPlannerClient, part: list[str], running: Callable[[], bool]) -> int:
+        done = k = 0
+        async with c.stream() as s:
+            while running():
+                done += len(await s.step_many([(e, _observation(k)) for e in part]))
+                k += 1
+        return done
 
-            async def half(part: list[str]) -> None:
-                nonlocal done
-                async with c.stream() as s:
-                    k = 0
-                    while time.perf_counter() - t0 < seconds:
-                        done += len(await s.step_many([(e, _observation(k)) for e in part]))
-                        k += 1
-
-            await asyncio.gather(half(eps[:16]), half(eps[16:]))
-            return done / (time.perf_counter() - t0)
-
-    return asyncio.run(run())
+    return _async_loops(url, [eps[:16], eps[16:]], seconds, half)
 
 
 def paced(url: str, eps: list[str], seconds: float, rate: float = 2000.0) -> dict[str, float]:

@@ -19,21 +19,20 @@ server. Needs ``wrk`` on the PATH (Debian: ``apt-get install wrk``).
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import shutil
-import socket
 import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import httpx
-
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+
+from deploy.local import ServiceProcess  # noqa: E402  (run as a script from the repository)
+
 PACE_MS = 12.0
 
 
@@ -45,37 +44,21 @@ class Run:
     errors: int
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def server(batching: bool, workers: int = 1) -> ServiceProcess:
+    """A fresh server with a temporary store, ready (stop it with ``close``)."""
+    started = ServiceProcess(Path(tempfile.mkdtemp(prefix="drp-bench-")), workers,
+                             DRP_BATCHING=str(batching).lower())
+    try:
+        started.wait_ready()
+    except (RuntimeError, TimeoutError):
+        close(started)
+        raise
+    return started
 
 
-class Server:
-    def __init__(self, batching: bool, workers: int = 1) -> None:
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.data = tempfile.mkdtemp(prefix="drp-bench-")
-        env = {**os.environ, "DRP_BATCHING": str(batching).lower(), "DRP_DATA_DIR": self.data}
-        self.proc = subprocess.Popen([sys.executable, "-m", "service", "--port", str(self.port), "--workers",
-                                      str(workers)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.time() + 180
-        while time.time() < deadline:
-            try:
-                if httpx.get(self.url + "/readyz", timeout=1).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                time.sleep(0.3)
-        self.close()
-        raise RuntimeError("the service did not start")
-
-    def close(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-        shutil.rmtree(self.data, ignore_errors=True)
+def close(started: ServiceProcess) -> None:
+    started.stop()
+    shutil.rmtree(started.log.parent, ignore_errors=True)
 
 
 def _ms(text: str) -> float:
@@ -117,29 +100,29 @@ def main() -> int:
         if args.only != "steps":
             at32 = {}
             for batching in (True, False):
-                server = Server(batching)
+                srv = server(batching)
                 try:
                     for c in (1, 8, 32):
-                        run = wrk(server.url, HERE / "wrk" / "plan.lua", 1, c, args.seconds)
+                        run = wrk(srv.url, HERE / "wrk" / "plan.lua", 1, c, args.seconds)
                         rows.setdefault(f"plans, {c} client(s), batching {'on' if batching else 'off'}",
                                         []).append(run)
                         if c == 32:
                             at32[batching] = run.rate
                 finally:
-                    server.close()
+                    close(srv)
             plan_ratio.append(at32[True] / at32[False])
         if args.only != "plans":
             for workers, batching in ((1, True), (1, False), (2, True)):
-                server = Server(batching, workers)
+                srv = server(batching, workers)
                 try:
                     for delay, label in ((0.0, "closed loop"), (PACE_MS, f"paced {PACE_MS:g} ms")):
-                        script = step_script(server.url, delay)
-                        run = wrk(server.url, script, 32, 32, args.seconds)
+                        script = step_script(srv.url, delay)
+                        run = wrk(srv.url, script, 32, 32, args.seconds)
                         script.unlink()
                         rows.setdefault(f"steps, 32 episodes, {label}, {workers} worker(s), batching "
                                         f"{'on' if batching else 'off'}", []).append(run)
                 finally:
-                    server.close()
+                    close(srv)
     print(f"\n{args.repeats} repeats of {args.seconds:g} s per row; medians\n")
     print("| load | per s | p50 ms | p99 ms | non-2xx |")
     print("|---|---|---|---|---|")

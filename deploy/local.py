@@ -37,6 +37,13 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def answers(url: str) -> bool:
+    """Whether ``url`` answers 200 now (a health check)."""
+    with contextlib.suppress(httpx.HTTPError):
+        return httpx.get(url, timeout=2).status_code == 200
+    return False
+
+
 def _wait(what: str, ready: Callable[[], bool], proc: subprocess.Popen | None, log: Path, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -110,13 +117,8 @@ class ServiceProcess:
                                          env=full_env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
                                          start_new_session=True)
 
-    def ready(self) -> bool:
-        with contextlib.suppress(httpx.HTTPError):
-            return httpx.get(self.url + "/readyz", timeout=2).status_code == 200
-        return False
-
     def wait_ready(self, timeout: float = 180.0) -> None:
-        _wait("server", self.ready, self.proc, self.log, timeout)
+        _wait("server", lambda: answers(self.url + "/readyz"), self.proc, self.log, timeout)
 
     def kill9(self) -> None:
         os.killpg(self.proc.pid, signal.SIGKILL)
@@ -160,13 +162,8 @@ class Haproxy:
             self.proc = subprocess.Popen([binary, "-db", "-f", str(self.config)], stdout=log,
                                          stderr=subprocess.STDOUT)
 
-    def ready(self) -> bool:
-        with contextlib.suppress(httpx.HTTPError):
-            return httpx.get(self.url + "/healthz", timeout=2).status_code == 200
-        return False
-
     def wait_ready(self, timeout: float = 30.0) -> None:
-        _wait("haproxy", self.ready, self.proc, self.log, timeout)
+        _wait("haproxy", lambda: answers(self.url + "/healthz"), self.proc, self.log, timeout)
 
     def stop(self) -> None:
         self.proc.terminate()

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import socket
 import threading
 import time
 
@@ -23,6 +22,7 @@ from clients import (
     ValidationError,
     result_of,
 )
+from deploy.local import free_port
 from service.app import create_app
 from service.config import Settings
 from service.schemas.plan import PlanResponse
@@ -32,15 +32,11 @@ from sim.policies.common import ObservationReader
 HIDEOUTS = [(323, 1623), (376, 1190), (909, 510)]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    port = _free_port()
+    port = free_port()
     app = create_app(Settings(data_dir=tmp_path_factory.mktemp("live"), api_key="k"))
     srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=srv.run, daemon=True)

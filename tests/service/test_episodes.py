@@ -13,6 +13,7 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 import sim
+from deploy.local import free_port
 from models.trained_actor import load_actor, policy_noise
 from service.config import Settings
 from service.served_policy import FollowerPolicy
@@ -123,12 +124,6 @@ def test_concurrent_steps_commit_together_and_a_double_step_is_refused(tmp_path)
     assert [reopened.episodes.get(e).steps for e in eids] == [1] * 8
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _serve(data_dir, port: int):
@@ -166,7 +161,7 @@ def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
     import httpx
 
     obs, path = episode_path()
-    servers = [_serve(tmp_path, _free_port()) for _ in range(2)]
+    servers = [_serve(tmp_path, free_port()) for _ in range(2)]
     try:
         urls = [f"http://127.0.0.1:{proc.args[-1]}" for proc in servers]
         eid = httpx.post(f"{urls[0]}/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()[
