@@ -25,7 +25,7 @@ from sim.envs import vector_to_polar
 
 from .batching import MicroBatcher, groups, split_rows
 from .config import Settings
-from .errors import HttpError, invalid, not_found
+from .errors import HttpError, error_body, invalid, not_found
 from .pages import make_cursor, read_cursor
 from .planning import Planning
 from .records import EpisodeRecord
@@ -105,6 +105,14 @@ def _step_answer(vector: np.ndarray, polar: np.ndarray, after: EpisodeRecord) ->
     return {"action": {"speed": float(polar[0]), "heading": float(polar[1]),
                        "vector": [float(vector[0]), float(vector[1])]},
             "waypoint_index": after.waypoint_index, "finished": after.finished, "step": after.steps}
+
+
+def _entry(eid: str, answer: dict[str, Any] | HttpError) -> dict[str, Any]:
+    """One entry of a batched step's answer, as ``EpisodeStepResult``'s JSON: its step, or its error."""
+    if isinstance(answer, HttpError):
+        return {"episode_id": eid, "status": answer.status, "step": None,
+                **error_body(answer.code, answer.message, answer.field)}
+    return {"episode_id": eid, "status": 200, "step": answer, "error": None}
 
 
 def answer_json(answer: object) -> bytes:
@@ -319,11 +327,7 @@ class Episodes:
                     answers[k] = self._answer(advance, res, row)
                 except HttpError as exc:
                     answers[k] = exc
-        # each entry as EpisodeStepResult's JSON
-        return [{"episode_id": eid, "status": 200, "step": a, "error": None} if isinstance(a, dict) else
-                {"episode_id": eid, "status": a.status, "step": None,
-                 "error": {"code": a.code, "message": a.message, "field": a.field}}
-                for eid, a in zip(ids, (answers[k] for k in range(len(ids))), strict=True)]
+        return [_entry(eid, answers[k]) for k, eid in enumerate(ids)]
 
     async def _act(self, job: StepJob) -> StepOutcome:
         """A learned policy's rows join the step micro-batch; a scripted one costs microseconds, less than the

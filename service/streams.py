@@ -25,7 +25,7 @@ from fastapi import WebSocket, WebSocketDisconnect
 from .core import Services
 from .deps import check_api_key
 from .episodes import answer_json
-from .errors import HttpError
+from .errors import HttpError, store_unavailable
 from .schemas.common import ErrorBody
 from .schemas.episode import EpisodeStep, EpisodeStepResult
 from .validation import header_values, parse_body
@@ -103,6 +103,6 @@ async def _step_group(services: Services, group: list[EpisodeStep]) -> list[str]
                                                     ["observation"] * len(group))
     except services.store.errors as exc:
         logging.getLogger("service").error("store error on the step stream: %s", exc)
-        failed = HttpError(503, "store_unavailable", f"the store {services.store.location} cannot be used ({exc})")
+        failed = store_unavailable(services.store.location, exc)  # as the HTTP routes answer it
         return [_error(s.episode_id, failed) for s in group]
     return [answer_json(r).decode() for r in results]
