@@ -83,15 +83,21 @@ class PreparedSteps:
     refused: dict[int, HttpError]
 
 
-def check_observation(dom: ServedDomain, obs: list[float], with_waypoint: bool, field_name: str) -> np.ndarray:
+def check_observations(dom: ServedDomain, observations: list[list[float]], fields: list[str],
+                       with_waypoint: bool = False) -> tuple[np.ndarray, list[int], dict[int, HttpError]]:
+    """Each observation checked (its length, finite values), all at once: the good ones as one float32 array
+    (n, size), their positions in ``observations``, and an error for each refused one, naming its field."""
     size = dom.reader.size_with_waypoint if with_waypoint else dom.reader.size
-    arr = np.asarray(obs, dtype=np.float64)
-    if arr.shape != (size,):
-        raise invalid("bad_observation", f"{field_name} must have {size} values for {dom.config.name}"
-                      f"{' with the waypoint' if with_waypoint else ''}, got {arr.size}", field_name)
-    if not np.isfinite(arr).all():
-        raise invalid("not_finite", f"{field_name} must be finite numbers", field_name)
-    return arr.astype(np.float32)
+    refused = {k: invalid("bad_observation", f"{fields[k]} must have {size} values for {dom.config.name}"
+                          f"{' with the waypoint' if with_waypoint else ''}, got {len(o)}", fields[k])
+               for k, o in enumerate(observations) if len(o) != size}
+    kept = [k for k in range(len(observations)) if k not in refused]
+    arr = np.asarray([observations[k] for k in kept], dtype=np.float64).reshape(len(kept), size)
+    finite = np.isfinite(arr).all(axis=1)
+    for k, ok in zip(kept, finite, strict=True):
+        if not ok:
+            refused[k] = invalid("not_finite", f"{fields[k]} must be finite numbers", fields[k])
+    return arr[finite].astype(np.float32), [k for k, ok in zip(kept, finite, strict=True) if ok], refused
 
 
 def _action(vector: np.ndarray, polar: np.ndarray) -> Action:
@@ -259,18 +265,9 @@ class Episodes:
         jobs, rows = [], []
         for (domain, view), idx in by_key.items():
             dom = self.served.domain(domain)
-            size = dom.reader.size
-            for k in idx:
-                if len(observations[k]) != size:
-                    refused[k] = invalid("bad_observation", f"{fields[k]} must have {size} values for "
-                                         f"{dom.config.name}, got {len(observations[k])}", fields[k])
-            idx = [k for k in idx if k not in refused]
-            obs = np.asarray([observations[k] for k in idx], dtype=np.float64).reshape(len(idx), size)
-            finite = np.isfinite(obs).all(axis=1)
-            for k, ok in zip(idx, finite, strict=True):
-                if not ok:
-                    refused[k] = invalid("not_finite", f"{fields[k]} must be finite numbers", fields[k])
-            obs, idx = obs[finite].astype(np.float32), [k for k, ok in zip(idx, finite, strict=True) if ok]
+            obs, good, bad = check_observations(dom, [observations[k] for k in idx], [fields[k] for k in idx])
+            refused.update({idx[j]: err for j, err in bad.items()})
+            idx = [idx[j] for j in good]
             if not idx:
                 continue
             eps = [episodes[k] for k in idx]
@@ -340,7 +337,10 @@ class Episodes:
     async def act(self, domain: str, view: str, observations: list[list[float]], seeds: list[int] | None = None,
                   steps: list[int] | None = None) -> list[Action]:
         dom = self.served.domain(domain)
-        arrs = np.stack([check_observation(dom, o, True, f"observations.{i}") for i, o in enumerate(observations)])
+        fields = [f"observations.{i}" for i in range(len(observations))]
+        arrs, _, refused = check_observations(dom, observations, fields, with_waypoint=True)
+        if refused:
+            raise refused[min(refused)]  # the first bad observation, as when they were checked one by one
         noise = None
         if seeds is not None:
             assert steps is not None  # the schema asks for both
