@@ -27,7 +27,6 @@ from .errors import (
     validation_handler,
 )
 from .routers import console, costmaps, domains, episodes, health, paths, plans, served_models
-from .store import store_errors
 from .telemetry import log_to_stderr
 
 
@@ -140,7 +139,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(HttpError, http_error_handler)
     app.add_exception_handler(RequestValidationError, validation_handler)
     app.add_exception_handler(StarletteHTTPException, starlette_error_handler)
-    for error in store_errors():
+    for error in app.state.services.store.errors:  # what the configured backend raises
         app.add_exception_handler(error, _store_error_handler)
     for module in (health, domains, served_models, plans, paths, costmaps, episodes):
         app.include_router(module.router)

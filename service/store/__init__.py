@@ -19,16 +19,4 @@ def open_store(settings: Settings) -> Store:
     return SqliteStore(settings.db_path)
 
 
-def store_errors() -> tuple[type[Exception], ...]:
-    """Every backend's database error: what the app answers with 503 store_unavailable."""
-    import sqlite3
-
-    errors: list[type[Exception]] = [sqlite3.DatabaseError]
-    try:
-        import psycopg
-    except ImportError:
-        return tuple(errors)
-    return (*errors, psycopg.Error)
-
-
-__all__ = ["SqliteStore", "Store", "StoreError", "VersionConflictError", "open_store", "store_errors"]
+__all__ = ["SqliteStore", "Store", "StoreError", "VersionConflictError", "open_store"]
