@@ -283,3 +283,37 @@ def test_repair_skips_only_segments_that_cannot_ask_to_move(geometry: PathGeomet
     pruned, full = geometry.repair(x.clone()), geometry.repair(x.clone(), prune=False)
     assert torch.equal(pruned, full)
     assert not torch.equal(full, x)  # the paths did need repairs
+
+
+def _project_with_torch(geometry: PathGeometry, x: torch.Tensor) -> torch.Tensor:
+    """The projection written as torch operations on the whole batch (how it was before the kernel): the oracle the
+    kernel is held to, bit for bit."""
+    upper = torch.from_numpy(geometry.upper).to(x.dtype)
+    torch.maximum(torch.minimum(x, upper), torch.tensor(-1.0, dtype=x.dtype), out=x)
+    scale = torch.tensor(geometry.scale / 2.0, dtype=x.dtype)
+    for cx, cy in geometry.circles:
+        centre = torch.tensor([cx, cy], dtype=x.dtype) / (scale * 2.0) * 2.0 - 1.0
+        d = (x - centre) * scale
+        r = d.norm(dim=2, keepdim=True)
+        pushed = centre + d / r.clamp_min(1e-6) * geometry.projection_radius / scale
+        x.copy_(torch.where(r < geometry.projection_radius, pushed, x))
+    return x
+
+
+def test_sampling_kernels_are_the_torch_operations_bit_for_bit(geometry: PathGeometry) -> None:
+    """Sampling inpaints and projects in numba kernels; training inpaints with torch (differentiable). Both must
+    give the same float32 bits, on paths around the mountain, near the target and off the map."""
+    rng = np.random.default_rng(4)
+    cells = rng.uniform(-300, 2700, size=(500, 10, 2))
+    cells[:250] = M + rng.normal(0, 200, size=(250, 10, 2))
+    x = torch.from_numpy(geometry.normalise(cells).astype(np.float32))
+    start = torch.from_numpy(rng.uniform(-1, 1, size=(500, 2)).astype(np.float32))
+    target = x[:, 7] + torch.from_numpy(rng.normal(0, 0.06, size=(500, 2)).astype(np.float32))  # some snap
+    with torch.enable_grad():
+        reference = geometry.inpaint(x.clone().requires_grad_() + 0, start, target).detach()  # the torch path
+    kernel = geometry.inpaint(x.clone(), start, target)
+    assert torch.equal(kernel, reference)
+    assert (kernel == target[:, None]).all(dim=2)[:, 1:-1].any()  # waypoints did snap
+    projected = geometry.project(kernel.clone())
+    assert torch.equal(projected, _project_with_torch(geometry, kernel.clone()))
+    assert not torch.equal(projected, kernel)  # some waypoints were inside the disc or off the map

@@ -166,6 +166,49 @@ def _project_land(x, land_distance, half_size, target, upper):
 
 
 @njit(cache=True, nogil=True)
+def _norm32(dx, dy):
+    """|(dx, dy)| of float32s as torch's vectorised norm computes it: sqrt(fma(dy, dy, dx * dx)) in float32 (the
+    fused multiply-add as float64 arithmetic, exact for float32 operands but for the final rounding)."""
+    return np.sqrt(np.float32(np.float64(dy) * np.float64(dy) + np.float64(dx * dx)))
+
+
+@njit(cache=True, nogil=True)
+def _inpaint(x, start, target, snap):
+    """``PathGeometry.inpaint`` on float32 arrays, in place, in the same float32 steps as the torch version."""
+    for b in range(x.shape[0]):
+        x[b, 0, 0], x[b, 0, 1] = start[b, 0], start[b, 1]
+        x[b, -1, 0], x[b, -1, 1] = target[b, 0], target[b, 1]
+        for k in range(x.shape[1]):
+            dx, dy = x[b, k, 0] - target[b, 0], x[b, k, 1] - target[b, 1]
+            if _norm32(dx, dy) < snap:
+                x[b, k, 0], x[b, k, 1] = target[b, 0], target[b, 1]
+        x[b, 0, 0], x[b, 0, 1] = start[b, 0], start[b, 1]
+
+
+@njit(cache=True, nogil=True)
+def _project(x, upper, centres, scale, radius, land_distance, use_land, half_size, land_target, upper64):
+    """``PathGeometry.project`` on a float32 array, in place: clamp into the map, push waypoints inside a disc out
+    to ``radius`` (the discs in order), then off land. The same float32 operations, in the same order, as torch
+    would run them on the whole batch (tested bit for bit), without one dispatch per operation and disc."""
+    lo = np.float32(-1.0)
+    tiny = np.float32(1e-6)
+    for b in range(x.shape[0]):
+        for k in range(x.shape[1]):
+            px = max(min(x[b, k, 0], upper[0]), lo)
+            py = max(min(x[b, k, 1], upper[1]), lo)
+            for c in range(centres.shape[0]):
+                dx, dy = (px - centres[c, 0]) * scale[0], (py - centres[c, 1]) * scale[1]
+                r = _norm32(dx, dy)
+                if r < radius:
+                    r = max(r, tiny)
+                    px = centres[c, 0] + dx / r * radius / scale[0]
+                    py = centres[c, 1] + dy / r * radius / scale[1]
+            x[b, k, 0], x[b, k, 1] = px, py
+    if use_land:
+        _project_land(x, land_distance, half_size, land_target, upper64)
+
+
+@njit(cache=True, nogil=True)
 def _clearance(paths, idx, frac, circles, obstacle_clearance, land, land_clearance, use_land, width, height):
     """``PathGeometry.clearance`` without materialising the (N, 100, 2) dense points: the same interpolation, the
     same distance (hypot) and the same minimum, point by point."""
@@ -240,9 +283,13 @@ class PathGeometry:
     def cells(self, normalised: np.ndarray) -> np.ndarray:
         return (np.asarray(normalised, dtype=np.float64) + 1.0) / 2.0 * self.scale
 
-    # ------------------------------------------------------------------ inpainting and constraints (torch, in place)
+    # ------------------------------------------------------------------ inpainting and constraints (in place)
     def inpaint(self, x: torch.Tensor, start: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-        """Waypoint 0 := start, last := target; snap waypoints near the target onto it (method.md §2)."""
+        """Waypoint 0 := start, last := target; snap waypoints near the target onto it (method.md §2). Training
+        needs it differentiable (torch operations); sampling runs the same float32 steps in one numba call."""
+        if not x.requires_grad and x.dtype == torch.float32:
+            _inpaint(x.numpy(), start.numpy(), target.numpy(), np.float32(self.snap_radius))
+            return x
         x[:, 0] = start
         x[:, -1] = target
         near = (x - target[:, None]).norm(dim=2, keepdim=True) < self.snap_radius
@@ -251,22 +298,14 @@ class PathGeometry:
         return x
 
     def project(self, x: torch.Tensor) -> torch.Tensor:
-        """Constraints applied at every denoising step: inside the map, waypoints out of the obstacle discs and off
-        land. (Cheaper than the reference's 10 Adam steps of guidance per step, and exact for waypoints.)"""
-        upper = torch.from_numpy(self.upper).to(x.dtype)
-        torch.maximum(torch.minimum(x, upper), torch.tensor(-1.0, dtype=x.dtype), out=x)
-        if len(self.circles):
-            scale = torch.tensor(self.scale / 2.0, dtype=x.dtype)
-            for cx, cy in self.circles:
-                centre = torch.tensor([cx, cy], dtype=x.dtype) / (scale * 2.0) * 2.0 - 1.0
-                d = (x - centre) * scale  # cells
-                r = d.norm(dim=2, keepdim=True)
-                inside = r < self.projection_radius
-                if inside.any():
-                    pushed = centre + d / r.clamp_min(1e-6) * self.projection_radius / scale
-                    x.copy_(torch.where(inside, pushed, x))
-        if self.land_distance is not None:
-            _project_land(x.numpy(), self.land_distance, self.scale / 2.0, self.land_projection, self.upper)
+        """Constraints applied at every denoising step (float32 paths): inside the map, waypoints out of the
+        obstacle discs and off land. (Cheaper than the reference's 10 Adam steps of guidance per step, and exact for
+        waypoints.)"""
+        f32 = np.float32
+        scale = (self.scale / 2.0).astype(f32)
+        centres = (self.circles.astype(f32).reshape(-1, 2) / (scale * f32(2.0)) * f32(2.0) - f32(1.0)).astype(f32)
+        _project(x.numpy(), self.upper.astype(f32), centres, scale, f32(self.projection_radius), self._land,
+                 self.land_distance is not None, self.scale / 2.0, self.land_projection, self.upper)
         return x
 
     def repair(self, x: torch.Tensor, iterations: int = 30, prune: bool = True) -> torch.Tensor:

@@ -80,17 +80,16 @@ class PathDenoiser(nn.Module):
     def forward(self, x: torch.Tensor, t: torch.Tensor, cond: torch.Tensor,
                 groups: torch.Tensor | None = None) -> torch.Tensor:
         """x (B, W, 2) noisy path -> predicted x0 (B, W, 2). ``cond`` (G, cond_dim) and ``t`` (G,) hold one row per
-        distinct condition; ``groups`` (B,) says which row each sample uses (None: G == B, or G == 1 for all).
+        distinct condition; ``groups`` (B,) says which row each sample uses (None: G == B, or G == 1 for all)."""
+        cin, scale1, shift = self.conditioning(cond, t)
+        return self.from_conditioning(x, cin, scale1, shift, groups)
+
+    @torch.jit.export
+    def conditioning(self, cond: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What depends only on (condition, timestep), per row of ``cond`` (G, cond_dim) and ``t`` (G,): the
+        condition's share of the input layer (G, hidden) and every block's FiLM (1 + scale) and shift (blocks, G,
+        hidden). The sampler computes it once for all its timesteps, before the loop, not once per step.
         Written for TorchScript too (``scripted``): no recursion, no comprehension over the blocks."""
-        b = x.shape[0]
-        if b < self.min_rows:  # small products take other kernel paths: pad so few samples compute as in a batch
-            reps = (self.min_rows + b - 1) // b
-            x = x.repeat(reps, 1, 1)
-            if groups is None and cond.shape[0] > 1:  # one condition per sample (training): the copies keep theirs
-                groups = torch.arange(b)
-            if groups is not None:
-                groups = groups.repeat(reps)
-        n = x.shape[0]
         # The condition rows always go through the same matrix shapes (padded to a multiple of MIN_ROWS), so a
         # request's result does not depend on what it was batched with.
         g = cond.shape[0]
@@ -98,16 +97,33 @@ class PathDenoiser(nn.Module):
         cond_p = torch.cat([cond, cond[-1:].expand(pad, -1)]) if pad > 0 else cond
         t_p = torch.cat([t, t[-1:].expand(pad)]) if pad > 0 else t
         c = self.cond_mlp(torch.cat([cond_p, timestep_embedding(t_p, self.time_dim)], dim=1))
-        cin = self.inp_c(cond_p)[:g]
-        if groups is not None:  # index_select: the same copy as fancy indexing, a faster kernel
-            cin = cin.index_select(0, groups)
-        h = self.inp_x(x.reshape(n, -1)) + cin
+        scales: list[torch.Tensor] = []
+        shifts: list[torch.Tensor] = []
         for block in self.blocks:
             scale1, shift = block.modulation(c)
-            scale1, shift = scale1[:g], shift[:g]
+            scales.append(scale1[:g])
+            shifts.append(shift[:g])
+        return self.inp_c(cond_p)[:g], torch.stack(scales), torch.stack(shifts)
+
+    @torch.jit.export
+    def from_conditioning(self, x: torch.Tensor, cin: torch.Tensor, scale1: torch.Tensor, shift: torch.Tensor,
+                          groups: torch.Tensor | None = None) -> torch.Tensor:
+        """x (B, W, 2) -> predicted x0, given ``conditioning``'s rows (``groups`` as in ``forward``)."""
+        b = x.shape[0]
+        if b < self.min_rows:  # small products take other kernel paths: pad so few samples compute as in a batch
+            reps = (self.min_rows + b - 1) // b
+            x = x.repeat(reps, 1, 1)
+            if groups is None and cin.shape[0] > 1:  # one condition per sample (training): the copies keep theirs
+                groups = torch.arange(b)
             if groups is not None:
-                scale1, shift = scale1.index_select(0, groups), shift.index_select(0, groups)
-            h = block(h, scale1, shift)
+                groups = groups.repeat(reps)
+        n = x.shape[0]
+        if groups is not None:  # index_select: the same copy as fancy indexing, a faster kernel
+            cin = cin.index_select(0, groups)
+            scale1, shift = scale1.index_select(1, groups), shift.index_select(1, groups)
+        h = self.inp_x(x.reshape(n, -1)) + cin
+        for i, block in enumerate(self.blocks):
+            h = block(h, scale1[i], shift[i])
         return self.out(h).view_as(x)[:b]
 
     def scripted(self) -> torch.jit.ScriptModule:

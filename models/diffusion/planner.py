@@ -66,9 +66,14 @@ class DiffusionPlanner:
                               for gen, n in zip(generators, sizes, strict=True)])
 
         x = g.inpaint(noise(), start, target)
-        for i, t in enumerate(self.scheduler.timesteps.tolist()):
-            tt = torch.full((cond.shape[0],), t, dtype=torch.long)
-            x0 = g.inpaint(self.graph(x, tt, cond, groups), start, target)
+        steps = self.scheduler.timesteps
+        k = cond.shape[0]
+        # every step's condition rows in one pass before the loop: per step, the network then only sees the samples
+        cin, scale1, shift = self.graph.conditioning(cond.repeat(len(steps), 1), steps.repeat_interleave(k))
+        for i in range(len(steps)):
+            rows = slice(i * k, (i + 1) * k)
+            x0 = g.inpaint(self.graph.from_conditioning(x, cin[rows], scale1[:, rows], shift[:, rows], groups),
+                           start, target)
             x = self.scheduler.step(x0, i, x, noise=noise() if self.scheduler.needs_noise(i) else None)
             g.project(g.inpaint(x, start, target))
         return g.repair(x)
