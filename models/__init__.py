@@ -18,9 +18,10 @@ from .diffusion.planner import DiffusionPlanner, PlanSamples
 
 
 def load_planner(domain: str, checkpoint: str | Path | None = None, num_inference_steps: int | None = None,
-                 max_resample: int = 10) -> DiffusionPlanner:
+                 max_resample: int = 10, precision: str | None = None) -> DiffusionPlanner:
     """The shipped (or a given) diffusion planner of a domain; raises CheckpointError if it is missing or bad. A
-    variant (``DomainConfig.models_from``) gets the planner of the domain it reuses, on its own (identical) map."""
+    variant (``DomainConfig.models_from``) gets the planner of the domain it reuses, on its own (identical) map.
+    ``precision``: see ``DiffusionPlanner`` (None: ``DRP_PLANNER_PRECISION``, else fp32)."""
     from sim.domains import get_domain
     from sim.world import get_world
 
@@ -40,7 +41,8 @@ def load_planner(domain: str, checkpoint: str | Path | None = None, num_inferenc
     load_into(model, tensors, path.name)
     cfg = get_domain(domain)
     scheduler = SchedulerConfig.from_manifest(manifest, config.num_train_timesteps, num_inference_steps)
-    return DiffusionPlanner(model, PathGeometry.for_domain(cfg, get_world(cfg)), scheduler, max_resample, domain)
+    return DiffusionPlanner(model, PathGeometry.for_domain(cfg, get_world(cfg)), scheduler, max_resample, domain,
+                            precision)
 
 
 @lru_cache(maxsize=8)

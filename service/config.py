@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -64,6 +65,10 @@ class Settings(BaseSettings):
     access_log: bool = Field(False, description="uvicorn's line per request (a few percent of the CPU at "
                              "thousands of steps/s; /metrics counts requests either way)")
     torch_threads: int = 1
+    planner_precision: Literal["fp32", "bf16", "auto"] = Field(
+        "auto", description="dtype of the diffusion denoiser's hidden products. bf16 passed the quality checks "
+        "(benchmarks/precision_check.py) but pays only on CPUs that multiply it natively (AMX, AVX512-BF16): "
+        "auto picks it there and fp32 elsewhere; GET /v1/domains/{name} shows the choice")
     workers: int = Field(1, ge=1, le=16, description="server processes sharing the port and the store; /metrics "
                          "then reports the worker that answers the scrape")
 

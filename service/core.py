@@ -29,7 +29,7 @@ class Services:
         torch.set_num_threads(settings.torch_threads)
         self.telemetry = Telemetry()
         self.store = open_store(settings)  # first: a store that cannot be used stops the start before any load
-        self.served = ServedModels(settings.domains, settings.bundles_dir)
+        self.served = ServedModels(settings.domains, settings.bundles_dir, settings.planner_precision)
         self.costmaps = Costmaps(settings, self.store, self.served)
         for dom in self.served.domains.values():
             self.costmaps.install_default(dom)

@@ -158,7 +158,9 @@ class ServedModels:
     """The served domains: the built-in worlds named in ``DRP_DOMAINS`` and every fitted bundle under
     ``DRP_BUNDLES_DIR``. A bundle that does not load is reported in ``problems``, not fatal; a built-in one is."""
 
-    def __init__(self, domain_names: tuple[str, ...], bundles_dir: Path | None = None) -> None:
+    def __init__(self, domain_names: tuple[str, ...], bundles_dir: Path | None = None,
+                 planner_precision: str = "fp32") -> None:
+        self.planner_precision = planner_precision
         self.domains: dict[str, ServedDomain] = {}
         self.problems: list[str] = []  # shipped models that are not served (damaged files): /readyz says degraded
         self._reload_lock = threading.Lock()
@@ -177,7 +179,7 @@ class ServedModels:
     def _load(self, cfg: DomainConfig) -> ServedDomain:
         """Everything one domain serves, loaded fresh (the planner, each view's policy, the default costmap)."""
         world = get_world(cfg)
-        planner = models.load_planner(cfg.name)
+        planner = models.load_planner(cfg.name, precision=self.planner_precision)
         policies: dict[str, ServedPolicy] = {}
         for view in ("global", "local"):
             policies[view], problem = load_policy(cfg, view)
@@ -260,6 +262,7 @@ class ServedModels:
                              summary={"metrics": manifest.get("metrics"), "command": manifest.get("command"),
                                       "training_seconds": manifest.get("training_seconds"),
                                       "inference_steps": manifest.get("inference_steps"),
+                                      "precision": dom.planner.precision,
                                       "data": {k: manifest.get("data", {}).get(k) for k in ("file", "train",
                                                                                             "val")}}))
         for view, policy in dom.policies.items():

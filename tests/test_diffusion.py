@@ -317,3 +317,23 @@ def test_sampling_kernels_are_the_torch_operations_bit_for_bit(geometry: PathGeo
     projected = geometry.project(kernel.clone())
     assert torch.equal(projected, _project_with_torch(geometry, kernel.clone()))
     assert not torch.equal(projected, kernel)  # some waypoints were inside the disc or off the map
+
+
+def test_bf16_products_stay_close_to_fp32_and_valid(monkeypatch: pytest.MonkeyPatch) -> None:
+    """bf16 rounds only the blocks' products: the paths move by cells, not hundreds, and stay valid; the fp32
+    planner's graph is untouched (its model keeps fp32 weights)."""
+    fp32 = models.load_planner("prisoner_escape", precision="fp32")
+    bf16 = models.load_planner("prisoner_escape", precision="bf16")
+    start, hideouts = (2300.0, 2200.0), np.array([(323.0, 1623.0), (376.0, 1190.0), (909.0, 510.0)])
+    a, b = fp32.sample(start, hideouts, 50, seed=4), bf16.sample(start, hideouts, 50, seed=4)
+    gap = np.abs(a.paths - b.paths)
+    assert b.valid.all() and 0 < gap.mean() < 5.0, gap.mean()
+    assert all(blk.fc1.weight.dtype == torch.float32 for blk in fp32.model.blocks)
+    assert bf16.precision == "bf16" and fp32.precision == "fp32"
+    monkeypatch.setenv("DRP_PLANNER_PRECISION", "auto")
+    monkeypatch.setattr("models.diffusion.planner.native_bf16", lambda: True)
+    assert models.load_planner("prisoner_escape").precision == "bf16"
+    monkeypatch.setattr("models.diffusion.planner.native_bf16", lambda: False)
+    assert models.load_planner("prisoner_escape").precision == "fp32"
+    with pytest.raises(ValueError, match="precision"):
+        models.load_planner("prisoner_escape", precision="fp8")

@@ -8,6 +8,7 @@ conditioning on (start, hideouts, time) reaches the quality targets at a fractio
 
 from __future__ import annotations
 
+import copy
 import math
 import warnings
 from dataclasses import asdict, dataclass
@@ -57,6 +58,15 @@ class _Block(nn.Module):
     def forward(self, h: torch.Tensor, scale1: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
         z = self.norm(h) * scale1 + shift
         return h + self.fc2(torch.nn.functional.silu(self.fc1(z)))
+
+
+class _RoundedProductsBlock(_Block):
+    """A block whose fc1 and fc2 hold another dtype (``PathDenoiser.with_products_in``): their input is rounded to
+    it, their output comes back to the residual stream's float32."""
+
+    def forward(self, h: torch.Tensor, scale1: torch.Tensor, shift: torch.Tensor) -> torch.Tensor:
+        z = self.norm(h) * scale1 + shift
+        return h + self.fc2(torch.nn.functional.silu(self.fc1(z.to(self.fc1.weight.dtype)))).to(h.dtype)
 
 
 class PathDenoiser(nn.Module):
@@ -125,6 +135,17 @@ class PathDenoiser(nn.Module):
         for i, block in enumerate(self.blocks):
             h = block(h, scale1[i], shift[i])
         return self.out(h).view_as(x)[:b]
+
+    def with_products_in(self, dtype: torch.dtype) -> PathDenoiser:
+        """A copy whose blocks' hidden products (fc1 and fc2: 95 % of a sample's FLOPs) run in ``dtype``, e.g.
+        bfloat16 where the CPU multiplies it natively (AMX, AVX512-BF16). The norms, the FiLM, the input and output
+        layers and the residual stream stay float32: only the products' inputs are rounded, once each."""
+        twin = copy.deepcopy(self)
+        for block in twin.blocks:
+            block.__class__ = _RoundedProductsBlock
+            block.fc1.to(dtype)
+            block.fc2.to(dtype)
+        return twin
 
     def scripted(self) -> torch.jit.ScriptModule:
         """This network as one TorchScript graph for sampling: the same kernels in the same order (bit-identical,

@@ -8,6 +8,7 @@ as one batch, at most ``max_resample`` times. A path that is still invalid is re
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,12 +29,38 @@ class PlanSamples:
     first_round_valid: np.ndarray  # (N,) bool: valid without resampling
 
 
+PRECISIONS = {"fp32": torch.float32, "bf16": torch.bfloat16}
+PRECISION_ENV = "DRP_PLANNER_PRECISION"  # the service's setting of the same name, and every benchmark's default
+
+
+def native_bf16() -> bool:
+    """Does this CPU multiply bfloat16 in hardware (AMX tiles or AVX512-BF16)? Without, torch emulates it, several
+    times slower than float32 (benchmarks/plan_roofline.py measures both)."""
+    return bool(torch.cpu._is_amx_tile_supported() or torch.cpu._is_avx512_bf16_supported())
+
+
+def resolve_precision(precision: str | None = None) -> str:
+    """"fp32", "bf16", or "auto" (bf16 where the CPU has it natively, else fp32); None: ``DRP_PLANNER_PRECISION``,
+    else fp32."""
+    chosen = precision or os.environ.get(PRECISION_ENV) or "fp32"
+    if chosen == "auto":
+        return "bf16" if native_bf16() else "fp32"
+    if chosen not in PRECISIONS:
+        raise ValueError(f"precision must be one of {sorted(PRECISIONS)} or 'auto', got {chosen!r}")
+    return chosen
+
+
 class DiffusionPlanner:
     def __init__(self, model: PathDenoiser, geometry: PathGeometry, scheduler: SchedulerConfig | None = None,
-                 max_resample: int = 10, domain: str = "") -> None:
-        """``scheduler``: the sampling settings (default: every training timestep, noise scale 1)."""
+                 max_resample: int = 10, domain: str = "", precision: str | None = None) -> None:
+        """``scheduler``: the sampling settings (default: every training timestep, noise scale 1). ``precision``:
+        the dtype of the denoiser's hidden products while sampling, "fp32", "bf16" (``with_products_in``) or
+        "auto" (``resolve_precision``)."""
+        precision = resolve_precision(precision)
         self.model = model.eval()
-        self.graph = model.scripted()  # what sampling calls; ``model`` stays the eager module it shares weights with
+        self.precision = precision
+        # What sampling calls: in fp32 it shares ``model``'s weights; in bf16 it is a rounded copy.
+        self.graph = (model if precision == "fp32" else model.with_products_in(PRECISIONS[precision])).scripted()
         self.geometry = geometry
         config = scheduler or SchedulerConfig(model.config.num_train_timesteps)
         if config.num_train_timesteps != model.config.num_train_timesteps:

@@ -47,3 +47,16 @@ def test_a_reload_needs_the_key_and_swaps_in_fresh_models(tmp_path) -> None:
         assert after is not before and after.planner is not before.planner  # loaded again, not the same objects
         assert [m["version"] for m in r.json()["models"]] == \
             [m["version"] for m in c.get("/v1/domains/prisoner_escape").json()["models"]]  # the same files
+
+
+def test_the_planner_precision_is_a_setting_and_is_shown(tmp_path, monkeypatch) -> None:
+    """DRP_PLANNER_PRECISION: bf16 serves the rounded planner; auto follows the CPU (here told it has no bf16)."""
+    monkeypatch.setattr("models.diffusion.planner.native_bf16", lambda: False)
+    for setting, served in (("bf16", "bf16"), ("auto", "fp32")):
+        with make_client(tmp_path / setting, planner_precision=setting, domains=("prisoner_escape",)) as c:
+            info = c.get("/v1/domains/prisoner_escape").json()
+            diffusion = next(m for m in info["models"] if m["kind"] == "diffusion")
+            assert diffusion["summary"]["precision"] == served
+            r = c.post("/v1/plan", json={"domain": "prisoner_escape", "start": [2300, 2200],
+                                         "hideouts": [[323, 1623]], "num_samples": 8, "seed": 1})
+            assert r.status_code == 200, r.text
