@@ -256,6 +256,21 @@ def line_integral(paths: np.ndarray, grid: np.ndarray, resolution: float,
 
 
 @njit(cache=True, nogil=True)
+def _chain(parent, first, last):
+    """The nodes from ``first`` along ``parent`` links to ``last`` (a search's tree: the links reach it)."""
+    n, node = 1, first
+    while node != last:
+        node = parent[node]
+        n += 1
+    out = np.empty(n, np.int64)
+    out[0] = node = first
+    for i in range(1, n):
+        node = parent[node]
+        out[i] = node
+    return out
+
+
+@njit(cache=True, nogil=True)
 def _pull(points, cost, blocked, weight, resolution, slack):
     """String pulling: from each kept point, jump to the farthest later point whose direct segment is clear and
     costs at most (1 + slack) times the stretch of path it replaces. Returns the kept indices."""
@@ -374,7 +389,7 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
     sr, sc = block_of(start)
     s = sr * cols + sc
     tp = np.array([block_of(t) for t in targets], dtype=np.int64).reshape(-1, 2)
-    chains: list[tuple[list[int], float] | None] = []
+    chains: list[tuple[np.ndarray, float] | None] = []
     if cache is None:
         dist, parent = _search(coarse, coarse_blocked, sr, sc, tp[:, 0].copy(), tp[:, 1].copy(), _MOVES, _VIA,
                                float(weight), float(step), False)
@@ -383,10 +398,7 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
             if not np.isfinite(dist[node]):
                 chains.append(None)
                 continue
-            chain = [node]
-            while chain[-1] != s:
-                chain.append(int(parent[chain[-1]]))
-            chains.append((chain[::-1], float(dist[node])))
+            chains.append((_chain(parent, node, s)[::-1], float(dist[node])))
     else:
         none = np.zeros(0, np.int64)
         for tr, tc in tp:
@@ -400,10 +412,7 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
             if not np.isfinite(dist[s]):
                 chains.append(None)
                 continue
-            chain, node = [s], int(tr) * cols + int(tc)
-            while chain[-1] != node:
-                chain.append(int(parent[chain[-1]]))
-            chains.append((chain, float(dist[s])))
+            chains.append((_chain(parent, s, int(tr) * cols + int(tc)), float(dist[s])))
     k = len(targets)
     paths = np.full((k, num_waypoints, 2), np.nan)
     reached = np.zeros(k, dtype=bool)
@@ -411,7 +420,7 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
     for t, found in enumerate(chains):
         if found is None:
             continue
-        rr, cc = np.divmod(np.array(found[0], dtype=np.int64), cols)
+        rr, cc = np.divmod(found[0], cols)
         pts = np.stack([(cc + 0.5) * step, top - (rr + 0.5) * step], axis=1)
         pts[0], pts[-1] = start, targets[t]
         if len(pts) == 1:

@@ -16,6 +16,7 @@ import functools
 import secrets
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -154,6 +155,7 @@ class Planning:
         self.costmaps = costmaps
         s = settings
         self._routes: dict[int, tuple[np.ndarray, np.ndarray, ByteBoundedCache]] = {}  # see ``route_cache``
+        self._route_thread = ThreadPoolExecutor(1, thread_name_prefix="routes")  # the only user of ``_routes``
         self.batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
             "plan", self.plan_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, telemetry.batch,
             gather_ms=s.plan_batch_gather_ms, thread_setup=functools.partial(torch.set_num_threads, s.torch_threads))
@@ -180,6 +182,9 @@ class Planning:
         scoring pass per costmap, one transaction for every plan that found a valid path. Results in the jobs'
         order; each is what the job would get alone (seeded noise per request, row-wise scoring)."""
         t0 = time.perf_counter()
+        # The classical routes run beside the diffusion pass: both spend most of their time in code that releases
+        # the interpreter (numba, torch), so a lone request's answer waits for the longer of the two, not the sum.
+        routing = self._route_thread.submit(self.classical_routes, jobs)
         samples: list[PlanSamples] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
         for key, idx in groups(id(j.dom) if j.outside is None else None for j in jobs).items():
             if key is None:
@@ -189,20 +194,10 @@ class Planning:
             for k, smp in zip(idx, results, strict=True):
                 samples[k] = smp
         t1 = time.perf_counter()
-        routes: list[tuple[GridRoute, PlanSamples] | None] = []
-        fallback_ms = []
+        routes, fallback_ms = routing.result()
         for k, job in enumerate(jobs):
-            tr = time.perf_counter()
-            if job.mode == "diffusion":
-                routes.append(None)  # asked for the diffusion planner alone: no classical route, no check
-            else:
-                blocked, fields = self.route_cache(job)
-                route = plan_on_grid(job.grid, blocked, job.resolution, job.start, job.hideouts,
-                                     job.dom.planner.num_waypoints, cache=fields)
-                routes.append((route, route_samples(job, route)))
-                if job.outside is not None:
-                    samples[k] = routes[-1][1]
-            fallback_ms.append((time.perf_counter() - tr) * 1e3)
+            if job.outside is not None:
+                samples[k] = routes[k][1]  # type: ignore[index]  # every job outside has a route
         t2 = time.perf_counter()
         scores = self.score(jobs, samples)
         ranked, records = [], []
@@ -243,6 +238,23 @@ class Planning:
         score_ms = (time.perf_counter() - t2) * 1e3
         return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs), extra, planner, reason, ms)
                 for smp, (cands, pid, extra, planner, reason), ms in zip(samples, ranked, fallback_ms, strict=True)]
+
+    def classical_routes(self, jobs: list[PlanJob]) -> tuple[list[tuple[GridRoute, PlanSamples] | None], list[float]]:
+        """The classical planner's routes of every job (None where asked for the diffusion planner alone), and the
+        milliseconds each took."""
+        routes: list[tuple[GridRoute, PlanSamples] | None] = []
+        fallback_ms = []
+        for job in jobs:
+            tr = time.perf_counter()
+            if job.mode == "diffusion":
+                routes.append(None)  # asked for the diffusion planner alone: no classical route, no check
+            else:
+                blocked, fields = self.route_cache(job)
+                route = plan_on_grid(job.grid, blocked, job.resolution, job.start, job.hideouts,
+                                     job.dom.planner.num_waypoints, cache=fields)
+                routes.append((route, route_samples(job, route)))
+            fallback_ms.append((time.perf_counter() - tr) * 1e3)
+        return routes, fallback_ms
 
     @staticmethod
     def score(jobs: list[PlanJob], samples: list[PlanSamples]) -> list[tuple[np.ndarray, np.ndarray]]:
