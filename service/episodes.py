@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import functools
-import json
 import secrets
 import uuid
 from dataclasses import dataclass, field, replace
@@ -26,6 +25,7 @@ from sim.envs import vector_to_polar
 from .batching import MicroBatcher, groups, split_rows
 from .config import Settings
 from .errors import HttpError, error_body, invalid, not_found
+from .fast_json import dumps_bytes
 from .pages import make_cursor, read_cursor
 from .planning import Planning
 from .records import EpisodeRecord
@@ -123,7 +123,7 @@ def _entry(eid: str, answer: dict[str, Any] | HttpError) -> dict[str, Any]:
 
 def answer_json(answer: object) -> bytes:
     """The step routes' answers on the wire: compact, as pydantic writes them."""
-    return json.dumps(answer, separators=(",", ":")).encode()
+    return dumps_bytes(answer)
 
 
 class Episodes:

@@ -18,6 +18,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..fast_json import dumps
 from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
 from ..schemas.costmap import Zone
 
@@ -278,6 +279,6 @@ def step_rows(updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] 
     versions = path_read_at if path_read_at is not None else [ep.path_version for _, ep in updates]
     where = positions if positions is not None else [None] * len(updates)
     return [(ep.steps, ep.waypoint_index, ep.finished, ep.path_version,
-             json.dumps(ep.body()) if ep.path_version != v else None, ep.episode_id, read_at, v, trail_entry(p),
+             dumps(ep.body()) if ep.path_version != v else None, ep.episode_id, read_at, v, trail_entry(p),
              read_at // TRAIL_CHUNK)
             for (read_at, ep), v, p in zip(updates, versions, where, strict=True)]

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from datetime import UTC, datetime
 from importlib import resources
 
+from ..fast_json import dumps
 from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
 from .base import (
     COSTMAP_COLUMNS,
@@ -198,7 +199,7 @@ class PostgresStore:
         self._count("INSERT INTO plans (id, domain, body, created_at) SELECT id, domain, body, %s "
                     "FROM unnest(%s::text[], %s::text[], %s::text[]) AS p(id, domain, body)",
                     (now, [p.plan_id for p in plans], [p.domain for p in plans],
-                     [json.dumps(p.body()) for p in plans]))
+                     [dumps(p.body()) for p in plans]))
 
     def get_plan(self, pid: str) -> PlanRecord | None:
         row = self._one("SELECT domain, body, created_at FROM plans WHERE id = %s", (pid,))
@@ -219,7 +220,7 @@ class PostgresStore:
                     "path_version = excluded.path_version, body = excluded.body, updated_at = excluded.updated_at, "
                     "created_at = excluded.created_at",
                     (e.episode_id, e.domain, e.steps, e.waypoint_index, e.finished, e.path_version,
-                     json.dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at))
+                     dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at))
 
     def get_episode(self, eid: str) -> EpisodeRecord | None:
         return self.get_episodes([eid]).get(eid)

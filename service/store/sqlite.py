@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
+from ..fast_json import dumps
 from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
 from .base import (
     COSTMAP_COLUMNS,
@@ -247,7 +248,7 @@ class SqliteStore:
         now = datetime.now(UTC).isoformat()
         with self._write(transaction=True) as db:
             db.executemany("INSERT INTO plans VALUES (?,?,?,?)",
-                           [(p.plan_id, p.domain, json.dumps(p.body()), now) for p in plans])
+                           [(p.plan_id, p.domain, dumps(p.body()), now) for p in plans])
 
     def get_plan(self, pid: str) -> PlanRecord | None:
         with self._lock:
@@ -276,7 +277,7 @@ class SqliteStore:
         with self._write() as db:
             db.execute(f"INSERT OR REPLACE INTO episodes (id, body, updated_at, created_at, domain, {EPISODE_STATE}) "
                        "VALUES (?,?,?,?,?,?,?,?,?)",
-                       (e.episode_id, json.dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at, e.domain,
+                       (e.episode_id, dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at, e.domain,
                         e.steps, e.waypoint_index, e.finished, e.path_version))
 
     def get_episode(self, eid: str) -> EpisodeRecord | None:
@@ -310,13 +311,13 @@ class SqliteStore:
         ids = [r[5] for r in rows]
         with self._write(transaction=True) as db:
             if len(set(ids)) == len(ids):  # one statement for the batch: the rows travel as one JSON array
-                won = {r[0] for r in db.execute(ADVANCE, (now, json.dumps([r[:8] for r in rows]))).fetchall()}
+                won = {r[0] for r in db.execute(ADVANCE, (now, dumps([r[:8] for r in rows]))).fetchall()}
                 done = [i in won for i in ids]
             else:  # the same episode twice in one batch: in order, so that the second sees the first
                 done = [db.execute(ADVANCE_ONE, (*row[:5], now, *row[5:8])).rowcount == 1 for row in rows]
             trails = [(r[5], r[9], r[8]) for r, ok in zip(rows, done, strict=True) if ok and r[8]]
             if trails:
-                db.execute(APPEND_TRAILS, (json.dumps(trails),))
+                db.execute(APPEND_TRAILS, (dumps(trails),))
             return done
 
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
