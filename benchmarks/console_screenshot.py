@@ -11,19 +11,17 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
-import socket
-import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import httpx
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from deploy.local import ServiceProcess  # noqa: E402  (run as a script from the repository)
+
 CHROMIUM = "/usr/bin/chromium"
 
 # the operator's steps, in the map's cells (Prisoner Escape): a roadblock across the first route, then moved
@@ -106,32 +104,14 @@ def drive(page: Any, base_url: str, api_key: str | None = None) -> dict[str, Any
     return {"copied": copied, "zoned": zoned, "planned": planned, "moved": moved, "replanned": replanned}
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextlib.contextmanager
 def served(data_dir: Path) -> Iterator[str]:
-    port = free_port()
-    env = {**os.environ, "DRP_DATA_DIR": str(data_dir)}
-    proc = subprocess.Popen([sys.executable, "-m", "service", "--port", str(port)], env=env, cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
+    server = ServiceProcess(data_dir)
     try:
-        deadline = time.monotonic() + 180
-        while True:
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(f"{url}/readyz", timeout=2).status_code == 200:
-                    break
-            if time.monotonic() > deadline or proc.poll() is not None:
-                raise RuntimeError("the server did not start")
-            time.sleep(0.3)
-        yield url
+        server.wait_ready()
+        yield server.url
     finally:
-        proc.terminate()
-        proc.wait(30)
+        server.stop()
 
 
 def main(argv: list[str] | None = None) -> int:

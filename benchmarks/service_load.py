@@ -11,42 +11,26 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import os
-import socket
-import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
 
 import sim
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from deploy.local import ServiceProcess
+
 PLAN = {"domain": "prisoner_escape", "hideouts": [[323, 1623], [376, 1190], [909, 510]], "num_samples": 50}
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_server(batching: bool) -> tuple[subprocess.Popen, str]:
-    port = free_port()
-    env = {**os.environ, "DRP_BATCHING": "true" if batching else "false", "DRP_DATA_DIR": tempfile.mkdtemp()}
-    proc = subprocess.Popen([sys.executable, "-m", "service", "--port", str(port)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        try:
-            if httpx.get(url + "/readyz", timeout=1).status_code == 200:
-                return proc, url
-        except httpx.HTTPError:
-            time.sleep(0.2)
-    proc.kill()
-    raise RuntimeError("the service did not start")
+def start_server(batching: bool) -> ServiceProcess:
+    server = ServiceProcess(Path(tempfile.mkdtemp(prefix="drp-load-")), DRP_BATCHING=str(batching).lower())
+    server.wait_ready()
+    return server
 
 
 async def plan_load(url: str, clients: int, seconds: float) -> list[float]:
@@ -102,7 +86,8 @@ def main() -> None:
     print("| load | per second | p50 ms | p99 ms |")
     print("|---|---|---|---|")
     for batching in (True, False):
-        proc, url = start_server(batching)
+        server = start_server(batching)
+        url = server.url
         try:
             tag = "batching on" if batching else "batching off"
             asyncio.run(plan_load(url, 4, 2.0))  # warm-up
@@ -112,8 +97,7 @@ def main() -> None:
             lat = asyncio.run(step_load(url, 32, args.seconds))
             print(row(f"steps, 32 concurrent episodes, {tag}", lat, args.seconds), flush=True)
         finally:
-            proc.terminate()
-            proc.wait(timeout=20)
+            server.stop()
 
 
 if __name__ == "__main__":

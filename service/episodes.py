@@ -26,7 +26,7 @@ from .batching import MicroBatcher, groups, split_rows
 from .config import Settings
 from .errors import HttpError, error_body, invalid, not_found
 from .fast_json import dumps_bytes
-from .pages import make_cursor, read_cursor
+from .pages import one_page
 from .planning import Planning
 from .records import EpisodeRecord
 from .schemas.episode import Action, Episode, EpisodePage, EpisodeTrail
@@ -197,11 +197,9 @@ class Episodes:
 
     def page(self, domain: str | None, limit: int, cursor: str | None) -> EpisodePage:
         """Newest first, ``limit`` at a time, optionally one domain's."""
-        episodes = self.store.list_episodes(domain, limit + 1, read_cursor(cursor))
-        more = len(episodes) > limit
-        episodes = episodes[:limit]
-        return EpisodePage(items=[self.describe(e) for e in episodes],
-                           next_cursor=make_cursor(episodes[-1].created_at, episodes[-1].episode_id) if more else None)
+        episodes, after = one_page(functools.partial(self.store.list_episodes, domain), limit, cursor,
+                                   lambda e: (e.created_at, e.episode_id))
+        return EpisodePage(items=[self.describe(e) for e in episodes], next_cursor=after)
 
     def switch_plan(self, eid: str, plan_id: str, waypoint_index: int | None = None) -> Episode:
         """Follow another plan from now on (a replanned one) without restarting: the steps, the seed and the noise

@@ -10,12 +10,15 @@ from __future__ import annotations
 import base64
 import binascii
 import json
+from collections.abc import Callable
+from typing import TypeVar
 
 from fastapi import Query
 
 from .errors import invalid
 
 Cursor = tuple[str, str]
+T = TypeVar("T")
 
 PAGE_LIMIT = Query(20, ge=1, le=100, description="items per page (1 to 100)")
 PAGE_CURSOR = Query(None, max_length=200, description="the `next_cursor` of the page before; omit for the first")
@@ -37,3 +40,13 @@ def read_cursor(cursor: str | None) -> Cursor | None:
         pass
     raise invalid("bad_cursor", "cursor: not a cursor this service made (pass a page's next_cursor as it is)",
                   "cursor")
+
+
+def one_page(fetch: Callable[[int, Cursor | None], list[T]], limit: int, cursor: str | None,
+             key: Callable[[T], Cursor]) -> tuple[list[T], str | None]:
+    """A page of at most ``limit`` items from ``fetch(count, after)`` (newest first) and the next page's cursor: one
+    item more is fetched to tell whether there is a next page."""
+    items = fetch(limit + 1, read_cursor(cursor))
+    more = len(items) > limit
+    items = items[:limit]
+    return items, make_cursor(*key(items[-1])) if more else None

@@ -32,7 +32,7 @@ from .byte_cache import ByteBoundedCache
 from .config import Settings
 from .costmaps import Costmaps, blocked_by, default_costmap_id, zone_mask, zones_cut
 from .errors import HttpError, invalid, not_found
-from .pages import make_cursor, read_cursor
+from .pages import one_page
 from .records import PlanRecord
 from .schemas.costmap import Zone
 from .schemas.plan import Candidate, Plan, PlanPage, PlanRequest, PlanResponse, Replanned, Timings
@@ -389,9 +389,6 @@ class Planning:
 
     def page(self, domain: str | None, limit: int, cursor: str | None) -> PlanPage:
         """Newest first, ``limit`` at a time, optionally one domain's."""
-        after = read_cursor(cursor)
-        plans = self.store.list_plans(domain, limit + 1, after)
-        more = len(plans) > limit
-        plans = plans[:limit]
-        return PlanPage(items=[self.describe(p) for p in plans],
-                        next_cursor=make_cursor(plans[-1].created_at, plans[-1].plan_id) if more else None)
+        plans, after = one_page(functools.partial(self.store.list_plans, domain), limit, cursor,
+                                lambda p: (p.created_at, p.plan_id))
+        return PlanPage(items=[self.describe(p) for p in plans], next_cursor=after)

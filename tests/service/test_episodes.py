@@ -3,7 +3,6 @@ the step micro-batch, concurrent steps in one process and across worker processe
 
 from __future__ import annotations
 
-import time
 import warnings
 
 import numpy as np
@@ -13,7 +12,7 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 import sim
-from deploy.local import free_port
+from deploy.local import ServiceProcess
 from models.trained_actor import load_actor, policy_noise
 from service.config import Settings
 from service.served_policy import FollowerPolicy
@@ -126,31 +125,6 @@ def test_concurrent_steps_commit_together_and_a_double_step_is_refused(tmp_path)
 
 
 
-def _serve(data_dir, port: int):
-    """``python -m service`` in a subprocess on ``port`` with the store in ``data_dir``, once /readyz answers."""
-    import os
-    import subprocess
-    import sys
-
-    import httpx
-
-    env = {**os.environ, "DRP_DATA_DIR": str(data_dir), "DRP_ACCESS_LOG": "false"}
-    proc = subprocess.Popen([sys.executable, "-m", "service", "--host", "127.0.0.1", "--port", str(port)], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 180  # numba and torch load from cold caches on a busy machine
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"server on port {port} exited: {proc.stderr.read().decode()[-2000:]}")
-        try:
-            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=2).status_code == 200:
-                return proc
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.2)
-    proc.kill()
-    raise RuntimeError(f"server on port {port} not ready in 180 s")
-
-
 def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
     """Two server processes on one store (what DRP_WORKERS=2 runs), one client each, released together by a
     barrier and stepping one episode as fast as they can through the served route: the two read-modify-writes
@@ -161,9 +135,11 @@ def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
     import httpx
 
     obs, path = episode_path()
-    servers = [_serve(tmp_path, free_port()) for _ in range(2)]
+    servers = [ServiceProcess(tmp_path, DRP_ACCESS_LOG="false") for _ in range(2)]
     try:
-        urls = [f"http://127.0.0.1:{proc.args[-1]}" for proc in servers]
+        for server in servers:
+            server.wait_ready()
+        urls = [server.url for server in servers]
         eid = httpx.post(f"{urls[0]}/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path}).json()[
             "episode_id"]
         barrier = threading.Barrier(len(urls))
@@ -184,9 +160,8 @@ def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
             t.join()
         final = httpx.get(f"{urls[1]}/v1/episodes/{eid}").json()
     finally:
-        for proc in servers:
-            proc.terminate()
-            proc.wait(timeout=30)
+        for server in servers:
+            server.stop()
     every = [a for per in answers for a in per]
     assert {code for code, _ in every} <= {200, 409}
     conflicts = [body for code, body in every if code == 409]
