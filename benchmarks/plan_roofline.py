@@ -53,6 +53,8 @@ from sim.domains import get_domain  # noqa: E402
 
 DOMAIN = "prisoner_escape"
 SAMPLES = 50
+WARM = 20  # plans before the timed ones
+RATE = 500  # py-spy samples per second and thread (each sample stands for 1 / RATE s of a running thread)
 OUT = ROOT / "benchmarks" / "results" / "plan_roofline"
 PY_SPY = shutil.which("py-spy") or str(Path(sys.executable).with_name("py-spy"))
 
@@ -110,25 +112,33 @@ NETWORK_LINES = {_line_of(DiffusionPlanner.denoise, "self.graph.conditioning("):
                  _line_of(DiffusionPlanner.denoise, "self.graph.from_conditioning("): "network: samples"}
 BY_FUNCTION = [
     (r"PathGeometry\.(inpaint|project)|_project_land", "sampler: inpaint and project"),
-    (r"DiffusionScheduler\.step|denoise\.<locals>\.noise", "sampler: noise and scheduler step"),
+    (r"DiffusionScheduler\.|denoise\.<locals>\.noise", "sampler: noise and scheduler step"),
     (r"PathGeometry\.repair", "sampler: repair"),
     (r"PathGeometry\.(clearance|cells|normalise|valid)", "sampler: validity check"),
-    (r"DiffusionPlanner\.|_Job\.", "sampler: bookkeeping"),
-    (r"path_costs|Planning\.score", "service: scoring on the costmap"),
-    (r"plan_on_grid|route_cache|route_samples|shortfall|grid_route|_search", "service: classical route (auto)"),
-    (r"put_plans|SqliteStore|PostgresStore", "service: commit"),
+    (r"DiffusionPlanner\.|_Job\.|PathGeometry\.", "sampler: bookkeeping"),
+    (r"path_costs|path_pixels|Planning\.score", "service: scoring on the costmap"),
+    (r"costmap_planner\.py|route_cache|route_samples|classical_routes", "service: classical route (auto)"),
+    (r"put_plans|SqliteStore|PostgresStore|fast_json", "service: commit"),
     (r"blocked_by|candidate|rank|distinct|best_each|Planning\.plan_batch|PlanRecord", "service: ranking and records"),
     (r"MicroBatcher|batching", "service: micro-batching"),
     (r"fastlane\.py.*_plan \(|^_plan ", "service: answer JSON"),
     (r"parse_body|validation\.py", "service: request parsing"),
-    (r"Planning\.plan |Planning\.plan$|Planning\.earlier|Costmaps|costmaps\.py|check_point|served_models",
-     "service: request checks"),
+    (r"Planning\.plan |Planning\.plan$|Planning\.earlier|Planning\.outside|Costmaps|costmaps\.py|check_point|"
+     r"served_models|training_support", "service: request checks"),
+    (r"connections\.py", "HTTP (uvicorn)"),
     (r"fastlane|telemetry|Telemetry", "service: fast lane and telemetry"),
 ]
+# Where a thread waits, whatever py-spy's idle test says: a pool thread on its queue, the event loop in uvloop's C
+# poll (its innermost Python frame is asyncio's runner), a condition variable.
+IDLE = re.compile(r"^_worker \(concurrent/futures/thread\.py|^Runner\.run \(asyncio/runners\.py|"
+                  r"^(Condition\.)?wait \(threading\.py|^select \(selectors\.py")
 
 
-def stage_of(frames: list[str]) -> str:
-    """The stage of one py-spy stack (outermost frame first): by its innermost frame in this repository."""
+def stage_of(frames: list[str]) -> str | None:
+    """The stage of one py-spy stack (outermost frame first): by its innermost frame in this repository; None for a
+    thread that waits."""
+    if frames and IDLE.match(frames[-1]):
+        return None
     for frame in reversed(frames):
         if not any(f"{top}/" in frame for top in ("models", "service", "sim", "clients", "deploy")):
             continue
@@ -155,7 +165,9 @@ def stage_shares(raw: Path, keep: str | None = None) -> tuple[Counter[str], int]
         stack, _, n = line.rpartition(" ")
         if not stack or (keep and keep not in stack):
             continue
-        counts[stage_of(stack.split(";"))] += int(n)
+        stage = stage_of(stack.split(";"))
+        if stage is not None:
+            counts[stage] += int(n)
     return counts, sum(counts.values())
 
 
@@ -168,7 +180,8 @@ torch.set_num_threads(1)
 n, precision = int(sys.argv[1]), sys.argv[2]
 planner = models.load_planner({DOMAIN!r}, precision=precision)
 starts, hideouts, _ = episode_conditions(get_domain({DOMAIN!r}), np.arange(20_000, 20_100))
-for r in range(20):
+torch.set_num_threads(1)  # again: the engine's parallel kernels (numba's OpenMP layer) set OpenMP's count to theirs
+for r in range({WARM}):
     planner.sample(starts[r], hideouts[r], {SAMPLES}, seed=r)
 times = []
 cpu0 = time.process_time()
@@ -187,13 +200,13 @@ def in_process(plans: int, precision: str, profile: bool) -> dict:
         script.write_text(CHILD)
         cmd = [sys.executable, str(script), str(plans), precision]
         if profile:
-            cmd = [PY_SPY, "record", "--nonblocking", "-r", "500", "-f", "raw", "-o", str(raw), "--", *cmd]
+            cmd = [PY_SPY, "record", "--nonblocking", "-r", str(RATE), "-f", "raw", "-o", str(raw), "--", *cmd]
         out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True).stdout
         median_ms, cpu_us = map(float, re.search(r"^RESULT (\S+) (\S+)$", out, re.M).groups())  # type: ignore[union-attr]
         result: dict = {"median_ms": median_ms, "cpu_us_per_plan": cpu_us}
         if profile:
-            counts, total = stage_shares(raw, keep="sample_many")
-            result["stages"] = {k: v / total for k, v in counts.items()}
+            counts, _ = stage_shares(raw, keep="sample_many")
+            result["stages"] = {k: v / RATE / (plans + WARM) * 1e6 for k, v in counts.items()}
     return result
 
 
@@ -204,7 +217,7 @@ def served_profile(clients: int, seconds: float) -> dict:
         wrk(srv.url, HERE / "wrk" / "plan.lua", 1, clients, 2)  # warm: numba caches, route caches
         with tempfile.TemporaryDirectory() as tmp:
             raw = Path(tmp) / "raw.txt"
-            spy = subprocess.Popen([PY_SPY, "record", "--nonblocking", "-r", "500", "-f", "raw", "-o", str(raw),
+            spy = subprocess.Popen([PY_SPY, "record", "--nonblocking", "-r", str(RATE), "-f", "raw", "-o", str(raw),
                                     "-d", str(int(seconds) + 1), "--pid", str(srv.proc.pid)],
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             time.sleep(0.5)
@@ -212,10 +225,10 @@ def served_profile(clients: int, seconds: float) -> dict:
             run = wrk(srv.url, HERE / "wrk" / "plan.lua", 1, clients, seconds)
             cpu = _cpu_seconds(srv.proc.pid) - cpu0
             spy.wait(60)
-            counts, total = stage_shares(raw)
+            counts, _ = stage_shares(raw)
         plans = run.rate * seconds
         return {"clients": clients, "plans_per_s": run.rate, "p50_ms": run.p50_ms, "cpu_us_per_plan": cpu / plans * 1e6,
-                "stages": {k: v / total for k, v in counts.items()}}
+                "stages": {k: v / RATE / plans * 1e6 for k, v in counts.items()}}
     finally:
         close(srv)
 
@@ -253,6 +266,7 @@ def main() -> int:
     torch.set_num_threads(1)
     planner = models.load_planner(DOMAIN, precision=args.precision)
     starts, hideouts, _ = episode_conditions(get_domain(DOMAIN), np.arange(20_000, 20_001))
+    torch.set_num_threads(1)  # as in CHILD
     products = plan_products(planner)
     ceilings = {name: {d: addmm_gflops(m, k, n, dt) for d, dt in (("fp32", torch.float32), ("bf16", torch.bfloat16))}
                 for name, m, k, n, _ in products}
@@ -306,12 +320,16 @@ def render(runs: dict) -> str:
         (f"served, {s['clients']} client(s)", s["cpu_us_per_plan"], s["stages"]) for s in served]
     stages = sorted({k for _, _, st in columns for k in st}, key=lambda k: -max(st.get(k, 0) for _, _, st in columns))
     head = "| stage | " + " | ".join(f"{name} µs" for name, _, _ in columns) + " | µs at the matmul ceiling |"
-    lines += ["**Where a plan's CPU time goes** (py-spy samples x CPU µs per plan; the served columns include every "
-              "thread of the server):\n", head, "|---" * (head.count("|") - 1) + "|"]
+    lines += [f"**Where a plan's CPU time goes** (py-spy's samples of running threads, each 1/{RATE} s, per plan; "
+              "the served columns cover every thread of the server; 'not attributed' is the CPU time (from /proc) "
+              "that no sample of Python code accounts for: uvloop's and httptools' C code under the event loop, "
+              "waits counted as running):\n", head, "|---" * (head.count("|") - 1) + "|"]
     for k in stages:
-        cells = " | ".join(f"{st.get(k, 0) * cpu:.0f}" for _, cpu, st in columns)
+        cells = " | ".join(f"{st.get(k, 0):.0f}" for _, cpu, st in columns)
         ceiling = f"{at_ceiling[k]:.0f}" if k in at_ceiling else "—"
         lines.append(f"| {k} | {cells} | {ceiling} |")
+    lines.append("| not attributed | " + " | ".join(f"{cpu - sum(st.values()):.0f}" for _, cpu, st in columns)
+                 + " | — |")
     lines.append("| **total CPU per plan** | " + " | ".join(f"**{cpu:.0f}**" for _, cpu, _ in columns) + f" | "
                  f"{sum(at_ceiling.values()):.0f} |\n")
     speed = runs["speed"]

@@ -39,6 +39,9 @@ def main() -> None:
     world = get_world(cfg)
     planner = models.load_planner(args.domain, num_inference_steps=args.steps)
     starts, hideouts, _ = episode_conditions(cfg, np.arange(20_000, 20_000 + max(args.repeats, args.rrt_repeats)))
+    # The engine's parallel kernels (numba's OpenMP threading layer) leave OpenMP's thread count at theirs, which
+    # torch reads: set one thread again, or the products run on two (measured 2026-12-18: no faster, twice the CPU).
+    torch.set_num_threads(1)
     planner.sample(starts[0], hideouts[0], 50, seed=0)  # warm-up (numba cache, allocator)
     settings = replace(planner_settings(cfg), goal_bias=0.0)
     print(f"machine: {platform.processor() or platform.machine()}, torch {torch.__version__} (1 thread), "

@@ -16,7 +16,6 @@ import functools
 import secrets
 import time
 import uuid
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -155,7 +154,6 @@ class Planning:
         self.costmaps = costmaps
         s = settings
         self._routes: dict[int, tuple[np.ndarray, np.ndarray, ByteBoundedCache]] = {}  # see ``route_cache``
-        self._route_thread = ThreadPoolExecutor(1, thread_name_prefix="routes")  # the only user of ``_routes``
         self.batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
             "plan", self.plan_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, telemetry.batch,
             gather_ms=s.plan_batch_gather_ms, thread_setup=functools.partial(torch.set_num_threads, s.torch_threads))
@@ -182,9 +180,6 @@ class Planning:
         scoring pass per costmap, one transaction for every plan that found a valid path. Results in the jobs'
         order; each is what the job would get alone (seeded noise per request, row-wise scoring)."""
         t0 = time.perf_counter()
-        # The classical routes run beside the diffusion pass: both spend most of their time in code that releases
-        # the interpreter (numba, torch), so a lone request's answer waits for the longer of the two, not the sum.
-        routing = self._route_thread.submit(self.classical_routes, jobs)
         samples: list[PlanSamples] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
         for key, idx in groups(id(j.dom) if j.outside is None else None for j in jobs).items():
             if key is None:
@@ -194,7 +189,9 @@ class Planning:
             for k, smp in zip(idx, results, strict=True):
                 samples[k] = smp
         t1 = time.perf_counter()
-        routes, fallback_ms = routing.result()
+        # One after the other: run beside the diffusion pass in a thread, the routes hid their 1-1.5 ms but slowed the
+        # sampler as much on the two shared cores (1 client, 3 rounds back to back: p50 6.45 against 6.26 ms)
+        routes, fallback_ms = self.classical_routes(jobs)
         for k, job in enumerate(jobs):
             if job.outside is not None:
                 samples[k] = routes[k][1]  # type: ignore[index]  # every job outside has a route
