@@ -172,13 +172,14 @@ def stage_shares(raw: Path, keep: str | None = None) -> tuple[Counter[str], int]
 
 
 CHILD = f"""
-import sys, time, numpy as np, torch
+import os, sys, time, numpy as np, torch
+sys.path.insert(0, os.getcwd())  # the code of the tree it runs in (--against), not the installed one
 import models
 from models.dataset import episode_conditions
 from sim.domains import get_domain
 torch.set_num_threads(1)
 n, precision = int(sys.argv[1]), sys.argv[2]
-planner = models.load_planner({DOMAIN!r}, precision=precision)
+planner = models.load_planner({DOMAIN!r}, **({{}} if precision == "fp32" else {{"precision": precision}}))
 starts, hideouts, _ = episode_conditions(get_domain({DOMAIN!r}), np.arange(20_000, 20_100))
 torch.set_num_threads(1)  # again: the engine's parallel kernels (numba's OpenMP layer) set OpenMP's count to theirs
 for r in range({WARM}):
@@ -193,15 +194,16 @@ print("RESULT", np.median(times) * 1e3, (time.process_time() - cpu0) / n * 1e6)
 """
 
 
-def in_process(plans: int, precision: str, profile: bool) -> dict:
-    """Median ms of one plan, CPU µs per plan and (``profile``) the stages' samples of a child process."""
+def in_process(plans: int, precision: str, profile: bool, tree: Path = ROOT) -> dict:
+    """Median ms of one plan, CPU µs per plan and (``profile``) the stages' samples of a child process (running the
+    code of ``tree``)."""
     with tempfile.TemporaryDirectory() as tmp:
         script, raw = Path(tmp) / "plans.py", Path(tmp) / "raw.txt"
         script.write_text(CHILD)
         cmd = [sys.executable, str(script), str(plans), precision]
         if profile:
             cmd = [PY_SPY, "record", "--nonblocking", "-r", str(RATE), "-f", "raw", "-o", str(raw), "--", *cmd]
-        out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True).stdout
+        out = subprocess.run(cmd, cwd=tree, capture_output=True, text=True, check=True).stdout
         median_ms, cpu_us = map(float, re.search(r"^RESULT (\S+) (\S+)$", out, re.M).groups())  # type: ignore[union-attr]
         result: dict = {"median_ms": median_ms, "cpu_us_per_plan": cpu_us}
         if profile:
@@ -253,6 +255,58 @@ def served_speed(seconds: float) -> dict[str, dict]:
     return rows
 
 
+SERVED_ROWS = """
+import sys
+sys.path.insert(0, "benchmarks")
+import service_wrk as sw
+import httpx
+srv = sw.server(True, 1)
+try:
+    # a first plan compiles what the tree's numba cache lacks (a fresh worktree has none), then wrk warms up
+    first = {"domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623]], "num_samples": 50}
+    httpx.post(srv.url + "/v1/plan", json=first, timeout=300).raise_for_status()
+    sw.wrk(srv.url, sw.HERE / "wrk" / "plan.lua", 1, 8, 2)
+    for clients in (1, 32):
+        run = sw.wrk(srv.url, sw.HERE / "wrk" / "plan.lua", 1, clients, float(sys.argv[1]))
+        print("ROW", clients, run.rate, run.p50_ms)
+finally:
+    sw.close(srv)
+"""
+
+
+def against(commit: str, rounds: int, seconds: float, plans: int) -> str:
+    """This tree and ``commit`` (a temporary git worktree) alternately, ``rounds`` times: served plans with 1 and 32
+    clients (one worker) and 50 paths in-process, each tree's own code."""
+    with tempfile.TemporaryDirectory(prefix="drp-against-") as tmp:
+        other = Path(tmp) / "tree"
+        subprocess.run(["git", "worktree", "add", "--detach", str(other), commit], cwd=ROOT, check=True,
+                       capture_output=True)
+        try:
+            rows: dict[str, list[list[float]]] = {"this tree": [], commit: []}
+            for r in range(rounds):
+                print(f"round {r + 1}/{rounds}", file=sys.stderr)
+                for name, tree in (("this tree", ROOT), (commit, other)):
+                    out = subprocess.run([sys.executable, "-c", SERVED_ROWS, str(seconds)], cwd=tree, check=True,
+                                         capture_output=True, text=True).stdout
+                    served = [line.split()[2:] for line in out.splitlines() if line.startswith("ROW ")]
+                    local = in_process(plans, "fp32", profile=False, tree=tree)["median_ms"]
+                    rows[name].append([float(served[0][0]), float(served[0][1]), float(served[1][0]), local])
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(other)], cwd=ROOT, capture_output=True)
+    lines = [f"This tree against commit {commit}, alternately, {rounds} rounds (one worker; wrk {seconds:g} s per "
+             f"row; `python benchmarks/plan_roofline.py --against {commit}`):\n",
+             "| round | tree | 1 client plans/s | 1 client p50 ms | 32 clients plans/s | 50 paths in-process ms |",
+             "|---|---|---|---|---|---|"]
+    for r in range(rounds):
+        for name in rows:
+            a, b, c, d = rows[name][r]
+            lines.append(f"| {r + 1} | {name} | {a:.0f} | {b:.2f} | {c:.0f} | {d:.2f} |")
+    for name in rows:
+        med = [statistics.median(v[i] for v in rows[name]) for i in range(4)]
+        lines.append(f"| median | {name} | {med[0]:.0f} | {med[1]:.2f} | {med[2]:.0f} | {med[3]:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
 # ------------------------------------------------------------------------------------------------ report
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -260,9 +314,17 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=6.0, help="per wrk run")
     parser.add_argument("--repeats", type=int, default=2, help="of the speed rows (medians)")
     parser.add_argument("--precision", default="fp32", help="the planner's precision for the stages and speeds")
+    parser.add_argument("--against", metavar="COMMIT", help="only compare this tree with COMMIT, back to back "
+                        "(writes against.md)")
     args = parser.parse_args()
     if shutil.which("wrk") is None:
         parser.error("wrk is not installed (apt-get install wrk)")
+    if args.against:
+        table = against(args.against, 3, args.seconds, args.plans)
+        OUT.mkdir(parents=True, exist_ok=True)
+        (OUT / "against.md").write_text(table)
+        print(table)
+        return 0
     torch.set_num_threads(1)
     planner = models.load_planner(DOMAIN, precision=args.precision)
     starts, hideouts, _ = episode_conditions(get_domain(DOMAIN), np.arange(20_000, 20_001))
