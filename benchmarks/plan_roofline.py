@@ -235,6 +235,15 @@ def served_profile(clients: int, seconds: float) -> dict:
         close(srv)
 
 
+def cpu_model() -> str:
+    """The CPU's model name (lent machines differ from day to day: an AVX2-only EPYC, an AMX Xeon)."""
+    try:
+        found = re.search(r"^model name\s*:\s*(.+)$", Path("/proc/cpuinfo").read_text(), re.M)
+    except OSError:
+        found = None
+    return found.group(1).strip() if found else platform.processor() or platform.machine()
+
+
 def _cpu_seconds(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
@@ -339,14 +348,16 @@ def main() -> int:
     served = [served_profile(c, args.seconds) for c in (1, 32)]
     print("served plans profiled", file=sys.stderr)
     speeds = [served_speed(args.seconds) for _ in range(args.repeats)]
-    runs = {"machine": {"processor": platform.processor() or platform.machine(), "cpu_capability":
+    runs = {"machine": {"processor": cpu_model(), "cpu_capability":
                         torch.backends.cpu.get_cpu_capability(), "native_bf16": native_bf16(),
                         "torch": torch.__version__, "cores": os.cpu_count()},
             "precision": args.precision, "counted_flops": counted_flops(planner, starts[0], hideouts[0]),
             "products": [{"name": n, "rows": m, "inner": k, "outer": o, "calls": c, "gflops": ceilings[n]}
                          for n, m, k, o, c in products],
             "peak_gflops": peak, "in_process": inproc, "served": served, "speed": speeds,
-            "command": "python benchmarks/plan_roofline.py " + " ".join(sys.argv[1:])}
+            "command": "python benchmarks/plan_roofline.py " + " ".join(sys.argv[1:]),
+            "git_commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                         text=True).stdout.strip()}
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "runs.json").write_text(json.dumps(runs, indent=1))
     report = render(runs)
@@ -359,7 +370,7 @@ def render(runs: dict) -> str:
     m, prec = runs["machine"], runs["precision"]
     lines = [f"Machine: {m['processor']}, {m['cores']} cores, torch {m['torch']} (CPU capability "
              f"{m['cpu_capability']}, native bf16: {'yes' if m['native_bf16'] else 'no'}); one torch thread; "
-             f"planner precision {prec}. `{runs['command']}`\n"]
+             f"planner precision {prec}. `{runs['command']}` at commit {runs.get('git_commit', '?')}\n"]
     products = runs["products"]
     analytic = sum(2 * p["rows"] * p["inner"] * p["outer"] * p["calls"] for p in products)
     lines += [f"**FLOPs of one plan** ({SAMPLES} paths): {analytic / 1e6:.1f} M from the shapes below, "
