@@ -1,5 +1,5 @@
 """JSON out on the hot paths (stored plan and episode bodies, a step batch's rows, the step answers): orjson, which
-writes a plan's stored body in a tenth of ``json.dumps``' time (13 against 134 µs, benchmarks/RESULTS.md).
+writes them in about a fifteenth of ``json.dumps``' time (benchmarks/json_encoders.py).
 
 Compact, UTF-8, numpy scalars and arrays as numbers. What goes through here is validated input and the models'
 output, all finite (orjson would write a NaN as null where ``json.dumps`` writes the non-JSON ``NaN``).
