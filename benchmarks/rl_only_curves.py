@@ -6,7 +6,8 @@ Reads the training logs (``<domain>_{sac,ddpg}_rl_{global,local}_log.csv``) from
 log is missing there: the shipped ones in models/checkpoints; a run still training writes its own folder), and the
 low level's manifests for its budget, and writes ``benchmarks/results/rl_only_curves/<domain>.png`` (success and
 detections per training episode against env-steps, the low level's budget marked) and ``<domain>.md`` (each run's
-env-steps so far, as a share of that budget).
+env-steps so far, as a share of that budget, and, for the shipped checkpoints, how many distinct actions the
+deterministic actor takes on the observations of 64 fresh episodes: 1 means it has collapsed onto one action).
 """
 
 from __future__ import annotations
@@ -26,6 +27,20 @@ def budget(domain: str, view: str) -> int:
     return int(m.get("total_env_steps", m["env_steps"]))
 
 
+def distinct_actions(domain: str, view: str, algo: str, episodes: int = 64) -> int:
+    """Distinct deterministic actions (to 3 decimals) of a shipped RL-only actor on ``episodes`` fresh resets."""
+    import numpy as np
+
+    from models.trained_actor import load_actor
+    from sim.domains import get_domain
+    from sim.engine import BatchedEngine
+
+    engine = BatchedEngine(get_domain(domain), episodes, view=view)  # type: ignore[arg-type]
+    engine.reset(seeds=np.arange(1_000_001, 1_000_001 + episodes))
+    actions = load_actor(domain, view, f"{algo}_only").act(engine.state.obs.copy())
+    return len(np.unique(actions.round(3), axis=0))
+
+
 def main(argv: list[str] | None = None) -> int:
     import matplotlib
 
@@ -41,8 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     fig, axes = plt.subplots(2, 2, figsize=(12, 7), sharex="col")
     rows = [f"RL-only baselines on {a.domain}: env-steps trained so far against the low level's budget "
             f"(logs from `{a.runs.relative_to(ROOT) if a.runs.is_relative_to(ROOT) else a.runs}`)", "",
-            "| run | env-steps (checkpoint) | low level's budget | share | last success | last detections |",
-            "|---|---|---|---|---|---|"]
+            "| run | env-steps (checkpoint) | low level's budget | share | last success | last detections | "
+            "distinct actions, 64 resets |", "|---|---|---|---|---|---|---|"]
     for col, view in enumerate(("global", "local")):
         limit = budget(a.domain, view)
         for algo in ("sac", "ddpg"):
@@ -56,8 +71,9 @@ def main(argv: list[str] | None = None) -> int:
             last = data[-1]
             # the checkpoint a resume starts from (the log runs on to the moment the run was stopped)
             steps = int(json.loads(log.parent.joinpath(f"{name}.json").read_text())["metrics"]["env_steps"])
+            distinct = distinct_actions(a.domain, view, algo) if log.parent == SHIPPED else "—"
             rows.append(f"| {name} | {steps:,} | {limit:,} | {steps / limit:.0%} | "
-                        f"{float(last['success']):.2f} | {float(last['detections']):.1f} |")
+                        f"{float(last['success']):.2f} | {float(last['detections']):.1f} | {distinct} |")
         for row, key in enumerate(("success", "detections per episode")):
             ax = axes[row, col]
             ax.axvline(limit / 1e6, color="k", ls="--", lw=1)
