@@ -211,9 +211,11 @@ def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, wei
 
 
 @njit(cache=True, nogil=True)
-def _segment(cost, blocked, x0, y0, x1, y1, weight, resolution, check):
+def _segment(cost, blocked, x0, y0, x1, y1, weight, resolution, check, bound=np.inf):
     """Line integral of cost + weight along one segment, sampled every half pixel at the midpoints of its pieces;
-    inf if ``check`` and a sample falls on a blocked pixel (the segment's own end pixels excepted)."""
+    inf if ``check`` and a sample falls on a blocked pixel (the segment's own end pixels excepted), and inf as soon as
+    the sum is sure to exceed ``bound``: costs are never negative, so the partial sums only grow (the margin of
+    1e-9 covers the rounding of the final scaling, so a segment within the bound always runs to the end)."""
     rows, cols = cost.shape
     length = math.hypot(x1 - x0, y1 - y0)
     if length == 0.0:
@@ -224,6 +226,7 @@ def _segment(cost, blocked, x0, y0, x1, y1, weight, resolution, check):
     r1 = min(max(rows - 1 - int(y1 // resolution), 0), rows - 1)
     c1 = min(max(int(x1 // resolution), 0), cols - 1)
     total = 0.0
+    limit = bound * steps / length * (1.0 + 1e-9)
     for k in range(steps):
         t = (k + 0.5) / steps
         x = x0 + (x1 - x0) * t
@@ -233,6 +236,8 @@ def _segment(cost, blocked, x0, y0, x1, y1, weight, resolution, check):
         if check and blocked[r, c] and not (r == r0 and c == c0) and not (r == r1 and c == c1):
             return np.inf
         total += cost[r, c] + weight
+        if total > limit:
+            return np.inf
     return total * length / steps
 
 
@@ -284,9 +289,10 @@ def _pull(points, cost, blocked, weight, resolution, slack):
     while i < n - 1:
         best = i + 1
         for j in range(n - 1, i + 1, -1):
+            allowed = (along[j] - along[i]) * (1.0 + slack) + 1e-12
             direct = _segment(cost, blocked, points[i, 0], points[i, 1], points[j, 0], points[j, 1], weight,
-                              resolution, True)
-            if direct <= (along[j] - along[i]) * (1.0 + slack) + 1e-12:
+                              resolution, True, allowed)
+            if direct <= allowed:
                 best = j
                 break
         kept.append(best)

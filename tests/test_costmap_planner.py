@@ -10,6 +10,7 @@ import pytest
 from models.costmap_planner import (
     COST_RATIO,
     LENGTH_WEIGHT,
+    _segment,
     blocked_pixels,
     line_integral,
     plan_on_grid,
@@ -156,3 +157,23 @@ def test_a_stored_search_from_the_hideout_gives_the_forward_searchs_route() -> N
         assert stored.grid_objective[0] == pytest.approx(forward.grid_objective[0], rel=1e-9)
         assert stored.objective[0] == pytest.approx(forward.objective[0], rel=0.02)
     assert len(fields) == 2  # the pooled grid and one search from the hideout, which served all three starts
+
+
+def test_a_segment_stops_early_only_past_its_bound() -> None:
+    """String pulling asks whether a segment costs at most a bound; ``_segment`` stops summing once it is sure to
+    exceed it. The answer to 'within the bound?' must be the full sum's, and a segment within it the full value."""
+    rng = np.random.default_rng(5)
+    cost = rng.random((60, 80))
+    blocked = np.zeros((60, 80), dtype=bool)
+    early = 0
+    for _ in range(2000):
+        x0, x1 = rng.uniform(0, 800, 2)
+        y0, y1 = rng.uniform(0, 600, 2)
+        full = _segment(cost, blocked, x0, y0, x1, y1, 0.5, 10.0, True)
+        bound = full * rng.choice([0.5, 0.999999, 1.0, 1.0 + 1e-12, 2.0])
+        got = _segment(cost, blocked, x0, y0, x1, y1, 0.5, 10.0, True, bound)
+        assert (got <= bound) == (full <= bound)
+        if full <= bound:
+            assert got == full
+        early += got == np.inf
+    assert early > 500  # the early stop did happen
