@@ -301,12 +301,17 @@ class PathGeometry:
         """Constraints applied at every denoising step (float32 paths): inside the map, waypoints out of the
         obstacle discs and off land. (Cheaper than the reference's 10 Adam steps of guidance per step, and exact for
         waypoints.)"""
+        _project(x.numpy(), *self._projection_arguments)
+        return x
+
+    @functools.cached_property
+    def _projection_arguments(self) -> tuple:
+        """``_project``'s arguments after the paths: fixed for a geometry, so made once, not at every step."""
         f32 = np.float32
         scale = (self.scale / 2.0).astype(f32)
         centres = (self.circles.astype(f32).reshape(-1, 2) / (scale * f32(2.0)) * f32(2.0) - f32(1.0)).astype(f32)
-        _project(x.numpy(), self.upper.astype(f32), centres, scale, f32(self.projection_radius), self._land,
-                 self.land_distance is not None, self.scale / 2.0, self.land_projection, self.upper)
-        return x
+        return (self.upper.astype(f32), centres, scale, f32(self.projection_radius), self._land,
+                self.land_distance is not None, self.scale / 2.0, self.land_projection, self.upper)
 
     def repair(self, x: torch.Tensor, iterations: int = 30, prune: bool = True) -> torch.Tensor:
         """Push whole segments, not just waypoints, out of the obstacle discs and off land (see ``_repair``)."""
