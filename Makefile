@@ -50,6 +50,9 @@ table1: $(STAMP)
 	    $(PY) -m sim.bench --domain $(DOMAIN) --plugin models.learned_methods \
 	      --methods diffusion_rl_det,diffusion_rl_map_det --view $$view --episodes $$2 --first-seed $$1 --workers 2 \
 	      --out benchmarks/results/$(PREFIX)table1_$${view}_det$$3 || exit 1; \
+	    $(PY) -m sim.bench --domain $(DOMAIN) --plugin models.learned_methods \
+	      --methods diffusion_rl_replan,diffusion_rl_map_replan --view $$view --episodes $$2 --first-seed $$1 \
+	      --workers 2 --out benchmarks/results/$(PREFIX)table1_$${view}_replan$$3 || exit 1; \
 	  done; \
 	  $(PY) benchmarks/table1.py benchmarks/results --domain $(DOMAIN) --suffix "$$3"; \
 	done

@@ -1,7 +1,12 @@
 """Why Narco is harsh: who detects the evader, and how much of the crossing lies inside the plane's radius.
 
     python benchmarks/narco_exposure.py [--methods straight,rrt_star,diffusion_rl,diffusion_rl_map]
-        [--view global] [--episodes 100] [--first-seed 1000001] [--out benchmarks/results/narco_exposure]
+        [--speeds 12,15,20] [--view global] [--episodes 100] [--first-seed 1000001]
+        [--out benchmarks/results/narco_exposure]
+
+``--speeds`` adds a row ``straight_at_<v>`` per speed: the straight line to the nearest hideout at v cells/step
+instead of full speed. A slower evader has a smaller detection radius; these rows measure whether that makes the
+plane lose it.
 
 Per method, over the live (non-final) steps of every episode: the share detected by any pursuer (what the score
 counts), by the plane, by a boat; the share of steps with the plane within the evader's detection radius at full
@@ -19,8 +24,20 @@ from pathlib import Path
 import numpy as np
 
 from sim.domains import get_domain
+from sim.engine import BatchedEngine
+from sim.policies import Method, register
+from sim.policies.straight import StraightToNearestHideout
 from sim.runner import prepare
 from sim.world import get_world
+
+
+def straight_at(speed: float) -> Method:
+    def factory(engine: BatchedEngine) -> StraightToNearestHideout:
+        policy = StraightToNearestHideout(engine)
+        policy.max_speed = speed
+        return policy
+
+    return Method(f"straight_at_{speed:g}", factory, description=f"straight to the nearest hideout at {speed:g}")
 
 
 def play(domain: str, view: str, method: str, seeds: list[int]) -> list[dict]:
@@ -65,14 +82,19 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--domain", default="narco_interdiction")
     p.add_argument("--methods", default="straight,rrt_star,diffusion_rl,diffusion_rl_map")
+    p.add_argument("--speeds", default="", help="comma-separated speeds (cells/step) for straight_at_<v> rows")
     p.add_argument("--view", default="global", choices=["global", "local"])
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--first-seed", type=int, default=1_000_001)
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/narco_exposure"))
     a = p.parse_args(argv)
     seeds = list(range(a.first_seed, a.first_seed + a.episodes))
+    methods = [m for m in a.methods.split(",") if m]
+    for v in (float(x) for x in a.speeds.split(",") if x):
+        register(straight_at(v))
+        methods.append(straight_at(v).name)
     runs = {m: [e for k in range(0, len(seeds), 25) for e in play(a.domain, a.view, m, seeds[k:k + 25])]
-            for m in a.methods.split(",")}
+            for m in methods}
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "episodes.json").write_text(json.dumps({
         "command": "python benchmarks/narco_exposure.py " + " ".join(sys.argv[1:] if argv is None else argv),

@@ -20,7 +20,8 @@ from pathlib import Path
 from sim.metrics import SCORE_FORMULA
 
 ORDER = ["a_star", "rrt_star", "vo", "ddpg", "sac", "diffusion_only", "diffusion_rl", "diffusion_rl_map"]
-EXTRA = ["diffusion_rl_det", "diffusion_rl_map_det"]
+EXTRA = ["diffusion_rl_det", "diffusion_rl_map_det", "diffusion_rl_replan", "diffusion_rl_map_replan"]
+EXTRA_FOLDERS = ["_det", "_replan"]  # <prefix>table1_<view><extra><suffix>: the same seeds, more rows
 # results.md §5: score, detections, success (Prisoner, global view, seeds 1,000,001-1,000,100)
 REF_RAW = {"a_star": (-89.11, 137.11, 0.98), "rrt_star": (-84.02, 128.02, 0.94), "vo": (-80.92, 128.92, 0.98),
            "ddpg": (-332.40, 289.40, 0.07), "sac": (-60.06, 23.06, 0.13), "diffusion_only": (-60.04, 110.04, 1.00),
@@ -69,10 +70,10 @@ def main(root: Path, domain: str = "prisoner_escape", suffix: str = "") -> int:
         raw = json.loads((folder / "episodes.json").read_text())
         episodes = raw["episodes"]
         first, n = int(raw["seeds"][0]), len(next(iter(episodes.values())))
-        extra = root / f"{prefix}table1_{view}_det{suffix}" / "episodes.json"
-        if extra.exists():
-            more = json.loads(extra.read_text())
-            episodes.update(more["episodes"])
+        for extra_folder in EXTRA_FOLDERS:
+            extra = root / f"{prefix}table1_{view}{extra_folder}{suffix}" / "episodes.json"
+            if extra.exists():
+                episodes.update(json.loads(extra.read_text())["episodes"])
         summary = {m: {k: sum(e[k] for e in eps) / len(eps) for k in ("score", "detections", "success", "time")}
                    for m, eps in episodes.items()}
         methods = [m for m in ORDER if m in episodes]
@@ -92,8 +93,8 @@ def main(root: Path, domain: str = "prisoner_escape", suffix: str = "") -> int:
                 ref = REF_RAW.get(m)
                 row += f" {ref[0]:.1f} / {ref[1]:.1f} / {ref[2]:.2f} |" if ref else " — |"
             print(row)
-        print("\nNormalised (pooled over the 8 methods; the _det rows use the same ranges): score ↑ / detection ↓ "
-              "/ goal-reaching ↑, ours | paper\n")
+        print("\nNormalised (pooled over the 8 methods; the _det and _replan rows use the same ranges): score ↑ / "
+              "detection ↓ / goal-reaching ↑, ours | paper\n")
         print("| method | ours | paper |")
         print("|---|---|---|")
         for m in methods + [m for m in EXTRA if m in episodes]:

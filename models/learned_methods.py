@@ -7,6 +7,9 @@
   one on the domain's learned costmap (``models.path_scoring.select``, the service's scoring), followed by SAC.
 - ``sac``, ``ddpg``: the RL-only baselines, no waypoints, trained on the 'rl' reward.
 - ``diffusion_rl_det``, ``diffusion_rl_map_det``: the same with the actor's mean action instead of a sample.
+- ``diffusion_rl_replan``, ``diffusion_rl_map_replan`` (our option): the same, with a progress watchdog
+  (``sim.policies.watchdog``): after ``REPLAN_PATIENCE`` steps without reaching a waypoint, the method's own high
+  level plans again from where the evader stands (one path to a random hideout; the cheapest of 30).
 - ``diffusion_rl_map_old_costmap`` (Table II): ``diffusion_rl_map`` on a variant (new cameras), selecting on the
   costmap of the domain whose models the variant reuses, i.e. the costmap built under the original cameras.
 
@@ -28,11 +31,16 @@ from sim.engine import BatchedEngine
 from sim.envs import WaypointProvider, vector_to_polar
 from sim.policies import Method, register
 from sim.policies.follower import WaypointFollower
+from sim.policies.watchdog import ProgressWatchdog
 
 from . import diffusion_waypoints, shipped_planner
 from .costmap import load_costmap
 from .path_scoring import select
 from .trained_actor import LoadedActor, load_actor, policy_noise
+
+# Steps without reaching a waypoint before the replanning methods plan again: chosen on the validation seeds
+# (2,000,001+, local view), benchmarks/RESULTS.md "Diffusion-RL replans where it stalls".
+REPLAN_PATIENCE = 90
 
 
 @lru_cache(maxsize=16)
@@ -102,5 +110,9 @@ register(Method("diffusion_rl_det", lambda e: LearnedEvader(e, "low_level", dete
                 description="diffusion_rl with the actor's mean action (our option; the spec evaluates sampling)"))
 register(Method("diffusion_rl_map_det", lambda e: LearnedEvader(e, "low_level", deterministic=True), waypoints=_map,
                 description="diffusion_rl_map with the actor's mean action"))
+register(Method("diffusion_rl_replan", lambda e: ProgressWatchdog(e, SacFollower(e), _diffusion(e), REPLAN_PATIENCE),
+                waypoints=_diffusion, description="diffusion_rl that plans one new path where the low level stalls"))
+register(Method("diffusion_rl_map_replan", lambda e: ProgressWatchdog(e, SacFollower(e), _map(e), REPLAN_PATIENCE),
+                waypoints=_map, description="diffusion_rl_map that plans again (30 paths) where the low level stalls"))
 register(Method("sac", lambda e: LearnedEvader(e, "sac_only"), description="SAC on the 'rl' reward, no waypoints"))
 register(Method("ddpg", lambda e: LearnedEvader(e, "ddpg_only"), description="DDPG on the 'rl' reward, no waypoints"))
