@@ -102,8 +102,27 @@ def main(root: Path, domain: str = "prisoner_escape", suffix: str = "") -> int:
             ref = ref_norm[view].get(m)
             print(f"| {m} | {o[0]:.3f} / {o[1]:.3f} / {o[2]:.2f} | "
                   + (f"{ref[0]:.2f} / {ref[1]:.2f} / {ref[2]:.2f} |" if ref else "— |"))
+        paired = [(m, m.removesuffix("_replan")) for m in EXTRA if m.endswith("_replan") and m in episodes]
+        if paired:
+            print("\nReplanning against the same method without it, episode by episode (same seeds):\n")
+            print("| method | episodes that differ | score difference (mean ± SE) | success, without → with |")
+            print("|---|---|---|---|")
+            for m, base in paired:
+                print(paired_row(m, episodes[m], episodes[base]))
         print()
     return 0
+
+
+def paired_row(name: str, with_: list[dict], without: list[dict]) -> str:
+    if [e["seed"] for e in with_] != [e["seed"] for e in without]:
+        raise ValueError(f"{name}: the two runs are not of the same seeds")
+    diff = [a["score"] - b["score"] for a, b in zip(with_, without, strict=True)]
+    n = len(diff)
+    mean = sum(diff) / n
+    se = (sum((d - mean) ** 2 for d in diff) / n) ** 0.5 / n ** 0.5
+    success = [sum(e["success"] for e in eps) / n for eps in (without, with_)]
+    return (f"| {name} | {sum(d != 0 for d in diff)} of {n} | {mean:+.2f} ± {se:.2f} | "
+            f"{success[0]:.2f} → {success[1]:.2f} |")
 
 
 if __name__ == "__main__":
