@@ -139,10 +139,15 @@ HAPROXY_CONFIG = Path(__file__).with_name("haproxy.cfg")
 
 def haproxy_config(port: int, backends: list[str]) -> str:
     """deploy/haproxy.cfg (what the compose profile runs) on a loopback port, with these replicas."""
-    lines = [line for line in HAPROXY_CONFIG.read_text().splitlines() if not line.strip().startswith("server ")]
-    lines = [f"    bind 127.0.0.1:{port}" if line.strip().startswith("bind ") else line for line in lines]
-    return "\n".join([*lines, *(f"    server replica{k + 1} {b.removeprefix('http://')} check"
-                                for k, b in enumerate(backends))]) + "\n"
+    servers = [f"    server replica{k + 1} {b.removeprefix('http://')} check" for k, b in enumerate(backends)]
+    out: list[str] = []
+    for line in HAPROXY_CONFIG.read_text().splitlines():
+        if line.strip().startswith("server "):  # each backend's servers, replaced where its first one stood
+            if not out or out[-1] != servers[-1]:
+                out.extend(servers)
+        else:
+            out.append(f"    bind 127.0.0.1:{port}" if line.strip().startswith("bind ") else line)
+    return "\n".join(out) + "\n"
 
 
 class Haproxy:

@@ -83,6 +83,64 @@ class PreparedSteps:
     refused: dict[int, HttpError]
 
 
+class KnownStates:
+    """The last state of up to ``size`` episodes, as this process created, stepped or switched them (the oldest
+    used goes first), so that a step can start from it instead of reading the store.
+
+    It is safe because every step is a compare-and-swap on the step count and the path version: a copy that another
+    process made stale (another replica stepped the episode, or ended it) makes the write fail, and that step is
+    tried once more from a fresh read, as if it had come a moment later. A step that lost to another step of the
+    same episode in this process (the same episode twice in one batch, or overlapping requests) is not retried: it
+    gets the 409 it gets without copies. ``running`` counts the steps of each episode in progress here, and
+    ``crowded`` holds the episodes two of them overlapped on."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._states: dict[str, EpisodeRecord] = {}
+        self._running: dict[str, int] = {}
+        self._crowded: set[str] = set()
+
+    def get(self, eid: str) -> EpisodeRecord | None:
+        return self._states.get(eid)
+
+    def put(self, ep: EpisodeRecord) -> None:
+        if self.size:
+            self._states.pop(ep.episode_id, None)  # to the end: the most recently used
+            self._states[ep.episode_id] = ep
+            if len(self._states) > self.size:
+                del self._states[next(iter(self._states))]
+
+    def drop(self, eid: str) -> None:
+        self._states.pop(eid, None)
+
+    def begin(self, eids: list[str]) -> None:
+        for e in eids:
+            n = self._running.get(e, 0)
+            if n:
+                self._crowded.add(e)
+            self._running[e] = n + 1
+
+    def end(self, eids: list[str]) -> None:
+        for e in eids:
+            n = self._running[e] - 1
+            if n:
+                self._running[e] = n
+            else:
+                del self._running[e]
+                self._crowded.discard(e)
+
+    def crowded(self, eid: str) -> bool:
+        return eid in self._crowded
+
+
+STALE = object()  # a step from a copy that the store no longer holds: try again from a fresh read
+
+
+def conflict(eid: str) -> HttpError:
+    return HttpError(409, "episode_conflict", f"episode {eid!r} was stepped or ended by another request while this "
+                     "step ran; this step did not count", None)
+
+
 def check_observations(dom: ServedDomain, observations: list[list[float]], fields: list[str],
                        with_waypoint: bool = False) -> tuple[np.ndarray, list[int], dict[int, HttpError]]:
     """Each observation checked (its length, finite values), all at once: the good ones as one float32 array
@@ -141,6 +199,8 @@ class Episodes:
         # episode in one store call (one round trip to PostgreSQL instead of one per request)
         self.reads: MicroBatcher[str, EpisodeRecord | None] = MicroBatcher(
             "episode_read", self._read_batch, s.step_batch_size, 0.0, s.batching, inline=self.inline)
+        self.known = KnownStates(s.episode_cache if s.episode_cache is not None
+                                 else 0 if isinstance(store, SqliteStore) else 16_384)
 
     def act_batch(self, jobs: list[StepJob]) -> list[StepOutcome]:
         """One actor pass per (domain, view) in the batch, then every served episode's next state in one
@@ -189,6 +249,7 @@ class Episodes:
                            seed=int(seed) if seed is not None else secrets.randbits(63),
                            deterministic=deterministic, created_at=datetime.now(UTC).isoformat())
         self.store.put_episode(ep)
+        self.known.put(ep)
         return self.describe(ep)
 
     @staticmethod
@@ -216,8 +277,10 @@ class Episodes:
             raise invalid("invalid_request", f"waypoint_index must lie in 1..{len(path) - 1}", "waypoint_index")
         after = replace(ep, waypoints=path, waypoint_index=k, finished=False, path_version=ep.path_version + 1)
         if not self.store.advance_episodes([(ep.steps, after)], [ep.path_version])[0]:
+            self.known.drop(eid)
             raise HttpError(409, "episode_conflict", f"episode {eid!r} was stepped, switched or ended by another "
                             "request meanwhile; the switch did not happen", None)
+        self.known.put(after)
         return self.describe(after)
 
     def _read_batch(self, ids: list[str]) -> list[EpisodeRecord | None]:
@@ -246,6 +309,7 @@ class Episodes:
                             positions=self.store.episode_positions(eid, after))
 
     def end(self, eid: str) -> bool:
+        self.known.drop(eid)
         return self.store.delete_episode(eid)
 
     def _prepare(self, ids: list[str], episodes: list[EpisodeRecord | None], observations: list[list[float]],
@@ -288,20 +352,38 @@ class Episodes:
             rows.append(idx)
         return PreparedSteps(jobs, rows, refused)
 
-    @staticmethod
-    def _answer(advance: EpisodeAdvance, res: StepOutcome, row: int) -> dict[str, Any]:
-        if not res.committed[row]:  # committed before the answer leaves, or not at all
-            raise HttpError(409, "episode_conflict", f"episode {advance.next.episode_id!r} was stepped or ended by "
-                            "another request while this step ran; this step did not count", None)
-        return _step_answer(res.vectors[row], res.polar[row], advance.next)
+    async def _run(self, ids: list[str], episodes: list[EpisodeRecord | None], observations: list[list[float]],
+                   fields: list[str], from_copy: list[bool]) -> list[dict[str, Any] | HttpError | object]:
+        """Served steps of these episodes as read (from the store, or this process's copy where ``from_copy``):
+        per entry its answer, its error, or ``STALE`` (a copy the store no longer holds)."""
+        prepared = self._prepare(ids, episodes, observations, fields)
+        answers: dict[int, dict[str, Any] | HttpError | object] = dict(prepared.refused)
+        self.known.begin(ids)
+        try:
+            outcomes = await asyncio.gather(*(self._act(j) for j in prepared.jobs))
+            for job, idx, res in zip(prepared.jobs, prepared.rows, outcomes, strict=True):
+                for row, (k, advance) in enumerate(zip(idx, job.episodes, strict=True)):
+                    if res.committed[row]:  # committed before the answer leaves, or not at all
+                        self.known.put(advance.next)
+                        answers[k] = _step_answer(res.vectors[row], res.polar[row], advance.next)
+                    else:
+                        self.known.drop(ids[k])
+                        answers[k] = STALE if from_copy[k] and not self.known.crowded(ids[k]) else conflict(ids[k])
+        finally:
+            self.known.end(ids)
+        return [answers[k] for k in range(len(ids))]
 
     async def step(self, eid: str, observation: list[float]) -> dict[str, Any]:
         """``POST /v1/episodes/{id}/step``: ``StepResponse``'s JSON (see ``_step_answer``)."""
-        prepared = self._prepare([eid], [await self.read(eid)], [observation], ["observation"])
-        if prepared.refused:
-            raise prepared.refused[0]
-        job = prepared.jobs[0]
-        return self._answer(job.episodes[0], await self._act(job), 0)
+        check_hex_id(eid, "episode_id")
+        copy = self.known.get(eid)
+        answer = (await self._run([eid], [copy or await self.read(eid)], [observation], ["observation"],
+                                  [copy is not None]))[0]
+        if answer is STALE:
+            answer = (await self._run([eid], [await self.read(eid)], [observation], ["observation"], [False]))[0]
+        if isinstance(answer, HttpError):
+            raise answer
+        return answer  # type: ignore[return-value]
 
     async def step_many(self, steps: list[tuple[str, list[float]]],
                         fields: list[str] | None = None) -> list[dict[str, Any]]:
@@ -309,20 +391,26 @@ class Episodes:
         own would be (one store read for all, one micro-batch: one actor pass and one transaction), each entry
         with its own answer or error (``fields``: how each entry's observation is named in its error)."""
         ids = [eid for eid, _ in steps]
-        # one store call for all; off the event loop where it is a network round trip (PostgreSQL)
-        found = self.store.get_episodes(ids) if self.inline else await asyncio.to_thread(self.store.get_episodes,
-                                                                                          ids)
-        prepared = self._prepare(ids, [found.get(eid) for eid in ids], [obs for _, obs in steps],
-                                 fields or [f"steps.{k}.observation" for k in range(len(steps))])
-        answers: dict[int, dict[str, Any] | HttpError] = dict(prepared.refused)
-        outcomes = await asyncio.gather(*(self._act(j) for j in prepared.jobs))
-        for job, idx, res in zip(prepared.jobs, prepared.rows, outcomes, strict=True):
-            for row, (k, advance) in enumerate(zip(idx, job.episodes, strict=True)):
-                try:
-                    answers[k] = self._answer(advance, res, row)
-                except HttpError as exc:
-                    answers[k] = exc
-        return [_entry(eid, answers[k]) for k, eid in enumerate(ids)]
+        observations = [obs for _, obs in steps]
+        fields = fields or [f"steps.{k}.observation" for k in range(len(steps))]
+        copies = [self.known.get(eid) for eid in ids]
+        found = await self._read_many([eid for eid, c in zip(ids, copies, strict=True) if c is None])
+        answers = await self._run(ids, [c or found.get(eid) for eid, c in zip(ids, copies, strict=True)],
+                                  observations, fields, [c is not None for c in copies])
+        stale = [k for k, a in enumerate(answers) if a is STALE]
+        if stale:  # once more from a fresh read, as if they had come a moment later
+            found = await self._read_many([ids[k] for k in stale])
+            again = await self._run([ids[k] for k in stale], [found.get(ids[k]) for k in stale],
+                                    [observations[k] for k in stale], [fields[k] for k in stale], [False] * len(stale))
+            for k, a in zip(stale, again, strict=True):
+                answers[k] = a
+        return [_entry(eid, answers[k]) for k, eid in enumerate(ids)]  # type: ignore[arg-type]
+
+    async def _read_many(self, ids: list[str]) -> dict[str, EpisodeRecord]:
+        """One store call for all; off the event loop where it is a network round trip (PostgreSQL)."""
+        if not ids:
+            return {}
+        return self.store.get_episodes(ids) if self.inline else await asyncio.to_thread(self.store.get_episodes, ids)
 
     async def _act(self, job: StepJob) -> StepOutcome:
         """A learned policy's rows join the step micro-batch; a scripted one costs microseconds, less than the

@@ -59,6 +59,22 @@ def test_two_replicas_behind_haproxy_share_one_store(tmp_path) -> None:
         assert one.get(f"/v1/episodes/{eid}").json()["steps"] == 21
         assert len(two.get(f"/v1/episodes/{eid}/trail").json()["positions"]) == 21
 
+        # ---- through the proxy, one episode's steps reach one replica (it holds the episode's copy); plans spread
+        def answered(route: str) -> list[float]:
+            line = f'drp_requests_total{{method="POST",route="{route}",status="200"}} '
+            return [sum(float(x.split(" ")[-1]) for x in c.get("/metrics").text.splitlines() if x.startswith(line))
+                    for c in (one, two)]
+
+        steps_before, plans_before = answered("/v1/episodes/{episode_id}/step"), answered("/v1/plan")
+        for k in range(10):
+            r = via_proxy.post(f"/v1/episodes/{eid}/step", json={"observation": _obs(21 + k)})
+            assert r.status_code == 200 and r.json()["step"] == 22 + k, r.text
+            assert via_proxy.post("/v1/plan", json={"domain": "prisoner_escape", "start": [2300, 2200],
+                                                    "hideouts": [[323, 1623]], "seed": k}).status_code == 200
+        steps = [a - b for a, b in zip(answered("/v1/episodes/{episode_id}/step"), steps_before, strict=True)]
+        plans = [a - b for a, b in zip(answered("/v1/plan"), plans_before, strict=True)]
+        assert sorted(steps) == [0, 10] and plans == [5, 5]
+
         # ---- SIGKILL one replica under load through the proxy: no acknowledged write is lost
         acknowledged: dict[str, list] = {"zones": [], "episodes": [], "steps": []}
         after_kill = threading.Event()

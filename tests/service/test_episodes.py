@@ -3,6 +3,7 @@ the step micro-batch, concurrent steps in one process and across worker processe
 
 from __future__ import annotations
 
+import asyncio
 import warnings
 
 import numpy as np
@@ -123,6 +124,49 @@ def test_concurrent_steps_commit_together_and_a_double_step_is_refused(tmp_path)
     assert [reopened.episodes.get(e).steps for e in eids] == [1] * 8
 
 
+
+
+def test_a_replicas_copy_of_an_episode_saves_the_read_and_a_stale_one_is_read_again(tmp_path) -> None:
+    """With copies on (DRP_EPISODE_CACHE; the default on PostgreSQL), two processes' services on one store: a step
+    through the process that made the episode reads nothing from the store; a step after another process stepped it
+    (its copy is stale) is tried again from a fresh read and counts, as without copies; the same episode twice in
+    one batch still gets its 409; and an episode ended elsewhere is a 404."""
+    from service.core import Services
+    from service.errors import HttpError
+
+    here, there = (Services(Settings(data_dir=tmp_path, episode_cache=64)) for _ in range(2))
+    obs, path = episode_path()
+    eid = here.episodes.create("prisoner_escape", "global", None, path, seed=3).episode_id
+    reads: list[list[str]] = []
+    read = here.store.get_episodes
+    here.store.get_episodes = lambda ids: reads.append(list(ids)) or read(ids)  # type: ignore[method-assign]
+
+    async def run() -> list:
+        for s in (here, there):
+            await s.start()
+        try:
+            out = [await here.episodes.step(eid, obs) for _ in range(3)]
+            assert reads == []  # every step started from the copy
+            out.append(await there.episodes.step(eid, obs))
+            out.append(await here.episodes.step(eid, obs))  # its copy says 3 steps, the store 4
+            assert reads == [[eid]]  # read once, for the second try
+            out += await asyncio.gather(here.episodes.step(eid, obs), here.episodes.step(eid, obs),
+                                        return_exceptions=True)
+            there.episodes.end(eid)
+            try:
+                await here.episodes.step(eid, obs)
+            except HttpError as exc:
+                out.append(exc)
+            return out
+        finally:
+            for s in (here, there):
+                await s.stop()
+
+    out = asyncio.run(run())
+    assert [a["step"] for a in out[:6]] == [1, 2, 3, 4, 5, 6]
+    assert isinstance(out[6], HttpError) and out[6].code == "episode_conflict"
+    assert isinstance(out[7], HttpError) and out[7].status == 404
+    assert Services(Settings(data_dir=tmp_path)).episodes.known.size == 0  # SQLite: off unless asked for
 
 
 def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
