@@ -52,7 +52,8 @@ def test_the_replicas_profile_puts_two_api_replicas_on_postgres_behind_haproxy()
     haproxy = (ROOT / "deploy" / "haproxy.cfg").read_text()
     # the proxy health-checks both replicas on /readyz and retries refused connections elsewhere
     assert "option httpchk GET /readyz" in haproxy and "retry-on conn-failure" in haproxy
-    assert re.findall(r"^\s+server (api-\d) \1:8000 check$", haproxy, flags=re.M) == ["api-1", "api-2"]
+    # both backends (one episode's steps, hashed; the rest, round robin) list both replicas
+    assert re.findall(r"^\s+server (api-\d) \1:8000 check$", haproxy, flags=re.M) == ["api-1", "api-2"] * 2
     checked = subprocess.run(["haproxy", "-c", "-f", str(ROOT / "deploy" / "haproxy.cfg")], capture_output=True,
                              text=True, timeout=30)
     assert checked.returncode == 0, checked.stdout + checked.stderr
