@@ -16,7 +16,6 @@ from __future__ import annotations
 import asyncio
 import http.client
 import io
-import json
 import time
 from collections.abc import Iterator, Sequence
 from typing import Any, TypeVar
@@ -42,6 +41,7 @@ from service.schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
 
 from .keepalive import KeepAliveConnection
 from .streams import AsyncStepStream, StepStream
+from .wire import step_body, step_many_body
 
 M = TypeVar("M", bound=BaseModel)
 _JSON = {"content-type": "application/json"}
@@ -109,12 +109,6 @@ def result_of(entry: EpisodeStepResult) -> StepResponse:
 
 
 StepEntry = tuple[str, Sequence[float] | np.ndarray]
-
-
-def _step_many_body(steps: Sequence[StepEntry]) -> bytes:
-    # one json.dumps of plain lists (numpy rows through tolist(), the fastest way out of an array)
-    return json.dumps({"steps": [{"episode_id": eid, "observation": obs.tolist() if isinstance(obs, np.ndarray)
-                                  else [float(v) for v in obs]} for eid, obs in steps]}).encode()
 
 
 def _plan_body(domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None,
@@ -330,13 +324,13 @@ class PlannerClient(_Base):
                          json=_switch_body(plan_id, waypoint_index))
 
     def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
-        body = json.dumps({"observation": [float(v) for v in observation]}).encode()
-        return StepResponse.model_validate_json(self._post_json(f"/v1/episodes/{episode_id}/step", body).content)
+        return StepResponse.model_validate_json(self._post_json(f"/v1/episodes/{episode_id}/step",
+                                                                step_body(observation)).content)
 
     def step_many(self, steps: Sequence[StepEntry]) -> list[EpisodeStepResult]:
         """Many episodes' steps in one call: (episode_id, observation) pairs -> one result each, in order; an
         entry's error (404, 409, 422) is its result's ``error``, not an exception (``result_of`` raises it)."""
-        r = self._post_json("/v1/episodes/step", _step_many_body(steps))
+        r = self._post_json("/v1/episodes/step", step_many_body(steps))
         return StepManyResponse.model_validate_json(r.content).results
 
     def stream(self, open_timeout: float = 10.0) -> StepStream:
@@ -434,12 +428,12 @@ class AsyncPlannerClient(_Base):
                                                            json=body)).json())
 
     async def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
-        r = await self._request("POST", f"/v1/episodes/{episode_id}/step",
-                                json={"observation": [float(v) for v in observation]})
-        return StepResponse.model_validate(r.json())
+        r = await self._request("POST", f"/v1/episodes/{episode_id}/step", content=step_body(observation),
+                                headers=_JSON)
+        return StepResponse.model_validate_json(r.content)
 
     async def step_many(self, steps: Sequence[StepEntry]) -> list[EpisodeStepResult]:
-        r = await self._request("POST", "/v1/episodes/step", content=_step_many_body(steps), headers=_JSON)
+        r = await self._request("POST", "/v1/episodes/step", content=step_many_body(steps), headers=_JSON)
         return StepManyResponse.model_validate_json(r.content).results
 
     def stream(self, open_timeout: float = 10.0) -> AsyncStepStream:

@@ -11,7 +11,6 @@ error (``ConflictError`` for a 409 ...) as the HTTP client would.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from typing import Any
 
@@ -23,14 +22,11 @@ from websockets.sync.client import ClientConnection, connect
 
 from service.schemas.episode import EpisodeStepResult, StepResponse
 
+from .wire import step_message
+
 
 def stream_url(base_url: str) -> str:
     return base_url.replace("https://", "wss://", 1).replace("http://", "ws://", 1) + "/v1/episodes/stream"
-
-
-def _message(episode_id: str, observation: Sequence[float] | np.ndarray) -> str:
-    obs = observation.tolist() if isinstance(observation, np.ndarray) else [float(v) for v in observation]
-    return json.dumps({"episode_id": episode_id, "observation": obs})
 
 
 def _closed(exc: ConnectionClosed) -> Exception:
@@ -74,7 +70,7 @@ class StepStream:
 
     def send(self, episode_id: str, observation: Sequence[float] | np.ndarray) -> None:
         try:
-            self._conn.send(_message(episode_id, observation))
+            self._conn.send(step_message(episode_id, observation))
         except ConnectionClosed as exc:
             raise _closed(exc) from None
 
@@ -123,7 +119,7 @@ class AsyncStepStream:
 
     async def send(self, episode_id: str, observation: Sequence[float] | np.ndarray) -> None:
         try:
-            await self._conn.send(_message(episode_id, observation))
+            await self._conn.send(step_message(episode_id, observation))
         except ConnectionClosed as exc:
             raise _closed(exc) from None
 

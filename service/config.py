@@ -60,11 +60,9 @@ class Settings(BaseSettings):
                                            "on the event loop: an actor pass and a SQLite commit take tens of "
                                            "microseconds, less than two thread switches. Default: on for SQLite, "
                                            "off for PostgreSQL, whose round trips would stall the loop")
-    episode_cache: int | None = Field(None, ge=0, description="episodes whose last state a process keeps, so that "
-                                      "their next step needs no read of the store (the step's compare-and-swap "
-                                      "still checks it; a stale copy is read again). 0: off. Default: 16384 on "
-                                      "PostgreSQL, where a read is a round trip, and 0 on SQLite, where it costs "
-                                      "microseconds")
+    episode_cache: int = Field(16_384, ge=0, description="episodes whose last state a process keeps, so that their "
+                               "next step needs no read of the store (the step's compare-and-swap still checks it; "
+                               "a stale copy is read again). 0: off")
     fast_lane: bool = Field(True, description="answer the step and plan routes ahead of FastAPI's stack "
                             "(service/fastlane.py); false routes them through FastAPI, for comparison")
     access_log: bool = Field(False, description="uvicorn's line per request (a few percent of the CPU at "

@@ -199,8 +199,7 @@ class Episodes:
         # episode in one store call (one round trip to PostgreSQL instead of one per request)
         self.reads: MicroBatcher[str, EpisodeRecord | None] = MicroBatcher(
             "episode_read", self._read_batch, s.step_batch_size, 0.0, s.batching, inline=self.inline)
-        self.known = KnownStates(s.episode_cache if s.episode_cache is not None
-                                 else 0 if isinstance(store, SqliteStore) else 16_384)
+        self.known = KnownStates(s.episode_cache)
 
     def act_batch(self, jobs: list[StepJob]) -> list[StepOutcome]:
         """One actor pass per (domain, view) in the batch, then every served episode's next state in one

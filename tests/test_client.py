@@ -293,3 +293,35 @@ def test_the_stepping_connection_outlives_the_servers_keep_alive(server: str) ->
             result_of(twice[1])
         with pytest.raises(NotFoundError):  # and step's own errors are typed through this connection too
             c.step("0" * 32, _walk_obs(0))
+
+
+def test_step_bodies_carry_exactly_the_numbers_json_would_and_refused_values_stay_refused(server: str) -> None:
+    """The step bodies are written by orjson from numpy (clients.wire): the same numbers as json.dumps of the lists,
+    for float32 and float64 arrays and plain lists; NaN and infinity go through json.dumps (orjson would write
+    null), so the server still refuses the call naming the number."""
+    import json as std_json
+
+    from clients.wire import step_body, step_many_body, step_message
+
+    rng = np.random.default_rng(0)
+    rows = [rng.normal(size=25) * 10.0 ** rng.integers(-8, 8), rng.normal(size=25).astype(np.float32),
+            [0.1, 1e-300, -2.5e300, 3.0, 0.0, -0.0]]
+    entries = [(f"{k:032x}", r) for k, r in enumerate(rows)]
+    plain = [np.asarray(r, dtype=np.float64).tolist() for r in rows]
+    assert std_json.loads(step_many_body(entries)) == {
+        "steps": [{"episode_id": e, "observation": p} for (e, _), p in zip(entries, plain, strict=True)]}
+    assert std_json.loads(step_body(rows[1])) == {"observation": plain[1]}
+    assert std_json.loads(step_message("ab", rows[2])) == {"episode_id": "ab", "observation": plain[2]}
+    assert b"NaN" in step_many_body([("ab", [1.0, float("nan")])])  # not orjson's null
+    wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
+    with PlannerClient(server, api_key="k") as c:
+        eid = c.create_episode("prisoner_escape", waypoints=wps, seed=2).episode_id
+        bad = _walk_obs(0)
+        bad[3] = np.inf
+        with pytest.raises(ValidationError) as many:
+            c.step_many([(eid, _walk_obs(0)), (eid, bad)])
+        assert many.value.field == "steps.1.observation.3" and "finite" in str(many.value)
+        with pytest.raises(ValidationError) as single:
+            c.step(eid, bad)
+        assert single.value.field == "observation.3"
+        assert c.get_episode(eid).steps == 0  # neither call counted a step

@@ -127,7 +127,7 @@ def test_concurrent_steps_commit_together_and_a_double_step_is_refused(tmp_path)
 
 
 def test_a_replicas_copy_of_an_episode_saves_the_read_and_a_stale_one_is_read_again(tmp_path) -> None:
-    """With copies on (DRP_EPISODE_CACHE; the default on PostgreSQL), two processes' services on one store: a step
+    """With copies on (DRP_EPISODE_CACHE, the default), two processes' services on one store: a step
     through the process that made the episode reads nothing from the store; a step after another process stepped it
     (its copy is stale) is tried again from a fresh read and counts, as without copies; the same episode twice in
     one batch still gets its 409; and an episode ended elsewhere is a 404."""
@@ -166,7 +166,7 @@ def test_a_replicas_copy_of_an_episode_saves_the_read_and_a_stale_one_is_read_ag
     assert [a["step"] for a in out[:6]] == [1, 2, 3, 4, 5, 6]
     assert isinstance(out[6], HttpError) and out[6].code == "episode_conflict"
     assert isinstance(out[7], HttpError) and out[7].status == 404
-    assert Services(Settings(data_dir=tmp_path)).episodes.known.size == 0  # SQLite: off unless asked for
+    assert Services(Settings(data_dir=tmp_path, episode_cache=0)).episodes.known.size == 0
 
 
 def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
