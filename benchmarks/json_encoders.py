@@ -4,8 +4,10 @@ uses) and msgspec where installed.
     python benchmarks/json_encoders.py [--repeats 3]
 
 Bodies: a stored plan (the request, the best candidate, 16 drawn paths of 10 waypoints, as ``PlanRecord.body``
-builds it) and a batched step answer of 32 episodes. Microseconds per encoding, the best of ``--repeats`` runs of
-2,000. Writes ``benchmarks/results/json_encoders.md``.
+builds it) and a batched step answer of 32 episodes. Then the client's side: a ``step_many`` body of 32
+observations held as numpy rows, as ``json.dumps`` of their lists (the client before) and as ``clients.wire``
+writes it. Microseconds per encoding, the best of ``--repeats`` runs of 2,000. Writes
+``benchmarks/results/json_encoders.md``.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 import orjson
+
+from clients.wire import step_many_body
 
 OUT = Path(__file__).resolve().parent / "results" / "json_encoders.md"
 
@@ -64,6 +68,16 @@ def main() -> int:
         assert json.loads(orjson.dumps(body)) == json.loads(json.dumps(body))  # the same document
         lines.append(f"| {name} | " + " | ".join(f"{best_us(e, body, args.repeats):.1f}" for e in encoders.values())
                      + " |")
+    steps = [(f"{k:032x}", np.random.default_rng(k).normal(size=25)) for k in range(32)]
+
+    def as_lists(entries: list[tuple[str, np.ndarray]]) -> bytes:
+        return json.dumps({"steps": [{"episode_id": e, "observation": o.tolist()} for e, o in entries]}).encode()
+
+    assert json.loads(step_many_body(steps)) == json.loads(as_lists(steps))  # the same document
+    lines += ["", "| the client's step_many body (32 observations of 25 numbers, numpy rows) | µs |", "|---|---|",
+              f"| json.dumps of the rows' lists (before) | {best_us(as_lists, steps, args.repeats):.1f} |",
+              f"| clients.wire.step_many_body (orjson from numpy) | "
+              f"{best_us(step_many_body, steps, args.repeats):.1f} |"]
     table = f"`python benchmarks/json_encoders.py` (best of {args.repeats} runs of 2,000)\n\n" + "\n".join(lines) + "\n"
     OUT.write_text(table)
     print(table)

@@ -359,7 +359,9 @@ class Episodes:
         answers: dict[int, dict[str, Any] | HttpError | object] = dict(prepared.refused)
         self.known.begin(ids)
         try:
-            outcomes = await asyncio.gather(*(self._act(j) for j in prepared.jobs))
+            jobs = prepared.jobs  # one job (the single-step route) is awaited as is: a task per request measurably
+            # slowed single steps (wrk on SQLite), more than the store read the copies save
+            outcomes = [await self._act(jobs[0])] if len(jobs) == 1 else await asyncio.gather(*map(self._act, jobs))
             for job, idx, res in zip(prepared.jobs, prepared.rows, outcomes, strict=True):
                 for row, (k, advance) in enumerate(zip(idx, job.episodes, strict=True)):
                     if res.committed[row]:  # committed before the answer leaves, or not at all
