@@ -6,7 +6,9 @@
 Three parts, each setting started fresh (``deploy.local``: throwaway PostgreSQL, replicas, HAProxy), back to back:
 
 - ``stores``: plans/s (wrk, 50 candidates, 32 connections) and steps/s (wrk, 32 served episodes, one connection
-  each, closed loop) on SQLite with 1 and 2 workers, and on PostgreSQL with 1 and 2 replicas behind HAProxy.
+  each, closed loop) on SQLite with 1 and 2 workers, and on PostgreSQL with 1 and 2 replicas behind HAProxy. SQLite's
+  2 workers behind the same HAProxy too: on shared cores the proxy's own CPU is part of the replicas' loss, and this
+  row tells it apart from the store's.
 - ``client``: steps/s over 32 episodes from one Python process with the project's client, per way in: one call
   per step (the async client, 32 at once), ``step_many`` (all 32 per call; and two calls of 16 in flight), the
   stream (all 32 per round; and two sockets of 16), on SQLite with 1 and 2 workers; then the stream paced at
@@ -42,7 +44,7 @@ sys.path.insert(0, str(HERE))
 from service_wrk import step_script, wrk  # noqa: E402  (the sibling benchmark's wrk runner)
 
 from clients import AsyncPlannerClient, PlannerClient  # noqa: E402
-from deploy.local import LocalPostgres, ServiceProcess, replicated  # noqa: E402
+from deploy.local import Haproxy, LocalPostgres, ServiceProcess, replicated  # noqa: E402
 from service.records import EpisodeRecord, PlanRecord  # noqa: E402
 from service.schemas.plan import Candidate  # noqa: E402
 from service.store import SqliteStore, Store  # noqa: E402
@@ -65,10 +67,18 @@ def _observation(k: int) -> np.ndarray:
 def deployment(name: str) -> Iterator[str]:
     """The URL a client uses for this setting, everything stopped on exit."""
     if name.startswith("sqlite"):
-        server = ServiceProcess(Path(tempfile.mkdtemp(prefix="drp-scale-")), workers=int(name[-1]))
+        server = ServiceProcess(Path(tempfile.mkdtemp(prefix="drp-scale-")), workers=int(name.split("-")[1]))
         try:
             server.wait_ready()
-            yield server.url
+            if not name.endswith("proxy"):
+                yield server.url
+                return
+            proxy = Haproxy([server.url])  # the same hop as the replicas', in front of the SQLite workers
+            try:
+                proxy.wait_ready()
+                yield proxy.url
+            finally:
+                proxy.stop()
         finally:
             server.stop()
         return
@@ -78,6 +88,7 @@ def deployment(name: str) -> Iterator[str]:
 
 
 SETTINGS = {"sqlite-1": "SQLite, 1 worker", "sqlite-2": "SQLite, 2 workers",
+            "sqlite-2-proxy": "SQLite, 2 workers behind HAProxy",
             "postgres-1": "PostgreSQL, 1 replica behind HAProxy", "postgres-2": "PostgreSQL, 2 replicas behind HAProxy",
             "postgres-async-2": "PostgreSQL, 2 replicas behind HAProxy, DRP_STORE_SYNCHRONOUS_COMMIT=false"}
 
@@ -349,9 +360,11 @@ def tables(runs: list[dict]) -> str:
                          f"{_median(stores, name, 'steps_p50_ms'):.2f} | {errors} |")
         p1, p2 = ((_median(stores, f"postgres-{k}", "plans_per_s"), _median(stores, f"postgres-{k}", "steps_per_s"))
                   for k in (1, 2))
+        proxied = (_median(stores, "sqlite-2-proxy", "plans_per_s"), _median(stores, "sqlite-2-proxy", "steps_per_s"))
         lines += ["", f"PostgreSQL behind HAProxy against SQLite: plans {p1[0] / base_plans:.0%} (1 replica vs 1 "
                   f"worker), {p2[0] / base2[0]:.0%} (2 replicas vs 2 workers); steps {p1[1] / base_steps:.0%}, "
-                  f"{p2[1] / base2[1]:.0%}.", ""]
+                  f"{p2[1] / base2[1]:.0%}. Against SQLite's 2 workers behind the same proxy (the store's share "
+                  f"alone): plans {p2[0] / proxied[0]:.0%}, steps {p2[1] / proxied[1]:.0%}.", ""]
     clients = [r["client"] for r in runs if "client" in r]
     if clients:
         lines += ["| way in (one Python process, 32 episodes) | SQLite, 1 worker: steps/s ↑ | 2 workers: steps/s ↑ |",
