@@ -91,8 +91,8 @@ class KnownStates:
     process made stale (another replica stepped the episode, or ended it) makes the write fail, and that step is
     tried once more from a fresh read, as if it had come a moment later. A step that lost to another step of the
     same episode in this process (the same episode twice in one batch, or overlapping requests) is not retried: it
-    gets the 409 it gets without copies. ``running`` counts the steps of each episode in progress here, and
-    ``crowded`` holds the episodes two of them overlapped on."""
+    gets the 409 it gets without copies. ``_running`` counts the steps of each episode in progress here, and
+    ``_crowded`` holds the episodes two of them overlapped on."""
 
     def __init__(self, size: int) -> None:
         self.size = size
