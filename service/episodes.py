@@ -12,6 +12,7 @@ import asyncio
 import functools
 import secrets
 import uuid
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from typing import Any
@@ -286,14 +287,6 @@ class Episodes:
         found = self.store.get_episodes(ids)
         return [found.get(i) for i in ids]
 
-    async def read(self, eid: str) -> EpisodeRecord:
-        """``get``, through the read batcher (the step path)."""
-        check_hex_id(eid, "episode_id")
-        ep = await self.reads.submit(eid)
-        if ep is None:
-            raise not_found("episode", eid)
-        return ep
-
     def get(self, eid: str) -> EpisodeRecord:
         check_hex_id(eid, "episode_id")
         ep = self.store.get_episode(eid)
@@ -377,14 +370,10 @@ class Episodes:
     async def step(self, eid: str, observation: list[float]) -> dict[str, Any]:
         """``POST /v1/episodes/{id}/step``: ``StepResponse``'s JSON (see ``_step_answer``)."""
         check_hex_id(eid, "episode_id")
-        copy = self.known.get(eid)
-        answer = (await self._run([eid], [copy or await self.read(eid)], [observation], ["observation"],
-                                  [copy is not None]))[0]
-        if answer is STALE:
-            answer = (await self._run([eid], [await self.read(eid)], [observation], ["observation"], [False]))[0]
+        answer, = await self._steps([eid], [observation], ["observation"], self._read_batched)
         if isinstance(answer, HttpError):
             raise answer
-        return answer  # type: ignore[return-value]
+        return answer
 
     async def step_many(self, steps: list[tuple[str, list[float]]],
                         fields: list[str] | None = None) -> list[dict[str, Any]]:
@@ -392,20 +381,38 @@ class Episodes:
         own would be (one store read for all, one micro-batch: one actor pass and one transaction), each entry
         with its own answer or error (``fields``: how each entry's observation is named in its error)."""
         ids = [eid for eid, _ in steps]
-        observations = [obs for _, obs in steps]
-        fields = fields or [f"steps.{k}.observation" for k in range(len(steps))]
+        answers = await self._steps(ids, [obs for _, obs in steps],
+                                    fields or [f"steps.{k}.observation" for k in range(len(steps))], self._read_many)
+        return [_entry(eid, answer) for eid, answer in zip(ids, answers, strict=True)]
+
+    async def _steps(self, ids: list[str], observations: list[list[float]], fields: list[str],
+                     read: Callable[[list[str]], Awaitable[dict[str, EpisodeRecord]]]
+                     ) -> list[dict[str, Any] | HttpError]:
+        """Served steps, each from this process's copy of its episode where it has one, else as ``read`` (ids ->
+        the records found) gives it; an entry whose copy was stale is stepped once more from a fresh read, as if it
+        had come a moment later. Per entry its answer or its error."""
         copies = [self.known.get(eid) for eid in ids]
-        found = await self._read_many([eid for eid, c in zip(ids, copies, strict=True) if c is None])
+        found = await read([eid for eid, c in zip(ids, copies, strict=True) if c is None])
         answers = await self._run(ids, [c or found.get(eid) for eid, c in zip(ids, copies, strict=True)],
                                   observations, fields, [c is not None for c in copies])
         stale = [k for k, a in enumerate(answers) if a is STALE]
-        if stale:  # once more from a fresh read, as if they had come a moment later
-            found = await self._read_many([ids[k] for k in stale])
+        if stale:
+            found = await read([ids[k] for k in stale])
             again = await self._run([ids[k] for k in stale], [found.get(ids[k]) for k in stale],
                                     [observations[k] for k in stale], [fields[k] for k in stale], [False] * len(stale))
             for k, a in zip(stale, again, strict=True):
                 answers[k] = a
-        return [_entry(eid, answers[k]) for k, eid in enumerate(ids)]  # type: ignore[arg-type]
+        return answers  # type: ignore[return-value]  # no STALE is left
+
+    async def _read_batched(self, ids: list[str]) -> dict[str, EpisodeRecord]:
+        """The single-step route's read (of its one episode, or none): through the read batcher, so the reads of
+        every step request parsed in one event-loop iteration are one store call."""
+        found = {}
+        for eid in ids:
+            ep = await self.reads.submit(eid)
+            if ep is not None:
+                found[eid] = ep
+        return found
 
     async def _read_many(self, ids: list[str]) -> dict[str, EpisodeRecord]:
         """One store call for all; off the event loop where it is a network round trip (PostgreSQL)."""
