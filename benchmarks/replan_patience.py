@@ -19,8 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.policies import Method, register
-from sim.policies.watchdog import ProgressWatchdog
+from sim.policies import Method, get_method, register
 from sim.runner import run_episodes
 
 BASES = ("diffusion_rl", "diffusion_rl_map")
@@ -32,15 +31,14 @@ def method_name(base: str, patience: int) -> str:
 
 
 def register_variants(patiences: list[int]) -> None:
-    from models import learned_methods as lm
+    from models.learned_methods import replanning
 
-    high_level = {"diffusion_rl": lm._diffusion, "diffusion_rl_map": lm._map}
     for base in BASES:
+        high_level = get_method(base).waypoints
+        assert high_level is not None
         for p in patiences:
             if p:
-                register(Method(method_name(base, p), waypoints=high_level[base],
-                                factory=lambda e, b=base, p=p: ProgressWatchdog(e, lm.SacFollower(e), high_level[b](e),
-                                                                                 p)))
+                register(Method(method_name(base, p), replanning(high_level, p), waypoints=high_level))
 
 
 def play(task: tuple[str, str, str, int, list[int], list[int]]) -> tuple[str, str, int, list[dict]]:

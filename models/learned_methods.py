@@ -22,6 +22,7 @@ Learned actors act stochastically as the spec's evaluation does (method.md §4),
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 
 import numpy as np
@@ -73,6 +74,13 @@ def SacFollower(engine: BatchedEngine) -> LearnedEvader:  # noqa: N802  (a polic
     return LearnedEvader(engine, "low_level")
 
 
+def replanning(high_level: Callable[[BatchedEngine], WaypointProvider],
+               patience: int = REPLAN_PATIENCE) -> Callable[[BatchedEngine], ProgressWatchdog]:
+    """The SAC low level on ``high_level``'s paths, which plans again after ``patience`` steps without a
+    waypoint (the ``*_replan`` methods; ``benchmarks/replan_patience.py`` tries other patiences)."""
+    return lambda engine: ProgressWatchdog(engine, SacFollower(engine), high_level(engine), patience)
+
+
 def _diffusion(engine: BatchedEngine) -> WaypointProvider:
     return diffusion_waypoints(engine.config.model_domain)
 
@@ -110,9 +118,9 @@ register(Method("diffusion_rl_det", lambda e: LearnedEvader(e, "low_level", dete
                 description="diffusion_rl with the actor's mean action (our option; the spec evaluates sampling)"))
 register(Method("diffusion_rl_map_det", lambda e: LearnedEvader(e, "low_level", deterministic=True), waypoints=_map,
                 description="diffusion_rl_map with the actor's mean action"))
-register(Method("diffusion_rl_replan", lambda e: ProgressWatchdog(e, SacFollower(e), _diffusion(e), REPLAN_PATIENCE),
-                waypoints=_diffusion, description="diffusion_rl that plans one new path where the low level stalls"))
-register(Method("diffusion_rl_map_replan", lambda e: ProgressWatchdog(e, SacFollower(e), _map(e), REPLAN_PATIENCE),
-                waypoints=_map, description="diffusion_rl_map that plans again (30 paths) where the low level stalls"))
+register(Method("diffusion_rl_replan", replanning(_diffusion), waypoints=_diffusion,
+                description="diffusion_rl that plans one new path where the low level stalls"))
+register(Method("diffusion_rl_map_replan", replanning(_map), waypoints=_map,
+                description="diffusion_rl_map that plans again (30 paths) where the low level stalls"))
 register(Method("sac", lambda e: LearnedEvader(e, "sac_only"), description="SAC on the 'rl' reward, no waypoints"))
 register(Method("ddpg", lambda e: LearnedEvader(e, "ddpg_only"), description="DDPG on the 'rl' reward, no waypoints"))
