@@ -22,6 +22,7 @@ from sim.engine.rng import splitmix64
 
 from .checkpoint import CheckpointError, checkpoint_dir, load_into, load_weights
 from .sac import Actor, FeatureSpec, sub_state
+from .small_batch_actor import SmallBatchPass
 
 
 def policy_noise(seeds: np.ndarray, steps: np.ndarray) -> np.ndarray:
@@ -69,6 +70,7 @@ class LoadedActor:
     trained: bool = True
     batched: bool = True
     graph: Any = field(default=None, repr=False)
+    small: SmallBatchPass | None = field(default=None, repr=False)  # None: this machine pads small batches
 
     def __post_init__(self) -> None:
         example = (torch.zeros(4, self.actor.spec.obs_dim), torch.zeros(4, 2))
@@ -77,6 +79,7 @@ class LoadedActor:
         with torch.inference_mode(), warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             self.graph = torch.jit.trace(_ActionGraph(self.actor).eval(), example, check_trace=False)
+        self.small = SmallBatchPass.verified(self.actor, self.graph, MIN_ROWS)
 
     @property
     def name(self) -> str:
@@ -94,7 +97,11 @@ class LoadedActor:
         # larger batches differed by up to 6.3e-7. Below MIN_ROWS the call is padded with zero rows, so every row,
         # alone or in any batch, goes through the kernel of large batches and gets the same bits (measured for every
         # batch size up to 300 on 1 and 2 threads, tests/test_sac.py); larger batches already use it. A lone row
-        # costs about 40 µs more (78 -> 120 µs on one busy core); from 16 rows on the cost is unchanged.
+        # costs about 40 µs more (78 -> 120 µs on one busy core); from 16 rows on the cost is unchanged. Where the
+        # numba pass gives the padded graph's bits on this machine (checked at load), it acts for those rows
+        # instead, at a fraction of the graph's operator dispatches.
+        if rows < MIN_ROWS and self.small is not None:
+            return _unit_disk(self.small(obs, noise).astype(np.float64))
         size = max(rows, MIN_ROWS)
         x = np.zeros((size, self.actor.spec.obs_dim), np.float32)
         x[:rows] = obs
@@ -103,8 +110,13 @@ class LoadedActor:
             z[:rows] = noise
         with torch.inference_mode():
             a = self.graph(torch.from_numpy(x), torch.from_numpy(z)).numpy()[:rows].astype(np.float64)
-        norm = np.maximum(np.hypot(a[:, 0], a[:, 1]), 1.0)
-        return a / norm[:, None]
+        return _unit_disk(a)
+
+
+def _unit_disk(a: np.ndarray) -> np.ndarray:
+    """Actions of norm above 1 scaled back to 1 (tanh bounds each component, not the vector)."""
+    norm = np.maximum(np.hypot(a[:, 0], a[:, 1]), 1.0)
+    return a / norm[:, None]
 
 
 # role -> (checkpoint infix, algorithm): the hierarchy's low level and the two RL-only baselines

@@ -160,5 +160,10 @@ def groups(keys: Iterable[Hashable]) -> dict[Any, list[int]]:
 
 
 def split_rows(rows: np.ndarray, sizes: list[int]) -> list[np.ndarray]:
-    """The rows of one concatenated pass, back to the jobs that sent ``sizes`` rows each (views, no copies)."""
-    return np.split(rows, np.cumsum(sizes)[:-1])
+    """The rows of one concatenated pass, back to the jobs that sent ``sizes`` rows each (views, no copies; plain
+    slices: ``np.split`` cost 30 µs for a batch of one)."""
+    out, at = [], 0
+    for size in sizes:
+        out.append(rows[at:at + size])
+        at += size
+    return out

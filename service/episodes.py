@@ -153,6 +153,8 @@ def check_observations(dom: ServedDomain, observations: list[list[float]], field
     kept = [k for k in range(len(observations)) if k not in refused]
     arr = np.asarray([observations[k] for k in kept], dtype=np.float64).reshape(len(kept), size)
     finite = np.isfinite(arr).all(axis=1)
+    if finite.all():  # the usual case, without the masks
+        return arr.astype(np.float32), kept, refused
     for k, ok in zip(kept, finite, strict=True):
         if not ok:
             refused[k] = invalid("not_finite", f"{fields[k]} must be finite numbers", fields[k])

@@ -58,8 +58,10 @@ def vector_to_polar(actions: np.ndarray, max_speed: float) -> np.ndarray:
         raise ValueError(f"vector actions must have 2 components, got shape {a.shape}")
     if not np.isfinite(a).all():
         raise ValueError("actions must be finite (got NaN or infinity)")
-    norm = np.minimum(np.hypot(a[:, 0], a[:, 1]), 1.0)
-    return np.stack([max_speed * norm, np.arctan2(a[:, 1], a[:, 0])], axis=1)
+    out = np.empty(a.shape)  # filled column by column: np.stack cost as much as the arithmetic for a served step
+    np.multiply(np.minimum(np.hypot(a[:, 0], a[:, 1]), 1.0), max_speed, out=out[:, 0])
+    np.arctan2(a[:, 1], a[:, 0], out=out[:, 1])
+    return out
 
 
 def _spaces(cfg: DomainConfig, engine: BatchedEngine, action_mode: ActionMode) -> tuple[gym.Space, gym.Space]:

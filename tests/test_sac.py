@@ -20,8 +20,9 @@ from models.costmap import (
 )
 from models.path_scoring import path_costs, select
 from models.sac import Actor, FeatureSpec
+from models.small_batch_actor import SmallBatchPass
 from models.train_sac import main
-from models.trained_actor import actor_path, load_actor, policy_noise
+from models.trained_actor import MIN_ROWS, actor_path, load_actor, policy_noise
 
 PE = sim.get_domain("prisoner_escape")
 
@@ -111,6 +112,51 @@ def test_an_action_has_the_same_bits_alone_and_in_a_batch_of_any_size(view: str)
                     assert np.array_equal(got, alone[rows]), (n_threads, z is None, size)
     finally:
         torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize(("domain", "view", "role"), [("prisoner_escape", "global", "low_level"),
+                                                      ("prisoner_escape", "local", "sac_only"),
+                                                      ("narco_interdiction", "local", "ddpg_only")])
+def test_small_batch_pass_is_used_exactly_where_it_gives_the_graphs_bits(domain: str, view: str, role: str) -> None:
+    """RESULTS: fewer than MIN_ROWS rows act through the numba pass where it was verified at load. Either way the
+    decision must be right: a verified pass gives the padded graph's bits on realistic observations (other than
+    the probes it was verified on), for every small size, with and without noise; a refused one really differs."""
+    policy = load_actor(domain, view, role)
+    unverified = SmallBatchPass(policy.actor, MIN_ROWS)
+    if policy.small is None:
+        assert not unverified.agrees(policy.graph)
+        return
+    env = sim.make_vec(domain, num_envs=120, view=view, reward="piece" if role == "low_level" else "rl")
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(1)
+    for _ in range(30):  # pursuers near and far, waypoints behind and ahead
+        obs, *_ = env.step(np.stack([rng.uniform(0, env.config.evader_speed, 120), rng.uniform(-np.pi, np.pi, 120)], 1))
+    noise = policy_noise(np.arange(120), np.full(120, 30))
+    for size in range(1, MIN_ROWS):
+        for at in range(0, 120 - size, 17):
+            rows = slice(at, at + size)
+            for z in (noise[rows], None):
+                pad_x, pad_z = np.zeros((MIN_ROWS, obs.shape[1]), np.float32), np.zeros((MIN_ROWS, 2), np.float32)
+                pad_x[:size] = obs[rows]
+                if z is not None:
+                    pad_z[:size] = z
+                with torch.inference_mode():
+                    want = policy.graph(torch.from_numpy(pad_x), torch.from_numpy(pad_z)).numpy()[:size]
+                assert np.array_equal(policy.small(obs[rows], z), want), (size, at, z is None)
+
+
+@pytest.mark.parametrize("change", ["one block", "blocks of 64", "a weight"])
+def test_small_batch_pass_that_rounds_differently_is_refused(change: str) -> None:
+    """The load-time check catches a pass that rounds otherwise than the graph: sums in other blocks than MKL's
+    (as on a CPU whose sgemm accumulates differently), or the first input's weights off by a thousandth."""
+    policy = load_actor("prisoner_escape", "global")
+    wrong = SmallBatchPass(policy.actor, MIN_ROWS)
+    assert wrong.agrees(policy.graph) == (policy.small is not None)
+    if change == "a weight":
+        wrong.w0t[0] *= np.float32(1.001)  # the first input's weights into every hidden unit
+    else:
+        wrong.block = 256 if change == "one block" else 64
+    assert not wrong.agrees(policy.graph)
 
 
 @pytest.mark.parametrize("view", ["global", "local"])

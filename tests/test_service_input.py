@@ -537,8 +537,8 @@ def test_fast_lane_and_fastapi_routes_answer_every_body_alike(lanes: Lanes, req:
     if fast.status_code == 200 and req["path"] == "plan":  # a fresh plan id and timings; all else the same
         a, b = fast.json(), slow.json()
         # without a seed each lane draws its own noise: then only what does not depend on the draw must agree
-        drawn = ("plan_id", "timings") if "seed" in json.loads(req["body"]) else ("plan_id", "timings", "best",
-                                                                                   "candidates")
+        drawn = ("plan_id", "timings") if "seed" in json.loads(req["body"]) else ("plan_id", "timings", "seed",
+                                                                                   "best", "candidates")
         for k in drawn:
             a.pop(k), b.pop(k)
         assert a == b
