@@ -65,6 +65,7 @@ class Services:
         await self.planning.batcher.start()
         await self.episodes.batcher.start()
         await self.episodes.reads.start()
+        await self.costmaps.versions.start()
         self.retention.start()
         # The loaded models leave ~300,000 long-lived objects; a full collection walks them all (about 100 ms, a
         # stall every few seconds under load). Frozen, they are skipped: the collector sees only what requests make.
@@ -76,5 +77,6 @@ class Services:
         await self.planning.batcher.stop()
         await self.episodes.batcher.stop()
         await self.episodes.reads.stop()
+        await self.costmaps.versions.stop()
         self.store.close()
         gc.unfreeze()  # an app dropped inside a longer-lived process (tests) must stay collectable

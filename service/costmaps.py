@@ -22,6 +22,7 @@ from starlette.concurrency import run_in_threadpool
 from models.costmap_planner import pixel_of
 from models.path_scoring import path_pixels
 
+from .batching import MicroBatcher
 from .byte_cache import ByteBoundedCache
 from .config import Settings
 from .errors import HttpError, invalid, not_found
@@ -29,7 +30,7 @@ from .grids import decode
 from .records import Costmap, CostmapSummary, costmap_etag
 from .schemas.costmap import CostmapInfo, Zone, ZoneIn
 from .served_models import ServedDomain, ServedModels
-from .store import Store
+from .store import SqliteStore, Store
 from .validation import check_zone
 
 __all__ = ["Costmap", "Costmaps", "active_zones", "blocked_by", "default_costmap_id", "effective_grid"]
@@ -162,6 +163,19 @@ class Costmaps:
         self._by_id = ByteBoundedCache[Costmap](settings.costmap_cache_mb * 2**20)
         self._effective = ByteBoundedCache[tuple[int, tuple[str, ...], np.ndarray, list[Zone]]](
             settings.costmap_cache_mb * 2**20)
+        # The plan route's version reads: every plan request read in one event-loop iteration asks in one batch,
+        # one read per costmap named, and off the event loop where a read is a network round trip (PostgreSQL: a
+        # read per request on the loop held it for about a fifth of its time under 32 clients)
+        self.versions: MicroBatcher[str, int | None] = MicroBatcher(
+            "costmap_version", self._versions, 256, 0.0, settings.batching, inline=isinstance(store, SqliteStore))
+
+    def _versions(self, cids: list[str]) -> list[int | None]:
+        found = {cid: self.store.costmap_version(cid) for cid in dict.fromkeys(cids)}
+        return [found[cid] for cid in cids]
+
+    async def current(self, cid: str) -> Costmap:
+        """``get`` for the plan route: the same copy, its version read through ``versions``."""
+        return self._copy(cid, await self.versions.submit(cid))
 
     def install_default(self, dom: ServedDomain) -> None:
         """The domain's default costmap: the shipped learned one if present, else obstacle-only. The store records
@@ -186,8 +200,12 @@ class Costmaps:
 
     def get(self, cid: str) -> Costmap:
         """A copy the caller may change (write changes with ``update_costmap``)."""
+        return self._copy(cid, self.store.costmap_version(cid))
+
+    def _copy(self, cid: str, version: int | None) -> Costmap:
+        """The cached costmap if it is at ``version`` (the store's, just read), else the store's; a copy."""
         cm = self._by_id.get(cid)
-        if cm is None or cm.version != self.store.costmap_version(cid):
+        if cm is None or cm.version != version:
             cm = self.store.get_costmap(cid)
             if cm is None:
                 raise not_found("costmap", cid)

@@ -281,7 +281,7 @@ class Planning:
         if wanted is None:
             raise invalid("invalid_request", "hideouts: required unless replanning with from_plan_id", "hideouts")
         hideouts = np.stack([dom.check_point(h, f"hideouts.{i}") for i, h in enumerate(wanted)])
-        cm = self.costmaps.get(req.costmap_id or (old.costmap_id if old else default_costmap_id(req.domain)))
+        cm = await self.costmaps.current(req.costmap_id or (old.costmap_id if old else default_costmap_id(req.domain)))
         if cm.domain != req.domain:
             raise invalid("costmap_domain", f"costmap {cm.id!r} belongs to {cm.domain!r}, not {req.domain!r}",
                           "costmap_id")
