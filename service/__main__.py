@@ -9,6 +9,7 @@ import sys
 import uvicorn
 from pydantic import ValidationError
 
+from . import workers
 from .config import Settings
 from .connections import GuardedHttpToolsProtocol
 from .store import StoreError, open_store
@@ -38,9 +39,10 @@ def main() -> None:
     limits = {"http": GuardedHttpToolsProtocol, "timeout_keep_alive": int(max(1, round(settings.keep_alive_s))),
               "limit_concurrency": settings.max_connections, "log_level": "info",
               "access_log": settings.access_log, "ws_max_size": settings.max_body_bytes}
-    if args.workers > 1:  # each worker builds its own app from the same environment
-        uvicorn.run("service.app:create_worker_app", factory=True, host=args.host, port=args.port, workers=args.workers,
-                    **limits)
+    if args.workers > 1 and workers.available():  # each worker builds its own app from the same environment
+        workers.serve(args.host, args.port, args.workers, **limits)
+    elif args.workers > 1:
+        uvicorn.run(workers.APP, factory=True, host=args.host, port=args.port, workers=args.workers, **limits)
     else:
         from .app import create_app
 

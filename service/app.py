@@ -6,6 +6,7 @@ import logging
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -28,6 +29,7 @@ from .errors import (
 )
 from .routers import console, costmaps, domains, episodes, health, paths, plans, served_models
 from .telemetry import log_to_stderr
+from .workers import started_together
 
 
 class LimitsAndMetrics:
@@ -103,9 +105,20 @@ class ServiceApp(FastAPI):
 
 
 def create_worker_app() -> FastAPI:
-    """The app of one of several worker processes (``python -m service --workers N``), logging as the parent."""
+    """The app of one of several worker processes (``python -m service --workers N``), logging as the parent; its
+    start-up ends when the other workers' have (``service.workers.started_together``)."""
     log_to_stderr()
-    return create_app()
+    app = create_app()
+    starts = app.router.lifespan_context
+
+    @asynccontextmanager
+    async def lifespan(a: FastAPI) -> AsyncIterator[Any]:
+        async with starts(a) as state:
+            await started_together()
+            yield state
+
+    app.router.lifespan_context = lifespan
+    return app
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
