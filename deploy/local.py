@@ -105,7 +105,7 @@ class ServiceProcess:
     """``python -m service`` in its own process group (kill -9 reaches every worker, as a crash would)."""
 
     def __init__(self, data_dir: Path, workers: int = 1, port: int | None = None, command: list[str] | None = None,
-                 **env: str) -> None:
+                 root: Path = ROOT, **env: str) -> None:
         self.port = port or free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         data_dir.mkdir(parents=True, exist_ok=True)
@@ -114,7 +114,7 @@ class ServiceProcess:
                     "DRP_PORT": str(self.port), **env}
         with self.log.open("wb") as log:
             self.proc = subprocess.Popen(command or [sys.executable, "-m", "service", "--port", str(self.port)],
-                                         env=full_env, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT,
+                                         env=full_env, cwd=root, stdout=log, stderr=subprocess.STDOUT,
                                          start_new_session=True)
 
     def wait_ready(self, timeout: float = 180.0) -> None:
@@ -124,6 +124,19 @@ class ServiceProcess:
         os.killpg(self.proc.pid, signal.SIGKILL)
         self.proc.wait(30)
 
+    def workers(self) -> list[int]:
+        """The worker processes' ids (Linux's /proc): the children that run multiprocessing's spawn main, under
+        ``service.workers``' supervisor; the process itself when it is the only one."""
+        children = []
+        for task in Path(f"/proc/{self.proc.pid}/task").iterdir():
+            children += [int(c) for c in (task / "children").read_text().split()]
+        spawned = [pid for pid in children if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+        return spawned or [self.proc.pid]
+
+    def connections(self) -> dict[int, int]:
+        """Established TCP connections on the server's port, per worker process."""
+        return {pid: _established(pid, self.port) for pid in self.workers()}
+
     def stop(self) -> None:
         if self.proc.poll() is None:
             os.killpg(self.proc.pid, signal.SIGTERM)
@@ -131,6 +144,22 @@ class ServiceProcess:
                 self.proc.wait(30)
             except subprocess.TimeoutExpired:
                 self.kill9()
+
+
+def _established(pid: int, port: int) -> int:
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        with contextlib.suppress(OSError):  # closed meanwhile
+            target = os.readlink(fd)
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
+    count = 0
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            f = line.split()  # local address, remote address, state (01: established), ..., inode
+            if f[3] == "01" and int(f[1].rsplit(":", 1)[1], 16) == port and f[9] in inodes:
+                count += 1
+    return count
 
 
 # ------------------------------------------------------------------------------------------------ the proxy
