@@ -9,8 +9,9 @@ spreads the connections over the workers by a hash of their addresses, connectio
 A worker listens once its app has started, so the first worker to load would get every connection made before the
 others are up. The first workers therefore wait for each other after start-up (a barrier) and begin listening
 together: once the port answers, every worker answers. The supervisor restarts a worker that dies while the
-service runs (as uvicorn's does; the new one waits for nobody), and on SIGTERM or SIGINT stops them all and waits
-for them. Where the platform has no ``SO_REUSEPORT`` the caller falls
+service runs (as uvicorn's does; the new one waits for nobody, and the others stop waiting for the dead one), stops
+the service with an error when workers keep dying (more than 5 restarts in a minute), and on SIGTERM or SIGINT
+stops them all and waits for them. Where the platform has no ``SO_REUSEPORT`` the caller falls
 back to uvicorn's shared socket.
 """
 
@@ -31,6 +32,7 @@ import uvicorn
 
 APP = "service.app:create_worker_app"
 START_TIMEOUT_S = 600.0  # a worker that is not up by then is waited for no longer
+MAX_RESTARTS, RESTART_WINDOW_S = 5, 60.0  # more restarts than this within the window: the service stops
 
 _together: threading.Barrier | None = None  # in a worker: the barrier of the first start, if it is one of those
 
@@ -85,13 +87,24 @@ def serve(host: str, port: int, workers: int, **options: Any) -> None:
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, stop)
     processes = [start(first=True) for _ in range(workers)]
+    restarts: list[float] = []
     try:
         while not stopping:
             for k, process in enumerate(processes):
-                if not process.is_alive() and not stopping:
-                    print(f"worker {process.pid} exited with code {process.exitcode}; starting another",
-                          file=sys.stderr, flush=True)
-                    processes[k] = start()
+                if process.is_alive() or stopping:
+                    continue
+                # the others stop waiting for it (a worker that died before the barrier would hold them for
+                # START_TIMEOUT_S); once they all passed it, this changes nothing
+                together.abort()
+                now = time.monotonic()
+                restarts = [t for t in restarts if now - t < RESTART_WINDOW_S] + [now]
+                if len(restarts) > MAX_RESTARTS:  # a worker that cannot run: say so and stop, not a crash loop
+                    print(f"workers exited {len(restarts)} times within {RESTART_WINDOW_S:g} s (the last with code "
+                          f"{process.exitcode}); stopping", file=sys.stderr, flush=True)
+                    raise SystemExit(1)
+                print(f"worker {process.pid} exited with code {process.exitcode}; starting another",
+                      file=sys.stderr, flush=True)
+                processes[k] = start()
             time.sleep(0.2)
     finally:
         for process in processes:

@@ -5,10 +5,14 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
 import httpx
+
+from deploy.local import ROOT, free_port
 
 from .servers import running
 
@@ -44,3 +48,14 @@ def test_a_killed_worker_is_replaced_and_the_port_keeps_answering(tmp_path: Path
             assert victim not in now and len(now) == 2
         for _ in range(20):  # fresh connections: each lands on either worker, the new one included
             assert httpx.get(f"{server.url}/readyz", timeout=60).status_code == 200
+
+
+def test_workers_that_cannot_start_stop_the_service_instead_of_restarting_forever(tmp_path: Path) -> None:
+    """A setting that every worker fails on (a domain nobody serves; the supervisor itself does not load models):
+    after more than five restarts within a minute the service exits with an error, naming why."""
+    env = {**os.environ, "DRP_DATA_DIR": str(tmp_path), "DRP_DOMAINS": '["no_such_domain"]'}
+    done = subprocess.run([sys.executable, "-m", "service", "--workers", "2", "--port", str(free_port())], env=env,
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1
+    assert "unknown domain 'no_such_domain'" in done.stderr
+    assert any(" within 60 s " in line and line.endswith("stopping") for line in done.stderr.splitlines())
