@@ -6,7 +6,7 @@
 Three parts, each setting started fresh (``deploy.local``: throwaway PostgreSQL, replicas, HAProxy), back to back:
 
 - ``stores``: plans/s (wrk, 50 candidates, 32 connections) and steps/s (wrk, 32 served episodes, one connection
-  each, closed loop) on SQLite with 1 and 2 workers, and on PostgreSQL with 1 and 2 replicas behind HAProxy. SQLite's
+  each, closed loop), each after 2 s of the same load unmeasured on SQLite with 1 and 2 workers, and on PostgreSQL with 1 and 2 replicas behind HAProxy. SQLite's
   2 workers behind the same HAProxy too: on shared cores the proxy's own CPU is part of the replicas' loss, and this
   row tells it apart from the store's.
 - ``client``: steps/s over 32 episodes from one Python process with the project's client, per way in: one call
@@ -93,12 +93,19 @@ SETTINGS = {"sqlite-1": "SQLite, 1 worker", "sqlite-2": "SQLite, 2 workers",
             "postgres-async-2": "PostgreSQL, 2 replicas behind HAProxy, DRP_STORE_SYNCHRONOUS_COMMIT=false"}
 
 
+WARM_UP_S = 2.0  # wrk's unmeasured run before each measured one
+
+
 def stores_part(seconds: float) -> dict[str, dict[str, float]]:
     out = {}
     for name in SETTINGS:
         with deployment(name) as url:
+            # warmed first: each replica fills its own caches (the classical route's searches, the costmaps), and
+            # within a few seconds' measurement that start-up is a share that grows with the number of replicas
+            wrk(url, HERE / "wrk" / "plan.lua", 1, 32, WARM_UP_S)
             plans = wrk(url, HERE / "wrk" / "plan.lua", 1, 32, seconds)
             script = step_script(url, 0.0)
+            wrk(url, script, 32, 32, WARM_UP_S)
             steps = wrk(url, script, 32, 32, seconds)
             script.unlink()
         out[name] = {"plans_per_s": plans.rate, "plans_p50_ms": plans.p50_ms, "plan_errors": plans.errors,
