@@ -6,9 +6,9 @@
 Three parts, each setting started fresh (``deploy.local``: throwaway PostgreSQL, replicas, HAProxy), back to back:
 
 - ``stores``: plans/s (wrk, 50 candidates, 32 connections) and steps/s (wrk, 32 served episodes, one connection
-  each, closed loop), each after 2 s of the same load unmeasured on SQLite with 1 and 2 workers, and on PostgreSQL with 1 and 2 replicas behind HAProxy. SQLite's
-  2 workers behind the same HAProxy too: on shared cores the proxy's own CPU is part of the replicas' loss, and this
-  row tells it apart from the store's.
+  each, closed loop), each after 2 s of the same load unmeasured, on SQLite with 1 and 2 workers, and on
+  PostgreSQL with 1 and 2 replicas behind HAProxy. SQLite's 2 workers behind the same HAProxy too: on shared
+  cores the proxy's own CPU is part of the replicas' loss, and this row tells it apart from the store's.
 - ``client``: steps/s over 32 episodes from one Python process with the project's client, per way in: one call
   per step (the async client, 32 at once), ``step_many`` (all 32 per call; and two calls of 16 in flight), the
   stream (all 32 per round; and two sockets of 16), on SQLite with 1 and 2 workers; then the stream paced at
