@@ -21,6 +21,7 @@ included) and returns the pass only if every bit agrees on this machine; otherwi
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -200,34 +201,30 @@ class SmallBatchPass:
         torch.tanh(b["act_t"], out=b["act_t"])
         return b["act"][:n].copy()
 
-    def agrees(self, graph: torch.jit.ScriptModule) -> bool:
-        """Whether this pass gives the padded graph's bits on this machine for probe observations: every size from
-        1 to rows - 1, with and without noise, NaN, infinity and values past the features' clamps included."""
+    def agrees(self, padded_graph: Callable[[np.ndarray, np.ndarray | None], np.ndarray]) -> bool:
+        """Whether this pass gives the padded graph's bits (``LoadedActor.graph_action``) on this machine for probe
+        observations: every size from 1 to rows - 1, with and without noise, NaN, infinity and values past the
+        features' clamps included."""
         rng = np.random.default_rng(20261218)
-        d, rows = self.obs_dim, self.rows
-        probes = rng.uniform(-1.2, 1.2, (240, d)).astype(np.float32)
+        probes = rng.uniform(-1.2, 1.2, (240, self.obs_dim)).astype(np.float32)
         probes[::7] *= np.float32(1e-3)  # near the waypoint and the pursuers
         probes[3::11] *= np.float32(12.0)  # past the clamps
         probes[5, 0], probes[6, 1], probes[7, 2] = np.nan, np.inf, -np.inf
         noise = rng.standard_normal((240, 2)).astype(np.float32)
-        for at, size in enumerate(k % (rows - 1) + 1 for k in range(48)):
+        for at, size in enumerate(k % (self.rows - 1) + 1 for k in range(48)):
             x, z = probes[(at * 5) % 225:][:size], noise[:size]
             for zz in (z, None):
-                pad_x, pad_z = np.zeros((rows, d), np.float32), np.zeros((rows, 2), np.float32)
-                pad_x[:size] = x
-                if zz is not None:
-                    pad_z[:size] = zz
-                with torch.inference_mode():
-                    want = graph(torch.from_numpy(pad_x), torch.from_numpy(pad_z)).numpy()[:size]
-                if not np.array_equal(self(x, zz), want):
+                if not np.array_equal(self(x, zz), padded_graph(x, zz)):
                     return False
         return True
 
     @classmethod
-    def verified(cls, actor: Actor, graph: torch.jit.ScriptModule, rows: int) -> SmallBatchPass | None:
-        """The pass where it ``agrees`` with the graph on this machine, else None (the actor keeps padding)."""
+    def verified(cls, actor: Actor, padded_graph: Callable[[np.ndarray, np.ndarray | None], np.ndarray],
+                 rows: int) -> SmallBatchPass | None:
+        """The pass where it ``agrees`` with the padded graph on this machine, else None (the actor keeps
+        padding)."""
         try:
             small = cls(actor, rows)
         except ValueError:
             return None
-        return small if small.agrees(graph) else None
+        return small if small.agrees(padded_graph) else None

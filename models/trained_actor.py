@@ -79,7 +79,7 @@ class LoadedActor:
         with torch.inference_mode(), warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
             self.graph = torch.jit.trace(_ActionGraph(self.actor).eval(), example, check_trace=False)
-        self.small = SmallBatchPass.verified(self.actor, self.graph, MIN_ROWS)
+        self.small = SmallBatchPass.verified(self.actor, self.graph_action, MIN_ROWS)
 
     @property
     def name(self) -> str:
@@ -92,16 +92,20 @@ class LoadedActor:
     def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """(B, obs_dim) -> (B, 2) vectors of norm <= 1. Without ``noise`` the action is the mean's tanh
         (deterministic); with it, the seeded stochastic action."""
+        # Where the numba pass gives the padded graph's bits on this machine (checked at load), it acts for fewer
+        # than MIN_ROWS rows, at a fraction of the graph's operator dispatches.
+        small = self.small if len(obs) < MIN_ROWS else None
+        a = small(obs, noise) if small is not None else self.graph_action(obs, noise)
+        return _unit_disk(a.astype(np.float64))
+
+    def graph_action(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+        """The traced graph's (B, 2) float32 actions before the unit-disk scaling, padded to at least MIN_ROWS
+        rows. MKL picks its sgemm kernel by the row count, and the kernels round differently: one row, 2-9 rows and
+        larger batches differed by up to 6.3e-7. Below MIN_ROWS the call is padded with zero rows, so every row,
+        alone or in any batch, goes through the kernel of large batches and gets the same bits (measured for every
+        batch size up to 300 on 1 and 2 threads, tests/test_sac.py); larger batches already use it. A lone row
+        costs about 40 µs more (78 -> 120 µs on one busy core); from 16 rows on the cost is unchanged."""
         rows = len(obs)
-        # MKL picks its sgemm kernel by the row count, and the kernels round differently: one row, 2-9 rows and
-        # larger batches differed by up to 6.3e-7. Below MIN_ROWS the call is padded with zero rows, so every row,
-        # alone or in any batch, goes through the kernel of large batches and gets the same bits (measured for every
-        # batch size up to 300 on 1 and 2 threads, tests/test_sac.py); larger batches already use it. A lone row
-        # costs about 40 µs more (78 -> 120 µs on one busy core); from 16 rows on the cost is unchanged. Where the
-        # numba pass gives the padded graph's bits on this machine (checked at load), it acts for those rows
-        # instead, at a fraction of the graph's operator dispatches.
-        if rows < MIN_ROWS and self.small is not None:
-            return _unit_disk(self.small(obs, noise).astype(np.float64))
         size = max(rows, MIN_ROWS)
         x = np.zeros((size, self.actor.spec.obs_dim), np.float32)
         x[:rows] = obs
@@ -109,9 +113,7 @@ class LoadedActor:
         if noise is not None:
             z[:rows] = noise
         with torch.inference_mode():
-            a = self.graph(torch.from_numpy(x), torch.from_numpy(z)).numpy()[:rows].astype(np.float64)
-        return _unit_disk(a)
-
+            return self.graph(torch.from_numpy(x), torch.from_numpy(z)).numpy()[:rows]
 
 def _unit_disk(a: np.ndarray) -> np.ndarray:
     """Actions of norm above 1 scaled back to 1 (tanh bounds each component, not the vector)."""

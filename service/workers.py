@@ -2,8 +2,8 @@
 
 Why not uvicorn's own workers: they share one listening socket, and the worker whose event loop wakes first
 accepts every connection that is waiting. Clients that keep their connections open (wrk, the project's client, a
-fleet of simulators) then often all land on one worker while the other idles: 32 connections opened together were
-measured split 32 : 0 in two of three starts (plans/s at one worker's rate). With a socket per worker, the kernel
+fleet of simulators) then often all land on one worker while the other idles: wrk's 32 connections went 32 : 0 in
+2 of 4 starts (plans/s at one worker's rate; ``benchmarks/worker_spread.py``). With a socket per worker, the kernel
 spreads the connections over the workers by a hash of their addresses, connection by connection.
 
 A worker listens once its app has started, so the first worker to load would get every connection made before the

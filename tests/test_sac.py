@@ -124,7 +124,7 @@ def test_small_batch_pass_is_used_exactly_where_it_gives_the_graphs_bits(domain:
     policy = load_actor(domain, view, role)
     unverified = SmallBatchPass(policy.actor, MIN_ROWS)
     if policy.small is None:
-        assert not unverified.agrees(policy.graph)
+        assert not unverified.agrees(policy.graph_action)
         return
     env = sim.make_vec(domain, num_envs=120, view=view, reward="piece" if role == "low_level" else "rl")
     obs, _ = env.reset(seed=3)
@@ -136,13 +136,8 @@ def test_small_batch_pass_is_used_exactly_where_it_gives_the_graphs_bits(domain:
         for at in range(0, 120 - size, 17):
             rows = slice(at, at + size)
             for z in (noise[rows], None):
-                pad_x, pad_z = np.zeros((MIN_ROWS, obs.shape[1]), np.float32), np.zeros((MIN_ROWS, 2), np.float32)
-                pad_x[:size] = obs[rows]
-                if z is not None:
-                    pad_z[:size] = z
-                with torch.inference_mode():
-                    want = policy.graph(torch.from_numpy(pad_x), torch.from_numpy(pad_z)).numpy()[:size]
-                assert np.array_equal(policy.small(obs[rows], z), want), (size, at, z is None)
+                assert np.array_equal(policy.small(obs[rows], z), policy.graph_action(obs[rows], z)), \
+                    (size, at, z is None)
 
 
 @pytest.mark.parametrize("change", ["one block", "blocks of 64", "a weight"])
@@ -151,12 +146,12 @@ def test_small_batch_pass_that_rounds_differently_is_refused(change: str) -> Non
     (as on a CPU whose sgemm accumulates differently), or the first input's weights off by a thousandth."""
     policy = load_actor("prisoner_escape", "global")
     wrong = SmallBatchPass(policy.actor, MIN_ROWS)
-    assert wrong.agrees(policy.graph) == (policy.small is not None)
+    assert wrong.agrees(policy.graph_action) == (policy.small is not None)
     if change == "a weight":
         wrong.w0t[0] *= np.float32(1.001)  # the first input's weights into every hidden unit
     else:
         wrong.block = 256 if change == "one block" else 64
-    assert not wrong.agrees(policy.graph)
+    assert not wrong.agrees(policy.graph_action)
 
 
 @pytest.mark.parametrize("view", ["global", "local"])
