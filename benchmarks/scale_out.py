@@ -264,10 +264,14 @@ def store_costs(store: Store) -> dict[str, float]:
     """µs per call of what a request does to the store."""
     best = Candidate(waypoints=[(float(x), float(y)) for x, y in WAYPOINTS], hideout_index=0, cost=1.0,
                      length=2000.0, valid=True)
+    rng = np.random.default_rng(0)
+    # 16 different paths of 10 waypoints, as the service stores: about 3 kB of JSON that compresses as little as a
+    # real plan's (16 copies of one path would shrink to a tenth and flatter the compression)
+    drawn = [np.round(rng.uniform(0, 2428, (16, 10, 2)), 2).tolist() for _ in range(64)]
 
     def plans(n: int) -> list[PlanRecord]:
         return [PlanRecord(uuid.uuid4().hex, "prisoner_escape", {"start": [2300, 2200]}, "c", 1, best, seed=0,
-                           candidate_paths=[best.waypoints] * 16) for _ in range(n)]
+                           candidate_paths=drawn[k % len(drawn)]) for k in range(n)]
 
     eps = [EpisodeRecord(uuid.uuid4().hex, "prisoner_escape", "global", [tuple(p) for p in WAYPOINTS], 1, False,
                          "sac", 0, k, False, datetime.now(UTC).isoformat()) for k in range(32)]

@@ -183,6 +183,28 @@ def test_plans_page_newest_first_by_domain(store: Store) -> None:
     assert store.get_plan("0" * 31 + "f") is None
 
 
+
+def test_a_plan_body_reads_back_whatever_characters_it_holds(store: Store) -> None:
+    # PostgreSQL writes plans by COPY, whose text format gives tabs, newlines and backslashes their own meaning
+    awkward = 'tab\tnewline\nreturn\rbackslash\\ \\N quote" \u00e9\u4e16\U0001f600 \x01'
+    plan = _plan(7)
+    store.put_plans([PlanRecord(plan.plan_id, plan.domain, {"note": awkward, "k": [awkward]}, plan.costmap_id, 1,
+                                plan.best, "fallback", awkward, 7, plan.candidate_paths)])
+    got = store.get_plan(plan.plan_id)
+    assert got is not None and got.request == {"note": awkward, "k": [awkward]} and got.reason == awkward
+
+
+def test_postgres_compresses_plan_bodies_with_lz4(postgres: LocalPostgres) -> None:
+    store = PostgresStore(postgres.url)
+    try:
+        plan = _plan(100)
+        paths = [[(float(k), float(i)) for i in range(10)] for k in range(16)]  # a stored plan's 3 kB
+        store.put_plans([PlanRecord(plan.plan_id, plan.domain, plan.request, plan.costmap_id, 1, plan.best,
+                                    candidate_paths=paths)])
+        assert store._one("SELECT pg_column_compression(body) FROM plans WHERE id = %s", (plan.plan_id,)) == ("lz4",)
+    finally:
+        store.close()
+
 # ---------------------------------------------------------------------------------------------------- episodes
 def test_a_step_counts_once_whoever_writes_it(open_store: StoreFactory) -> None:
     a, b = open_store(), open_store()
