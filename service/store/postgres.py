@@ -6,9 +6,9 @@ The same records and semantics as the SQLite store, on a real database server (`
   trip, and the writes that need several statements open an explicit transaction.
 - A costmap's read-modify-write holds a transaction-scoped advisory lock on its id, so two replicas never both
   start from the same version; the version compare-and-swap in the UPDATE stays as a second guard.
-- A micro-batch of episode steps is one UPDATE over ``unnest`` arrays (one statement text whatever the batch size,
-  so the server prepares it once), each row applied only where the step count and the path version are still the
-  ones the step read. ``RETURNING`` says which rows won.
+- A micro-batch of episode steps is one UPDATE over the rows of one JSON parameter (one statement text whatever the
+  batch size, so the server prepares it once), each row applied only where the step count and the path version are
+  still the ones the step read. ``RETURNING`` says which rows won. A micro-batch of plans is one COPY.
 - The schema is plain SQL files in ``migrations/`` (``0001_initial.sql``, ...), applied in order at start under an
   advisory lock, so replicas starting together apply each file once; ``schema_migrations`` records them.
 - Commits wait for the WAL to reach the disk, as PostgreSQL's default says; ``DRP_STORE_SYNCHRONOUS_COMMIT=false``
@@ -56,11 +56,13 @@ MIGRATION_LOCK = 7_243_001  # the advisory lock key that serialises migrations a
 COSTMAP_LOCK = "SELECT pg_advisory_xact_lock(hashtextextended(%s, 7243))"
 
 # The step batch's CAS and its trail entries in one statement (one round trip): the trail rows only for the steps
-# that won (``won``).
+# that won (``won``). The rows travel as one JSON array of arrays, as in the SQLite store: psycopg writes the ten
+# arrays of an ``unnest`` in Python, element by element (about 1 ms of the replica's CPU for 32 steps).
 ADVANCE = """
-WITH v AS (SELECT * FROM unnest(%s::int[], %s::int[], %s::bool[], %s::int[], %s::text[], %s::text[], %s::int[],
-                                %s::int[], %s::text[], %s::int[])
-           AS v(steps, waypoint_index, finished, path_version, body, id, read_at, path_read_at, trail, chunk)),
+WITH v AS (SELECT (r ->> 0)::int AS steps, (r ->> 1)::int AS waypoint_index, (r ->> 2)::bool AS finished,
+                  (r ->> 3)::int AS path_version, r ->> 4 AS body, r ->> 5 AS id, (r ->> 6)::int AS read_at,
+                  (r ->> 7)::int AS path_read_at, r ->> 8 AS trail, (r ->> 9)::int AS chunk
+           FROM json_array_elements(%s::json) AS r),
 won AS (UPDATE episodes AS e SET steps = v.steps, waypoint_index = v.waypoint_index, finished = v.finished,
                path_version = v.path_version, body = coalesce(v.body, e.body), updated_at = %s
         FROM v WHERE e.id = v.id AND e.steps = v.read_at AND e.path_version = v.path_read_at RETURNING e.id),
@@ -249,7 +251,7 @@ class PostgresStore:
         rows = step_rows(updates, path_read_at, positions)
         ids = [r[5] for r in rows]
         if len(set(ids)) == len(ids):
-            won = {row[0] for row in self._all(ADVANCE, (*[list(c) for c in zip(*rows, strict=True)], now))}
+            won = {row[0] for row in self._all(ADVANCE, (dumps(rows), now))}
             return [i in won for i in ids]
         # The same episode twice in one batch: in order, as SQLite applies them, so the second sees the first
         with self._pool.connection() as conn, conn.transaction():
