@@ -359,9 +359,6 @@ def tables(runs: list[dict]) -> str:
     lines = []
     stores = [r["stores"] for r in runs if "stores" in r]
     if stores:
-        base_plans, base_steps = _median(stores, "sqlite-1", "plans_per_s"), _median(stores, "sqlite-1",
-                                                                                      "steps_per_s")
-        base2 = (_median(stores, "sqlite-2", "plans_per_s"), _median(stores, "sqlite-2", "steps_per_s"))
         lines += ["| setting | plans/s ↑ | plan p50 ms ↓ | steps/s ↑ | step p50 ms ↓ | errors |",
                   "|---|---|---|---|---|---|"]
         for name, label in SETTINGS.items():
@@ -369,13 +366,22 @@ def tables(runs: list[dict]) -> str:
             errors = sum(s[name]["plan_errors"] + s[name]["step_errors"] for s in stores)
             lines.append(f"| {label} | {plans:,.0f} | {_median(stores, name, 'plans_p50_ms'):.1f} | {steps:,.0f} | "
                          f"{_median(stores, name, 'steps_p50_ms'):.2f} | {errors} |")
-        p1, p2 = ((_median(stores, f"postgres-{k}", "plans_per_s"), _median(stores, f"postgres-{k}", "steps_per_s"))
-                  for k in (1, 2))
-        proxied = (_median(stores, "sqlite-2-proxy", "plans_per_s"), _median(stores, "sqlite-2-proxy", "steps_per_s"))
-        lines += ["", f"PostgreSQL behind HAProxy against SQLite: plans {p1[0] / base_plans:.0%} (1 replica vs 1 "
-                  f"worker), {p2[0] / base2[0]:.0%} (2 replicas vs 2 workers); steps {p1[1] / base_steps:.0%}, "
-                  f"{p2[1] / base2[1]:.0%}. Against SQLite's 2 workers behind the same proxy (the store's share "
-                  f"alone): plans {p2[0] / proxied[0]:.0%}, steps {p2[1] / proxied[1]:.0%}.", ""]
+        def ratio(name: str, base: str, key: str) -> str:
+            # per repeat, then the median: the two settings of one repeat ran minutes apart, the repeats maybe an
+            # hour apart, and the machine's speed drifts in between
+            per = [s[name][key] / s[base][key] for s in stores]
+            spread = f" ({min(per):.0%}-{max(per):.0%})" if len(per) > 1 else ""
+            return f"{statistics.median(per):.0%}{spread}"
+
+        lines += ["", "PostgreSQL behind HAProxy against SQLite (medians of the repeats' ratios, their range in "
+                  f"brackets): plans {ratio('postgres-1', 'sqlite-1', 'plans_per_s')} (1 replica vs 1 worker), "
+                  f"{ratio('postgres-2', 'sqlite-2', 'plans_per_s')} (2 replicas vs 2 workers); steps "
+                  f"{ratio('postgres-1', 'sqlite-1', 'steps_per_s')}, {ratio('postgres-2', 'sqlite-2', 'steps_per_s')}."
+                  " Against SQLite's 2 workers behind the same proxy (the store's share alone): plans "
+                  f"{ratio('postgres-2', 'sqlite-2-proxy', 'plans_per_s')}, steps "
+                  f"{ratio('postgres-2', 'sqlite-2-proxy', 'steps_per_s')}; with asynchronous commits plans "
+                  f"{ratio('postgres-async-2', 'sqlite-2-proxy', 'plans_per_s')}, steps "
+                  f"{ratio('postgres-async-2', 'sqlite-2-proxy', 'steps_per_s')}.", ""]
     clients = [r["client"] for r in runs if "client" in r]
     if clients:
         lines += ["| way in (one Python process, 32 episodes) | SQLite, 1 worker: steps/s ↑ | 2 workers: steps/s ↑ |",
