@@ -406,7 +406,26 @@ def tables(runs: list[dict]) -> str:
         lines += [f"| {n} | {_median(costs, 'sqlite', n):,.0f} | {_median(costs, 'postgres', n):,.0f} |"
                   for n in names]
         lines.append("")
+    speeds = [r["reference_ms"] for r in runs if "reference_ms" in r]
+    if speeds:
+        lines += ["The machine's speed at the start and end of each repeat (`reference_ms`: a fixed piece of "
+                  "pure-Python work, ms, lower is faster): "
+                  + "; ".join(f"repeat {k + 1}: {a:.1f} / {b:.1f}" for k, (a, b) in enumerate(speeds)) + ".", ""]
     return "\n".join(lines)
+
+
+def reference_ms() -> float:
+    """The machine's speed now: a fixed piece of pure-Python work (the interpreter's share dominates the service's
+    requests), the median of 5 timings in ms, lower when faster. It shows which repeats ran in one of the machine's
+    slow stretches; it is not part of any setting's figure."""
+    def work() -> float:
+        t0 = time.perf_counter()
+        total = 0
+        for i in range(300_000):
+            total += i * i % 7
+        return (time.perf_counter() - t0) * 1e3
+
+    return statistics.median(work() for _ in range(5))
 
 
 def main() -> int:
@@ -420,13 +439,14 @@ def main() -> int:
     runs = []
     for rep in range(args.repeats):
         print(f"repeat {rep + 1}/{args.repeats}", file=sys.stderr)
-        run: dict = {}
+        run: dict = {"reference_ms": [reference_ms()]}
         if "stores" in parts:
             run["stores"] = stores_part(args.seconds)
         if "client" in parts:
             run["client"] = client_part(args.seconds)
         if "costs" in parts:
             run["costs"] = costs_part()
+        run["reference_ms"].append(reference_ms())
         runs.append(run)
     table = tables(runs)
     print(f"\n{args.repeats} repeats of {args.seconds:g} s per row; medians\n\n{table}")

@@ -42,6 +42,9 @@ class Settings(BaseSettings):
     max_plans: int = Field(200_000, ge=1, description="the oldest plans beyond this many are deleted")
     max_episodes: int = Field(100_000, ge=1, description="the longest idle episodes beyond this many are deleted")
     retention_sweep_s: float = Field(60.0, gt=0, description="how often the retention rules run")
+    store_page_check_s: float = Field(60.0, ge=0, description="how often /readyz reads every page of the SQLite "
+                                      "store, in the background (probes answer from the latest result meanwhile); "
+                                      "0: on every /readyz, before it answers")
     header_timeout_s: float = Field(10.0, gt=0, description="a connection must deliver a request's headers within "
                                     "this long of opening (or of its previous response), else it is closed")
     body_timeout_s: float = Field(10.0, gt=0, description="a request body may pause this long between chunks")

@@ -17,6 +17,7 @@ from .costmaps import Costmaps
 from .episodes import Episodes
 from .path_scores import PathScores
 from .planning import Planning
+from .readiness import StoreReadiness
 from .retention import Retention
 from .served_models import ServedModels
 from .store import open_store
@@ -37,6 +38,7 @@ class Services:
         self.planning = Planning(settings, self.store, self.served, self.costmaps, self.telemetry)
         self.episodes = Episodes(settings, self.store, self.served, self.planning, self.telemetry)
         self.retention = Retention(settings, self.store)
+        self.readiness = StoreReadiness(self.store, settings.store_page_check_s)
 
     def report(self) -> list[str]:
         """What this worker serves, for the start-up log: the models with their versions, the store, the settings
@@ -74,6 +76,7 @@ class Services:
 
     async def stop(self) -> None:
         await self.retention.stop()
+        await self.readiness.stop()
         await self.planning.batcher.stop()
         await self.episodes.batcher.stop()
         await self.episodes.reads.stop()

@@ -7,6 +7,7 @@ import shutil
 import sqlite3
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Callable
@@ -219,20 +220,65 @@ def _filled_store(path: Path) -> None:
     store.close()
 
 
+def _damage_a_page(db: Path) -> None:
+    sqlite3.connect(db).execute("PRAGMA wal_checkpoint(TRUNCATE)").close()
+    raw = bytearray(db.read_bytes())
+    page = 4096
+    middle = (len(raw) // page // 2) * page
+    raw[middle:middle + page] = b"\xa5" * page
+    db.write_bytes(bytes(raw))
+
+
 def test_a_damaged_page_makes_readyz_unavailable(tmp_path: Path) -> None:
-    with _client(tmp_path) as c:
+    with _client(tmp_path, store_page_check_s=0) as c:  # 0: every probe reads every page before it answers
         assert c.get("/readyz").json()["status"] == "ok"
         c.app.state.services.store.put_plans(_bulky_plans())
-        db = tmp_path / "service.sqlite3"
-        sqlite3.connect(db).execute("PRAGMA wal_checkpoint(TRUNCATE)").close()
-        raw = bytearray(db.read_bytes())
-        page = 4096
-        middle = (len(raw) // page // 2) * page
-        raw[middle:middle + page] = b"\xa5" * page
-        db.write_bytes(bytes(raw))
+        _damage_a_page(tmp_path / "service.sqlite3")
         ready = c.get("/readyz")
         assert ready.status_code == 503 and ready.json()["status"] == "unavailable"
-        assert str(db) in " ".join(ready.json()["problems"])
+        assert str(tmp_path / "service.sqlite3") in " ".join(ready.json()["problems"])
+
+
+def test_probes_answer_while_the_page_check_runs_and_a_damaged_page_shows_after_it(tmp_path: Path,
+                                                                                   monkeypatch) -> None:
+    with _client(tmp_path, store_page_check_s=0.05) as c:
+        store = c.app.state.services.store
+        store.put_plans(_bulky_plans())
+        _damage_a_page(tmp_path / "service.sqlite3")
+        scanning, release = threading.Event(), threading.Event()
+        check_pages = store.check_pages
+
+        def held() -> str | None:
+            scanning.set()
+            release.wait(30)
+            return check_pages()
+
+        monkeypatch.setattr(store, "check_pages", held)
+        time.sleep(0.1)  # past the interval: this probe starts the page check in the background
+        first = c.get("/readyz")
+        assert scanning.wait(10)
+        during = c.get("/readyz")  # the check is held: a probe that waited for it would hang here
+        answered_while_held = not release.is_set()
+        release.set()
+        assert answered_while_held and first.status_code == during.status_code == 200
+        deadline = time.monotonic() + 30
+        while (ready := c.get("/readyz")).status_code == 200 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert ready.status_code == 503 and ready.json()["status"] == "unavailable"
+
+
+def test_the_page_check_reads_beside_the_processs_writers(tmp_path: Path) -> None:
+    store = SqliteStore(tmp_path / "service.sqlite3")
+    store.put_plans(_bulky_plans())
+    done: list[str | None] = []
+    with store._lock:  # as a write in progress holds it
+        scan = threading.Thread(target=lambda: done.append(store.check_pages()))
+        scan.start()
+        scan.join(30)
+        finished_under_the_lock = not scan.is_alive()
+    scan.join()
+    store.close()
+    assert finished_under_the_lock and done == [None]
 
 
 @pytest.mark.parametrize("damage", ["garbage", "truncated", "directory"])

@@ -287,7 +287,7 @@ def test_purge_applies_the_ages_then_the_caps(store: Store) -> None:
     assert store.purge(now - timedelta(hours=1), now - timedelta(hours=1), 2, 10).plans == 3
     assert store.counts() == {"costmaps": 0, "plans": 2, "episodes": 3}
     gone = store.purge(now + timedelta(hours=1), now + timedelta(hours=1), 10, 10)
-    assert (gone.plans, gone.episodes) == (2, 3) and store.check() is None
+    assert (gone.plans, gone.episodes) == (2, 3) and store.check() is None and store.check_pages() is None
 
 
 def test_synchronous_commit_off_applies_to_the_stores_sessions_only(postgres: LocalPostgres) -> None:

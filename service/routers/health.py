@@ -1,7 +1,5 @@
 from __future__ import annotations
 
-import asyncio
-
 from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
@@ -19,9 +17,9 @@ async def healthz() -> Health:
 
 @router.get("/readyz", response_model=Ready, responses={503: {"model": Ready}})
 async def readyz(response: Response, services: Services = Depends(get_services)) -> Ready:
-    """Reads the whole store (SQLite's quick_check, off the event loop), so a damaged page shows here before a
-    request hits it."""
-    problem = await asyncio.to_thread(services.store.check)
+    """A small read of the store on every probe, and the latest check of its every page (``service.readiness``),
+    so a damaged page shows here before a request hits it."""
+    problem = await services.readiness.problem()
     problems = [*services.served.problems, *([f"store {services.store.location}: {problem}"] if problem else [])]
     if problem is not None:
         response.status_code = 503

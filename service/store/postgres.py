@@ -142,6 +142,11 @@ class PostgresStore:
             return str(exc).strip()
         return None if row and row[0] > 0 else "no schema"
 
+    def check_pages(self) -> str | None:
+        """As ``check``: the database server keeps its own pages (where the cluster has data checksums on, they fail
+        the read of a damaged page), and a replica has no file of its own to scan."""
+        return self.check()
+
     def close(self) -> None:
         if not self._closed.is_set():
             self._closed.set()

@@ -142,7 +142,7 @@ class SqliteStore:
                                            "episodes WHERE trail != ''; ALTER TABLE episodes DROP COLUMN trail; "
                                            "COMMIT;")
                 self._db.executescript(EPISODES_LISTED)
-            problem = self.check()
+            problem = self.check_pages()
         except (sqlite3.Error, OSError) as exc:  # SQLite's own messages name no file
             raise StoreError(f"cannot open the store {self.path}: {exc}; {way_out}") from None
         if problem is not None:
@@ -150,12 +150,25 @@ class SqliteStore:
             raise StoreError(f"the store {self.path} is damaged ({problem}); {way_out}")
 
     def check(self) -> str | None:
-        """None if SQLite's structural check passes, else its first complaint. It reads every page, so it also
-        catches a damaged page that no query has touched yet (a cost linear in the file's size, which retention
-        bounds)."""
+        """None if the store answers a small read now, else SQLite's complaint."""
         try:
             with self._lock:
-                row = self._db.execute("PRAGMA quick_check(1)").fetchone()
+                self._db.execute("SELECT count(*) FROM meta").fetchone()
+        except sqlite3.DatabaseError as exc:
+            return str(exc)
+        return None
+
+    def check_pages(self) -> str | None:
+        """None if SQLite's structural check passes, else its first complaint. It reads every page, so it also
+        catches a damaged page that no query has touched yet. Its cost is linear in the file's size (retention
+        bounds it; a third of a second for 50,000 plans on the EPYC), so it reads on a connection of its own,
+        read-only: in WAL mode it reads beside this process's writers instead of holding their lock throughout."""
+        try:
+            db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True, timeout=10)
+            try:
+                row = db.execute("PRAGMA quick_check(1)").fetchone()
+            finally:
+                db.close()
         except sqlite3.DatabaseError as exc:
             return str(exc)
         return None if row and row[0] == "ok" else str(row[0] if row else "no answer")

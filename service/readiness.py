@@ -1,0 +1,52 @@
+"""Readiness: what ``GET /readyz`` says of the store.
+
+Every probe asks the store for one small read (``Store.check``): a store that stopped answering shows at once. The
+check of every page (``Store.check_pages``; SQLite's ``quick_check``) costs time linear in the file's size, about a
+third of a second for 50,000 plans, and a proxy probes each replica every second (``deploy/haproxy.cfg``, which
+gives a probe one second to answer). So it runs in a worker thread at most every ``DRP_STORE_PAGE_CHECK_S``
+seconds, started by the first probe after that time, and probes answer from its latest result meanwhile: a damaged
+page shows within that time, and no probe waits for the scan. 0 runs it inside every probe.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+
+from .store import Store
+
+
+class StoreReadiness:
+    def __init__(self, store: Store, page_check_s: float) -> None:
+        self.store = store
+        self.page_check_s = page_check_s
+        self._pages: str | None = None  # the store opened, so its start-up check of every page passed
+        self._pages_at = time.monotonic()
+        self._scan: asyncio.Task[None] | None = None
+
+    async def problem(self) -> str | None:
+        """None if the store is fit to serve, else what is wrong with it."""
+        now = await asyncio.to_thread(self.store.check)
+        if now is not None:
+            return now
+        if self.page_check_s == 0:
+            return await asyncio.to_thread(self.store.check_pages)
+        if self._scan is None and time.monotonic() - self._pages_at >= self.page_check_s:
+            self._scan = asyncio.get_running_loop().create_task(self._check_pages())
+        return self._pages
+
+    async def _check_pages(self) -> None:
+        try:
+            self._pages = await asyncio.to_thread(self.store.check_pages)
+        except Exception as exc:  # the check itself failed: the store is unfit until a later check passes
+            logging.getLogger("service").exception("the store's page check failed")
+            self._pages = f"the page check failed: {exc}"
+        finally:
+            self._pages_at = time.monotonic()
+            self._scan = None
+
+    async def stop(self) -> None:
+        if self._scan is not None:
+            self._scan.cancel()
+            await asyncio.gather(self._scan, return_exceptions=True)
