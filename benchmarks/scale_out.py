@@ -94,6 +94,7 @@ SETTINGS = {"sqlite-1": "SQLite, 1 worker", "sqlite-2": "SQLite, 2 workers",
 
 
 WARM_UP_S = 2.0  # wrk's unmeasured run before each measured one
+DRAIN_S = 0.5  # after it, for the requests it left in flight
 
 
 def stores_part(seconds: float) -> dict[str, dict[str, float]]:
@@ -106,6 +107,9 @@ def stores_part(seconds: float) -> dict[str, dict[str, float]]:
             plans = wrk(url, HERE / "wrk" / "plan.lua", 1, 32, seconds)
             script = step_script(url, 0.0)
             wrk(url, script, 32, 32, WARM_UP_S)
+            # wrk quits with a step of each episode in flight, which the server still applies: without a pause, the
+            # measured run's first step of an episode can race it and get the 409 of a concurrent step
+            time.sleep(DRAIN_S)
             steps = wrk(url, script, 32, 32, seconds)
             script.unlink()
         out[name] = {"plans_per_s": plans.rate, "plans_p50_ms": plans.p50_ms, "plan_errors": plans.errors,
