@@ -1,11 +1,11 @@
 """Readiness: what ``GET /readyz`` says of the store.
 
 Every probe asks the store for one small read (``Store.check``): a store that stopped answering shows at once. The
-check of every page (``Store.check_pages``; SQLite's ``quick_check``) costs time linear in the file's size, about a
-third of a second for 50,000 plans, and a proxy probes each replica every second (``deploy/haproxy.cfg``, which
-gives a probe one second to answer). So it runs in a worker thread at most every ``DRP_STORE_PAGE_CHECK_S``
-seconds, started by the first probe after that time, and probes answer from its latest result meanwhile: a damaged
-page shows within that time, and no probe waits for the scan. 0 runs it inside every probe.
+check of every page (``Store.check_pages``; SQLite's ``quick_check``) costs time linear in the file's size (0.2 s
+for 50,000 plans: ``benchmarks/store_writes.py``), and a proxy probes each replica every second with one second to
+answer (``deploy/haproxy.cfg``). So it runs in a worker thread at most every ``DRP_STORE_PAGE_CHECK_S`` seconds,
+started by the first probe after that time, and probes answer from its latest result meanwhile: a damaged page
+shows within that time, and no probe waits for the scan. 0 runs it inside every probe.
 """
 
 from __future__ import annotations

@@ -161,7 +161,7 @@ class SqliteStore:
     def check_pages(self) -> str | None:
         """None if SQLite's structural check passes, else its first complaint. It reads every page, so it also
         catches a damaged page that no query has touched yet. Its cost is linear in the file's size (retention
-        bounds it; a third of a second for 50,000 plans on the EPYC), so it reads on a connection of its own,
+        bounds it; 0.2 s for 50,000 plans: ``benchmarks/store_writes.py``), so it reads on a connection of its own,
         read-only: in WAL mode it reads beside this process's writers instead of holding their lock throughout."""
         try:
             db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True, timeout=10)
