@@ -92,14 +92,16 @@ class KnownStates:
     process made stale (another replica stepped the episode, or ended it) makes the write fail, and that step is
     tried once more from a fresh read, as if it had come a moment later. A step that lost to another step of the
     same episode in this process (the same episode twice in one batch, or overlapping requests) is not retried: it
-    gets the 409 it gets without copies. ``_running`` counts the steps of each episode in progress here, and
-    ``_crowded`` holds the episodes two of them overlapped on."""
+    gets the 409 it gets without copies. When overlapping steps all lose to another process, none of them lost to
+    the others, and each is tried again from a fresh read, where one wins and the rest get their 409 (before, all
+    got a 409 and none counted). ``_running`` counts the steps of each episode in progress here, and ``_wins`` the
+    steps of it committed here while some were running."""
 
     def __init__(self, size: int) -> None:
         self.size = size
         self._states: dict[str, EpisodeRecord] = {}
         self._running: dict[str, int] = {}
-        self._crowded: set[str] = set()
+        self._wins: dict[str, int] = {}
 
     def get(self, eid: str) -> EpisodeRecord | None:
         return self._states.get(eid)
@@ -114,12 +116,18 @@ class KnownStates:
     def drop(self, eid: str) -> None:
         self._states.pop(eid, None)
 
-    def begin(self, eids: list[str]) -> None:
+    def begin(self, eids: list[str]) -> list[int]:
+        """Steps of these episodes start here: the wins so far of each, to tell later whether one was beaten by a
+        step of this process."""
         for e in eids:
-            n = self._running.get(e, 0)
-            if n:
-                self._crowded.add(e)
-            self._running[e] = n + 1
+            self._running[e] = self._running.get(e, 0) + 1
+        return [self._wins.get(e, 0) for e in eids]
+
+    def won(self, eid: str) -> None:
+        self._wins[eid] = self._wins.get(eid, 0) + 1
+
+    def beaten_here(self, eid: str, wins_before: int) -> bool:
+        return self._wins.get(eid, 0) > wins_before
 
     def end(self, eids: list[str]) -> None:
         for e in eids:
@@ -128,10 +136,7 @@ class KnownStates:
                 self._running[e] = n
             else:
                 del self._running[e]
-                self._crowded.discard(e)
-
-    def crowded(self, eid: str) -> bool:
-        return eid in self._crowded
+                self._wins.pop(e, None)
 
 
 STALE = object()  # a step from a copy that the store no longer holds: try again from a fresh read
@@ -352,19 +357,26 @@ class Episodes:
         per entry its answer, its error, or ``STALE`` (a copy the store no longer holds)."""
         prepared = self._prepare(ids, episodes, observations, fields)
         answers: dict[int, dict[str, Any] | HttpError | object] = dict(prepared.refused)
-        self.known.begin(ids)
+        wins_before = self.known.begin(ids)
         try:
             jobs = prepared.jobs  # one job (the single-step route) is awaited as is: a task per request measurably
             # slowed single steps (wrk on SQLite), more than the store read the copies save
             outcomes = [await self._act(jobs[0])] if len(jobs) == 1 else await asyncio.gather(*map(self._act, jobs))
+            lost = []
             for job, idx, res in zip(prepared.jobs, prepared.rows, outcomes, strict=True):
                 for row, (k, advance) in enumerate(zip(idx, job.episodes, strict=True)):
                     if res.committed[row]:  # committed before the answer leaves, or not at all
+                        self.known.won(ids[k])
                         self.known.put(advance.next)
                         answers[k] = _step_answer(res.vectors[row], res.polar[row], advance.next)
                     else:
-                        self.known.drop(ids[k])
-                        answers[k] = STALE if from_copy[k] and not self.known.crowded(ids[k]) else conflict(ids[k])
+                        lost.append(k)
+            for k in lost:  # after every win of the batch is counted, wherever it came in the batch
+                if self.known.beaten_here(ids[k], wins_before[k]):
+                    answers[k] = conflict(ids[k])  # the copy now holds the winner's state: kept
+                else:  # beaten elsewhere (or the episode ended): the copy is stale
+                    self.known.drop(ids[k])
+                    answers[k] = STALE if from_copy[k] else conflict(ids[k])
         finally:
             self.known.end(ids)
         return [answers[k] for k in range(len(ids))]

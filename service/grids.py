@@ -14,10 +14,10 @@ from typing import Any
 
 import cv2
 import numpy as np
-from pydantic import BaseModel, TypeAdapter, ValidationError
+from pydantic import TypeAdapter, ValidationError
 
 from .errors import invalid
-from .schemas.types import Real
+from .schemas.types import Real, RequestModel
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 NPY_TYPES = ("application/octet-stream", "application/x-npy")
@@ -25,7 +25,7 @@ _Rows = list[list[Real]]
 _ROWS: TypeAdapter[_Rows] = TypeAdapter(_Rows)
 
 
-class _GridBody(BaseModel):
+class _GridBody(RequestModel):  # an unknown field is refused, as on every route with a body
     grid: _Rows
 
 
@@ -101,6 +101,10 @@ def _json(body: bytes, max_cells: int) -> np.ndarray:
         field = ".".join(["grid", *loc])
         if first["type"] == "json_invalid":
             raise invalid("bad_grid", f"the body is not valid JSON ({first['msg']})", "body") from None
+        if first["type"] == "extra_forbidden":
+            name = ".".join(str(p) for p in first["loc"])
+            raise invalid("invalid_request", f"{name}: unknown field (a JSON grid body is {{\"grid\": [[...]]}})",
+                          name) from None
         raise invalid("bad_grid", f"{field}: {first['msg']} (JSON grids are a 2-D list of numbers or "
                       "{\"grid\": [[...]]})", field) from None
     if not rows or not rows[0] or any(len(r) != len(rows[0]) for r in rows):

@@ -10,10 +10,13 @@ from __future__ import annotations
 import base64
 import binascii
 import json
+import re
 from collections.abc import Callable
 from typing import TypeVar
 
 from fastapi import Query
+
+from sim.domains.world_file import NAME_PATTERN
 
 from .errors import invalid
 
@@ -21,6 +24,7 @@ Cursor = tuple[str, str]
 T = TypeVar("T")
 
 PAGE_LIMIT = Query(20, ge=1, le=100, description="items per page (1 to 100)")
+PAGE_DOMAIN = Query(None, pattern=NAME_PATTERN, max_length=63, description="only this domain's items")
 PAGE_CURSOR = Query(None, max_length=200, description="the `next_cursor` of the page before; omit for the first")
 
 
@@ -28,14 +32,21 @@ def make_cursor(created_at: str, ident: str) -> str:
     return base64.urlsafe_b64encode(json.dumps([created_at, ident]).encode()).decode().rstrip("=")
 
 
+# What make_cursor writes: an ISO 8601 time and a 32-hex id. Anything else is refused before it reaches the store,
+# where a lone surrogate could not be encoded (a 500) and a NUL is refused by PostgreSQL (a false store outage).
+_CREATED_AT = re.compile(r"[0-9:.+TZ-]{0,40}")  # empty in rows older than the column
+_IDENT = re.compile(r"[0-9a-f]{32}")
+
+
 def read_cursor(cursor: str | None) -> Cursor | None:
     if cursor is None:
         return None
     try:
         raw = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4))
-        created_at, ident = json.loads(raw)
-        if isinstance(created_at, str) and isinstance(ident, str):
-            return created_at, ident
+        pair = json.loads(raw)
+        if (isinstance(pair, list) and len(pair) == 2 and all(isinstance(v, str) for v in pair)
+                and _CREATED_AT.fullmatch(pair[0]) and _IDENT.fullmatch(pair[1])):
+            return pair[0], pair[1]
     except (binascii.Error, ValueError, TypeError):
         pass
     raise invalid("bad_cursor", "cursor: not a cursor this service made (pass a page's next_cursor as it is)",

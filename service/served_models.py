@@ -29,6 +29,7 @@ from sim.domains import BUNDLE_WORLD, DomainConfig, WorldFileError, get_domain, 
 from sim.policies.common import ObservationReader
 from sim.world import World, get_world
 
+from .byte_cache import ByteBoundedCache
 from .errors import HttpError, invalid
 from .schemas.common import ModelInfo
 from .schemas.domain import (
@@ -44,6 +45,10 @@ from .schemas.domain import (
     SpawnRegion,
 )
 from .served_policy import ServedPolicy, load_policy
+
+# [O] Obstacle and blocked pixels kept per domain: 64 MiB each, some 60 grids of a million pixels, more than the
+# costmaps a worker caches (DRP_COSTMAP_CACHE_MB) at the usual sizes.
+PIXEL_CACHE_BYTES = 64 * 2**20
 
 
 @dataclass(frozen=True)
@@ -105,10 +110,14 @@ class ServedDomain:
     default_costmap: DefaultGrid  # what ``costmaps.Costmaps.install_default`` puts in the store at start
     policies: dict[str, ServedPolicy] = field(default_factory=dict)
     planner_manifest: dict = field(default_factory=dict)  # read when the planner was loaded, as it was then
-    _obstacles: dict = field(default_factory=dict, repr=False)  # obstacle pixels by (grid shape, resolution)
+    # obstacle pixels by (grid shape, resolution), least recently used out: uploads choose the resolution, and a
+    # plain dict grew by a grid's pixels with each new one (a probe: +1 MB per upload at a new resolution)
+    _obstacles: ByteBoundedCache[np.ndarray] = field(
+        default_factory=lambda: ByteBoundedCache[np.ndarray](PIXEL_CACHE_BYTES), repr=False)
     calibration: tuple[float, float] | None = None  # (intercept, slope) of the learned default costmap's calibration
     support: TrainingSupport | None = None  # the planner's training distribution; None: not recorded, all inside
-    _blocked: dict = field(default_factory=dict, repr=False)  # the classical planner's blocked pixels, likewise
+    _blocked: ByteBoundedCache[np.ndarray] = field(  # the classical planner's blocked pixels, likewise
+        default_factory=lambda: ByteBoundedCache[np.ndarray](PIXEL_CACHE_BYTES), repr=False)
 
     def expected(self, source: str, zones: list, cost: float) -> float | None:
         """Expected detected steps for a path of ``cost`` on a costmap of ``source`` with live ``zones``: only on the
@@ -119,21 +128,24 @@ class ServedDomain:
 
     def obstacle_pixels(self, shape: tuple[int, int], resolution: float) -> np.ndarray:
         """The obstacle pixels of a costmap grid of this shape and resolution (bool, row 0 at the north edge)."""
-        key = (shape, float(resolution))
-        if key not in self._obstacles:
+        key = f"{shape}@{float(resolution)!r}"
+        grid = self._obstacles.get(key)
+        if grid is None:
             grid = obstacle_grid(self.config, self.world, resolution) > 0
             if grid.shape != shape:  # an uploaded grid of another size: the nearest pixel of the domain's own
                 grid = cv2.resize(grid.astype(np.uint8), (shape[1], shape[0]),
                                   interpolation=cv2.INTER_NEAREST).astype(bool)
-            self._obstacles[key] = grid
-        return self._obstacles[key]
+            self._obstacles.put(key, grid, grid.nbytes)
+        return grid
 
     def route_blocked(self, shape: tuple[int, int], resolution: float) -> np.ndarray:
         """The pixels the classical planner's routes may not enter on a grid of this shape (zones aside)."""
-        key = (shape, float(resolution))
-        if key not in self._blocked:
-            self._blocked[key] = blocked_pixels(self.planner.geometry, shape, resolution)
-        return self._blocked[key]
+        key = f"{shape}@{float(resolution)!r}"
+        blocked = self._blocked.get(key)
+        if blocked is None:
+            blocked = blocked_pixels(self.planner.geometry, shape, resolution)
+            self._blocked.put(key, blocked, blocked.nbytes)
+        return blocked
 
     def check_point(self, p: tuple[float, float], field_name: str) -> np.ndarray:
         """A point a request names (a start, a hideout, a waypoint): finite, on the map, clear of obstacles."""

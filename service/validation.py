@@ -90,6 +90,10 @@ def check_zone(cfg: DomainConfig, z: ZoneIn, where: str, now: datetime | None = 
         if not (0 <= x <= cfg.width and 0 <= y <= cfg.height):
             raise invalid("off_map", f"{where}.{name} ({x:g}, {y:g}) lies outside the {cfg.width} x {cfg.height} "
                           "map", f"{where}.{name}")
+    reach = math.hypot(cfg.width, cfg.height)  # a circle this wide from any point on the map covers all of it
+    if z.shape == "circle" and z.radius is not None and z.radius > reach:
+        raise invalid("too_large", f"{where}.radius {z.radius:g} exceeds the map's diagonal ({reach:,.0f} cells), "
+                      "which already covers the whole map from anywhere on it", f"{where}.radius")
     if z.expires_at is not None:
         if z.expires_at.tzinfo is None or z.expires_at.utcoffset() is None:
             raise invalid("no_time_zone", "expires_at needs a time zone (e.g. 2030-01-01T00:00:00Z): without one "

@@ -59,7 +59,8 @@ class Canvas:
         return int(round(x * self.scale)), int(round((self.height_cells - 1 - y) * self.scale))
 
     def radius(self, r: float) -> int:
-        return max(1, int(round(r * self.scale)))
+        # at most a few times the image: OpenCV takes a C int, and a circle beyond the image draws nothing more
+        return max(1, int(round(min(r * self.scale, 4.0 * max(self.image.shape[:2])))))
 
     def overlay(self, grid_rows_top: np.ndarray, alpha: float = 0.45) -> None:
         """Blend a costmap stored row-major with row 0 at the top of the map (values in [0, 1])."""

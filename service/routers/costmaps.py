@@ -57,9 +57,10 @@ async def get_costmap(response: Response, costmap_id: str = Depends(costmap_id_p
             openapi_extra=GRID_BODY)
 async def put_costmap(request: Request, response: Response, costmap_id: str = Depends(costmap_id_path),
                       domain: str = Query(..., description="the domain the grid covers", examples=["prisoner_escape"]),
-                      resolution: float | None = Query(None, gt=0, allow_inf_nan=False,
-                                                       description="cells per pixel (default: the smallest whole "
-                                                       "number that fits the map)"),
+                      # bounded: at 5e-324 the map's width in pixels overflowed to infinity (a 500)
+                      resolution: float | None = Query(None, ge=1e-3, le=1e6, allow_inf_nan=False,
+                                                       description="cells per pixel, 0.001 to 1,000,000 (default: "
+                                                       "the smallest whole number that fits the map)"),
                       if_match: str | None = IF_MATCH, services: Services = Depends(get_services)) -> CostmapInfo:
     """Upload a whole grid (row 0 = the north edge of the map, values in [0, 1]) as PNG, .npy or JSON, creating
     the costmap (201) or replacing its grid (200). Its zones are kept; its domain cannot change (409)."""

@@ -6,7 +6,7 @@ from ..core import Services
 from ..deps import get_services, require_write
 from ..errors import invalid, not_found
 from ..fastlane import HotRoute
-from ..pages import PAGE_CURSOR, PAGE_LIMIT
+from ..pages import PAGE_CURSOR, PAGE_DOMAIN, PAGE_LIMIT
 from ..schemas.episode import (
     ActRequest,
     ActResponse,
@@ -43,7 +43,7 @@ async def create_episode(body: EpisodeCreate, response: Response,
 
 
 @router.get("/episodes", response_model=EpisodePage, responses=errors(422, 503))
-async def list_episodes(domain: str | None = Query(None, max_length=200, description="only this domain's"),
+def list_episodes(domain: str | None = PAGE_DOMAIN,
                         limit: int = PAGE_LIMIT, cursor: str | None = PAGE_CURSOR,
                         services: Services = Depends(get_services)) -> EpisodePage:
     """The served episodes, newest first (an episode is kept DRP_EPISODE_TTL_S, a day by default, after its last
@@ -52,7 +52,7 @@ async def list_episodes(domain: str | None = Query(None, max_length=200, descrip
 
 
 @router.get("/episodes/{episode_id}/trail", response_model=EpisodeTrail, responses=errors(404, 422, 503))
-async def episode_trail(episode_id: str = EPISODE_ID,
+def episode_trail(episode_id: str = EPISODE_ID,
                         after: int = Query(-1, ge=-1, le=2**31, description="only the steps after this one (for "
                                            "polling: the last step seen)"),
                         services: Services = Depends(get_services)) -> EpisodeTrail:
@@ -61,7 +61,7 @@ async def episode_trail(episode_id: str = EPISODE_ID,
 
 
 @router.get("/episodes/{episode_id}", response_model=Episode, responses=errors(404, 422, 503))
-async def get_episode(episode_id: str = EPISODE_ID, services: Services = Depends(get_services)) -> Episode:
+def get_episode(episode_id: str = EPISODE_ID, services: Services = Depends(get_services)) -> Episode:
     return services.episodes.describe(services.episodes.get(episode_id))
 
 

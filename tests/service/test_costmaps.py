@@ -3,6 +3,7 @@ default."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import itertools
 import json
@@ -223,3 +224,27 @@ def test_a_zone_with_fields_of_the_other_shape_or_no_area_is_refused(client: Tes
         r = client.post(f"/v1/costmaps/{DEFAULT}/zones", json=zone)
         assert (r.status_code, r.json()["error"]["field"]) == (422, field), zone
     assert client.get(f"/v1/costmaps/{DEFAULT}").json()["zones"] == []
+
+
+def test_a_resolution_past_its_bounds_or_a_radius_past_the_map_is_a_422(client: TestClient) -> None:
+    for resolution in ("5e-324", "1e-310", "0.0001", "1e7"):  # 5e-324 made the map's width in pixels infinite
+        r = client.put("/v1/costmaps/tiny", params={"domain": "prisoner_escape", "resolution": resolution},
+                       json=[[0.5]])
+        assert (r.status_code, r.json()["error"]["field"]) == (422, "resolution"), resolution
+    r = client.post(f"/v1/costmaps/{DEFAULT}/zones", json={"shape": "circle", "center": [1000, 1000], "radius": 1e300})
+    assert (r.status_code, r.json()["error"]["field"]) == (422, "zone.radius")
+    assert client.get(f"/v1/costmaps/{DEFAULT}").json()["zones"] == []
+
+
+def test_a_stored_zone_far_wider_than_the_map_still_draws(tmp_path) -> None:
+    # stored before the radius had a bound: OpenCV took its pixel radius as a C int, and every image was a 500
+    with make_client(tmp_path) as c:
+        store = c.app.state.services.store
+        from service.schemas.costmap import Zone
+
+        zone = Zone(id="wide", shape="circle", center=(1000, 1000), radius=1e300)
+        store.update_costmap(DEFAULT, lambda cm: dataclasses.replace(cm, zones=[zone]))
+        assert c.get(f"/v1/costmaps/{DEFAULT}").json()["zones"][0]["radius"] == 1e300
+        png = c.get(f"/v1/costmaps/{DEFAULT}/image.png")
+        assert png.status_code == 200 and png.headers["content-type"] == "image/png"
+

@@ -169,6 +169,39 @@ def test_a_replicas_copy_of_an_episode_saves_the_read_and_a_stale_one_is_read_ag
     assert Services(Settings(data_dir=tmp_path, episode_cache=0)).episodes.known.size == 0
 
 
+def test_overlapping_steps_from_a_stale_copy_count_one_and_refuse_the_rest(tmp_path) -> None:
+    """Another process stepped the episode, so this one's copy is stale; then the episode comes twice in one batch,
+    or as overlapping single steps. None of them lost to another here, so they are read again: one counts, the rest
+    get 409 (they all got 409, and none counted)."""
+    from service.core import Services
+    from service.errors import HttpError
+
+    here, there = (Services(Settings(data_dir=tmp_path, episode_cache=64)) for _ in range(2))
+    obs, path = episode_path()
+    eid = here.episodes.create("prisoner_escape", "global", None, path, seed=3).episode_id
+
+    async def run() -> tuple[list, list]:
+        for s in (here, there):
+            await s.start()
+        try:
+            await here.episodes.step(eid, obs)
+            await there.episodes.step(eid, obs)  # here's copy is stale now
+            batch = await here.episodes.step_many([(eid, obs), (eid, obs)])
+            await there.episodes.step(eid, obs)
+            single = await asyncio.gather(*(here.episodes.step(eid, obs) for _ in range(4)), return_exceptions=True)
+            assert here.store.get_episode(eid).steps == 5  # type: ignore[union-attr]
+            return batch, single
+        finally:
+            for s in (here, there):
+                await s.stop()
+
+    batch, single = asyncio.run(run())
+    assert [e["status"] for e in batch] == [200, 409] and batch[0]["step"]["step"] == 3
+    counted = [a["step"] for a in single if isinstance(a, dict)]
+    refused = [a for a in single if isinstance(a, HttpError)]
+    assert counted == [5] and len(refused) == 3 and all(a.code == "episode_conflict" for a in refused)
+
+
 def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
     """Two server processes on one store (what DRP_WORKERS=2 runs), one client each, released together by a
     barrier and stepping one episode as fast as they can through the served route: the two read-modify-writes

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import base64
+import json
 import warnings
 
 import numpy as np
@@ -101,3 +103,22 @@ def test_stored_plans_read_back_and_list_newest_first_by_page(tmp_path) -> None:
                               ({"limit": 101}, "limit")):
             r = c.get("/v1/plans", params=params)
             assert r.status_code == 422 and r.json()["error"]["field"] == field
+
+
+def _cursor(value: object) -> str:
+    return base64.urlsafe_b64encode(json.dumps(value).encode()).decode().rstrip("=")
+
+
+@pytest.mark.parametrize("listing", ["/v1/plans", "/v1/episodes"])
+def test_a_crafted_cursor_or_domain_filter_is_a_422_that_names_it(client: TestClient, listing: str) -> None:
+    # a lone surrogate could not be encoded for the store (a 500) and a NUL made PostgreSQL fail (a false 503)
+    crafted = [_cursor(["\ud800", "x"]), _cursor(["\u0000", "0" * 32]), _cursor({"a": 1, "b": 2}),
+               _cursor(["2026-12-18T00:00:00+00:00", "not-an-id"]), _cursor(["x", "0" * 32, "y"])]
+    for cursor in crafted:
+        r = client.get(listing, params={"cursor": cursor})
+        assert (r.status_code, r.json()["error"]["field"]) == (422, "cursor"), cursor
+    for domain in ("\x00", "a\x00b", "Prisoner", "x" * 64):
+        r = client.get(listing, params={"domain": domain})
+        assert (r.status_code, r.json()["error"]["field"]) == (422, "domain"), domain
+    assert client.get(listing, params={"cursor": _cursor(["2026-12-18T00:00:00+00:00", "0" * 32])}).status_code == 200
+

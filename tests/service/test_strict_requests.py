@@ -39,11 +39,13 @@ def test_every_body_refuses_unknown_fields(client: TestClient) -> None:
         ("put", f"/v1/episodes/{ep}/plan", {"plan_id": plan, "index": 2}, "index"),
         ("post", "/v1/policy/act", {"domain": "prisoner_escape", "observations": [[0.0] * 27], "seed": 1}, "seed"),
         ("post", f"/v1/costmaps/{DEFAULT}/copy", {"name": "x"}, "name"),
+        ("put", "/v1/costmaps/strict?domain=prisoner_escape", {"grid": [[0.5]], "x": 1}, "x"),
     ]
     for method, url, body, field in cases:
         r = getattr(client, method)(url, json=body)
         assert (r.status_code, r.json()["error"]["field"]) == (422, field), (url, r.json())
     assert client.get(f"/v1/costmaps/{DEFAULT}").json()["zones"] == []  # nothing refused was written
+    assert client.get("/v1/costmaps/strict").status_code == 404
 
 
 def test_a_plan_of_another_domain_is_refused_wherever_it_is_referenced(tmp_path) -> None:
