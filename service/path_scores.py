@@ -15,6 +15,7 @@ from .errors import invalid
 from .schemas.path import PathScore, PathScoreRequest, Violation, ZoneCrossing
 from .served_models import ServedDomain, ServedModels
 
+FAR_OFF_MAPS = 100  # [O] how far off the map a scored waypoint may lie, in map lengths
 
 class PathScores:
     def __init__(self, served: ServedModels, costmaps: Costmaps) -> None:
@@ -29,6 +30,12 @@ class PathScores:
                           "costmap_id")
         grid, live = self.costmaps.effective(cm)
         path = np.asarray(req.waypoints, dtype=np.float64)[None]
+        # Off the map is a violation to report, but from ~1e308 the length overflows to infinity (answered as null)
+        reach = FAR_OFF_MAPS * max(dom.config.width, dom.config.height)
+        far = np.flatnonzero(np.abs(path[0]).max(axis=1) > reach)
+        if far.size:
+            raise invalid("off_map", f"waypoints.{far[0]} lies more than {reach:,.0f} cells ({FAR_OFF_MAPS} map "
+                          "lengths) off the map: too far to score", f"waypoints.{far[0]}")
         cost, length = path_costs(path, grid, cm.resolution)
         row, col, _ = path_pixels(path, grid.shape, cm.resolution)
         values = np.ascontiguousarray(grid, dtype=np.float64)[row[0], col[0]]

@@ -56,6 +56,8 @@ def test_the_first_violation_and_the_zones_crossed(client: TestClient) -> None:
     ({"domain": "prisoner_escape", "waypoints": [[1, 1], [2, "x"]]}, "waypoints"),
     ({"domain": "prisoner_escape", "waypoints": [[1, 1], [2, 2]], "costmap_id": "a b"}, "costmap_id"),
     ({"domain": "atlantis", "waypoints": [[1, 1], [2, 2]]}, "domain"),
+    # the length overflowed to infinity, answered as a null length and cost
+    ({"domain": "prisoner_escape", "waypoints": [[1, 1], [1e308, 1e308], [-1e308, -1e308]]}, "waypoints.1"),
 ])
 def test_bad_requests_name_their_field(client: TestClient, body: dict, field: str) -> None:
     r = client.post("/v1/paths/score", json=body)
