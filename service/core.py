@@ -7,10 +7,14 @@ over ``served_models`` (what each domain loads). The routers and ``fastlane`` on
 
 from __future__ import annotations
 
+import asyncio
 import gc
 import logging
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import torch
+from starlette.concurrency import run_in_threadpool
 
 from .config import Settings
 from .costmaps import Costmaps
@@ -22,6 +26,12 @@ from .retention import Retention
 from .served_models import ServedModels
 from .store import open_store
 from .telemetry import Telemetry
+
+T = TypeVar("T")
+# [O] Reads of stored pages at once per worker, each in a worker thread: on the event loop, 32 clients listing pages
+# delayed /readyz by 2-3 s (past HAProxy's one second: a probe took both replicas out); in unbounded threads, their
+# contention for the GIL still delayed it by most of a second (ad hoc, SQLite, 300 plans of 100 a page).
+READ_SLOTS = 2
 
 
 class Services:
@@ -39,6 +49,13 @@ class Services:
         self.episodes = Episodes(settings, self.store, self.served, self.planning, self.telemetry)
         self.retention = Retention(settings, self.store)
         self.readiness = StoreReadiness(self.store, settings.store_page_check_s)
+        self._read_slots = asyncio.Semaphore(READ_SLOTS)
+
+    async def read(self, fn: Callable[..., T], *args: Any) -> T:
+        """``fn(*args)``, a read of stored items and their parsing, in a worker thread once one of the READ_SLOTS
+        is free: the event loop keeps answering meanwhile."""
+        async with self._read_slots:
+            return await run_in_threadpool(fn, *args)
 
     def report(self) -> list[str]:
         """What this worker serves, for the start-up log: the models with their versions, the store, the settings

@@ -43,26 +43,26 @@ async def create_episode(body: EpisodeCreate, response: Response,
 
 
 @router.get("/episodes", response_model=EpisodePage, responses=errors(422, 503))
-def list_episodes(domain: str | None = PAGE_DOMAIN,
+async def list_episodes(domain: str | None = PAGE_DOMAIN,
                         limit: int = PAGE_LIMIT, cursor: str | None = PAGE_CURSOR,
                         services: Services = Depends(get_services)) -> EpisodePage:
     """The served episodes, newest first (an episode is kept DRP_EPISODE_TTL_S, a day by default, after its last
     step)."""
-    return services.episodes.page(domain, limit, cursor)
+    return await services.read(services.episodes.page, domain, limit, cursor)
 
 
 @router.get("/episodes/{episode_id}/trail", response_model=EpisodeTrail, responses=errors(404, 422, 503))
-def episode_trail(episode_id: str = EPISODE_ID,
+async def episode_trail(episode_id: str = EPISODE_ID,
                         after: int = Query(-1, ge=-1, le=2**31, description="only the steps after this one (for "
                                            "polling: the last step seen)"),
                         services: Services = Depends(get_services)) -> EpisodeTrail:
     """The episode and where its evader was at every step so far: what the console draws as it plays."""
-    return services.episodes.trail(episode_id, after)
+    return await services.read(services.episodes.trail, episode_id, after)
 
 
 @router.get("/episodes/{episode_id}", response_model=Episode, responses=errors(404, 422, 503))
-def get_episode(episode_id: str = EPISODE_ID, services: Services = Depends(get_services)) -> Episode:
-    return services.episodes.describe(services.episodes.get(episode_id))
+async def get_episode(episode_id: str = EPISODE_ID, services: Services = Depends(get_services)) -> Episode:
+    return await services.read(lambda: services.episodes.describe(services.episodes.get(episode_id)))
 
 
 async def step(body: StepRequest, episode_id: str = EPISODE_ID,

@@ -29,19 +29,19 @@ router.add_api_route("/plan", plan, methods=["POST"], response_model=PlanRespons
                      dependencies=[Depends(require_write)], responses=errors(*WRITE, 404, 413, 422, 503))
 
 
-# The reads of stored plans and episodes are plain functions, which FastAPI runs in its thread pool: a page parses
-# and checks up to 100 stored bodies, and on the event loop 32 clients listing pages delayed /readyz past HAProxy's
-# one second, which took every replica out (a probe of the API: 335 of 1,297 requests got the proxy's 503).
+# The reads of stored plans and episodes run off the event loop (``Services.read``): a page parses and checks up to
+# 100 stored bodies, and on the loop 32 clients listing pages delayed /readyz past HAProxy's one second, which took
+# every replica out (a probe of the API: 335 of 1,297 requests got the proxy's 503).
 @router.get("/plans", response_model=PlanPage, responses=errors(422, 503))
-def list_plans(domain: str | None = PAGE_DOMAIN,
+async def list_plans(domain: str | None = PAGE_DOMAIN,
                      limit: int = PAGE_LIMIT, cursor: str | None = PAGE_CURSOR,
                      services: Services = Depends(get_services)) -> PlanPage:
     """The stored plans, newest first (plans are kept for DRP_PLAN_TTL_S, 7 days by default)."""
-    return services.planning.page(domain, limit, cursor)
+    return await services.read(services.planning.page, domain, limit, cursor)
 
 
 @router.get("/plans/{plan_id}", response_model=Plan, responses=errors(404, 422, 503))
-def get_plan(plan_id: str = Path(pattern=HEX_ID_PATTERN, description="32 hex characters"),
+async def get_plan(plan_id: str = Path(pattern=HEX_ID_PATTERN, description="32 hex characters"),
                    services: Services = Depends(get_services)) -> Plan:
     """A stored plan: the request, who answered and why, the seed, the chosen path and the best-ranked others."""
-    return services.planning.describe(services.planning.get(plan_id))
+    return await services.read(lambda: services.planning.describe(services.planning.get(plan_id)))
