@@ -248,3 +248,18 @@ def test_a_stored_zone_far_wider_than_the_map_still_draws(tmp_path) -> None:
         png = c.get(f"/v1/costmaps/{DEFAULT}/image.png")
         assert png.status_code == 200 and png.headers["content-type"] == "image/png"
 
+
+
+def test_pixels_kept_per_upload_resolution_stay_within_their_budget(client: TestClient) -> None:
+    # keyed by a resolution that uploads choose: a plain dict grew by a grid's pixels with every new one
+    from service.served_models import PIXEL_CACHE_BYTES
+
+    dom = client.app.state.services.served.domain("prisoner_escape")
+    shape = (2048, 2048)  # 4 MiB of pixels each
+    first = dom.obstacle_pixels(shape, 1.2).copy()
+    for k in range(1, 24):
+        dom.obstacle_pixels(shape, 1.2 + k * 1e-4)
+        dom.route_blocked(shape, 1.2 + k * 1e-4)
+    assert dom._obstacles.nbytes <= PIXEL_CACHE_BYTES and dom._blocked.nbytes <= PIXEL_CACHE_BYTES
+    assert 0 < len(dom._obstacles) < 24
+    assert np.array_equal(dom.obstacle_pixels(shape, 1.2), first)  # computed again after it went: the same pixels
