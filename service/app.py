@@ -29,6 +29,7 @@ from .errors import (
 )
 from .routers import console, costmaps, domains, episodes, health, paths, plans, served_models
 from .telemetry import log_to_stderr
+from .validation import check_content_encoding
 from .workers import started_together
 
 
@@ -49,6 +50,12 @@ class LimitsAndMetrics:
         declared = headers.get(b"content-length", b"")
         if declared.isdigit() and int(declared) > limit:
             await _too_large(limit)(scope, receive, send)
+            return
+        try:
+            check_content_encoding(scope.get("headers") or [])
+        except HttpError as exc:
+            await JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status)(scope, receive,
+                                                                                                    send)
             return
         seen = 0
 

@@ -32,7 +32,7 @@ from .episodes import answer_json
 from .errors import HttpError, body_too_large, error_body, invalid, store_unavailable
 from .schemas.episode import StepManyRequest, StepRequest
 from .schemas.plan import PlanRequest
-from .validation import check_json_content_type, header_values, parse_body
+from .validation import check_content_encoding, check_json_content_type, header_values, parse_body
 
 _JSON = [(b"content-type", b"application/json")]
 
@@ -85,6 +85,7 @@ async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: b
     headers = list(headers)
     try:
         check_api_key(services.settings.api_key, header_values(headers, b"x-api-key"))
+        check_content_encoding(headers)
         content_type = header_values(headers, b"content-type")
         check_json_content_type(content_type[0] if content_type else None)
         return 200, await route.handler(services, m, raw), None

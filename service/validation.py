@@ -21,7 +21,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from sim.domains import DomainConfig
 
-from .errors import BodyTooLargeError, invalid, validation_error
+from .errors import BodyTooLargeError, HttpError, invalid, validation_error
 from .schemas.costmap import ZoneIn
 from .schemas.types import COSTMAP_ID_MAX, COSTMAP_ID_PATTERN, HEX_ID_PATTERN
 
@@ -53,6 +53,15 @@ async def costmap_id_path(costmap_id: str = Path(..., description="1 to 64 of A-
 def header_values(headers: Iterable[tuple[bytes, bytes]], name: bytes) -> list[str]:
     """Every value of one header (ASGI names are lower case), decoded as Starlette decodes them."""
     return [v.decode("latin-1") for k, v in headers if k == name]
+
+
+def check_content_encoding(headers: Iterable[tuple[bytes, bytes]]) -> None:
+    """A compressed body is refused as such (415): the service never inflates a request, so a gzip body would
+    otherwise read as JSON that is not valid, or a grid that is not one."""
+    encodings = [e.strip().lower() for v in header_values(headers, b"content-encoding") for e in v.split(",")]
+    if any(e not in ("", "identity") for e in encodings):
+        raise HttpError(415, "unsupported_encoding", f"Content-Encoding {', '.join(encodings)!r} is not accepted: "
+                        "send the body uncompressed", "Content-Encoding")
 
 
 def check_json_content_type(content_type: str | None) -> None:

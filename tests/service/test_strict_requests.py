@@ -67,3 +67,22 @@ def test_a_plan_of_another_domain_is_refused_wherever_it_is_referenced(tmp_path)
                                          "hideouts": narco["hideouts"]["known"][:1], "num_samples": 4}).json()
         switch = c.put(f"/v1/episodes/{ep}/plan", json={"plan_id": nplan["plan_id"]})
         assert switch.status_code == 422 and switch.json()["error"]["code"] == "plan_domain"
+
+
+@pytest.mark.parametrize("fast_lane", [True, False])
+def test_a_compressed_body_is_a_415_in_both_lanes_and_on_every_route(tmp_path, fast_lane: bool) -> None:
+    import gzip
+    import json
+
+    # the service never inflates a body: gzip used to read as JSON that is not valid (422 on the body)
+    packed = {"content-type": "application/json", "content-encoding": "gzip"}
+    with make_client(tmp_path, fast_lane=fast_lane) as c:
+        for method, url, body in (("post", "/v1/plan", PLAN),
+                                  ("post", f"/v1/costmaps/{DEFAULT}/zones", ZONE),
+                                  ("put", "/v1/costmaps/packed?domain=prisoner_escape", [[0.5]])):
+            r = getattr(c, method)(url, content=gzip.compress(json.dumps(body).encode()), headers=packed)
+            assert (r.status_code, r.json()["error"]["field"]) == (415, "Content-Encoding"), url
+        plain = c.post("/v1/plan", content=json.dumps(PLAN).encode(),
+                       headers={"content-type": "application/json", "content-encoding": "identity"})
+        assert plain.status_code == 200
+        assert c.get(f"/v1/costmaps/{DEFAULT}").json()["zones"] == []
