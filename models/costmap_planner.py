@@ -320,8 +320,10 @@ def spread(polyline: np.ndarray, count: int) -> np.ndarray:
             base[int(np.argmax(base))] -= 1
         share += base
         rest = extra - int(base.sum())
-        if rest:
-            share[np.argsort(-(want - base), kind="stable")[:rest]] += 1
+        if rest:  # the largest remainders first; round again while some are left (a path of zero length, when the
+            # start is a hideout, has no remainders to go by: all its waypoints fall on one point)
+            order = np.argsort(-(want - base), kind="stable")
+            np.add.at(share, order[np.arange(rest) % len(order)], 1)
     out = [pts[0]]
     for (p, q), k in zip(itertools.pairwise(pts), share, strict=True):
         for s in range(1, k + 1):

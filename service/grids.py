@@ -82,12 +82,13 @@ def _npy(body: bytes, max_cells: int) -> np.ndarray:
     if dtype.kind not in "biuf" or dtype.fields is not None or dtype.subdtype is not None:
         raise invalid("bad_grid", f"a .npy grid must hold bool, int, uint or float values, not {dtype.str!r}",
                       "grid")
-    if len(shape) != 2:
-        raise invalid("bad_grid", f"the grid must be 2-D, got shape {shape}", "grid")
+    # numpy's header parser takes any literal: a shape of (True, True) made read_array raise TypeError (a 500)
+    if len(shape) != 2 or not all(type(n) is int for n in shape):
+        raise invalid("bad_grid", f"the grid must be 2-D with whole-number sides, got shape {shape}", "grid")
     check_cells(*shape, max_cells)
     try:
         arr = np.lib.format.read_array(io.BytesIO(body), allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
+    except (ValueError, TypeError, OSError, EOFError) as exc:
         raise invalid("bad_grid", f"the .npy body is damaged ({exc})", "body") from None
     return np.asarray(arr, dtype=np.float64)
 

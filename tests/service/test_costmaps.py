@@ -23,6 +23,13 @@ from models.costmap import costmap_path
 from .common import DEFAULT, PLAN, make_client
 
 
+def _npy_of_shape(shape: str) -> bytes:
+    """A .npy file whose header says this shape (numpy's parser takes any literal there), with 4 bytes of data."""
+    header = f"{{'descr': '<u1', 'fortran_order': False, 'shape': {shape}, }}".encode()
+    header += b" " * (-(10 + len(header) + 1) % 64) + b"\n"
+    return b"\x93NUMPY\x01\x00" + len(header).to_bytes(2, "little") + header + b"\x00" * 4
+
+
 def test_costmap_upload_formats_and_errors(client: TestClient) -> None:
     grid = np.zeros((243, 243))
     grid[100:120, 100:120] = 0.5
@@ -39,7 +46,8 @@ def test_costmap_upload_formats_and_errors(client: TestClient) -> None:
     assert r.status_code == 201 and r.json()["resolution"] == 100
     bad = [("text/plain", b"x", "bad_content_type"), ("application/json", json.dumps([[2.0]]).encode(), "bad_grid"),
            ("application/json", json.dumps({"grid": [[[0.1]]]}).encode(), "bad_grid"),
-           ("application/x-npy", b"not an array", "bad_grid")]
+           ("application/x-npy", b"not an array", "bad_grid"), ("application/x-npy", _npy_of_shape("(True, True)"),
+                                                                   "bad_grid")]
     for ctype, body, code in bad:
         r = client.put("/v1/costmaps/mine?domain=prisoner_escape", content=body, headers={"content-type": ctype})
         assert r.status_code == 422 and r.json()["error"]["code"] == code, (ctype, r.json())

@@ -54,3 +54,13 @@ def test_the_planner_can_be_chosen_and_a_bad_choice_is_named(client: TestClient)
     assert [c["hideout_index"] for c in forced["best_per_hideout"]] == [0, 1, 2]  # one classical route per hideout
     r = client.post("/v1/plan", json={**PLAN, "planner": "astar"})
     assert r.status_code == 422 and r.json()["error"]["field"] == "planner"
+
+
+@pytest.mark.parametrize("planner", ["auto", "fallback"])
+def test_a_start_on_a_hideout_is_a_plan_of_zero_length(client: TestClient, planner: str) -> None:
+    # the classical route of zero length had fewer points than waypoints: a 500
+    r = client.post("/v1/plan", json={"domain": "prisoner_escape", "start": [323, 1623], "hideouts": [[323, 1623]],
+                                      "planner": planner, "seed": 0})
+    assert r.status_code == 200, r.json()
+    wp = np.array(r.json()["best"]["waypoints"])
+    assert wp.shape[1] == 2 and np.allclose(wp, [323, 1623], atol=1.0)
