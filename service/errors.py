@@ -22,8 +22,9 @@ def invalid(code: str, message: str, field: str | None = None) -> HttpError:
     return HttpError(422, code, message, field)
 
 
-def not_found(what: str, ident: str) -> HttpError:
-    return HttpError(404, "not_found", f"{what} {ident!r} does not exist", None)
+def not_found(what: str, ident: str, field: str | None = None) -> HttpError:
+    """404; ``field`` where the id came in the body or the query (a path's own id needs no naming)."""
+    return HttpError(404, "not_found", f"{what} {ident!r} does not exist", field)
 
 
 def error_body(code: str, message: str, field: str | None) -> dict[str, dict[str, str | None]]:

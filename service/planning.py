@@ -374,7 +374,7 @@ class Planning:
         check_hex_id(plan_id, field)
         plan = self.store.get_plan(plan_id)
         if plan is None:
-            raise not_found("plan", plan_id)
+            raise not_found("plan", plan_id, field)
         return plan
 
     @staticmethod

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Literal
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, ValidationInfo, field_validator
 
 from .common import ErrorBody, Point
 from .types import HEX_ID_PATTERN, Flag, ObservationValue, RequestModel, Seed, StrictPoint
@@ -20,8 +20,9 @@ class EpisodeCreate(RequestModel):
     plan_id: str | None = Field(None, pattern=HEX_ID_PATTERN, examples=["3f2a9c0d4b5e6f708192a3b4c5d6e7f8"],
                                 description="follow this plan's chosen path (a plan of the same domain)")
     waypoints: list[StrictPoint] | None = Field(
-        None, examples=[[[2300, 2200], [2100, 2100], [1900, 2000], [1700, 1900], [1500, 1800], [1300, 1700],
-                         [1100, 1650], [900, 1630], [600, 1625], [323, 1623]]],
+        None, validate_default=True,
+        examples=[[[2300, 2200], [2100, 2100], [1900, 2000], [1700, 1900], [1500, 1800], [1300, 1700],
+                   [1100, 1650], [900, 1630], [600, 1625], [323, 1623]]],
         description="or follow these: exactly the domain's `num_waypoints` points (10 for the paper's worlds), "
         "start first and hideout last, in cells (x east, y north). Give exactly one of `plan_id` and `waypoints`")
     seed: Seed | None = Field(None, examples=[7], description="seeds the policy's stochastic actions (step k "
@@ -29,11 +30,13 @@ class EpisodeCreate(RequestModel):
                               "seed, returned in the answer")
     deterministic: Flag = Field(False, description="act with the policy's mean instead of sampling")
 
-    @model_validator(mode="after")
-    def _one_path(self) -> EpisodeCreate:
-        if (self.plan_id is None) == (self.waypoints is None):
+    # A field validator, not a model one: its error names a field (a model validator's has no location)
+    @field_validator("waypoints")
+    @classmethod
+    def _one_path(cls, waypoints: list | None, info: ValidationInfo) -> list | None:
+        if "plan_id" in info.data and (info.data["plan_id"] is None) == (waypoints is None):
             raise ValueError("give exactly one of 'plan_id' and 'waypoints'")
-        return self
+        return waypoints
 
 
 class EpisodePlanSwitch(RequestModel):
@@ -128,18 +131,21 @@ class ActRequest(RequestModel):
     seeds: list[Seed] | None = Field(None, examples=[[7]], description="per observation: its episode's seed; "
                                      "with ``steps`` the stochastic action of that episode's step (as served "
                                      "episodes draw it); without both, the deterministic action")
-    steps: list[Seed] | None = Field(None, examples=[[0]], description="per observation: the step index within "
-                                     "its episode")
+    steps: list[Seed] | None = Field(None, validate_default=True, examples=[[0]],
+                                     description="per observation: the step index within its episode")
 
-    @model_validator(mode="after")
-    def _noise(self) -> ActRequest:
-        if (self.seeds is None) != (self.steps is None):
+    @field_validator("steps")
+    @classmethod
+    def _noise(cls, steps: list | None, info: ValidationInfo) -> list | None:
+        if "seeds" not in info.data or "observations" not in info.data:
+            return steps  # those fields' own errors come first
+        seeds = info.data["seeds"]
+        if (seeds is None) != (steps is None):
             raise ValueError("give both 'seeds' and 'steps' or neither")
-        if self.seeds is not None and self.steps is not None:
-            n = len(self.observations)
-            if len(self.seeds) != n or len(self.steps) != n:
-                raise ValueError(f"'seeds' and 'steps' must have one entry per observation ({n})")
-        return self
+        n = len(info.data["observations"])
+        if seeds is not None and steps is not None and (len(seeds) != n or len(steps) != n):
+            raise ValueError(f"'seeds' and 'steps' must have one entry per observation ({n})")
+        return steps
 
 
 class ActResponse(BaseModel):

@@ -86,3 +86,20 @@ def test_a_compressed_body_is_a_415_in_both_lanes_and_on_every_route(tmp_path, f
                        headers={"content-type": "application/json", "content-encoding": "identity"})
         assert plain.status_code == 200
         assert c.get(f"/v1/costmaps/{DEFAULT}").json()["zones"] == []
+
+
+def test_rules_across_fields_and_unknown_plans_name_a_field(client: TestClient) -> None:
+    # they were 422s and 404s with "field": null
+    act = {"domain": "prisoner_escape", "observations": [[0.0] * 27, [0.0] * 27]}
+    _, path = episode_path()
+    cases = [
+        (client.post("/v1/policy/act", json={**act, "seeds": [1, 2]}), 422, "steps"),
+        (client.post("/v1/policy/act", json={**act, "seeds": [1], "steps": [0]}), 422, "steps"),
+        (client.post("/v1/episodes", json={"domain": "prisoner_escape"}), 422, "waypoints"),
+        (client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": "0" * 32, "waypoints": path}),
+         422, "waypoints"),
+        (client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": "0" * 32}), 404, "plan_id"),
+    ]
+    for r, status, field in cases:
+        assert (r.status_code, r.json()["error"]["field"]) == (status, field), r.json()
+    assert client.post("/v1/policy/act", json={**act, "seeds": [1, 2], "steps": [0, 0]}).status_code == 200
