@@ -57,7 +57,8 @@ COSTMAP_LOCK = "SELECT pg_advisory_xact_lock(hashtextextended(%s, 7243))"
 
 # The step batch's CAS and its trail entries in one statement (one round trip): the trail rows only for the steps
 # that won (``won``). The rows travel as one JSON array of arrays, as in the SQLite store: psycopg writes the ten
-# arrays of an ``unnest`` in Python, element by element (about 1 ms of the replica's CPU for 32 steps).
+# arrays of an ``unnest`` in Python, element by element (1 ms of the replica's CPU for 32 steps, against 0.3 ms:
+# benchmarks/store_writes.py).
 ADVANCE = """
 WITH v AS (SELECT (r ->> 0)::int AS steps, (r ->> 1)::int AS waypoint_index, (r ->> 2)::bool AS finished,
                   (r ->> 3)::int AS path_version, r ->> 4 AS body, r ->> 5 AS id, (r ->> 6)::int AS read_at,
@@ -85,6 +86,8 @@ def redacted(url: str) -> str:
 
 
 class PostgresStore:
+    in_process = False
+
     def __init__(self, url: str, pool_size: int = 4, synchronous_commit: bool = True) -> None:
         self.location = redacted(url)
         if psycopg is None:
@@ -203,7 +206,8 @@ class PostgresStore:
             return
         now = datetime.now(UTC).isoformat()
         # one COPY: one statement and one commit for the whole micro-batch. The bodies as arrays of an INSERT cost
-        # the replica 3 ms of CPU per 16 plans in psycopg's array quoting, COPY's rows under 1 ms
+        # the replica 3.5 ms of CPU per 16 plans in psycopg's array quoting, COPY's rows 1.3 ms
+        # (benchmarks/store_writes.py)
         with self._pool.connection() as conn, conn.cursor() as cur, \
                 cur.copy("COPY plans (id, domain, body, created_at) FROM STDIN") as copy:
             for p in plans:

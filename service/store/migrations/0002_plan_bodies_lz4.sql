@@ -1,7 +1,7 @@
 -- Plan bodies (about 3 kB of JSON each, over the 2 kB at which PostgreSQL compresses a value) compress with lz4
--- rather than the default pglz, which costs the server several times the CPU for a few percent less space (the
--- store's cost per plan: `python benchmarks/scale_out.py --only costs`). A server built without lz4 keeps pglz;
--- the bodies read back the same either way.
+-- rather than the default pglz, which takes longer for a few percent less space (16 plans a commit by COPY: 4.6 ms
+-- with pglz, 2.7 ms with lz4; `python benchmarks/store_writes.py`). A server built without lz4 keeps pglz; the
+-- bodies read back the same either way.
 DO $$
 BEGIN
     ALTER TABLE plans ALTER COLUMN body SET COMPRESSION lz4;
