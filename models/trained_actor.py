@@ -115,6 +115,7 @@ class LoadedActor:
         with torch.inference_mode():
             return self.graph(torch.from_numpy(x), torch.from_numpy(z)).numpy()[:rows]
 
+
 def _unit_disk(a: np.ndarray) -> np.ndarray:
     """Actions of norm above 1 scaled back to 1 (tanh bounds each component, not the vector)."""
     norm = np.maximum(np.hypot(a[:, 0], a[:, 1]), 1.0)

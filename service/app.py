@@ -21,7 +21,7 @@ from .errors import (
     BodyTooLargeError,
     HttpError,
     body_too_large,
-    error_body,
+    error_response,
     http_error_handler,
     starlette_error_handler,
     store_unavailable,
@@ -49,13 +49,12 @@ class LimitsAndMetrics:
         headers = dict(scope.get("headers") or [])
         declared = headers.get(b"content-length", b"")
         if declared.isdigit() and int(declared) > limit:
-            await _too_large(limit)(scope, receive, send)
+            await error_response(body_too_large(limit))(scope, receive, send)
             return
         try:
             check_content_encoding(scope.get("headers") or [])
         except HttpError as exc:
-            await JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status)(scope, receive,
-                                                                                                    send)
+            await error_response(exc)(scope, receive, send)
             return
         seen = 0
 
@@ -79,7 +78,7 @@ class LimitsAndMetrics:
         try:
             await self.app(scope, limited_receive, tracking_send)
         except BodyTooLargeError:
-            await _too_large(limit)(scope, receive, send)
+            await error_response(body_too_large(limit))(scope, receive, send)
             status["code"] = 413
         route = scope.get("route")
         name = getattr(route, "path", "unmatched")
@@ -87,16 +86,11 @@ class LimitsAndMetrics:
         services.telemetry.request(name, method, status["code"], time.perf_counter() - t0)
 
 
-def _too_large(limit: int) -> JSONResponse:
-    exc = body_too_large(limit)
-    return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status)
-
-
 async def _store_error_handler(request: Request, exc: Exception) -> JSONResponse:
     """503 with the file named, instead of a bare 500 (and /readyz says unavailable)."""
     logging.getLogger("service").error("store error on %s: %s", request.url.path, exc)
     err = store_unavailable(request.app.state.services.store.location, exc)
-    return JSONResponse(error_body(err.code, err.message, err.field), status_code=err.status)
+    return error_response(err)
 
 
 class ServiceApp(FastAPI):

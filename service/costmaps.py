@@ -30,7 +30,7 @@ from .grids import decode
 from .records import Costmap, CostmapSummary, costmap_etag
 from .schemas.costmap import CostmapInfo, Zone, ZoneIn
 from .served_models import ServedDomain, ServedModels
-from .store import SqliteStore, Store
+from .store import Store
 from .validation import check_zone
 
 __all__ = ["Costmap", "Costmaps", "active_zones", "blocked_by", "default_costmap_id", "effective_grid"]
@@ -167,7 +167,7 @@ class Costmaps:
         # one read per costmap named, and off the event loop where a read is a network round trip (PostgreSQL: a
         # read per request on the loop held it for about a fifth of its time under 32 clients)
         self.versions: MicroBatcher[str, int | None] = MicroBatcher(
-            "costmap_version", self._versions, 256, 0.0, settings.batching, inline=isinstance(store, SqliteStore))
+            "costmap_version", self._versions, 256, 0.0, settings.batching, inline=store.in_process)
 
     def _versions(self, cids: list[str]) -> list[int | None]:
         found = {cid: self.store.costmap_version(cid) for cid in dict.fromkeys(cids)}

@@ -32,7 +32,7 @@ from .planning import Planning
 from .records import EpisodeRecord
 from .schemas.episode import Action, Episode, EpisodePage, EpisodeTrail
 from .served_models import ServedDomain, ServedModels
-from .store import SqliteStore, Store
+from .store import Store
 from .store.base import with_state
 from .telemetry import Telemetry
 from .validation import check_hex_id
@@ -199,7 +199,7 @@ class Episodes:
         self.served = served
         self.planning = planning
         s = settings
-        self.inline = s.step_batch_inline if s.step_batch_inline is not None else isinstance(store, SqliteStore)
+        self.inline = s.step_batch_inline if s.step_batch_inline is not None else store.in_process
         self.batcher: MicroBatcher[StepJob, StepOutcome] = MicroBatcher(
             "step", self.act_batch, s.step_batch_size, s.step_batch_wait_ms, s.batching, telemetry.batch,
             inline=self.inline, thread_setup=functools.partial(torch.set_num_threads, s.torch_threads))

@@ -45,9 +45,13 @@ def body_too_large(limit: int) -> HttpError:
     return HttpError(413, "body_too_large", f"request bodies are limited to {limit} bytes")
 
 
+def error_response(exc: HttpError) -> JSONResponse:
+    return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status, headers=exc.headers)
+
+
 async def http_error_handler(_: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, HttpError)
-    return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status, headers=exc.headers)
+    return error_response(exc)
 
 
 async def starlette_error_handler(_: Request, exc: Exception) -> JSONResponse:

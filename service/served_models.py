@@ -12,6 +12,7 @@ import json
 import logging
 import math
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,6 +46,18 @@ from .schemas.domain import (
     SpawnRegion,
 )
 from .served_policy import ServedPolicy, load_policy
+
+
+def _kept(cache: ByteBoundedCache[np.ndarray], shape: tuple[int, int], resolution: float,
+          make: Callable[[], np.ndarray]) -> np.ndarray:
+    """The pixels of a grid of this shape and resolution from ``cache``, made and kept there when missing."""
+    key = f"{shape}@{float(resolution)!r}"
+    pixels = cache.get(key)
+    if pixels is None:
+        pixels = make()
+        cache.put(key, pixels, pixels.nbytes)
+    return pixels
+
 
 # [O] Obstacle and blocked pixels kept per domain: 64 MiB each, some 60 grids of a million pixels, more than the
 # costmaps a worker caches (DRP_COSTMAP_CACHE_MB) at the usual sizes.
@@ -128,24 +141,19 @@ class ServedDomain:
 
     def obstacle_pixels(self, shape: tuple[int, int], resolution: float) -> np.ndarray:
         """The obstacle pixels of a costmap grid of this shape and resolution (bool, row 0 at the north edge)."""
-        key = f"{shape}@{float(resolution)!r}"
-        grid = self._obstacles.get(key)
-        if grid is None:
+        def make() -> np.ndarray:
             grid = obstacle_grid(self.config, self.world, resolution) > 0
             if grid.shape != shape:  # an uploaded grid of another size: the nearest pixel of the domain's own
                 grid = cv2.resize(grid.astype(np.uint8), (shape[1], shape[0]),
                                   interpolation=cv2.INTER_NEAREST).astype(bool)
-            self._obstacles.put(key, grid, grid.nbytes)
-        return grid
+            return grid
+
+        return _kept(self._obstacles, shape, resolution, make)
 
     def route_blocked(self, shape: tuple[int, int], resolution: float) -> np.ndarray:
         """The pixels the classical planner's routes may not enter on a grid of this shape (zones aside)."""
-        key = f"{shape}@{float(resolution)!r}"
-        blocked = self._blocked.get(key)
-        if blocked is None:
-            blocked = blocked_pixels(self.planner.geometry, shape, resolution)
-            self._blocked.put(key, blocked, blocked.nbytes)
-        return blocked
+        return _kept(self._blocked, shape, resolution,
+                     lambda: blocked_pixels(self.planner.geometry, shape, resolution))
 
     def check_point(self, p: tuple[float, float], field_name: str) -> np.ndarray:
         """A point a request names (a start, a hideout, a waypoint): finite, on the map, clear of obstacles."""

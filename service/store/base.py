@@ -39,6 +39,9 @@ class Store(Protocol):
 
     location: str  # the file or the database, for messages (never a password)
     errors: tuple[type[Exception], ...]  # what a failing backend raises: the service answers 503 store_unavailable
+    # calls run in this process (tens of µs): the service makes them on the event loop; else each is a network
+    # round trip, made from a worker thread
+    in_process: bool
 
     def check(self) -> str | None: ...  # None if the store answers now (one small read), else what is wrong
     def check_pages(self) -> str | None: ...  # None if every stored page reads back sound (slow: every page)
