@@ -16,7 +16,7 @@ from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE
 from sim.engine import BatchedEngine
 from sim.world import get_world
 
-from .conftest import polar, stage
+from .conftest import frozen_pursuers, polar, stage
 
 
 def _policy(obs_t: np.ndarray, seeds: np.ndarray) -> np.ndarray:
@@ -199,11 +199,13 @@ def test_narco_observation_layout() -> None:
 
 
 def test_narco_capture_rule() -> None:
-    cfg = NARCO_INTERDICTION.with_options(
+    # Frozen pursuers: with nothing seen at reset (the reference's Narco) the boats would head for random
+    # destinations and could leave the radius before the check.
+    cfg = frozen_pursuers(NARCO_INTERDICTION.with_options(
         capture_radius=100.0,
         pursuers=tuple(p if p.name == "plane" else p.__class__(**{**p.__dict__, "can_capture": True})
                        for p in NARCO_INTERDICTION.pursuers),
-    )
+    ))
     e = BatchedEngine(cfg, 1)
     e.reset(seeds=[1])
     stage(e, (1000.0, 1000.0), [(3000.0, 3000.0), (1000.0, 1080.0), (2000.0, 300.0)])
@@ -212,7 +214,7 @@ def test_narco_capture_rule() -> None:
     assert s.done[0] and s.terminated[0] and s.captured[0] and not s.success[0]
     assert e.metrics(0)["score"] == -50.0 - s.detections[0]
     # Off by default: the same situation goes on.
-    e2 = BatchedEngine(NARCO_INTERDICTION, 1)
+    e2 = BatchedEngine(frozen_pursuers(NARCO_INTERDICTION), 1)
     e2.reset(seeds=[1])
     stage(e2, (1000.0, 1000.0), [(3000.0, 3000.0), (1000.0, 1080.0), (2000.0, 300.0)])
     e2.step(polar(0.0, 0.0))
@@ -224,9 +226,9 @@ def test_narco_spawn_box_and_boats_on_water() -> None:
     e = BatchedEngine(NARCO_INTERDICTION, 128)
     e.reset(seeds=np.arange(128))
     assert e.state.evader_pos.min() >= 0 and e.state.evader_pos.max() <= 349
-    boats = e.state.pursuer_pos[:, 1:].reshape(-1, 2).astype(int)
-    assert not world.land[boats[:, 0], boats[:, 1]].any()
-    assert len(world.cameras) == 40
+    units = e.state.pursuer_pos.reshape(-1, 2).astype(int)  # the plane spawns on water too, as the reference's
+    assert not world.land[units[:, 0], units[:, 1]].any()
+    assert len(world.cameras) == 0
 
 
 def test_splitmix64_is_one_formula_in_the_kernels_the_seeding_and_numpy() -> None:

@@ -5,11 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE, TerrainConfig
+from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE, TerrainConfig, get_domain
 from sim.world import build_world, get_world
 
 PRISONER_SHA256 = "935f286f4553d388930fad88f52e64a3b851bff1a45b5cd7360749b44a800ce1"  # map_seed 1
-NARCO_SHA256 = "310c60f8297ac9b058c5aac9cf3c770f46c03e3a797d5254b182fe90ecb7adf7"
+# The first build's layers (narco_interdiction_sensors: c_v = 1 - 0.8 u, 1 on land) and the default's (c_v = h / 15,
+# 0 on land); the land mask is the same in both.
+NARCO_FIRST_SHA256 = "310c60f8297ac9b058c5aac9cf3c770f46c03e3a797d5254b182fe90ecb7adf7"
+NARCO_SHA256 = "5027948aca7d14099ff802c339d2d0400b588ea4292b60fb5e2d11993268b26a"
 
 
 def test_prisoner_map_is_pinned_and_rebuilds_to_the_same_bytes() -> None:
@@ -64,9 +67,21 @@ def test_narco_world() -> None:
     for hx, hy in NARCO_INTERDICTION.hideouts_known + NARCO_INTERDICTION.hideouts_unknown:
         assert w.land_distance[int(hx), int(hy)] >= 150  # a water disc around every hideout
     water = w.land == 0
-    assert w.visibility[water].min() >= 0.2 - 1e-6 and w.visibility[water].max() <= 1.0
-    assert (w.visibility[~water] == 1.0).all()
+    assert w.visibility[water].min() >= 1.55 / 15 - 1e-6 and w.visibility[water].max() <= 2.90 / 15 + 1e-6
+    assert (w.visibility[~water] == 0.0).all()
     h = w.wave_height()
+    assert np.nanmin(h) >= 1.55 - 1e-4 and np.nanmax(h) <= 2.90 + 1e-4
+
+
+def test_the_first_narco_build_keeps_its_layers_on_the_same_land() -> None:
+    first = get_world(get_domain("narco_interdiction_sensors"))
+    assert first.checksum() == NARCO_FIRST_SHA256
+    w = get_world(NARCO_INTERDICTION)
+    assert first.land is not None and w.land is not None
+    np.testing.assert_array_equal(first.land, w.land)
+    water = w.land == 0
+    assert first.visibility[water].min() >= 0.2 - 1e-6 and (first.visibility[~water] == 1.0).all()
+    h = first.wave_height()
     assert np.nanmin(h) >= 0.5 - 1e-4 and np.nanmax(h) <= 5.0 + 1e-4
 
 

@@ -67,7 +67,9 @@ def test_the_prisoner_new_cameras_are_49_new_positions() -> None:
 
 def test_the_narco_new_sensors_follow_the_spec_rules_at_new_positions() -> None:
     world = get_world(NARCO_INTERDICTION_NEW_SENSORS)
-    old = np.array([(c.x, c.y) for c in get_world(NARCO_INTERDICTION).cameras])
+    assert get_world(NARCO_INTERDICTION).cameras == ()  # the reference's Narco has none: every sensor is new
+    # new against the layout of the first build (seed 1, narco_interdiction_sensors), which the rules also drew
+    old = np.array([(c.x, c.y) for c in get_world(get_domain("narco_interdiction_sensors")).cameras])
     new = np.array([(c.x, c.y) for c in world.cameras])
     assert world.land is not None and world.land_distance is not None
     # narco_interdiction.md §3.2: 40 unknown sensors on water, 20 within 1,500 cells of the coast, pairwise >= 200
@@ -77,10 +79,10 @@ def test_the_narco_new_sensors_follow_the_spec_rules_at_new_positions() -> None:
     assert (world.land_distance[xs, ys] <= 1500.0).sum() >= 20
     gaps = np.hypot(*(new[:, None] - new[None]).transpose(2, 0, 1)) + np.eye(len(new)) * 1e9
     assert gaps.min() >= 200.0
-    # a new layout: no sensor where an old one was, and most far from every old one (beyond 2 detection radii of
-    # the weakest sensor, 2 * 147)
+    # a new layout: no sensor where an old one was, and most far from every old one (beyond 2 full-speed detection
+    # radii of a sensor on the most visible water, 2 * 12 * 2.0 * 0.193 * 30 = 2 * 139)
     to_old = np.hypot(*(new[:, None] - old[None]).transpose(2, 0, 1)).min(axis=1)
-    assert to_old.min() > 0.0 and (to_old > 2 * 147.0).mean() >= 0.5
+    assert to_old.min() > 0.0 and (to_old > 2 * 139.0).mean() >= 0.5
 
 
 def test_the_narco_new_sensor_costmap_builds_to_its_own_file(tmp_path: Path) -> None:

@@ -21,15 +21,18 @@ from sim.world.checks import world_problems
 
 from .tiny_world import write_world
 
-# Fingerprints of 16 episodes per shipped world, taken from the Python configs these files replaced (commit aac6695):
-# every step's evader and pursuer positions, detections, score, done flags and observation, the terrain bytes and
-# the camera layout. A world file that changes any episode changes its fingerprint.
+# Fingerprints of 16 episodes per shipped world: every step's evader and pursuer positions, detections, score, done
+# flags and observation, the terrain bytes and the camera layout. A world file that changes any episode changes its
+# fingerprint. Prisoner's and narco_interdiction_sensors' were taken from the Python configs these files replaced
+# (commit aac6695): the first Narco build plays on, bit for bit, as that variant. The default Narco's (and its
+# variants') were taken when it took the reference's rules (narco_interdiction.md §0).
 FINGERPRINTS = {
     "prisoner_escape": "4b2054ca7434bb94f838842473cc9ee5f03889b2fa2e270fb06161b7cddca1a6",
-    "narco_interdiction": "3325f08711e35cc6bef94371b2ae6e59032d53f90351d053267379e2c37cf521",
+    "narco_interdiction_sensors": "3325f08711e35cc6bef94371b2ae6e59032d53f90351d053267379e2c37cf521",
+    "narco_interdiction": "553763eea9e802ee389fb86d6c6c06fb5954ad7775da9e4e990d719bcb32157d",
     "prisoner_escape_new_cameras": "93af7ca9b6853ef9aff493d787acd1f5b9486dd5f44fc4d3bf36f86de3947125",
-    "narco_interdiction_new_sensors": "4c85aeb433e44d3b284b270f37c4b717f05e7a459300d4c050efe5932dc26e7f",
-    "narco_interdiction_rendezvous": "3325f08711e35cc6bef94371b2ae6e59032d53f90351d053267379e2c37cf521",
+    "narco_interdiction_new_sensors": "86a9ad1117faec2e64d7ac4b34544487edd93337da4c5c0abd988e76faafa104",
+    "narco_interdiction_rendezvous": "553763eea9e802ee389fb86d6c6c06fb5954ad7775da9e4e990d719bcb32157d",
 }
 
 

@@ -30,6 +30,9 @@ class PursuerType:
     # Battery: operates while (t mod (battery + recharge)) < battery; None means always operating.
     battery: int | None = None
     recharge: int = 0
+    # The Narco reference's aircraft lands to recharge but keeps looking (smuggler_env.py:852-858 asks every
+    # helicopter, operating or not); False: a recharging unit neither moves nor detects (Prisoner's reading).
+    detects_while_recharging: bool = False
     can_capture: bool = False
 
 
@@ -99,6 +102,11 @@ class TerrainConfig:
     hideout_water_radius: float = 150.0
     wave_range: tuple[float, float] = (0.5, 5.0)
     cv_from_waves: tuple[float, float] = (1.0, 0.8)  # c_v = a - b * (h - h_min) / (h_max - h_min)
+    # > 0: c_v = h / wave_divisor instead (the Narco reference's rule: terrain.py:268-277 divides the wave height
+    # by its detection_max of 15, so rough sea is seen more easily); ``land_cv`` is c_v on land cells (the reference
+    # returns 0 there: a detector over land sees nothing).
+    wave_divisor: float = 0.0
+    land_cv: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -196,6 +204,10 @@ class DomainConfig:
     # Detection: r0 = gain * beta * c_v * s + offset (reference: 3 * (4 beta c_v s + 1)).
     detection_gain: float = 12.0
     detection_offset: float = 3.0
+    # The reference's probabilistic rule (Narco: abstract_object.py:567-601): certain within b = r0 / 3, a
+    # probability 1 - (d - b) / (2 b) falling linearly to 0 at r0 = 3 b, drawn from the episode's own stream.
+    # False: detected iff d <= r0 (Prisoner §10, where the reference's fall-off is disabled).
+    detection_falloff: bool = False
     cv_at_detector: bool = True
     local_eta: float = 0.5
     obs_scale: tuple[float, float] = (2428.0, 2428.0)

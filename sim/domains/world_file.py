@@ -157,12 +157,15 @@ class Pursuers(_Strict):
     spawn: Literal["free", "anywhere"] = "anywhere"
     battery: int | None = Field(None, ge=1, description="steps in operation before a recharge; none = always on")
     recharge: int = Field(0, ge=0)
+    detects_while_recharging: bool = Field(False, description="a recharging unit stands still but keeps looking")
     can_capture: bool = False
 
 
 class Detection(_Strict):
     gain: Positive = 12.0
     offset: Finite = 3.0
+    falloff: bool = Field(False, description="certain within a third of the radius, then a probability falling "
+                          "linearly to 0 at the radius (drawn from the episode's stream)")
     cv_at_detector: bool = True
     local_eta: Finite = 0.5
     capture_radius: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
@@ -392,7 +395,8 @@ def _compile(w: WorldFile, folder: Path, problems: list[tuple[str, str]]) -> Dom
                 name=p.name if p.count == 1 else f"{p.name}_{k + 1}", max_speed=p.speed, beta=p.beta,
                 evader_beta=p.evader_beta, evader_speed=p.evader_speed or p.speed,
                 avoids_land=not p.crosses_obstacles, destinations=p.destinations, spawn=p.spawn,
-                battery=p.battery, recharge=p.recharge, can_capture=p.can_capture))
+                battery=p.battery, recharge=p.recharge, detects_while_recharging=p.detects_while_recharging,
+                can_capture=p.can_capture))
     has_land = vis.kind == "sea" or bool(layer)
     rays = w.observation.obstacle_rays if w.observation.obstacle_rays is not None else (8 if has_land else 0)
     scale = w.observation.scale or (float(width), float(height))
@@ -409,7 +413,8 @@ def _compile(w: WorldFile, folder: Path, problems: list[tuple[str, str]]) -> Dom
         circles=tuple(obs.deflecting_circles), evader_avoids_land=w.evader.avoids_obstacles,
         capture_radius=w.detection.capture_radius, rendezvous=tuple(w.rules.rendezvous),
         rendezvous_radius=w.rules.rendezvous_radius, detection_gain=w.detection.gain,
-        detection_offset=w.detection.offset, cv_at_detector=w.detection.cv_at_detector,
+        detection_offset=w.detection.offset, detection_falloff=w.detection.falloff,
+        cv_at_detector=w.detection.cv_at_detector,
         local_eta=w.detection.local_eta, obs_scale=scale, land_rays=rays, land_ray_cap=w.observation.ray_cap,
         num_waypoints=w.observation.waypoints, heuristic=w.heuristic, reward=w.reward, version=w.version,
         spawn_polygon=polygon, obstacles=layer, cell_size_m=w.cell_size_m, description=w.description,

@@ -29,11 +29,11 @@ WorldArrays = namedtuple("WorldArrays", [
     "unknown_hideouts", "n_known_drawn", "n_unknown_drawn", "spawn_box", "evader_speed", "horizon", "reach_radius",
     "hideout_latch", "capture_radius", "det_gain", "det_offset", "local_eta", "local_view", "with_waypoints",
     "obs_scale", "land_rays", "land_ray_cap", "evader_avoids_land", "latency", "circle_deflection", "rendezvous",
-    "rendezvous_radius", "spawn_cells",
+    "rendezvous_radius", "spawn_cells", "det_falloff",
 ])
 PursuerArrays = namedtuple("PursuerArrays", [
     "max_speed", "beta", "evader_beta", "evader_speed", "avoids_land", "dest_anywhere", "spawn_anywhere",
-    "battery", "recharge", "can_capture",
+    "battery", "recharge", "can_capture", "detects_recharging",
 ])
 HeuristicParams = namedtuple("HeuristicParams", [
     "arrival_radius", "redraw_box", "spiral_unit", "spiral_corners", "spiral_speed_cap", "chase_speed",
@@ -85,7 +85,7 @@ def world_arrays(world: World, local_view: bool, with_waypoints: bool) -> WorldA
         land_ray_cap=float(cfg.land_ray_cap), evader_avoids_land=bool(cfg.evader_avoids_land),
         latency=bool(cfg.pursuer_latency), circle_deflection=bool(cfg.circle_deflection),
         rendezvous=_f64(cfg.rendezvous, (-1, 2)), rendezvous_radius=float(cfg.rendezvous_radius),
-        spawn_cells=np.ascontiguousarray(world.spawn_cells, dtype=np.int64),
+        spawn_cells=np.ascontiguousarray(world.spawn_cells, dtype=np.int64), det_falloff=bool(cfg.detection_falloff),
     )
 
 
@@ -100,6 +100,7 @@ def pursuer_arrays(cfg: DomainConfig) -> PursuerArrays:
         battery=np.array([p.battery or 0 for p in ps], dtype=np.int64),
         recharge=np.array([p.recharge for p in ps], dtype=np.int64),
         can_capture=np.array([p.can_capture for p in ps], dtype=np.bool_),
+        detects_recharging=np.array([p.detects_while_recharging for p in ps], dtype=np.bool_),
     )
 
 

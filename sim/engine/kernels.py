@@ -71,6 +71,22 @@ def detection_radius(W, beta, cv, speed):
 
 
 @njit(cache=True, _nrt=False)
+def sighted(W, S, b, d, r0):
+    """Whether a detector of outer radius r0 sees the evader at distance d: within r0 (deterministic), or with
+    the reference's fall-off, certain within b = r0 / 3 and then with probability 1 - (d - b) / (2 b), one draw of
+    the episode's stream per detector in the band (so seeds replay). A radius of 0 (the evader at rest, no
+    constant term) sees nothing."""
+    if not W.det_falloff:
+        return d <= r0
+    base = r0 / 3.0
+    if base <= 0.0 or d > r0:
+        return False
+    if d < base:
+        return True
+    return rng_uniform(S.rng, b) < 1.0 - (d - base) / (2.0 * base)
+
+
+@njit(cache=True, _nrt=False)
 def _wrap(a):
     while a > math.pi:
         a -= 2.0 * math.pi
@@ -366,12 +382,16 @@ def detect(W, P, S, b, speed):
     gain = W.det_gain * W.camera_beta * speed
     offset = W.det_offset
     at_detector = W.cv_at_detector
+    falloff = W.det_falloff
     for c in range(cams.shape[0]):
         cv = cams_cv[c] if at_detector else cv_e
         r = gain * cv + offset
         dx = cams[c, 0] - ex
         dy = cams[c, 1] - ey
-        if dx * dx + dy * dy <= r * r:
+        d2 = dx * dx + dy * dy
+        if d2 > r * r:  # the common case, without a square root
+            continue
+        if not falloff or sighted(W, S, b, math.sqrt(d2), r):
             seen = True
             break
     if W.start_camera and not seen:
@@ -379,7 +399,8 @@ def detect(W, P, S, b, speed):
         r = detection_radius(W, W.camera_beta, cv, speed)
         dx = S.start_camera[b, 0] - ex
         dy = S.start_camera[b, 1] - ey
-        seen = dx * dx + dy * dy <= r * r
+        d2 = dx * dx + dy * dy
+        seen = d2 <= r * r and (not falloff or sighted(W, S, b, math.sqrt(d2), r))
     S.detected_camera[b] = seen
     hs = False
     closest = np.inf
@@ -389,9 +410,9 @@ def detect(W, P, S, b, speed):
         d = math.hypot(bx - ex, by - ey)
         closest = min(closest, d)
         det = False
-        if operating(P, u, S.t[b]):
+        if P.detects_recharging[u] or operating(P, u, S.t[b]):
             cv = cell_value(W.visibility, bx, by) if W.cv_at_detector else cv_e
-            det = d <= detection_radius(W, P.beta[u], cv, speed)
+            det = sighted(W, S, b, d, detection_radius(W, P.beta[u], cv, speed))
         S.detected_pursuer[b, u] = det
         hs = hs or det
         S.evader_sees[b, u] = d <= W.det_gain * (P.evader_beta[u] * cv_e * P.evader_speed[u] + W.local_eta)

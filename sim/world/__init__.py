@@ -51,9 +51,12 @@ class World:
         if self.land is None:
             return None
         cfg = self.config.terrain
-        a, b = cfg.cv_from_waves
         lo, hi = cfg.wave_range
-        h = lo + (a - self.visibility.astype(np.float64)) / b * (hi - lo)
+        if cfg.wave_divisor > 0.0:
+            h = self.visibility.astype(np.float64) * cfg.wave_divisor
+        else:
+            a, b = cfg.cv_from_waves
+            h = lo + (a - self.visibility.astype(np.float64)) / b * (hi - lo)
         h[self.land == 1] = np.nan
         return h
 

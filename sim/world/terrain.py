@@ -186,9 +186,13 @@ def sea_layers(width: int, height: int, cfg: TerrainConfig, spawn_box: tuple[int
         cv2.circle(land_hw, (int(round(hx)), int(round(hy))), int(round(cfg.hideout_water_radius)), 0, thickness=-1)
     land = np.ascontiguousarray(land_hw.T)
     u = equalize(value_noise((width, height), cfg.spacings, cfg.amplitudes, rng))
-    a, b = cfg.cv_from_waves
-    cv = (a - b * u).astype(np.float32)
-    cv[land == 1] = 1.0
+    if cfg.wave_divisor > 0.0:
+        lo, hi = cfg.wave_range
+        cv = ((lo + (hi - lo) * u) / cfg.wave_divisor).astype(np.float32)
+    else:
+        a, b = cfg.cv_from_waves
+        cv = (a - b * u).astype(np.float32)
+    cv[land == 1] = cfg.land_cv
     return land, cv
 
 
