@@ -19,12 +19,13 @@ import io
 import time
 from collections.abc import Iterator, Sequence
 from typing import Any, TypeVar
+from urllib.parse import quote
 
 import httpx
 import numpy as np
 from pydantic import BaseModel
 
-from service.schemas.costmap import CostmapInfo, ZoneIn
+from service.schemas.costmap import CostmapInfo, ZoneIn, ZoneInfo
 from service.schemas.domain import DomainInfo
 from service.schemas.episode import (
     ActResponse,
@@ -225,11 +226,11 @@ class PlannerClient(_Base):
         return [DomainInfo.model_validate(d) for d in self._request("GET", "/v1/domains").json()]
 
     def domain(self, name: str) -> DomainInfo:
-        return self._get(DomainInfo, "GET", f"/v1/domains/{name}")
+        return self._get(DomainInfo, "GET", f"/v1/domains/{_segment(name)}")
 
     def reload_domain(self, name: str) -> DomainInfo:
         """Serve a refitted bundle's files without a restart (needs the API key when one is set)."""
-        return self._get(DomainInfo, "POST", f"/v1/domains/{name}/reload")
+        return self._get(DomainInfo, "POST", f"/v1/domains/{_segment(name)}/reload")
 
     def score_path(self, domain: str, waypoints: Sequence[Point], costmap_id: str | None = None) -> PathScore:
         """Any path scored as plans are: valid or its first violation, cost per segment, zones crossed."""
@@ -238,7 +239,7 @@ class PlannerClient(_Base):
 
     def get_plan(self, plan_id: str) -> Plan:
         """A stored plan: the request, who answered, the seed, the chosen path and the best-ranked others."""
-        return self._get(Plan, "GET", f"/v1/plans/{plan_id}")
+        return self._get(Plan, "GET", f"/v1/plans/{_segment(plan_id)}")
 
     def plans(self, domain: str | None = None, limit: int = 20, cursor: str | None = None) -> PlanPage:
         """One page of the stored plans, newest first; pass the page's ``next_cursor`` for the next."""
@@ -252,7 +253,7 @@ class PlannerClient(_Base):
         return [CostmapInfo.model_validate(c) for c in self._request("GET", "/v1/costmaps").json()]
 
     def costmap(self, costmap_id: str) -> CostmapInfo:
-        return self._get(CostmapInfo, "GET", f"/v1/costmaps/{costmap_id}")
+        return self._get(CostmapInfo, "GET", f"/v1/costmaps/{_segment(costmap_id)}")
 
     def upload_grid(self, costmap_id: str, domain: str, grid: np.ndarray | bytes, content_type: str | None = None,
                     resolution: float | None = None, if_match: str | None = None) -> CostmapInfo:
@@ -265,44 +266,48 @@ class PlannerClient(_Base):
         else:
             body, kind = grid, content_type or "image/png"
         params: dict[str, Any] = {"domain": domain, **({"resolution": resolution} if resolution else {})}
-        return self._get(CostmapInfo, "PUT", f"/v1/costmaps/{costmap_id}", content=body, params=params,
+        return self._get(CostmapInfo, "PUT", f"/v1/costmaps/{_segment(costmap_id)}", content=body, params=params,
                          headers={"Content-Type": kind, **_if_match(if_match)})
 
     def copy_costmap(self, costmap_id: str, new_id: str | None = None) -> CostmapInfo:
         """A scratch copy with the zones (id ``<id>-copy-<8 hex>`` unless ``new_id``), to try zones on."""
-        return self._get(CostmapInfo, "POST", f"/v1/costmaps/{costmap_id}/copy",
+        return self._get(CostmapInfo, "POST", f"/v1/costmaps/{_segment(costmap_id)}/copy",
                          json={"id": new_id} if new_id else None)
 
     def delete_costmap(self, costmap_id: str, if_match: str | None = None) -> None:
         """Not a domain's default (409)."""
-        self._request("DELETE", f"/v1/costmaps/{costmap_id}", headers=_if_match(if_match))
+        self._request("DELETE", f"/v1/costmaps/{_segment(costmap_id)}", headers=_if_match(if_match))
 
     def map_image(self, domain: str, size: int = 1024) -> bytes:
         """The world's terrain as a PNG, north up, ``size`` pixels along its longer side."""
-        return self._request("GET", f"/v1/domains/{domain}/map.png", params={"size": size}).content
+        return self._request("GET", f"/v1/domains/{_segment(domain)}/map.png", params={"size": size}).content
 
     def heat_image(self, costmap_id: str) -> bytes:
         """The effective costmap as a see-through RGBA PNG, one pixel per grid pixel."""
-        return self._request("GET", f"/v1/costmaps/{costmap_id}/heat.png").content
+        return self._request("GET", f"/v1/costmaps/{_segment(costmap_id)}/heat.png").content
 
     def image(self, costmap_id: str, plan_id: str | None = None) -> bytes:
         """The costmap as a PNG, with a plan drawn on it when ``plan_id`` is given."""
         params = {"plan_id": plan_id} if plan_id else None
-        return self._request("GET", f"/v1/costmaps/{costmap_id}/image.png", params=params).content
+        return self._request("GET", f"/v1/costmaps/{_segment(costmap_id)}/image.png", params=params).content
 
     def put_zones(self, costmap_id: str, zones: Sequence[ZoneIn | dict[str, Any]],
                   if_match: str | None = None) -> CostmapInfo:
         body = {"zones": [ZoneIn.model_validate(z).model_dump(mode="json", exclude_none=True) for z in zones]}
-        return self._get(CostmapInfo, "PUT", f"/v1/costmaps/{costmap_id}/zones", json=body,
+        return self._get(CostmapInfo, "PUT", f"/v1/costmaps/{_segment(costmap_id)}/zones", json=body,
                          headers=_if_match(if_match))
 
     def add_zone(self, costmap_id: str, zone: ZoneIn | dict[str, Any], if_match: str | None = None) -> CostmapInfo:
         body = ZoneIn.model_validate(zone).model_dump(mode="json", exclude_none=True)
-        return self._get(CostmapInfo, "POST", f"/v1/costmaps/{costmap_id}/zones", json=body,
+        return self._get(CostmapInfo, "POST", f"/v1/costmaps/{_segment(costmap_id)}/zones", json=body,
                          headers=_if_match(if_match))
 
+    def get_zone(self, costmap_id: str, zone_id: str) -> ZoneInfo:
+        return self._get(ZoneInfo, "GET", f"/v1/costmaps/{_segment(costmap_id)}/zones/{_segment(zone_id)}")
+
     def delete_zone(self, costmap_id: str, zone_id: str, if_match: str | None = None) -> CostmapInfo:
-        return self._get(CostmapInfo, "DELETE", f"/v1/costmaps/{costmap_id}/zones/{zone_id}",
+        """Remove one zone; ``if_match`` is the zone's own ETag (``ZoneInfo.etag``), not the costmap's."""
+        return self._get(CostmapInfo, "DELETE", f"/v1/costmaps/{_segment(costmap_id)}/zones/{_segment(zone_id)}",
                          headers=_if_match(if_match))
 
     def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,
@@ -320,11 +325,11 @@ class PlannerClient(_Base):
 
     def switch_plan(self, episode_id: str, plan_id: str, waypoint_index: int | None = None) -> Episode:
         """Have a served episode follow another plan from now on, without restarting it."""
-        return self._get(Episode, "PUT", f"/v1/episodes/{episode_id}/plan",
+        return self._get(Episode, "PUT", f"/v1/episodes/{_segment(episode_id)}/plan",
                          json=_switch_body(plan_id, waypoint_index))
 
     def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
-        return StepResponse.model_validate_json(self._post_json(f"/v1/episodes/{episode_id}/step",
+        return StepResponse.model_validate_json(self._post_json(f"/v1/episodes/{_segment(episode_id)}/step",
                                                                 step_body(observation)).content)
 
     def step_many(self, steps: Sequence[StepEntry]) -> list[EpisodeStepResult]:
@@ -339,10 +344,10 @@ class PlannerClient(_Base):
         return StepStream(self.base_url, self.headers, open_timeout)
 
     def end_episode(self, episode_id: str) -> None:
-        self._request("DELETE", f"/v1/episodes/{episode_id}")
+        self._request("DELETE", f"/v1/episodes/{_segment(episode_id)}")
 
     def get_episode(self, episode_id: str) -> Episode:
-        return self._get(Episode, "GET", f"/v1/episodes/{episode_id}")
+        return self._get(Episode, "GET", f"/v1/episodes/{_segment(episode_id)}")
 
     def episodes(self, domain: str | None = None, limit: int = 20, cursor: str | None = None) -> EpisodePage:
         """One page of the served episodes, newest first; pass the page's ``next_cursor`` for the next."""
@@ -350,7 +355,7 @@ class PlannerClient(_Base):
 
     def episode_trail(self, episode_id: str, after: int = -1) -> EpisodeTrail:
         """The episode and where its evader was at each step after ``after``."""
-        return self._get(EpisodeTrail, "GET", f"/v1/episodes/{episode_id}/trail", params={"after": after})
+        return self._get(EpisodeTrail, "GET", f"/v1/episodes/{_segment(episode_id)}/trail", params={"after": after})
 
     def all_episodes(self, domain: str | None = None, limit: int = 100) -> Iterator[Episode]:
         return _walk(lambda cursor: self.episodes(domain, limit, cursor))
@@ -424,11 +429,11 @@ class AsyncPlannerClient(_Base):
 
     async def switch_plan(self, episode_id: str, plan_id: str, waypoint_index: int | None = None) -> Episode:
         body = _switch_body(plan_id, waypoint_index)
-        return Episode.model_validate((await self._request("PUT", f"/v1/episodes/{episode_id}/plan",
+        return Episode.model_validate((await self._request("PUT", f"/v1/episodes/{_segment(episode_id)}/plan",
                                                            json=body)).json())
 
     async def step(self, episode_id: str, observation: Sequence[float]) -> StepResponse:
-        r = await self._request("POST", f"/v1/episodes/{episode_id}/step", content=step_body(observation),
+        r = await self._request("POST", f"/v1/episodes/{_segment(episode_id)}/step", content=step_body(observation),
                                 headers=_JSON)
         return StepResponse.model_validate_json(r.content)
 
@@ -441,7 +446,7 @@ class AsyncPlannerClient(_Base):
         return AsyncStepStream(self.base_url, self.headers, open_timeout)
 
     async def costmap(self, costmap_id: str) -> CostmapInfo:
-        return CostmapInfo.model_validate((await self._request("GET", f"/v1/costmaps/{costmap_id}")).json())
+        return CostmapInfo.model_validate((await self._request("GET", f"/v1/costmaps/{_segment(costmap_id)}")).json())
 
 
 def _page(domain: str | None, limit: int, cursor: str | None) -> dict[str, Any]:
@@ -456,6 +461,16 @@ def _walk(page: Any) -> Iterator[Any]:
         cursor = got.next_cursor
         if cursor is None:
             return
+
+
+def _segment(ident: str) -> str:
+    """An id as one path segment: percent-encoded, and refused here when a URL normaliser would rewrite it ("." and
+    ".." are dot-segments that httpx, browsers and proxies resolve away, so DELETE .../zones/.. would reach DELETE
+    on the costmap itself)."""
+    if not ident or ident.strip(".") == "":
+        raise ValueError(f"{ident!r} cannot be sent as a path segment: '.' and '..' are resolved away by URL "
+                         "normalisers (the service refuses such ids)")
+    return quote(ident, safe="")
 
 
 def _if_match(etag: str | None) -> dict[str, str]:

@@ -27,8 +27,8 @@ from .byte_cache import ByteBoundedCache
 from .config import Settings
 from .errors import HttpError, invalid, not_found
 from .grids import decode
-from .records import Costmap, CostmapSummary, costmap_etag
-from .schemas.costmap import CostmapInfo, Zone, ZoneIn
+from .records import Costmap, CostmapSummary, costmap_etag, zone_etag
+from .schemas.costmap import STORED, CostmapInfo, Zone, ZoneIn, ZoneInfo
 from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .validation import check_zone
@@ -225,7 +225,8 @@ class Costmaps:
 
     def info(self, cm: Costmap | CostmapSummary) -> CostmapInfo:
         live = {z.id for z in active_zones(cm.zones)}
-        zones = [Zone.model_validate({**z.model_dump(), "active": z.id in live}) for z in cm.zones]
+        zones = [ZoneInfo.model_validate({**z.model_dump(), "active": z.id in live, "etag": zone_etag(cm.id, z)},
+                                         context=STORED) for z in cm.zones]
         rows, cols = (cm.grid.shape if isinstance(cm, Costmap) else (cm.rows, cm.cols))
         return CostmapInfo(id=cm.id, domain=cm.domain, version=cm.version, etag=cm.etag, source=cm.source,
                            rows=rows, cols=cols, resolution=cm.resolution, zones=zones, updated_at=cm.updated_at,
@@ -355,13 +356,30 @@ class Costmaps:
 
         return self.update_costmap(cid, change, if_match), made
 
+    def get_zone(self, cid: str, zone_id: str) -> ZoneInfo:
+        cm = self.get(cid)
+        for z in self.info(cm).zones:
+            if z.id == zone_id:
+                return z
+        raise not_found("zone", zone_id)
+
     def delete_zone(self, cid: str, zone_id: str, if_match: str | None) -> Costmap:
+        """Remove one zone. If-Match takes the zone's own ETag (``zones[].etag``), never the costmap's: a zone
+        delete that reached the costmap's own route (a URL normaliser's doing) can then never match."""
+
         def change(cur: Costmap | None) -> Costmap:
             cm = self._existing(cid, cur)
-            kept = [z for z in cm.zones if z.id != zone_id]
-            if len(kept) == len(cm.zones):
+            zone = next((z for z in cm.zones if z.id == zone_id), None)
+            if zone is None:
                 raise not_found("zone", zone_id)
-            cm.zones = kept
+            if if_match is not None and if_match.strip() != "*":
+                tag = zone_etag(cid, zone)
+                if tag not in (t.strip() for t in if_match.split(",")):
+                    hint = (" (that is the costmap's ETag: a zone's delete takes the zone's own, zones[].etag)"
+                            if re.search(r'-v\d+"', if_match) else "")
+                    raise HttpError(412, "etag_mismatch", f"If-Match {if_match[:200]} does not match the zone's "
+                                    f"ETag {tag}{hint}", "If-Match")
+            cm.zones = [z for z in cm.zones if z.id != zone_id]
             return cm
 
-        return self.update_costmap(cid, change, if_match)
+        return self.update_costmap(cid, change, None)

@@ -32,12 +32,13 @@ from .episodes import answer_json
 from .errors import HttpError, body_too_large, error_body, invalid, store_unavailable
 from .schemas.episode import StepManyRequest, StepRequest
 from .schemas.plan import PlanRequest
-from .validation import check_content_encoding, check_json_content_type, header_values, parse_body
+from .validation import check_content_encoding, check_hex_id, check_json_content_type, header_values, parse_body
 
 _JSON = [(b"content-type", b"application/json")]
 
 
 async def _step(services: Services, match: re.Match[str], raw: bytes) -> bytes:
+    check_hex_id(match[1], "episode_id")  # the path before the body: a bad id is named whatever the body holds
     req = parse_body(StepRequest, raw)
     return answer_json(await services.episodes.step(match[1], req.observation))
 

@@ -7,6 +7,7 @@ keys as before the records existed, so a store file written by an older build st
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any
@@ -20,6 +21,13 @@ from .schemas.plan import Candidate
 def costmap_etag(costmap_id: str, version: int) -> str:
     """The ETag of one version of a costmap (If-Match is parsed back by ``costmaps.Costmaps.update_costmap``)."""
     return f'"{costmap_id}-v{version}"'
+
+
+def zone_etag(costmap_id: str, zone: Zone) -> str:
+    """A zone's own ETag: a digest of its costmap's id and its body (not ``active``, which time changes). Zones
+    never change in place, so it names one zone of one costmap; it can never equal a costmap's ETag."""
+    body = zone.model_dump_json(exclude={"active"})
+    return '"zone-' + hashlib.sha256(f"{costmap_id}\n{body}".encode()).hexdigest()[:20] + '"'
 
 
 @dataclass

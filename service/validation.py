@@ -23,10 +23,10 @@ from sim.domains import DomainConfig
 
 from .errors import BodyTooLargeError, HttpError, invalid, validation_error
 from .schemas.costmap import ZoneIn
-from .schemas.types import COSTMAP_ID_MAX, COSTMAP_ID_PATTERN, HEX_ID_PATTERN
+from .schemas.types import HEX_ID_PATTERN, PATH_ID_MAX, PATH_ID_PATTERN
 
 M = TypeVar("M", bound=BaseModel)
-_COSTMAP_ID = re.compile(COSTMAP_ID_PATTERN)
+_PATH_ID = re.compile(PATH_ID_PATTERN)
 _HEX_ID = re.compile(HEX_ID_PATTERN)
 
 
@@ -38,16 +38,21 @@ def check_hex_id(ident: str, field: str) -> str:
     return ident
 
 
-def check_costmap_id(cid: str, field: str = "costmap_id") -> str:
-    if len(cid) > COSTMAP_ID_MAX or _COSTMAP_ID.fullmatch(cid) is None:  # fullmatch: "$" lets a newline through
-        raise invalid("bad_id", f"costmap ids are 1 to 64 ASCII letters, digits, '.', '-' or '_', not dots alone; "
-                      f"got {cid[:80]!r}", field)
-    return cid
+def check_path_id(ident: str, field: str = "costmap_id", what: str = "costmap") -> str:
+    """Costmap and zone ids, the ids that are path segments: one rule (``PATH_ID_PATTERN``)."""
+    if len(ident) > PATH_ID_MAX or _PATH_ID.fullmatch(ident) is None:  # fullmatch: "$" lets a newline through
+        raise invalid("bad_id", f"{what} ids are 1 to 64 ASCII letters, digits, '.', '-' or '_', not dots alone; "
+                      f"got {ident[:80]!r}", field)
+    return ident
 
 
 async def costmap_id_path(costmap_id: str = Path(..., description="1 to 64 of A-Z a-z 0-9 . - _")) -> str:
     """The costmap id of a route's path, refused before the route reads or writes anything."""
-    return check_costmap_id(costmap_id)
+    return check_path_id(costmap_id)
+
+
+async def zone_id_path(zone_id: str = Path(..., description="1 to 64 of A-Z a-z 0-9 . - _, not dots alone")) -> str:
+    return check_path_id(zone_id, "zone_id", "zone")
 
 
 def header_values(headers: Iterable[tuple[bytes, bytes]], name: bytes) -> list[str]:

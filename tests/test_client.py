@@ -73,7 +73,9 @@ def test_sync_client_round_trip(server: str) -> None:
         with pytest.raises(PreconditionFailedError) as err:
             c.put_zones(info.id, [], if_match=info.etag)
         assert err.value.field == "If-Match"
-        c.delete_zone(info.id, added.zones[0].id)
+        zone = c.get_zone(info.id, added.zones[0].id)
+        assert zone.etag == added.zones[0].etag
+        c.delete_zone(info.id, zone.id, if_match=zone.etag)
         env = sim.make("prisoner_escape")
         obs, _ = env.reset(seed=5)
         ep = c.create_episode("prisoner_escape", plan_id=plan.plan_id)
@@ -161,6 +163,7 @@ def test_the_client_covers_every_route(server: str) -> None:
                ("PUT", "/v1/costmaps/{costmap_id}/zones"): "put_zones",
                ("POST", "/v1/costmaps/{costmap_id}/zones"): "add_zone",
                ("DELETE", "/v1/costmaps/{costmap_id}/zones/{zone_id}"): "delete_zone",
+               ("GET", "/v1/costmaps/{costmap_id}/zones/{zone_id}"): "get_zone",
                ("GET", "/v1/costmaps/{costmap_id}/image.png"): "image", ("POST", "/v1/episodes"): "create_episode",
                ("GET", "/v1/costmaps/{costmap_id}/heat.png"): "heat_image",
                ("GET", "/v1/domains/{name}/map.png"): "map_image",

@@ -180,8 +180,8 @@ function drawZones(moving = null) {
 }
 
 function zoneIn(z) {
-  // what PUT .../zones takes back: the stored zone without the server's own `active`
-  const { active, ...rest } = z; // eslint-disable-line no-unused-vars
+  // what PUT .../zones takes back: the stored zone without the server's own `active` and `etag`
+  const { active, etag, ...rest } = z; // eslint-disable-line no-unused-vars
   return rest;
 }
 
@@ -214,7 +214,8 @@ function selectZone(id) {
 async function writeZones(describe, build) {
   let request = build(state.zones);
   for (let attempt = 0; attempt < 2; attempt++) {
-    const r = await api(request.method, request.path, request.body, { "If-Match": state.etag });
+    // a zone's delete is matched against the zone's own ETag, every other change against the costmap's
+    const r = await api(request.method, request.path, request.body, { "If-Match": request.ifMatch || state.etag });
     if (r.ok) {
       showCostmap(r.data);
       return r.data;
@@ -264,7 +265,15 @@ function replaceZone(id, change, describe) {
 }
 
 function deleteZone(id) {
-  return writeZones(`delete ${id}`, () => ({ method: "DELETE", path: `${zonesPath()}/${encodeURIComponent(id)}` }));
+  return writeZones(`delete ${id}`, (zones) => {
+    const zone = zones.find((z) => z.id === id);
+    if (/^\.+$/.test(id)) {
+      // a dot-only id (stored before the service refused them) is no path segment a browser sends as it is:
+      // put the list back without it instead
+      return { method: "PUT", path: zonesPath(), body: { zones: zones.filter((z) => z.id !== id).map(zoneIn) } };
+    }
+    return { method: "DELETE", path: `${zonesPath()}/${encodeURIComponent(id)}`, ifMatch: zone && zone.etag };
+  });
 }
 
 function moved(z, dx, dy) {

@@ -7,8 +7,8 @@ from ..deps import get_services, require_write
 from ..errors import invalid
 from ..pictures import costmap_png, heat_png
 from ..records import Costmap
-from ..schemas.costmap import CostmapCopy, CostmapInfo, ZoneIn, ZoneList
-from ..validation import JsonRoute, costmap_id_path
+from ..schemas.costmap import CostmapCopy, CostmapInfo, ZoneIn, ZoneInfo, ZoneList
+from ..validation import JsonRoute, costmap_id_path, zone_id_path
 from .statuses import WRITE, errors
 
 router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"], route_class=JsonRoute)
@@ -94,11 +94,24 @@ async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(c
     return services.costmaps.info(cm)
 
 
+@router.get("/{costmap_id}/zones/{zone_id}", response_model=ZoneInfo, responses=errors(404, 422, 503))
+async def get_zone(response: Response, costmap_id: str = Depends(costmap_id_path),
+                   zone_id: str = Depends(zone_id_path), services: Services = Depends(get_services)) -> ZoneInfo:
+    """One zone (what a zone's ``Location`` names), with its own ETag."""
+    zone = services.costmaps.get_zone(costmap_id, zone_id)
+    response.headers["ETag"] = zone.etag
+    return zone
+
+
 @router.delete("/{costmap_id}/zones/{zone_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)],
                responses=CHANGE)
-async def delete_zone(zone_id: str, response: Response, costmap_id: str = Depends(costmap_id_path),
-                      if_match: str | None = IF_MATCH, services: Services = Depends(get_services),
-                      ) -> CostmapInfo:
+async def delete_zone(response: Response, costmap_id: str = Depends(costmap_id_path),
+                      zone_id: str = Depends(zone_id_path),
+                      if_match: str | None = Header(None, description="the zone's own ETag (`zones[].etag`, or "
+                                                    "the ETag of GET .../zones/{zone_id}); 412 for anything "
+                                                    "else, the costmap's ETag included"),
+                      services: Services = Depends(get_services)) -> CostmapInfo:
+    """Remove one zone; the answer is the costmap, with its new ETag."""
     cm = services.costmaps.delete_zone(costmap_id, zone_id, if_match)
     _etag(response, cm)
     return services.costmaps.info(cm)

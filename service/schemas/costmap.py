@@ -2,22 +2,26 @@
 
 from __future__ import annotations
 
+import re
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
 from .types import (
-    COSTMAP_ID_MAX,
-    COSTMAP_ID_PATTERN,
     MAX_POLYGON_VERTICES,
     MAX_ZONES,
+    PATH_ID_MAX,
+    PATH_ID_PATTERN,
     Flag,
     Moment,
     Real,
     RequestModel,
     StrictPoint,
 )
+
+# The validation context of zones read back from the store (see ``ZoneIn._path_id``).
+STORED = {"stored": True}
 
 
 class ZoneIn(RequestModel):
@@ -28,9 +32,10 @@ class ZoneIn(RequestModel):
         {"shape": "polygon", "points": [[500, 500], [900, 500], [700, 900]], "impassable": True,
          "expires_at": "2030-01-01T00:00:00Z"}]})
 
-    id: str | None = Field(None, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$", examples=["patrol-north"],
-                           description="unique within the costmap; generated (12 hex characters) when left "
-                           "out")
+    id: str | None = Field(None, max_length=PATH_ID_MAX, json_schema_extra={"pattern": PATH_ID_PATTERN},
+                           examples=["patrol-north"], description="unique within the costmap; 1 to 64 of A-Z a-z "
+                           "0-9 . - _, not dots alone (the costmap ids' rule); generated (12 hex characters) when "
+                           "left out")
     shape: Literal["circle", "polygon"] = Field(description="with `center` and `radius`, or with `points`")
     center: StrictPoint | None = Field(None, examples=[[1000, 1600]],
                                        description="a circle's centre, in cells (x east, y north)")
@@ -46,6 +51,19 @@ class ZoneIn(RequestModel):
     label: str | None = Field(None, max_length=200, examples=["patrol"], description="shown on the costmap image")
     expires_at: Moment | None = Field(None, examples=["2030-01-01T00:00:00Z"], description="ISO 8601 with a time "
                                       "zone: the zone stops counting then (it stays listed, inactive)")
+
+    @field_validator("id")
+    @classmethod
+    def _path_id(cls, v: str | None, info: ValidationInfo) -> str | None:
+        # A zone id is a path segment (DELETE /v1/costmaps/{id}/zones/{zone_id}): "." or ".." would be resolved
+        # away by every URL normaliser, and the delete would reach the costmap itself. Zones stored before this
+        # rule (".." was accepted then) still read back, context {"stored": True}; a PUT of the zone list drops them.
+        if v is None or (info.context or {}).get("stored"):
+            return v
+        if re.fullmatch(PATH_ID_PATTERN, v) is None:
+            raise ValueError("zone ids are 1 to 64 ASCII letters, digits, '.', '-' or '_', not dots alone "
+                             "('.' and '..' are a URL's dot-segments)")
+        return v
 
     @field_validator("center", "radius")
     @classmethod
@@ -81,6 +99,14 @@ class Zone(ZoneIn):
     active: bool = Field(True, description="false once expired")
 
 
+class ZoneInfo(Zone):
+    """A zone as the service answers it, with its own ETag."""
+
+    etag: str = Field(examples=['"zone-3b9f0c2a7d41e65f8a20"'], description="this zone's ETag: If-Match of its "
+                      "DELETE takes it (not the costmap's, so that a delete that a URL normaliser sent elsewhere "
+                      "never matches)")
+
+
 class CostmapInfo(BaseModel):
     id: str = Field(examples=["prisoner_escape-default"], description="1 to 64 of A-Z a-z 0-9 . - _; "
                     "`<domain>-default` is the domain's default")
@@ -93,7 +119,7 @@ class CostmapInfo(BaseModel):
     rows: int = Field(description="grid rows (row 0 is the map's north edge)")
     cols: int = Field(description="grid columns (column 0 is the west edge)")
     resolution: float = Field(description="cells per pixel", examples=[2.0])
-    zones: list[Zone] = Field(description="its danger zones, expired ones included (`active` false)")
+    zones: list[ZoneInfo] = Field(description="its danger zones, expired ones included (`active` false)")
     updated_at: datetime = Field(description="UTC")
     default: bool = Field(False, description="the domain's default costmap (it cannot be deleted)")
 
@@ -115,7 +141,7 @@ class ZoneList(RequestModel):
 
 
 class CostmapCopy(RequestModel):
-    id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, max_length=COSTMAP_ID_MAX,
+    id: str | None = Field(None, pattern=PATH_ID_PATTERN, max_length=PATH_ID_MAX,
                            examples=["my-scratch"],
                            description="the copy's id (1 to 64 of A-Z a-z 0-9 . - _); default: "
                            "`<source id>-copy-<8 hex>`")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from .common import Point
-from .types import COSTMAP_ID_MAX, COSTMAP_ID_PATTERN, RequestModel, StrictPoint
+from .types import PATH_ID_MAX, PATH_ID_PATTERN, RequestModel, StrictPoint
 
 
 class PathScoreRequest(RequestModel):
@@ -13,7 +13,7 @@ class PathScoreRequest(RequestModel):
         "domain": "prisoner_escape", "waypoints": [[2300, 2200], [1400, 1300], [323, 1623]]}]})
 
     domain: str = Field(examples=["prisoner_escape"], description="a served world (GET /v1/domains)")
-    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, max_length=COSTMAP_ID_MAX,
+    costmap_id: str | None = Field(None, pattern=PATH_ID_PATTERN, max_length=PATH_ID_MAX,
                                    examples=["prisoner_escape-default"],
                                    description="default: the domain's default costmap")
     waypoints: list[StrictPoint] = Field(min_length=2, max_length=64, examples=[[[2300, 2200], [323, 1623]]],

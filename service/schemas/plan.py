@@ -9,12 +9,12 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .common import Point
 from .types import (
-    COSTMAP_ID_MAX,
-    COSTMAP_ID_PATTERN,
     DEFAULT_SAMPLES,
     HEX_ID_PATTERN,
     MAX_HIDEOUTS,
     MAX_SAMPLES,
+    PATH_ID_MAX,
+    PATH_ID_PATTERN,
     Count,
     Flag,
     RequestModel,
@@ -40,7 +40,7 @@ class PlanRequest(RequestModel):
         None, examples=[30],
         description=f"diffusion paths to sample, spread over the hideouts; default {DEFAULT_SAMPLES}, at most "
         f"{MAX_SAMPLES} (DRP_DEFAULT_SAMPLES, DRP_MAX_SAMPLES)")
-    costmap_id: str | None = Field(None, pattern=COSTMAP_ID_PATTERN, max_length=COSTMAP_ID_MAX,
+    costmap_id: str | None = Field(None, pattern=PATH_ID_PATTERN, max_length=PATH_ID_MAX,
                                    examples=["prisoner_escape-default"],
                                    description="the costmap that rates the paths; default: the domain's default "
                                    "costmap (`<domain>-default`), or the earlier plan's when replanning")

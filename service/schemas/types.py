@@ -23,11 +23,12 @@ Count = Annotated[int, Strict()]
 Flag = Annotated[bool, Strict()]
 # Seeds and step indices become uint64 noise keys; the top bit is left free so they also fit a signed column.
 Seed = Annotated[int, Strict(), Field(ge=0, lt=2**63)]
-# ASCII only: ids travel in the ETag and Location headers. Not dots alone: "." and ".." are a URL's dot-segments,
-# which clients resolve away before sending (GET /v1/costmaps/.. would reach another route). At most 64 (the
-# schemas add max_length; this pattern alone is what Rust's regex engine, without look-ahead, can say).
-COSTMAP_ID_PATTERN = r"^[A-Za-z0-9._-]{0,63}[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}$"
-COSTMAP_ID_MAX = 64
+# Every id that names a path segment (costmaps and zones): ASCII only, as ids travel in the ETag and Location
+# headers. Not dots alone: "." and ".." are a URL's dot-segments, which clients resolve away before sending (DELETE
+# /v1/costmaps/m/zones/.. reaches DELETE /v1/costmaps/m). At most 64 (the schemas add max_length; this pattern alone
+# is what Rust's regex engine, without look-ahead, can say).
+PATH_ID_PATTERN = r"^[A-Za-z0-9._-]{0,63}[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}$"
+PATH_ID_MAX = 64
 HEX_ID_PATTERN = r"^[0-9a-f]{32}$"  # plan and episode ids
 
 # The request limits' defaults (``service.config.Settings`` can lower or raise each with DRP_*). The schemas show

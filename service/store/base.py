@@ -20,7 +20,7 @@ import numpy as np
 
 from ..fast_json import dumps
 from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
-from ..schemas.costmap import Zone
+from ..schemas.costmap import STORED, Zone
 
 
 class StoreError(RuntimeError):
@@ -85,7 +85,7 @@ def costmap_from_row(row: tuple) -> Costmap:
     """A row of ``COSTMAP_COLUMNS``."""
     cid, domain, version, source, res, rows, cols, grid, zones, updated = row
     return Costmap(cid, domain, np.frombuffer(grid, dtype=np.float64).reshape(rows, cols).copy(), float(res),
-                   int(version), source, [Zone.model_validate(z) for z in json.loads(zones)],
+                   int(version), source, [Zone.model_validate(z, context=STORED) for z in json.loads(zones)],
                    datetime.fromisoformat(updated))
 
 
@@ -93,7 +93,8 @@ def summary_from_row(row: tuple) -> CostmapSummary:
     """A row of ``COSTMAP_COLUMNS`` without ``grid``."""
     cid, domain, version, source, res, rows, cols, zones, updated = row
     return CostmapSummary(cid, domain, int(version), source, float(res), int(rows), int(cols),
-                          [Zone.model_validate(z) for z in json.loads(zones)], datetime.fromisoformat(updated))
+                          [Zone.model_validate(z, context=STORED) for z in json.loads(zones)],
+                          datetime.fromisoformat(updated))
 
 
 def zones_text(zones: list[Zone]) -> str:

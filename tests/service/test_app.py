@@ -43,7 +43,8 @@ def test_two_workers_sharing_the_store_stay_consistent(tmp_path) -> None:
                                                           "radius": 300}, headers={"If-Match": info["etag"]})
         assert r.status_code == 201
         assert b.post("/v1/plan", json=PLAN).json()["costmap_version"] == info["version"] + 1
-        stale = b.delete(f"/v1/costmaps/{DEFAULT}/zones/z", headers={"If-Match": info["etag"]})
+        stale = b.post(f"/v1/costmaps/{DEFAULT}/zones", json={"id": "y", "shape": "circle", "center": [900, 1600],
+                                                              "radius": 100}, headers={"If-Match": info["etag"]})
         assert stale.status_code == 412  # b knows the version a wrote
         env = sim.make("prisoner_escape")
         obs, info_ = env.reset(seed=9)
