@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import struct
+import zlib
 from typing import Any
 
 import cv2
@@ -58,12 +59,62 @@ def _png(body: bytes, max_cells: int) -> np.ndarray:
     if width == 0 or height == 0:
         raise invalid("bad_grid", f"the PNG header says {width} x {height} pixels", "body")
     check_cells(height, width, max_cells)
+    _check_inflated_size(body, width, height)
     img = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
         raise invalid("bad_grid", "the body is not a readable PNG", "body")
     if img.ndim == 3:
         img = img[..., 0]
     return img.astype(np.float64) / (65535.0 if img.dtype == np.uint16 else 255.0)
+
+
+# Samples per pixel of each PNG colour type (grey, RGB, palette, grey + alpha, RGBA).
+_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}
+# Adam7's passes: (x start, y start, x step, y step).
+_ADAM7 = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2), (0, 1, 1, 2))
+
+
+def png_raw_size(width: int, height: int, bit_depth: int, colour_type: int, interlaced: bool) -> int:
+    """The bytes a PNG's image data inflates to, by its header: every scanline's filter byte and its samples."""
+    bits = _CHANNELS[colour_type] * bit_depth
+
+    def rows(w: int, h: int) -> int:
+        return 0 if w == 0 or h == 0 else h * (1 + (w * bits + 7) // 8)
+
+    if not interlaced:
+        return rows(width, height)
+    return sum(rows((width - x0 + dx - 1) // dx if width > x0 else 0, (height - y0 + dy - 1) // dy if height > y0
+                    else 0) for x0, y0, dx, dy in _ADAM7)
+
+
+def _check_inflated_size(body: bytes, width: int, height: int) -> None:
+    """Inflate the image data with a ceiling: what its header's size says, and not a byte more. Only the header's
+    width and height were checked before: a 7.5 MiB PNG that said 243 x 243 but inflated to 7.5 GiB took 44 s of
+    CPU in the decoder. Here inflating stops at the ceiling, so a bomb is refused after at most the image's own
+    size (under 4 MB at the cell limit), in milliseconds."""
+    bit_depth, colour_type, interlace = body[24], body[25], body[28]
+    if colour_type not in _CHANNELS or bit_depth not in (1, 2, 4, 8, 16):
+        raise invalid("bad_grid", f"the PNG header has colour type {colour_type} and bit depth {bit_depth}", "body")
+    limit = png_raw_size(width, height, bit_depth, colour_type, interlace == 1)
+    inflate = zlib.decompressobj()
+    produced, pos = 0, 8
+    try:
+        while pos + 8 <= len(body):
+            length, kind = struct.unpack(">I4s", body[pos:pos + 8])
+            data = body[pos + 8:pos + 8 + length]
+            pos += 12 + length  # length, type, data, CRC
+            if kind == b"IEND":
+                break
+            if kind != b"IDAT":
+                continue
+            while data and not inflate.eof:
+                produced += len(inflate.decompress(data, limit - produced + 1))
+                if produced > limit:
+                    raise invalid("bad_grid", f"the PNG's image data inflates past the {limit} bytes its header's "
+                                  f"{width} x {height} pixels need (a decompression bomb?)", "body")
+                data = inflate.unconsumed_tail
+    except zlib.error as exc:
+        raise invalid("bad_grid", f"the PNG's image data is not valid zlib ({exc})", "body") from None
 
 
 def _npy(body: bytes, max_cells: int) -> np.ndarray:
