@@ -8,6 +8,8 @@ from typing import Literal
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+MIN_API_KEY = 16  # characters of DRP_API_KEY
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="DRP_", extra="ignore")
@@ -86,6 +88,13 @@ class Settings(BaseSettings):
             raise ValueError("DRP_API_KEY is set but empty: unset it to serve without a key, or give a key")
         if v is not None and not v.isascii():
             raise ValueError("DRP_API_KEY must be ASCII (HTTP header values are compared as bytes)")
+        if v is not None and v != v.strip():
+            # HTTP strips a header value's surrounding spaces, so such a key could never match: every write a 403
+            raise ValueError("DRP_API_KEY has spaces around it, which no X-API-Key header can carry: remove them")
+        if v is not None and len(v) < MIN_API_KEY:
+            raise ValueError(f"DRP_API_KEY is {len(v)} characters: give at least {MIN_API_KEY} (a guessable key "
+                             "guards nothing; python -c 'import secrets; print(secrets.token_urlsafe(24))' makes "
+                             "one)")
         return v
 
     @field_validator("store_url")

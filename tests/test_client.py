@@ -37,7 +37,7 @@ HIDEOUTS = [(323, 1623), (376, 1190), (909, 510)]
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     port = free_port()
-    app = create_app(Settings(data_dir=tmp_path_factory.mktemp("live"), api_key="k"))
+    app = create_app(Settings(data_dir=tmp_path_factory.mktemp("live"), api_key="test-key-0123456789"))
     srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=srv.run, daemon=True)
     thread.start()
@@ -52,7 +52,7 @@ def server(tmp_path_factory):
 
 
 def test_sync_client_round_trip(server: str) -> None:
-    with PlannerClient(server, api_key="k") as c:
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
         assert c.health() == {"status": "ok"} and c.ready()["ready"]
         plan = c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, seed=3, return_candidates=True,
                       planner="diffusion")
@@ -102,12 +102,12 @@ def test_sync_client_round_trip(server: str) -> None:
 
 def test_async_client_concurrent_plans_match_single_ones(server: str) -> None:
     async def run() -> list[PlanResponse]:
-        async with AsyncPlannerClient(server, api_key="k") as c:
+        async with AsyncPlannerClient(server, api_key="test-key-0123456789") as c:
             return await asyncio.gather(*[c.plan("prisoner_escape", start=(2300, 2200 - 10 * i), hideouts=HIDEOUTS,
                                                  seed=i) for i in range(8)])
 
     together = asyncio.run(run())
-    with PlannerClient(server, api_key="k") as c:
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
         for i, plan in enumerate(together):
             alone = c.plan("prisoner_escape", start=(2300, 2200 - 10 * i), hideouts=HIDEOUTS, seed=i)
             assert alone.best.waypoints == plan.best.waypoints  # micro-batching changes no result
@@ -137,16 +137,16 @@ def test_benchmark_through_the_server_matches_in_process(server: str, monkeypatc
     from sim.runner import run_episodes
 
     monkeypatch.setenv("DRP_BENCH_SERVER", server)
-    monkeypatch.setenv("DRP_API_KEY", "k")
+    monkeypatch.setenv("DRP_API_KEY", "test-key-0123456789")
     seeds = [1_000_001, 1_000_002]
-    with PlannerClient(server, api_key="k") as c:
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
         before = {e.episode_id for e in c.all_episodes()}
     for method in ("diffusion_rl", "diffusion_rl_map"):
         served = run_episodes("prisoner_escape", "global", f"served_{method}", seeds,
                               plugins=["clients.served_methods"])
         local = run_episodes("prisoner_escape", "global", method, seeds, plugins=["models.learned_methods"])
         assert served == local, method
-    with PlannerClient(server, api_key="k") as c:
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
         assert {e.episode_id for e in c.all_episodes()} == before  # the benchmark deleted the episodes it made
 
 
@@ -176,7 +176,7 @@ def test_the_client_covers_every_route(server: str) -> None:
     assert routes == set(covered)  # a new route needs its client method (or None, for /metrics' scrapers)
     assert all(hasattr(PlannerClient, name) for name in covered.values() if name)
 
-    with PlannerClient(server, api_key="k") as c:
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
         made = [c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, num_samples=4, seed=s)
                 for s in (11, 12, 13)]
         assert c.get_plan(made[0].plan_id).best == made[0].best
@@ -234,7 +234,7 @@ def test_batched_and_streamed_steps_answer_as_single_steps_do(server: str) -> No
     """The same seed and observations give the same actions, waypoint bookkeeping and step counts whether stepped
     one call per step, many episodes per call, or over the stream; each entry's error stays its own."""
     wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
-    with PlannerClient(server, api_key="k") as c:
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
         single, batched, streamed = ([c.create_episode("prisoner_escape", waypoints=wps, seed=40 + k).episode_id
                                       for k in range(3)] for _ in range(3))
         want = [[c.step(e, _walk_obs(t)) for e in single] for t in range(4)]
@@ -266,7 +266,7 @@ def test_async_stream_keeps_the_order_of_its_messages(server: str) -> None:
     wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
 
     async def run() -> list[int]:
-        async with AsyncPlannerClient(server, api_key="k") as c:
+        async with AsyncPlannerClient(server, api_key="test-key-0123456789") as c:
             eps = [(await c.create_episode("prisoner_escape", waypoints=wps, seed=k)).episode_id for k in range(4)]
             async with c.stream() as s:
                 for t in range(5):  # every episode's five steps sent before any answer is read
@@ -283,7 +283,7 @@ def test_the_stepping_connection_outlives_the_servers_keep_alive(server: str) ->
     """step and step_many use one kept-alive connection (clients.keepalive); when the server closes it while idle
     (uvicorn: after 5 s), the next call opens another instead of failing."""
     wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
-    with PlannerClient(server, api_key="k") as c:
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
         eid = c.create_episode("prisoner_escape", waypoints=wps, seed=1).episode_id
         assert c.step(eid, _walk_obs(0)).step == 1
         first = c._fast._conn
@@ -317,7 +317,7 @@ def test_step_bodies_carry_exactly_the_numbers_json_would_and_refused_values_sta
     assert std_json.loads(step_message("ab", rows[2])) == {"episode_id": "ab", "observation": plain[2]}
     assert b"NaN" in step_many_body([("ab", [1.0, float("nan")])])  # not orjson's null
     wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
-    with PlannerClient(server, api_key="k") as c:
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
         eid = c.create_episode("prisoner_escape", waypoints=wps, seed=2).episode_id
         bad = _walk_obs(0)
         bad[3] = np.inf

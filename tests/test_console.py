@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parent.parent
 _spec = importlib.util.spec_from_file_location("console_screenshot", ROOT / "benchmarks" / "console_screenshot.py")
 steps = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(steps)  # type: ignore[union-attr]
-KEY = {"X-API-Key": "k"}
+KEY = {"X-API-Key": "test-key-0123456789"}
 
 
 @pytest.fixture(scope="module")
@@ -36,13 +36,13 @@ def browser():
 
 
 def test_the_console_draws_plans_resolves_conflicts_and_plays_episodes(tmp_path: Path, browser) -> None:
-    with running(tmp_path / "data", DRP_API_KEY="k") as server:
+    with running(tmp_path / "data", DRP_API_KEY="test-key-0123456789") as server:
         page = browser.new_page(viewport={"width": 1400, "height": 860})
         problems: list[str] = []
         page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
         page.on("pageerror", lambda e: problems.append(f"uncaught: {e}"))
 
-        done = steps.drive(page, server.url, api_key="k")
+        done = steps.drive(page, server.url, api_key="test-key-0123456789")
 
         # the scratch copy, and the zone drawn with the mouse: in the page's state and on the server
         cid = done["copied"]["costmap"]["id"]
@@ -128,7 +128,7 @@ def test_the_console_draws_plans_resolves_conflicts_and_plays_episodes(tmp_path:
         # the key stays for the browser session
         page.reload()
         steps.wait_ready(page)
-        assert page.input_value("#api-key") == "k"
+        assert page.input_value("#api-key") == "test-key-0123456789"
         page.close()
     # the only errors the browser logged: the one 412 the conflict was (Chromium logs every 4xx it fetched)
     assert [p for p in problems if "status of 412" not in p] == [], problems

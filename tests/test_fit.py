@@ -81,8 +81,8 @@ def test_the_service_serves_the_fitted_bundle(bundle: Path, tmp_path: Path) -> N
 
 
 def test_a_refitted_bundle_is_served_after_a_reload_without_a_restart(bundle: Path, tmp_path: Path) -> None:
-    with make_client(tmp_path, domains=(), bundles_dir=bundle.parent, api_key="k") as client:
-        key = {"X-API-Key": "k"}
+    with make_client(tmp_path, domains=(), bundles_dir=bundle.parent, api_key="test-key-0123456789") as client:
+        key = {"X-API-Key": "test-key-0123456789"}
         old = {m["name"]: m["version"] for m in client.get("/v1/domains/tiny_yard").json()["models"]}
         default_before = client.get("/v1/costmaps/tiny_yard-default", headers=key).json()
         assert client.post("/v1/domains/tiny_yard/reload").status_code == 401

@@ -34,7 +34,7 @@ from service.app import create_app
 from service.config import Settings
 from service.schemas.costmap import CostmapInfo
 
-KEY = "k3y"
+KEY = "k3y-k3y-k3y-k3y-k3y"
 W = {"X-API-Key": KEY}
 DEFAULT = "prisoner_escape-default"
 PLAN = {"domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190]], "seed": 0}

@@ -161,6 +161,14 @@ def test_an_empty_api_key_is_refused_at_startup() -> None:
     assert "DRP_API_KEY" in out.stderr and "empty" in out.stderr
 
 
+@pytest.mark.parametrize(("key", "says"), [("k", "at least 16"), ("0123456789abcde", "at least 16"),
+                                           (" 0123456789abcdef", "spaces"), ("0123456789abcdef\t", "spaces")])
+def test_a_short_or_padded_api_key_is_refused_at_startup(key: str, says: str) -> None:
+    with pytest.raises(ValidationError, match=says):
+        Settings(api_key=key)
+    assert Settings(api_key="0123456789abcdef").api_key == "0123456789abcdef"  # 16 is enough
+
+
 # ---------------------------------------------------------------------------------------------------- damage
 def _damaged_copy(tmp_path: Path, name: str, damage: Callable[[bytes], bytes], monkeypatch) -> Path:
     """A bundles folder holding Prisoner Escape as a bundle: the shipped files linked, ``name``'s weights damaged.

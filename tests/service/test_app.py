@@ -11,13 +11,13 @@ from .common import episode_path as _episode
 
 
 def test_api_key_and_body_limit(tmp_path) -> None:
-    with make_client(tmp_path, api_key="s3cret", max_body_bytes=4096) as c:
+    with make_client(tmp_path, api_key="s3cret-s3cret-s3cret", max_body_bytes=4096) as c:
         assert c.post("/v1/plan", json=PLAN).status_code == 401
         assert c.post("/v1/plan", json=PLAN, headers={"X-API-Key": "wrong"}).status_code == 403
-        assert c.post("/v1/plan", json=PLAN, headers={"X-API-Key": "s3cret"}).status_code == 200
+        assert c.post("/v1/plan", json=PLAN, headers={"X-API-Key": "s3cret-s3cret-s3cret"}).status_code == 200
         assert c.get(f"/v1/costmaps/{DEFAULT}").status_code == 200  # reads stay open
         big = c.put("/v1/costmaps/x?domain=prisoner_escape", content=b"0" * 10_000,
-                    headers={"content-type": "application/json", "X-API-Key": "s3cret"})
+                    headers={"content-type": "application/json", "X-API-Key": "s3cret-s3cret-s3cret"})
         assert big.status_code == 413 and big.json()["error"]["code"] == "body_too_large"
 
 

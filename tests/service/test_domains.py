@@ -28,7 +28,9 @@ def test_the_paper_worlds_are_described_with_their_models(client: TestClient) ->
     assert all(len(v) == 12 for v in versions.values())
     narco = listed["narco_interdiction"]
     assert narco["obstacles"]["obstacle_cells"] > 1_000_000  # the land
-    assert [p["crosses_obstacles"] for p in narco["pursuers"]] == [True, False, False]  # the plane flies over
+    # the reference's plane is kept off land, as the boats are; only the first build's flies over it
+    assert [p["crosses_obstacles"] for p in narco["pursuers"]] == [False, False, False]
+    assert narco["cameras"] == []
 
 
 def test_an_unknown_domain_is_a_404(client: TestClient) -> None:
@@ -37,11 +39,11 @@ def test_an_unknown_domain_is_a_404(client: TestClient) -> None:
 
 
 def test_a_reload_needs_the_key_and_swaps_in_fresh_models(tmp_path) -> None:
-    with make_client(tmp_path, domains=("prisoner_escape",), bundles_dir=None, api_key="k") as c:
+    with make_client(tmp_path, domains=("prisoner_escape",), bundles_dir=None, api_key="test-key-0123456789") as c:
         assert c.post("/v1/domains/prisoner_escape/reload").status_code == 401
         assert c.post("/v1/domains/prisoner_escape/reload", headers={"X-API-Key": "no"}).status_code == 403
         before = c.app.state.services.served.domains["prisoner_escape"]
-        r = c.post("/v1/domains/prisoner_escape/reload", headers={"X-API-Key": "k"})
+        r = c.post("/v1/domains/prisoner_escape/reload", headers={"X-API-Key": "test-key-0123456789"})
         assert r.status_code == 200
         after = c.app.state.services.served.domains["prisoner_escape"]
         assert after is not before and after.planner is not before.planner  # loaded again, not the same objects

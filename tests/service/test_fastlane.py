@@ -15,10 +15,10 @@ def test_step_fast_path_checks_like_the_documented_route(tmp_path) -> None:
     Both get the same requests and must give the same status, error code, field and bytes."""
     path = [[2300.0 - 200 * i, 2300.0 - 20 * i] for i in range(10)]  # along the top, clear of the mountain
     obs = sim.make("prisoner_escape").reset(seed=2)[0].tolist()
-    key = {"X-API-Key": "k"}
+    key = {"X-API-Key": "test-key-0123456789"}
     answers = {}
     for fast in (True, False):
-        with make_client(tmp_path / str(fast), api_key="k", fast_lane=fast) as c:
+        with make_client(tmp_path / str(fast), api_key="test-key-0123456789", fast_lane=fast) as c:
             eid = c.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": path, "seed": 3},
                          headers=key).json()["episode_id"]
             url = f"/v1/episodes/{eid}/step"

@@ -34,7 +34,7 @@ def _generate(doc: dict, where: Path) -> str:
 
 
 def test_a_generated_client_plans_pages_and_gets_typed_errors(tmp_path: Path) -> None:
-    with running(tmp_path / "svc", DRP_API_KEY="k") as server:
+    with running(tmp_path / "svc", DRP_API_KEY="test-key-0123456789") as server:
         pkg = _generate(httpx.get(f"{server.url}/openapi.json").json(), tmp_path)
         try:
             client_mod = importlib.import_module(pkg)
