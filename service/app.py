@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -87,9 +86,8 @@ class LimitsAndMetrics:
 
 
 async def _store_error_handler(request: Request, exc: Exception) -> JSONResponse:
-    """503 with the file named, instead of a bare 500 (and /readyz says unavailable)."""
-    logging.getLogger("service").error("store error on %s: %s", request.url.path, exc)
-    err = store_unavailable(request.app.state.services.store.location, exc)
+    """503 with Retry-After instead of a bare 500 (and /readyz says unavailable); the cause goes to the log."""
+    err = store_unavailable(request.app.state.services.store.location, f"{request.url.path}: {exc}")
     return error_response(err)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 from fastapi import Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
@@ -31,9 +33,16 @@ def error_body(code: str, message: str, field: str | None) -> dict[str, dict[str
     return {"error": {"code": code, "message": message, "field": field}}
 
 
+STORE_RETRY_AFTER_S = 1
+
+
 def store_unavailable(path: object, exc: Exception) -> HttpError:
-    """A store SQLite cannot read (a damaged page, a full disk): the service's fault, not the client's."""
-    return HttpError(503, "store_unavailable", f"the store {path} cannot be used ({exc})")
+    """A store that cannot be used (a damaged SQLite page, a full disk, PostgreSQL down): the service's fault, not
+    the client's. The answer names no file, host, port or user (a client has no use for the infrastructure's
+    layout, an attacker has); the log keeps the cause."""
+    logging.getLogger("service").error("store %s cannot be used: %s", path, exc)
+    return HttpError(503, "store_unavailable", "the store cannot be used right now; retry later (the service's "
+                     "log has the cause)", headers={"Retry-After": str(STORE_RETRY_AFTER_S)})
 
 
 class BodyTooLargeError(Exception):

@@ -93,9 +93,8 @@ async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: b
     except HttpError as exc:  # rendered as the app's error handler renders it, byte for byte
         return exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, exc.headers
     except services.store.errors as exc:  # as the app's store error handler answers
-        logging.getLogger("service").error("store error on %s: %s", route.name, exc)
-        err = store_unavailable(services.store.location, exc)
-        return err.status, JSONResponse(error_body(err.code, err.message, err.field)).body, None
+        err = store_unavailable(services.store.location, f"{route.name}: {exc}")
+        return err.status, JSONResponse(error_body(err.code, err.message, err.field)).body, err.headers
     except Exception:  # never a bare connection drop: a typed 500, and the trace logged
         logging.getLogger("service").exception("%s failed", route.name)
         return 500, JSONResponse(error_body("internal", "internal server error", None)).body, None

@@ -24,6 +24,7 @@ class StoreReadiness:
         self._pages: str | None = None  # the store opened, so its start-up check of every page passed
         self._pages_at = time.monotonic()
         self._scan: asyncio.Task[None] | None = None
+        self.logged: str | None = None  # the problem /readyz last wrote to the log
 
     async def problem(self) -> str | None:
         """None if the store is fit to serve, else what is wrong with it."""

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import logging
 
 from fastapi import WebSocket, WebSocketDisconnect
 
@@ -102,7 +101,6 @@ async def _step_group(services: Services, group: list[EpisodeStep]) -> list[str]
         results = await services.episodes.step_many([(s.episode_id, s.observation) for s in group],
                                                     ["observation"] * len(group))
     except services.store.errors as exc:
-        logging.getLogger("service").error("store error on the step stream: %s", exc)
-        failed = store_unavailable(services.store.location, exc)  # as the HTTP routes answer it
+        failed = store_unavailable(services.store.location, f"the step stream: {exc}")  # as the routes answer
         return [_error(s.episode_id, failed) for s in group]
     return [answer_json(r).decode() for r in results]

@@ -237,14 +237,18 @@ def _damage_a_page(db: Path) -> None:
     db.write_bytes(bytes(raw))
 
 
-def test_a_damaged_page_makes_readyz_unavailable(tmp_path: Path) -> None:
+def test_a_damaged_page_makes_readyz_unavailable(tmp_path: Path, caplog) -> None:
     with _client(tmp_path, store_page_check_s=0) as c:  # 0: every probe reads every page before it answers
         assert c.get("/readyz").json()["status"] == "ok"
         c.app.state.services.store.put_plans(_bulky_plans())
         _damage_a_page(tmp_path / "service.sqlite3")
-        ready = c.get("/readyz")
+        with caplog.at_level("WARNING", logger="service"):
+            ready = c.get("/readyz")
+            assert c.get("/readyz").status_code == 503
         assert ready.status_code == 503 and ready.json()["status"] == "unavailable"
-        assert str(tmp_path / "service.sqlite3") in " ".join(ready.json()["problems"])
+        assert ready.json()["store"] == "sqlite" and str(tmp_path) not in ready.text  # the probe is public
+        logged = [r.getMessage() for r in caplog.records if "not ready" in r.getMessage()]
+        assert len(logged) == 1 and str(tmp_path / "service.sqlite3") in logged[0]  # once, not every probe
 
 
 def test_probes_answer_while_the_page_check_runs_and_a_damaged_page_shows_after_it(tmp_path: Path,
@@ -309,15 +313,19 @@ def test_a_bad_store_is_one_line_that_names_the_file(tmp_path: Path, damage: str
     assert len(out.stderr.strip().splitlines()) == 1
 
 
-def test_a_store_error_during_a_request_is_a_503_that_names_the_store(tmp_path: Path, monkeypatch) -> None:
+def test_a_store_error_during_a_request_is_a_503_that_names_no_infrastructure(tmp_path: Path, monkeypatch,
+                                                                             caplog) -> None:
     with _client(tmp_path) as c:
         def malformed(*_):
             raise sqlite3.DatabaseError("database disk image is malformed")
 
         monkeypatch.setattr(SqliteStore, "get_episodes", malformed)
-        r = c.get(f"/v1/episodes/{'a' * 32}")
+        with caplog.at_level("ERROR", logger="service"):
+            r = c.get(f"/v1/episodes/{'a' * 32}")
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
-        assert str(tmp_path / "service.sqlite3") in r.json()["error"]["message"]
+        assert r.headers["Retry-After"] == "1"
+        assert str(tmp_path) not in r.text and "malformed" not in r.text
+        assert any(str(tmp_path / "service.sqlite3") in m and "malformed" in m for m in caplog.messages)
 
 
 @pytest.mark.parametrize("fast_lane", [True, False], ids=["fast-lane", "fastapi"])
@@ -329,6 +337,7 @@ def test_a_store_error_on_a_hot_route_is_the_same_503(tmp_path: Path, monkeypatc
         monkeypatch.setattr(SqliteStore, "get_episodes", malformed)  # what every episode read goes through
         r = c.post(f"/v1/episodes/{'a' * 32}/step", json={"observation": [0.0] * 25})
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
+        assert r.headers["Retry-After"] == "1" and str(tmp_path) not in r.text
         r = c.post("/v1/episodes/step", json={"steps": [{"episode_id": "a" * 32, "observation": [0.0] * 25}]})
         assert r.status_code == 503 and r.json()["error"]["code"] == "store_unavailable"
 

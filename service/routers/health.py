@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import logging
+
 from fastapi import APIRouter, Depends
 from fastapi.responses import Response
 
@@ -20,12 +22,19 @@ async def readyz(response: Response, services: Services = Depends(get_services))
     """A small read of the store on every probe, and the latest check of its every page (``service.readiness``),
     so a damaged page shows here before a request hits it."""
     problem = await services.readiness.problem()
-    problems = [*services.served.problems, *([f"store {services.store.location}: {problem}"] if problem else [])]
+    if problem != services.readiness.logged:  # each change once, not every probe of an outage
+        services.readiness.logged = problem
+        if problem is not None:
+            logging.getLogger("service").warning("not ready: the store %s: %s", services.store.location, problem)
+    # unauthenticated, so it names the store's kind and never its file, host, port or user (the log does)
+    problems = [*services.served.problems, *(["the store cannot be used (the service's log has the cause)"]
+                                              if problem else [])]
     if problem is not None:
         response.status_code = 503
     status = "unavailable" if problem else "degraded" if problems else "ok"
     return Ready(ready=problem is None, status=status, models=sorted(services.served.domains),
-                 store=services.store.location, problems=problems)
+                 store="postgresql" if "postgres" in type(services.store).__name__.lower() else "sqlite",
+                 problems=problems)
 
 
 @router.get("/metrics", response_class=Response,

@@ -26,7 +26,8 @@ class Ready(BaseModel):
     status: str = Field(examples=["ok"], description="ok, degraded (serving, but a shipped model is not served: "
                         "see problems) or unavailable")
     models: list[str] = Field(description="the served domains", examples=[["narco_interdiction", "prisoner_escape"]])
-    store: str = Field(description="the store file", examples=["var/service.sqlite3"])
+    store: str = Field(description="the store's kind: sqlite or postgresql (where it lives is in the log only)",
+                       examples=["sqlite"])
     problems: list[str] = Field(default_factory=list, description="what is degraded or unavailable")
 
 
