@@ -9,6 +9,7 @@ numbers that are not bools, strings or non-finite. The caller runs ``decode`` in
 from __future__ import annotations
 
 import io
+import re
 import struct
 import zlib
 from typing import Any
@@ -128,8 +129,8 @@ def _npy(body: bytes, max_cells: int) -> np.ndarray:
         else:
             raise ValueError(f"unsupported .npy version {version}")
     except (ValueError, OSError, EOFError, SyntaxError) as exc:
-        raise invalid("bad_grid", f"the body is not a .npy array ({exc}; .npz archives and pickles are refused)",
-                      "body") from None
+        raise invalid("bad_grid", f"the body is not a .npy array ({_plain(exc)}; .npz archives and pickles are "
+                      "refused)", "body") from None
     if dtype.kind not in "biuf" or dtype.fields is not None or dtype.subdtype is not None:
         raise invalid("bad_grid", f"a .npy grid must hold bool, int, uint or float values, not {dtype.str!r}",
                       "grid")
@@ -140,8 +141,14 @@ def _npy(body: bytes, max_cells: int) -> np.ndarray:
     try:
         arr = np.lib.format.read_array(io.BytesIO(body), allow_pickle=False)
     except (ValueError, TypeError, OSError, EOFError) as exc:
-        raise invalid("bad_grid", f"the .npy body is damaged ({exc})", "body") from None
+        raise invalid("bad_grid", f"the .npy body is damaged ({_plain(exc)})", "body") from None
     return np.asarray(arr, dtype=np.float64)
+
+
+def _plain(exc: Exception) -> str:
+    """A parser's message as a client may see it: short, and without the process's memory addresses (the reprs of
+    numpy's internals carry them)."""
+    return re.sub(r" (?:object )?at 0x[0-9a-fA-F]+", "", str(exc))[:300]
 
 
 def _json(body: bytes, max_cells: int) -> np.ndarray:

@@ -1,5 +1,5 @@
-"""PNG uploads inflate with a ceiling: the bytes their header's size needs, not one more (the outage-and-hostile-
-clients issue, item 5)."""
+"""Grid uploads as a hostile client sends them: PNGs inflate with a ceiling, the bytes their header's size needs and
+not one more (the outage-and-hostile-clients issue, item 5); parser errors carry no memory addresses (item 6)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from service.errors import HttpError
-from service.grids import decode, png_raw_size
+from service.grids import _plain, decode, png_raw_size
 
 
 def _chunk(kind: bytes, data: bytes) -> bytes:
@@ -61,3 +61,9 @@ def test_a_bomb_upload_is_a_422_naming_the_body(client: TestClient) -> None:
     r = client.put("/v1/costmaps/bomb?domain=prisoner_escape", content=bomb, headers={"content-type": "image/png"})
     assert r.status_code == 422 and r.json()["error"]["field"] == "body"
     assert client.get("/v1/costmaps/bomb").status_code == 404
+
+
+def test_parser_messages_carry_no_memory_address() -> None:
+    said = _plain(ValueError("cannot use <numpy.dtype object at 0x7f3a2b10> or <function f at 0xDEADBEEF>"))
+    assert "0x" not in said and "<numpy.dtype>" in said and "<function f>" in said
+    assert len(_plain(ValueError("x" * 10_000))) == 300
