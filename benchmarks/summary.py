@@ -33,6 +33,11 @@ def _sem(eps: list[dict], key: str) -> float:
     return math.sqrt(sum((float(e[key]) - m) ** 2 for e in eps) / max(len(eps) - 1, 1) / len(eps))
 
 
+def _bold(score: float, best: bool) -> str:
+    """Diffusion-RL-Map's score, in bold only where it is the best of the 8 methods."""
+    return f"**{score:.1f}**" if best else f"{score:.1f}"
+
+
 def rows() -> list[str]:
     out = ["| setting | seeds | Diffusion-RL-Map score ↑ / detections ↓ / success ↑ | best other method (score) | "
            "RRT* detections | detections ÷ RRT*'s ↓ | goal met |", "|---|---|---|---|---|---|---|"]
@@ -52,7 +57,8 @@ def rows() -> list[str]:
             ratio = _mean(ours, "detections") / _mean(eps["rrt_star"], "detections")
             met = (_mean(ours, "score") > others[best] and _mean(ours, "success") >= 0.95 and ratio <= 0.25)
             out.append(f"| {setting} | {label}: {len(seeds)} from {seeds[0]:,} | "
-                       f"**{_mean(ours, 'score'):.1f}** ± {_sem(ours, 'score'):.1f} / "
+                       f"{_bold(_mean(ours, 'score'), _mean(ours, 'score') > others[best])} ± "
+                       f"{_sem(ours, 'score'):.1f} / "
                        f"{_mean(ours, 'detections'):.1f} / {_mean(ours, 'success'):.2f} | "
                        f"{best} ({others[best]:.1f}) | {_mean(eps['rrt_star'], 'detections'):.1f} | {ratio:.2f} | "
                        f"{'yes' if met else 'no'} |")
