@@ -43,7 +43,7 @@ def test_a_generated_client_plans_pages_and_gets_typed_errors(tmp_path: Path) ->
                 ("plans", "plan"), ("plans", "list_plans"), ("plans", "get_plan"), ("costmaps", "copy_costmap"),
                 ("costmaps", "delete_costmap"), ("episodes", "create_episode"), ("episodes", "list_episodes"))}
             # the key through the document's security scheme (the generator's default header is Authorization)
-            client = client_mod.AuthenticatedClient(base_url=server.url, token="k", prefix="",
+            client = client_mod.AuthenticatedClient(base_url=server.url, token="test-key-0123456789", prefix="",
                                                     auth_header_name="X-API-Key", raise_on_unexpected_status=True)
             anonymous = client_mod.Client(base_url=server.url, raise_on_unexpected_status=True)
 
