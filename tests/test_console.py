@@ -71,10 +71,15 @@ def test_the_console_draws_plans_resolves_conflicts_and_plays_episodes(tmp_path:
         assert len(drawn) == 10 and page.locator("#zones circle[data-zone]").count() == 1
         assert page.locator("#candidates polyline").count() == 30 and page.locator("#before polyline").count() == 1
 
-        # someone else edits first: the console shows their version and asks before deleting on top of it
-        other = httpx.post(f"{server.url}/v1/costmaps/{cid}/zones", headers=KEY,
-                           json={"id": "theirs", "shape": "circle", "center": [600, 600], "radius": 100})
-        assert other.status_code == 201
+        # someone else edits first, the operator's zone included (a zone's delete is matched against the zone's own
+        # ETag, which another zone's arrival leaves alone): the console shows their version and asks before deleting
+        # on top of it
+        stored = httpx.get(f"{server.url}/v1/costmaps/{cid}").json()
+        theirs = [{k: v for k, v in z.items() if k not in ("active", "etag")} for z in stored["zones"]]
+        theirs[0]["radius"] += 10
+        theirs.append({"id": "theirs", "shape": "circle", "center": [600, 600], "radius": 100})
+        other = httpx.put(f"{server.url}/v1/costmaps/{cid}/zones", headers=KEY, json={"zones": theirs})
+        assert other.status_code == 200
         page.click(f"#zones circle[data-zone='{moved['id']}']")
         page.click("#zone-delete")
         page.wait_for_selector("#conflict[open]")
