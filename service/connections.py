@@ -14,10 +14,29 @@ from __future__ import annotations
 
 import asyncio
 from functools import lru_cache
+from typing import Any
 
+import uvicorn.protocols.http.httptools_impl as httptools_impl
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 from .config import Settings
+
+_FULL = (b'{"error": {"code": "too_many_connections", "message": "this worker holds DRP_MAX_CONNECTIONS open '
+         b'connections; retry after the Retry-After seconds", "field": null}}')
+
+
+async def connections_full(scope: dict[str, Any], receive: Any, send: Any) -> None:
+    """What a worker answers past ``DRP_MAX_CONNECTIONS``: the API's error envelope with Retry-After, where uvicorn
+    answers a plain-text "Service Unavailable" (its ``limit_concurrency``)."""
+    await send({"type": "http.response.start", "status": 503, "headers": [
+        (b"content-type", b"application/json"), (b"content-length", str(len(_FULL)).encode()),
+        (b"retry-after", b"1"), (b"connection", b"close")]})
+    await send({"type": "http.response.body", "body": _FULL, "more_body": False})
+
+
+# uvicorn's protocol looks its 503 app up in its module at each refused request: ours answers in its place (the
+# only change to uvicorn's behaviour there; the limit and its count stay uvicorn's).
+httptools_impl.service_unavailable = connections_full  # type: ignore[assignment]
 
 
 @lru_cache(maxsize=1)

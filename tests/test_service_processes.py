@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import socket
 import threading
 import time
@@ -184,3 +185,22 @@ def test_slow_idle_and_oversized_clients_are_cut_off(tmp_path: Path) -> None:
             assert answer is not None and (answer == b"" or answer.startswith(b"HTTP/1.1 431"))
         # and the server still answers normal requests
         assert httpx.get(server.url + "/healthz", timeout=10).json() == {"status": "ok"}
+
+
+def test_past_the_connection_limit_the_answer_is_the_apis_503_with_retry_after(tmp_path: Path) -> None:
+    with running(tmp_path, DRP_MAX_CONNECTIONS="2", DRP_HEADER_TIMEOUT_S="20") as server:
+        addr = ("127.0.0.1", server.port)
+        held = [socket.create_connection(addr) for _ in range(2)]  # two idle connections fill the worker
+        try:
+            time.sleep(0.5)  # both accepted before the third speaks
+            with socket.create_connection(addr) as s:
+                s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+                answer = _closed_within(s, 15)
+        finally:
+            for s in held:
+                s.close()
+        assert answer is not None
+        head, _, body = answer.partition(b"\r\n\r\n")
+        assert head.startswith(b"HTTP/1.1 503") and b"retry-after: 1" in head.lower()
+        assert b"content-type: application/json" in head.lower()
+        assert json.loads(body)["error"]["code"] == "too_many_connections"
