@@ -18,20 +18,22 @@ IF_MATCH = Header(None, description="the ETag of the version this change applies
 # The grid upload's body, which FastAPI cannot infer from a raw request body: documented here, so /docs can send it.
 GRID_BODY = {"requestBody": {"required": True, "description": "the grid, row 0 the map's north (top) edge, values "
                              "in [0, 1], at most DRP_MAX_COSTMAP_CELLS (1,000,000) pixels; the grid must cover the "
-                             "map at `resolution` cells per pixel",
+                             "map at `resolution` cells per pixel. As image/png: 8- or 16-bit greyscale, 0 = no "
+                             "risk, white = 1; as application/octet-stream: a NumPy .npy file of a 2-D float array "
+                             "(no pickles); as application/json: {\"grid\": rows of numbers}, or the bare list of rows",
+                             # a Media Type Object has no description (OpenAPI 3.1): each format is described in its
+                             # schema, and the whole above
                              "content": {
-                                 "image/png": {"schema": {"type": "string", "format": "binary"},
-                                               "description": "8- or 16-bit greyscale: 0 = no risk, white = 1"},
-                                 "application/octet-stream": {"schema": {"type": "string", "format": "binary"},
-                                                              "description": "a NumPy .npy file of a 2-D float "
-                                                              "array (no pickles)"},
+                                 "image/png": {"schema": {"type": "string", "format": "binary",
+                                                          "description": "8- or 16-bit greyscale PNG"}},
+                                 "application/octet-stream": {"schema": {"type": "string", "format": "binary",
+                                                                         "description": "a NumPy .npy file"}},
                                  "application/json": {"schema": {
                                      "type": "object", "required": ["grid"], "properties": {"grid": {
                                          "type": "array", "description": "rows, the north edge first",
                                          "items": {"type": "array", "items": {"type": "number", "minimum": 0,
                                                                               "maximum": 1}}}}},
-                                     "example": {"grid": [[0.0, 0.2], [0.5, 1.0]]},
-                                     "description": "{\"grid\": rows of numbers}, or the bare list of rows"}}}}
+                                     "example": {"grid": [[0.0, 0.2], [0.5, 1.0]]}}}}}
 
 
 def _etag(response: Response, cm: Costmap) -> None:

@@ -96,3 +96,16 @@ def test_docs_and_redoc_need_no_outside_host(client: TestClient) -> None:
     redoc = client.get("/docs-assets/redoc.standalone.js")
     assert redoc.status_code == 200 and "cdn.redoc.ly" not in redoc.text and len(redoc.text) > 500_000
     assert "validatorUrl" in client.get("/docs").text  # Swagger UI asks no validator.swagger.io for a badge
+
+
+def test_the_document_validates_as_openapi_3_1(client: TestClient) -> None:
+    from openapi_spec_validator import OpenAPIV31SpecValidator
+
+    doc = client.get("/openapi.json").json()
+    assert doc["openapi"].startswith("3.1")
+    errors = [str(e).splitlines()[0] for e in OpenAPIV31SpecValidator(doc).iter_errors()]
+    assert errors == []
+    # and the validator is not blind: a media type with a description (the error this test first found) fails
+    put = doc["paths"]["/v1/costmaps/{costmap_id}"]["put"]
+    put["requestBody"]["content"]["image/png"]["description"] = "not allowed here"
+    assert list(OpenAPIV31SpecValidator(doc).iter_errors())
