@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import http.client
 import io
+import random
 import time
 from collections.abc import Iterator, Sequence
 from typing import Any, TypeVar
@@ -138,18 +139,45 @@ class _Base:
         self.retries = retries
         self.backoff = backoff
 
-    def _settle(self, attempt: int, response: httpx.Response | None,
-                error: Exception | None) -> float | httpx.Response:
-        """After one attempt: the delay before the next one (503 or a connection failure, while retries remain),
-        or the successful response; raises the transport error or the typed API error otherwise."""
-        retryable = error is not None or (response is not None and response.status_code == 503)
-        if retryable and attempt < self.retries:
-            return self.backoff * 2**attempt
+    def _settle(self, attempt: int, response: httpx.Response | None, error: Exception | None,
+                method: str = "GET") -> float | httpx.Response:
+        """After one attempt: the delay before the next one, or the successful response; raises the transport error
+        or the typed API error otherwise.
+
+        Retried, while retries remain: a 503 (the service did nothing: its store or its connection slots were
+        unavailable), after its ``Retry-After`` if that is longer than the backoff; and a transport error, but for
+        a method that is not idempotent (POST) only when the request never left (the connection was refused or
+        could not be made). A POST whose answer was lost (a read time-out, a dropped connection) may have taken
+        effect, so it is raised, never sent twice: a second plan stored, an episode stepped twice."""
+        if attempt < self.retries and response is not None and response.status_code == 503:
+            return max(self._backoff(attempt), _retry_after(response))
+        if attempt < self.retries and error is not None and (method.upper() in IDEMPOTENT or _never_sent(error)):
+            return self._backoff(attempt)
         if error is not None:
             raise error
         assert response is not None
         _raise_for(response)
         return response
+
+    def _backoff(self, attempt: int) -> float:
+        """Exponential, with full jitter (so that many clients refused together do not come back together)."""
+        return self.backoff * 2**attempt * (0.5 + random.random() / 2)
+
+
+IDEMPOTENT = frozenset({"GET", "HEAD", "OPTIONS", "PUT", "DELETE"})  # RFC 9110 §9.2.2
+
+
+def _never_sent(error: Exception) -> bool:
+    """A transport error raised before the request was written: the server cannot have acted on it."""
+    return isinstance(error, httpx.ConnectError | httpx.ConnectTimeout)
+
+
+def _retry_after(response: httpx.Response) -> float:
+    """The 503's Retry-After in seconds (delta-seconds form; a date or garbage counts as none), at most 60."""
+    try:
+        return min(max(float(response.headers.get("retry-after", "0")), 0.0), 60.0)
+    except ValueError:
+        return 0.0
 
 
 class PlannerClient(_Base):
@@ -180,9 +208,11 @@ class PlannerClient(_Base):
             try:
                 status, data = self._fast.post(path, body)
                 response = httpx.Response(status, content=data)
+            except ConnectionRefusedError as exc:  # nothing was sent: as httpx's ConnectError
+                error = httpx.ConnectError(f"{type(exc).__name__}: {exc}")
             except (OSError, http.client.HTTPException) as exc:
                 error = httpx.TransportError(f"{type(exc).__name__}: {exc}")
-            outcome = self._settle(attempt, response, error)
+            outcome = self._settle(attempt, response, error, "POST")
             if isinstance(outcome, httpx.Response):
                 return outcome
             time.sleep(outcome)
@@ -195,7 +225,7 @@ class PlannerClient(_Base):
                 response = self._http.request(method, path, **kw)
             except httpx.TransportError as exc:
                 error = exc
-            outcome = self._settle(attempt, response, error)
+            outcome = self._settle(attempt, response, error, method)
             if isinstance(outcome, httpx.Response):
                 return outcome
             time.sleep(outcome)
@@ -403,7 +433,7 @@ class AsyncPlannerClient(_Base):
                 response = await self._http.request(method, path, **kw)
             except httpx.TransportError as exc:
                 error = exc
-            outcome = self._settle(attempt, response, error)
+            outcome = self._settle(attempt, response, error, method)
             if isinstance(outcome, httpx.Response):
                 return outcome
             await asyncio.sleep(outcome)
