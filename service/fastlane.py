@@ -88,7 +88,7 @@ async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: b
         check_api_key(services.settings.api_key, header_values(headers, b"x-api-key"))
         check_content_encoding(headers)
         content_type = header_values(headers, b"content-type")
-        check_json_content_type(content_type[0] if content_type else None)
+        check_json_content_type(content_type[0] if content_type else None, bool(raw.strip()))
         return 200, await route.handler(services, m, raw), None
     except HttpError as exc:  # rendered as the app's error handler renders it, byte for byte
         return exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, exc.headers

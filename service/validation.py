@@ -69,9 +69,16 @@ def check_content_encoding(headers: Iterable[tuple[bytes, bytes]]) -> None:
                         "send the body uncompressed", "Content-Encoding")
 
 
-def check_json_content_type(content_type: str | None) -> None:
-    """No Content-Type is read as JSON (curl --data-binary, most clients); anything else must say JSON."""
-    if content_type and not _is_json(content_type):
+def check_json_content_type(content_type: str | None, has_body: bool = True) -> None:
+    """A JSON body must say so: ``Content-Type: application/json`` (or ``+json``), on both lanes. A body without
+    the header is refused too: a page on another site can send one with ``fetch(..., {mode: "no-cors"})`` (as
+    text/plain, or with no type), but cannot send application/json without the browser asking the service first
+    (CORS), which it does not answer. A request without a body needs no type."""
+    if content_type is None or not content_type.strip():
+        if has_body:
+            raise invalid("bad_content_type", "a JSON body needs Content-Type: application/json", "Content-Type")
+        return
+    if not _is_json(content_type):
         raise invalid("bad_content_type", f"content type {content_type!r} is not JSON: send application/json",
                       "Content-Type")
 
@@ -149,9 +156,13 @@ class JsonRoute(APIRoute):
         takes_json = self.body_field is not None
 
         async def route_handler(request: Request) -> Response:
+            wrapped = JsonRequest(request.scope, request.receive)
             if takes_json:
-                check_json_content_type(request.headers.get("content-type"))
-            return await handler(JsonRequest(request.scope, request.receive))
+                content_type = request.headers.get("content-type")
+                # the body is read here only when the type is missing (it is cached for the handler)
+                has_body = True if content_type else bool((await wrapped.body()).strip())
+                check_json_content_type(content_type, has_body)
+            return await handler(wrapped)
 
         return route_handler
 

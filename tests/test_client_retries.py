@@ -10,7 +10,6 @@ from clients import PlannerClient
 from clients.client import _Base
 
 
-
 def _client(handler, retries: int = 3) -> tuple[PlannerClient, list[httpx.Request]]:
     seen: list[httpx.Request] = []
 

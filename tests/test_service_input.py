@@ -546,3 +546,19 @@ def test_fast_lane_and_fastapi_routes_answer_every_body_alike(lanes: Lanes, req:
         assert fast.content == slow.content
     if fast.status_code >= 400:
         assert set(fast.json()["error"]) == {"code", "message", "field"}
+
+
+def test_a_json_body_must_say_so_on_both_lanes_and_a_bodiless_write_need_not(lanes: Lanes) -> None:
+    """What a page on another site can send without asking (fetch with mode no-cors: text/plain or no type) is
+    refused; application/json, which a browser sends cross-site only after CORS, is what a body must carry."""
+    plan = json.dumps(PLAN).encode()
+    step = json.dumps({"observation": lanes.obs}).encode()
+    for c in lanes.both:
+        for url, body in ((f"/v1/episodes/{lanes.eid}/step", step), ("/v1/plan", plan),
+                          ("/v1/episodes", json.dumps({"domain": "prisoner_escape", "plan_id": "0" * 32}).encode())):
+            for headers in ({**W}, {**W, "Content-Type": "text/plain"}, {**W, "Content-Type": ""}):
+                assert_error(c.post(url, content=body, headers=headers), 422, "bad_content_type", "Content-Type")
+        # no body, no type: a copy is still a copy
+        made = c.post(f"/v1/costmaps/{DEFAULT}/copy", headers=W)
+        assert made.status_code == 201, made.text
+        c.delete(f"/v1/costmaps/{made.json()['id']}", headers=W)
