@@ -27,7 +27,7 @@ from starlette.responses import JSONResponse
 from starlette.types import Receive, Scope, Send
 
 from .core import Services
-from .deps import check_api_key
+from .deps import check_api_key, check_same_origin
 from .episodes import answer_json
 from .errors import HttpError, body_too_large, error_body, invalid, store_unavailable
 from .schemas.episode import StepManyRequest, StepRequest
@@ -85,6 +85,9 @@ async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: b
     lanes run, so that they cannot disagree."""
     headers = list(headers)
     try:
+        site, origin, host = (next(iter(header_values(headers, n)), None) for n in (b"sec-fetch-site", b"origin",
+                                                                                      b"host"))
+        check_same_origin(site, origin, host)
         check_api_key(services.settings.api_key, header_values(headers, b"x-api-key"))
         check_content_encoding(headers)
         content_type = header_values(headers, b"content-type")

@@ -138,3 +138,58 @@ def test_the_console_draws_plans_resolves_conflicts_and_plays_episodes(tmp_path:
     # the only errors the browser logged: the one 412 the conflict was (Chromium logs every 4xx it fetched)
     assert [p for p in problems if "status of 412" not in p] == [], problems
     assert sum("status of 412" in p for p in problems) == 1
+
+
+ATTACK = """<!doctype html><title>elsewhere</title><script>
+(async () => {
+  const s = "%(server)s", eid = "%(eid)s", obs = JSON.stringify({observation: %(obs)s});
+  const tries = [
+    [s + "/v1/episodes/" + eid + "/step", obs],  // no-cors: sent as text/plain
+    [s + "/v1/costmaps/prisoner_escape-default/copy", null],
+    [s + "/v1/domains/prisoner_escape/reload", null],
+  ];
+  for (const [url, body] of tries)
+    for (let k = 0; k < 3; k++)
+      await fetch(url, {method: "POST", mode: "no-cors", body}).catch(() => null);
+  document.title = "done";
+})();
+</script>"""
+
+
+def test_a_page_on_another_origin_changes_nothing_without_a_key(tmp_path: Path, browser) -> None:
+    """The cross-site writes a probe made in Chromium (default mode, no DRP_API_KEY): a page served from another
+    port posts with fetch(..., {mode: "no-cors"}), which needs no CORS answer. None of it may take effect."""
+    import http.server
+    import threading
+
+    with running(tmp_path / "data") as server:
+        env = sim.make("prisoner_escape")
+        obs, _ = env.reset(seed=3)
+        plan = httpx.post(f"{server.url}/v1/plan", json={"domain": "prisoner_escape", "start": [2300, 2200],
+                                                          "hideouts": [[323, 1623]], "seed": 0}).json()
+        eid = httpx.post(f"{server.url}/v1/episodes", json={"domain": "prisoner_escape",
+                                                           "plan_id": plan["plan_id"]}).json()["episode_id"]
+        costmaps = {c["id"] for c in httpx.get(f"{server.url}/v1/costmaps").json()}
+        page_html = (ATTACK % {"server": server.url, "eid": eid, "obs": json.dumps(obs.tolist())}).encode()
+
+        class Page(http.server.BaseHTTPRequestHandler):
+            def do_GET(self) -> None:
+                self.send_response(200)
+                self.send_header("content-type", "text/html")
+                self.end_headers()
+                self.wfile.write(page_html)
+
+            def log_message(self, *args: object) -> None:
+                pass
+
+        elsewhere = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
+        threading.Thread(target=elsewhere.serve_forever, daemon=True).start()
+        try:
+            page = browser.new_page()
+            page.goto(f"http://127.0.0.1:{elsewhere.server_address[1]}/")
+            page.wait_for_function("() => document.title === 'done'", timeout=30_000)
+            page.close()
+        finally:
+            elsewhere.shutdown()
+        assert httpx.get(f"{server.url}/v1/episodes/{eid}").json()["steps"] == 0
+        assert {c["id"] for c in httpx.get(f"{server.url}/v1/costmaps").json()} == costmaps

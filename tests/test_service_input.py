@@ -562,3 +562,26 @@ def test_a_json_body_must_say_so_on_both_lanes_and_a_bodiless_write_need_not(lan
         made = c.post(f"/v1/costmaps/{DEFAULT}/copy", headers=W)
         assert made.status_code == 201, made.text
         c.delete(f"/v1/costmaps/{made.json()['id']}", headers=W)
+
+
+@pytest.mark.parametrize("sent", [{"Sec-Fetch-Site": "cross-site"}, {"Sec-Fetch-Site": "same-site"},
+                                  {"Origin": "http://evil.example"}, {"Origin": "null"}],
+                         ids=["cross-site", "same-site", "other-origin", "opaque"])
+def test_a_write_from_a_page_on_another_origin_is_refused_on_both_lanes(lanes: Lanes, sent: dict) -> None:
+    step = json.dumps({"observation": lanes.obs}).encode()
+    for c in lanes.both:
+        headers = {**W, "Content-Type": "application/json", **sent}
+        assert_error(c.post(f"/v1/episodes/{lanes.eid}/step", content=step, headers=headers), 403, "cross_origin",
+                     "Origin")
+        assert_error(c.post(f"/v1/costmaps/{DEFAULT}/copy", headers={**W, **sent}), 403, "cross_origin", "Origin")
+        assert_error(c.post("/v1/domains/prisoner_escape/reload", headers={**W, **sent}), 403, "cross_origin",
+                     "Origin")
+
+
+def test_a_write_from_the_same_origin_or_from_a_program_passes(lanes: Lanes) -> None:
+    for c in lanes.both:
+        for sent in ({}, {"Sec-Fetch-Site": "same-origin"}, {"Sec-Fetch-Site": "none"},
+                     {"Origin": "http://testserver"}):
+            made = c.post(f"/v1/costmaps/{DEFAULT}/copy", headers={**W, **sent})
+            assert made.status_code == 201, (sent, made.text)
+            c.delete(f"/v1/costmaps/{made.json()['id']}", headers=W)
