@@ -204,3 +204,19 @@ def test_the_harbour_world_is_playable_and_a_gymnasium_env() -> None:
     _, info = env.reset(seed=3)
     x, y = info["evader_position"]
     assert 40 <= x <= 260 and 40 <= y <= 220  # the spawn box in the open sea
+
+
+def test_a_world_file_takes_no_string_for_a_number_or_a_bool(tmp_path: Path) -> None:
+    """As the API refuses them: "120" is no number and "yes" no bool, each named with its line."""
+    path = write_world(tmp_path)
+    text = path.read_text().replace("horizon = 120", 'horizon = "120"').replace(
+        "[cameras]\n", '[cameras]\nat_start = "yes"\n')
+    path.write_text(text)
+    problems = {key: (line, msg) for key, line, msg in problems_of(path)}
+    assert set(problems) == {"horizon", "cameras.at_start"}
+    lines = text.splitlines()
+    assert lines[problems["horizon"][0] - 1] == 'horizon = "120"'
+    assert lines[problems["cameras.at_start"][0] - 1] == 'at_start = "yes"'
+    # while integers still read as floats and arrays as points
+    (tmp_path / "ok").mkdir()
+    assert load_world_file(write_world(tmp_path / "ok")).horizon == 120

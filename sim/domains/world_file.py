@@ -13,6 +13,7 @@ hideout no path reaches) are found by ``sim.world.checks`` before anything is tr
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import os
 import re
@@ -326,7 +327,9 @@ def parse_world(data: dict[str, Any], path: Path, text: str = "") -> DomainConfi
     if problems:
         raise WorldFileError(path, [(_dotted(loc), _line_of(lines, loc), msg) for loc, msg in problems])
     try:
-        w = WorldFile.model_validate(data)
+        # strict, through JSON: "350" is no number and "yes" no bool (as the API refuses them), while arrays still
+        # read as tuples and integers as floats
+        w = WorldFile.model_validate_json(json.dumps(data), strict=True)
     except ValidationError as exc:
         raise WorldFileError(path, [(_dotted(tuple(e["loc"])), _line_of(lines, tuple(e["loc"])), e["msg"])
                                     for e in exc.errors()]) from None
