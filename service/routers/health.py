@@ -33,8 +33,7 @@ async def readyz(response: Response, services: Services = Depends(get_services))
         response.status_code = 503
     status = "unavailable" if problem else "degraded" if problems else "ok"
     return Ready(ready=problem is None, status=status, models=sorted(services.served.domains),
-                 store="postgresql" if "postgres" in type(services.store).__name__.lower() else "sqlite",
-                 problems=problems)
+                 store=services.store.kind, problems=problems)
 
 
 @router.get("/metrics", response_class=Response,

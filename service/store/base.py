@@ -42,6 +42,7 @@ class Store(Protocol):
     # calls run in this process (tens of µs): the service makes them on the event loop; else each is a network
     # round trip, made from a worker thread
     in_process: bool
+    kind: str  # "sqlite" or "postgresql": what /readyz may say of the store (never where it lives)
 
     def check(self) -> str | None: ...  # None if the store answers now (one small read), else what is wrong
     def check_pages(self) -> str | None: ...  # None if every stored page reads back sound (slow: every page)

@@ -87,6 +87,7 @@ def redacted(url: str) -> str:
 
 class PostgresStore:
     in_process = False
+    kind = "postgresql"
 
     def __init__(self, url: str, pool_size: int = 4, synchronous_commit: bool = True) -> None:
         self.location = redacted(url)

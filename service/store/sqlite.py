@@ -103,6 +103,7 @@ EPISODE_STATE_COLUMNS = {"domain": "TEXT NOT NULL DEFAULT ''", "steps": "INTEGER
 class SqliteStore:
     errors: tuple[type[Exception], ...] = (sqlite3.DatabaseError,)
     in_process = True
+    kind = "sqlite"
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
