@@ -140,7 +140,7 @@ class _Base:
         self.backoff = backoff
 
     def _settle(self, attempt: int, response: httpx.Response | None, error: Exception | None,
-                method: str = "GET") -> float | httpx.Response:
+                method: str) -> float | httpx.Response:
         """After one attempt: the delay before the next one, or the successful response; raises the transport error
         or the typed API error otherwise.
 
