@@ -78,11 +78,13 @@ def blocked_pixels(geometry: PathGeometry, shape: tuple[int, int], resolution: f
                    extra: np.ndarray | None = None) -> np.ndarray:
     """Pixels a route may not enter: those whose centre lies within the validity clearance of an obstacle disc or of
     land (``PathGeometry.clearance``'s rules), widened by three quarters of a pixel so that a segment between free
-    pixel centres stays clear, plus ``extra`` (the impassable zones' pixels)."""
+    pixel centres stays clear, and by 1.5 cells more: validity measures to the land cells' squares and to a world
+    file's exact shapes, the distance field here to the cells' centres (``models.path_validity``). Plus ``extra``
+    (the impassable zones' pixels)."""
     rows, cols = shape
     xs = (np.arange(cols) + 0.5) * resolution
     ys = (rows - 1 - np.arange(rows) + 0.5) * resolution
-    margin = 0.75 * resolution
+    margin = 0.75 * resolution + 1.5
     blocked = np.zeros(shape, dtype=bool)
     for cx, cy in geometry.circles:
         blocked |= np.hypot(xs[None, :] - cx, ys[:, None] - cy) <= geometry.obstacle_clearance + margin

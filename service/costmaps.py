@@ -2,8 +2,9 @@
 resource behind ``/v1/costmaps`` (``Costmaps``: the per-worker cache, uploads, zones, the installed defaults).
 
 Effective map = max(base grid, rasterised active zones) (method.md §7). Scoring a path on it (method.md §6) is
-``models.path_scoring.path_costs``, the one the benchmarks use; here only impassable zones are checked: they invalidate
-any candidate with a dense point inside. Which "costmap" module is which: ``docs/architecture.md``.
+``models.path_scoring.path_costs``, the one the benchmarks use; here only impassable zones are checked: they
+invalidate any candidate that touches or enters one, by exact geometry (``models.path_validity``). Which "costmap"
+module is which: ``docs/architecture.md``.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 from starlette.concurrency import run_in_threadpool
 
 from models.costmap_planner import pixel_of
-from models.path_scoring import path_pixels
+from models.path_validity import OFF, Obstacles
 
 from .batching import MicroBatcher
 from .byte_cache import ByteBoundedCache
@@ -40,18 +41,33 @@ def default_costmap_id(domain: str) -> str:
     return f"{domain}-default"
 
 
-def zone_mask(zone: Zone, rows: int, cols: int, resolution: float) -> np.ndarray:
-    """Pixels whose centre lies inside the zone (world cells, y up)."""
+def zone_mask(zone: Zone, rows: int, cols: int, resolution: float, grow: float = 0.0) -> np.ndarray:
+    """Pixels whose centre lies inside the zone (world cells, y up); with ``grow`` (cells), every pixel that the
+    zone widened by ``grow`` reaches, edges included (what a route on pixel centres must keep off)."""
     xs = (np.arange(cols) + 0.5) * resolution
     ys = (rows - 1 - np.arange(rows) + 0.5) * resolution
     if zone.shape == "circle":
         assert zone.center is not None and zone.radius is not None
-        return np.hypot(xs[None, :] - zone.center[0], ys[:, None] - zone.center[1]) <= zone.radius
+        return np.hypot(xs[None, :] - zone.center[0], ys[:, None] - zone.center[1]) <= zone.radius + grow
     assert zone.points is not None
     pts = np.array([(x / resolution, rows - y / resolution) for x, y in zone.points], dtype=np.float64)
     mask = np.zeros((rows, cols), dtype=np.uint8)
-    cv2.fillPoly(mask, [np.rint(pts * 16).astype(np.int32).reshape(-1, 1, 2)], 1, shift=4)
+    ring = [np.rint(pts * 16).astype(np.int32).reshape(-1, 1, 2)]
+    cv2.fillPoly(mask, ring, 1, shift=4)
+    if grow > 0:  # the outline too (a polygon thinner than a pixel has no pixel centre inside), then widened
+        cv2.polylines(mask, ring, True, 1, thickness=1, shift=4)
+        k = 2 * math.ceil(grow / resolution) + 1
+        mask = cv2.dilate(mask, np.ones((k, k), np.uint8))
     return mask.astype(bool)
+
+
+def zone_obstacles(width: float, height: float, zones: list[Zone]) -> Obstacles:
+    """Zones as exact shapes with no keep-out (touching one is crossing it): what ``blocked_by`` checks."""
+    discs = [(*z.center, z.radius, 0.0) for z in zones if z.shape == "circle"]  # type: ignore[misc]
+    polygons = [(z.points, 0.0) for z in zones if z.shape == "polygon"]
+    return Obstacles.of(width, height, discs, polygons,  # type: ignore[arg-type]
+                        disc_labels=[z.id for z in zones if z.shape == "circle"],
+                        polygon_labels=[z.id for z in zones if z.shape == "polygon"])
 
 
 def active_zones(zones: list[Zone], now: datetime | None = None) -> list[Zone]:
@@ -73,15 +89,13 @@ def effective_grid(cm: Costmap, now: datetime | None = None) -> tuple[np.ndarray
     return grid, live
 
 
-def blocked_by(paths: np.ndarray, shape: tuple[int, int], resolution: float, hard: list[Zone]) -> np.ndarray:
-    """Per path: does a dense point fall in an impassable zone. (The cost itself is ``models.path_scoring.path_costs``,
-    the scoring the benchmark and the costmap study use too.)"""
-    blocked = np.zeros(len(paths), dtype=bool)
-    if hard:
-        row, col, _ = path_pixels(paths, shape, resolution)
-        for z in hard:
-            blocked |= zone_mask(z, *shape, resolution)[row, col].any(axis=1)
-    return blocked
+def blocked_by(paths: np.ndarray, width: float, height: float, hard: list[Zone]) -> np.ndarray:
+    """Per path: does it touch or enter one of the zones ``hard`` (the impassable ones, where it is a check),
+    exactly (segment against disc or polygon). (The cost itself is ``models.path_scoring.path_costs``, the scoring the benchmark and the costmap study use too.)"""
+    if not hard:
+        return np.zeros(len(paths), dtype=bool)
+    margin, kind, _ = zone_obstacles(width, height, hard).segment_margins(paths)
+    return ((margin <= 0) & (kind != OFF)).any(axis=1)  # off the map is the domain's rule to report, not a zone's
 
 
 def zones_cut(start: np.ndarray, hideouts: np.ndarray, hard: list[Zone], obstacles: np.ndarray,

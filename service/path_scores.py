@@ -3,17 +3,17 @@ first violation, the cost of each segment and the zones it crosses."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from models.diffusion.geometry import dense_weights, densify
+from models.diffusion.geometry import dense_weights
 from models.path_scoring import path_costs, path_pixels
+from models.path_validity import OFF, Obstacles, disc_inside_length, polygon_inside_length
 
-from .costmaps import Costmaps, default_costmap_id, zone_mask
+from .costmaps import Costmaps, blocked_by, default_costmap_id, zone_obstacles
 from .errors import invalid
+from .schemas.costmap import Zone
 from .schemas.path import PathScore, PathScoreRequest, Violation, ZoneCrossing
-from .served_models import ServedDomain, ServedModels
+from .served_models import ServedModels
 
 FAR_OFF_MAPS = 100  # [O] how far off the map a scored waypoint may lie, in map lengths
 
@@ -41,32 +41,48 @@ class PathScores:
         values = np.ascontiguousarray(grid, dtype=np.float64)[row[0], col[0]]
         seg_of_point = dense_weights(path.shape[1])[0]  # each dense point's segment
         segment_costs = [float(values[seg_of_point == s].sum() * length[0]) for s in range(path.shape[1] - 1)]
-        dense = densify(path)[0]
-        masks = {z.id: zone_mask(z, *grid.shape, cm.resolution)[row[0], col[0]] for z in live}
-        step = np.hypot(*np.diff(dense, axis=0).T)  # the length between dense point j and j + 1
-        zones = [ZoneCrossing(zone=z.id, impassable=z.impassable,
-                              length=float((step * (masks[z.id][1:] | masks[z.id][:-1])).sum()))
-                 for z in live if masks[z.id].any()]
-        violation = first_violation(dom, dense, seg_of_point, live, masks)
+        w, h = dom.config.width, dom.config.height
+        zones = [ZoneCrossing(zone=z.id, impassable=z.impassable, length=inside_length(path[0], z))
+                 for z in live if blocked_by(path, w, h, [z])[0]]  # touching counts
+        violation = first_violation(dom.planner.geometry.obstacles, zone_obstacles(w, h, [z for z in live
+                                                                                       if z.impassable]), path[0])
         return PathScore(valid=violation is None, violation=violation, length=float(length[0]), cost=float(cost[0]),
                          expected_detections=dom.expected(cm.source, live, float(cost[0])),
                          segment_costs=segment_costs, zones=zones, costmap_id=cm.id, costmap_version=cm.version)
 
 
-def first_violation(dom: ServedDomain, dense: np.ndarray, seg_of_point: np.ndarray, live: list,
-                    masks: dict) -> Violation | None:
-    """The first violation along the dense points (None: valid): off the map, in an obstacle, in an impassable
-    zone (the plans' rules: the domain's obstacle clearance and land, and the live impassable zones)."""
-    cfg, world, g = dom.config, dom.world, dom.planner.geometry
-    hard = [z for z in live if z.impassable]
-    for j, (x, y) in enumerate(dense):
-        at, seg = (float(x), float(y)), int(seg_of_point[j])
-        if not (0 <= x <= cfg.width - 1 and 0 <= y <= cfg.height - 1):
-            return Violation(kind="off_map", segment=seg, at=at)
-        near_circle = any(math.hypot(x - cx, y - cy) <= g.obstacle_clearance for cx, cy in g.circles)
-        if near_circle or (world.land is not None and world.land[int(x), int(y)]):
-            return Violation(kind="obstacle", segment=seg, at=at)
-        for z in hard:
-            if masks[z.id][j]:
-                return Violation(kind="impassable_zone", segment=seg, at=at, zone=z.id)
+def inside_length(path: np.ndarray, zone: Zone) -> float:
+    """Cells of the path inside a zone, exactly."""
+    a, b = path[:-1], path[1:]
+    if zone.shape == "circle":
+        return float(sum(disc_inside_length(p, q, zone.center, zone.radius) for p, q in zip(a, b, strict=True)))
+    verts = np.asarray(zone.points, dtype=np.float64)
+    return float(sum(polygon_inside_length(p, q, verts) for p, q in zip(a, b, strict=True)))
+
+
+def first_violation(obstacles: Obstacles, zones: Obstacles, path: np.ndarray) -> Violation | None:
+    """The first violation along the path (None: valid), by the plans' own exact rule (``models.path_validity``):
+    off the map, within an obstacle's keep-out (the domain's obstacle clearance, land), or touching an impassable
+    zone. ``at`` is the first point of the offending segment, to a quarter of a cell, where the rule breaks."""
+    points = path[None]
+    if len(path) == 1:
+        points = np.repeat(points, 2, axis=1)
+    world, world_kind, _ = obstacles.segment_margins(points)
+    zone, zone_kind, zone_which = zones.segment_margins(points)
+    for seg in range(world.shape[1]):
+        a, b = points[0, seg], points[0, seg + 1]
+        if world_kind[0, seg] == OFF:
+            inside = (a >= 0).all() and a[0] <= obstacles.width - 1 and a[1] <= obstacles.height - 1
+            at = b if inside else a
+            return Violation(kind="off_map", segment=seg, at=(float(at[0]), float(at[1])))
+        for shapes, margin, what in ((obstacles, world, "obstacle"), (zones, zone, "impassable_zone")):
+            if margin[0, seg] > 0:
+                continue
+            n = int(np.clip(np.ceil(np.hypot(*(b - a)) / 0.25), 2, 4096))
+            probe = np.linspace(a, b, n)
+            m = shapes.segment_margins(np.repeat(probe[:, None], 2, axis=1))[0][:, 0]
+            hit = np.flatnonzero(m <= 0)
+            at = probe[hit[0] if hit.size else int(np.argmin(m))]
+            name = zones.label(int(zone_kind[0, seg]), int(zone_which[0, seg])) if what == "impassable_zone" else None
+            return Violation(kind=what, segment=seg, at=(float(at[0]), float(at[1])), zone=name)
     return None

@@ -136,6 +136,11 @@ class PlanResult:
 # ~270 kB each), for the last 8 grids: a domain's hideout candidates all fit, requests to new points age out.
 ROUTE_CACHE_BYTES = 8 * 2**20
 
+# [O] The classical planner's routes run between pixel centres: they keep off every pixel an impassable zone widened
+# by 1.5 pixels reaches, so that a straight run between two free centres (at most a pixel's diagonal from both) clears
+# the zone; the exact check (``blocked_by``) still has the last word.
+ROUTE_ZONE_MARGIN = 1.5
+
 # [O] A stored plan keeps its 16 best-ranked paths for the costmap image (about 2 kB of JSON a plan): enough to
 # show what the choice was made among, without storing all of up to 200 samples.
 DRAWN_PATHS = 16
@@ -168,7 +173,8 @@ class Planning:
         if hit is None or hit[0] is not job.grid:
             blocked = job.dom.route_blocked(job.grid.shape, job.resolution).copy()
             for z in job.hard:
-                blocked |= zone_mask(z, *job.grid.shape, job.resolution)
+                blocked |= zone_mask(z, *job.grid.shape, job.resolution,
+                                     grow=ROUTE_ZONE_MARGIN * job.resolution)
             hit = (job.grid, blocked, ByteBoundedCache[Any](ROUTE_CACHE_BYTES))
             self._routes[key] = hit
             while len(self._routes) > 8:
@@ -200,12 +206,13 @@ class Planning:
         ranked, records = [], []
         for k, (job, classical) in enumerate(zip(jobs, routes, strict=True)):
             smp, (cost, length) = samples[k], scores[k]
-            ok = smp.valid & ~blocked_by(smp.paths, job.grid.shape, job.resolution, job.hard)
+            ok = smp.valid & ~blocked_by(smp.paths, job.dom.config.width, job.dom.config.height, job.hard)
             order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
             reason = job.outside
             if reason is None and classical is not None:
                 route, fallback = classical
-                usable = fallback.valid & ~blocked_by(fallback.paths, job.grid.shape, job.resolution, job.hard)
+                usable = fallback.valid & ~blocked_by(fallback.paths, job.dom.config.width, job.dom.config.height,
+                                                      job.hard)
                 best = order[0]
                 reason = ("no sampled path was valid" if usable.any() else None) if not ok[best] else shortfall(
                     smp.paths[best], int(smp.hideout_index[best]), route, usable, job.grid, job.resolution)
@@ -353,7 +360,7 @@ class Planning:
         rest = np.concatenate([start[None], wps[k:]])[None]
         cost, length = path_costs(rest, grid, resolution)
         ok = bool(dom.planner.geometry.clearance(rest)[0] > 0 and
-                  not blocked_by(rest, grid.shape, resolution, hard)[0])
+                  not blocked_by(rest, dom.config.width, dom.config.height, hard)[0])
         return Replanned(plan_id=old.plan_id, costmap_version=old.costmap_version,
                          remaining=[(float(x), float(y)) for x, y in rest[0]],
                          remaining_cost=float(cost[0]) if ok else None, remaining_length=float(length[0]),

@@ -164,13 +164,13 @@ class ServedDomain:
         if not (0 <= x <= cfg.width - 1 and 0 <= y <= cfg.height - 1):
             raise invalid("off_map", f"{field_name} ({x:g}, {y:g}) lies outside the {cfg.width} x {cfg.height} map "
                           f"(cells 0..{cfg.width - 1}, 0..{cfg.height - 1})", field_name)
-        g = self.planner.geometry
-        for cx, cy in g.circles:
-            if math.hypot(x - cx, y - cy) <= g.obstacle_clearance:
-                raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) lies within {g.obstacle_clearance:g} "
-                              f"cells of the obstacle at ({cx:g}, {cy:g})", field_name)
-        if self.world.land is not None and self.world.land[int(round(x)), int(round(y))]:
-            raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) is inside an obstacle (or on land)", field_name)
+        obstacles = self.planner.geometry.obstacles  # the paths' own rule (models.path_validity)
+        margin, kind, which = obstacles.point_margin((x, y))
+        if margin <= 0:
+            keep = obstacles.keep_out(kind, which)
+            raise invalid("in_obstacle", f"{field_name} ({x:g}, {y:g}) lies within {keep:g} cells of "
+                          f"{obstacles.label(kind, which)} (every path keeps more than {keep:g} cells from it)",
+                          field_name)
         return np.array([x, y])
 
 

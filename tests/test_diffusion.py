@@ -13,7 +13,7 @@ import torch
 import models
 from models.checkpoint import CHECKPOINT_DIR, CheckpointError, save_checkpoint, sha256_file
 from models.dataset import build, downsample, load_dataset
-from models.diffusion.geometry import PathGeometry, densify
+from models.diffusion.geometry import PathGeometry
 from models.diffusion.network import DenoiserConfig, PathDenoiser
 from models.diffusion.planner import DiffusionPlanner
 from models.diffusion.schedule import DiffusionScheduler, SchedulerConfig, cosine_alphas_cumprod
@@ -260,17 +260,6 @@ def test_scripted_denoiser_is_the_eager_one_bit_for_bit() -> None:
         model.inp_x.weight.add_(1.0)  # shared parameters: an update shows in the graph
         x, t, cond = torch.randn(20, 10, 2), torch.zeros(1, dtype=torch.long), torch.randn(1, 8)
         assert torch.equal(graph(x, t, cond, None), model(x, t, cond, None))
-
-
-def test_clearance_kernel_matches_the_dense_formula(geometry: PathGeometry) -> None:
-    rng = np.random.default_rng(1)
-    paths = rng.uniform(-100, 2500, size=(400, 10, 2))
-    margin = geometry.clearance(paths)
-    dense = densify(paths)
-    inside = ((dense >= 0) & (dense <= 2427)).all(axis=(1, 2))
-    expected = np.where(inside, np.hypot(dense[..., 0] - M[0], dense[..., 1] - M[1]).min(axis=1) - 140.0, -np.inf)
-    np.testing.assert_array_equal(margin, expected)
-    assert inside.any() and (~inside).any() and (margin[inside] > 0).any() and (margin[inside] < 0).any()
 
 
 def test_repair_skips_only_segments_that_cannot_ask_to_move(geometry: PathGeometry) -> None:

@@ -1,9 +1,11 @@
 """Path geometry of a domain for the diffusion planner: normalisation, inpainting, constraints and validity.
 
 A path is W waypoints (x, y) in cells; the model works in [-1, 1] per axis (v / size * 2 - 1). Validity
-(method.md §2, narco_interdiction.md §3.7): densify to 100 points uniform in waypoint index; every dense point must
-lie on the map, more than ``obstacle_clearance`` (140) from every circle obstacle and, with land, more than
-``land_clearance`` (20) from land; and the endpoints must be the start and the target.
+(method.md §2, narco_interdiction.md §3.7) keeps every point of the path on the map, more than
+``obstacle_clearance`` (140) from every circle obstacle and, with land or a world file's obstacles, more than
+``land_clearance`` (20) from them; and the endpoints must be the start and the target. The method checks 100 dense
+points; we check every point of every segment, exactly (``models.path_validity``, the rule every path the service
+returns or scores passes), so that a thin obstacle between two dense points is never crossed.
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from numba import njit
 
 from sim.domains import DomainConfig
 from sim.world import World
+
+from ..path_validity import LandCells, Obstacles
 
 DENSE_POINTS = 100
 _NO_LAND = np.zeros((1, 1), dtype=np.float32)
@@ -208,39 +212,6 @@ def _project(x, upper, centres, scale, radius, land_distance, use_land, half_siz
         _project_land(x, land_distance, half_size, land_target, upper64)
 
 
-@njit(cache=True, nogil=True)
-def _clearance(paths, idx, frac, circles, obstacle_clearance, land, land_clearance, use_land, width, height):
-    """``PathGeometry.clearance`` without materialising the (N, 100, 2) dense points: the same interpolation, the
-    same distance (hypot) and the same minimum, point by point."""
-    n, n_c = paths.shape[0], circles.shape[0]
-    out = np.empty(n)
-    nearest = np.empty(n_c)  # per circle, the closest dense point's distance
-    nx, ny = land.shape
-    for b in range(n):
-        nearest[:] = np.inf
-        worst_land = np.inf
-        inside = True
-        for j in range(idx.shape[0]):
-            i, f = idx[j], frac[j]
-            px = paths[b, i, 0] * (1 - f) + paths[b, i + 1, 0] * f
-            py = paths[b, i, 1] * (1 - f) + paths[b, i + 1, 1] * f
-            for c in range(n_c):
-                nearest[c] = min(nearest[c], np.hypot(px - circles[c, 0], py - circles[c, 1]))
-            if not (0 <= px <= width - 1 and 0 <= py <= height - 1):
-                inside = False
-            if use_land:
-                xi = min(max(int(np.rint(px)), 0), nx - 1)
-                yi = min(max(int(np.rint(py)), 0), ny - 1)
-                worst_land = min(worst_land, land[xi, yi])
-        margin = np.inf
-        for c in range(n_c):
-            margin = min(margin, nearest[c] - obstacle_clearance)
-        if use_land:  # in the field's float32, as numpy computes it
-            margin = min(margin, np.float64(np.float32(worst_land) - np.float32(land_clearance)))
-        out[b] = margin if inside else -np.inf
-    return out
-
-
 @dataclass
 class PathGeometry:
     width: float
@@ -252,6 +223,9 @@ class PathGeometry:
     land_clearance: float
     land_projection: float
     snap_radius: float = 0.1  # normalised: waypoints this close to the target are snapped onto it
+    # A world file's obstacle discs (x, y, r) and polygons, kept clear by ``land_clearance`` as its raster is
+    shape_discs: tuple[tuple[float, float, float], ...] = ()
+    shape_polygons: tuple[tuple[tuple[float, float], ...], ...] = ()
 
     @classmethod
     def for_domain(cls, cfg: DomainConfig, world: World) -> PathGeometry:
@@ -260,7 +234,24 @@ class PathGeometry:
         # be reached by a mover that slides along the tangent there (found with a served episode stuck at 151 cells).
         projection = max((c.deflect_outer for c in cfg.circles), default=150.0) + 5.0
         return cls(float(cfg.width), float(cfg.height), circles, 140.0, projection, world.signed_land_distance, 20.0,
-                   40.0)
+                   40.0, shape_discs=tuple(cfg.obstacles.circles), shape_polygons=tuple(cfg.obstacles.polygons))
+
+    @functools.cached_property
+    def obstacles(self) -> Obstacles:
+        """What validity keeps clear of, exactly (``models.path_validity``): the circle obstacles (keep-out
+        ``obstacle_clearance`` from the centre), the world file's discs and polygons and the land raster (keep-out
+        ``land_clearance``)."""
+        k = self.land_clearance
+        discs = [(x, y, 0.0, self.obstacle_clearance) for x, y in self.circles]
+        discs += [(x, y, r, k) for x, y, r in self.shape_discs]
+        labels = [f"the obstacle at ({x:g}, {y:g})" for x, y in self.circles]
+        labels += [f"the obstacle disc at ({x:g}, {y:g})" for x, y, _ in self.shape_discs]
+        land = None
+        if self.land_distance is not None:
+            on_land = self.land_distance <= 0  # signed: negative (or 0) on land
+            land = LandCells.of(on_land, np.maximum(self.land_distance, 0.0).astype(np.float32), k)
+        return Obstacles.of(self.width, self.height, discs, [(p, k) for p in self.shape_polygons], land, labels,
+                            [f"obstacle polygon {i}" for i in range(len(self.shape_polygons))])
 
     @property
     def scale(self) -> np.ndarray:
@@ -321,11 +312,9 @@ class PathGeometry:
 
     # ------------------------------------------------------------------ validity (numpy, cells)
     def clearance(self, paths: np.ndarray) -> np.ndarray:
-        """Per path: the smallest margin (cells) by which a dense point clears a constraint (negative = violated)."""
-        paths = np.ascontiguousarray(paths, dtype=np.float64)
-        i, f = dense_weights(paths.shape[1])
-        return _clearance(paths, i, f, self.circles, self.obstacle_clearance, self._land, self.land_clearance,
-                          self.land_distance is not None, self.width, self.height)
+        """Per path: the smallest margin (cells) by which the path clears a constraint (> 0: valid; exact below
+        ``models.path_validity.EXACT_BELOW``, -inf off the map)."""
+        return self.obstacles.clearance(paths)
 
     def valid(self, paths: np.ndarray, start: np.ndarray, targets: np.ndarray) -> np.ndarray:
         ends = (np.abs(paths[:, 0] - start).max(axis=1) <= 0.5) & (np.abs(paths[:, -1] - targets).max(axis=1) <= 0.5)
