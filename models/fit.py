@@ -42,7 +42,7 @@ from tqdm import tqdm
 from sim.domains import BUNDLE_WORLD, DomainConfig, WorldFileError, load_world
 from sim.domains.world_file import read_world_data
 from sim.world import get_world
-from sim.world.checks import world_problems
+from sim.world.checks import checked_world, world_problems
 
 from .checkpoint import sha256_file
 
@@ -360,6 +360,7 @@ def main(argv: list[str] | None = None) -> int:
     plan = Plan(**{f.name: getattr(a, f.name) for f in dataclasses.fields(Plan)})
     budget_s = a.budget_minutes * 60
     try:
+        checked_world(a.world)  # every problem named in the user's own file, before anything is written to --out
         world_sha = copy_world(a.world, a.out)
         config = load_world(a.out)  # registered under its name, with the bundle as the home of its checkpoints
     except WorldFileError as exc:

@@ -206,8 +206,8 @@ def _land_distance(ax, ay, bx, by, land, distance, starts, cells, reach):
 @njit(cache=True, nogil=True)
 def _margins(paths, width, height, discs, verts, rings, ring_keep, ring_box, land, distance, starts, cells, land_keep,
              use_land, margin, kind, which):
-    """Per path and segment: the margin (distance minus keep-out minus ``TOUCHING``; at most ``EXACT_BELOW``), what it is against
-    (``kind``) and which shape (``which``: the disc, the polygon, or -1 for land or the map's edge)."""
+    """Per path and segment: the margin (distance minus keep-out minus ``TOUCHING``; at most ``EXACT_BELOW``), what
+    it is against (``kind``) and which shape (``which``: the disc, the polygon, or -1 for land or the map's edge)."""
     n, w = paths.shape[0], paths.shape[1]
     for b in range(n):
         for i in range(w - 1):
@@ -231,8 +231,8 @@ def _margins(paths, width, height, discs, verts, rings, ring_keep, ring_box, lan
                 if got < m:
                     m, k, s = got, POLYGON, p
             if use_land:
-                got = (_land_distance(ax, ay, bx, by, land, distance, starts, cells, land_keep + EXACT_BELOW) - land_keep
-                       - TOUCHING)
+                reach = land_keep + EXACT_BELOW
+                got = _land_distance(ax, ay, bx, by, land, distance, starts, cells, reach) - land_keep - TOUCHING
                 if got < m:
                     m, k, s = got, LAND, -1
             margin[b, i], kind[b, i], which[b, i] = m, k, s

@@ -91,7 +91,8 @@ def effective_grid(cm: Costmap, now: datetime | None = None) -> tuple[np.ndarray
 
 def blocked_by(paths: np.ndarray, width: float, height: float, hard: list[Zone]) -> np.ndarray:
     """Per path: does it touch or enter one of the zones ``hard`` (the impassable ones, where it is a check),
-    exactly (segment against disc or polygon). (The cost itself is ``models.path_scoring.path_costs``, the scoring the benchmark and the costmap study use too.)"""
+    exactly (segment against disc or polygon). (The cost itself is ``models.path_scoring.path_costs``, the scoring
+    the benchmark and the costmap study use too.)"""
     if not hard:
         return np.zeros(len(paths), dtype=bool)
     margin, kind, _ = zone_obstacles(width, height, hard).segment_margins(paths)

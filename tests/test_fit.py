@@ -57,8 +57,20 @@ def test_a_bad_world_stops_before_any_training(tmp_path: Path, capsys: pytest.Ca
     world = write_world(tmp_path, known="[[160, 100]]")  # inside the wall
     assert fit.main([str(world), "--out", str(tmp_path / "b"), *TINY_FIT]) == 2
     err = capsys.readouterr().err
-    assert "hideouts.known[0]" in err and "inside an obstacle" in err
-    assert not (tmp_path / "b" / "data").exists()
+    line = next(n for n, t in enumerate(world.read_text().splitlines(), 1) if t.startswith("known = [[160, 100]]"))
+    assert f"{world}:{line}: hideouts.known[0]" in err and "inside an obstacle" in err  # the user's file and line
+    assert not (tmp_path / "b").exists()  # a refused fit leaves nothing in --out
+
+
+def test_a_raster_that_does_not_read_is_named_with_its_key_and_line(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    world = write_world(tmp_path, visibility='kind = "raster"\nfile = "vis.png"')
+    (tmp_path / "vis.png").write_bytes(b"not a png")
+    assert fit.main([str(world), "--out", str(tmp_path / "b"), *TINY_FIT]) == 2
+    err = capsys.readouterr().err
+    line = world.read_text().splitlines().index('file = "vis.png"') + 1
+    assert f"{world}:{line}: visibility.file: cannot read" in err and "Traceback" not in err
+    assert not (tmp_path / "b").exists()
 
 
 def test_the_service_serves_the_fitted_bundle(bundle: Path, tmp_path: Path) -> None:

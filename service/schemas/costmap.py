@@ -8,6 +8,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 
+from shapes import self_crossing
+
 from .types import (
     MAX_POLYGON_VERTICES,
     MAX_ZONES,
@@ -79,6 +81,9 @@ class ZoneIn(RequestModel):
             return v
         if info.data.get("shape") == "circle":
             raise ValueError("a circle has no 'points' (it has 'center' and 'radius')")
+        crossing = self_crossing(v)
+        if crossing is not None:  # before the area: a symmetric bow-tie's signed area is 0 too
+            raise ValueError(crossing.describe())
         if len(v) >= 3:
             twice_area = sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(v, v[1:] + v[:1], strict=True))
             if abs(twice_area) < 1e-9:  # every vertex on one line: a zone that covers nothing

@@ -22,7 +22,9 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator, model_validator
+
+from shapes import self_crossing
 
 from .config import (
     Camera,
@@ -82,6 +84,12 @@ class Visibility(_Strict):
         return self
 
 
+def _refuse_crossing(polygon: list[tuple[float, float]], where: str) -> None:
+    crossing = self_crossing(polygon)
+    if crossing is not None:
+        raise ValueError(where + crossing.describe())
+
+
 class Disc(_Strict):
     center: Point
     radius: Positive
@@ -96,6 +104,13 @@ class Obstacles(_Strict):
     # The reference's mountain: movers slide around its radii, its plus-shaped mask is blocked, its centre is in the
     # observation. For Prisoner Escape; new worlds want ``circles``.
     deflecting_circles: list[CircleObstacle] = Field(default_factory=list)
+
+    @field_validator("polygons")
+    @classmethod
+    def _simple(cls, polygons: list[list[tuple[float, float]]]) -> list[list[tuple[float, float]]]:
+        for k, polygon in enumerate(polygons):
+            _refuse_crossing(polygon, f"polygon {k}: ")
+        return polygons
 
 
 class Cameras(_Strict):
@@ -129,6 +144,13 @@ class Spawn(_Strict):
 
     box: tuple[int, int, int, int] | None = None
     polygon: Annotated[list[Point], Field(min_length=3)] | None = None
+
+    @field_validator("polygon")
+    @classmethod
+    def _simple(cls, polygon: list[tuple[float, float]] | None) -> list[tuple[float, float]] | None:
+        if polygon is not None:
+            _refuse_crossing(polygon, "")
+        return polygon
 
     @model_validator(mode="after")
     def _one(self) -> Spawn:
@@ -245,6 +267,15 @@ def _line_of(lines: dict[tuple[str | int, ...], int], loc: tuple[str | int, ...]
         if loc[:end] in lines:
             return lines[loc[:end]]
     return None
+
+
+def key_line(path: str | Path, key: str) -> int | None:
+    """The line of a world file where ``key`` (``a.b[3].c``) or the nearest table above it is written."""
+    try:
+        text = Path(path).read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return None
+    return _line_of(_key_lines(text), _loc(key))
 
 
 def _dotted(loc: tuple[str | int, ...]) -> str:

@@ -7,14 +7,33 @@ does not discover it an hour later as an RRT* that never finds a path.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 
 from ..domains.config import DomainConfig
+from ..domains.world_file import WorldFileError, key_line, load_world_file
 from . import World, build_world
+from .terrain import RasterError
 
 # RRT* (models.dataset, the scripted baselines) keeps this far from obstacles; a route must exist at that clearance.
 PLANNER_CLEARANCE = 20.0
+
+
+def checked_world(path: str | Path) -> tuple[DomainConfig, World]:
+    """A world file read, built and checked, or a ``WorldFileError`` that names every problem's key and its line in
+    this file: its values, its rasters (unreadable, of the wrong shape or range), and what ``world_problems`` finds.
+    Nothing is written anywhere, so a caller can check before it creates a thing."""
+    cfg = load_world_file(Path(path))
+    try:
+        world = build_world(cfg)
+    except RasterError as exc:
+        raise WorldFileError(path, [(exc.field, key_line(path, exc.field), exc.message)]) from None
+    problems = world_problems(cfg, world)
+    if problems:
+        raise WorldFileError(path, [(k, key_line(path, k), m) for k, m in problems])
+    return cfg, world
 
 
 def world_problems(cfg: DomainConfig, world: World | None = None) -> list[tuple[str, str]]:

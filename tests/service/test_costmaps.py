@@ -271,3 +271,13 @@ def test_pixels_kept_per_upload_resolution_stay_within_their_budget(client: Test
     assert dom._obstacles.nbytes <= PIXEL_CACHE_BYTES and dom._blocked.nbytes <= PIXEL_CACHE_BYTES
     assert 0 < len(dom._obstacles) < 24
     assert np.array_equal(dom.obstacle_pixels(shape, 1.2), first)  # computed again after it went: the same pixels
+
+
+def test_a_bow_tie_zone_is_refused_naming_where_it_crosses(client: TestClient) -> None:
+    for points, message in (([[0, 0], [100, 100], [100, 0], [0, 100]], "vertex 0 meets the edge from vertex 2 at "
+                                                                          "(50, 50)"),
+                            ([[0, 0], [100, 0], [100, 100], [50, 0], [0, 100]], "at (50, 0)")):
+        r = client.post(f"/v1/costmaps/{DEFAULT}/zones", json={"shape": "polygon", "points": points})
+        assert r.status_code == 422 and r.json()["error"]["field"] == "points"
+        assert "crosses itself" in r.json()["error"]["message"] and message in r.json()["error"]["message"]
+    assert client.get(f"/v1/costmaps/{DEFAULT}").json()["zones"] == []
