@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: serve demo test test-all lint bench bench-service table1 table2 fit train-all clean
+.PHONY: serve demo test test-all system-packages lint bench bench-service table1 table2 fit train-all clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -20,12 +20,16 @@ serve: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m sim run --domain prisoner_escape --policy straight --episodes 5 --render out/demo
 
-test: $(STAMP)
+# The Debian packages the tests use (deploy/system_packages.sh: installed when missing, as root; else named).
+system-packages:
+	bash deploy/system_packages.sh
+
+test: $(STAMP) system-packages
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q -n 2
 
 # Also the tests marked slow (pyproject.toml): seconds-long runs of every builder and trainer, the long sweeps.
-test-all: $(STAMP)
+test-all: $(STAMP) system-packages
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q -n 2 -m ''
 

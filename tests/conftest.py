@@ -2,13 +2,26 @@
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sim.domains import NARCO_INTERDICTION, PRISONER_ESCAPE, DomainConfig, TerrainConfig
 from sim.engine import BatchedEngine, kernels
+
+
+def system_tool(name: str, package: str) -> str:
+    """The path of a program a test runs, or a failure that names the Debian package to install (make test installs
+    the packages it lists, deploy/system_packages.sh; a test never hangs waiting for a tool that is not there)."""
+    found = shutil.which(name) or next((str(p) for p in (Path("/usr/bin") / name, Path("/usr/sbin") / name)
+                                        if p.is_file()), None)
+    if found is None:
+        pytest.fail(f"{name} is not installed: this test needs the Debian package {package!r} "
+                    f"(apt-get install -y {package}; make test installs it when run as root)", pytrace=False)
+    return found
 
 
 def uniform_prisoner(**changes: object) -> DomainConfig:

@@ -16,6 +16,7 @@ import pytest
 import sim
 from sim.runner import record_trails
 
+from .conftest import system_tool
 from .servers import running
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,7 +31,7 @@ def browser():
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as pw:
-        chromium = pw.chromium.launch(executable_path=steps.CHROMIUM, args=["--no-sandbox"])
+        chromium = pw.chromium.launch(executable_path=system_tool("chromium", "chromium"), args=["--no-sandbox"])
         yield chromium
         chromium.close()
 

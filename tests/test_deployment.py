@@ -9,6 +9,10 @@ import subprocess
 import tomllib
 from pathlib import Path
 
+from .conftest import system_tool
+
+COMPOSE = ("docker-compose", "docker-compose")  # the program, and the Debian package that has it
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -35,7 +39,7 @@ def test_the_image_runs_unprivileged_with_writable_caches_and_a_patient_health_c
 
 
 def test_docker_compose_accepts_the_compose_file() -> None:
-    done = subprocess.run(["docker-compose", "config"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    done = subprocess.run([system_tool(*COMPOSE), "config"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     assert re.search(r"start_period: (3m|180s)", done.stdout)
     # the api's, the bench's and the two replicas' caches, on one volume
@@ -43,7 +47,7 @@ def test_docker_compose_accepts_the_compose_file() -> None:
 
 
 def test_the_replicas_profile_puts_two_api_replicas_on_postgres_behind_haproxy() -> None:
-    done = subprocess.run(["docker-compose", "--profile", "replicas", "config"], cwd=ROOT, capture_output=True,
+    done = subprocess.run([system_tool(*COMPOSE), "--profile", "replicas", "config"], cwd=ROOT, capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     out = done.stdout
@@ -54,6 +58,25 @@ def test_the_replicas_profile_puts_two_api_replicas_on_postgres_behind_haproxy()
     assert "option httpchk GET /readyz" in haproxy and "retry-on conn-failure" in haproxy
     # both backends (one episode's steps, hashed; the rest, round robin) list both replicas
     assert re.findall(r"^\s+server (api-\d) \1:8000 check$", haproxy, flags=re.M) == ["api-1", "api-2"] * 2
-    checked = subprocess.run(["haproxy", "-c", "-f", str(ROOT / "deploy" / "haproxy.cfg")], capture_output=True,
+    checked = subprocess.run([system_tool("haproxy", "haproxy"), "-c", "-f", str(ROOT / "deploy" / "haproxy.cfg")],
+                             capture_output=True,
                              text=True, timeout=30)
     assert checked.returncode == 0, checked.stdout + checked.stderr
+
+
+def test_ci_runs_only_the_readme_test_command_and_it_names_missing_packages(tmp_path: Path) -> None:
+    """.ci/run needs nothing that `make test` does not do itself; without the four tools (and without apt), the
+    packages step of `make test` names each package and the line that installs them."""
+    commands = [line for line in (ROOT / ".ci" / "run").read_text().splitlines()
+                if line.strip() and not line.startswith("#") and not line.startswith(("set ", "cd "))]
+    assert commands == ["make test"]
+    assert "system-packages" in re.search(r"^test: (.*)$", (ROOT / "Makefile").read_text(), flags=re.M).group(1)
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for tool in ("bash", "ls", "id"):  # a machine with a shell and none of the four
+        (bin_dir / tool).symlink_to(system_tool(tool, "coreutils"))
+    done = subprocess.run([str(bin_dir / "bash"), str(ROOT / "deploy" / "system_packages.sh")], capture_output=True,
+                          text=True, timeout=60,
+                          env={"PATH": str(bin_dir), "DRP_NO_APT": "1", "DRP_SYSTEM_ROOT": str(tmp_path)})
+    assert done.returncode == 1
+    assert "sudo apt-get install -y docker-compose chromium postgresql haproxy" in done.stderr
