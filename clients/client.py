@@ -18,6 +18,7 @@ import http.client
 import io
 import random
 import time
+import uuid
 from collections.abc import Iterator, Sequence
 from typing import Any, TypeVar
 from urllib.parse import quote
@@ -140,18 +141,23 @@ class _Base:
         self.backoff = backoff
 
     def _settle(self, attempt: int, response: httpx.Response | None, error: Exception | None,
-                method: str) -> float | httpx.Response:
+                method: str, keyed: bool = False) -> float | httpx.Response:
         """After one attempt: the delay before the next one, or the successful response; raises the transport error
         or the typed API error otherwise.
 
         Retried, while retries remain: a 503 (the service did nothing: its store or its connection slots were
-        unavailable), after its ``Retry-After`` if that is longer than the backoff; and a transport error, but for
-        a method that is not idempotent (POST) only when the request never left (the connection was refused or
-        could not be made). A POST whose answer was lost (a read time-out, a dropped connection) may have taken
-        effect, so it is raised, never sent twice: a second plan stored, an episode stepped twice."""
+        unavailable), after its ``Retry-After`` if that is longer than the backoff; and a transport error of a
+        request that is idempotent: by its method, or by the ``Idempotency-Key`` every POST of this client carries
+        (``keyed``: the service answers a repeat with the stored answer, and does nothing twice), or one that never
+        left (the connection was refused). A keyed retry that meets the 409 of a concurrent step is its own first
+        attempt still committing: retried too, it then finds that attempt's answer."""
         if attempt < self.retries and response is not None and response.status_code == 503:
             return max(self._backoff(attempt), _retry_after(response))
-        if attempt < self.retries and error is not None and (method.upper() in IDEMPOTENT or _never_sent(error)):
+        if attempt < self.retries and error is not None and (method.upper() in IDEMPOTENT or keyed
+                                                             or _never_sent(error)):
+            return self._backoff(attempt)
+        if 0 < attempt < self.retries and keyed and response is not None and response.status_code == 409 \
+                and b"episode_conflict" in response.content:
             return self._backoff(attempt)
         if error is not None:
             raise error
@@ -165,6 +171,17 @@ class _Base:
 
 
 IDEMPOTENT = frozenset({"GET", "HEAD", "OPTIONS", "PUT", "DELETE"})  # RFC 9110 §9.2.2
+
+
+def _key_for(method: str, kw: dict[str, Any]) -> bool:
+    """A POST gets an Idempotency-Key (the same on every retry of this call) unless the caller set one; says
+    whether the request now carries a key."""
+    if method.upper() != "POST":
+        return False
+    headers = dict(kw.get("headers") or {})
+    headers.setdefault("Idempotency-Key", uuid.uuid4().hex)
+    kw["headers"] = headers
+    return True
 
 
 def _never_sent(error: Exception) -> bool:
@@ -203,29 +220,31 @@ class PlannerClient(_Base):
         """A POST of a JSON body on the keep-alive connection, with the same retries and errors as ``_request``."""
         if self._fast is None:
             return self._request("POST", path, content=body, headers=_JSON)
+        key = {"Idempotency-Key": uuid.uuid4().hex}  # one key for every attempt of this call
         for attempt in range(self.retries + 1):
             response, error = None, None
             try:
-                status, data = self._fast.post(path, body)
+                status, data = self._fast.post(path, body, key)
                 response = httpx.Response(status, content=data)
             except ConnectionRefusedError as exc:  # nothing was sent: as httpx's ConnectError
                 error = httpx.ConnectError(f"{type(exc).__name__}: {exc}")
             except (OSError, http.client.HTTPException) as exc:
                 error = httpx.TransportError(f"{type(exc).__name__}: {exc}")
-            outcome = self._settle(attempt, response, error, "POST")
+            outcome = self._settle(attempt, response, error, "POST", keyed=True)
             if isinstance(outcome, httpx.Response):
                 return outcome
             time.sleep(outcome)
         raise AssertionError("unreachable")
 
     def _request(self, method: str, path: str, **kw: Any) -> httpx.Response:
+        keyed = _key_for(method, kw)
         for attempt in range(self.retries + 1):
             response, error = None, None
             try:
                 response = self._http.request(method, path, **kw)
             except httpx.TransportError as exc:
                 error = exc
-            outcome = self._settle(attempt, response, error, method)
+            outcome = self._settle(attempt, response, error, method, keyed)
             if isinstance(outcome, httpx.Response):
                 return outcome
             time.sleep(outcome)
@@ -427,13 +446,14 @@ class AsyncPlannerClient(_Base):
         await self._http.aclose()
 
     async def _request(self, method: str, path: str, **kw: Any) -> httpx.Response:
+        keyed = _key_for(method, kw)
         for attempt in range(self.retries + 1):
             response, error = None, None
             try:
                 response = await self._http.request(method, path, **kw)
             except httpx.TransportError as exc:
                 error = exc
-            outcome = self._settle(attempt, response, error, method)
+            outcome = self._settle(attempt, response, error, method, keyed)
             if isinstance(outcome, httpx.Response):
                 return outcome
             await asyncio.sleep(outcome)

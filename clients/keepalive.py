@@ -24,9 +24,10 @@ class KeepAliveConnection:
         self._conn: http.client.HTTPConnection | None = None
         self._lock = threading.Lock()  # one request at a time on the one connection
 
-    def post(self, path: str, body: bytes) -> tuple[int, bytes]:
-        """Status and body. A connection the server closed while idle (keep-alive timeout) is reopened once;
-        any other failure is raised (``OSError`` or ``http.client.HTTPException``) for the caller's retries."""
+    def post(self, path: str, body: bytes, headers: dict[str, str] | None = None) -> tuple[int, bytes]:
+        """Status and body. A connection the server closed while idle (keep-alive timeout) is reopened once (the
+        request carries its Idempotency-Key in ``headers``, so a resend never counts twice); any other failure is
+        raised (``OSError`` or ``http.client.HTTPException``) for the caller's retries."""
         with self._lock:
             for attempt in (0, 1):
                 reused = self._conn is not None
@@ -34,7 +35,7 @@ class KeepAliveConnection:
                     cls = http.client.HTTPSConnection if self._https else http.client.HTTPConnection
                     self._conn = cls(self._host, self._port, timeout=self._timeout)
                 try:
-                    self._conn.request("POST", self._prefix + path, body, self._headers)
+                    self._conn.request("POST", self._prefix + path, body, {**self._headers, **(headers or {})})
                     response = self._conn.getresponse()
                     data = response.read()
                     if response.getheader("connection", "").lower() == "close":

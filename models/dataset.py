@@ -28,6 +28,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from tqdm import tqdm
 
+from sim import single_threaded_numba
 from sim.domains import DomainConfig, domain_arg, get_domain
 from sim.engine import BatchedEngine
 from sim.policies.rrt_star import RRTStarSettings, plan_rrt_star
@@ -113,7 +114,7 @@ def make_shard(domain: str, seeds: list[int], path: str) -> int:
 def _worker_init() -> None:
     # Processes, not threads, share the cores. Only in the pool's workers: set in a process whose numba threads
     # already run (a test, a workers=1 build), it makes numba's next compile raise.
-    os.environ["NUMBA_NUM_THREADS"] = "1"
+    single_threaded_numba()
 
 
 def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard: int = 250,

@@ -41,6 +41,8 @@ class Settings(BaseSettings):
                                   "used out first")
     plan_ttl_s: float = Field(7 * 86400, gt=0, description="plans are deleted this long after they were made")
     episode_ttl_s: float = Field(86400, gt=0, description="episodes are deleted this long after their last step")
+    idempotency_ttl_s: float = Field(86400, gt=0, description="how long the answer to a write with an "
+                                     "Idempotency-Key (or a step with expected_step) is kept for its retries")
     max_plans: int = Field(200_000, ge=1, description="the oldest plans beyond this many are deleted")
     max_episodes: int = Field(100_000, ge=1, description="the longest idle episodes beyond this many are deleted")
     retention_sweep_s: float = Field(60.0, gt=0, description="how often the retention rules run")

@@ -28,10 +28,12 @@ from .byte_cache import ByteBoundedCache
 from .config import Settings
 from .errors import HttpError, invalid, not_found
 from .grids import decode
-from .records import Costmap, CostmapSummary, costmap_etag, zone_etag
+from .idempotency import Once
+from .records import Costmap, CostmapSummary, Receipt, costmap_etag, zone_etag
 from .schemas.costmap import STORED, CostmapInfo, Zone, ZoneIn, ZoneInfo
 from .served_models import ServedDomain, ServedModels
 from .store import Store
+from .store.base import ReceiptTakenError
 from .validation import check_zone
 
 __all__ = ["Costmap", "Costmaps", "active_zones", "blocked_by", "default_costmap_id", "effective_grid"]
@@ -251,7 +253,7 @@ class Costmaps:
         return [self.info(cm) for cm in self.store.list_costmaps()]
 
     def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap], if_match: str | None,
-                       ) -> Costmap:
+                       receipt: Callable[[Costmap], Receipt] | None = None) -> Costmap:
         """One read-modify-write against the stored version, under every worker's write lock, so concurrent
         writers never lose each other's changes, If-Match or not. If-Match is checked against the stored version
         inside that write (``IfMatch``): 412 when it fails. ``change`` sees the stored costmap and may raise an
@@ -263,18 +265,29 @@ class Costmaps:
                 precondition.check(cur.version if cur else None)
             return change(cur)
 
-        stored = self.store.update_costmap(cid, checked)
+        stored = self.store.update_costmap(cid, checked, receipt)
         self._by_id.put(stored.id, stored, stored.grid.nbytes)
         return stored
 
-    def copy(self, source: str, target: str | None) -> Costmap:
+    def answer(self, once: Once, status: int, location: Callable[[Costmap], str]) -> Callable[[Costmap], Receipt]:
+        """A costmap write's receipt, made inside the write from what it stored: ``CostmapInfo`` with its ETag and
+        ``Location``."""
+        return lambda cm: once.receipt(status, self.info(cm).model_dump_json().encode(),
+                                       [("ETag", cm.etag), ("Location", location(cm))])
+
+    def copy(self, source: str, target: str | None, once: Once | None = None) -> Costmap | Receipt:
         """``POST /v1/costmaps/{id}/copy``: a scratch copy with the zones, to try zones on without touching the
-        shared costmap. 409 if ``target`` exists."""
+        shared costmap. 409 if ``target`` exists. With ``once``: its answer stored with the copy (or the answer of a
+        duplicate that committed first)."""
         target = target or f"{source}-copy-{uuid.uuid4().hex[:8]}"[-64:]
+        receipt = None if once is None else self.answer(once, 201, lambda cm: f"/v1/costmaps/{cm.id}")
         try:
-            made = self.store.copy_costmap(source, target, f"copy of {source}")
+            made = self.store.copy_costmap(source, target, f"copy of {source}", receipt)
         except KeyError:
             raise not_found("costmap", source) from None
+        except ReceiptTakenError:
+            assert once is not None
+            return once.check(self.store.get_receipt(once.scope, once.key))  # type: ignore[arg-type]
         if made is None:
             raise HttpError(409, "costmap_exists", f"costmap {target!r} exists already: choose another id, or "
                             "delete it first", "id")
@@ -359,7 +372,9 @@ class Costmaps:
 
         return self.update_costmap(cid, change, if_match)
 
-    def add_zone(self, cid: str, zone: ZoneIn, if_match: str | None) -> tuple[Costmap, Zone]:
+    def add_zone(self, cid: str, zone: ZoneIn, if_match: str | None,
+                 once: Once | None = None) -> tuple[Costmap, Zone] | Receipt:
+        """One zone more; with ``once``, its answer stored with it (or a duplicate's, where that won first)."""
         made = self.zone(self.served.domain(self.get(cid).domain), zone)
 
         def change(cur: Costmap | None) -> Costmap:
@@ -369,7 +384,12 @@ class Costmaps:
             cm.zones = self._bounded_zones([*cm.zones, made], "zone")
             return cm
 
-        return self.update_costmap(cid, change, if_match), made
+        receipt = None if once is None else self.answer(once, 201, lambda _: f"/v1/costmaps/{cid}/zones/{made.id}")
+        try:
+            return self.update_costmap(cid, change, if_match, receipt), made
+        except ReceiptTakenError:
+            assert once is not None
+            return once.check(self.store.get_receipt(once.scope, once.key))  # type: ignore[arg-type]
 
     def get_zone(self, cid: str, zone_id: str) -> ZoneInfo:
         cm = self.get(cid)

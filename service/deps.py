@@ -1,14 +1,16 @@
-"""Dependencies in one place: the services object and the write guard."""
+"""Dependencies in one place: the services object, the write guard and the Idempotency-Key."""
 
 from __future__ import annotations
 
 import hmac
 
-from fastapi import Request, Security
+from fastapi import Request, Response, Security
 from fastapi.security import APIKeyHeader
 
 from .core import Services
 from .errors import HttpError
+from .idempotency import REPLAYED, Once, once_for, replay
+from .records import Receipt
 
 
 # Both are async on purpose: FastAPI runs a plain ``def`` dependency in its thread pool, a thread hop per request.
@@ -62,3 +64,25 @@ def check_api_key(expected: str | None, values: list[str]) -> None:
                         headers={"WWW-Authenticate": "ApiKey"})
     if not hmac.compare_digest(x_api_key.encode(), expected.encode()):  # bytes: str must be ASCII here
         raise HttpError(403, "api_key_wrong", "the X-API-Key header does not match", "X-API-Key")
+
+
+async def idempotent(request: Request) -> Once | None:
+    """The request's ``Idempotency-Key`` as a promise to happen once (None without one; 422 for a malformed key):
+    scoped to the method and the path, fingerprinted by the body (``service.idempotency``)."""
+    return once_for(f"{request.method} {request.url.path}", request.headers.raw, await request.body())
+
+
+def receipt_response(receipt: Receipt, replayed: bool = True) -> Response:
+    """A stored answer as the route's answer: its status, body and headers (marked a replay)."""
+    status, body, headers = replay(receipt)
+    if not replayed:
+        headers.pop(REPLAYED[0])
+    return Response(body, status, headers, media_type="application/json")
+
+
+async def stored_answer(services: Services, once: Once | None) -> Response | None:
+    """The stored answer of this key, if the request was answered before (422 if it was another request)."""
+    if once is None:
+        return None
+    stored = await services.read(services.store.get_receipt, once.scope, once.key)
+    return None if stored is None else receipt_response(once.check(stored))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import functools
+import json
 import secrets
 import uuid
 from collections.abc import Awaitable, Callable
@@ -27,9 +28,10 @@ from .batching import MicroBatcher, groups, split_rows
 from .config import Settings
 from .errors import HttpError, error_body, invalid, not_found
 from .fast_json import dumps_bytes
+from .idempotency import Once, fingerprint
 from .pages import one_page
 from .planning import Planning
-from .records import EpisodeRecord
+from .records import EpisodeRecord, Receipt
 from .schemas.episode import Action, Episode, EpisodePage, EpisodeTrail
 from .served_models import ServedDomain, ServedModels
 from .store import Store
@@ -56,6 +58,7 @@ class EpisodeAdvance:
     read_at: int  # its step count when it was read: the write applies only if nobody stepped it since
     next: EpisodeRecord
     position: tuple[float, float] | None = None  # where the evader was at the step read
+    once: list[Once] = field(default_factory=list)  # the receipts to store with the step (its key, expected_step)
 
 
 @dataclass
@@ -81,7 +84,7 @@ class PreparedSteps:
 
     jobs: list[StepJob]
     rows: list[list[int]]  # per job: the entry each of its rows answers
-    refused: dict[int, HttpError]
+    refused: dict[int, HttpError | Mismatch]
 
 
 class KnownStates:
@@ -140,6 +143,25 @@ class KnownStates:
 
 
 STALE = object()  # a step from a copy that the store no longer holds: try again from a fresh read
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """A step whose ``expected_step`` is not its episode's step count (``steps``)."""
+
+    steps: int
+
+
+def step_mismatch(eid: str, expected: int, steps: int) -> HttpError:
+    return HttpError(409, "step_mismatch", f"episode {eid!r} has taken {steps} steps, and this step expected "
+                     f"{expected}: " + ("a step from that count counted already, but not with this observation, or "
+                                        "its answer has expired (DRP_IDEMPOTENCY_TTL_S)" if steps > expected else
+                                        "it has not got that far"), "expected_step")
+
+
+def step_once(eid: str, expected: int, observation: list[float]) -> Once:
+    """The receipt of a step that carried its ``expected_step``: unique per episode and step count."""
+    return Once(f"episode {eid}", f"step {expected}", fingerprint(dumps_bytes(observation)))
 
 
 def conflict(eid: str) -> HttpError:
@@ -223,8 +245,13 @@ class Episodes:
                 results[k] = StepOutcome(a, p)
         writes = [e for j in jobs for e in j.episodes]
         if writes:
+            # a step's receipts hold its answer, committed with the step (service.idempotency)
+            receipts = [[o.receipt(200, answer_json(_step_answer(r.vectors[row], r.polar[row], e.next)))
+                         for o in e.once] for r, j in zip(results, jobs, strict=True)
+                        for row, e in enumerate(j.episodes)]
             done = iter(self.store.advance_episodes([(e.read_at, e.next) for e in writes],
-                                                    positions=[e.position for e in writes]))
+                                                    positions=[e.position for e in writes],
+                                                    receipts=receipts if any(receipts) else None))
             for r, j in zip(results, jobs, strict=True):
                 r.committed = [next(done) for _ in j.episodes]
         return results
@@ -237,7 +264,8 @@ class Episodes:
                                for j in jobs])
 
     def create(self, domain: str, view: str, plan_id: str | None, waypoints: list[tuple[float, float]] | None,
-               seed: int | None = None, deterministic: bool = False) -> Episode:
+               seed: int | None = None, deterministic: bool = False, once: Once | None = None) -> Episode | Receipt:
+        """A new episode; with ``once``, its answer stored with it (or a duplicate's, where that won first)."""
         dom = self.served.domain(domain)
         if plan_id is not None:
             plan = self.planning.get(plan_id)
@@ -255,9 +283,14 @@ class Episodes:
                            finished=False, policy=dom.policies[view].name, steps=0,
                            seed=int(seed) if seed is not None else secrets.randbits(63),
                            deterministic=deterministic, created_at=datetime.now(UTC).isoformat())
-        self.store.put_episode(ep)
+        made = self.describe(ep)
+        receipt = None if once is None else once.receipt(201, made.model_dump_json().encode(),
+                                                         [("Location", f"/v1/episodes/{ep.episode_id}")])
+        if not self.store.put_episode(ep, receipt):
+            assert once is not None  # only a receipt can be refused
+            return once.check(self.store.get_receipt(once.scope, once.key))  # type: ignore[arg-type]
         self.known.put(ep)
-        return self.describe(ep)
+        return made
 
     @staticmethod
     def describe(ep: EpisodeRecord) -> Episode:
@@ -312,15 +345,17 @@ class Episodes:
         return self.store.delete_episode(eid)
 
     def _prepare(self, ids: list[str], episodes: list[EpisodeRecord | None], observations: list[list[float]],
-                 fields: list[str]) -> PreparedSteps:
+                 fields: list[str], expected: list[int | None], once: list[Once | None]) -> PreparedSteps:
         """Served steps as jobs: each observation checked, its waypoint entries added, its episode's next state
         worked out (the engine's bookkeeping), for all rows of a domain and view at once. ``None`` episodes (not
         found) and bad observations are refused, each with its own error."""
-        refused: dict[int, HttpError] = {}
+        refused: dict[int, HttpError | Mismatch] = {}
         by_key: dict[tuple[str, str], list[int]] = {}
         for k, ep in enumerate(episodes):
             if ep is None:
                 refused[k] = not_found("episode", ids[k])
+            elif expected[k] is not None and ep.steps != expected[k]:
+                refused[k] = Mismatch(ep.steps)
             else:
                 by_key.setdefault((ep.domain, ep.view), []).append(k)
         jobs, rows = [], []
@@ -344,7 +379,10 @@ class Episodes:
                 step, k = ep.steps, ep.waypoint_index
                 nxt = min(k + 1, len(ep.waypoints) - 1) if step > 0 and reached[j] else k
                 after = with_state(ep, step + 1, nxt, finished[j], ep.path_version)
-                advances.append(EpisodeAdvance(step, after, (float(pos[j, 0]), float(pos[j, 1]))))
+                k_in = idx[j]
+                receipts = [o for o in (once[k_in], None if expected[k_in] is None else
+                                        step_once(ep.episode_id, step, observations[k_in])) if o is not None]
+                advances.append(EpisodeAdvance(step, after, (float(pos[j, 0]), float(pos[j, 1])), receipts))
                 if not ep.deterministic:
                     noise[j] = episode_noise(ep.seed, step // NOISE_BLOCK)[step % NOISE_BLOCK]
             jobs.append(StepJob(dom, view, dom.reader.with_waypoint(obs, heading), noise, advances))
@@ -352,10 +390,12 @@ class Episodes:
         return PreparedSteps(jobs, rows, refused)
 
     async def _run(self, ids: list[str], episodes: list[EpisodeRecord | None], observations: list[list[float]],
-                   fields: list[str], from_copy: list[bool]) -> list[dict[str, Any] | HttpError | object]:
+                   fields: list[str], from_copy: list[bool], expected: list[int | None],
+                   once: list[Once | None]) -> list[dict[str, Any] | HttpError | object]:
         """Served steps of these episodes as read (from the store, or this process's copy where ``from_copy``):
-        per entry its answer, its error, or ``STALE`` (a copy the store no longer holds)."""
-        prepared = self._prepare(ids, episodes, observations, fields)
+        per entry its answer, its error, a ``Mismatch`` of its ``expected_step``, or ``STALE`` (a copy the store
+        no longer holds)."""
+        prepared = self._prepare(ids, episodes, observations, fields, expected, once)
         answers: dict[int, dict[str, Any] | HttpError | object] = dict(prepared.refused)
         wins_before = self.known.begin(ids)
         try:
@@ -381,41 +421,82 @@ class Episodes:
             self.known.end(ids)
         return [answers[k] for k in range(len(ids))]
 
-    async def step(self, eid: str, observation: list[float]) -> dict[str, Any]:
-        """``POST /v1/episodes/{id}/step``: ``StepResponse``'s JSON (see ``_step_answer``)."""
+    async def step(self, eid: str, observation: list[float], expected_step: int | None = None,
+                   once: Once | None = None) -> dict[str, Any] | Receipt:
+        """``POST /v1/episodes/{id}/step``: ``StepResponse``'s JSON (see ``_step_answer``), or the stored answer of
+        this key or this ``expected_step`` (``service.idempotency``)."""
         check_hex_id(eid, "episode_id")
-        answer, = await self._steps([eid], [observation], ["observation"], self._read_batched)
+        if once is not None:
+            stored = await self._receipts(once.scope, [once.key])
+            if once.key in stored:
+                return once.check(stored[once.key])
+        answer, = await self._steps([eid], [observation], ["observation"], self._read_batched, [expected_step],
+                                    [once])
         if isinstance(answer, HttpError):
             raise answer
         return answer
 
-    async def step_many(self, steps: list[tuple[str, list[float]]],
-                        fields: list[str] | None = None) -> list[dict[str, Any]]:
+    async def step_many(self, steps: list[tuple[str, list[float]]], fields: list[str] | None = None,
+                        expected: list[int | None] | None = None, key: str | None = None) -> list[dict[str, Any]]:
         """``POST /v1/episodes/step``: many episodes' steps in one call, each checked and committed as a step of its
         own would be (one store read for all, one micro-batch: one actor pass and one transaction), each entry
-        with its own answer or error (``fields``: how each entry's observation is named in its error)."""
+        with its own answer or error (``fields``: how each entry's observation is named in its error). With an
+        Idempotency-Key, entry i's answer is stored under "key#i" with its step: a retry replays the entries that
+        counted and steps the others."""
         ids = [eid for eid, _ in steps]
-        answers = await self._steps(ids, [obs for _, obs in steps],
-                                    fields or [f"steps.{k}.observation" for k in range(len(steps))], self._read_many)
-        return [_entry(eid, answer) for eid, answer in zip(ids, answers, strict=True)]
+        fields = fields or [f"steps.{k}.observation" for k in range(len(steps))]
+        expected = expected or [None] * len(steps)
+        once: list[Once | None] = [None] * len(steps)
+        replayed: dict[int, dict[str, Any]] = {}
+        if key is not None:
+            scope = "POST /v1/episodes/step"
+            once = [Once(scope, f"{key}#{k}", fingerprint(eid, dumps_bytes(obs))) for k, (eid, obs) in enumerate(steps)]
+            stored = await self._receipts(scope, [o.key for o in once if o is not None])
+            for k, o in enumerate(once):
+                if o is not None and o.key in stored:
+                    replayed[k] = json.loads(o.check(stored[o.key]).body)
+        todo = [k for k in range(len(steps)) if k not in replayed]
+        answers = dict(replayed)
+        ran = await self._steps([ids[k] for k in todo], [steps[k][1] for k in todo], [fields[k] for k in todo],
+                                self._read_many, [expected[k] for k in todo], [once[k] for k in todo])
+        for k, answer in zip(todo, ran, strict=True):
+            answers[k] = json.loads(answer.body) if isinstance(answer, Receipt) else answer  # type: ignore[assignment]
+        return [_entry(eid, answers[k]) for k, eid in enumerate(ids)]  # type: ignore[arg-type]
+
+    async def _receipts(self, scope: str, keys: list[str]) -> dict[str, Receipt]:
+        if not keys:
+            return {}
+        if self.inline:
+            return self.store.get_receipts(scope, keys)
+        return await asyncio.to_thread(self.store.get_receipts, scope, keys)
 
     async def _steps(self, ids: list[str], observations: list[list[float]], fields: list[str],
-                     read: Callable[[list[str]], Awaitable[dict[str, EpisodeRecord]]]
-                     ) -> list[dict[str, Any] | HttpError]:
+                     read: Callable[[list[str]], Awaitable[dict[str, EpisodeRecord]]],
+                     expected: list[int | None], once: list[Once | None]) -> list[dict[str, Any] | HttpError | Receipt]:
         """Served steps, each from this process's copy of its episode where it has one, else as ``read`` (ids ->
-        the records found) gives it; an entry whose copy was stale is stepped once more from a fresh read, as if it
-        had come a moment later. Per entry its answer or its error."""
+        the records found) gives it; an entry whose copy was stale (or, with ``expected_step``, behind) is stepped
+        once more from a fresh read, as if it had come a moment later. Per entry its answer, its error, or the
+        stored answer of a step that counted already (its ``expected_step`` passed)."""
         copies = [self.known.get(eid) for eid in ids]
         found = await read([eid for eid, c in zip(ids, copies, strict=True) if c is None])
         answers = await self._run(ids, [c or found.get(eid) for eid, c in zip(ids, copies, strict=True)],
-                                  observations, fields, [c is not None for c in copies])
-        stale = [k for k, a in enumerate(answers) if a is STALE]
+                                  observations, fields, [c is not None for c in copies], expected, once)
+        stale = [k for k, a in enumerate(answers) if a is STALE or (isinstance(a, Mismatch) and copies[k] is not None)]
         if stale:
             found = await read([ids[k] for k in stale])
             again = await self._run([ids[k] for k in stale], [found.get(ids[k]) for k in stale],
-                                    [observations[k] for k in stale], [fields[k] for k in stale], [False] * len(stale))
+                                    [observations[k] for k in stale], [fields[k] for k in stale], [False] * len(stale),
+                                    [expected[k] for k in stale], [once[k] for k in stale])
             for k, a in zip(stale, again, strict=True):
                 answers[k] = a
+        for k, a in enumerate(answers):
+            if isinstance(a, Mismatch):  # the episode is elsewhere than this step expected: a repeat, or a 409
+                want = expected[k]
+                assert want is not None
+                mine = step_once(ids[k], want, observations[k])
+                stored = (await self._receipts(mine.scope, [mine.key])).get(mine.key) if a.steps > want else None
+                answers[k] = stored if stored is not None and stored.fingerprint == mine.fingerprint else \
+                    step_mismatch(ids[k], want, a.steps)
         return answers  # type: ignore[return-value]  # no STALE is left
 
     async def _read_batched(self, ids: list[str]) -> dict[str, EpisodeRecord]:

@@ -30,6 +30,8 @@ from .core import Services
 from .deps import check_api_key, check_same_origin
 from .episodes import answer_json
 from .errors import HttpError, body_too_large, error_body, invalid, store_unavailable
+from .idempotency import idempotency_key, once_for, replay
+from .records import Receipt
 from .schemas.episode import StepManyRequest, StepRequest
 from .schemas.plan import PlanRequest
 from .validation import check_content_encoding, check_hex_id, check_json_content_type, header_values, parse_body
@@ -37,31 +39,44 @@ from .validation import check_content_encoding, check_hex_id, check_json_content
 _JSON = [(b"content-type", b"application/json")]
 
 
-async def _step(services: Services, match: re.Match[str], raw: bytes) -> bytes:
+Answer = bytes | tuple[int, bytes, dict[str, str]]  # a 200's body, or a stored answer replayed
+
+
+async def _step(services: Services, match: re.Match[str], raw: bytes, headers: list[tuple[bytes, bytes]]) -> Answer:
     check_hex_id(match[1], "episode_id")  # the path before the body: a bad id is named whatever the body holds
     req = parse_body(StepRequest, raw)
-    return answer_json(await services.episodes.step(match[1], req.observation))
+    once = once_for(f"POST /v1/episodes/{match[1]}/step", headers, raw)
+    answer = await services.episodes.step(match[1], req.observation, req.expected_step, once)
+    return replay(answer) if isinstance(answer, Receipt) else answer_json(answer)
 
 
-async def _step_many(services: Services, _: re.Match[str], raw: bytes) -> bytes:
+async def _step_many(services: Services, _: re.Match[str], raw: bytes, headers: list[tuple[bytes, bytes]]) -> Answer:
     req = parse_body(StepManyRequest, raw)
     limit = services.settings.step_batch_size
     if len(req.steps) > limit:
         raise invalid("too_many_steps", f"at most {limit} steps per call (DRP_STEP_BATCH_SIZE), got {len(req.steps)}",
                       "steps")
-    results = await services.episodes.step_many([(s.episode_id, s.observation) for s in req.steps])
+    key = idempotency_key(headers)
+    results = await services.episodes.step_many([(s.episode_id, s.observation) for s in req.steps],
+                                                expected=[s.expected_step for s in req.steps], key=key)
     return answer_json({"results": results})  # StepManyResponse's JSON
 
 
-async def _plan(services: Services, match: re.Match[str], raw: bytes) -> bytes:
-    return (await services.planning.plan(parse_body(PlanRequest, raw))).model_dump_json().encode()
+async def _plan(services: Services, match: re.Match[str], raw: bytes, headers: list[tuple[bytes, bytes]]) -> Answer:
+    once = once_for("POST /v1/plan", headers, raw)
+    if once is not None:
+        stored = await services.read(services.store.get_receipt, once.scope, once.key)
+        if stored is not None:
+            return replay(once.check(stored))
+    answer = await services.planning.plan(parse_body(PlanRequest, raw), once)
+    return replay(once.check(answer)) if isinstance(answer, Receipt) and once else answer.model_dump_json().encode()
 
 
 @dataclass(frozen=True)
 class FastRoute:
     name: str  # the documented route's path, as /metrics labels it
     pattern: re.Pattern[str]
-    handler: Callable[[Services, re.Match[str], bytes], Awaitable[bytes]]
+    handler: Callable[[Services, re.Match[str], bytes, list[tuple[bytes, bytes]]], Awaitable[Answer]]
 
 
 ROUTES = (FastRoute("/v1/episodes/{episode_id}/step", re.compile(r"/v1/episodes/([^/]+)/step"), _step),
@@ -92,7 +107,8 @@ async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: b
         check_content_encoding(headers)
         content_type = header_values(headers, b"content-type")
         check_json_content_type(content_type[0] if content_type else None, bool(raw.strip()))
-        return 200, await route.handler(services, m, raw), None
+        answer = await route.handler(services, m, raw, headers)
+        return (200, answer, None) if isinstance(answer, bytes) else answer
     except HttpError as exc:  # rendered as the app's error handler renders it, byte for byte
         return exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, exc.headers
     except services.store.errors as exc:  # as the app's store error handler answers

@@ -16,6 +16,7 @@ import functools
 import secrets
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,8 +32,9 @@ from .byte_cache import ByteBoundedCache
 from .config import Settings
 from .costmaps import Costmaps, blocked_by, default_costmap_id, zone_mask, zones_cut
 from .errors import HttpError, invalid, not_found
+from .idempotency import Once
 from .pages import one_page
-from .records import PlanRecord
+from .records import PlanRecord, Receipt
 from .schemas.costmap import Zone
 from .schemas.plan import Candidate, Plan, PlanPage, PlanRequest, PlanResponse, Replanned, Timings
 from .served_models import ServedDomain, ServedModels
@@ -62,6 +64,8 @@ class PlanJob:
     source: str = ""  # the costmap's source: with ``live``, whether its costs are calibrated
     outside: str | None = None  # why the request lies outside the planner's training distribution (None: inside)
     mode: str = "auto"  # the request's ``planner``
+    once: Once | None = None  # its Idempotency-Key: the answer is stored with the plan, in one transaction
+    respond: Callable[[PlanResult], PlanResponse] | None = None  # the answer, from the batch's result
 
     @property
     def hard(self) -> list[Zone]:
@@ -130,6 +134,8 @@ class PlanResult:
     planner: str = "diffusion"
     reason: str | None = None
     fallback_ms: float = 0.0
+    response: PlanResponse | None = None  # the answer (made in the batch, where it is stored with a key)
+    receipt: Receipt | None = None  # a duplicate request's stored answer, where its key won first
 
 
 # [O] The classical planner keeps up to 8 MiB per effective grid (the pooled grid and ~30 searches from hideouts at
@@ -238,10 +244,20 @@ class Planning:
                 drawn = np.round(smp.paths[order[:DRAWN_PATHS]], 2).tolist()
                 records.append(PlanRecord(plan_id, job.domain, job.request, job.costmap_id, job.costmap_version,
                                           cands[0], planner, reason, job.seed, drawn))
-        self.store.put_plans(records)  # committed before any answer leaves
         score_ms = (time.perf_counter() - t2) * 1e3
-        return [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs), extra, planner, reason, ms)
-                for smp, (cands, pid, extra, planner, reason), ms in zip(samples, ranked, fallback_ms, strict=True)]
+        results = [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs), extra, planner, reason, ms)
+                   for smp, (cands, pid, extra, planner, reason), ms in zip(samples, ranked, fallback_ms, strict=True)]
+        stored = [(job, res) for job, res in zip(jobs, results, strict=True) if res.plan_id is not None]
+        receipts = []
+        for job, res in stored:  # the answers, made before the commit: a key's answer is committed with its plan
+            res.response = job.respond(res) if job.respond is not None else None
+            receipts.append(job.once.receipt(200, res.response.model_dump_json().encode())
+                            if job.once is not None and res.response is not None else None)
+        kept = self.store.put_plans(records, receipts)  # committed before any answer leaves
+        for (job, res), ok in zip(stored, kept, strict=True):
+            if not ok and job.once is not None:  # a duplicate of this key committed first: its answer is this one's
+                res.receipt = self.store.get_receipt(job.once.scope, job.once.key)
+        return results
 
     def classical_routes(self, jobs: list[PlanJob]) -> tuple[list[tuple[GridRoute, PlanSamples] | None], list[float]]:
         """The classical planner's routes of every job (None where asked for the diffusion planner alone), and the
@@ -272,7 +288,8 @@ class Planning:
                 scores[k] = c, n
         return scores
 
-    async def plan(self, req: PlanRequest) -> PlanResponse:
+    async def plan(self, req: PlanRequest, once: Once | None = None) -> PlanResponse | Receipt:
+        """The plan's answer; with ``once`` (an Idempotency-Key), the stored answer of a duplicate that won."""
         t0 = time.perf_counter()
         dom = self.served.domain(req.domain)
         s = self.settings
@@ -305,12 +322,28 @@ class Planning:
                 raise invalid("no_route", "the impassable zones " + ", ".join(repr(z.id) for z in hard) +
                               " cut every route from the start to the hideouts", "hideouts")
         seed = req.seed if req.seed is not None else secrets.randbits(63)
+        replanned = self.rest_of(old, req, dom, start, grid, cm.resolution, hard) if old else None
+
+        def respond(res: PlanResult) -> PlanResponse:
+            return PlanResponse(plan_id=res.plan_id, domain=req.domain, planner=res.planner, reason=res.reason,
+                                seed=seed, best=res.candidates[0],
+                                candidates=res.candidates if req.return_candidates else None,
+                                alternatives=res.extras.alternatives if res.extras else None,
+                                best_per_hideout=res.extras.best_per_hideout if res.extras else None,
+                                costmap_id=cm.id, costmap_version=cm.version, replanned_from=replanned,
+                                timings=Timings(sample_ms=res.sample_ms, score_ms=res.score_ms,
+                                                total_ms=(time.perf_counter() - t0) * 1e3,
+                                                batch_size=res.batch_size, fallback_ms=res.fallback_ms))
+
         res = await self.batcher.submit(PlanJob(start, hideouts, n, seed, req.domain, dom, grid, cm.resolution,
                                                 live, {**req.model_dump(mode="json"), "hideouts": hideouts.tolist()},
                                                 cm.id, cm.version,
                                                 req.return_candidates, req.alternatives or 0, req.best_per_hideout,
                                                 SEPARATION * max(dom.config.width, dom.config.height), cm.source,
-                                                self.outside(dom, start, hideouts, req.planner), req.planner))
+                                                self.outside(dom, start, hideouts, req.planner), req.planner,
+                                                once, respond))
+        if res.receipt is not None:
+            return res.receipt
         if res.plan_id is None:
             reachable = [k for k in range(len(hideouts)) if k not in cut]
             tried = (f"the classical planner found no valid route ({res.reason})" if res.samples.rounds == 0 else
@@ -318,16 +351,8 @@ class Planning:
                      + (", impassable zones included)" if hard else ")") + ", nor is a classical route")
             raise invalid("no_valid_path", tried + (f"; hideouts {cut} cannot be reached around the impassable "
                                                     f"zones, hideouts {reachable} can" if cut else ""), None)
-        replanned = self.rest_of(old, req, dom, start, grid, cm.resolution, hard) if old else None
-        return PlanResponse(plan_id=res.plan_id, domain=req.domain, planner=res.planner, reason=res.reason,
-                            seed=seed, best=res.candidates[0],
-                            candidates=res.candidates if req.return_candidates else None,
-                            alternatives=res.extras.alternatives if res.extras else None,
-                            best_per_hideout=res.extras.best_per_hideout if res.extras else None, costmap_id=cm.id,
-                            costmap_version=cm.version, replanned_from=replanned,
-                            timings=Timings(sample_ms=res.sample_ms, score_ms=res.score_ms,
-                                            total_ms=(time.perf_counter() - t0) * 1e3, batch_size=res.batch_size,
-                                            fallback_ms=res.fallback_ms))
+        assert res.response is not None  # made in the batch for every plan it stored
+        return res.response
 
     def earlier(self, req: PlanRequest) -> PlanRecord | None:
         """The plan a replanning request goes on from (None when it is not replanning)."""

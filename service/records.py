@@ -135,3 +135,16 @@ class EpisodeRecord:
 class Purged:
     plans: int
     episodes: int
+
+
+@dataclass(frozen=True)
+class Receipt:
+    """The answer to a write that asked to happen once (``service.idempotency``): stored in the write's own
+    transaction, so the effect and the record of its answer exist together or not at all."""
+
+    scope: str  # what the key is unique within: "POST /v1/plan", "POST /v1/episodes/{id}/step", "episode {id}", ...
+    key: str  # the Idempotency-Key (or "step N" for a step that carried its expected_step)
+    fingerprint: str  # sha256 of what the request asked (a retry must ask the same)
+    status: int
+    body: bytes
+    headers: tuple[tuple[str, str], ...] = ()

@@ -24,7 +24,7 @@ class Retention:
         now = now or datetime.now(UTC)
         s = self.settings
         return self.store.purge(now - timedelta(seconds=s.plan_ttl_s), now - timedelta(seconds=s.episode_ttl_s),
-                                s.max_plans, s.max_episodes)
+                                s.max_plans, s.max_episodes, now - timedelta(seconds=s.idempotency_ttl_s))
 
     async def _sweep(self) -> None:
         while True:

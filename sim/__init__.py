@@ -12,7 +12,7 @@ Quick use::
 
 from __future__ import annotations
 
-from ._cache import cache_root, use_writable_numba_cache
+from ._cache import cache_root, single_threaded_numba, use_writable_numba_cache
 
 use_writable_numba_cache()  # before the engine's kernels are decorated: numba checks the folder right then
 
@@ -25,5 +25,5 @@ register_envs()  # gym.make("PrisonerEscape-v0"), gym.make_vec(..., vectorizatio
 
 __all__ = [
     "DOMAINS", "ENV_IDS", "BatchedEngine", "DomainConfig", "EvaderEnv", "EvaderVectorEnv", "World", "cache_root",
-    "get_domain", "get_world", "make", "make_vec", "register_envs", "vector_to_polar",
+    "get_domain", "get_world", "make", "make_vec", "register_envs", "single_threaded_numba", "vector_to_polar",
 ]

@@ -34,3 +34,17 @@ def use_writable_numba_cache() -> None:
     import numba.core.config
 
     numba.core.config.reload_config()  # numba may have been imported (and read its settings) already
+
+
+def single_threaded_numba() -> None:
+    """For a worker process of a pool (processes, not threads, share the cores): numba's parallel kernels on one
+    thread. numba reads ``NUMBA_NUM_THREADS`` at import and again before each compile; a worker whose kernels all
+    came from the cache compiles nothing before its thread pool starts, so setting the variable alone left the pool
+    at the old count and the worker's first compile (of a kernel not in the cache) raised "Cannot set
+    NUMBA_NUM_THREADS to a different value once the threads have been launched". Reloading the settings now,
+    before any kernel runs, keeps the two in step. Call it first in a pool's initializer, never in a process whose
+    numba threads already run."""
+    os.environ["NUMBA_NUM_THREADS"] = "1"
+    import numba.core.config
+
+    numba.core.config.reload_config()

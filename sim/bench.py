@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from ._cache import single_threaded_numba
 from .domains import DomainConfig, domain_arg, get_domain
 from .metrics import METRICS, SCORE_FORMULA, header, summarize
 from .policies import policy_names
@@ -40,7 +41,7 @@ LABELS = {"score": "score", "detections": "detection", "success": "goal-reaching
 
 
 def _worker_init() -> None:
-    os.environ["NUMBA_NUM_THREADS"] = "1"  # processes, not threads, share the cores
+    single_threaded_numba()  # processes, not threads, share the cores
 
 
 def run_benchmark(domain: str | DomainConfig, view: str, methods: Sequence[str], seeds: Sequence[int], workers: int = 1,

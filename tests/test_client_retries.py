@@ -1,5 +1,6 @@
-"""What the typed client retries: a 503 after its Retry-After, a request that never left, and idempotent methods;
-never a POST whose answer was lost (it may have taken effect: a second plan, a step counted twice)."""
+"""What the typed client retries: a 503 after its Retry-After, a request that never left, idempotent methods, and
+a POST whose answer was lost, with the same Idempotency-Key on every attempt (the service answers the repeat with the
+stored answer); never a POST without its key (a caller's own key is kept)."""
 
 from __future__ import annotations
 
@@ -20,14 +21,42 @@ def _client(handler, retries: int = 3) -> tuple[PlannerClient, list[httpx.Reques
     return PlannerClient("http://test", retries=retries, backoff=0.001, transport=httpx.MockTransport(record)), seen
 
 
-def test_a_post_whose_answer_is_lost_is_sent_once() -> None:
+def test_a_post_whose_answer_is_lost_is_resent_with_the_same_key() -> None:
     def lost(request: httpx.Request, n: int) -> httpx.Response:
         raise httpx.ReadTimeout("the answer never came", request=request)
 
     c, seen = _client(lost)
     with pytest.raises(httpx.ReadTimeout):
         c._request("POST", "/v1/episodes/" + "a" * 32 + "/step", json={"observation": [0]})
-    assert len(seen) == 1
+    keys = {r.headers.get("idempotency-key") for r in seen}
+    assert len(seen) == 4 and len(keys) == 1 and None not in keys  # 1 + 3 retries, one key
+    other, seen2 = _client(lost, retries=0)
+    with pytest.raises(httpx.ReadTimeout):
+        other._request("POST", "/v1/plan", json={}, headers={"Idempotency-Key": "mine-1"})
+    assert seen2[0].headers["idempotency-key"] == "mine-1"  # the caller's own key is sent as it is
+
+
+def test_each_call_gets_its_own_key_and_reads_none() -> None:
+    c, seen = _client(lambda request, n: httpx.Response(200, json={"ok": True}))
+    c._request("POST", "/v1/plan", json={})
+    c._request("POST", "/v1/plan", json={})
+    c._request("GET", "/v1/plans")
+    assert seen[0].headers["idempotency-key"] != seen[1].headers["idempotency-key"]
+    assert "idempotency-key" not in seen[2].headers
+
+
+def test_a_keyed_retry_that_meets_its_own_first_attempt_is_retried_again() -> None:
+    answers = iter([httpx.ReadTimeout("lost"), httpx.Response(409, json={"error": {
+        "code": "episode_conflict", "message": "stepped meanwhile", "field": None}}), httpx.Response(200, json={})])
+
+    def replay(request: httpx.Request, n: int) -> httpx.Response:
+        answer = next(answers)
+        if isinstance(answer, Exception):
+            raise httpx.ReadTimeout("lost", request=request)
+        return answer
+
+    c, seen = _client(replay)
+    assert c._request("POST", "/v1/episodes/" + "a" * 32 + "/step", json={}).status_code == 200 and len(seen) == 3
 
 
 def test_a_post_that_never_left_is_retried() -> None:

@@ -16,10 +16,11 @@ import psycopg
 import pytest
 
 from deploy.local import LocalPostgres
-from service.records import Costmap, EpisodeRecord, PlanRecord
+from service.records import Costmap, EpisodeRecord, PlanRecord, Receipt
 from service.schemas.costmap import Zone
 from service.schemas.plan import Candidate
 from service.store import SqliteStore, Store, VersionConflictError
+from service.store.base import ReceiptTakenError
 from service.store.postgres import PostgresStore
 
 StoreFactory = Callable[[], Store]
@@ -305,3 +306,55 @@ def test_a_postgres_url_that_cannot_be_reached_is_one_clear_error() -> None:
 
     with pytest.raises(StoreError, match=r"cannot open the store postgresql://drp:\*\*\*@127\.0\.0\.1:9/x"):
         PostgresStore("postgresql://drp:secret@127.0.0.1:9/x?connect_timeout=1")
+
+
+def _receipt(key: str, scope: str = "POST /v1/plan", body: bytes = b"{}") -> Receipt:
+    return Receipt(scope, key, "fp-" + key, 200, body, (("Location", "/x"),))
+
+
+def test_a_receipt_is_stored_with_its_write_and_a_taken_key_stores_nothing(open_store: StoreFactory) -> None:
+    """Exactly once by construction: the receipt and the write are one transaction, on both backends, across two
+    store objects (two replicas)."""
+    a, b = open_store(), open_store()
+    assert a.put_plans([_plan(1), _plan(2)], [_receipt("k1"), None]) == [True, True]
+    got = b.get_receipt("POST /v1/plan", "k1")
+    assert got == _receipt("k1") and b.get_receipts("POST /v1/plan", ["k1", "nope"]) == {"k1": got}
+    # the same key again (a duplicate that lost the race): its plan is not stored, the other plan of the batch is
+    assert b.put_plans([_plan(3), _plan(4)], [_receipt("k1"), _receipt("k4")]) == [False, True]
+    assert a.get_plan(f"{3:032x}") is None and a.get_plan(f"{4:032x}") is not None
+    ep = _episode()
+    assert a.put_episode(ep, _receipt("e1", "POST /v1/episodes")) is True
+    assert b.put_episode(_episode(), _receipt("e1", "POST /v1/episodes")) is False  # nothing written
+    assert b.counts()["episodes"] == 1
+    # a step's receipts only where the step counted
+    nxt = replace(ep, steps=1)
+    assert a.advance_episodes([(0, nxt), (0, nxt)], receipts=[[_receipt("s0", "episode x")], [_receipt("s1",
+                                                                                                "episode x")]]) \
+        == [True, False]
+    assert set(b.get_receipts("episode x", ["s0", "s1"])) == {"s0"}
+    other = _episode()
+    a.put_episode(other)
+    stale = (0, replace(ep, steps=1))  # ep is at step 1: this row loses, its receipt is not stored
+    assert b.advance_episodes([stale, (0, replace(other, steps=1))],
+                              receipts=[[_receipt("t0", "episode y")], [_receipt("t1", "episode y")]]) == [False, True]
+    assert set(a.get_receipts("episode y", ["t0", "t1"])) == {"t1"}
+
+
+def test_a_costmap_write_whose_receipt_is_taken_is_rolled_back(store: Store) -> None:
+    store.put_costmap(_costmap())
+    store.update_costmap("c1", lambda cm: replace(cm, zones=[_zone("z1")]), lambda cm: _receipt("z", "zones"))
+    with pytest.raises(ReceiptTakenError):
+        store.update_costmap("c1", lambda cm: replace(cm, zones=[_zone("z1"), _zone("z2")]),
+                             lambda cm: _receipt("z", "zones"))
+    kept = store.get_costmap("c1")
+    assert kept is not None and [z.id for z in kept.zones] == ["z1"] and kept.version == 2
+    with pytest.raises(ReceiptTakenError):
+        store.copy_costmap("c1", "c2", "copy", lambda cm: _receipt("z", "zones"))
+    assert store.get_costmap("c2") is None
+
+
+def test_purge_drops_receipts_past_their_age(store: Store) -> None:
+    store.put_plans([_plan(9)], [_receipt("old")])
+    later = datetime.now(UTC) + timedelta(seconds=5)
+    store.purge(later - timedelta(days=30), later - timedelta(days=30), 10**6, 10**6, receipts_before=later)
+    assert store.get_receipt("POST /v1/plan", "old") is None and store.get_plan(f"{9:032x}") is not None

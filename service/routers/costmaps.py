@@ -3,10 +3,11 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
 
 from ..core import Services
-from ..deps import get_services, require_write
+from ..deps import get_services, idempotent, receipt_response, require_write, stored_answer
 from ..errors import invalid
+from ..idempotency import Once
 from ..pictures import costmap_png, heat_png
-from ..records import Costmap
+from ..records import Costmap, Receipt
 from ..schemas.costmap import CostmapCopy, CostmapInfo, ZoneIn, ZoneInfo, ZoneList
 from ..validation import JsonRoute, costmap_id_path, zone_id_path
 from .statuses import WRITE, errors
@@ -88,9 +89,21 @@ async def put_zones(body: ZoneList, response: Response, costmap_id: str = Depend
 @router.post("/{costmap_id}/zones", response_model=CostmapInfo, status_code=201,
              dependencies=[Depends(require_write)], responses=CHANGE)
 async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(costmap_id_path),
-                   if_match: str | None = IF_MATCH, services: Services = Depends(get_services)) -> CostmapInfo:
-    """Add one zone (its id is generated unless given)."""
-    cm, made = services.costmaps.add_zone(costmap_id, zone, if_match)
+                   if_match: str | None = IF_MATCH, once: Once | None = Depends(idempotent),
+                   services: Services = Depends(get_services)) -> CostmapInfo | Response:
+    """Add one zone (its id is generated unless given). With an `Idempotency-Key`, a retry gets this answer again
+    and adds nothing."""
+    stored = await stored_answer(services, once)
+    if stored is not None:
+        return stored
+    added = services.costmaps.add_zone(costmap_id, zone, if_match, once)
+    if isinstance(added, Receipt):
+        return receipt_response(added)
+    cm, made = added
+    if once is not None:  # the bytes its receipt holds
+        return Response(services.costmaps.info(cm).model_dump_json(), 201,
+                        {"ETag": cm.etag, "Location": f"/v1/costmaps/{costmap_id}/zones/{made.id}"},
+                        media_type="application/json")
     _etag(response, cm)
     response.headers["Location"] = f"/v1/costmaps/{costmap_id}/zones/{made.id}"
     return services.costmaps.info(cm)
@@ -132,11 +145,20 @@ async def delete_costmap(costmap_id: str = Depends(costmap_id_path), if_match: s
              dependencies=[Depends(require_write)],
              responses=errors(*WRITE, 404, 413, 422, 503, why={409: "the copy's id exists already"}))
 async def copy_costmap(response: Response, body: CostmapCopy | None = None,
-                       costmap_id: str = Depends(costmap_id_path),
-                       services: Services = Depends(get_services)) -> CostmapInfo:
+                       costmap_id: str = Depends(costmap_id_path), once: Once | None = Depends(idempotent),
+                       services: Services = Depends(get_services)) -> CostmapInfo | Response:
     """A scratch copy of the costmap with its zones, to try zones on without touching the shared one (plan with
-    its id as `costmap_id`; delete it when done). The body may be left out."""
-    made = services.costmaps.copy(costmap_id, body.id if body else None)
+    its id as `costmap_id`; delete it when done). The body may be left out. With an `Idempotency-Key`, a retry
+    gets this answer again, not a 409."""
+    stored = await stored_answer(services, once)
+    if stored is not None:
+        return stored
+    made = services.costmaps.copy(costmap_id, body.id if body else None, once)
+    if isinstance(made, Receipt):
+        return receipt_response(made)
+    if once is not None:
+        return Response(services.costmaps.info(made).model_dump_json(), 201,
+                        {"ETag": made.etag, "Location": f"/v1/costmaps/{made.id}"}, media_type="application/json")
     _etag(response, made)
     response.headers["Location"] = f"/v1/costmaps/{made.id}"
     return services.costmaps.info(made)

@@ -3,10 +3,12 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Path, Query, Response, WebSocket
 
 from ..core import Services
-from ..deps import get_services, require_write
+from ..deps import get_services, idempotent, receipt_response, require_write, stored_answer
 from ..errors import invalid, not_found
 from ..fastlane import HotRoute
+from ..idempotency import Once
 from ..pages import PAGE_CURSOR, PAGE_DOMAIN, PAGE_LIMIT
+from ..records import Receipt
 from ..schemas.episode import (
     ActRequest,
     ActResponse,
@@ -32,13 +34,21 @@ CONFLICT = {409: "stepped, switched or ended by another request meanwhile (that 
 
 @router.post("/episodes", response_model=Episode, status_code=201, dependencies=[Depends(require_write)],
              responses=errors(*WRITE, 404, 413, 422, 503))
-async def create_episode(body: EpisodeCreate, response: Response,
-                         services: Services = Depends(get_services)) -> Episode:
+async def create_episode(body: EpisodeCreate, response: Response, once: Once | None = Depends(idempotent),
+                         services: Services = Depends(get_services)) -> Episode | Response:
     """Start a served episode on a plan's chosen path (or explicit waypoints). 404: an unknown `plan_id`; 422
-    `plan_domain`: a plan of another domain."""
+    `plan_domain`: a plan of another domain. With an `Idempotency-Key`, a retry gets this answer again."""
+    stored = await stored_answer(services, once)
+    if stored is not None:
+        return stored
     made = services.episodes.create(body.domain, body.view, body.plan_id, body.waypoints, body.seed,
-                                    body.deterministic)
-    response.headers["Location"] = f"/v1/episodes/{made.episode_id}"
+                                    body.deterministic, once)
+    if isinstance(made, Receipt):  # a duplicate with this key committed first
+        return receipt_response(made)
+    location = f"/v1/episodes/{made.episode_id}"
+    if once is not None:  # the bytes its receipt holds
+        return Response(made.model_dump_json(), 201, {"Location": location}, media_type="application/json")
+    response.headers["Location"] = location
     return made
 
 

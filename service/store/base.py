@@ -19,12 +19,17 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..fast_json import dumps
-from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
+from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt
 from ..schemas.costmap import STORED, Zone
 
 
 class StoreError(RuntimeError):
     """The store cannot be used: the message names it and the way out."""
+
+
+class ReceiptTakenError(Exception):
+    """A receipt of this scope and key was stored meanwhile (a duplicate request won): the write was rolled back;
+    answer with the stored receipt."""
 
 
 class VersionConflictError(Exception):
@@ -50,31 +55,39 @@ class Store(Protocol):
     def get_meta(self, key: str) -> str | None: ...
     def set_meta(self, key: str, value: str) -> None: ...
 
+    # Receipts (service.idempotency): every write below that takes one stores it in the write's own transaction;
+    # a receipt whose (scope, key) is taken makes that write not happen (False, or ReceiptTakenError).
+    def get_receipt(self, scope: str, key: str) -> Receipt | None: ...
+    def get_receipts(self, scope: str, keys: list[str]) -> dict[str, Receipt]: ...
+
     def get_costmap(self, cid: str) -> Costmap | None: ...
     def costmap_version(self, cid: str) -> int | None: ...
-    def copy_costmap(self, source: str, target: str, label: str) -> Costmap | None: ...
+    def copy_costmap(self, source: str, target: str, label: str,
+                     receipt: Callable[[Costmap], Receipt] | None = None) -> Costmap | None: ...
     def delete_costmap(self, cid: str, check: Callable[[int], None] | None = None) -> bool: ...
     def list_costmaps(self) -> list[CostmapSummary]: ...
-    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap]) -> Costmap: ...
+    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap],
+                       receipt: Callable[[Costmap], Receipt] | None = None) -> Costmap: ...
     def put_costmap(self, cm: Costmap, expected_version: int | None = None,
                     create_only: bool = False) -> Costmap: ...
 
-    def put_plans(self, plans: list[PlanRecord]) -> None: ...
+    def put_plans(self, plans: list[PlanRecord], receipts: list[Receipt | None] | None = None) -> list[bool]: ...
     def get_plan(self, pid: str) -> PlanRecord | None: ...
     def list_plans(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[PlanRecord]: ...
 
-    def put_episode(self, episode: EpisodeRecord) -> None: ...
+    def put_episode(self, episode: EpisodeRecord, receipt: Receipt | None = None) -> bool: ...
     def get_episode(self, eid: str) -> EpisodeRecord | None: ...
     def get_episodes(self, eids: list[str]) -> dict[str, EpisodeRecord]: ...
     def list_episodes(self, domain: str | None, limit: int,
                       after: tuple[str, str] | None) -> list[EpisodeRecord]: ...
     def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
-                         positions: list[tuple[float, float] | None] | None = None) -> list[bool]: ...
+                         positions: list[tuple[float, float] | None] | None = None,
+                         receipts: list[list[Receipt]] | None = None) -> list[bool]: ...
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]: ...
     def delete_episode(self, eid: str) -> bool: ...
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
-              max_episodes: int) -> Purged: ...
+              max_episodes: int, receipts_before: datetime | None = None) -> Purged: ...
     def counts(self) -> dict[str, int]: ...
 
 
@@ -131,6 +144,33 @@ def listing(domain: str | None, domain_column: str, after: tuple[str, str] | Non
         clauses.append(f"(created_at, id) < ({mark}, {mark})")
         args.extend(after)
     return ("WHERE " + " AND ".join(clauses)) if clauses else "", args
+
+
+# ---------------------------------------------------------------------------------------------- receipts
+RECEIPT_COLUMNS = "scope, key, fingerprint, status, body, headers, created_at"
+
+
+def receipt_row(r: Receipt, now: str) -> tuple:
+    return (r.scope, r.key, r.fingerprint, r.status, r.body, json.dumps(r.headers), now)
+
+
+def receipt_from_row(row: tuple) -> Receipt:
+    """A row of (scope, key, fingerprint, status, body, headers)."""
+    scope, key, fingerprint, status, body, headers = row
+    return Receipt(scope, key, fingerprint, int(status), bytes(body), tuple(tuple(h) for h in json.loads(headers)))
+
+
+def insert_receipt(db: Connection, mark: str, r: Receipt, now: str) -> bool:
+    """Store a receipt in the caller's transaction; False (nothing stored) when its (scope, key) is taken."""
+    return db.execute(_sql(f"INSERT INTO receipts ({RECEIPT_COLUMNS}) VALUES (?,?,?,?,?,?,?) "
+                           "ON CONFLICT (scope, key) DO NOTHING", mark), receipt_row(r, now)).rowcount == 1
+
+
+def store_receipt(db: Connection, mark: str, receipt: Callable[[Costmap], Receipt] | None, result: Costmap) -> None:
+    """A costmap write's receipt, made from what the write stored; ``ReceiptTakenError`` (the caller's transaction
+    rolls back) when a duplicate request stored its receipt first."""
+    if receipt is not None and not insert_receipt(db, mark, receipt(result), datetime.now(UTC).isoformat()):
+        raise ReceiptTakenError
 
 
 # ---------------------------------------------------------------------------------------------- costmap writes

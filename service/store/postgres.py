@@ -27,7 +27,7 @@ from datetime import UTC, datetime
 from importlib import resources
 
 from ..fast_json import dumps
-from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
+from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt
 from .base import (
     COSTMAP_COLUMNS,
     EPISODE_STATE,
@@ -37,9 +37,12 @@ from .base import (
     costmap_from_row,
     delete_costmap_row,
     grid_of,
+    insert_receipt,
     listing,
     put_costmap_row,
+    receipt_from_row,
     step_rows,
+    store_receipt,
     summary_from_row,
     trail_positions,
     update_costmap_row,
@@ -164,6 +167,17 @@ class PostgresStore:
         self._count("INSERT INTO meta VALUES (%s, %s) ON CONFLICT (key) DO UPDATE SET value = excluded.value",
                     (key, value))
 
+    # ------------------------------------------------------------------ receipts
+    def get_receipt(self, scope: str, key: str) -> Receipt | None:
+        return self.get_receipts(scope, [key]).get(key)
+
+    def get_receipts(self, scope: str, keys: list[str]) -> dict[str, Receipt]:
+        if not keys:
+            return {}
+        rows = self._all("SELECT scope, key, fingerprint, status, body, headers FROM receipts WHERE scope = %s AND "
+                         "key = ANY(%s)", (scope, keys))
+        return {row[1]: receipt_from_row(row) for row in rows}
+
     # ------------------------------------------------------------------ costmaps
     def get_costmap(self, cid: str) -> Costmap | None:
         row = self._one(f"SELECT {COSTMAP_COLUMNS} FROM costmaps WHERE id = %s", (cid,))
@@ -173,10 +187,14 @@ class PostgresStore:
         row = self._one("SELECT version FROM costmaps WHERE id = %s", (cid,))
         return int(row[0]) if row else None
 
-    def copy_costmap(self, source: str, target: str, label: str) -> Costmap | None:
+    def copy_costmap(self, source: str, target: str, label: str,
+                     receipt: Callable[[Costmap], Receipt] | None = None) -> Costmap | None:
         with self._pool.connection() as conn, conn.transaction():
             conn.execute(COSTMAP_LOCK, (target,))
-            return copy_costmap_row(conn, "%s", source, target, label)
+            made = copy_costmap_row(conn, "%s", source, target, label)
+            if made is not None:
+                store_receipt(conn, "%s", receipt, made)
+            return made
 
     def delete_costmap(self, cid: str, check: Callable[[int], None] | None = None) -> bool:
         with self._pool.connection() as conn, conn.transaction():
@@ -188,11 +206,14 @@ class PostgresStore:
                          "FROM costmaps ORDER BY id")
         return [summary_from_row(row) for row in rows]
 
-    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap]) -> Costmap:
+    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap],
+                       receipt: Callable[[Costmap], Receipt] | None = None) -> Costmap:
         """As the SQLite store's: ``change`` sees the stored costmap, under the costmap's lock, and may raise."""
         with self._pool.connection() as conn, conn.transaction():
             conn.execute(COSTMAP_LOCK, (cid,))
-            return update_costmap_row(conn, "%s", cid, change)
+            stored = update_costmap_row(conn, "%s", cid, change)
+            store_receipt(conn, "%s", receipt, stored)
+            return stored
 
     def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
         now = datetime.now(UTC)
@@ -202,10 +223,18 @@ class PostgresStore:
                                    grid_of(cm))
 
     # ------------------------------------------------------------------ plans
-    def put_plans(self, plans: list[PlanRecord]) -> None:
+    def put_plans(self, plans: list[PlanRecord], receipts: list[Receipt | None] | None = None) -> list[bool]:
         if not plans:
-            return
+            return []
         now = datetime.now(UTC).isoformat()
+        if receipts is not None and any(r is not None for r in receipts):  # rare: one transaction, row by row
+            with self._pool.connection() as conn, conn.transaction():
+                kept = [r is None or insert_receipt(conn, "%s", r, now) for r in receipts]
+                for p, k in zip(plans, kept, strict=True):
+                    if k:
+                        conn.execute("INSERT INTO plans (id, domain, body, created_at) VALUES (%s, %s, %s, %s)",
+                                     (p.plan_id, p.domain, dumps(p.body()), now))
+            return kept
         # one COPY: one statement and one commit for the whole micro-batch. The bodies as arrays of an INSERT cost
         # the replica 3.5 ms of CPU per 16 plans in psycopg's array quoting, COPY's rows 1.3 ms
         # (benchmarks/store_writes.py)
@@ -213,6 +242,7 @@ class PostgresStore:
                 cur.copy("COPY plans (id, domain, body, created_at) FROM STDIN") as copy:
             for p in plans:
                 copy.write_row((p.plan_id, p.domain, dumps(p.body()), now))
+        return [True] * len(plans)
 
     def get_plan(self, pid: str) -> PlanRecord | None:
         row = self._one("SELECT domain, body, created_at FROM plans WHERE id = %s", (pid,))
@@ -225,15 +255,19 @@ class PostgresStore:
         return [PlanRecord.from_body(pid, dom, json.loads(body), created) for pid, dom, body, created in rows]
 
     # ------------------------------------------------------------------ episodes
-    def put_episode(self, episode: EpisodeRecord) -> None:
+    def put_episode(self, episode: EpisodeRecord, receipt: Receipt | None = None) -> bool:
         e = episode
-        self._count(f"INSERT INTO episodes (id, domain, {EPISODE_STATE}, body, updated_at, created_at) "
-                    "VALUES (%s,%s,%s,%s,%s,%s,%s,%s,%s) ON CONFLICT (id) DO UPDATE SET domain = excluded.domain, "
-                    "steps = excluded.steps, waypoint_index = excluded.waypoint_index, finished = excluded.finished, "
-                    "path_version = excluded.path_version, body = excluded.body, updated_at = excluded.updated_at, "
-                    "created_at = excluded.created_at",
-                    (e.episode_id, e.domain, e.steps, e.waypoint_index, e.finished, e.path_version,
-                     dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at))
+        with self._pool.connection() as conn, conn.transaction():
+            if receipt is not None and not insert_receipt(conn, "%s", receipt, datetime.now(UTC).isoformat()):
+                return False
+            conn.execute(f"INSERT INTO episodes (id, domain, {EPISODE_STATE}, body, updated_at, created_at) "
+                         "VALUES (%s,%s,%s,%s,%s,%s,%s,%s,%s) ON CONFLICT (id) DO UPDATE SET domain = "
+                         "excluded.domain, steps = excluded.steps, waypoint_index = excluded.waypoint_index, "
+                         "finished = excluded.finished, path_version = excluded.path_version, body = excluded.body, "
+                         "updated_at = excluded.updated_at, created_at = excluded.created_at",
+                         (e.episode_id, e.domain, e.steps, e.waypoint_index, e.finished, e.path_version,
+                          dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at))
+        return True
 
     def get_episode(self, eid: str) -> EpisodeRecord | None:
         return self.get_episodes([eid]).get(eid)
@@ -253,23 +287,34 @@ class PostgresStore:
         return [found[r[0]] for r in rows]
 
     def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
-                         positions: list[tuple[float, float] | None] | None = None) -> list[bool]:
+                         positions: list[tuple[float, float] | None] | None = None,
+                         receipts: list[list[Receipt]] | None = None) -> list[bool]:
         """As the SQLite store's: one transaction for the micro-batch, each row a compare-and-swap."""
         if not updates:
             return []
         now = datetime.now(UTC).isoformat()
         rows = step_rows(updates, path_read_at, positions)
         ids = [r[5] for r in rows]
-        if len(set(ids)) == len(ids):
+        if len(set(ids)) == len(ids) and not any(receipts or []):
             won = {row[0] for row in self._all(ADVANCE, (dumps(rows), now))}
             return [i in won for i in ids]
+        if len(set(ids)) == len(ids):  # with receipts: the same statement, and the receipts, in one transaction
+            with self._pool.connection() as conn, conn.transaction():
+                won = {row[0] for row in conn.execute(ADVANCE, (dumps(rows), now)).fetchall()}
+                done = [i in won for i in ids]
+                for ok, kept in zip(done, receipts or [], strict=False):
+                    for r in kept if ok else ():
+                        insert_receipt(conn, "%s", r, now)
+                return done
         # The same episode twice in one batch: in order, as SQLite applies them, so the second sees the first
         with self._pool.connection() as conn, conn.transaction():
             done = []
-            for row in rows:
+            for k, row in enumerate(rows):
                 done.append(conn.execute(ADVANCE_ONE, (*row[:5], now, *row[5:8])).rowcount == 1)
                 if done[-1] and row[8]:
                     conn.execute(APPEND_TRAIL, (row[5], row[9], row[8]))
+                for r in (receipts[k] if receipts and done[-1] else ()):
+                    insert_receipt(conn, "%s", r, now)
             return done
 
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
@@ -281,7 +326,7 @@ class PostgresStore:
 
     # ------------------------------------------------------------------ retention
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
-              max_episodes: int) -> Purged:
+              max_episodes: int, receipts_before: datetime | None = None) -> Purged:
         with self._pool.connection() as conn, conn.transaction():
             plans = conn.execute("DELETE FROM plans WHERE created_at < %s", (plans_before.isoformat(),)).rowcount
             episodes = conn.execute("DELETE FROM episodes WHERE updated_at < %s",
@@ -290,6 +335,8 @@ class PostgresStore:
                                   "OFFSET %s)", (max_plans,)).rowcount
             episodes += conn.execute("DELETE FROM episodes WHERE id IN (SELECT id FROM episodes ORDER BY "
                                      "updated_at DESC OFFSET %s)", (max_episodes,)).rowcount
+            if receipts_before is not None:
+                conn.execute("DELETE FROM receipts WHERE created_at < %s", (receipts_before.isoformat(),))
         return Purged(plans, episodes)
 
     def counts(self) -> dict[str, int]:

@@ -21,7 +21,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from ..fast_json import dumps
-from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged
+from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt
 from .base import (
     COSTMAP_COLUMNS,
     EPISODE_STATE,
@@ -31,9 +31,12 @@ from .base import (
     costmap_from_row,
     delete_costmap_row,
     grid_of,
+    insert_receipt,
     listing,
     put_costmap_row,
+    receipt_from_row,
     step_rows,
+    store_receipt,
     summary_from_row,
     trail_positions,
     update_costmap_row,
@@ -61,6 +64,10 @@ CREATE INDEX IF NOT EXISTS episodes_updated ON episodes (updated_at);
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE INDEX IF NOT EXISTS plans_listed ON plans (created_at, id);
 CREATE INDEX IF NOT EXISTS plans_listed_by_domain ON plans (domain, created_at, id);
+CREATE TABLE IF NOT EXISTS receipts (scope TEXT NOT NULL, key TEXT NOT NULL, fingerprint TEXT NOT NULL,
+    status INTEGER NOT NULL, body BLOB NOT NULL, headers TEXT NOT NULL, created_at TEXT NOT NULL,
+    PRIMARY KEY (scope, key));
+CREATE INDEX IF NOT EXISTS receipts_created ON receipts (created_at);
 """
 # Episodes got a created_at column for their listing (older files are migrated at open, from the body's copy). A
 # column rather than an index on the body's JSON: a step rewrites the body, and SQLite then recomputes every index
@@ -211,6 +218,18 @@ class SqliteStore:
         with self._write() as db:
             db.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
 
+    # ------------------------------------------------------------------ receipts
+    def get_receipt(self, scope: str, key: str) -> Receipt | None:
+        return self.get_receipts(scope, [key]).get(key)
+
+    def get_receipts(self, scope: str, keys: list[str]) -> dict[str, Receipt]:
+        if not keys:
+            return {}
+        with self._lock:
+            rows = self._db.execute("SELECT scope, key, fingerprint, status, body, headers FROM receipts WHERE "
+                                    f"scope = ? AND key IN ({','.join('?' * len(keys))})", (scope, *keys)).fetchall()
+        return {row[1]: receipt_from_row(row) for row in rows}
+
     # ------------------------------------------------------------------ costmaps
     def get_costmap(self, cid: str) -> Costmap | None:
         with self._lock:
@@ -222,10 +241,14 @@ class SqliteStore:
             row = self._db.execute("SELECT version FROM costmaps WHERE id = ?", (cid,)).fetchone()
         return int(row[0]) if row else None
 
-    def copy_costmap(self, source: str, target: str, label: str) -> Costmap | None:
-        """``base.copy_costmap_row`` under the writers' lock."""
+    def copy_costmap(self, source: str, target: str, label: str,
+                     receipt: Callable[[Costmap], Receipt] | None = None) -> Costmap | None:
+        """``base.copy_costmap_row`` under the writers' lock (with its receipt, in the same transaction)."""
         with self._write(transaction=True) as db:
-            return copy_costmap_row(db, "?", source, target, label)
+            made = copy_costmap_row(db, "?", source, target, label)
+            if made is not None:
+                store_receipt(db, "?", receipt, made)
+            return made
 
     def delete_costmap(self, cid: str, check: Callable[[int], None] | None = None) -> bool:
         """False if there is none. ``check`` (If-Match) sees the stored version inside the same transaction and
@@ -240,13 +263,16 @@ class SqliteStore:
                                     "FROM costmaps ORDER BY id").fetchall()
         return [summary_from_row(row) for row in rows]
 
-    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap]) -> Costmap:
+    def update_costmap(self, cid: str, change: Callable[[Costmap | None], Costmap],
+                       receipt: Callable[[Costmap], Receipt] | None = None) -> Costmap:
         """One read-modify-write of a costmap under every worker's write lock: ``change`` gets the stored costmap
         (None if there is none) and returns what to store. Two writers can therefore never both start from the
         same version, with or without If-Match. ``change`` may raise to refuse the write (an If-Match that the
         stored version does not satisfy: ``service.costmaps.IfMatch``), and nothing is written then."""
         with self._write(transaction=True) as db:
-            return update_costmap_row(db, "?", cid, change)
+            stored = update_costmap_row(db, "?", cid, change)
+            store_receipt(db, "?", receipt, stored)
+            return stored
 
     def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
         """Insert, or replace when ``expected_version`` matches (None: unconditional). Returns what was stored."""
@@ -256,14 +282,18 @@ class SqliteStore:
             return put_costmap_row(db, "?", cm, expected_version, create_only, now, zones, grid)
 
     # ------------------------------------------------------------------ plans and episodes
-    def put_plans(self, plans: list[PlanRecord]) -> None:
-        """A micro-batch of plans, in one transaction."""
+    def put_plans(self, plans: list[PlanRecord], receipts: list[Receipt | None] | None = None) -> list[bool]:
+        """A micro-batch of plans, in one transaction; a plan with a receipt whose key is taken is not stored
+        (its entry False)."""
         if not plans:
-            return
+            return []
         now = datetime.now(UTC).isoformat()
         with self._write(transaction=True) as db:
+            kept = [r is None or insert_receipt(db, "?", r, now) for r in (receipts or [None] * len(plans))]
             db.executemany("INSERT INTO plans VALUES (?,?,?,?)",
-                           [(p.plan_id, p.domain, dumps(p.body()), now) for p in plans])
+                           [(p.plan_id, p.domain, dumps(p.body()), now) for p, k in zip(plans, kept, strict=True)
+                            if k])
+        return kept
 
     def get_plan(self, pid: str) -> PlanRecord | None:
         with self._lock:
@@ -287,13 +317,16 @@ class SqliteStore:
         found = self._bodies.read([r[:5] for r in rows], lambda _: rows)
         return [found[r[0]] for r in rows]
 
-    def put_episode(self, episode: EpisodeRecord) -> None:
+    def put_episode(self, episode: EpisodeRecord, receipt: Receipt | None = None) -> bool:
         e = episode
-        with self._write() as db:
+        with self._write(transaction=True) as db:
+            if receipt is not None and not insert_receipt(db, "?", receipt, datetime.now(UTC).isoformat()):
+                return False
             db.execute(f"INSERT OR REPLACE INTO episodes (id, body, updated_at, created_at, domain, {EPISODE_STATE}) "
                        "VALUES (?,?,?,?,?,?,?,?,?)",
                        (e.episode_id, dumps(e.body()), datetime.now(UTC).isoformat(), e.created_at, e.domain,
                         e.steps, e.waypoint_index, e.finished, e.path_version))
+        return True
 
     def get_episode(self, eid: str) -> EpisodeRecord | None:
         return self.get_episodes([eid]).get(eid)
@@ -313,7 +346,8 @@ class SqliteStore:
         return self._bodies.read(select(EPISODE_STATE, unique), lambda ids: select(f"{EPISODE_STATE}, body", ids))
 
     def advance_episodes(self, updates: list[tuple[int, EpisodeRecord]], path_read_at: list[int] | None = None,
-                         positions: list[tuple[float, float] | None] | None = None) -> list[bool]:
+                         positions: list[tuple[float, float] | None] | None = None,
+                         receipts: list[list[Receipt]] | None = None) -> list[bool]:
         """(the step count it was read at, its new state) for a whole micro-batch of steps, in one transaction (one
         commit instead of one per step). An update whose episode has moved on (another request stepped it or
         switched its plan meanwhile) or was deleted is not applied; its entry is False. ``path_read_at``: the path
@@ -333,6 +367,9 @@ class SqliteStore:
             trails = [(r[5], r[9], r[8]) for r, ok in zip(rows, done, strict=True) if ok and r[8]]
             if trails:
                 db.execute(APPEND_TRAILS, (dumps(trails),))
+            for ok, kept in zip(done, receipts or [], strict=False):  # the receipts of the steps that counted
+                for r in kept if ok else ():
+                    insert_receipt(db, "?", r, now)
             return done
 
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]:
@@ -344,7 +381,7 @@ class SqliteStore:
         return trail_positions("".join(r[0] for r in rows), after)
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
-              max_episodes: int) -> Purged:
+              max_episodes: int, receipts_before: datetime | None = None) -> Purged:
         """Retention: plans created and episodes last stepped before the cut-offs go, then the oldest beyond the
         caps (a burst of creations must not grow the file without bound between two sweeps)."""
         with self._write(transaction=True) as db:
@@ -355,6 +392,8 @@ class SqliteStore:
                                 "LIMIT -1 OFFSET ?)", (max_plans,)).rowcount
             episodes += db.execute("DELETE FROM episodes WHERE id IN (SELECT id FROM episodes ORDER BY updated_at "
                                    "DESC LIMIT -1 OFFSET ?)", (max_episodes,)).rowcount
+            if receipts_before is not None:
+                db.execute("DELETE FROM receipts WHERE created_at < ?", (receipts_before.isoformat(),))
         return Purged(plans, episodes)
 
     def counts(self) -> dict[str, int]:
