@@ -80,10 +80,10 @@ class StepRequest(RequestModel):
         "blocks that GET /v1/domains/{name} lists under `observation` (time, hideouts, position, last action, "
         "pursuers, ...), in that order, each scaled into [-1, 1]",
         examples=[[0.0] * 25])
-    expected_step: int | None = Field(None, ge=0, le=2**31, examples=[41], description="the episode's step count before this "
-                                      "step (the last answer's `step`): a repeat of a step that counted returns its "
-                                      "stored answer, with no second step; a step count that is neither is a 409 "
-                                      "`step_mismatch`")
+    expected_step: int | None = Field(None, ge=0, le=2**31, examples=[41],
+                                      description="the episode's step count before this step (the last answer's "
+                                      "`step`): a repeat of a step that counted returns its stored answer, with no "
+                                      "second step; a step count that is neither is a 409 `step_mismatch`")
 
 
 class Action(BaseModel):
