@@ -75,6 +75,7 @@ services:
     image: haproxy:2.8
     volumes:
       - ./deploy/haproxy.cfg:/usr/local/etc/haproxy/haproxy.cfg:ro
+      - ./deploy/errors:/usr/local/etc/haproxy/errors:ro
     ports:
       - "127.0.0.1:8080:8080"
     depends_on:

@@ -88,11 +88,20 @@ class LocalPostgres:
     def start(self) -> LocalPostgres:
         self._run(postgres_bin("initdb"), "-D", str(self.data), "-U", "postgres", "--auth=trust", "-E", "UTF8",
                   "--locale=C.UTF-8", "--no-sync")
+        return self.resume()
+
+    def resume(self) -> LocalPostgres:
+        """Start the server (again, after ``halt``) on the same data and port."""
         # fsync stays on (the default): a commit is on disk before the service acknowledges the write
         self._run(postgres_bin("pg_ctl"), "-D", str(self.data), "-l", str(self.log), "-w", "-t", "60", "-o",
                   f"-p {self.port} -c listen_addresses=127.0.0.1 -k {self.dir} -c max_connections=200 "
                   "-c shared_buffers=128MB", "start")
         return self
+
+    def halt(self) -> None:
+        """Stop the server as a crash would (immediate: connections cut, no checkpoint), keeping its data: an
+        outage for the fault tests, ended by ``resume``."""
+        self._run(postgres_bin("pg_ctl"), "-D", str(self.data), "-m", "immediate", "-w", "stop")
 
     def stop(self) -> None:
         with contextlib.suppress(RuntimeError):
@@ -174,6 +183,9 @@ def haproxy_config(port: int, backends: list[str]) -> str:
         if line.strip().startswith("server "):  # each backend's servers, replaced where its first one stood
             if not out or out[-1] != servers[-1]:
                 out.extend(servers)
+        elif line.strip().startswith("errorfile "):  # the config is written elsewhere: the files where they are
+            code, rel = line.split()[1:3]
+            out.append(f"    errorfile {code} {HAPROXY_CONFIG.parent / rel}")
         else:
             out.append(f"    bind 127.0.0.1:{port}" if line.strip().startswith("bind ") else line)
     return "\n".join(out) + "\n"

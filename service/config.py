@@ -20,6 +20,8 @@ class Settings(BaseSettings):
     store_url: str | None = Field(None, description="postgresql://user:password@host:port/db: a PostgreSQL store "
                                   "that several replicas share, instead of the SQLite file in data_dir")
     store_pool_size: int = Field(4, ge=1, le=64, description="PostgreSQL connections per worker process")
+    store_acquire_timeout_s: float = Field(1.0, gt=0, le=60, description="how long a store call waits for a "
+                                           "PostgreSQL connection before the answer is a 503 with Retry-After")
     store_synchronous_commit: bool = Field(True, description="PostgreSQL only. false: a commit is acknowledged "
                                            "before its WAL is flushed to disk (as the SQLite store's "
                                            "synchronous=NORMAL): a crash of a replica still loses nothing, a "

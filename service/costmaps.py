@@ -330,7 +330,7 @@ class Costmaps:
         if math.ceil(cfg.width / res) != grid.shape[1] or math.ceil(cfg.height / res) != grid.shape[0]:
             raise invalid("bad_grid", f"a {grid.shape[0]} x {grid.shape[1]} grid at {res:g} cells per pixel does not "
                           f"cover the {cfg.width} x {cfg.height} map", "grid")
-        return self.put_grid(cid, domain, grid, res, if_match)  # the stored zones are kept
+        return await run_in_threadpool(self.put_grid, cid, domain, grid, res, if_match)  # the stored zones are kept
 
     def zone(self, dom: ServedDomain, z: ZoneIn, index: int | None = None) -> Zone:
         where = "zone" if index is None else f"zones.{index}"

@@ -4,10 +4,16 @@ accepts."""
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
+import time
 import tomllib
 from pathlib import Path
+
+import httpx
+
+from deploy.local import Haproxy, free_port
 
 from .conftest import system_tool
 
@@ -80,3 +86,25 @@ def test_ci_runs_only_the_readme_test_command_and_it_names_missing_packages(tmp_
                           env={"PATH": str(bin_dir), "DRP_NO_APT": "1", "DRP_SYSTEM_ROOT": str(tmp_path)})
     assert done.returncode == 1
     assert "sudo apt-get install -y docker-compose chromium postgresql haproxy" in done.stderr
+
+
+def test_the_proxys_own_errors_use_the_apis_envelope() -> None:
+    """With no replica up, HAProxy answers itself: a 503 in the API's JSON envelope, with Retry-After, never its
+    HTML page (deploy/errors/*.http)."""
+    system_tool("haproxy", "haproxy")
+    proxy = Haproxy([f"http://127.0.0.1:{free_port()}"])  # nothing listens there
+    try:
+        for _ in range(100):
+            try:
+                r = httpx.get(proxy.url + "/v1/plans", timeout=2)
+                break
+            except httpx.TransportError:  # not listening yet
+                time.sleep(0.05)
+        assert r.status_code == 503 and r.headers["content-type"] == "application/json"
+        assert r.headers["retry-after"] == "1" and r.json()["error"]["code"] == "no_replica"
+    finally:
+        proxy.stop()
+    for code in (502, 503, 504):  # each file is a whole HTTP answer whose Content-Length is its body's
+        head, body = (ROOT / "deploy" / "errors" / f"{code}.http").read_bytes().split(b"\r\n\r\n", 1)
+        assert head.startswith(f"HTTP/1.1 {code} ".encode()) and f"Content-Length: {len(body)}".encode() in head
+        assert set(json.loads(body)["error"]) == {"code", "message", "field"}

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
 
 from ..core import Services
 from ..deps import get_services, idempotent, receipt_response, require_write, stored_answer
@@ -12,6 +13,9 @@ from ..schemas.costmap import CostmapCopy, CostmapInfo, ZoneIn, ZoneInfo, ZoneLi
 from ..validation import JsonRoute, costmap_id_path, zone_id_path
 from .statuses import WRITE, errors
 
+# Every store call runs off the event loop: a plain ``def`` route runs in the thread pool, an ``async`` one hands its
+# store calls to it. A store that stops answering (a PostgreSQL outage) then holds a thread for at most the pool's
+# acquire time-out (DRP_STORE_ACQUIRE_TIMEOUT_S), never the loop that answers /healthz and every other request.
 router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"], route_class=JsonRoute)
 CHANGE = errors(*WRITE, 404, 412, 413, 422, 503)  # a change of a costmap (If-Match applies)
 IF_MATCH = Header(None, description="the ETag of the version this change applies to; 412 if the costmap has "
@@ -42,12 +46,12 @@ def _etag(response: Response, cm: Costmap) -> None:
 
 
 @router.get("", response_model=list[CostmapInfo], responses=errors(503))
-async def list_costmaps(services: Services = Depends(get_services)) -> list[CostmapInfo]:
+def list_costmaps(services: Services = Depends(get_services)) -> list[CostmapInfo]:
     return services.costmaps.list_infos()
 
 
 @router.get("/{costmap_id}", response_model=CostmapInfo, responses=errors(404, 422, 503))
-async def get_costmap(response: Response, costmap_id: str = Depends(costmap_id_path),
+def get_costmap(response: Response, costmap_id: str = Depends(costmap_id_path),
                       services: Services = Depends(get_services)) -> CostmapInfo:
     cm = services.costmaps.get(costmap_id)
     _etag(response, cm)
@@ -78,7 +82,7 @@ async def put_costmap(request: Request, response: Response, costmap_id: str = De
 
 @router.put("/{costmap_id}/zones", response_model=CostmapInfo, dependencies=[Depends(require_write)],
             responses=CHANGE)
-async def put_zones(body: ZoneList, response: Response, costmap_id: str = Depends(costmap_id_path),
+def put_zones(body: ZoneList, response: Response, costmap_id: str = Depends(costmap_id_path),
                     if_match: str | None = IF_MATCH, services: Services = Depends(get_services)) -> CostmapInfo:
     """Replace the zone list: ``{"zones": [...]}`` or the bare list ``[...]`` (``[]`` clears it)."""
     cm = services.costmaps.set_zones(costmap_id, body.zones, if_match)
@@ -96,7 +100,7 @@ async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(c
     stored = await stored_answer(services, once)
     if stored is not None:
         return stored
-    added = services.costmaps.add_zone(costmap_id, zone, if_match, once)
+    added = await run_in_threadpool(services.costmaps.add_zone, costmap_id, zone, if_match, once)
     if isinstance(added, Receipt):
         return receipt_response(added)
     cm, made = added
@@ -110,7 +114,7 @@ async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(c
 
 
 @router.get("/{costmap_id}/zones/{zone_id}", response_model=ZoneInfo, responses=errors(404, 422, 503))
-async def get_zone(response: Response, costmap_id: str = Depends(costmap_id_path),
+def get_zone(response: Response, costmap_id: str = Depends(costmap_id_path),
                    zone_id: str = Depends(zone_id_path), services: Services = Depends(get_services)) -> ZoneInfo:
     """One zone (what a zone's ``Location`` names), with its own ETag."""
     zone = services.costmaps.get_zone(costmap_id, zone_id)
@@ -120,7 +124,7 @@ async def get_zone(response: Response, costmap_id: str = Depends(costmap_id_path
 
 @router.delete("/{costmap_id}/zones/{zone_id}", response_model=CostmapInfo, dependencies=[Depends(require_write)],
                responses=CHANGE)
-async def delete_zone(response: Response, costmap_id: str = Depends(costmap_id_path),
+def delete_zone(response: Response, costmap_id: str = Depends(costmap_id_path),
                       zone_id: str = Depends(zone_id_path),
                       if_match: str | None = Header(None, description="the zone's own ETag (`zones[].etag`, or "
                                                     "the ETag of GET .../zones/{zone_id}); 412 for anything "
@@ -134,7 +138,7 @@ async def delete_zone(response: Response, costmap_id: str = Depends(costmap_id_p
 
 @router.delete("/{costmap_id}", status_code=204, dependencies=[Depends(require_write)],
                responses=errors(*WRITE, 404, 412, 422, 503, why={409: "a domain's default costmap cannot be deleted"}))
-async def delete_costmap(costmap_id: str = Depends(costmap_id_path), if_match: str | None = IF_MATCH,
+def delete_costmap(costmap_id: str = Depends(costmap_id_path), if_match: str | None = IF_MATCH,
                          services: Services = Depends(get_services)) -> Response:
     """Delete a costmap and its zones (plans made on it keep their paths). Not a domain's default (409)."""
     services.costmaps.delete(costmap_id, if_match)
@@ -153,7 +157,7 @@ async def copy_costmap(response: Response, body: CostmapCopy | None = None,
     stored = await stored_answer(services, once)
     if stored is not None:
         return stored
-    made = services.costmaps.copy(costmap_id, body.id if body else None, once)
+    made = await run_in_threadpool(services.costmaps.copy, costmap_id, body.id if body else None, once)
     if isinstance(made, Receipt):
         return receipt_response(made)
     if once is not None:

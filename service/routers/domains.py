@@ -53,5 +53,5 @@ async def reload_domain(name: str, services: Services = Depends(get_services)) -
     if name not in services.served.domains:
         raise not_found("domain", name)
     dom = await asyncio.to_thread(services.served.reload, name)  # seconds of loading, off the event loop
-    services.costmaps.install_default(dom)  # a new learned default costmap becomes the default's next version
+    await asyncio.to_thread(services.costmaps.install_default, dom)  # the new learned default costmap, off the loop
     return services.served.describe(name)

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Path, Query, Response, WebSocket
+from starlette.concurrency import run_in_threadpool
 
 from ..core import Services
 from ..deps import get_services, idempotent, receipt_response, require_write, stored_answer
@@ -41,8 +42,8 @@ async def create_episode(body: EpisodeCreate, response: Response, once: Once | N
     stored = await stored_answer(services, once)
     if stored is not None:
         return stored
-    made = services.episodes.create(body.domain, body.view, body.plan_id, body.waypoints, body.seed,
-                                    body.deterministic, once)
+    made = await run_in_threadpool(services.episodes.create, body.domain, body.view, body.plan_id, body.waypoints,
+                                   body.seed, body.deterministic, once)  # off the loop: the store may be slow
     if isinstance(made, Receipt):  # a duplicate with this key committed first
         return receipt_response(made)
     location = f"/v1/episodes/{made.episode_id}"
@@ -112,7 +113,7 @@ async def step_stream(websocket: WebSocket) -> None:
 
 @router.put("/episodes/{episode_id}/plan", response_model=Episode, dependencies=[Depends(require_write)],
             responses=errors(*WRITE, 404, 413, 422, 503, why=CONFLICT))
-async def switch_plan(body: EpisodePlanSwitch, episode_id: str = EPISODE_ID,
+def switch_plan(body: EpisodePlanSwitch, episode_id: str = EPISODE_ID,
                       services: Services = Depends(get_services)) -> Episode:
     """Follow another plan from now on, without restarting the episode (its steps and seed go on)."""
     return services.episodes.switch_plan(episode_id, body.plan_id, body.waypoint_index)
@@ -120,7 +121,7 @@ async def switch_plan(body: EpisodePlanSwitch, episode_id: str = EPISODE_ID,
 
 @router.delete("/episodes/{episode_id}", status_code=204, dependencies=[Depends(require_write)],
                responses=errors(*WRITE, 404, 422, 503))
-async def end_episode(episode_id: str = EPISODE_ID, services: Services = Depends(get_services)) -> Response:
+def end_episode(episode_id: str = EPISODE_ID, services: Services = Depends(get_services)) -> Response:
     if not services.episodes.end(episode_id):
         raise not_found("episode", episode_id)
     return Response(status_code=204)

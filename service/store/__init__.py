@@ -15,7 +15,8 @@ def open_store(settings: Settings) -> Store:
     if settings.store_url:
         from .postgres import PostgresStore  # psycopg is loaded only where PostgreSQL is used
 
-        return PostgresStore(settings.store_url, settings.store_pool_size, settings.store_synchronous_commit)
+        return PostgresStore(settings.store_url, settings.store_pool_size, settings.store_synchronous_commit,
+                             settings.store_acquire_timeout_s)
     return SqliteStore(settings.db_path)
 
 

@@ -51,7 +51,19 @@ from .base import (
 
 try:
     import psycopg
+    import psycopg_pool.base
+    import psycopg_pool.pool
     from psycopg_pool import ConnectionPool
+
+    class _SteadyReconnect(psycopg_pool.base.AttemptWithBackoff):
+        """The pool's reconnection attempts every half second (jittered), not doubling without bound: after a
+        two-minute outage the doubling had grown to 64 s, and replicas became ready 40 and 69 s after the database
+        came back. A refused connection costs the database nothing, so the steady pace is cheap."""
+
+        INITIAL_DELAY = 0.5
+        DELAY_BACKOFF = 1.0
+
+    psycopg_pool.pool.AttemptWithBackoff = _SteadyReconnect  # type: ignore[misc]  # the name the pool looks up
 except ImportError:  # pragma: no cover - psycopg is a dependency; this names it if an install lacks it
     psycopg = None  # type: ignore[assignment]
 
@@ -92,7 +104,8 @@ class PostgresStore:
     in_process = False
     kind = "postgresql"
 
-    def __init__(self, url: str, pool_size: int = 4, synchronous_commit: bool = True) -> None:
+    def __init__(self, url: str, pool_size: int = 4, synchronous_commit: bool = True,
+                 acquire_timeout: float = 1.0) -> None:
         self.location = redacted(url)
         if psycopg is None:
             raise StoreError("DRP_STORE_URL names PostgreSQL but psycopg is not installed: pip install "
@@ -106,8 +119,11 @@ class PostgresStore:
             psycopg.connect(url, connect_timeout=10).close()
             # synchronous_commit=off (DRP_STORE_SYNCHRONOUS_COMMIT=false) for this service's sessions only
             options = {} if synchronous_commit else {"options": "-c synchronous_commit=off"}
+            # acquire_timeout (DRP_STORE_ACQUIRE_TIMEOUT_S): how long a call waits for a connection before the
+            # store counts as unavailable (a 503 with Retry-After), instead of the pool's default 30 s
             self._pool = ConnectionPool(url, min_size=1, max_size=max(1, pool_size), open=False,
-                                        kwargs={"autocommit": True, **options}, name="drp-store")
+                                        kwargs={"autocommit": True, "connect_timeout": 2, **options},
+                                        name="drp-store", timeout=acquire_timeout)
             self._pool.open(wait=True, timeout=15)
             self._migrate()
         except Exception as exc:  # psycopg's own message names the host; the way out is ours
