@@ -41,15 +41,48 @@ def integer_bounds(node: Any) -> Any:
     return node
 
 
+# The writes that take an Idempotency-Key (service.idempotency): (path, method) as the document names them
+KEYED = {("/v1/plan", "post"), ("/v1/episodes", "post"), ("/v1/episodes/{episode_id}/step", "post"),
+         ("/v1/episodes/step", "post"), ("/v1/costmaps/{costmap_id}/zones", "post"),
+         ("/v1/costmaps/{costmap_id}/copy", "post")}
+IDEMPOTENCY_KEY = {"name": "Idempotency-Key", "in": "header", "required": False, "schema": {
+    "type": "string", "pattern": "^[!-~]{1,255}$"}, "description": "1 to 255 visible ASCII characters (a UUID): a "
+    "retry with the same key and body gets the stored answer (with `Idempotency-Replayed: true`) and changes "
+    "nothing; the same key with another body is a 422 naming this header. Kept DRP_IDEMPOTENCY_TTL_S (a day). The "
+    "typed clients send one on every POST."}
+ANY_ROUTE = {
+    405: "another method than this path's (the `Allow` header lists them)",
+    503: "the service cannot take the request now: its store is unavailable, or this worker's connections are full "
+         "(DRP_MAX_CONNECTIONS); `Retry-After` says when to try again",
+}
+WITH_BODY = {415: "the body is compressed (Content-Encoding): the service never inflates a request"}
+
+
+def declare_everything(doc: dict[str, Any]) -> dict[str, Any]:
+    """What every route can answer but its own declaration does not say: 405 and 503 on any route, 415 on a write
+    with a body, the Idempotency-Key header on the writes that take it; each error in the service's envelope."""
+    error = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorResponse"}}}
+    for path, item in doc.get("paths", {}).items():
+        for method, op in item.items():
+            if method not in ("get", "put", "post", "delete", "patch"):
+                continue
+            extra = {**ANY_ROUTE, **(WITH_BODY if "requestBody" in op else {})}
+            for code, meaning in extra.items():
+                op.setdefault("responses", {}).setdefault(str(code), {"description": meaning, "content": error})
+            if (path, method) in KEYED:
+                op.setdefault("parameters", []).append(IDEMPOTENCY_KEY)
+    return doc
+
+
 def install(app: FastAPI) -> None:
     """``app.openapi`` with integer bounds, and the offline ``/docs`` and ``/redoc`` (the app is made with
     ``docs_url=None, redoc_url=None``)."""
 
     def openapi() -> dict[str, Any]:
         if app.openapi_schema is None:
-            app.openapi_schema = integer_bounds(get_openapi(
+            app.openapi_schema = declare_everything(integer_bounds(get_openapi(
                 title=app.title, version=app.version, description=app.description, routes=app.routes,
-                tags=app.openapi_tags, servers=app.servers))
+                tags=app.openapi_tags, servers=app.servers)))
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]

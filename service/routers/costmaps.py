@@ -50,10 +50,27 @@ def list_costmaps(services: Services = Depends(get_services)) -> list[CostmapInf
     return services.costmaps.list_infos()
 
 
-@router.get("/{costmap_id}", response_model=CostmapInfo, responses=errors(404, 422, 503))
+IF_NONE_MATCH = Header(None, description="ETags the client holds: 304 with no body when the current one is among "
+                       "them (`*` matches any)")
+NOT_MODIFIED = {304: {"description": "the ETag in If-None-Match is current: nothing has changed"}}
+
+
+def not_modified(if_none_match: str | None, etag: str) -> Response | None:
+    """304 when If-None-Match names the current ETag (compared weakly, RFC 9110 §13.1.2), else None."""
+    if if_none_match is None:
+        return None
+    held = {t.strip().removeprefix("W/") for t in if_none_match.split(",")}
+    return Response(status_code=304, headers={"ETag": etag}) if "*" in held or etag in held else None
+
+
+@router.get("/{costmap_id}", response_model=CostmapInfo, responses={**errors(404, 422, 503), **NOT_MODIFIED})
 def get_costmap(response: Response, costmap_id: str = Depends(costmap_id_path),
-                      services: Services = Depends(get_services)) -> CostmapInfo:
+                if_none_match: str | None = IF_NONE_MATCH,
+                services: Services = Depends(get_services)) -> CostmapInfo | Response:
     cm = services.costmaps.get(costmap_id)
+    unchanged = not_modified(if_none_match, cm.etag)
+    if unchanged is not None:
+        return unchanged
     _etag(response, cm)
     return services.costmaps.info(cm)
 
@@ -91,7 +108,8 @@ def put_zones(body: ZoneList, response: Response, costmap_id: str = Depends(cost
 
 
 @router.post("/{costmap_id}/zones", response_model=CostmapInfo, status_code=201,
-             dependencies=[Depends(require_write)], responses=CHANGE)
+             dependencies=[Depends(require_write)],
+             responses={**CHANGE, **errors(409, why={409: "`duplicate_zone_id`: a zone of that id exists already"})})
 async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(costmap_id_path),
                    if_match: str | None = IF_MATCH, once: Once | None = Depends(idempotent),
                    services: Services = Depends(get_services)) -> CostmapInfo | Response:
@@ -113,11 +131,16 @@ async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(c
     return services.costmaps.info(cm)
 
 
-@router.get("/{costmap_id}/zones/{zone_id}", response_model=ZoneInfo, responses=errors(404, 422, 503))
+@router.get("/{costmap_id}/zones/{zone_id}", response_model=ZoneInfo,
+            responses={**errors(404, 422, 503), **NOT_MODIFIED})
 def get_zone(response: Response, costmap_id: str = Depends(costmap_id_path),
-                   zone_id: str = Depends(zone_id_path), services: Services = Depends(get_services)) -> ZoneInfo:
+             zone_id: str = Depends(zone_id_path), if_none_match: str | None = IF_NONE_MATCH,
+             services: Services = Depends(get_services)) -> ZoneInfo | Response:
     """One zone (what a zone's ``Location`` names), with its own ETag."""
     zone = services.costmaps.get_zone(costmap_id, zone_id)
+    unchanged = not_modified(if_none_match, zone.etag)
+    if unchanged is not None:
+        return unchanged
     response.headers["ETag"] = zone.etag
     return zone
 

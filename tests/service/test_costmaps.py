@@ -281,3 +281,17 @@ def test_a_bow_tie_zone_is_refused_naming_where_it_crosses(client: TestClient) -
         assert r.status_code == 422 and r.json()["error"]["field"] == "points"
         assert "crosses itself" in r.json()["error"]["message"] and message in r.json()["error"]["message"]
     assert client.get(f"/v1/costmaps/{DEFAULT}").json()["zones"] == []
+
+
+def test_if_none_match_gets_a_304_while_the_etag_is_current(client: TestClient) -> None:
+    r = client.get(f"/v1/costmaps/{DEFAULT}")
+    etag = r.headers["etag"]
+    same = client.get(f"/v1/costmaps/{DEFAULT}", headers={"If-None-Match": f'W/{etag}, "other"'})
+    assert same.status_code == 304 and same.content == b"" and same.headers["etag"] == etag
+    assert client.get(f"/v1/costmaps/{DEFAULT}", headers={"If-None-Match": '"other"'}).status_code == 200
+    zone = client.post(f"/v1/costmaps/{DEFAULT}/zones", json={"id": "cached", "shape": "circle",
+                                                             "center": [900, 900], "radius": 30})
+    assert client.get(f"/v1/costmaps/{DEFAULT}", headers={"If-None-Match": etag}).status_code == 200  # changed
+    zone_etag = client.get(zone.headers["location"]).headers["etag"]
+    assert client.get(zone.headers["location"], headers={"If-None-Match": zone_etag}).status_code == 304
+    assert client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": []}).status_code == 200

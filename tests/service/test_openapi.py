@@ -109,3 +109,26 @@ def test_the_document_validates_as_openapi_3_1(client: TestClient) -> None:
     put = doc["paths"]["/v1/costmaps/{costmap_id}"]["put"]
     put["requestBody"]["content"]["image/png"]["description"] = "not allowed here"
     assert list(OpenAPIV31SpecValidator(doc).iter_errors())
+
+
+def test_any_route_declares_405_and_503_and_the_keyed_writes_their_header(client: TestClient) -> None:
+    doc = client.get("/openapi.json").json()
+    keyed = []
+    for path, item in doc["paths"].items():
+        for method, op in item.items():
+            assert {"405", "503"} <= set(op["responses"]), (method, path)
+            if "requestBody" in op:
+                assert "415" in op["responses"], (method, path)
+            if any(p["name"] == "Idempotency-Key" for p in op.get("parameters", [])):
+                keyed.append((method, path))
+    assert sorted(keyed) == sorted([("post", "/v1/plan"), ("post", "/v1/episodes"),
+                                    ("post", "/v1/episodes/{episode_id}/step"), ("post", "/v1/episodes/step"),
+                                    ("post", "/v1/costmaps/{costmap_id}/zones"),
+                                    ("post", "/v1/costmaps/{costmap_id}/copy")])
+    assert "409" in doc["paths"]["/v1/costmaps/{costmap_id}/zones"]["post"]["responses"]  # duplicate_zone_id
+    assert "304" in doc["paths"]["/v1/costmaps/{costmap_id}"]["get"]["responses"]
+    # and the statuses really come: a 405 and a 415 in the envelope
+    r = client.patch("/v1/plan", json={})
+    assert r.status_code == 405 and r.json()["error"]["code"] == "method_not_allowed"
+    r = client.post("/v1/plan", content=b"x", headers={"Content-Type": "application/json", "Content-Encoding": "gzip"})
+    assert r.status_code == 415 and r.json()["error"]["code"] == "unsupported_encoding"
