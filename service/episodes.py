@@ -33,6 +33,7 @@ from .pages import one_page
 from .planning import Planning
 from .records import EpisodeRecord, Receipt
 from .schemas.episode import Action, Episode, EpisodePage, EpisodeTrail
+from .schemas.types import SEED_BITS
 from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .store.base import with_state
@@ -281,7 +282,7 @@ class Episodes:
                                                       for i, p in enumerate(waypoints))]
         ep = EpisodeRecord(episode_id=uuid.uuid4().hex, domain=domain, view=view, waypoints=path, waypoint_index=1,
                            finished=False, policy=dom.policies[view].name, steps=0,
-                           seed=int(seed) if seed is not None else secrets.randbits(63),
+                           seed=int(seed) if seed is not None else secrets.randbits(SEED_BITS),
                            deterministic=deterministic, created_at=datetime.now(UTC).isoformat())
         made = self.describe(ep)
         receipt = None if once is None else once.receipt(201, made.model_dump_json().encode(),

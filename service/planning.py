@@ -37,6 +37,7 @@ from .pages import one_page
 from .records import PlanRecord, Receipt
 from .schemas.costmap import Zone
 from .schemas.plan import Candidate, Plan, PlanPage, PlanRequest, PlanResponse, Replanned, Timings
+from .schemas.types import SEED_BITS
 from .served_models import ServedDomain, ServedModels
 from .store import Store
 from .telemetry import Telemetry
@@ -321,7 +322,7 @@ class Planning:
             if len(cut) == len(hideouts):
                 raise invalid("no_route", "the impassable zones " + ", ".join(repr(z.id) for z in hard) +
                               " cut every route from the start to the hideouts", "hideouts")
-        seed = req.seed if req.seed is not None else secrets.randbits(63)
+        seed = req.seed if req.seed is not None else secrets.randbits(SEED_BITS)
         replanned = self.rest_of(old, req, dom, start, grid, cm.resolution, hard) if old else None
 
         def respond(res: PlanResult) -> PlanResponse:

@@ -354,15 +354,15 @@ def test_observations_inside_the_observation_space_still_step(lanes: Lanes) -> N
 
 @pytest.mark.parametrize(("change", "field"), [
     ({"seeds": [2**64], "steps": [0]}, "seeds.0"), ({"seeds": [0], "steps": [2**64]}, "steps.0"),
-    ({"seeds": [2**63], "steps": [0]}, "seeds.0"), ({"seeds": [-1], "steps": [0]}, "seeds.0"),
+    ({"seeds": [2**53], "steps": [0]}, "seeds.0"), ({"seeds": [-1], "steps": [0]}, "seeds.0"),
 ])
-def test_act_seeds_and_steps_past_the_noise_key_range_are_422(lanes: Lanes, change: dict, field: str) -> None:
+def test_act_seeds_and_steps_past_the_json_safe_range_are_422(lanes: Lanes, change: dict, field: str) -> None:
     full = sim.make_vec("prisoner_escape", num_envs=1, reward="piece").reset(seed=3)[0].tolist()
     r = lanes.fast.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": full, **change},
                         headers=W)
     assert_error(r, 422, "invalid_request", field)
     ok = lanes.fast.post("/v1/policy/act", json={"domain": "prisoner_escape", "observations": full,
-                                                 "seeds": [2**63 - 1], "steps": [2**63 - 1]}, headers=W)
+                                                 "seeds": [2**53 - 1], "steps": [2**53 - 1]}, headers=W)
     assert ok.status_code == 200
 
 
@@ -482,7 +482,7 @@ def _bodies() -> st.SearchStrategy[bytes]:
     optional = {"num_samples": st.integers(1, 8) | st.integers(-1, 300) | anything,
                 "return_candidates": st.booleans() | anything,
                 "costmap_id": st.sampled_from([DEFAULT, "nope", "\uff21\uff22", "x" * 65]) | anything,
-                "seed": st.integers(0, 2**63 - 1) | st.integers(-1, 2**64) | anything}
+                "seed": st.integers(0, 2**53 - 1) | st.integers(-1, 2**64) | anything}
     plan_ok = st.fixed_dictionaries({"domain": st.just("prisoner_escape"), "start": st.just([2300, 2200]),
                                      "hideouts": st.just([[323, 1623]])}, optional=optional)
     plan_odd = st.fixed_dictionaries({}, optional={

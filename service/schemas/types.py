@@ -21,8 +21,12 @@ ObservationValue = Annotated[float, Strict(), AllowInfNan(False), Field(ge=-1.00
 StrictPoint = tuple[Real, Real]
 Count = Annotated[int, Strict()]
 Flag = Annotated[bool, Strict()]
-# Seeds and step indices become uint64 noise keys; the top bit is left free so they also fit a signed column.
-Seed = Annotated[int, Strict(), Field(ge=0, lt=2**63)]
+# Seeds and step indices become uint64 noise keys. At most 2**53 - 1: the largest integer every JSON client reads
+# exactly (JavaScript's numbers are doubles: the console showed ...196000 for a drawn seed ...196147); the seeds the
+# service draws keep to the same range (SEED_BITS).
+SEED_MAX = 2**53 - 1
+SEED_BITS = 53
+Seed = Annotated[int, Strict(), Field(ge=0, le=SEED_MAX)]
 # Every id that names a path segment (costmaps and zones): ASCII only, as ids travel in the ETag and Location
 # headers. Not dots alone: "." and ".." are a URL's dot-segments, which clients resolve away before sending (DELETE
 # /v1/costmaps/m/zones/.. reaches DELETE /v1/costmaps/m). At most 64 (the schemas add max_length; this pattern alone

@@ -44,7 +44,7 @@ def test_limits_are_schema_constraints_with_integer_bounds(client: TestClient) -
     count = next(s for s in plan["num_samples"]["anyOf"] if s.get("type") == "integer")
     assert count["maximum"] == 200 and isinstance(count["maximum"], int)
     seed = next(s for s in plan["seed"]["anyOf"] if s.get("type") == "integer")
-    assert seed["exclusiveMaximum"] == 2**63 and isinstance(seed["minimum"], int)
+    assert seed["maximum"] == 2**53 - 1 and isinstance(seed["minimum"], int)  # exact in every JSON client
     assert "200" in plan["num_samples"]["description"]
     assert schemas["ZoneList"]["properties"]["zones"]["maxItems"] == 100
     points = next(s for s in schemas["ZoneIn"]["properties"]["points"]["anyOf"] if s.get("type") == "array")

@@ -122,3 +122,12 @@ def test_a_crafted_cursor_or_domain_filter_is_a_422_that_names_it(client: TestCl
         assert (r.status_code, r.json()["error"]["field"]) == (422, "domain"), domain
     assert client.get(listing, params={"cursor": _cursor(["2026-12-18T00:00:00+00:00", "0" * 32])}).status_code == 200
 
+
+
+def test_drawn_seeds_are_exact_in_every_json_client(client: TestClient) -> None:
+    """At most 2**53 - 1 (a JavaScript number holds it exactly); a request's seed past it is a 422 naming it."""
+    body = {k: v for k, v in PLAN.items() if k != "seed"}
+    seeds = [client.post("/v1/plan", json={**body, "num_samples": 2}).json()["seed"] for _ in range(12)]
+    assert all(0 <= s <= 2**53 - 1 for s in seeds) and len(set(seeds)) == 12
+    r = client.post("/v1/plan", json={**PLAN, "seed": 2**53})
+    assert r.status_code == 422 and r.json()["error"]["field"] == "seed"
