@@ -68,9 +68,12 @@ class StepStream:
             raise RuntimeError("the stream is not open: use it as `with client.stream() as s:`")
         return self._ws
 
-    def send(self, episode_id: str, observation: Sequence[float] | np.ndarray) -> None:
+    def send(self, episode_id: str, observation: Sequence[float] | np.ndarray,
+             expected_step: int | None = None) -> None:
+        """``expected_step``: the episode's step count before this one; a message sent again (after a lost answer
+        or a reconnect) then gets the stored answer instead of a second step."""
         try:
-            self._conn.send(step_message(episode_id, observation))
+            self._conn.send(step_message(episode_id, observation, expected_step))
         except ConnectionClosed as exc:
             raise _closed(exc) from None
 

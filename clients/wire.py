@@ -39,6 +39,8 @@ def step_many_body(steps: Sequence[tuple[str, Observation]]) -> bytes:
                   [obs for _, obs in steps])
 
 
-def step_message(episode_id: str, observation: Observation) -> str:
-    """One message of the step stream (a text frame)."""
-    return _dumps(lambda rows: {"episode_id": episode_id, "observation": rows[0]}, [observation]).decode()
+def step_message(episode_id: str, observation: Observation, expected_step: int | None = None) -> str:
+    """One message of the step stream (a text frame); ``expected_step``: its sequence number (the episode's step
+    count before it), so that a message sent again replays the stored answer."""
+    extra = {} if expected_step is None else {"expected_step": int(expected_step)}
+    return _dumps(lambda rows: {"episode_id": episode_id, "observation": rows[0], **extra}, [observation]).decode()

@@ -98,8 +98,10 @@ async def serve_step_stream(websocket: WebSocket, services: Services) -> None:
 
 async def _step_group(services: Services, group: list[EpisodeStep]) -> list[str]:
     try:
+        # a message's expected_step is its sequence number: a message sent again after a lost answer (or a
+        # reconnect) replays that step's stored answer, as the routes do (service.idempotency)
         results = await services.episodes.step_many([(s.episode_id, s.observation) for s in group],
-                                                    ["observation"] * len(group))
+                                                    ["observation"] * len(group), [s.expected_step for s in group])
     except services.store.errors as exc:
         failed = store_unavailable(services.store.location, f"the step stream: {exc}")  # as the routes answer
         return [_error(s.episode_id, failed) for s in group]

@@ -262,6 +262,22 @@ def test_batched_and_streamed_steps_answer_as_single_steps_do(server: str) -> No
         anonymous.step_many([(batched[0], _walk_obs(6))])
 
 
+def test_a_stream_message_sent_again_with_its_sequence_number_counts_once(server: str) -> None:
+    wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
+        eid = c.create_episode("prisoner_escape", waypoints=wps, seed=5).episode_id
+        with c.stream() as s:
+            s.send(eid, _walk_obs(0), expected_step=0)
+            first = s.receive()
+        with c.stream() as s:  # a new connection, as after a drop: the same message again
+            s.send(eid, _walk_obs(0), expected_step=0)
+            again = s.receive()
+            s.send(eid, _walk_obs(1), expected_step=3)
+            ahead = s.receive()
+        assert first.step == again.step and first.step.step == 1 and c.get_episode(eid).steps == 1
+        assert ahead.status == 409 and ahead.error.code == "step_mismatch"
+
+
 def test_async_stream_keeps_the_order_of_its_messages(server: str) -> None:
     wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
 
