@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -16,6 +17,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from . import fastlane, openapi
 from .config import Settings
 from .core import Services
+from .deps import check_api_key
 from .errors import (
     BodyTooLargeError,
     HttpError,
@@ -28,8 +30,10 @@ from .errors import (
 )
 from .routers import console, costmaps, domains, episodes, health, paths, plans, served_models
 from .telemetry import log_to_stderr
-from .validation import check_content_encoding
+from .validation import check_content_encoding, header_values
 from .workers import started_together
+
+WRITES = frozenset({"POST", "PUT", "DELETE", "PATCH"})
 
 
 class LimitsAndMetrics:
@@ -38,12 +42,30 @@ class LimitsAndMetrics:
 
     def __init__(self, app: ASGIApp) -> None:
         self.app = app
+        self._keyed: list[tuple[Any, set[str]]] | None = None  # the routes whose writes need the API key
+
+    def _needs_key(self, scope: Scope) -> bool:
+        """Does this write need the API key? The OpenAPI document says so of every route that has the write guard
+        (``deps.require_write``: its security requirement), so this reads it from there."""
+        if self._keyed is None:
+            doc = scope["app"].openapi()
+            self._keyed = [(re.compile("^" + re.sub(r"\{[^}]+\}", "[^/]+", path) + "$"),
+                            {m.upper() for m, op in item.items() if isinstance(op, dict) and op.get("security")})
+                           for path, item in doc.get("paths", {}).items()]
+        return any(scope["method"] in methods and regex.match(scope["path"]) for regex, methods in self._keyed)
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         services: Services = scope["app"].state.services
+        if services.settings.api_key and scope["method"] in WRITES and self._needs_key(scope):
+            # the key before the body: a client without it never makes the worker read (or wait for) a body
+            try:
+                check_api_key(services.settings.api_key, header_values(scope.get("headers") or [], b"x-api-key"))
+            except HttpError as exc:
+                await error_response(exc)(scope, receive, send)
+                return
         limit = services.settings.max_body_bytes
         headers = dict(scope.get("headers") or [])
         declared = headers.get(b"content-length", b"")

@@ -54,6 +54,10 @@ class Settings(BaseSettings):
     header_timeout_s: float = Field(10.0, gt=0, description="a connection must deliver a request's headers within "
                                     "this long of opening (or of its previous response), else it is closed")
     body_timeout_s: float = Field(10.0, gt=0, description="a request body may pause this long between chunks")
+    body_deadline_s: float = Field(60.0, gt=0, description="a whole request body must arrive within this long "
+                                   "after its headers")
+    body_min_rate: float = Field(1024.0, ge=0, description="bytes per second a request body must average, after "
+                                 "its first 5 s (0: no minimum)")
     keep_alive_s: float = Field(5.0, gt=0, description="an idle keep-alive connection is closed after this long")
     max_header_bytes: int = Field(16 * 1024, ge=1024, description="request line and headers together; past it 431")
     max_connections: int = Field(1024, ge=1, description="open connections per worker; past it 503")

@@ -1,6 +1,6 @@
 """Connection limits uvicorn does not enforce itself: a deadline for a request's headers, a pause limit between
-body chunks, a cap on the size of the request line and headers, and a deadline for a connection that opens and
-never speaks.
+body chunks, a deadline and a minimum average rate for the whole body, a cap on the size of the request line and
+headers, and a deadline for a connection that opens and never speaks.
 
 uvicorn's keep-alive timer only runs after a response, and any byte a client sends cancels it, so a client that
 trickles a header byte every few seconds, or a body byte every 4 s, held its connection (and its slot) forever;
@@ -39,6 +39,9 @@ async def connections_full(scope: dict[str, Any], receive: Any, send: Any) -> No
 httptools_impl.service_unavailable = connections_full  # type: ignore[assignment]
 
 
+BODY_GRACE_S = 5.0  # [O] a body's first seconds may be slow (a connection's start); the rate counts from then
+
+
 @lru_cache(maxsize=1)
 def _limits() -> Settings:
     return Settings()
@@ -58,6 +61,10 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         s = _limits()
         self._header_timeout, self._body_timeout = s.header_timeout_s, s.body_timeout_s
+        # a body must also come at a pace: a byte every few seconds resets the pause timer, but not these
+        self._body_deadline, self._body_min_rate = s.body_deadline_s, s.body_min_rate
+        self._body_started = 0.0
+        self._body_bytes = 0
         self._max_header_bytes = s.max_header_bytes
         self._timer: asyncio.TimerHandle | None = None
         self._in_headers = True  # between the end of the last response (or the connection's start) and headers
@@ -107,7 +114,15 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
             if self._raw_header_bytes > self._max_header_bytes:
                 self._refuse_headers()
         elif self.cycle is not None and self.cycle.more_body and not self.cycle.response_complete:
-            self._arm(self._body_timeout, f"the request body paused for more than {self._body_timeout:g} s")
+            self._body_bytes += len(data)
+            elapsed = self.loop.time() - self._body_started
+            if elapsed > self._body_deadline:
+                self._expire(f"the request body took more than {self._body_deadline:g} s (DRP_BODY_DEADLINE_S)")
+            elif elapsed > BODY_GRACE_S and self._body_bytes < self._body_min_rate * elapsed:
+                self._expire(f"the request body came at {self._body_bytes / elapsed:.0f} bytes/s, under the "
+                             f"minimum {self._body_min_rate:g} (DRP_BODY_MIN_RATE)")
+            else:
+                self._arm(self._body_timeout, f"the request body paused for more than {self._body_timeout:g} s")
 
     def on_message_begin(self) -> None:
         super().on_message_begin()
@@ -128,6 +143,7 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
             return
         self._disarm()
         super().on_headers_complete()
+        self._body_started, self._body_bytes = self.loop.time(), 0
         if self.cycle is not None and self.cycle.more_body:
             self._arm(self._body_timeout, f"the request body paused for more than {self._body_timeout:g} s")
 

@@ -123,9 +123,12 @@ async def serve(services: Services, route: FastRoute, m: re.Match[str], scope: S
                 send: Send) -> None:
     t0 = time.perf_counter()
     try:
+        if services.settings.api_key:  # the key before the body: without it, no body is read or waited for
+            check_api_key(services.settings.api_key, header_values(scope["headers"], b"x-api-key"))
         raw = await _read(scope, receive, services.settings.max_body_bytes)
     except HttpError as exc:
-        status, answer, headers = exc.status, JSONResponse(error_body(exc.code, exc.message, exc.field)).body, None
+        answer = JSONResponse(error_body(exc.code, exc.message, exc.field)).body
+        status, headers = exc.status, exc.headers
     else:
         status, answer, headers = await respond(services, route, m, raw, scope["headers"])
     extra = [(k.lower().encode(), v.encode()) for k, v in (headers or {}).items()]

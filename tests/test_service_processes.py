@@ -164,6 +164,14 @@ def test_slow_idle_and_oversized_clients_are_cut_off(tmp_path: Path) -> None:
                       b"Content-Length: 100\r\n\r\n")
             answer = _trickle(s, b"{" + b" " * 99, 3.0, 20)
             assert answer is not None and answer.startswith(b"HTTP/1.1 408")
+        # a body at one byte a second: never pausing 2 s, but far under the minimum rate (1 KiB/s after 5 s)
+        with socket.create_connection(addr) as s:
+            s.sendall(b"POST /v1/plan HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                      b"Content-Length: 100\r\n\r\n")
+            t0 = time.monotonic()
+            answer = _trickle(s, b"{" + b" " * 99, 1.0, 20)
+            assert answer is not None and answer.startswith(b"HTTP/1.1 408") and b"DRP_BODY_MIN_RATE" in answer
+            assert time.monotonic() - t0 < 9
         # an idle keep-alive after a complete request
         with socket.create_connection(addr) as s:
             s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
@@ -204,3 +212,18 @@ def test_past_the_connection_limit_the_answer_is_the_apis_503_with_retry_after(t
         assert head.startswith(b"HTTP/1.1 503") and b"retry-after: 1" in head.lower()
         assert b"content-type: application/json" in head.lower()
         assert json.loads(body)["error"]["code"] == "too_many_connections"
+
+
+def test_the_api_key_is_checked_before_any_body_is_read(tmp_path: Path) -> None:
+    """A write without the key is refused from its headers alone, on both lanes: its body (here one that never
+    comes) is never read or waited for, so keyless slow bodies cannot hold the worker's slots."""
+    with running(tmp_path, DRP_API_KEY="test-key-0123456789", DRP_BODY_TIMEOUT_S="20") as server:
+        for path, method in (("/v1/plan", "POST"), ("/v1/costmaps/prisoner_escape-default/zones", "PUT")):
+            with socket.create_connection(("127.0.0.1", server.port)) as s:
+                s.sendall(f"{method} {path} HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                          "Content-Length: 100000\r\n\r\n{".encode())
+                t0 = time.monotonic()
+                s.settimeout(5)
+                answer = s.recv(65536)
+                assert answer.startswith(b"HTTP/1.1 401") and time.monotonic() - t0 < 2, (path, answer[:200])
+                assert b"api_key_missing" in answer

@@ -204,9 +204,11 @@ def test_overlapping_steps_from_a_stale_copy_count_one_and_refuse_the_rest(tmp_p
 
 def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
     """Two server processes on one store (what DRP_WORKERS=2 runs), one client each, released together by a
-    barrier and stepping one episode as fast as they can through the served route: the two read-modify-writes
-    overlap, so some steps must come back 409 ``episode_conflict``; every 2xx is one step of the stored count,
-    with its own step number, and nothing acknowledged is missing."""
+    barrier and stepping one episode as fast as they can through the served route. Whether the read-modify-writes
+    overlap (a 409 ``episode_conflict``) or one process's stale copy is read again is up to the scheduler; what
+    must hold either way, and is asserted: only 200s and 409s, every 2xx is one step of the stored count with its
+    own step number, and nothing acknowledged is missing. (That a lost compare-and-swap counts nothing is shown
+    without a race, by construction: tests/test_store_contract.py.)"""
     import threading
 
     import httpx
@@ -242,7 +244,7 @@ def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
     every = [a for per in answers for a in per]
     assert {code for code, _ in every} <= {200, 409}
     conflicts = [body for code, body in every if code == 409]
-    assert conflicts and all(b["error"]["code"] == "episode_conflict" for b in conflicts)  # they did race
+    assert all(b["error"]["code"] == "episode_conflict" for b in conflicts)
     assert all(any(code == 200 for code, _ in per) for per in answers)  # and both processes committed steps
     steps = sorted(body["step"] for code, body in every if code == 200)
     assert steps == list(range(1, len(steps) + 1))  # no step number acknowledged twice, none skipped
