@@ -19,13 +19,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 
 import numpy as np
 import shapely
 import torch
+from machine import cpu_model
 from shapely.geometry import Point, Polygon, box
 
 import models
@@ -35,13 +35,6 @@ from sim.domains import get_domain
 from sim.world import get_world
 
 DOMAINS = ("prisoner_escape", "narco_interdiction", "bundles/harbour")
-
-
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor()
 
 
 def requests(cfg, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -116,7 +109,7 @@ def main() -> None:
                      "valid_by_old_rule": int(old.sum()), "old_valid_exact_invalid": int((old & ~exact).sum())})
         print(rows[-1], flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    meta = {"cpu": cpu_name(), "command": "python benchmarks/path_validity.py "
+    meta = {"cpu": cpu_model(), "command": "python benchmarks/path_validity.py "
             f"--requests {args.requests} --samples {args.samples}", "rows": rows}
     (args.out / "results.json").write_text(json.dumps(meta, indent=2) + "\n")
     lines_md = [f"CPU: {meta['cpu']}. `{meta['command']}`", "",

@@ -24,6 +24,8 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
 
+from machine import cpu_model
+
 from service.app import create_app
 from service.config import Settings
 
@@ -33,13 +35,6 @@ REQUESTS = {
     "narco_interdiction": {"start": [7000, 2500], "hideouts": [[1500, 800], [2600, 2900], [800, 2200]],
                            "zone": {"shape": "circle", "center": [4500, 2000], "radius": 120, "impassable": True}},
 }
-
-
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 def main() -> None:
@@ -66,7 +61,7 @@ def main() -> None:
                 rows.append({"domain": domain, "zone": zoned, "p50_ms": round(float(np.percentile(times, 50)), 2),
                              "p90_ms": round(float(np.percentile(times, 90)), 2)})
                 print(rows[-1], flush=True)
-    result = {"cpu": cpu_name(), "commit": commit, "plans": args.plans, "rows": rows}
+    result = {"cpu": cpu_model(), "commit": commit, "plans": args.plans, "rows": rows}
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2) + "\n")

@@ -26,7 +26,6 @@ import argparse
 import inspect
 import json
 import os
-import platform
 import re
 import shutil
 import statistics
@@ -39,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from machine import cpu_model
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -233,15 +233,6 @@ def served_profile(clients: int, seconds: float) -> dict:
                 "stages": {k: v / RATE / plans * 1e6 for k, v in counts.items()}}
     finally:
         close(srv)
-
-
-def cpu_model() -> str:
-    """The CPU's model name (lent machines differ from day to day: an AVX2-only EPYC, an AMX Xeon)."""
-    try:
-        found = re.search(r"^model name\s*:\s*(.+)$", Path("/proc/cpuinfo").read_text(), re.M)
-    except OSError:
-        found = None
-    return found.group(1).strip() if found else platform.processor() or platform.machine()
 
 
 def _cpu_seconds(pid: int) -> float:

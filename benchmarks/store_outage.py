@@ -22,6 +22,7 @@ from typing import Any
 
 import httpx
 import numpy as np
+from machine import cpu_model
 
 from deploy.local import LocalPostgres, ServiceProcess
 
@@ -111,13 +112,6 @@ def outage(outage_s: float, data_dir: Path) -> dict[str, Any]:
         }}
 
 
-def cpu_name() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--outage", type=float, action="append", help="seconds (repeatable; default 10 and 120)")
@@ -127,7 +121,7 @@ def main() -> None:
     for seconds in args.outage or [10.0, 120.0]:
         with tempfile.TemporaryDirectory() as tmp:
             run = outage(seconds, Path(tmp))
-        result = {"cpu": cpu_name(), "command": f"python benchmarks/store_outage.py --outage {seconds:g}",
+        result = {"cpu": cpu_model(), "command": f"python benchmarks/store_outage.py --outage {seconds:g}",
                   **run["summary"]}
         (args.out / f"outage_{seconds:g}s.json").write_text(json.dumps(result, indent=2) + "\n")
         print(json.dumps(result))
