@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 import threading
 import time
@@ -225,5 +226,9 @@ def test_the_api_key_is_checked_before_any_body_is_read(tmp_path: Path) -> None:
                 t0 = time.monotonic()
                 s.settimeout(5)
                 answer = s.recv(65536)
-                assert answer.startswith(b"HTTP/1.1 401") and time.monotonic() - t0 < 2, (path, answer[:200])
+                head_at = time.monotonic() - t0
+                while b"\r\n\r\n" not in answer or len(answer.split(b"\r\n\r\n", 1)[1]) < int(
+                        re.search(rb"content-length: (\d+)", answer, re.I).group(1)):  # the body's own segment
+                    answer += s.recv(65536)
+                assert answer.startswith(b"HTTP/1.1 401") and head_at < 2, (path, answer[:200])
                 assert b"api_key_missing" in answer
