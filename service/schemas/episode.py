@@ -21,8 +21,9 @@ class EpisodeCreate(RequestModel):
                                 description="follow this plan's chosen path (a plan of the same domain)")
     waypoints: list[StrictPoint] | None = Field(
         None, validate_default=True,
-        examples=[[[2300, 2200], [2100, 2100], [1900, 2000], [1700, 1900], [1500, 1800], [1300, 1700],
-                   [1100, 1650], [900, 1630], [600, 1625], [323, 1623]]],
+        # north of the mountain at (1600, 1800) by 260 cells: a path the service accepts (the test posts it)
+        examples=[[[2300, 2200], [2125, 2165], [1950, 2130], [1775, 2095], [1600, 2060], [1345, 1973],
+                   [1089, 1885], [834, 1798], [578, 1710], [323, 1623]]],
         description="or follow these: exactly the domain's `num_waypoints` points (10 for the paper's worlds), "
         "start first and hideout last, in cells (x east, y north). Give exactly one of `plan_id` and `waypoints`")
     seed: Seed | None = Field(None, examples=[7], description="seeds the policy's stochastic actions (step k "

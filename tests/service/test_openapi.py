@@ -132,3 +132,18 @@ def test_any_route_declares_405_and_503_and_the_keyed_writes_their_header(client
     assert r.status_code == 405 and r.json()["error"]["code"] == "method_not_allowed"
     r = client.post("/v1/plan", content=b"x", headers={"Content-Type": "application/json", "Content-Encoding": "gzip"})
     assert r.status_code == 415 and r.json()["error"]["code"] == "unsupported_encoding"
+
+
+def test_the_documents_examples_of_a_plan_and_an_episode_are_accepted(client: TestClient) -> None:
+    """A reader who copies an example from /docs gets an answer, not a 422 (the episode's waypoints example had
+    crossed the Prisoner mountain's keep-out)."""
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    plan = schemas["PlanRequest"]["examples"][0]
+    assert client.post("/v1/plan", json=plan).status_code == 200
+    field = schemas["EpisodeCreate"]["properties"]["waypoints"]  # its examples on the field, or on its array form
+    waypoints = (field if "examples" in field else next(s for s in field["anyOf"] if "examples" in s))["examples"][0]
+    r = client.post("/v1/episodes", json={"domain": "prisoner_escape", "waypoints": waypoints})
+    assert r.status_code == 201, r.text
+    zone = schemas["ZoneIn"]["examples"]
+    assert all(client.post("/v1/costmaps/prisoner_escape-default/zones", json=z).status_code == 201 for z in zone)
+    assert client.put("/v1/costmaps/prisoner_escape-default/zones", json={"zones": []}).status_code == 200
