@@ -39,7 +39,6 @@ EXACT_BELOW = 4.0
 _BUCKET = 16  # cells a side of the land's boundary-cell buckets
 _PIECE = 8.0  # cells: the longest stretch of segment examined exactly against the buckets at once
 TOUCHING = 1e-9  # cells: a distance within this of the keep-out is a touch, and so a violation
-OFF_MAP = -np.inf  # the margin of a segment with an end off the map (or not finite)
 
 # What a segment's worst margin was against (``segment_margins``' second array)
 CLEAR, OFF, DISC, POLYGON, LAND = 0, 1, 2, 3, 4
@@ -253,7 +252,8 @@ class LandCells:
     def of(cls, land: np.ndarray, distance: np.ndarray, keep: float) -> LandCells:
         """``distance``: the Euclidean distance from each cell centre to the nearest land cell centre (float32, as
         ``sim.world.terrain.distance_to`` gives it)."""
-        land = np.ascontiguousarray(land != 0, dtype=np.uint8)
+        if land.dtype != np.uint8 or not land.flags.c_contiguous:  # a world's land is 0/1 uint8 already: no copy
+            land = np.ascontiguousarray(land != 0, dtype=np.uint8)
         nx, ny = land.shape
         # the nearest land to a point on the map never lies past the map's edge: only water neighbours count
         water_next = np.zeros(land.shape, dtype=bool)
@@ -306,16 +306,6 @@ class Obstacles:
                    np.array([k for _, k in polygons], dtype=np.float64), land,
                    tuple(disc_labels) or tuple(f"disc {i}" for i in range(len(discs))),
                    tuple(polygon_labels) or tuple(f"polygon {i}" for i in range(len(polygons))))
-
-    def plus(self, other: Obstacles) -> Obstacles:
-        """These obstacles and ``other``'s shapes (its land, if any, is ignored: a map has one raster)."""
-        if not len(other.discs) and not len(other.ring_keep):
-            return self
-        return Obstacles(self.width, self.height, np.concatenate([self.discs, other.discs]),
-                         np.concatenate([self.verts, other.verts]),
-                         np.concatenate([self.rings, self.rings[-1] + other.rings[1:]]),
-                         np.concatenate([self.ring_keep, other.ring_keep]), self.land,
-                         self.disc_labels + other.disc_labels, self.polygon_labels + other.polygon_labels)
 
     @cached_property
     def _ring_box(self) -> np.ndarray:

@@ -269,29 +269,40 @@ class Costmaps:
         self._by_id.put(stored.id, stored, stored.grid.nbytes)
         return stored
 
-    def answer(self, once: Once, status: int, location: Callable[[Costmap], str]) -> Callable[[Costmap], Receipt]:
-        """A costmap write's receipt, made inside the write from what it stored: ``CostmapInfo`` with its ETag and
-        ``Location``."""
-        return lambda cm: once.receipt(status, self.info(cm).model_dump_json().encode(),
-                                       [("ETag", cm.etag), ("Location", location(cm))])
+    def write_once(self, once: Once, location: Callable[[Costmap], str],
+             write: Callable[[Callable[[Costmap], Receipt]], Costmap]) -> Receipt:
+        """A costmap write that happens once: ``write`` gets the receipt maker it must store with the write (a 201
+        with ``CostmapInfo``, its ETag and ``Location``, made inside the write from what it stored). Returns that
+        receipt, or the receipt of a duplicate that committed first."""
+        made: list[Receipt] = []
+
+        def receipt(cm: Costmap) -> Receipt:
+            made.append(once.receipt(201, self.info(cm).model_dump_json().encode(),
+                                     [("ETag", cm.etag), ("Location", location(cm))]))
+            return made[-1]
+
+        try:
+            write(receipt)
+        except ReceiptTakenError:
+            return once.winner(self.store)
+        return made[-1]
 
     def copy(self, source: str, target: str | None, once: Once | None = None) -> Costmap | Receipt:
         """``POST /v1/costmaps/{id}/copy``: a scratch copy with the zones, to try zones on without touching the
-        shared costmap. 409 if ``target`` exists. With ``once``: its answer stored with the copy (or the answer of a
-        duplicate that committed first)."""
+        shared costmap. 409 if ``target`` exists. With ``once``: its receipt, stored with the copy (``write_once``)."""
         target = target or f"{source}-copy-{uuid.uuid4().hex[:8]}"[-64:]
-        receipt = None if once is None else self.answer(once, 201, lambda cm: f"/v1/costmaps/{cm.id}")
-        try:
-            made = self.store.copy_costmap(source, target, f"copy of {source}", receipt)
-        except KeyError:
-            raise not_found("costmap", source) from None
-        except ReceiptTakenError:
-            assert once is not None
-            return once.check(self.store.get_receipt(once.scope, once.key))  # type: ignore[arg-type]
-        if made is None:
-            raise HttpError(409, "costmap_exists", f"costmap {target!r} exists already: choose another id, or "
-                            "delete it first", "id")
-        return made
+
+        def copy(receipt: Callable[[Costmap], Receipt] | None) -> Costmap:
+            try:
+                made = self.store.copy_costmap(source, target, f"copy of {source}", receipt)
+            except KeyError:
+                raise not_found("costmap", source) from None
+            if made is None:
+                raise HttpError(409, "costmap_exists", f"costmap {target!r} exists already: choose another id, or "
+                                "delete it first", "id")
+            return made
+
+        return copy(None) if once is None else self.write_once(once, lambda cm: f"/v1/costmaps/{cm.id}", copy)
 
     def delete(self, cid: str, if_match: str | None) -> None:
         """``DELETE /v1/costmaps/{id}``; a domain's default is refused (409): plans default to it."""
@@ -374,7 +385,7 @@ class Costmaps:
 
     def add_zone(self, cid: str, zone: ZoneIn, if_match: str | None,
                  once: Once | None = None) -> tuple[Costmap, Zone] | Receipt:
-        """One zone more; with ``once``, its answer stored with it (or a duplicate's, where that won first)."""
+        """One zone more; with ``once``, its receipt, stored with it (``write_once``)."""
         made = self.zone(self.served.domain(self.get(cid).domain), zone)
 
         def change(cur: Costmap | None) -> Costmap:
@@ -384,12 +395,10 @@ class Costmaps:
             cm.zones = self._bounded_zones([*cm.zones, made], "zone")
             return cm
 
-        receipt = None if once is None else self.answer(once, 201, lambda _: f"/v1/costmaps/{cid}/zones/{made.id}")
-        try:
-            return self.update_costmap(cid, change, if_match, receipt), made
-        except ReceiptTakenError:
-            assert once is not None
-            return once.check(self.store.get_receipt(once.scope, once.key))  # type: ignore[arg-type]
+        if once is None:
+            return self.update_costmap(cid, change, if_match), made
+        return self.write_once(once, lambda _: f"/v1/costmaps/{cid}/zones/{made.id}",
+                         lambda receipt: self.update_costmap(cid, change, if_match, receipt))
 
     def get_zone(self, cid: str, zone_id: str) -> ZoneInfo:
         cm = self.get(cid)

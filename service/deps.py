@@ -9,7 +9,7 @@ from fastapi.security import APIKeyHeader
 
 from .core import Services
 from .errors import HttpError
-from .idempotency import REPLAYED, Once, once_for, replay
+from .idempotency import Once, once_for, replay
 from .records import Receipt
 
 
@@ -72,11 +72,9 @@ async def idempotent(request: Request) -> Once | None:
     return once_for(f"{request.method} {request.url.path}", request.headers.raw, await request.body())
 
 
-def receipt_response(receipt: Receipt, replayed: bool = True) -> Response:
-    """A stored answer as the route's answer: its status, body and headers (marked a replay)."""
+def receipt_response(receipt: Receipt) -> Response:
+    """A receipt as the route's answer: its status, body and headers (marked when it is a replay)."""
     status, body, headers = replay(receipt)
-    if not replayed:
-        headers.pop(REPLAYED[0])
     return Response(body, status, headers, media_type="application/json")
 
 

@@ -266,7 +266,7 @@ class Episodes:
 
     def create(self, domain: str, view: str, plan_id: str | None, waypoints: list[tuple[float, float]] | None,
                seed: int | None = None, deterministic: bool = False, once: Once | None = None) -> Episode | Receipt:
-        """A new episode; with ``once``, its answer stored with it (or a duplicate's, where that won first)."""
+        """A new episode; with ``once``, its receipt (stored with it), or a duplicate's where that won first."""
         dom = self.served.domain(domain)
         if plan_id is not None:
             plan = self.planning.get(plan_id)
@@ -289,9 +289,9 @@ class Episodes:
                                                          [("Location", f"/v1/episodes/{ep.episode_id}")])
         if not self.store.put_episode(ep, receipt):
             assert once is not None  # only a receipt can be refused
-            return once.check(self.store.get_receipt(once.scope, once.key))  # type: ignore[arg-type]
+            return once.winner(self.store)
         self.known.put(ep)
-        return made
+        return made if receipt is None else receipt
 
     @staticmethod
     def describe(ep: EpisodeRecord) -> Episode:

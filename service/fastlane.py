@@ -69,7 +69,7 @@ async def _plan(services: Services, match: re.Match[str], raw: bytes, headers: l
         if stored is not None:
             return replay(once.check(stored))
     answer = await services.planning.plan(parse_body(PlanRequest, raw), once)
-    return replay(once.check(answer)) if isinstance(answer, Receipt) and once else answer.model_dump_json().encode()
+    return replay(answer) if isinstance(answer, Receipt) else answer.model_dump_json().encode()
 
 
 @dataclass(frozen=True)

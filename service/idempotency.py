@@ -24,9 +24,13 @@ import hashlib
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from .errors import invalid
 from .records import Receipt
+
+if TYPE_CHECKING:
+    from .store import Store
 
 HEADER = "Idempotency-Key"
 _NAME = HEADER.lower().encode()
@@ -51,6 +55,12 @@ class Once:
             raise invalid("idempotency_key_reused", f"{HEADER} {self.key!r} was used for another request (another "
                           "body or path) in the last DRP_IDEMPOTENCY_TTL_S; send a new key for a new request", HEADER)
         return stored
+
+    def winner(self, store: Store) -> Receipt:
+        """The stored receipt of a duplicate whose write committed first (this write was refused for it)."""
+        stored = store.get_receipt(self.scope, self.key)
+        assert stored is not None  # a write is refused only for a receipt that is there
+        return self.check(stored)
 
 
 def fingerprint(*parts: bytes | str) -> str:
@@ -80,5 +90,5 @@ def once_for(scope: str, headers: Iterable[tuple[bytes, bytes]], body: bytes) ->
 
 
 def replay(receipt: Receipt) -> tuple[int, bytes, dict[str, str]]:
-    """A stored answer as the routes send one: status, body, headers (the replay marked)."""
-    return receipt.status, receipt.body, {**dict(receipt.headers), REPLAYED[0]: REPLAYED[1]}
+    """A receipt as the routes send it: status, body, headers (marked when it is an earlier answer sent again)."""
+    return receipt.status, receipt.body, {**dict(receipt.headers), **dict([REPLAYED] if receipt.replayed else [])}

@@ -257,7 +257,7 @@ class Planning:
         kept = self.store.put_plans(records, receipts)  # committed before any answer leaves
         for (job, res), ok in zip(stored, kept, strict=True):
             if not ok and job.once is not None:  # a duplicate of this key committed first: its answer is this one's
-                res.receipt = self.store.get_receipt(job.once.scope, job.once.key)
+                res.receipt = job.once.winner(self.store)
         return results
 
     def classical_routes(self, jobs: list[PlanJob]) -> tuple[list[tuple[GridRoute, PlanSamples] | None], list[float]]:

@@ -148,3 +148,5 @@ class Receipt:
     status: int
     body: bytes
     headers: tuple[tuple[str, str], ...] = ()
+    # read back from the store: an earlier request's answer, sent again (marked Idempotency-Replayed)
+    replayed: bool = field(default=False, compare=False)

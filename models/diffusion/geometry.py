@@ -212,6 +212,24 @@ def _project(x, upper, centres, scale, radius, land_distance, use_land, half_siz
         _project_land(x, land_distance, half_size, land_target, upper64)
 
 
+def domain_obstacles(cfg: DomainConfig, world: World, obstacle_clearance: float, land_clearance: float) -> Obstacles:
+    """What validity keeps clear of, exactly (``models.path_validity``): the circle obstacles (keep-out
+    ``obstacle_clearance`` from the centre), the world file's discs and polygons and the land raster (keep-out
+    ``land_clearance``). Built once per domain, when its geometry is (the land's boundary cells: about 1 s for Narco),
+    from the world's own land and distance arrays, never copies of them."""
+    k = land_clearance
+    circles = [c.center for c in cfg.circles]
+    discs = [(x, y, 0.0, obstacle_clearance) for x, y in circles]
+    discs += [(x, y, r, k) for x, y, r in cfg.obstacles.circles]
+    labels = [f"the obstacle at ({x:g}, {y:g})" for x, y in circles]
+    labels += [f"the obstacle disc at ({x:g}, {y:g})" for x, y, _ in cfg.obstacles.circles]
+    land = None
+    if world.land is not None and world.land_distance is not None:
+        land = LandCells.of(world.land, world.land_distance, k)
+    return Obstacles.of(cfg.width, cfg.height, discs, [(p, k) for p in cfg.obstacles.polygons], land, labels,
+                        [f"obstacle polygon {i}" for i in range(len(cfg.obstacles.polygons))])
+
+
 @dataclass
 class PathGeometry:
     width: float
@@ -223,9 +241,7 @@ class PathGeometry:
     land_clearance: float
     land_projection: float
     snap_radius: float = 0.1  # normalised: waypoints this close to the target are snapped onto it
-    # A world file's obstacle discs (x, y, r) and polygons, kept clear by ``land_clearance`` as its raster is
-    shape_discs: tuple[tuple[float, float, float], ...] = ()
-    shape_polygons: tuple[tuple[tuple[float, float], ...], ...] = ()
+    obstacles: Obstacles | None = None  # what validity keeps clear of, exactly (``for_domain`` builds it)
 
     @classmethod
     def for_domain(cls, cfg: DomainConfig, world: World) -> PathGeometry:
@@ -233,25 +249,10 @@ class PathGeometry:
         # Sampling keeps paths 5 cells outside the motion rule's 160-cell deflection band: a waypoint inside it cannot
         # be reached by a mover that slides along the tangent there (found with a served episode stuck at 151 cells).
         projection = max((c.deflect_outer for c in cfg.circles), default=150.0) + 5.0
-        return cls(float(cfg.width), float(cfg.height), circles, 140.0, projection, world.signed_land_distance, 20.0,
-                   40.0, shape_discs=tuple(cfg.obstacles.circles), shape_polygons=tuple(cfg.obstacles.polygons))
-
-    @functools.cached_property
-    def obstacles(self) -> Obstacles:
-        """What validity keeps clear of, exactly (``models.path_validity``): the circle obstacles (keep-out
-        ``obstacle_clearance`` from the centre), the world file's discs and polygons and the land raster (keep-out
-        ``land_clearance``)."""
-        k = self.land_clearance
-        discs = [(x, y, 0.0, self.obstacle_clearance) for x, y in self.circles]
-        discs += [(x, y, r, k) for x, y, r in self.shape_discs]
-        labels = [f"the obstacle at ({x:g}, {y:g})" for x, y in self.circles]
-        labels += [f"the obstacle disc at ({x:g}, {y:g})" for x, y, _ in self.shape_discs]
-        land = None
-        if self.land_distance is not None:
-            on_land = self.land_distance <= 0  # signed: negative (or 0) on land
-            land = LandCells.of(on_land, np.maximum(self.land_distance, 0.0).astype(np.float32), k)
-        return Obstacles.of(self.width, self.height, discs, [(p, k) for p in self.shape_polygons], land, labels,
-                            [f"obstacle polygon {i}" for i in range(len(self.shape_polygons))])
+        obstacle_clearance, land_clearance = 140.0, 20.0
+        return cls(float(cfg.width), float(cfg.height), circles, obstacle_clearance, projection,
+                   world.signed_land_distance, land_clearance, 40.0,
+                   obstacles=domain_obstacles(cfg, world, obstacle_clearance, land_clearance))
 
     @property
     def scale(self) -> np.ndarray:
@@ -314,6 +315,7 @@ class PathGeometry:
     def clearance(self, paths: np.ndarray) -> np.ndarray:
         """Per path: the smallest margin (cells) by which the path clears a constraint (> 0: valid; exact below
         ``models.path_validity.EXACT_BELOW``, -inf off the map)."""
+        assert self.obstacles is not None, "a geometry made by PathGeometry.for_domain"
         return self.obstacles.clearance(paths)
 
     def valid(self, paths: np.ndarray, start: np.ndarray, targets: np.ndarray) -> np.ndarray:

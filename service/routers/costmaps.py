@@ -119,13 +119,9 @@ async def add_zone(zone: ZoneIn, response: Response, costmap_id: str = Depends(c
     if stored is not None:
         return stored
     added = await run_in_threadpool(services.costmaps.add_zone, costmap_id, zone, if_match, once)
-    if isinstance(added, Receipt):
+    if isinstance(added, Receipt):  # with a key: its receipt (or a duplicate's that committed first)
         return receipt_response(added)
     cm, made = added
-    if once is not None:  # the bytes its receipt holds
-        return Response(services.costmaps.info(cm).model_dump_json(), 201,
-                        {"ETag": cm.etag, "Location": f"/v1/costmaps/{costmap_id}/zones/{made.id}"},
-                        media_type="application/json")
     _etag(response, cm)
     response.headers["Location"] = f"/v1/costmaps/{costmap_id}/zones/{made.id}"
     return services.costmaps.info(cm)
@@ -181,11 +177,8 @@ async def copy_costmap(response: Response, body: CostmapCopy | None = None,
     if stored is not None:
         return stored
     made = await run_in_threadpool(services.costmaps.copy, costmap_id, body.id if body else None, once)
-    if isinstance(made, Receipt):
+    if isinstance(made, Receipt):  # with a key: its receipt (or a duplicate's that committed first)
         return receipt_response(made)
-    if once is not None:
-        return Response(services.costmaps.info(made).model_dump_json(), 201,
-                        {"ETag": made.etag, "Location": f"/v1/costmaps/{made.id}"}, media_type="application/json")
     _etag(response, made)
     response.headers["Location"] = f"/v1/costmaps/{made.id}"
     return services.costmaps.info(made)

@@ -44,12 +44,9 @@ async def create_episode(body: EpisodeCreate, response: Response, once: Once | N
         return stored
     made = await run_in_threadpool(services.episodes.create, body.domain, body.view, body.plan_id, body.waypoints,
                                    body.seed, body.deterministic, once)  # off the loop: the store may be slow
-    if isinstance(made, Receipt):  # a duplicate with this key committed first
+    if isinstance(made, Receipt):  # with a key: its receipt (or a duplicate's that committed first)
         return receipt_response(made)
-    location = f"/v1/episodes/{made.episode_id}"
-    if once is not None:  # the bytes its receipt holds
-        return Response(made.model_dump_json(), 201, {"Location": location}, media_type="application/json")
-    response.headers["Location"] = location
+    response.headers["Location"] = f"/v1/episodes/{made.episode_id}"
     return made
 
 

@@ -157,7 +157,8 @@ def receipt_row(r: Receipt, now: str) -> tuple:
 def receipt_from_row(row: tuple) -> Receipt:
     """A row of (scope, key, fingerprint, status, body, headers)."""
     scope, key, fingerprint, status, body, headers = row
-    return Receipt(scope, key, fingerprint, int(status), bytes(body), tuple(tuple(h) for h in json.loads(headers)))
+    return Receipt(scope, key, fingerprint, int(status), bytes(body), tuple(tuple(h) for h in json.loads(headers)),
+                   replayed=True)
 
 
 def insert_receipt(db: Connection, mark: str, r: Receipt, now: str) -> bool:
