@@ -9,14 +9,19 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import struct
+import sys
 from pathlib import Path
 from typing import Any
 
 import torch
 from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 
 from sim.domains import DomainConfig, get_domain
+
+from . import provenance
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"  # the shipped worlds' models
 
@@ -50,11 +55,42 @@ def save_checkpoint(weights: str | Path, model: torch.nn.Module, manifest: dict[
     weights.parent.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().contiguous().clone() for k, v in model.state_dict().items()}
     header = {"kind": str(manifest.get("kind")), "domain": str(manifest.get("domain"))}
-    save_file(tensors, str(weights), metadata=header)
+    tmp = weights.with_suffix(".tmp")
+    tmp.write_bytes(safetensors_bytes(tensors, header))
+    os.replace(tmp, weights)
     manifest = {**manifest, "weights": weights.name, "sha256": sha256_file(weights),
                 "parameters": int(sum(t.numel() for t in tensors.values()))}
+    manifest.setdefault("provenance", provenance.provenance(str(manifest.get("domain"))))
     manifest_path(weights).write_text(json.dumps(manifest, indent=2) + "\n")
     return manifest
+
+
+# safetensors' own writer keeps the metadata in a hash map, so the same tensors come out with their header keys in
+# a different order from run to run. Ours writes one canonical layout: keys sorted, tensors by name, the header
+# padded with spaces to 8 bytes (as the format asks), little-endian data. The same tensors give the same bytes.
+_DTYPES = {torch.float64: "F64", torch.float32: "F32", torch.float16: "F16", torch.bfloat16: "BF16",
+           torch.int64: "I64", torch.int32: "I32", torch.int16: "I16", torch.int8: "I8", torch.uint8: "U8",
+           torch.bool: "BOOL"}
+
+
+def safetensors_bytes(tensors: dict[str, torch.Tensor], metadata: dict[str, str]) -> bytes:
+    """The canonical safetensors encoding of ``tensors`` with string ``metadata``."""
+    if sys.byteorder != "little":
+        raise CheckpointError("checkpoints are written little-endian; this machine is big-endian")
+    header: dict[str, Any] = {"__metadata__": dict(sorted(metadata.items()))}
+    blobs: list[bytes] = []
+    offset = 0
+    for name in sorted(tensors):
+        t = tensors[name].detach().contiguous().cpu()
+        if t.dtype not in _DTYPES:
+            raise CheckpointError(f"tensor {name!r} has dtype {t.dtype}, which checkpoints do not store")
+        blob = t.reshape(-1).view(torch.uint8).numpy().tobytes()
+        header[name] = {"dtype": _DTYPES[t.dtype], "shape": list(t.shape), "data_offsets": [offset, offset + len(blob)]}
+        blobs.append(blob)
+        offset += len(blob)
+    text = json.dumps(header, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)
+    return struct.pack("<Q", len(text)) + text + b"".join(blobs)
 
 
 def read_manifest(weights: str | Path) -> dict[str, Any]:
@@ -74,6 +110,7 @@ def load_weights(weights: str | Path, kind: str, domain: str) -> tuple[dict[str,
         raise CheckpointError(f"checkpoint {weights} does not exist")
     manifest = read_manifest(weights)
     digest = sha256_file(weights)
+    provenance.note_read(weights, digest)
     if digest != manifest.get("sha256"):
         raise CheckpointError(f"checkpoint {weights.name} is corrupted: sha256 {digest[:12]}… does not match the "
                               f"manifest's {str(manifest.get('sha256'))[:12]}…")

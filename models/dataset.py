@@ -8,7 +8,10 @@ length cost, the dataset column of baselines.md §2) plans the path, and it is d
 (every 4th node, cubic spline by chord length, equal arc-length spacing, integer cells, exact endpoints).
 
 Work is done in shards of ``--shard`` seeds under ``OUT/<domain>_shards/``; a finished shard is never redone, so an
-interrupted run resumes where it stopped. The result is one compressed ``OUT/<domain>_paths.npz``.
+interrupted run resumes where it stopped. The result is one compressed ``OUT/<domain>_paths.npz``, and beside it
+``OUT/<domain>_paths.json``: the command, the build time, the file's sha256 and the provenance. The file holds only
+what was planned (no clock, no command line, fixed zip entry times), so the same seeds rebuild it byte for byte,
+whatever the worker count or the shard size.
 """
 
 from __future__ import annotations
@@ -19,6 +22,8 @@ import json
 import os
 import sys
 import time
+import zipfile
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 from multiprocessing import get_context
@@ -33,6 +38,9 @@ from sim.domains import DomainConfig, domain_arg, get_domain
 from sim.engine import BatchedEngine
 from sim.policies.rrt_star import RRTStarSettings, plan_rrt_star
 from sim.world import get_world
+
+from .checkpoint import sha256_file
+from .provenance import provenance
 
 DATASET_VERSION = "1"
 
@@ -104,11 +112,23 @@ def make_shard(domain: str, seeds: list[int], path: str) -> int:
             raise RuntimeError(f"RRT* found no path for seed {seed} within {settings.max_iterations} iterations")
         waypoints[i] = downsample(raw, cfg.num_waypoints).astype(np.int32)
         nodes[i] = len(raw)
-    tmp = path + ".tmp.npz"
-    np.savez(tmp, seeds=seed_arr, start=starts.astype(np.int32), hideouts=hideouts.astype(np.int32),
-             target=targets, waypoints=waypoints, rrt_nodes=nodes)
-    os.replace(tmp, path)
+    write_npz(Path(path), {"seeds": seed_arr, "start": starts.astype(np.int32), "hideouts": hideouts.astype(np.int32),
+                           "target": targets, "waypoints": waypoints, "rrt_nodes": nodes}, compress=False)
     return len(seeds)
+
+
+def write_npz(path: Path, arrays: dict[str, np.ndarray], compress: bool) -> None:
+    """What ``np.savez`` writes, with the entries in name order and a fixed time stamp (numpy stamps each entry
+    with the clock), atomically: the same arrays give the same bytes."""
+    tmp = path.with_name(path.name + ".tmp")
+    kind = zipfile.ZIP_DEFLATED if compress else zipfile.ZIP_STORED
+    with zipfile.ZipFile(tmp, "w", compression=kind) as archive:
+        for name in sorted(arrays):
+            entry = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            entry.compress_type = kind
+            with archive.open(entry, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.asanyarray(arrays[name]), allow_pickle=False)
+    os.replace(tmp, path)
 
 
 def _worker_init() -> None:
@@ -118,7 +138,7 @@ def _worker_init() -> None:
 
 
 def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard: int = 250,
-          first_seed: int = 0) -> Path:
+          first_seed: int = 0, argv: Sequence[str] = ()) -> Path:
     cfg = get_domain(domain)  # a name, a world file or a bundle folder; the files carry its name
     name = cfg.name
     shard_dir = out / f"{name}_shards"
@@ -152,10 +172,14 @@ def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard:
         "seeds": "train: first_seed .. first_seed+train-1, val: the next val seeds",
         "planner": {"library": "ompl", "algorithm": "RRTstar", **asdict(planner_settings(cfg))},
         "downsampling": "every 4th node, cubic spline by chord length, equal arc length, trunc, exact endpoints",
-        "command": "python -m models.dataset " + " ".join(sys.argv[1:]), "build_seconds": time.perf_counter() - t0,
     }
     target = out / f"{name}_paths.npz"
-    np.savez_compressed(target, split=split, meta=np.array(json.dumps(meta)), **data)
+    write_npz(target, {"split": split, "meta": np.array(json.dumps(meta, sort_keys=True)), **data}, compress=True)
+    arrays, _ = load_dataset(target)
+    target.with_suffix(".json").write_text(json.dumps({
+        "kind": "dataset", "domain": name, "file": target.name, "sha256": sha256_file(target),
+        "content_sha256": content_sha256(arrays, meta), "command": "python -m models.dataset " + " ".join(argv),
+        "build_seconds": round(time.perf_counter() - t0, 1), "provenance": provenance(cfg)}, indent=2) + "\n")
     return target
 
 
@@ -167,15 +191,15 @@ def load_dataset(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     return arrays, meta
 
 
-# How a file was made, not what it holds: a rebuild of the same seeds with another worker count or on a faster
-# machine must hash the same.
+# How a file was made, not what it holds (files written before the manifest beside them held these in ``meta``): a
+# rebuild of the same seeds with another worker count or on a faster machine must hash the same.
 RUN_KEYS = frozenset({"build_seconds", "command"})
 
 
 def content_sha256(arrays: dict[str, np.ndarray], meta: dict) -> str:
     """sha256 of what a dataset holds: every array (name, dtype, shape, bytes) and the settings in ``meta``, without
-    the run's timing and command line. The file's own sha256 cannot be reproduced (``meta`` records the build time,
-    and zlib's output may change between versions); this one can, and works on files written before it existed."""
+    the run's timing and command line. It does not depend on how the file was compressed (zlib's output may change
+    between versions), and it works on files written before it existed."""
     digest = hashlib.sha256()
     for name in sorted(arrays):
         a = np.ascontiguousarray(arrays[name])
@@ -200,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.train < 1 or args.val < 0 or args.shard < 1:
         parser.error("--train and --shard must be >= 1, --val >= 0")
-    path = build(args.domain, args.train, args.val, args.out, args.workers, args.shard, args.first_seed)
+    path = build(args.domain, args.train, args.val, args.out, args.workers, args.shard, args.first_seed,
+                 sys.argv[1:] if argv is None else argv)
     print(f"wrote {path}")
     return 0
 

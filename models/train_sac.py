@@ -43,8 +43,8 @@ from tqdm import tqdm
 import sim
 from sim.domains import get_domain
 
-from . import diffusion_waypoints
-from .checkpoint import checkpoint_dir, save_checkpoint
+from . import diffusion_waypoints, provenance
+from .checkpoint import checkpoint_dir, save_checkpoint, sha256_file
 from .sac import Actor, Critic, FeatureSpec, sub_state
 
 
@@ -304,6 +304,7 @@ def restore(agent: Agent, args: Args, weights: Path) -> Progress:
         return Progress()
     agent.load(load_file(str(source)))
     if source != weights:  # a fine-tune: its own count starts at 0, the lineage records what it started from
+        provenance.note_read(source, sha256_file(source))  # its start is one of its inputs
         earlier = json.loads(source.with_suffix(".json").read_text())
         return Progress(init_from={"sha256": earlier.get("sha256"), "command": earlier.get("command"),
                                    "env_steps": int(earlier["metrics"].get("total_env_steps",

@@ -114,7 +114,8 @@ def build(domain: str, sample: int = 1000, dataset: Path | None = None) -> dict:
     length = np.hypot(*np.diff(wp, axis=1).transpose(2, 0, 1)).sum(axis=1)
     detour = length / np.maximum(straight, 1.0)
     return {
-        "kind": "training_support", "domain": cfg.model_domain, "dataset_sha256": data.get("sha256"),
+        "kind": "training_support", "domain": cfg.model_domain,
+        "dataset_sha256": data.get("content_sha256", data.get("sha256")),  # older planner manifests: the file's
         "train_seeds": [first, first + train - 1], "path_source": source, "paths": len(wp),
         "margin": MARGIN * max(cfg.width, cfg.height),
         "starts": {"count": len(starts), "hull": hull.round(1).tolist(),

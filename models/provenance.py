@@ -1,0 +1,80 @@
+"""What an artifact was made from, recorded by construction.
+
+Every checkpoint read through ``models.checkpoint.load_weights`` is noted here with its sha256, so a manifest written
+afterwards in the same process lists exactly the checkpoints that went into it (a costmap's rollouts, a fine-tune's
+start), whatever code path loaded them. Beside them: the world's fingerprint, the code's commit and whether the work
+tree had changes, and the versions of the libraries that shape the numbers.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import platform
+import subprocess
+from dataclasses import replace
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from sim.domains import DomainConfig, get_domain
+from sim.world import get_world
+
+_ROOT = Path(__file__).resolve().parent.parent
+# The libraries whose versions can change an artifact's bytes (floating-point kernels, zlib, the planner).
+LIBRARIES = ("numpy", "scipy", "torch", "numba", "safetensors", "ompl")
+_read: dict[str, str] = {}
+
+
+def note_read(path: str | Path, sha256: str) -> None:
+    """Called by the checkpoint loader for every weights file it verified."""
+    _read[Path(path).name] = sha256
+
+
+def checkpoints_read() -> dict[str, str]:
+    """{file name: sha256} of every checkpoint this process has loaded so far."""
+    return dict(sorted(_read.items()))
+
+
+def domain_fingerprint(domain: str | DomainConfig) -> dict[str, str] | None:
+    """The world an artifact was built on: its config (every rule, sensor and pursuer) and its terrain bytes; None
+    for a name no world is registered under."""
+    try:
+        cfg = get_domain(domain)
+    except ValueError:
+        return None
+    # Where a bundle or a raster sits on disk is not part of the world; the rasters' own sha256 are.
+    located = replace(cfg, bundle_dir="", terrain=replace(cfg.terrain, raster=""),
+                      obstacles=replace(cfg.obstacles, mask=""))
+    config = repr(located)
+    return {"name": cfg.name, "config_sha256": hashlib.sha256(config.encode()).hexdigest(),
+            "terrain_sha256": get_world(cfg).checksum()}
+
+
+def code_state() -> dict[str, Any]:
+    """The commit of the checkout this runs from, and whether its tracked files differ from it (None outside git)."""
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(["git", *args], capture_output=True, text=True, check=True, cwd=_ROOT, timeout=10)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return out.stdout.strip()
+
+    commit = git("rev-parse", "HEAD")
+    changes = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"commit": commit, "tracked_changes": None if changes is None else bool(changes)}
+
+
+def library_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for name in LIBRARIES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
+def provenance(domain: str | DomainConfig) -> dict[str, Any]:
+    """The ``provenance`` block of a manifest: checkpoints read, world, code and libraries."""
+    return {"checkpoints_read": checkpoints_read(), "world": domain_fingerprint(domain), **code_state(),
+            "libraries": library_versions(), "machine": platform.machine()}
