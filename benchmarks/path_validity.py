@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 import shapely
 import torch
-from machine import cpu_model
 from shapely.geometry import Point, Polygon, box
 
 import models
 from models.dataset import episode_conditions
 from models.diffusion.geometry import PathGeometry, densify
 from sim.domains import get_domain
+from sim.machine import cpu_model
 from sim.world import get_world
 
 DOMAINS = ("prisoner_escape", "narco_interdiction", "bundles/harbour")

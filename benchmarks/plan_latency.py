@@ -24,10 +24,9 @@ with warnings.catch_warnings():
     warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient
 
-from machine import cpu_model
-
 from service.app import create_app
 from service.config import Settings
+from sim.machine import cpu_model
 
 REQUESTS = {
     "prisoner_escape": {"start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],

@@ -38,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from machine import cpu_model
+
+from sim.machine import cpu_model
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent

@@ -22,9 +22,9 @@ from typing import Any
 
 import httpx
 import numpy as np
-from machine import cpu_model
 
 from deploy.local import LocalPostgres, ServiceProcess
+from sim.machine import cpu_model
 
 PLAN = {"domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],
         "num_samples": 5}

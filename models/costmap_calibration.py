@@ -27,6 +27,7 @@ from sim.runner import prepare
 from .checkpoint import checkpoint_dir
 from .costmap import load_costmap
 from .path_scoring import path_costs
+from .provenance import provenance
 
 CHECK_SEEDS = 9_000_001
 
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
                   "mean_predicted": float((intercept + b * chk_cost).mean())},
         "policy": "diffusion_rl (shipped SAC low level, sampled actions)",
         "command": "python -m models.costmap_calibration " + " ".join(sys.argv[1:] if argv is None else argv),
-        "seconds": round(time.perf_counter() - t0, 1),
+        "seconds": round(time.perf_counter() - t0, 1), "provenance": provenance(a.domain),
     }
     calibration_path(a.domain).write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps(out, indent=2))

@@ -17,11 +17,14 @@ from pathlib import Path
 from typing import Any
 
 from sim.domains import DomainConfig, get_domain
+from sim.machine import cpu_signature
 from sim.world import get_world
 
 _ROOT = Path(__file__).resolve().parent.parent
 # The libraries whose versions can change an artifact's bytes (floating-point kernels, zlib, the planner).
 LIBRARIES = ("numpy", "scipy", "torch", "numba", "safetensors", "ompl")
+# What counts as code for "built from this commit": sources, world files, the package's own settings.
+CODE_FILES = ("*.py", "*.toml", "*.sql", "Makefile")
 _read: dict[str, str] = {}
 
 
@@ -51,17 +54,19 @@ def domain_fingerprint(domain: str | DomainConfig) -> dict[str, str] | None:
 
 
 def code_state() -> dict[str, Any]:
-    """The commit of the checkout this runs from, and whether its tracked files differ from it (None outside git)."""
+    """The commit of the checkout this runs from, and its code and world files that differ from that commit
+    (artifacts written into the checkout, such as the shipped checkpoints, are not code); None outside git."""
     def git(*args: str) -> str | None:
         try:
             out = subprocess.run(["git", *args], capture_output=True, text=True, check=True, cwd=_ROOT, timeout=10)
         except (OSError, subprocess.SubprocessError):
             return None
-        return out.stdout.strip()
+        return out.stdout
 
     commit = git("rev-parse", "HEAD")
-    changes = git("status", "--porcelain", "--untracked-files=no") if commit else None
-    return {"commit": commit, "tracked_changes": None if changes is None else bool(changes)}
+    changed = git("diff", "--name-only", "HEAD", "--", *CODE_FILES) if commit else None
+    return {"commit": commit.strip() if commit else None,
+            "changed_code": None if changed is None else sorted(changed.split())}
 
 
 def library_versions() -> dict[str, str]:
@@ -77,4 +82,4 @@ def library_versions() -> dict[str, str]:
 def provenance(domain: str | DomainConfig) -> dict[str, Any]:
     """The ``provenance`` block of a manifest: checkpoints read, world, code and libraries."""
     return {"checkpoints_read": checkpoints_read(), "world": domain_fingerprint(domain), **code_state(),
-            "libraries": library_versions(), "machine": platform.machine()}
+            "libraries": library_versions(), "cpu": cpu_signature()}

@@ -11,13 +11,11 @@ stopped (immediate: connections cut) while a client plans and writes zones, then
 from __future__ import annotations
 
 import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "benchmarks"))  # as when the script runs: its own folder first (benchmarks/machine.py)
 _spec = importlib.util.spec_from_file_location("store_outage", ROOT / "benchmarks" / "store_outage.py")
 scenario = importlib.util.module_from_spec(_spec)  # type: ignore[arg-type]
 _spec.loader.exec_module(scenario)  # type: ignore[union-attr]
