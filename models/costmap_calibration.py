@@ -61,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--view", default="global", choices=["global", "local"])
     p.add_argument("--fit", type=int, default=600, help="episodes to fit on (seeds 0..)")
     p.add_argument("--check", type=int, default=300, help=f"episodes to check on (seeds {CHECK_SEEDS:,}..)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="folder for the calibration file (default: beside the costmap it calibrates)")
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     fit_cost, fit_det = rollouts(a.domain, a.view, list(range(a.fit)))
@@ -68,7 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     b, intercept = np.polyfit(fit_cost, fit_det, 1)
     _, _, manifest = load_costmap(a.domain)
     out = {
-        "domain": get_domain(a.domain).name, "view": a.view, "costmap_sha256": manifest["sha256"],
+        "kind": "costmap_calibration", "domain": get_domain(a.domain).name, "view": a.view,
+        "costmap_sha256": manifest["sha256"],
         "model": "expected_detections = intercept + slope * cost", "intercept": float(intercept), "slope": float(b),
         "fit": {"seeds": [0, a.fit - 1], "r2": r_squared(fit_det, intercept + b * fit_cost),
                 "mean_detections": float(fit_det.mean())},
@@ -79,7 +82,9 @@ def main(argv: list[str] | None = None) -> int:
         "command": "python -m models.costmap_calibration " + " ".join(sys.argv[1:] if argv is None else argv),
         "seconds": round(time.perf_counter() - t0, 1), "provenance": provenance(a.domain),
     }
-    calibration_path(a.domain).write_text(json.dumps(out, indent=2) + "\n")
+    target = a.out / calibration_path(a.domain).name if a.out else calibration_path(a.domain)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(json.dumps(out, indent=2) + "\n")
     print(json.dumps(out, indent=2))
     return 0
 
