@@ -14,8 +14,8 @@ COPY worlds worlds
 COPY bundles bundles
 # torch first, from the CPU index (the version pinned in pyproject.toml), then the project from PyPI
 RUN pip install --no-cache-dir --index-url "$TORCH_INDEX_URL" \
-        "$(python -c "import tomllib; print(next(d for d in tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies'] if d.startswith('torch')))")" \
-    && pip install --no-cache-dir .
+        "$(python -c "import tomllib; print(next(d for d in tomllib.load(open('pyproject.toml', 'rb'))['project']['optional-dependencies']['train'] if d.startswith('torch')))")" \
+    && pip install --no-cache-dir '.[service]'
 
 # A user without rights on the installed code. What it writes goes to two volumes: the store (/data) and the
 # caches (/cache: compiled numba kernels and built terrains, rebuilt in seconds to minutes when empty).

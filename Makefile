@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev,rl]'
+	$(PY) -m pip install --quiet -e '.[service,dev,rl]'
 	touch $(STAMP)
 
 # The API on 127.0.0.1:8000 (DRP_HOST, DRP_PORT and every DRP_* setting apply) with the shipped checkpoints and
