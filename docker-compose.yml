@@ -58,6 +58,9 @@ services:
     environment:
       - DRP_API_KEY
       - DRP_STORE_URL=postgresql://planner:${DRP_POSTGRES_PASSWORD:-planner}@postgres:5432/planner
+      # behind the proxy: the client is the address it forwards, and the proxy caps connections per client
+      - DRP_TRUST_FORWARDED_FOR=true
+      - DRP_MAX_CONNECTIONS_PER_CLIENT=0
     volumes:
       - planner-cache:/cache
     depends_on:

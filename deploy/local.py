@@ -229,7 +229,9 @@ def replicated(replicas: int = 2, port: int | None = None, workers: int = 1,
     proxy = None
     data = Path(tempfile.mkdtemp(prefix="drp-replicas-"))
     try:
-        servers = [ServiceProcess(data / f"replica{k + 1}", workers, DRP_STORE_URL=pg.url, **env)
+        # behind the proxy: the client is the address it forwards, and it caps connections per client itself
+        behind = {"DRP_TRUST_FORWARDED_FOR": "true", "DRP_MAX_CONNECTIONS_PER_CLIENT": "0", **env}
+        servers = [ServiceProcess(data / f"replica{k + 1}", workers, DRP_STORE_URL=pg.url, **behind)
                    for k in range(replicas)]
         for s in servers:
             s.wait_ready()

@@ -118,6 +118,13 @@ class ServiceApp(FastAPI):
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         services: Services = self.state.services
+        if scope["type"] == "http":  # the rate before anything else is read or run, on both lanes
+            try:
+                services.rate_limit.check(scope)
+            except HttpError as exc:
+                await error_response(exc)(scope, receive, send)
+                services.telemetry.request("rate_limited", scope.get("method", ""), 429, 0.0)
+                return
         hit = fastlane.match(scope) if services.settings.fast_lane else None
         if hit is not None:
             await fastlane.serve(services, *hit, scope, receive, send)

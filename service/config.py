@@ -60,7 +60,18 @@ class Settings(BaseSettings):
                                  "its first 5 s (0: no minimum)")
     keep_alive_s: float = Field(5.0, gt=0, description="an idle keep-alive connection is closed after this long")
     max_header_bytes: int = Field(16 * 1024, ge=1024, description="request line and headers together; past it 431")
-    max_connections: int = Field(1024, ge=1, description="open connections per worker; past it 503")
+    max_connections: int = Field(4096, ge=1, description="open connections per worker; past it 503 (the start "
+                                 "raises the process's open-file limit to fit, up to its hard limit)")
+    max_connections_per_client: int = Field(256, ge=0, description="open connections one client address may "
+                                            "hold on a worker; past it 429 with Retry-After. 0: no cap (behind a "
+                                            "proxy every connection is the proxy's: cap at the proxy instead, as "
+                                            "deploy/haproxy.cfg does)")
+    rate_limit: float = Field(2000.0, ge=0, description="requests a second one client address may make to a "
+                              "worker (health probes excepted); past it 429 with Retry-After. 0: no limit")
+    rate_burst: float = Field(4000.0, ge=1, description="requests a client may make at once before "
+                              "DRP_RATE_LIMIT's pace applies")
+    trust_forwarded_for: bool = Field(False, description="the client address is the last X-Forwarded-For entry "
+                                      "(set it only behind a proxy that appends it, such as deploy/haproxy.cfg)")
     batching: bool = True
     plan_batch_size: int = 32
     plan_batch_wait_ms: float = Field(0.0, description="0: a batch is what arrived while the previous one ran")

@@ -1,6 +1,7 @@
 """Connection limits uvicorn does not enforce itself: a deadline for a request's headers, a pause limit between
 body chunks, a deadline and a minimum average rate for the whole body, a cap on the size of the request line and
-headers, and a deadline for a connection that opens and never speaks.
+headers, a deadline for a connection that opens and never speaks, and a cap on the connections one client address
+holds (``DRP_MAX_CONNECTIONS_PER_CLIENT``), so that one host's sockets cannot take every slot of a worker.
 
 uvicorn's keep-alive timer only runs after a response, and any byte a client sends cancels it, so a client that
 trickles a header byte every few seconds, or a body byte every 4 s, held its connection (and its slot) forever;
@@ -47,13 +48,19 @@ def _limits() -> Settings:
     return Settings()
 
 
+_STATUS = {b"408": (b"Request Timeout", "request_timeout", b""),
+           b"429": (b"Too Many Requests", "too_many_connections", b"retry-after: 1\r\n"),
+           b"431": (b"Request Header Fields Too Large", "headers_too_large", b"")}
+
+
 def _response(status: bytes, message: str) -> bytes:
-    body = ('{"error": {"code": "%s", "message": "%s", "field": null}}' % (  # noqa: UP031  (bytes on the wire)
-        {b"408": "request_timeout", b"431": "headers_too_large"}[status], message)).encode()
-    return b"".join([b"HTTP/1.1 ", status, b" ", {b"408": b"Request Timeout",
-                                                  b"431": b"Request Header Fields Too Large"}[status], b"\r\n",
-                     b"content-type: application/json\r\ncontent-length: ", str(len(body)).encode(),
-                     b"\r\nconnection: close\r\n\r\n", body])
+    reason, code, extra = _STATUS[status]
+    body = ('{"error": {"code": "%s", "message": "%s", "field": null}}' % (code, message)).encode()  # noqa: UP031
+    return b"".join([b"HTTP/1.1 ", status, b" ", reason, b"\r\n", b"content-type: application/json\r\n", extra,
+                     b"content-length: ", str(len(body)).encode(), b"\r\nconnection: close\r\n\r\n", body])
+
+
+_open_by_client: dict[str, int] = {}  # this worker's open connections per peer address
 
 
 class GuardedHttpToolsProtocol(HttpToolsProtocol):
@@ -70,6 +77,8 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
         self._in_headers = True  # between the end of the last response (or the connection's start) and headers
         self._raw_header_bytes = 0  # bytes received while the headers are incomplete
         self._header_bytes = 0  # the request line and header fields, as parsed
+        self._per_client = s.max_connections_per_client
+        self._peer: str | None = None  # counted in _open_by_client while this connection is open
 
     # ---------------------------------------------------------------- timers
     def _arm(self, seconds: float, message: str) -> None:
@@ -99,10 +108,27 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
     # ---------------------------------------------------------------- uvicorn's callbacks, extended
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
+        peer = transport.get_extra_info("peername")
+        address = str(peer[0]) if isinstance(peer, tuple) and peer else None
+        if self._per_client and address is not None:
+            held = _open_by_client.get(address, 0)
+            if held >= self._per_client:  # answered at once: no request of it is read
+                transport.write(_response(b"429", f"this client holds {held} open connections to this worker, the "
+                                          "most DRP_MAX_CONNECTIONS_PER_CLIENT allows; reuse one (keep-alive) or "
+                                          "retry after the Retry-After seconds"))
+                transport.close()
+                return
+            _open_by_client[address] = held + 1
+            self._peer = address
         self._arm(self._header_timeout, f"no complete request headers within {self._header_timeout:g} s")
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._disarm()
+        if self._peer is not None:
+            left = _open_by_client.pop(self._peer, 1) - 1
+            if left > 0:
+                _open_by_client[self._peer] = left
+            self._peer = None
         super().connection_lost(exc)
 
     def data_received(self, data: bytes) -> None:

@@ -21,6 +21,7 @@ from .costmaps import Costmaps
 from .episodes import Episodes
 from .path_scores import PathScores
 from .planning import Planning
+from .rate_limit import RateLimiter
 from .readiness import StoreReadiness
 from .retention import Retention
 from .served_models import ServedModels
@@ -50,6 +51,7 @@ class Services:
         self.retention = Retention(settings, self.store)
         self.readiness = StoreReadiness(self.store, settings.store_page_check_s)
         self._read_slots = asyncio.Semaphore(READ_SLOTS)
+        self.rate_limit = RateLimiter(settings.rate_limit, settings.rate_burst, settings.trust_forwarded_for)
 
     async def read(self, fn: Callable[..., T], *args: Any) -> T:
         """``fn(*args)``, a read of stored items and their parsing, in a worker thread once one of the READ_SLOTS

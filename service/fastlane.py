@@ -34,7 +34,13 @@ from .idempotency import idempotency_key, once_for, replay
 from .records import Receipt
 from .schemas.episode import StepManyRequest, StepRequest
 from .schemas.plan import PlanRequest
-from .validation import check_content_encoding, check_hex_id, check_json_content_type, header_values, parse_body
+from .validation import (
+    check_content_encoding,
+    check_hex_id,
+    check_json_content_type,
+    header_values,
+    parse_body_off_loop,
+)
 
 _JSON = [(b"content-type", b"application/json")]
 
@@ -44,14 +50,14 @@ Answer = bytes | tuple[int, bytes, dict[str, str]]  # a 200's body, or a stored 
 
 async def _step(services: Services, match: re.Match[str], raw: bytes, headers: list[tuple[bytes, bytes]]) -> Answer:
     check_hex_id(match[1], "episode_id")  # the path before the body: a bad id is named whatever the body holds
-    req = parse_body(StepRequest, raw)
+    req = await parse_body_off_loop(StepRequest, raw)
     once = once_for(f"POST /v1/episodes/{match[1]}/step", headers, raw)
     answer = await services.episodes.step(match[1], req.observation, req.expected_step, once)
     return replay(answer) if isinstance(answer, Receipt) else answer_json(answer)
 
 
 async def _step_many(services: Services, _: re.Match[str], raw: bytes, headers: list[tuple[bytes, bytes]]) -> Answer:
-    req = parse_body(StepManyRequest, raw)
+    req = await parse_body_off_loop(StepManyRequest, raw)
     limit = services.settings.step_batch_size
     if len(req.steps) > limit:
         raise invalid("too_many_steps", f"at most {limit} steps per call (DRP_STEP_BATCH_SIZE), got {len(req.steps)}",
@@ -68,7 +74,7 @@ async def _plan(services: Services, match: re.Match[str], raw: bytes, headers: l
         stored = await services.read(services.store.get_receipt, once.scope, once.key)
         if stored is not None:
             return replay(once.check(stored))
-    answer = await services.planning.plan(parse_body(PlanRequest, raw), once)
+    answer = await services.planning.plan(await parse_body_off_loop(PlanRequest, raw), once)
     return replay(answer) if isinstance(answer, Receipt) else answer.model_dump_json().encode()
 
 

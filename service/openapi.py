@@ -17,6 +17,8 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import HTMLResponse, Response
 from fastapi.staticfiles import StaticFiles
 
+from .rate_limit import UNLIMITED_PATHS
+
 ASSETS = Path(fastapi_offline.__file__).parent / "static"
 ASSETS_URL = "/docs-assets"
 # ReDoc's sidebar shows its maker's logo from a CDN: the one outside host the page would ask (for a picture only)
@@ -56,17 +58,22 @@ ANY_ROUTE = {
          "(DRP_MAX_CONNECTIONS); `Retry-After` says when to try again",
 }
 WITH_BODY = {415: "the body is compressed (Content-Encoding): the service never inflates a request"}
+LIMITED = {429: "this client made more than DRP_RATE_LIMIT requests a second (`rate_limited`), or holds "
+                "DRP_MAX_CONNECTIONS_PER_CLIENT connections (`too_many_connections`); `Retry-After` says when to "
+                "try again"}
 
 
 def declare_everything(doc: dict[str, Any]) -> dict[str, Any]:
-    """What every route can answer but its own declaration does not say: 405 and 503 on any route, 415 on a write
-    with a body, the Idempotency-Key header on the writes that take it; each error in the service's envelope."""
+    """What every route can answer but its own declaration does not say: 405 and 503 on any route, 429 on any but
+    the health probes, 415 on a write with a body, the Idempotency-Key header on the writes that take it; each error
+    in the service's envelope."""
     error = {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorResponse"}}}
     for path, item in doc.get("paths", {}).items():
         for method, op in item.items():
             if method not in ("get", "put", "post", "delete", "patch"):
                 continue
-            extra = {**ANY_ROUTE, **(WITH_BODY if "requestBody" in op else {})}
+            extra = {**ANY_ROUTE, **(WITH_BODY if "requestBody" in op else {}),
+                     **({} if path in UNLIMITED_PATHS else LIMITED)}
             for code, meaning in extra.items():
                 op.setdefault("responses", {}).setdefault(str(code), {"description": meaning, "content": error})
             if (path, method) in KEYED:

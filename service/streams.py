@@ -27,7 +27,7 @@ from .episodes import answer_json
 from .errors import HttpError, store_unavailable
 from .schemas.common import ErrorBody
 from .schemas.episode import EpisodeStep, EpisodeStepResult
-from .validation import header_values, parse_body
+from .validation import header_values, parse_body_off_loop
 
 MAX_IN_FLIGHT = 1024  # messages read ahead of their answers: a client that never reads cannot grow the server
 # (past it the reader waits, and the socket's own flow control holds the client)
@@ -61,7 +61,7 @@ async def serve_step_stream(websocket: WebSocket, services: Services) -> None:
                 raw = message.get("text")
                 raw = raw.encode() if raw is not None else message.get("bytes") or b""
                 try:
-                    await inbox.put(parse_body(EpisodeStep, raw))
+                    await inbox.put(await parse_body_off_loop(EpisodeStep, raw))
                 except HttpError as exc:
                     await inbox.put(_error(None, exc))
         finally:

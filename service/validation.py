@@ -17,6 +17,7 @@ import pydantic_core
 from fastapi import Path, Request, Response
 from fastapi.routing import APIRoute
 from pydantic import BaseModel, ValidationError
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from sim.domains import DomainConfig
@@ -98,6 +99,19 @@ def parse_body(model: type[M], raw: bytes) -> M:
         return model.model_validate_json(raw)
     except ValidationError as exc:
         raise validation_error(exc.errors()) from None
+
+
+# A body past this is parsed in a worker thread: an 8 MiB one took the event loop 0.4-1.3 s, during which the
+# worker answered nothing else (its /healthz included). pydantic's parser holds the GIL, but the interpreter hands
+# it back to the loop's thread every few milliseconds.
+OFF_LOOP_BYTES = 64 * 1024
+
+
+async def parse_body_off_loop(model: type[M], raw: bytes) -> M:
+    """``parse_body``, in a worker thread when the body is large."""
+    if len(raw) <= OFF_LOOP_BYTES:
+        return parse_body(model, raw)
+    return await run_in_threadpool(parse_body, model, raw)
 
 
 def check_zone(cfg: DomainConfig, z: ZoneIn, where: str, now: datetime | None = None) -> None:

@@ -104,7 +104,7 @@ def test_the_proxys_own_errors_use_the_apis_envelope() -> None:
         assert r.headers["retry-after"] == "1" and r.json()["error"]["code"] == "no_replica"
     finally:
         proxy.stop()
-    for code in (502, 503, 504):  # each file is a whole HTTP answer whose Content-Length is its body's
+    for code in (429, 502, 503, 504):  # each file is a whole HTTP answer whose Content-Length is its body's
         head, body = (ROOT / "deploy" / "errors" / f"{code}.http").read_bytes().split(b"\r\n\r\n", 1)
         assert head.startswith(f"HTTP/1.1 {code} ".encode()) and f"Content-Length: {len(body)}".encode() in head
         assert set(json.loads(body)["error"]) == {"code", "message", "field"}

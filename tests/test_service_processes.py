@@ -215,6 +215,32 @@ def test_past_the_connection_limit_the_answer_is_the_apis_503_with_retry_after(t
         assert json.loads(body)["error"]["code"] == "too_many_connections"
 
 
+def test_one_client_address_holds_at_most_its_cap_of_connections(tmp_path: Path) -> None:
+    """Past DRP_MAX_CONNECTIONS_PER_CLIENT a client's next connection gets the API's 429 at once; another address
+    (here 127.0.0.2, which loopback also answers from) is served meanwhile, and a slot freed is a slot again."""
+    with running(tmp_path, DRP_MAX_CONNECTIONS_PER_CLIENT="3", DRP_HEADER_TIMEOUT_S="20") as server:
+        addr = ("127.0.0.1", server.port)
+        held = [socket.create_connection(addr) for _ in range(3)]
+        try:
+            time.sleep(0.5)
+            with socket.create_connection(addr) as s:
+                answer = _closed_within(s, 10)  # refused before it sent anything
+            assert answer is not None
+            head, _, body = answer.partition(b"\r\n\r\n")
+            assert head.startswith(b"HTTP/1.1 429") and b"retry-after: 1" in head.lower()
+            assert json.loads(body)["error"]["code"] == "too_many_connections"
+            with socket.create_connection(addr, source_address=("127.0.0.2", 0)) as s:
+                s.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+                other = _closed_within(s, 10)
+            assert other is not None and other.startswith(b"HTTP/1.1 200")
+            held.pop().close()
+            time.sleep(0.5)
+            assert httpx.get(server.url + "/healthz", timeout=10).status_code == 200
+        finally:
+            for s in held:
+                s.close()
+
+
 def test_the_api_key_is_checked_before_any_body_is_read(tmp_path: Path) -> None:
     """A write without the key is refused from its headers alone, on both lanes: its body (here one that never
     comes) is never read or waited for, so keyless slow bodies cannot hold the worker's slots."""
