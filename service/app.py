@@ -29,7 +29,7 @@ from .errors import (
     validation_handler,
 )
 from .routers import console, costmaps, domains, episodes, health, paths, plans, served_models
-from .telemetry import log_to_stderr
+from .telemetry import log_to_stderr, quiet_client_errors
 from .validation import check_content_encoding, header_values
 from .workers import started_together
 
@@ -151,6 +151,7 @@ def create_worker_app() -> FastAPI:
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
+    quiet_client_errors()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -41,3 +41,24 @@ def log_to_stderr() -> None:
         handler.setFormatter(logging.Formatter("%(levelname)s:     %(name)s: %(message)s"))  # uvicorn's look
         log.addHandler(handler)
         log.setLevel(logging.INFO)
+
+
+class OneLineClientErrors(logging.Filter):
+    """A client's malformed WebSocket frame (text that is not UTF-8) is the client's fault, and uvicorn logs each
+    with a full traceback of its own decoder: a client could fill the log at the rate it sends frames. This keeps
+    the line and drops the traceback."""
+
+    MESSAGES = frozenset({"Invalid UTF-8 sequence received from client."})
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.msg in self.MESSAGES and record.exc_info:
+            record.exc_info, record.exc_text = None, None
+            record.levelno, record.levelname = logging.WARNING, "WARNING"
+        return True
+
+
+def quiet_client_errors() -> None:
+    """Install ``OneLineClientErrors`` on uvicorn's error logger, once per process."""
+    log = logging.getLogger("uvicorn.error")
+    if not any(isinstance(f, OneLineClientErrors) for f in log.filters):
+        log.addFilter(OneLineClientErrors())

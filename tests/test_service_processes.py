@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import base64
 import json
+import os
 import re
 import socket
 import threading
@@ -258,3 +260,25 @@ def test_the_api_key_is_checked_before_any_body_is_read(tmp_path: Path) -> None:
                     answer += s.recv(65536)
                 assert answer.startswith(b"HTTP/1.1 401") and head_at < 2, (path, answer[:200])
                 assert b"api_key_missing" in answer
+
+
+def _bad_text_frame(port: int) -> bytes:
+    """A WebSocket text frame that is not UTF-8, on the step stream; what the server sends back."""
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
+        key = base64.b64encode(os.urandom(16)).decode()
+        s.sendall(f"GET /v1/episodes/stream HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                  f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n".encode())
+        assert s.recv(4096).startswith(b"HTTP/1.1 101")
+        payload, mask = b"\xff\xfe\xfd", os.urandom(4)
+        s.sendall(bytes([0x81, 0x80 | len(payload)]) + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(payload)))
+        return _closed_within(s, 10) or b""
+
+
+def test_a_bad_websocket_frame_is_one_log_line_not_a_traceback(tmp_path: Path) -> None:
+    with running(tmp_path) as server:
+        answers = [_bad_text_frame(server.port) for _ in range(3)]
+        time.sleep(0.5)
+        log = server.log.read_text()
+    assert all(a.startswith(b"\x88\x02\x03\xef") for a in answers)  # a close frame with 1007, invalid data
+    assert log.count("Invalid UTF-8 sequence received from client.") == 3
+    assert "Traceback" not in log and "UnicodeDecodeError" not in log
