@@ -85,12 +85,15 @@ BUDGET ?= 45
 fit: $(STAMP)
 	$(PY) -m models.fit $(WORLD) --out bundles/$(basename $(notdir $(WORLD))) --budget-minutes $(BUDGET)
 
-# Rebuild every shipped bundle from scratch (BUDGET minutes each). The paper domains' checkpoints in
-# models/checkpoints are rebuilt by the commands their manifests record (benchmarks/RESULTS.md).
+# Rebuild every shipped bundle from scratch (BUDGET minutes each), then the paper domains' cheap artifacts in
+# models/checkpoints by the commands their manifests record (costmaps, calibrations, training support: minutes).
+# Their trained networks take hours each on two cores: `python -m models.rebuild` lists their commands.
+# `python -m models.rebuild --check` reruns the cheap ones into a temporary folder and compares them instead.
 train-all: $(STAMP)
 	for world in bundles/*/world.toml; do \
 	  $(PY) -m models.fit $$world --out $$(dirname $$world) --budget-minutes $(BUDGET) --force || exit 1; \
 	done
+	$(PY) -m models.rebuild --in-place
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache

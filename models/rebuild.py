@@ -3,14 +3,15 @@
     python -m models.rebuild                 # list every shipped artifact and its command
     python -m models.rebuild --check         # rerun the cheap ones (costmaps, calibrations) and compare
     python -m models.rebuild --check --only prisoner_escape_costmap --out benchmarks/results/rebuild
+    python -m models.rebuild --in-place      # rerun the cheap ones over the shipped files (make train-all)
 
 A costmap is compared byte for byte (the same checkpoints, seeds and code give the same file: the writer is
-canonical and the rollouts are seeded); a calibration by its numbers (its file also holds the time it took). The
-trained networks (diffusion, SAC, DDPG) and the planner's support are listed with their commands but not rerun
-here: each is hours of training on two cores. Every rerun writes into a temporary folder, never over what ships.
-Where the CPU differs from the one the manifest names, the kernels numpy, torch and numba pick differ in their last
-bits, so a costmap is also measured against its shipped grid (largest difference, correlation) and judged by
-``TOLERANCE``.
+canonical and the rollouts are seeded); a calibration and the planner's training support by their numbers (their
+files also hold when and how long). The trained networks (diffusion, SAC, DDPG) are listed with their commands but
+not rerun here: each is hours of training on two cores. ``--check`` writes into a temporary folder, never over
+what ships. Where the CPU differs from the one the manifest names, the kernels numpy, torch and numba pick differ
+in their last bits, so a costmap is also measured against its shipped grid (largest difference, correlation) and
+judged by ``TOLERANCE``.
 """
 
 from __future__ import annotations
@@ -34,11 +35,11 @@ from sim.machine import cpu_signature
 from .checkpoint import CHECKPOINT_DIR, sha256_file
 
 ROOT = CHECKPOINT_DIR.parent.parent
-CHEAP = ("costmap", "costmap_calibration")
+CHEAP = ("costmap", "costmap_calibration", "training_support")
 # Another CPU: a rebuilt costmap must correlate with the shipped grid at least this well, pixel by pixel.
 TOLERANCE = {"costmap_correlation": 0.99}
-# What a calibration file records about its run rather than its result.
-RUN_KEYS = frozenset({"seconds", "command", "provenance"})
+# What a calibration or support file records about its run rather than its result.
+RUN_KEYS = frozenset({"seconds", "command", "provenance", "created"})
 
 
 @dataclass
@@ -80,6 +81,8 @@ def compare_costmap(shipped: Path, rebuilt: Path, same_cpu: bool) -> tuple[str, 
     if sha256_file(shipped) == sha256_file(rebuilt):
         return "identical", "byte for byte"
     a, b = load_file(str(shipped))["grid"], load_file(str(rebuilt))["grid"]
+    if np.array_equal(a, b):  # a file written before the canonical writer: its header's keys in another order
+        return "identical", "the same grid; the shipped file's header is in a pre-canonical order"
     corr = float(np.corrcoef(a.ravel(), b.ravel())[0, 1])
     detail = f"max |diff| {np.abs(a - b).max():.3g}, correlation {corr:.4f}"
     if not same_cpu and corr >= TOLERANCE["costmap_correlation"]:
@@ -94,6 +97,23 @@ def compare_calibration(shipped: dict[str, Any], rebuilt: dict[str, Any]) -> tup
         return "identical", "every number"
     keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
     return "differs", "differs in " + ", ".join(keys)
+
+
+def rebuild_in_place(path: Path, manifest: dict[str, Any]) -> Rebuilt:
+    """Rerun a cheap artifact's command into its own folder, replacing it."""
+    row = Rebuilt(path.stem, manifest["kind"], manifest["command"], manifest.get("sha256"))
+    if row.kind not in CHEAP:
+        row.detail = "hours of training on two cores: run its command by hand"
+        return row
+    t0 = time.perf_counter()
+    rerun(manifest["command"], path.parent)
+    row.seconds = round(time.perf_counter() - t0, 1)
+    fresh = json.loads(path.read_text())
+    row.rebuilt_sha256 = fresh.get("sha256")
+    row.verdict = "rebuilt"
+    row.detail = "unchanged" if (row.rebuilt_sha256 == row.shipped_sha256 if row.shipped_sha256 else
+                                 compare_calibration(manifest, fresh)[0] == "identical") else "changed"
+    return row
 
 
 def check(path: Path, manifest: dict[str, Any]) -> Rebuilt:
@@ -134,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m models.rebuild", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--check", action="store_true", help="rerun the cheap artifacts' commands and compare")
+    p.add_argument("--in-place", action="store_true", help="rerun the cheap artifacts' commands over the shipped "
+                   "files (costmaps before their calibrations)")
     p.add_argument("--only", default="", help="comma-separated artifact names (manifest file stems)")
     p.add_argument("--out", type=Path, default=None, help="write rebuild.json and table.md here")
     a = p.parse_args(argv)
@@ -143,8 +165,12 @@ def main(argv: list[str] | None = None) -> int:
     for path, manifest in shipped_manifests(folders):
         if wanted and path.stem not in wanted:
             continue
-        row = check(path, manifest) if a.check else Rebuilt(path.stem, manifest["kind"], manifest["command"],
-                                                             manifest.get("sha256"))
+        if a.in_place:
+            row = rebuild_in_place(path, manifest)
+        elif a.check:
+            row = check(path, manifest)
+        else:
+            row = Rebuilt(path.stem, manifest["kind"], manifest["command"], manifest.get("sha256"))
         rows.append(row)
         print(f"{row.name}: {row.verdict} {row.detail}", flush=True)
     text = table(rows)

@@ -27,6 +27,7 @@ from sim.domains import DomainConfig, domain_arg, get_domain
 
 from .checkpoint import checkpoint_dir
 from .dataset import episode_conditions, load_dataset, make_shard
+from .provenance import provenance
 
 # [O] A request may lie 2 % of the map's long side (49 cells in Prisoner, 158 in Narco) beyond what training saw: the
 # planner interpolates that far without trouble, and a start in the spawn box's margin is still a spawn.
@@ -137,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample", type=int, default=1000, help="training seeds to plan again without a dataset file")
     ap.add_argument("--dataset", type=Path, default=None, help="the dataset file (default: data/<domain>_paths.npz, "
                     "or the bundle's data/)")
+    ap.add_argument("--out", type=Path, default=None, help="folder for the support file (default: beside the "
+                    "domain's planner checkpoint)")
     args = ap.parse_args(argv)
     cfg = get_domain(args.domain)
     dataset = args.dataset
@@ -145,8 +148,9 @@ def main(argv: list[str] | None = None) -> int:
             if (folder / f"{cfg.model_domain}_paths.npz").exists():
                 dataset = folder / f"{cfg.model_domain}_paths.npz"
                 break
-    record = build(args.domain, args.sample, dataset)
-    out = support_path(args.domain)
+    record = {**build(args.domain, args.sample, dataset), "provenance": provenance(cfg)}
+    out = args.out / support_path(args.domain).name if args.out else support_path(args.domain)
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1) + "\n")
     print(f"{out}: {record['paths']} paths ({record['path_source']}), distance {record['distance']['min']:.0f}"
           f"-{record['distance']['max']:.0f}, detour p50 {record['detour']['p50']:.3f} p99 "
