@@ -10,6 +10,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[service,dev,rl]'
+	# compile every kernel a request or a vector batch runs into numba's cache, once (service/warm.py)
+	$(PY) -m service.warm
 	touch $(STAMP)
 
 # The API on 127.0.0.1:8000 (DRP_HOST, DRP_PORT and every DRP_* setting apply) with the shipped checkpoints and
