@@ -123,6 +123,11 @@ def check(path: Path, manifest: dict[str, Any]) -> Rebuilt:
     if kind not in CHEAP:
         row.detail = "hours of training on two cores"
         return row
+    source = str(manifest.get("path_source", ""))
+    if kind == "training_support" and source.startswith("dataset file"):
+        row.detail = (f"made from its bundle's {source.removeprefix('dataset file ')}, which is not shipped: "
+                      "models.fit's dataset stage rebuilds it (minutes to hours)")
+        return row
     recorded = (manifest.get("provenance") or {}).get("cpu")
     same_cpu = recorded == cpu_signature()
     with tempfile.TemporaryDirectory() as tmp:

@@ -127,7 +127,7 @@ def build(domain: str, sample: int = 1000, dataset: Path | None = None) -> dict:
                      "p01": float(np.percentile(straight, 1)), "p99": float(np.percentile(straight, 99))},
         "detour": {"p50": float(np.median(detour)), "p95": float(np.percentile(detour, 95)),
                    "p99": float(np.percentile(detour, 99)), "max": float(detour.max())},
-        "command": f"python -m models.training_support --domain {cfg.model_domain}",
+        "command": f"python -m models.training_support --domain {cfg.model_domain}",  # main() records its own
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
 
@@ -148,7 +148,8 @@ def main(argv: list[str] | None = None) -> int:
             if (folder / f"{cfg.model_domain}_paths.npz").exists():
                 dataset = folder / f"{cfg.model_domain}_paths.npz"
                 break
-    record = {**build(args.domain, args.sample, dataset), "provenance": provenance(cfg)}
+    record = {**build(args.domain, args.sample, dataset), "provenance": provenance(cfg),
+              "command": "python -m models.training_support " + " ".join(sys.argv[1:] if argv is None else argv)}
     out = args.out / support_path(args.domain).name if args.out else support_path(args.domain)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(record, indent=1) + "\n")
