@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Literal
 
-from pydantic import BaseModel, Field, ValidationInfo, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from .common import ErrorBody, Point
 from .types import HEX_ID_PATTERN, Flag, ObservationValue, RequestModel, Seed, StrictPoint
@@ -14,16 +14,23 @@ VIEW = ("global: the low level trained with every pursuer's position in its obse
         "detects (the paper's two settings)")
 
 
+# north of the mountain at (1600, 1800) by 260 cells: a path the service accepts (the tests post it)
+EXAMPLE_WAYPOINTS = [[2300, 2200], [2125, 2165], [1950, 2130], [1775, 2095], [1600, 2060], [1345, 1973],
+                     [1089, 1885], [834, 1798], [578, 1710], [323, 1623]]
+
+
 class EpisodeCreate(RequestModel):
+    # Whole bodies, as /docs shows them: the fields' own examples together would give both a plan and waypoints
+    model_config = ConfigDict(json_schema_extra={"examples": [
+        {"domain": "prisoner_escape", "plan_id": "3f2a9c0d4b5e6f708192a3b4c5d6e7f8", "seed": 7},
+        {"domain": "prisoner_escape", "waypoints": EXAMPLE_WAYPOINTS, "seed": 7}]})
+
     domain: str = Field(examples=["prisoner_escape"], description="a served world (GET /v1/domains)")
     view: Literal["global", "local"] = Field("global", description=VIEW)
     plan_id: str | None = Field(None, pattern=HEX_ID_PATTERN, examples=["3f2a9c0d4b5e6f708192a3b4c5d6e7f8"],
                                 description="follow this plan's chosen path (a plan of the same domain)")
     waypoints: list[StrictPoint] | None = Field(
-        None, validate_default=True,
-        # north of the mountain at (1600, 1800) by 260 cells: a path the service accepts (the test posts it)
-        examples=[[[2300, 2200], [2125, 2165], [1950, 2130], [1775, 2095], [1600, 2060], [1345, 1973],
-                   [1089, 1885], [834, 1798], [578, 1710], [323, 1623]]],
+        None, validate_default=True, examples=[EXAMPLE_WAYPOINTS],
         description="or follow these: exactly the domain's `num_waypoints` points (10 for the paper's worlds), "
         "start first and hideout last, in cells (x east, y north). Give exactly one of `plan_id` and `waypoints`")
     seed: Seed | None = Field(None, examples=[7], description="seeds the policy's stochastic actions (step k "
@@ -81,7 +88,7 @@ class StepRequest(RequestModel):
         "blocks that GET /v1/domains/{name} lists under `observation` (time, hideouts, position, last action, "
         "pursuers, ...), in that order, each scaled into [-1, 1]",
         examples=[[0.0] * 25])
-    expected_step: int | None = Field(None, ge=0, le=2**31, examples=[41],
+    expected_step: int | None = Field(None, ge=0, le=2**31, examples=[0],  # 0: a fresh episode (a copied 41 was a 409)
                                       description="the episode's step count before this step (the last answer's "
                                       "`step`): a repeat of a step that counted returns its stored answer, with no "
                                       "second step; a step count that is neither is a 409 `step_mismatch`")

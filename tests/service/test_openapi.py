@@ -3,6 +3,7 @@ security scheme, media types, and /docs and /redoc that need no outside host."""
 
 from __future__ import annotations
 
+import json
 import re
 import warnings
 from typing import Any
@@ -147,3 +148,59 @@ def test_the_documents_examples_of_a_plan_and_an_episode_are_accepted(client: Te
     zone = schemas["ZoneIn"]["examples"]
     assert all(client.post("/v1/costmaps/prisoner_escape-default/zones", json=z).status_code == 201 for z in zone)
     assert client.put("/v1/costmaps/prisoner_escape-default/zones", json={"zones": []}).status_code == 200
+
+
+def _resolve(doc: dict[str, Any], schema: dict[str, Any]) -> dict[str, Any]:
+    while "$ref" in schema:
+        schema = doc["components"]["schemas"][schema["$ref"].rsplit("/", 1)[-1]]
+    return schema
+
+
+def example_bodies(doc: dict[str, Any], schema: dict[str, Any]) -> list[Any]:
+    """What a reader of /docs is shown to send: the schema's own examples, else one body of each property's first
+    example (what Swagger UI's "Try it out" fills in)."""
+    schema = _resolve(doc, schema)
+    if schema.get("examples"):
+        return list(schema["examples"])
+    if "anyOf" in schema:
+        return next((b for s in schema["anyOf"] if s.get("type") != "null" and (b := example_bodies(doc, s))), [])
+    if schema.get("type") == "array" and "items" in schema:
+        return [[b] for b in example_bodies(doc, schema["items"])[:1]]
+    body = {}
+    for name, prop in schema.get("properties", {}).items():
+        found = prop.get("examples") or next((s["examples"] for s in prop.get("anyOf", []) if s.get("examples")), None)
+        if found:
+            body[name] = found[0]
+        elif (inner := example_bodies(doc, prop)):
+            body[name] = inner[0]
+    return [body] if body else []
+
+
+def test_every_request_example_in_the_document_is_accepted(client: TestClient) -> None:
+    """Every body example of every operation, sent to it as /docs shows it, is taken: no 400, 409, 415 or 422
+    (ids in examples that name nothing here may be a 404, which is an answer about the id, not the body)."""
+    doc = client.get("/openapi.json").json()
+    plan = client.post("/v1/plan", json=doc["components"]["schemas"]["PlanRequest"]["examples"][0]).json()
+    episode = client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"]}).json()
+    ids = {"costmap_id": "examples-scratch", "episode_id": episode["episode_id"]}
+    assert client.post("/v1/costmaps/prisoner_escape-default/copy", json={"id": ids["costmap_id"]}).status_code == 201
+    refused = []
+    sent = 0
+    for path, item in doc["paths"].items():
+        for method, op in item.items():
+            content = op.get("requestBody", {}).get("content", {}) if isinstance(op, dict) else {}
+            if "application/json" not in content:
+                continue
+            media = content["application/json"]
+            bodies = ([media["example"]] if "example" in media else []) + example_bodies(doc, media["schema"])
+            assert bodies, f"{method.upper()} {path} shows no example body"
+            url = re.sub(r"\{(\w+)\}", lambda m: ids[m[1]], path)
+            params = {p["name"]: p["schema"]["examples"][0] for p in op.get("parameters", [])
+                      if p["in"] == "query" and p.get("required")}
+            for body in bodies:
+                sent += 1
+                r = client.request(method.upper(), url, json=body, params=params)
+                if r.status_code in (400, 409, 415, 422) or r.status_code >= 500:
+                    refused.append(f"{method.upper()} {path} {json.dumps(body)[:80]}: {r.status_code} {r.text[:160]}")
+    assert sent >= 12
+    assert refused == [], "\n".join(refused)
