@@ -14,7 +14,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from . import fastlane, openapi
+from . import cors, fastlane, openapi
 from .config import Settings
 from .core import Services
 from .deps import check_api_key
@@ -118,6 +118,13 @@ class ServiceApp(FastAPI):
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         services: Services = self.state.services
+        allowed = services.settings.allowed_origins
+        origin = cors.allowed_origin(scope, allowed) if allowed and scope["type"] == "http" else None
+        if origin is not None:
+            if cors.is_preflight(scope):
+                await cors.preflight(origin, send)
+                return
+            send = cors.adding_headers(send, origin)
         if scope["type"] == "http":  # the rate before anything else is read or run, on both lanes
             try:
                 services.rate_limit.check(scope)

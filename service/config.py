@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Literal
 
@@ -70,6 +71,9 @@ class Settings(BaseSettings):
                               "worker (health probes excepted); past it 429 with Retry-After. 0: no limit")
     rate_burst: float = Field(4000.0, ge=1, description="requests a client may make at once before "
                               "DRP_RATE_LIMIT's pace applies")
+    cors_origins: str = Field("", description="comma-separated origins (scheme://host[:port]) whose pages may "
+                              "call the API from a browser: their writes are taken and every answer to them "
+                              "carries CORS headers. Empty: none (a cross-origin write is a 403)")
     trust_forwarded_for: bool = Field(False, description="the client address is the last X-Forwarded-For entry "
                                       "(set it only behind a proxy that appends it, such as deploy/haproxy.cfg)")
     batching: bool = True
@@ -123,6 +127,19 @@ class Settings(BaseSettings):
             return None  # an empty DRP_STORE_URL (a compose file's unset variable) means the embedded store
         if v is not None and not v.startswith(("postgresql://", "postgres://")):
             raise ValueError("DRP_STORE_URL must be a postgresql:// URL (unset it for the embedded SQLite store)")
+        return v
+
+    @property
+    def allowed_origins(self) -> frozenset[str]:
+        return frozenset(o.strip().rstrip("/").lower() for o in self.cors_origins.split(",") if o.strip())
+
+    @field_validator("cors_origins")
+    @classmethod
+    def _origins(cls, v: str) -> str:
+        for origin in (o.strip() for o in v.split(",") if o.strip()):
+            if origin == "*" or not re.fullmatch(r"https?://[^/\s]+/?", origin):
+                raise ValueError(f"DRP_CORS_ORIGINS: {origin!r} is not an origin such as https://app.example.com "
+                                 "(a wildcard would let every page write)")
         return v
 
     @property

@@ -28,25 +28,28 @@ async def require_write(request: Request, x_api_key: str | None = Security(API_K
     """With ``DRP_API_KEY`` set, writes need it: 401 when missing, 403 when wrong, 400 when sent twice."""
     # ``x_api_key`` documents the header; the check reads every copy of it, as the fast lane does
     check_same_origin(request.headers.get("sec-fetch-site"), request.headers.get("origin"),
-                      request.headers.get("host"))
+                      request.headers.get("host"), request.app.state.services.settings.allowed_origins)
     check_api_key(request.app.state.services.settings.api_key, request.headers.getlist("x-api-key"))
 
 
-def check_same_origin(fetch_site: str | None, origin: str | None, host: str | None) -> None:
-    """A write a browser sends from a page on another origin is refused (403 ``cross_origin``): without an API key,
-    a page anywhere could otherwise step someone's episode or copy a costmap with ``fetch(..., {mode: "no-cors"})``,
-    whose answer it never needs to read. Browsers say where a request comes from (``Sec-Fetch-Site``; older ones
-    only ``Origin``); programs such as curl or the typed client send neither and pass. The service offers no
-    CORS, so no other origin is allowed."""
+def check_same_origin(fetch_site: str | None, origin: str | None, host: str | None,
+                      allowed: frozenset[str] = frozenset()) -> None:
+    """A write a browser sends from a page on another origin is refused (403 ``cross_origin``) unless that origin
+    is one of ``DRP_CORS_ORIGINS`` (``allowed``): without an API key, a page anywhere could otherwise step someone's
+    episode or copy a costmap with ``fetch(..., {mode: "no-cors"})``, whose answer it never needs to read. Browsers
+    say where a request comes from (``Sec-Fetch-Site``; older ones only ``Origin``); programs such as curl or the
+    typed client send neither and pass."""
+    if origin is not None and origin.rstrip("/").lower() in allowed:
+        return
     if fetch_site is not None:
         if fetch_site.strip().lower() not in ("same-origin", "none"):
             raise HttpError(403, "cross_origin", f"a write from a page on another site (Sec-Fetch-Site: "
-                            f"{fetch_site[:40]}) is refused: the service offers no CORS", "Origin")
+                            f"{fetch_site[:40]}) is refused: its origin is not in DRP_CORS_ORIGINS", "Origin")
         return
     if origin is not None and origin != "null" and host is not None:
         if origin.split("://", 1)[-1].rstrip("/").lower() != host.strip().lower():
             raise HttpError(403, "cross_origin", f"a write from the origin {origin[:100]} is refused (this is "
-                            f"{host[:100]}): the service offers no CORS", "Origin")
+                            f"{host[:100]}): it is not in DRP_CORS_ORIGINS", "Origin")
     elif origin == "null":  # a sandboxed frame or a file: page
         raise HttpError(403, "cross_origin", "a write from an opaque origin is refused", "Origin")
 

@@ -108,7 +108,7 @@ async def respond(services: Services, route: FastRoute, m: re.Match[str], raw: b
     try:
         site, origin, host = (next(iter(header_values(headers, n)), None) for n in (b"sec-fetch-site", b"origin",
                                                                                       b"host"))
-        check_same_origin(site, origin, host)
+        check_same_origin(site, origin, host, services.settings.allowed_origins)
         check_api_key(services.settings.api_key, header_values(headers, b"x-api-key"))
         check_content_encoding(headers)
         content_type = header_values(headers, b"content-type")

@@ -5,9 +5,11 @@ logs no error on the way."""
 
 from __future__ import annotations
 
+import http.server
 import importlib.util
 import json
 import math
+import threading
 from pathlib import Path
 
 import httpx
@@ -160,9 +162,6 @@ ATTACK = """<!doctype html><title>elsewhere</title><script>
 def test_a_page_on_another_origin_changes_nothing_without_a_key(tmp_path: Path, browser) -> None:
     """The cross-site writes a probe made in Chromium (default mode, no DRP_API_KEY): a page served from another
     port posts with fetch(..., {mode: "no-cors"}), which needs no CORS answer. None of it may take effect."""
-    import http.server
-    import threading
-
     with running(tmp_path / "data") as server:
         env = sim.make("prisoner_escape")
         obs, _ = env.reset(seed=3)
@@ -171,20 +170,8 @@ def test_a_page_on_another_origin_changes_nothing_without_a_key(tmp_path: Path, 
         eid = httpx.post(f"{server.url}/v1/episodes", json={"domain": "prisoner_escape",
                                                            "plan_id": plan["plan_id"]}).json()["episode_id"]
         costmaps = {c["id"] for c in httpx.get(f"{server.url}/v1/costmaps").json()}
-        page_html = (ATTACK % {"server": server.url, "eid": eid, "obs": json.dumps(obs.tolist())}).encode()
-
-        class Page(http.server.BaseHTTPRequestHandler):
-            def do_GET(self) -> None:
-                self.send_response(200)
-                self.send_header("content-type", "text/html")
-                self.end_headers()
-                self.wfile.write(page_html)
-
-            def log_message(self, *args: object) -> None:
-                pass
-
-        elsewhere = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
-        threading.Thread(target=elsewhere.serve_forever, daemon=True).start()
+        elsewhere = _page_server({"html": (ATTACK % {"server": server.url, "eid": eid,
+                                                     "obs": json.dumps(obs.tolist())}).encode()})
         try:
             page = browser.new_page()
             page.goto(f"http://127.0.0.1:{elsewhere.server_address[1]}/")
@@ -194,3 +181,64 @@ def test_a_page_on_another_origin_changes_nothing_without_a_key(tmp_path: Path, 
             elsewhere.shutdown()
         assert httpx.get(f"{server.url}/v1/episodes/{eid}").json()["steps"] == 0
         assert {c["id"] for c in httpx.get(f"{server.url}/v1/costmaps").json()} == costmaps
+
+
+ALLOWED = """<!doctype html><title>allowed</title><script>
+(async () => {
+  const s = "%(server)s";
+  const plan = await fetch(s + "/v1/plan", {method: "POST", headers: {"content-type": "application/json"},
+    body: JSON.stringify({domain: "prisoner_escape", start: [2300, 2200], hideouts: [[323, 1623]], seed: 0})});
+  const answer = await plan.json();
+  const episode = await fetch(s + "/v1/episodes", {method: "POST", headers: {"content-type": "application/json",
+    "idempotency-key": "page-1"}, body: JSON.stringify({domain: "prisoner_escape", plan_id: answer.plan_id})});
+  const made = await episode.json();
+  document.title = [plan.status, answer.planner, episode.status, episode.headers.get("location") || "",
+                    made.episode_id].join(" ");
+})().catch(e => { document.title = "failed " + e; });
+</script>"""
+
+
+def _page_server(page: dict[str, bytes]) -> http.server.ThreadingHTTPServer:
+    """A server on another port (another origin) that serves ``page["html"]``, read when asked for."""
+    class Page(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            self.send_response(200)
+            self.send_header("content-type", "text/html")
+            self.end_headers()
+            self.wfile.write(page["html"])
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    elsewhere = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    threading.Thread(target=elsewhere.serve_forever, daemon=True).start()
+    return elsewhere
+
+
+def test_a_page_on_an_origin_in_drp_cors_origins_plans_and_reads_the_answer(tmp_path: Path, browser) -> None:
+    """With DRP_CORS_ORIGINS naming the page's origin, Chromium's real CORS requests (a preflight for the JSON
+    content type and the Idempotency-Key header, then the write) are taken, and the page reads the answers and
+    the exposed Location header. The same writes from an origin not listed are refused (the test above)."""
+    page = {"html": b""}
+    elsewhere = _page_server(page)
+    origin = f"http://127.0.0.1:{elsewhere.server_address[1]}"
+    try:
+        with running(tmp_path / "data", DRP_CORS_ORIGINS=origin) as server:
+            page["html"] = (ALLOWED % {"server": server.url}).encode()
+            tab = browser.new_page()
+            tab.goto(origin + "/")
+            tab.wait_for_function("() => document.title !== 'allowed'", timeout=30_000)
+            title = tab.title()
+            tab.close()
+            preflight = httpx.options(f"{server.url}/v1/plan", headers={"Origin": origin,
+                                                                         "Access-Control-Request-Method": "POST"})
+            stranger = httpx.options(f"{server.url}/v1/plan", headers={"Origin": "http://elsewhere.example",
+                                                                        "Access-Control-Request-Method": "POST"})
+    finally:
+        elsewhere.shutdown()
+    assert preflight.status_code == 204 and preflight.headers["access-control-allow-origin"] == origin
+    assert "idempotency-key" in preflight.headers["access-control-allow-headers"]
+    assert "access-control-allow-origin" not in stranger.headers
+    status, planner, created, location, episode_id = title.split(" ")
+    assert (status, created) == ("200", "201") and planner in ("diffusion", "fallback"), title
+    assert location == f"/v1/episodes/{episode_id}"
