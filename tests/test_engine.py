@@ -48,7 +48,7 @@ def test_episode_depends_only_on_its_seed(cfg) -> None:
 def _run_kernels(cfg, step_kernel, reset_kernel, steps: int) -> BatchedEngine:
     """64 episodes past the horizon with the given kernels, ended ones restarted from their own streams."""
     e = BatchedEngine(cfg, 64)
-    e._step_kernel, e._reset_kernel = step_kernel, reset_kernel
+    e.fix_kernels(step_kernel, reset_kernel)
     seeds = np.arange(3_000_000, 3_000_064)
     e.reset(seeds=seeds)
     for t in range(steps):
@@ -94,7 +94,7 @@ import numba
 from sim.domains import PRISONER_ESCAPE
 from sim.engine import BatchedEngine, kernels
 from tests.test_engine import _run_kernels, state_digest
-assert BatchedEngine(PRISONER_ESCAPE, 64)._step_kernel is kernels.step_parallel  # what a batch of 64 runs
+assert BatchedEngine(PRISONER_ESCAPE, 64).kernels.next()  # a batch of 64 starts on the parallel kernel
 engine = _run_kernels(PRISONER_ESCAPE, kernels.step_parallel, kernels.reset_parallel, 200)
 print(numba.get_num_threads(), state_digest(engine))
 """
@@ -244,3 +244,24 @@ def test_splitmix64_is_one_formula_in_the_kernels_the_seeding_and_numpy() -> Non
     assert np.array_equal(drawn, expected) and not np.array_equal(rng, states)  # the kernel also advanced the state
     assert [seed_state(s) for s in (0, 1, 1_000_001, 2**64 - 1)] == [
         10112171489718117281, 8048182928030738112, 17195522703981569519, 868122718253658421]
+
+
+def test_the_kernel_is_chosen_by_measured_time_and_chosen_again_as_the_load_changes() -> None:
+    from sim.engine.kernel_choice import PERIOD, TRIALS, KernelChoice
+
+    def run(choice: KernelChoice, steps: int, parallel_s: float, serial_s: float) -> list[bool]:
+        used = []
+        for _ in range(steps):
+            parallel = choice.next()
+            used.append(parallel)
+            choice.took(parallel, parallel_s if parallel else serial_s)
+        return used
+
+    assert set(run(KernelChoice(8), 50, 1.0, 1.0)) == {False}  # a small batch: always serial, never timed
+    choice = KernelChoice(64)
+    used = run(choice, PERIOD, parallel_s=5e-3, serial_s=1e-3)  # a loaded machine: parallel 5x slower
+    trials = 2 * (TRIALS + 1)
+    assert used[:trials] == [True, False] * (TRIALS + 1)  # both timed, alternately
+    assert not any(used[trials:])  # then the serial one, until the next comparison
+    used = run(choice, PERIOD, parallel_s=1e-4, serial_s=1e-3)  # the load is gone
+    assert all(used[trials:]) and choice.parallel

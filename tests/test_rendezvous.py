@@ -135,7 +135,7 @@ def test_the_rendezvous_follower_needs_rendezvous_points() -> None:
 
 def _run(cfg: DomainConfig, step, reset, steps: int) -> tuple[BatchedEngine, np.ndarray]:
     e = BatchedEngine(cfg, 64)
-    e._step_kernel, e._reset_kernel = step, reset
+    e.fix_kernels(step, reset)
     seeds = np.arange(5_000_000, 5_000_064)
     e.reset(seeds=seeds)
     visits = np.zeros(steps, np.int64)

@@ -5,8 +5,9 @@ This layer knows no Gymnasium; ``sim.envs`` wraps it. It validates every action 
 
 from __future__ import annotations
 
-import os
+import time
 from collections import namedtuple
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -14,14 +15,14 @@ import numpy as np
 from ..domains.config import DomainConfig
 from ..world import World, get_world
 from . import kernels
+from .kernel_choice import PARALLEL_MIN_BATCH as PARALLEL_MIN_BATCH
+from .kernel_choice import KernelChoice
 from .layout import ObservationLayout
 from .rng import seed_state
 
 RewardKind = Literal["none", "rl", "piece"]
 REWARD_KINDS: dict[str, int] = {"none": kernels.REWARD_NONE, "rl": kernels.REWARD_RL, "piece": kernels.REWARD_PIECE}
 
-# Below this batch size the serial kernel wins: thread start-up costs more than the episodes.
-PARALLEL_MIN_BATCH = int(os.environ.get("DRP_PARALLEL_MIN_BATCH", "32"))
 
 WorldArrays = namedtuple("WorldArrays", [
     "visibility", "blocked", "land", "land_distance", "has_land", "width", "height", "circles", "cameras",
@@ -176,10 +177,16 @@ class BatchedEngine:
         self.R = reward_params(config)
         self.state = new_state(config, batch_size, self.layout.size)
         self.distance_coef = 0.0
-        parallel = batch_size >= PARALLEL_MIN_BATCH
-        self._step_kernel = kernels.step_parallel if parallel else kernels.step_serial
-        self._reset_kernel = kernels.reset_parallel if parallel else kernels.reset_serial
+        self.kernels = KernelChoice(batch_size)  # serial or parallel, by measured speed
+        self._step = {False: kernels.step_serial, True: kernels.step_parallel}
+        self._reset = {False: kernels.reset_serial, True: kernels.reset_parallel}
         self._reward_code = REWARD_KINDS[reward]
+
+    def fix_kernels(self, step: Callable[..., None], reset: Callable[..., None]) -> None:
+        """Run exactly these step and reset kernels from now on, whatever the measured choice (the tests that
+        compare kernels, and the benchmark that times each)."""
+        self._step = {False: step, True: step}
+        self._reset = {False: reset, True: reset}
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, indices: np.ndarray | list[int] | None = None, seeds: np.ndarray | list[int] | None = None,
@@ -196,7 +203,7 @@ class BatchedEngine:
             if seed_list.size != idx.size:
                 raise ValueError(f"got {seed_list.size} seeds for {idx.size} episodes")
             states = np.array([seed_state(int(s)) for s in seed_list], dtype=np.uint64)
-        self._reset_kernel(self.W, self.P, self.H, self.state, idx.astype(np.int64), states)
+        self._reset[self.kernels.parallel](self.W, self.P, self.H, self.state, idx.astype(np.int64), states)
 
     def set_waypoints(self, indices: np.ndarray | list[int], waypoints: np.ndarray) -> None:
         """Give episodes their waypoint paths ((n, num_waypoints, 2) cells); the current index restarts at 1."""
@@ -236,8 +243,11 @@ class BatchedEngine:
     def step_live(self, actions: np.ndarray) -> None:
         """Advance the live episodes; ended ones are left as they are (reward 0)."""
         a = self.check_actions(actions)
-        self._step_kernel(self.W, self.P, self.H, self.R, self.state, a, self._reward_code,
-                          float(self.distance_coef))
+        parallel = self.kernels.next()
+        t0 = time.perf_counter()
+        self._step[parallel](self.W, self.P, self.H, self.R, self.state, a, self._reward_code,
+                             float(self.distance_coef))
+        self.kernels.took(parallel, time.perf_counter() - t0)
 
     # ------------------------------------------------------------------ views
     @property
