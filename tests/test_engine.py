@@ -247,7 +247,7 @@ def test_splitmix64_is_one_formula_in_the_kernels_the_seeding_and_numpy() -> Non
 
 
 def test_the_kernel_is_chosen_by_measured_time_and_chosen_again_as_the_load_changes() -> None:
-    from sim.engine.kernel_choice import PERIOD, TRIALS, KernelChoice
+    from sim.engine.kernel_choice import MAX_PERIOD, PERIOD, TRIALS, KernelChoice
 
     def run(choice: KernelChoice, steps: int, parallel_s: float, serial_s: float) -> list[bool]:
         used = []
@@ -259,9 +259,14 @@ def test_the_kernel_is_chosen_by_measured_time_and_chosen_again_as_the_load_chan
 
     assert set(run(KernelChoice(8), 50, 1.0, 1.0)) == {False}  # a small batch: always serial, never timed
     choice = KernelChoice(64)
-    used = run(choice, PERIOD, parallel_s=5e-3, serial_s=1e-3)  # a loaded machine: parallel 5x slower
     trials = 2 * (TRIALS + 1)
+    used = run(choice, PERIOD, parallel_s=5e-3, serial_s=1e-3)  # a loaded machine: parallel 5x slower
     assert used[:trials] == [True, False] * (TRIALS + 1)  # both timed, alternately
-    assert not any(used[trials:])  # then the serial one, until the next comparison
-    used = run(choice, PERIOD, parallel_s=1e-4, serial_s=1e-3)  # the load is gone
-    assert all(used[trials:]) and choice.parallel
+    assert not any(used[trials:]) and choice.period == 2 * PERIOD  # serial, and the next comparison comes later
+    used = run(choice, 2 * PERIOD, parallel_s=5e-3, serial_s=1e-3)
+    assert sum(used) == TRIALS + 1 and choice.period == 4 * PERIOD  # one comparison in twice the steps
+    used = run(choice, 3 * MAX_PERIOD, parallel_s=5e-3, serial_s=1e-3)  # the load lasts
+    assert choice.period == MAX_PERIOD and sum(used) < 10 * (TRIALS + 1)  # comparisons ever rarer, up to the cap
+    used = run(choice, MAX_PERIOD + trials, parallel_s=1e-4, serial_s=1e-3)  # the load is gone
+    assert choice.parallel and choice.period == PERIOD
+    assert sum(used[-PERIOD:]) >= PERIOD - (TRIALS + 1)  # parallel again, but for the serial trials
