@@ -6,6 +6,7 @@ One test, in phases, because the cluster takes seconds to start and the last pha
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -79,6 +80,8 @@ def test_two_replicas_behind_haproxy_share_one_store(tmp_path) -> None:
         acknowledged: dict[str, list] = {"zones": [], "episodes": [], "steps": []}
         after_kill = threading.Event()
         acked_after_kill = [0]
+        dropped: list[str] = []  # connections the proxy closed without an answer
+        failed: list[tuple[int, str | None, str]] = []  # its 5xx answers
         stop = threading.Event()
         lock = threading.Lock()
 
@@ -107,7 +110,11 @@ def test_two_replicas_behind_haproxy_share_one_store(tmp_path) -> None:
                             ok, record = r.status_code == 200, ("steps", (target, r.json().get("step")
                                                                           if r.status_code == 200 else None))
                     except httpx.HTTPError:
-                        continue  # not acknowledged: a request the killed replica never answered
+                        # not acknowledged: a request the killed replica never answered. On a kept-alive
+                        # connection's later request HAProxy closes the connection without an answer, as a server
+                        # closing an idle keep-alive connection would, so the client may retry (the typed client
+                        # does, with its Idempotency-Key); a connection's first request gets the 502 (below)
+                        continue
                     if not ok:
                         continue
                     with lock:
@@ -116,7 +123,22 @@ def test_two_replicas_behind_haproxy_share_one_store(tmp_path) -> None:
                         if after_kill.is_set():
                             acked_after_kill[0] += 1
 
+        def fresh_connections() -> None:  # one request per connection: each is its connection's first
+            with httpx.Client(base_url=proxy.url, timeout=10, limits=httpx.Limits(max_keepalive_connections=0)) as c:
+                while not stop.is_set():
+                    try:
+                        r = c.post("/v1/plan", json={"domain": "prisoner_escape", "start": [2300, 2200],
+                                                     "hideouts": [[323, 1623]], "num_samples": 100})
+                    except httpx.HTTPError as exc:
+                        with lock:
+                            dropped.append(repr(exc))
+                        continue
+                    if r.status_code >= 500:
+                        with lock:
+                            failed.append((r.status_code, r.headers.get("content-type"), r.text))
+
         threads = [threading.Thread(target=writer, args=(k,)) for k in range(4)]
+        threads += [threading.Thread(target=fresh_connections) for _ in range(2)]
         for t in threads:
             t.start()
         time.sleep(2.0)
@@ -127,6 +149,11 @@ def test_two_replicas_behind_haproxy_share_one_store(tmp_path) -> None:
         for t in threads:
             t.join(30)
         assert acked_after_kill[0] > 20  # the survivor went on answering through the proxy
+        # a connection's first request in flight on the killed replica is answered by the proxy: a 502 in the API's
+        # envelope (the write was not acknowledged), never a dropped connection (docs/service.md, the proxy)
+        assert dropped == []
+        assert all(status in (502, 503) and kind == "application/json" and set(json.loads(body)["error"]) ==
+                   {"code", "message", "field"} for status, kind, body in failed), failed
         assert sum(len(v) for v in acknowledged.values()) > 50
         final = two.get("/v1/costmaps/shared").json()
         assert set(acknowledged["zones"]) <= {z["id"] for z in final["zones"]}
