@@ -1,12 +1,11 @@
 """Typed HTTP client of the planning service (sync and async); shares only the service's schemas."""
 
-from .client import (
+from .client import AsyncPlannerClient, PlannerClient
+from .errors import (
     ApiError,
-    AsyncPlannerClient,
     AuthError,
     ConflictError,
     NotFoundError,
-    PlannerClient,
     PreconditionFailedError,
     ServiceUnavailableError,
     ValidationError,

@@ -25,7 +25,8 @@ import numpy as np
 from sim.engine import BatchedEngine
 from sim.policies import Method, register
 
-from .client import NotFoundError, PlannerClient, result_of
+from .client import PlannerClient
+from .errors import NotFoundError, result_of
 
 
 class ServedPolicy:

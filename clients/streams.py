@@ -22,6 +22,7 @@ from websockets.sync.client import ClientConnection, connect
 
 from service.schemas.episode import EpisodeStepResult, StepResponse
 
+from .errors import api_error, result_of
 from .wire import step_message
 
 
@@ -30,8 +31,6 @@ def stream_url(base_url: str) -> str:
 
 
 def _closed(exc: ConnectionClosed) -> Exception:
-    from .client import api_error
-
     rcvd = exc.rcvd
     if rcvd is not None and 4000 <= rcvd.code < 5000:  # the server's refusal: 4000 + the HTTP status
         return api_error(rcvd.code - 4000, rcvd.reason or "closed", f"the step stream was closed: {rcvd.reason}")
@@ -84,8 +83,6 @@ class StepStream:
             raise _closed(exc) from None
 
     def step(self, episode_id: str, observation: Sequence[float] | np.ndarray) -> StepResponse:
-        from .client import result_of
-
         self.send(episode_id, observation)
         return result_of(self.receive())
 
@@ -133,8 +130,6 @@ class AsyncStepStream:
             raise _closed(exc) from None
 
     async def step(self, episode_id: str, observation: Sequence[float] | np.ndarray) -> StepResponse:
-        from .client import result_of
-
         await self.send(episode_id, observation)
         return result_of(await self.receive())
 

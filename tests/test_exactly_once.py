@@ -15,7 +15,7 @@ import httpx
 import pytest
 
 from clients import PlannerClient
-from clients.client import result_of
+from clients.errors import result_of
 
 from .servers import running
 from .service.common import PLAN, episode_path
