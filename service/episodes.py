@@ -36,7 +36,6 @@ from .schemas.episode import Action, Episode, EpisodePage, EpisodeTrail
 from .schemas.types import SEED_BITS
 from .served_models import ServedDomain, ServedModels
 from .store import Store
-from .store.base import with_state
 from .telemetry import Telemetry
 from .validation import check_hex_id
 
@@ -379,7 +378,7 @@ class Episodes:
                 assert ep is not None
                 step, k = ep.steps, ep.waypoint_index
                 nxt = min(k + 1, len(ep.waypoints) - 1) if step > 0 and reached[j] else k
-                after = with_state(ep, step + 1, nxt, finished[j], ep.path_version)
+                after = ep.with_state(step + 1, nxt, finished[j], ep.path_version)
                 k_in = idx[j]
                 receipts = [o for o in (once[k_in], None if expected[k_in] is None else
                                         step_once(ep.episode_id, step, observations[k_in])) if o is not None]

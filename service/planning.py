@@ -44,7 +44,7 @@ from .telemetry import Telemetry
 from .validation import check_hex_id
 
 
-@dataclass
+@dataclass(kw_only=True)
 class PlanJob:
     start: np.ndarray
     hideouts: np.ndarray
@@ -123,7 +123,7 @@ def best_each(hideout_index: np.ndarray, order: np.ndarray, ok: np.ndarray, n: i
     return best
 
 
-@dataclass
+@dataclass(kw_only=True)
 class PlanResult:
     samples: PlanSamples
     candidates: list[Candidate]  # ranked; just the best unless all were asked for
@@ -243,10 +243,14 @@ class Planning:
             ranked.append((cands, plan_id, extra, planner, reason))
             if plan_id is not None:
                 drawn = np.round(smp.paths[order[:DRAWN_PATHS]], 2).tolist()
-                records.append(PlanRecord(plan_id, job.domain, job.request, job.costmap_id, job.costmap_version,
-                                          cands[0], planner, reason, job.seed, drawn))
+                records.append(PlanRecord(plan_id=plan_id, domain=job.domain, request=job.request,
+                                          costmap_id=job.costmap_id, costmap_version=job.costmap_version,
+                                          best=cands[0], planner=planner, reason=reason, seed=job.seed,
+                                          candidate_paths=drawn))
         score_ms = (time.perf_counter() - t2) * 1e3
-        results = [PlanResult(smp, cands, pid, (t1 - t0) * 1e3, score_ms, len(jobs), extra, planner, reason, ms)
+        results = [PlanResult(samples=smp, candidates=cands, plan_id=pid, sample_ms=(t1 - t0) * 1e3,
+                              score_ms=score_ms, batch_size=len(jobs), extras=extra, planner=planner, reason=reason,
+                              fallback_ms=ms)
                    for smp, (cands, pid, extra, planner, reason), ms in zip(samples, ranked, fallback_ms, strict=True)]
         stored = [(job, res) for job, res in zip(jobs, results, strict=True) if res.plan_id is not None]
         receipts = []
@@ -336,13 +340,14 @@ class Planning:
                                                 total_ms=(time.perf_counter() - t0) * 1e3,
                                                 batch_size=res.batch_size, fallback_ms=res.fallback_ms))
 
-        res = await self.batcher.submit(PlanJob(start, hideouts, n, seed, req.domain, dom, grid, cm.resolution,
-                                                live, {**req.model_dump(mode="json"), "hideouts": hideouts.tolist()},
-                                                cm.id, cm.version,
-                                                req.return_candidates, req.alternatives or 0, req.best_per_hideout,
-                                                SEPARATION * max(dom.config.width, dom.config.height), cm.source,
-                                                self.outside(dom, start, hideouts, req.planner), req.planner,
-                                                once, respond))
+        res = await self.batcher.submit(PlanJob(
+            start=start, hideouts=hideouts, num_samples=n, seed=seed, domain=req.domain, dom=dom, grid=grid,
+            resolution=cm.resolution, live=live,
+            request={**req.model_dump(mode="json"), "hideouts": hideouts.tolist()}, costmap_id=cm.id,
+            costmap_version=cm.version, all_candidates=req.return_candidates, alternatives=req.alternatives or 0,
+            per_hideout=req.best_per_hideout, separation=SEPARATION * max(dom.config.width, dom.config.height),
+            source=cm.source, outside=self.outside(dom, start, hideouts, req.planner), mode=req.planner, once=once,
+            respond=respond))
         if res.receipt is not None:
             return res.receipt
         if res.plan_id is None:

@@ -68,7 +68,7 @@ class CostmapSummary:
         return costmap_etag(self.id, self.version)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class PlanRecord:
     """A plan that found a valid path: what was asked, on which costmap version, who answered, and the paths."""
 
@@ -91,13 +91,14 @@ class PlanRecord:
 
     @classmethod
     def from_body(cls, plan_id: str, domain: str, body: dict[str, Any], created_at: str = "") -> PlanRecord:
-        return cls(plan_id, domain, body["request"], body["costmap_id"], int(body["costmap_version"]),
-                   Candidate.model_validate(body["best"]), body.get("planner", "diffusion"), body.get("reason"),
-                   body.get("seed"), [[(float(x), float(y)) for x, y in p] for p in body.get("candidate_paths", [])],
-                   created_at)
+        return cls(plan_id=plan_id, domain=domain, request=body["request"], costmap_id=body["costmap_id"],
+                   costmap_version=int(body["costmap_version"]), best=Candidate.model_validate(body["best"]),
+                   planner=body.get("planner", "diffusion"), reason=body.get("reason"), seed=body.get("seed"),
+                   candidate_paths=[[(float(x), float(y)) for x, y in p] for p in body.get("candidate_paths", [])],
+                   created_at=created_at)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class EpisodeRecord:
     """A served episode's state between steps. The field order is the stored JSON's key order."""
 
@@ -124,11 +125,19 @@ class EpisodeRecord:
     @classmethod
     def from_body(cls, body: dict[str, Any]) -> EpisodeRecord:
         # Episodes stored before seeds existed have none: they replay with seed 0 and sampled actions, as then.
-        return cls(body["episode_id"], body["domain"], body["view"], [(float(x), float(y)) for x, y in
-                                                                      body["waypoints"]],
-                   int(body["waypoint_index"]), bool(body["finished"]), body["policy"], int(body["steps"]),
-                   int(body.get("seed", 0)), bool(body.get("deterministic", False)), body.get("created_at", ""),
-                   int(body.get("path_version", 0)))
+        return cls(episode_id=body["episode_id"], domain=body["domain"], view=body["view"],
+                   waypoints=[(float(x), float(y)) for x, y in body["waypoints"]],
+                   waypoint_index=int(body["waypoint_index"]), finished=bool(body["finished"]),
+                   policy=body["policy"], steps=int(body["steps"]), seed=int(body.get("seed", 0)),
+                   deterministic=bool(body.get("deterministic", False)), created_at=body.get("created_at", ""),
+                   path_version=int(body.get("path_version", 0)))
+
+    def with_state(self, steps: int, waypoint_index: int, finished: bool | int, path_version: int) -> EpisodeRecord:
+        """This episode with a row's state columns (written out: dataclasses.replace costs several times more)."""
+        return EpisodeRecord(episode_id=self.episode_id, domain=self.domain, view=self.view,
+                             waypoints=self.waypoints, waypoint_index=int(waypoint_index), finished=bool(finished),
+                             policy=self.policy, steps=int(steps), seed=self.seed, deterministic=self.deterministic,
+                             created_at=self.created_at, path_version=int(path_version))
 
 
 @dataclass(frozen=True)

@@ -206,7 +206,8 @@ def test_a_damaged_learned_costmap_is_a_labelled_stand_in_and_readyz_says_degrad
 def _bulky_plans() -> list[PlanRecord]:
     """300 plans of about 3 KB each: a store file of many pages."""
     best = Candidate(waypoints=[(0.0, 0.0)], hideout_index=0, cost=0.0, length=0.0, valid=True)
-    return [PlanRecord(f"p{k}", "prisoner_escape", {"blob": "x" * 3000}, DEFAULT, 1, best) for k in range(300)]
+    return [PlanRecord(plan_id=f"p{k}", domain="prisoner_escape", request={"blob": "x" * 3000}, costmap_id=DEFAULT,
+                       costmap_version=1, best=best) for k in range(300)]
 
 
 def test_a_damaged_policy_checkpoint_is_a_labelled_stand_in_and_readyz_says_degraded(tmp_path: Path,
@@ -347,8 +348,9 @@ def test_an_episode_record_body_holds_every_field_in_order_and_round_trips() -> 
 
     from service.records import EpisodeRecord
 
-    ep = EpisodeRecord("e1", "prisoner_escape", "local", [(1.0, 2.0), (3.0, 4.5)], 1, False, "sac", 7, 42, True,
-                       "2030-01-01T00:00:00+00:00")
+    ep = EpisodeRecord(episode_id="e1", domain="prisoner_escape", view="local", waypoints=[(1.0, 2.0), (3.0, 4.5)],
+                       waypoint_index=1, finished=False, policy="sac", steps=7, seed=42, deterministic=True,
+                       created_at="2030-01-01T00:00:00+00:00")
     body = ep.body()
     assert list(body) == [f.name for f in dataclasses.fields(EpisodeRecord)]  # a new field must reach the store
     assert EpisodeRecord.from_body(json.loads(json.dumps(body))) == ep

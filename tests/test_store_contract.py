@@ -72,13 +72,14 @@ def _zone(zid: str) -> Zone:
 
 def _plan(k: int, domain: str = "prisoner_escape") -> PlanRecord:
     best = Candidate(waypoints=[(0.0, 0.0), (1.0, 1.0)], hideout_index=0, cost=0.1, length=1.4, valid=True)
-    return PlanRecord(f"{k:032x}", domain, {"k": k}, f"{domain}-default", 1, best, seed=k,
-                      candidate_paths=[[(0.0, 0.0), (1.0, 1.0)]])
+    return PlanRecord(plan_id=f"{k:032x}", domain=domain, request={"k": k}, costmap_id=f"{domain}-default",
+                      costmap_version=1, best=best, seed=k, candidate_paths=[[(0.0, 0.0), (1.0, 1.0)]])
 
 
 def _episode(eid: str | None = None, domain: str = "prisoner_escape") -> EpisodeRecord:
-    return EpisodeRecord(eid or uuid.uuid4().hex, domain, "global", [(0.0, 0.0), (5.0, 5.0)], 1, False, "sac", 0,
-                         7, False, datetime.now(UTC).isoformat())
+    return EpisodeRecord(episode_id=eid or uuid.uuid4().hex, domain=domain, view="global",
+                         waypoints=[(0.0, 0.0), (5.0, 5.0)], waypoint_index=1, finished=False, policy="sac", steps=0,
+                         seed=7, deterministic=False, created_at=datetime.now(UTC).isoformat())
 
 
 # ---------------------------------------------------------------------------------------------------- costmaps
@@ -189,8 +190,7 @@ def test_a_plan_body_reads_back_whatever_characters_it_holds(store: Store) -> No
     # PostgreSQL writes plans by COPY, whose text format gives tabs, newlines and backslashes their own meaning
     awkward = 'tab\tnewline\nreturn\rbackslash\\ \\N quote" \u00e9\u4e16\U0001f600 \x01'
     plan = _plan(7)
-    store.put_plans([PlanRecord(plan.plan_id, plan.domain, {"note": awkward, "k": [awkward]}, plan.costmap_id, 1,
-                                plan.best, "fallback", awkward, 7, plan.candidate_paths)])
+    store.put_plans([replace(plan, request={"note": awkward, "k": [awkward]}, planner="fallback", reason=awkward)])
     got = store.get_plan(plan.plan_id)
     assert got is not None and got.request == {"note": awkward, "k": [awkward]} and got.reason == awkward
 
@@ -200,8 +200,7 @@ def test_postgres_compresses_plan_bodies_with_lz4(postgres: LocalPostgres) -> No
     try:
         plan = _plan(100)
         paths = [[(float(k), float(i)) for i in range(10)] for k in range(16)]  # a stored plan's 3 kB
-        store.put_plans([PlanRecord(plan.plan_id, plan.domain, plan.request, plan.costmap_id, 1, plan.best,
-                                    candidate_paths=paths)])
+        store.put_plans([replace(plan, candidate_paths=paths)])
         assert store._one("SELECT pg_column_compression(body) FROM plans WHERE id = %s", (plan.plan_id,)) == ("lz4",)
     finally:
         store.close()

@@ -267,14 +267,6 @@ def delete_costmap_row(db: Connection, mark: str, cid: str, check: Callable[[int
 EPISODE_STATE = "steps, waypoint_index, finished, path_version"
 
 
-def with_state(static: EpisodeRecord, steps: int, waypoint_index: int, finished: bool | int,
-               path_version: int) -> EpisodeRecord:
-    """The episode with a row's state columns (written out: dataclasses.replace costs several times more)."""
-    return EpisodeRecord(static.episode_id, static.domain, static.view, static.waypoints, int(waypoint_index),
-                         bool(finished), static.policy, int(steps), static.seed, static.deterministic,
-                         static.created_at, int(path_version))
-
-
 class EpisodeBodies:
     """Parsed episode bodies by (id, path version), least recently used out first. A body never changes under
     one path version (a switch of plan writes a new body with the next version), so an entry is never stale,
@@ -309,10 +301,10 @@ class EpisodeBodies:
             if static is None:
                 missing.append(eid)
             else:
-                found[eid] = with_state(static, steps, index, finished, version)
+                found[eid] = static.with_state(steps, index, finished, version)
         if missing:
             for eid, steps, index, finished, version, body in bodies(missing):
-                found[eid] = with_state(self.parse(body, version), steps, index, finished, version)
+                found[eid] = self.parse(body, version).with_state(steps, index, finished, version)
         return found
 
 

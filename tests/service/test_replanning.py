@@ -63,7 +63,8 @@ def test_a_step_read_before_a_switch_does_not_write_after_it(tmp_path) -> None:
     eid = services.episodes.create("prisoner_escape", "global", None, path, seed=0).episode_id
     stale = services.store.get_episode(eid)  # what a step read before the switch
     best = Candidate(waypoints=[tuple(p) for p in path[::-1]], hideout_index=0, cost=1.0, length=1.0, valid=True)
-    services.store.put_plans([PlanRecord("a" * 32, "prisoner_escape", {}, DEFAULT, 1, best)])
+    services.store.put_plans([PlanRecord(plan_id="a" * 32, domain="prisoner_escape", request={}, costmap_id=DEFAULT,
+                                         costmap_version=1, best=best)])
     assert services.episodes.switch_plan(eid, "a" * 32).path_version == 1
     assert services.store.advance_episodes([(stale.steps, replace(stale, steps=stale.steps + 1))]) == [False]
     assert services.store.get_episode(eid).waypoints == [tuple(p) for p in path[::-1]]  # the switch stands
