@@ -14,6 +14,8 @@ counts them under the same route names.
 
 from __future__ import annotations
 
+import functools
+import inspect
 import logging
 import re
 import time
@@ -21,8 +23,9 @@ from collections.abc import Awaitable, Callable, Coroutine, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from fastapi import Request, Response
+from fastapi import APIRouter, Request, Response
 from fastapi.routing import APIRoute
+from pydantic import BaseModel
 from starlette.responses import JSONResponse
 from starlette.types import Receive, Scope, Send
 
@@ -32,8 +35,8 @@ from .episodes import answer_json
 from .errors import HttpError, body_too_large, error_body, invalid, store_unavailable
 from .idempotency import idempotency_key, once_for, replay
 from .records import Receipt
-from .schemas.episode import StepManyRequest, StepRequest
-from .schemas.plan import PlanRequest
+from .schemas.episode import StepManyRequest, StepManyResponse, StepRequest, StepResponse
+from .schemas.plan import PlanRequest, PlanResponse
 from .validation import (
     check_content_encoding,
     check_hex_id,
@@ -80,14 +83,46 @@ async def _plan(services: Services, match: re.Match[str], raw: bytes, headers: l
 
 @dataclass(frozen=True)
 class FastRoute:
+    """A hot route, declared once: the fast lane matches and answers it from this, and the router documents it
+    from this (``HotRoute``: the OpenAPI operation, its body and answer, and /metrics' label)."""
+
     name: str  # the documented route's path, as /metrics labels it
-    pattern: re.Pattern[str]
     handler: Callable[[Services, re.Match[str], bytes, list[tuple[bytes, bytes]]], Awaitable[Answer]]
+    operation: str  # the OpenAPI operation id (what a generated client's function is called)
+    body: type[BaseModel]
+    response: type[BaseModel]
+    description: str
+
+    @property
+    def pattern(self) -> re.Pattern[str]:
+        return _patterns(self.name)
+
+    @property
+    def path_parameters(self) -> list[str]:
+        return re.findall(r"\{(\w+)\}", self.name)
 
 
-ROUTES = (FastRoute("/v1/episodes/{episode_id}/step", re.compile(r"/v1/episodes/([^/]+)/step"), _step),
-          FastRoute("/v1/episodes/step", re.compile(r"/v1/episodes/step"), _step_many),
-          FastRoute("/v1/plan", re.compile(r"/v1/plan"), _plan))
+@functools.cache
+def _patterns(name: str) -> re.Pattern[str]:
+    return re.compile(re.sub(r"\{\w+\}", "([^/]+)", name))
+
+
+ROUTES = (
+    FastRoute("/v1/episodes/{episode_id}/step", _step, "step", StepRequest, StepResponse,
+              "The next action for the evader's current observation; the server keeps the waypoint bookkeeping. 409 "
+              "when another request stepped the same episode meanwhile (that step did not count)."),
+    FastRoute("/v1/episodes/step", _step_many, "step_many", StepManyRequest, StepManyResponse,
+              "Many served episodes' steps in one call, as a vector env steps its copies: each entry is checked and "
+              "committed as its own step would be (compare-and-swap on its step count), and gets its own answer or "
+              "error (`status` 404, 409 or 422 beside the others' 200s); the call itself fails only for a "
+              "malformed body. One store read, one actor pass and one transaction for all: a simulator of many "
+              "episodes gets far more steps per second than with one call per step. (Or one WebSocket for all: "
+              "`/v1/episodes/stream`.)"),
+    FastRoute("/v1/plan", _plan, "plan", PlanRequest, PlanResponse,
+              "Sample candidate paths in one batched diffusion pass, score them on the costmap (zones included) and "
+              "return the cheapest valid one (and, with ``return_candidates``, all of them ranked). 404: an unknown "
+              "`costmap_id` or `from_plan_id`; 422 `no_valid_path` when neither planner finds a valid path."),
+)
 
 
 def match(scope: Scope) -> tuple[FastRoute, re.Match[str]] | None:
@@ -162,6 +197,29 @@ async def _read(scope: Scope, receive: Receive, limit: int) -> bytes:
         chunks.append(chunk)
         more = message.get("more_body", False)
     return b"".join(chunks)
+
+
+def add_hot_route(router: APIRouter, route: FastRoute, path_parameters: dict[str, Any], **declared: Any) -> None:
+    """Document ``route`` on ``router`` (a ``HotRoute``, answered by ``respond``): its endpoint is a signature
+    only, the body and the path parameters (``path_parameters``: each one's ``fastapi.Path``), built from the
+    declaration; ``declared``: the router's own part (statuses, dependencies)."""
+    parameters = [inspect.Parameter("body", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=route.body)]
+    parameters += [inspect.Parameter(p, inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=str,
+                                     default=path_parameters[p]) for p in route.path_parameters]
+
+    async def endpoint(**_: Any) -> None:  # pragma: no cover  (HotRoute answers; this only carries the signature)
+        return None
+
+    endpoint.__signature__ = inspect.Signature(parameters)  # type: ignore[attr-defined]
+    endpoint.__name__, endpoint.__doc__ = route.operation, route.description
+    # On the router itself (not an included router: FastAPI keeps those apart, and the route would then carry only
+    # its own part of the path, which is what /metrics labels requests with).
+    router.add_api_route(route.name.removeprefix(router.prefix), endpoint, methods=["POST"],
+                         response_model=route.response, route_class_override=HotRoute, **declared)
+
+
+def route_named(operation: str) -> FastRoute:
+    return next(r for r in ROUTES if r.operation == operation)
 
 
 class HotRoute(APIRoute):

@@ -6,7 +6,7 @@ from starlette.concurrency import run_in_threadpool
 from ..core import Services
 from ..deps import get_services, idempotent, receipt_response, require_write, stored_answer
 from ..errors import invalid, not_found
-from ..fastlane import HotRoute
+from ..fastlane import add_hot_route, route_named
 from ..idempotency import Once
 from ..pages import PAGE_CURSOR, PAGE_DOMAIN, PAGE_LIMIT
 from ..records import Receipt
@@ -18,10 +18,6 @@ from ..schemas.episode import (
     EpisodePage,
     EpisodePlanSwitch,
     EpisodeTrail,
-    StepManyRequest,
-    StepManyResponse,
-    StepRequest,
-    StepResponse,
 )
 from ..schemas.types import HEX_ID_PATTERN
 from ..streams import serve_step_stream
@@ -73,32 +69,11 @@ async def get_episode(episode_id: str = EPISODE_ID, services: Services = Depends
     return await services.read(lambda: services.episodes.describe(services.episodes.get(episode_id)))
 
 
-async def step(body: StepRequest, episode_id: str = EPISODE_ID,
-               services: Services = Depends(get_services)) -> StepResponse:
-    """The next action for the evader's current observation; the server keeps the waypoint bookkeeping. 409 when
-    another request stepped the same episode meanwhile (that step did not count)."""
-    # Documentation only: a HotRoute answers with service.fastlane.respond, the fast lane's own code.
-    raise NotImplementedError
-
-
-# A HotRoute on this router itself (see service.routers.plans)
-router.add_api_route("/episodes/{episode_id}/step", step, methods=["POST"], response_model=StepResponse,
-                     route_class_override=HotRoute, dependencies=[Depends(require_write)],
-                     responses=errors(*WRITE, 404, 413, 422, 503, why=CONFLICT))
-
-
-async def step_many(body: StepManyRequest, services: Services = Depends(get_services)) -> StepManyResponse:
-    """Many served episodes' steps in one call, as a vector env steps its copies: each entry is checked and
-    committed as its own step would be (compare-and-swap on its step count), and gets its own answer or error
-    (`status` 404, 409 or 422 beside the others' 200s); the call itself fails only for a malformed body. One store
-    read, one actor pass and one transaction for all: a simulator of many episodes gets far more steps per second
-    than with one call per step. (Or one WebSocket for all: `/v1/episodes/stream`.)"""
-    raise NotImplementedError  # documentation only, as `step`
-
-
-router.add_api_route("/episodes/step", step_many, methods=["POST"], response_model=StepManyResponse,
-                     route_class_override=HotRoute, dependencies=[Depends(require_write)],
-                     responses=errors(*WRITE, 413, 422, 503))
+# The two step routes: declared in service.fastlane, which answers them on both lanes
+add_hot_route(router, route_named("step"), {"episode_id": EPISODE_ID}, dependencies=[Depends(require_write)],
+              responses=errors(*WRITE, 404, 413, 422, 503, why=CONFLICT))
+add_hot_route(router, route_named("step_many"), {}, dependencies=[Depends(require_write)],
+              responses=errors(*WRITE, 413, 422, 503))
 
 
 @router.websocket("/episodes/stream")

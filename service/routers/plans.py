@@ -6,27 +6,18 @@ from fastapi import APIRouter, Depends, Path
 
 from ..core import Services
 from ..deps import get_services, require_write
-from ..fastlane import HotRoute
+from ..fastlane import add_hot_route, route_named
 from ..pages import PAGE_CURSOR, PAGE_DOMAIN, PAGE_LIMIT
-from ..schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
+from ..schemas.plan import Plan, PlanPage
 from ..schemas.types import HEX_ID_PATTERN
 from .statuses import WRITE, errors
 
 router = APIRouter(prefix="/v1", tags=["plans"])
 
 
-async def plan(req: PlanRequest, services: Services = Depends(get_services)) -> PlanResponse:
-    """Sample candidate paths in one batched diffusion pass, score them on the costmap (zones included) and return
-    the cheapest valid one (and, with ``return_candidates``, all of them ranked). 404: an unknown `costmap_id` or
-    `from_plan_id`; 422 `no_valid_path` when neither planner finds a valid path."""
-    # Documentation only: a HotRoute answers with service.fastlane.respond, the fast lane's own code.
-    raise NotImplementedError
-
-
-# A HotRoute on this router itself (not an included router: FastAPI keeps those apart, and the route would then
-# carry only its own part of the path, which is what /metrics labels requests with).
-router.add_api_route("/plan", plan, methods=["POST"], response_model=PlanResponse, route_class_override=HotRoute,
-                     dependencies=[Depends(require_write)], responses=errors(*WRITE, 404, 413, 422, 503))
+# POST /v1/plan: declared in service.fastlane, which answers it on both lanes
+add_hot_route(router, route_named("plan"), {}, dependencies=[Depends(require_write)],
+              responses=errors(*WRITE, 404, 413, 422, 503))
 
 
 # The reads of stored plans and episodes run off the event loop (``Services.read``): a page parses and checks up to
