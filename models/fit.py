@@ -91,16 +91,23 @@ class Bundle:
         outputs and partial work) is kept for resuming only if that run had the same inputs; else, or when
         ``fresh``, it is deleted first, so no shard or checkpoint of an older world or planner is resumed."""
         before = self.record["stages"].get(stage)
-        if fresh or (before is not None and before["inputs_sha256"] != inputs):
+        resumed = not fresh and before is not None and before["inputs_sha256"] == inputs
+        if not resumed:
             for pattern in scratch:
                 for path in self.out.glob(pattern):
                     shutil.rmtree(path) if path.is_dir() else path.unlink()
-        self.record["stages"][stage] = {"inputs_sha256": inputs, "started": _now()}
+        self.record["stages"][stage] = {"inputs_sha256": inputs, "started": _now(),
+                                        "runs": stage_runs(before) if resumed else []}
         self.save()
 
     def finish(self, stage: str, inputs: str, seconds: float, outputs: list[str], metrics: dict[str, Any]) -> None:
-        self.record["stages"][stage] = {"inputs_sha256": inputs, "seconds": round(seconds, 1), "outputs": outputs,
-                                        "metrics": metrics, "finished": _now()}
+        """Record a finished run of ``stage``; its ``seconds`` add up every run on the same inputs (a resumed
+        stage's earlier runs did part of its work)."""
+        runs = [*self.record["stages"].get(stage, {}).get("runs", []),
+                {"command": self.record.get("command", ""), "seconds": round(seconds, 1), "finished": _now()}]
+        self.record["stages"][stage] = {"inputs_sha256": inputs, "seconds": round(sum(r["seconds"] for r in runs), 1),
+                                        "runs": runs, "outputs": outputs, "metrics": metrics,
+                                        "finished": runs[-1]["finished"]}
         self.save()
 
     def save(self) -> None:
@@ -115,6 +122,38 @@ class Bundle:
             digest.update(f.encode())
             digest.update(sha256_file(self.out / f).encode())
         return digest.hexdigest()
+
+
+def stage_runs(record: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """A stage's runs so far; a record written before runs were kept counts as one run of its seconds."""
+    if not record:
+        return []
+    if "runs" in record:
+        return list(record["runs"])
+    return [{"command": "", "seconds": record["seconds"], "finished": record.get("finished", "")}] \
+        if "seconds" in record else []
+
+
+def earlier_commands(record: dict[str, Any]) -> list[dict[str, str]]:
+    """The fit commands run on a bundle so far (a record from before they were kept holds only its last one)."""
+    if "commands" in record:
+        return list(record["commands"])
+    return [{"command": record["command"], "started": "before every command was kept"}] \
+        if record.get("command") else []
+
+
+def stage_time(stages: dict[str, Any]) -> float:
+    """The fit's stage time: every stage's seconds over all its runs, but for SAC the longer of the two views'
+    training clocks (its manifests count every resume; the views train side by side) when that is longer."""
+    total = 0.0
+    for name, stage in stages.items():
+        seconds = float(stage.get("seconds", 0.0))
+        if name == "sac":
+            clocks = [float(v.get("training_seconds") or 0.0) for v in (stage.get("metrics", {}).get(view, {})
+                                                                       for view in ("global", "local"))]
+            seconds = max([seconds, *clocks])
+        total += seconds
+    return total
 
 
 def _now() -> str:
@@ -304,10 +343,18 @@ def stage_report(bundle: Bundle) -> dict[str, Any]:
              f"Extent {cfg.width} x {cfg.height} cells of {cfg.cell_size_m:g} m; {len(cfg.pursuers)} pursuers "
              f"({', '.join(p.name for p in cfg.pursuers)}); {len(world.cameras)} cameras; "
              f"{len(cfg.hideouts_known)} known and {len(cfg.hideouts_unknown)} unknown hideout candidates.", "",
-             f"Command: `{bundle.record.get('command', '')}`", "", "| stage | seconds | |", "|---|---|---|"]
+             "Commands run on this bundle (newest last):", "",
+             *[f"- `{c['command']}` ({c['started']})" for c in bundle.record.get("commands", [])
+               or [{"command": bundle.record.get("command", ""), "started": "before commands were kept"}]],
+             "", f"Stage time: {stage_time(stages) / 60:.0f} minutes on {bundle.record.get('workers', '?')} "
+             "workers (every run of each stage; SAC: its longer view's training clock).", "",
+             "| stage | seconds (all runs) | runs | |", "|---|---|---|---|"]
     for stage in STAGES[:-1]:
-        if stage in stages:
-            lines.append(f"| {stage} | {stages[stage]['seconds']:.0f} | {_brief(stage, stages[stage]['metrics'])} |")
+        if stage in stages and "seconds" in stages[stage]:
+            seconds = stage_time({"sac": stages[stage]}) if stage == "sac" else stages[stage]["seconds"]
+            runs = len(stages[stage]["runs"]) if "runs" in stages[stage] else "?"  # "?": from before runs were kept
+            lines.append(f"| {stage} | {seconds:.0f} | {runs} | "
+                         f"{_brief(stage, stages[stage]['metrics'])} |")
     lines += ["", "![the world](report/world.png)", "", f"Sample paths ({int(samples.valid.sum())} valid of "
               f"{len(samples.valid)}, from one start to every candidate):", "",
               "![sample paths](report/sample_paths.png)", "",
@@ -367,8 +414,9 @@ def main(argv: list[str] | None = None) -> int:
         print(exc, file=sys.stderr)
         return 2
     bundle = Bundle(a.out, config)
-    bundle.record.update({"world": str(a.world), "world_sha256": world_sha,
-                          "command": "python -m models.fit " + " ".join(sys.argv[1:] if argv is None else argv),
+    command = "python -m models.fit " + " ".join(sys.argv[1:] if argv is None else argv)
+    bundle.record.update({"world": str(a.world), "world_sha256": world_sha, "command": command,
+                          "commands": [*earlier_commands(bundle.record), {"command": command, "started": _now()}],
                           "budget_minutes": a.budget_minutes, "workers": a.workers,
                           "seeds": {"dataset": "train 0.., then val (models.dataset)", "diffusion": 0,
                                     "sac": "0 (networks, exploration, environments)",

@@ -1,5 +1,7 @@
-"""Every documented command starts: its ``--help``, and a seconds-long run of each builder and trainer, so a command
-that fails on an import (as ``python -m models.train_diffusion`` once did, unnoticed) fails here."""
+"""Every command starts: the ``--help`` of every module with a command line (found by its ``__main__`` guard) and of
+every benchmark script, in the default run, so a command that fails on an import (as ``python -m
+models.train_diffusion`` once did, unnoticed) fails here; and, marked slow (``make test-all``), a seconds-long run
+of each builder and trainer."""
 
 from __future__ import annotations
 
@@ -15,10 +17,31 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-MODULES = ["sim", "sim.bench", "models.dataset", "models.train_diffusion", "models.train_sac", "models.costmap",
-           "service"]
-SCRIPTS = ["console_screenshot", "plan_quality", "plan_speed", "rl_libraries", "service_load", "service_wrk",
-           "sim_speed", "zone_ablation"]
+PACKAGES = ("sim", "models", "service", "deploy")
+
+
+def _command_modules() -> list[str]:
+    """Every ``python -m`` target of the packages: a ``__main__.py``, or a module with a ``__main__`` guard."""
+    found = []
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+            if path.name == "__main__.py":
+                found.append(name.removesuffix(".__main__"))
+            elif 'if __name__ == "__main__":' in path.read_text():
+                found.append(name)
+    return found
+
+
+MODULES = _command_modules()
+# every benchmark script but the one that is a plugin (--plugin auto_planner_methods), not a command
+SCRIPTS = sorted(p.stem for p in (ROOT / "benchmarks").glob("*.py") if "argparse" in p.read_text())
+
+
+def test_the_commands_found_include_the_documented_ones() -> None:
+    assert {"sim", "sim.bench", "models.fit", "models.rebuild", "models.costmap", "service", "service.warm",
+            "deploy.local"} <= set(MODULES)
+    assert {"sim_speed", "cold_start", "slow_sockets", "store_outage", "table1"} <= set(SCRIPTS)
 
 
 def _help(run, target: str, monkeypatch, capsys) -> str:

@@ -125,3 +125,39 @@ def test_a_stage_whose_inputs_changed_starts_afresh(tmp_path: Path) -> None:
     record = json.loads((out / "fit.json").read_text())["stages"]["dataset"]
     assert record["metrics"]["paths"] == 30 and "finished" in record
     assert (record["metrics"]["train"], record["metrics"]["val"]) == (24, 6)
+
+
+def test_a_stage_resumed_on_the_same_inputs_adds_up_its_runs(tmp_path: Path) -> None:
+    """The harbour report said its SAC stage took 8 s: the last of several resumed runs. A stage's seconds now add
+    up every run on the same inputs (a change of inputs starts the count afresh), every fit command is kept, and
+    the report's stage time takes SAC's training clock, which its checkpoints count over every resume."""
+    world, out = write_world(tmp_path), tmp_path / "b"
+    out.mkdir()
+    bundle = fit.Bundle(out, fit.load_world(world))
+    bundle.record["command"] = "python -m models.fit first"
+    bundle.start("dataset", "inputs-a", [], fresh=False)
+    bundle.finish("dataset", "inputs-a", 100.0, [], {"paths": 1})
+    bundle.record["command"] = "python -m models.fit second"
+    bundle.start("dataset", "inputs-a", [], fresh=False)  # an interrupted run resumed
+    bundle.finish("dataset", "inputs-a", 20.0, [], {"paths": 1})
+    stage = json.loads((out / "fit.json").read_text())["stages"]["dataset"]
+    assert stage["seconds"] == 120.0 and [r["command"] for r in stage["runs"]] == [
+        "python -m models.fit first", "python -m models.fit second"]
+    bundle.start("dataset", "inputs-b", [], fresh=False)  # another world or setting: a new count
+    bundle.finish("dataset", "inputs-b", 7.0, [], {"paths": 1})
+    assert json.loads((out / "fit.json").read_text())["stages"]["dataset"]["seconds"] == 7.0
+    old_style = {"seconds": 8.0, "metrics": {"global": {"training_seconds": 1560.2},
+                                             "local": {"training_seconds": 1525.0}}}
+    assert fit.stage_runs(old_style) == [{"command": "", "seconds": 8.0, "finished": ""}]
+    assert fit.stage_time({"dataset": {"seconds": 7.0}, "sac": old_style}) == 7.0 + 1560.2
+
+
+
+def test_the_report_lists_every_fit_command_run_on_the_bundle(bundle: Path) -> None:
+    before = len(json.loads((bundle / "fit.json").read_text())["commands"])
+    assert fit.main([str(bundle / "world.toml"), "--out", str(bundle), "--stages", "report"]) == 0
+    record = json.loads((bundle / "fit.json").read_text())
+    assert len(record["commands"]) == before + 1 and record["commands"][-1]["command"].endswith("--stages report")
+    report = (bundle / "report.md").read_text()
+    assert report.count("- `python -m models.fit ") == before + 1  # every command, newest last
+    assert "Stage time:" in report and "| sac |" in report and "| dataset |" in report
