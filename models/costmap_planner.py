@@ -372,12 +372,26 @@ class SearchCache(Protocol):
 def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start: np.ndarray, targets: np.ndarray,
                  num_waypoints: int, weight: float = LENGTH_WEIGHT, slack: float = 0.02,
                  factor: int | None = None, cache: SearchCache | None = None) -> GridRoute:
-    """The cheapest route from ``start`` to each of ``targets`` (cells) on ``grid`` around ``blocked`` pixels, as
-    ``num_waypoints`` waypoints with exact endpoints. The search runs on blocks of ``factor`` pixels a side (default
-    ``search_factor``; 1 for the costmap's own pixels), the straightening and the objective on the full grid.
+    """The cheapest route from ``start`` to each of ``targets`` on ``grid`` around ``blocked`` pixels, as
+    ``num_waypoints`` waypoints with exact endpoints.
 
-    ``cache``: what the caller keeps per (grid, blocked) pair: the pooled grid, and the whole-grid searches from each
-    target, so that a request to a hideout seen before costs a walk down its search, not a search."""
+    Args:
+        grid: the costmap (rows, cols), values in [0, 1], row 0 the north edge.
+        blocked: (rows, cols) bool, the pixels no route may enter (land, impassable zones, grown by a margin).
+        resolution: cells per pixel.
+        start: (2,) cells; targets: (k, 2) cells, each routed to separately.
+        num_waypoints: points per returned path.
+        weight: the price of a cell of length against a cell of cost (``LENGTH_WEIGHT``).
+        slack: how far from the optimum the straightening may go (a share of the objective).
+        factor: the search's block of pixels a side (default ``search_factor``; 1: the costmap's own pixels);
+            the straightening and the objective always use the full grid.
+        cache: what the caller keeps per (grid, blocked) pair: the pooled grid, and the whole-grid searches from
+            each target, so that a request to a hideout seen before costs a walk down its search, not a search.
+
+    Returns:
+        A ``GridRoute``: the paths (NaN rows for a target that cannot be reached), which were reached, and their
+        objectives on the full grid and on the search's graph.
+    """
     grid = np.ascontiguousarray(grid, dtype=np.float64)
     factor = search_factor(grid.shape) if factor is None else int(factor)
     hit = cache.get(f"pooled/{factor}") if cache is not None else None

@@ -65,7 +65,18 @@ def _dense_pixels(paths, idx, frac, rows, cols, resolution):
 
 
 def path_costs(paths: np.ndarray, grid: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per path: (cost = sum of the dense points' pixel values × length, length)."""
+    """What each path costs on a costmap: the ranking measure of every plan.
+
+    Args:
+        paths: (N, W, 2) waypoints in cells (x east, y north).
+        grid: the costmap (rows, cols), row 0 the north edge.
+        resolution: cells per pixel.
+
+    Returns:
+        (cost, length), each (N,): cost is the sum of the grid's values at the path's 100 dense points
+        (``path_pixels``: interpolated between its waypoints) times its length in cells, and length the
+        polyline's length in cells.
+    """
     row, col, length = path_pixels(paths, grid.shape, resolution)
     return _pixel_sums(np.ascontiguousarray(grid, dtype=np.float64), row, col) * length, length
 

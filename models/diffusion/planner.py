@@ -110,7 +110,19 @@ class DiffusionPlanner:
         return self.sample_many([(start, hideouts, num_samples, seed)])[0]
 
     def sample_many(self, requests: list[tuple[np.ndarray, np.ndarray, int, int | None]]) -> list[PlanSamples]:
-        """Several (start, hideouts, num_samples, seed) requests in one batched pass per sampling round."""
+        """Several requests in one batched pass per sampling round.
+
+        Args:
+            requests: per request ``(start, hideouts, num_samples, seed)``: the start (2,) and the candidate
+                hideouts (H, 2) in cells (x east, y north), how many paths to draw (spread over the hideouts), and
+                the seed of its noise (None: a random one); the same seed gives the same paths.
+
+        Returns:
+            One ``PlanSamples`` per request, in order: the paths (N, W, 2) in cells, start first and hideout last,
+            each one's hideout index and exact validity (``models.path_validity``), the rounds used and every
+            path's clearance. Invalid samples are drawn again up to ``max_resample`` rounds; what is still invalid
+            then is returned marked so.
+        """
         jobs = [_Job.build(self, *r) for r in requests]
         for rounds in range(self.max_resample + 1):
             active = [j for j in jobs if j.todo.size]
