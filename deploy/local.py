@@ -3,7 +3,7 @@
     python -m deploy.local [--replicas 2] [--port 8080]
 
 It serves until Ctrl-C, then stops everything and deletes the database. The same parts run the replica tests
-(tests/test_replicas.py) and the scale-out benchmark (benchmarks/scale_out.py); ``docker-compose.yml``'s
+(tests/service/test_replicas.py) and the scale-out benchmark (benchmarks/scale_out.py); ``docker-compose.yml``'s
 ``replicas`` profile is the same layout in containers. Needs Debian's ``postgresql`` and ``haproxy`` packages.
 
 PostgreSQL refuses to run as root: as root, the cluster's folder belongs to the ``postgres`` user (which Debian's

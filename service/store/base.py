@@ -4,7 +4,7 @@ Two backends keep the same records with the same semantics: ``sqlite.SqliteStore
 default) and ``postgres.PostgresStore`` (a shared PostgreSQL, for replicas on several machines). Both commit every
 acknowledged write before the response leaves; costmap writes are compare-and-swap on the version and episode
 steps compare-and-swap on the step count (and the path version); a micro-batch of plans or steps is one
-transaction. ``tests/test_store_contract.py`` runs one suite against both.
+transaction. ``tests/service/test_store_contract.py`` runs one suite against both.
 """
 
 from __future__ import annotations

@@ -208,7 +208,7 @@ def test_worker_processes_never_lose_or_double_count_a_step(tmp_path) -> None:
     overlap (a 409 ``episode_conflict``) or one process's stale copy is read again is up to the scheduler; what
     must hold either way, and is asserted: only 200s and 409s, every 2xx is one step of the stored count with its
     own step number, and nothing acknowledged is missing. (That a lost compare-and-swap counts nothing is shown
-    without a race, by construction: tests/test_store_contract.py.)"""
+    without a race, by construction: tests/service/test_store_contract.py.)"""
     import threading
 
     import httpx

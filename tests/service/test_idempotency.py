@@ -1,5 +1,5 @@
 """Writes that happen once: an Idempotency-Key on every creating or advancing POST, a step's expected_step, both
-lanes (the fast lane and FastAPI's routes answer alike: tests/test_service_input.py)."""
+lanes (the fast lane and FastAPI's routes answer alike: tests/service/test_service_input.py)."""
 
 from __future__ import annotations
 

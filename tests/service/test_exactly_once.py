@@ -17,8 +17,8 @@ import pytest
 from clients import PlannerClient
 from clients.errors import result_of
 
-from .servers import running
-from .service.common import PLAN, episode_path
+from ..servers import running
+from .common import PLAN, episode_path
 
 
 class LossyProxy:

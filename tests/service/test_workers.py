@@ -14,7 +14,7 @@ import httpx
 
 from deploy.local import ROOT, free_port
 
-from .servers import running
+from ..servers import running
 
 
 def test_connections_opened_when_the_port_answers_reach_both_workers(tmp_path: Path) -> None:

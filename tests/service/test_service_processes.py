@@ -17,7 +17,7 @@ import numpy as np
 
 import sim
 
-from .servers import running
+from ..servers import running
 
 DEFAULT = "prisoner_escape-default"
 

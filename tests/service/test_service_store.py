@@ -38,7 +38,7 @@ DEFAULT = "prisoner_escape-default"
 GRID_JSON = {"content-type": "application/json"}
 
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _client(tmp_path: Path, **kw) -> TestClient:
