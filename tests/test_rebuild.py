@@ -63,8 +63,11 @@ def test_the_shipped_prisoner_costmap_rebuilds_from_its_recorded_command() -> No
     out = run("-m", "models.rebuild", "--check", "--only", "prisoner_escape_costmap")
     assert out.returncode == 0, out.stdout + out.stderr
     recorded = json.loads((CHECKPOINT_DIR / "prisoner_escape_costmap.json").read_text())["provenance"]["cpu"]
-    expected = "identical" if recorded == cpu_signature() else "within tolerance"
-    assert f"prisoner_escape_costmap: {expected}" in out.stdout
+    verdict = next(line for line in out.stdout.splitlines() if line.startswith("prisoner_escape_costmap: "))
+    if recorded == cpu_signature():
+        assert verdict.startswith("prisoner_escape_costmap: identical byte for byte"), verdict
+    else:  # another CPU may still give the same bytes; if not, the grid must be within the stated tolerance
+        assert verdict.split(": ", 1)[1].startswith(("identical", "within tolerance")), verdict
 
 
 def test_a_dataset_rebuilds_byte_for_byte_whatever_the_workers_and_shards(tmp_path: Path) -> None:
