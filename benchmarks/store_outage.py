@@ -6,8 +6,8 @@ after the database returns.
 One replica (``python -m service``, one worker) on a throwaway PostgreSQL (``deploy.local``); a client plans and
 replaces zones in a loop, a prober asks ``/healthz`` every 50 ms and ``/readyz`` every 200 ms. After 2 s the database
 is stopped (immediate: connections cut), started again after ``--outage`` seconds, and the run goes on until the
-replica is ready again. Writes ``outage_<seconds>s.json`` (with the CPU) per outage. ``tests/service/test_store_outage.py``
-runs the same scenario and asserts the goals.
+replica is ready again. Writes ``outage_<seconds>s.json`` (with the CPU) per outage.
+``tests/service/test_store_outage.py`` runs the same scenario and asserts the goals.
 """
 
 from __future__ import annotations
