@@ -341,10 +341,11 @@ class PlannerClient(_Base):
         r = self._post_json("/v1/episodes/step", step_many_body(steps))
         return StepManyResponse.model_validate_json(r.content).results
 
-    def stream(self, open_timeout: float = 10.0) -> StepStream:
+    def stream(self, open_timeout: float = 10.0, counts: dict[str, int] | None = None) -> StepStream:
         """A WebSocket for a group of episodes (``/v1/episodes/stream``): ``with client.stream() as s:
-        s.step(episode_id, observation)``; see ``clients.streams``."""
-        return StepStream(self.base_url, self.headers, open_timeout)
+        s.step(episode_id, observation)``; ``counts``: an earlier stream's, to go on numbering its messages (see
+        ``clients.streams``)."""
+        return StepStream(self.base_url, self.headers, open_timeout, counts)
 
     def end_episode(self, episode_id: str) -> None:
         self._request("DELETE", f"/v1/episodes/{_segment(episode_id)}")
@@ -445,9 +446,9 @@ class AsyncPlannerClient(_Base):
         r = await self._request("POST", "/v1/episodes/step", content=step_many_body(steps), headers=_JSON)
         return StepManyResponse.model_validate_json(r.content).results
 
-    def stream(self, open_timeout: float = 10.0) -> AsyncStepStream:
+    def stream(self, open_timeout: float = 10.0, counts: dict[str, int] | None = None) -> AsyncStepStream:
         """``async with client.stream() as s: await s.step(episode_id, observation)``"""
-        return AsyncStepStream(self.base_url, self.headers, open_timeout)
+        return AsyncStepStream(self.base_url, self.headers, open_timeout, counts)
 
     async def costmap(self, costmap_id: str) -> CostmapInfo:
         return CostmapInfo.model_validate((await self._request("GET", f"/v1/costmaps/{_segment(costmap_id)}")).json())

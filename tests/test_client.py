@@ -278,6 +278,25 @@ def test_a_stream_message_sent_again_with_its_sequence_number_counts_once(server
         assert ahead.status == 409 and ahead.error.code == "step_mismatch"
 
 
+def test_a_stream_numbers_its_messages_itself_so_a_resent_one_counts_once(server: str) -> None:
+    """No expected_step passed: once an answer told the stream an episode's count, its messages carry it. The
+    answer to the third step is "lost"; a new stream opened with the old one's counts, set back by one, sends that
+    step again and gets its stored answer, not a fourth step. A refused message leaves the count where it was."""
+    wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
+    with PlannerClient(server, api_key="test-key-0123456789") as c:
+        eid = c.create_episode("prisoner_escape", waypoints=wps, seed=6).episode_id
+        with c.stream() as s:
+            answers = [s.step(eid, _walk_obs(t)) for t in range(3)]
+            assert [a.step for a in answers] == [1, 2, 3] and s.counts == {eid: 3}
+            refused = s.step_many([(eid, [0.0] * 3)])[0]  # a bad observation: no step, the count stays
+            assert refused.status == 422 and s.counts == {eid: 3}
+        with c.stream(counts={eid: 2}) as again:
+            resent = again.step(eid, _walk_obs(2))
+            assert resent == answers[2] and again.counts == {eid: 3}
+            fourth = again.step(eid, _walk_obs(3))
+        assert fourth.step == 4 and c.get_episode(eid).steps == 4
+
+
 def test_async_stream_keeps_the_order_of_its_messages(server: str) -> None:
     wps = np.stack([np.linspace(2300, 323, 10), np.linspace(2200, 1623, 10)], axis=1).round().tolist()
 
