@@ -536,9 +536,11 @@ def test_fast_lane_and_fastapi_routes_answer_every_body_alike(lanes: Lanes, req:
     assert fast.status_code < 500, fast.text[:300]
     if fast.status_code == 200 and req["path"] == "plan":  # a fresh plan id and timings; all else the same
         a, b = fast.json(), slow.json()
-        # without a seed each lane draws its own noise: then only what does not depend on the draw must agree
+        # without a seed each lane draws its own noise: then only what does not depend on the draw must agree (who
+        # answered depends on it too: the classical planner answers when the drawn samples are much worse)
         drawn = ("plan_id", "timings") if "seed" in json.loads(req["body"]) else ("plan_id", "timings", "seed",
-                                                                                   "best", "candidates")
+                                                                                   "best", "candidates", "planner",
+                                                                                   "reason")
         for k in drawn:
             a.pop(k), b.pop(k)
         assert a == b
