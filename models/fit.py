@@ -259,6 +259,8 @@ def stage_sac(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> dict
                "--total-steps", str(steps), "--num-envs", str(plan.num_envs), "--threads", "1",
                "--out", str(bundle.out), "--resume", "--cd-end", str(CD_END),
                "--checkpoint-every", str(max(50 * plan.num_envs, steps // 20))]
+        if not plan.sac_steps:  # sized from the budget: its share is a deadline, whatever the machine's speed
+            cmd += ["--max-minutes", f"{SHARES['sac'] * budget_s / 60 / (1 if workers >= 2 else 2):.2f}"]
         with (logs / f"sac_{view}.log").open("a") as log:
             procs.append((view, subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)))
         if workers < 2:
@@ -281,6 +283,8 @@ def stage_sac(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> dict
         # the training clock over every resume of the run (this stage's own seconds count only this invocation)
         manifest = json.loads((bundle.out / f"{name}_sac_{view}.json").read_text())
         out[view]["training_seconds"] = manifest.get("training_seconds")
+        out[view]["env_steps"] = manifest["metrics"]["env_steps"]  # fewer than planned when its deadline came first
+        out[view]["stopped_at_deadline"] = bool(manifest["metrics"].get("stopped_at_deadline", False))
     return out
 
 
@@ -374,7 +378,10 @@ def _brief(stage: str, m: dict[str, Any]) -> str:
         return f"val loss {m.get('best_val_loss', float('nan')):.4f}, first-round validity " \
                f"{m.get('val_sample_validity_first_round', float('nan')):.2f}"
     if stage == "sac":
-        return f"{m.get('env_steps_per_view')} env steps per view"
+        reached = [m.get(v, {}).get("env_steps") for v in ("global", "local")]
+        deadline = any(m.get(v, {}).get("stopped_at_deadline") for v in ("global", "local"))
+        return (f"{m.get('env_steps_per_view')} env steps per view planned"
+                + (f", {reached[0]} / {reached[1]} reached by the stage's deadline" if deadline else ""))
     if stage == "costmap":
         return f"{m.get('episodes')} rollouts, {m.get('events')} risk events"
     if stage == "evaluate":

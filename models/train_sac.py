@@ -98,6 +98,9 @@ class Args:
     """gain of the residual waypoint-follower prior (models/sac.py); 0 turns it off"""
     checkpoint_every: int = 200_000
     """environment steps between checkpoints"""
+    max_minutes: float = 0.0
+    """wall-clock minutes this run may train (0: no limit): at the deadline it saves and stops with the steps it
+    has, and c_d's anneal follows the clock as well as the steps, so that it ends at cd_end either way"""
     out: str = ""
     """folder for checkpoints, log and curve (default: models/checkpoints)"""
     name: str = ""
@@ -362,8 +365,13 @@ def main(argv: list[str] | None = None) -> int:
     q_loss = actor_loss = float("nan")
     bar = tqdm(total=args.total_steps, initial=step, desc=name, unit="step")
     returns = np.zeros(args.num_envs)
-    while step < args.total_steps:
-        env.distance_coef = max(args.cd_end, args.cd_start - (args.cd_start - args.cd_end) * step / args.total_steps)
+    started = time.perf_counter()
+    budget_s = args.max_minutes * 60.0 if args.max_minutes > 0 else float("inf")
+    stopped = False  # at the deadline
+    while step < args.total_steps and not stopped:
+        # how far along the run is: by its steps, or by its clock when that comes first
+        done_share = max(step / args.total_steps, (time.perf_counter() - started) / budget_s)
+        env.distance_coef = max(args.cd_end, args.cd_start - (args.cd_start - args.cd_end) * done_share)
         act = explore(agent, obs, step, args, rng)
         reweigh = args.detection_penalty != 1.0
         before = env.engine.state.detections.copy() if reweigh else None
@@ -388,7 +396,8 @@ def main(argv: list[str] | None = None) -> int:
             for _ in range(args.updates_per_step):
                 q_loss, actor_loss = update(agent, buffer.sample(args.batch_size, rng), args)
 
-        if len(recent) >= 4 * args.num_envs or step >= args.total_steps:
+        stopped = time.perf_counter() - started >= budget_s
+        if len(recent) >= 4 * args.num_envs or step >= args.total_steps or stopped:
             ret, succ, det = ((float(np.mean(x)) for x in zip(*recent, strict=True)) if recent
                               else (float("nan"),) * 3)  # no episode finished yet
             writer.writerow([step, episodes, ret, succ, det, q_loss, actor_loss, float(agent.log_alpha.detach().exp()),
@@ -396,8 +405,8 @@ def main(argv: list[str] | None = None) -> int:
             log_file.flush()
             bar.set_postfix(ret=f"{ret:.1f}", succ=f"{succ:.2f}", det=f"{det:.0f}")
             recent = []
-        if step % args.checkpoint_every < args.num_envs or step >= args.total_steps:
-            _save(weights, agent, args, name, step, episodes, t0, argv, progress)
+        if step % args.checkpoint_every < args.num_envs or step >= args.total_steps or stopped:
+            _save(weights, agent, args, name, step, episodes, t0, argv, progress, stopped)
     bar.close()
     log_file.close()
     _plot(log_path, out / f"{name}_curve.png")
@@ -405,7 +414,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _save(weights: Path, agent: Agent, args: Args, name: str, step: int, episodes: int, t0: float,
-          argv: list[str] | None, progress: Progress) -> None:
+          argv: list[str] | None, progress: Progress, stopped: bool = False) -> None:
     # the bundle's names (actor., critic., critic_t., log_alpha) are the checkpoint format ``load_actor`` reads
     bundle = nn.Module()
     bundle.actor, bundle.critic, bundle.critic_t = agent.actor, agent.critic, agent.critic_target
@@ -419,7 +428,8 @@ def _save(weights: Path, agent: Agent, args: Args, name: str, step: int, episode
         "training_seconds": round(time.perf_counter() - t0, 1), "torch": torch.__version__, "history": progress.history,
         "init_from": progress.init_from,
         "metrics": {"env_steps": step, "episodes": episodes,  # this run's; with a fine-tune's start, in all:
-                    "total_env_steps": step + (progress.init_from["env_steps"] if progress.init_from else 0)},
+                    "total_env_steps": step + (progress.init_from["env_steps"] if progress.init_from else 0),
+                    "stopped_at_deadline": stopped},
     })
 
 

@@ -9,6 +9,7 @@ import json
 import runpy
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -135,3 +136,17 @@ def test_simulator_commands_run(tmp_path) -> None:
     _run("-m", "sim", "run", "--policy", "straight", "--episodes", "1")
     _run("-m", "sim.bench", "--methods", "straight", "--episodes", "2", "--workers", "1", "--out", str(tmp_path))
     assert len(json.loads((tmp_path / "episodes.json").read_text())["episodes"]["straight"]) == 2
+
+
+@pytest.mark.slow
+def test_the_sac_trainer_stops_at_its_deadline_with_what_it_has(tmp_path) -> None:
+    """``--max-minutes``: far more steps asked for than a few seconds allow; the run saves and stops at the
+    deadline with the steps it has, and says so in its manifest."""
+    t0 = time.perf_counter()
+    _run("-m", "models.train_sac", "--total-steps", "100000000", "--num-envs", "4", "--learning-starts", "32",
+         "--batch-size", "16", "--buffer-size", "500", "--hidden", "16", "--out", str(tmp_path), "--threads", "1",
+         "--max-minutes", "0.1", "--cd-end", "0.2")
+    assert time.perf_counter() - t0 < 120  # the start (imports, the planner) plus 6 s of training, not 1e8 steps
+    manifest = json.loads((tmp_path / "prisoner_escape_sac_global.json").read_text())
+    assert manifest["metrics"]["stopped_at_deadline"] is True
+    assert 0 < manifest["metrics"]["env_steps"] < 100_000_000
