@@ -138,7 +138,10 @@ def _worker_init() -> None:
 
 
 def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard: int = 250,
-          first_seed: int = 0, argv: Sequence[str] = ()) -> Path:
+          first_seed: int = 0, argv: Sequence[str] = (), deadline_s: float | None = None) -> Path:
+    """Plan ``train + val`` paths into ``OUT/<domain>_paths.npz``. ``deadline_s``: no shard but the first is started
+    after this many seconds; the dataset is then the shards finished from the first seed on, split in the same
+    proportion (a smaller dataset of the same seeds, as if it had been asked for)."""
     cfg = get_domain(domain)  # a name, a world file or a bundle folder; the files carry its name
     name = cfg.name
     shard_dir = out / f"{name}_shards"
@@ -152,17 +155,32 @@ def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard:
             jobs.append((seeds, file))
     bar = tqdm(total=total, initial=total - sum(len(s) for s, _ in jobs), desc=f"RRT* {name}", unit="path")
     t0 = time.perf_counter()
+    late = (lambda: time.perf_counter() - t0 > deadline_s) if deadline_s is not None else (lambda: False)
     if workers <= 1:
-        for seeds, file in jobs:
+        for k, (seeds, file) in enumerate(jobs):
+            if k and late():  # the first shard always runs: a dataset of none would be no dataset
+                break
             bar.update(make_shard(domain, seeds, str(file)))
     else:
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
             futures = [pool.submit(make_shard, domain, seeds, str(file)) for seeds, file in jobs]
             for fut in as_completed(futures):
                 bar.update(fut.result())
+                if late():  # the shards not started yet are dropped; those running finish
+                    for other in futures:
+                        other.cancel()
     bar.close()
-    parts = [np.load(shard_dir / f"{first_seed + k:07d}_{first_seed + min(k + shard, total) - 1:07d}.npz")
-             for k in range(0, total, shard)]
+    ranges = [(first_seed + k, first_seed + min(k + shard, total) - 1) for k in range(0, total, shard)]
+    files = [shard_dir / f"{a:07d}_{b:07d}.npz" for a, b in ranges]
+    finished = next((i for i, f in enumerate(files) if not f.exists()), len(files))
+    if finished < len(files):  # stopped at the deadline: the finished shards from the first seed on
+        if finished == 0:
+            raise RuntimeError(f"no RRT* shard finished within the deadline of {deadline_s:.0f} s")
+        kept = sum(b - a + 1 for a, b in ranges[:finished])
+        val = max(1, round(kept * val / total)) if val else 0
+        train, total = kept - val, kept
+        files = files[:finished]
+    parts = [np.load(f) for f in files]
     data = {key: np.concatenate([p[key] for p in parts]) for key in parts[0].files}
     split = np.array(["train"] * train + ["val"] * val)
     world = get_world(cfg)

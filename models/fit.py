@@ -218,19 +218,23 @@ def stage_check(bundle: Bundle) -> dict[str, Any]:
 
 
 def stage_dataset(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> dict[str, Any]:
-    from .dataset import build, make_shard
+    from .dataset import build, load_dataset, make_shard
 
-    paths = plan.paths
-    if paths == 0:  # time a few paths, then fill the stage's share of the budget
+    paths, deadline = plan.paths, None
+    if paths == 0:  # time a few paths, then fill the stage's share of the budget, which is also its deadline
         probe = bundle.out / "data" / "probe.npz"
         probe.parent.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
         make_shard(str(bundle.out), list(range(10_000_000, 10_000_010)), str(probe))
-        per_path = (time.perf_counter() - t0) / 10
-        paths = int(np.clip(SHARES["dataset"] * budget_s * workers / per_path, 300, 10_000))
+        probed = time.perf_counter() - t0
+        paths = int(np.clip(SHARES["dataset"] * budget_s * workers / (probed / 10), 300, 10_000))
+        deadline = max(SHARES["dataset"] * budget_s - probed, 1.0)  # the probe's time counts against the share
     val = max(min(50, paths // 5), paths // 10, 1)  # a tenth, at least 50 when there are 250 or more
-    target = build(str(bundle.out), paths - val, val, bundle.out / "data", workers=workers, shard=100)
-    return {"paths": paths, "train": paths - val, "val": val, "file": str(target.relative_to(bundle.out))}
+    target = build(str(bundle.out), paths - val, val, bundle.out / "data", workers=workers, shard=100,
+                   deadline_s=deadline)
+    _, meta = load_dataset(target)  # fewer paths than planned when the deadline came first
+    return {"paths": meta["train"] + meta["val"], "planned": paths, "train": meta["train"], "val": meta["val"],
+            "stopped_at_deadline": meta["train"] + meta["val"] < paths, "file": str(target.relative_to(bundle.out))}
 
 
 def stage_diffusion(bundle: Bundle, plan: Plan, budget_s: float, threads: int) -> dict[str, Any]:

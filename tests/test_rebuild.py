@@ -84,3 +84,15 @@ def test_a_dataset_rebuilds_byte_for_byte_whatever_the_workers_and_shards(tmp_pa
         meta = json.loads(str(data["meta"]))
         assert data["waypoints"].shape == (4, 10, 2)
     assert "command" not in meta and "build_seconds" not in meta
+
+
+def test_a_dataset_stopped_at_its_deadline_is_the_finished_shards_from_the_first_seed(tmp_path: Path) -> None:
+    """``build(..., deadline_s)``: no shard starts after the deadline; the dataset is the shards finished from the
+    first seed on, split in the asked proportion, and equals a build that asked for that many paths."""
+    from models.dataset import build, load_dataset
+
+    stopped = build("prisoner_escape", 16, 4, tmp_path / "stopped", shard=4, deadline_s=0.0)  # the first shard only
+    arrays, meta = load_dataset(stopped)
+    assert (meta["train"], meta["val"]) == (3, 1) and list(arrays["seeds"]) == [0, 1, 2, 3]
+    asked = build("prisoner_escape", 3, 1, tmp_path / "asked", shard=4)
+    assert stopped.read_bytes() == asked.read_bytes()
