@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -153,7 +154,8 @@ def test_a_stage_resumed_on_the_same_inputs_adds_up_its_runs(tmp_path: Path) -> 
 
 
 
-def test_the_report_lists_every_fit_command_run_on_the_bundle(bundle: Path) -> None:
+def test_the_report_lists_every_fit_command_run_on_the_bundle(bundle: Path, tmp_path: Path) -> None:
+    bundle = Path(shutil.copytree(bundle, tmp_path / "copy" / bundle.name))  # the shared bundle stays as it is
     before = len(json.loads((bundle / "fit.json").read_text())["commands"])
     assert fit.main([str(bundle / "world.toml"), "--out", str(bundle), "--stages", "report"]) == 0
     record = json.loads((bundle / "fit.json").read_text())
