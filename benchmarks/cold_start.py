@@ -24,10 +24,11 @@ from pathlib import Path
 
 import httpx
 
-from deploy.local import free_port
+from deploy.local import ServiceProcess
 from sim.machine import cpu_model
 
 ROOT = Path(__file__).resolve().parent.parent
+CACHE_VARIABLES = ("NUMBA_CACHE_DIR", "DRP_CACHE_DIR")  # what --cold points at empty folders
 PLAN = {"domain": "prisoner_escape", "start": [2300, 2200], "hideouts": [[323, 1623], [376, 1190], [909, 510]],
         "seed": 0}
 VECTOR = """
@@ -46,24 +47,12 @@ print(imported - t0, reset - imported, stepped - reset)
 
 
 def server_start(env: dict[str, str], data: Path) -> dict[str, float]:
-    port = free_port()
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "service", "--port", str(port)], cwd=ROOT,
-                            env={**env, "DRP_DATA_DIR": str(data)}, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    url = f"http://127.0.0.1:{port}"
+    server = ServiceProcess(data, **{k: v for k, v in env.items() if k in CACHE_VARIABLES})
     try:
-        with httpx.Client(base_url=url, timeout=60) as c:
-            while True:
-                try:
-                    if c.get("/readyz").status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                if time.perf_counter() - t0 > 600:
-                    raise RuntimeError("the server was not ready within 600 s")
-                time.sleep(0.05)
-            ready = time.perf_counter() - t0
+        server.wait_ready(timeout=600)  # /readyz polled every 0.2 s
+        ready = time.perf_counter() - t0
+        with httpx.Client(base_url=server.url, timeout=60) as c:
             t1 = time.perf_counter()
             plan = c.post("/v1/plan", json=PLAN)
             plan.raise_for_status()
@@ -75,8 +64,7 @@ def server_start(env: dict[str, str], data: Path) -> dict[str, float]:
             c.post(f"/v1/episodes/{episode['episode_id']}/step", json={"observation": [0.5] * size}).raise_for_status()
             first_step = time.perf_counter() - t2
     finally:
-        proc.terminate()
-        proc.wait(30)
+        server.stop()
     return {"ready_s": ready, "first_plan_ms": first_plan * 1000, "first_step_ms": first_step * 1000}
 
 
@@ -96,7 +84,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         env = dict(os.environ)
         if a.cold:
-            env.update(NUMBA_CACHE_DIR=f"{tmp}/numba", DRP_CACHE_DIR=f"{tmp}/cache")
+            env.update(zip(CACHE_VARIABLES, (f"{tmp}/numba", f"{tmp}/cache"), strict=True))
         server = server_start(env, Path(tmp) / "data")
         vector = vector_batch(env)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,

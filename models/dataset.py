@@ -192,11 +192,12 @@ def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard:
         "downsampling": "every 4th node, cubic spline by chord length, equal arc length, trunc, exact endpoints",
     }
     target = out / f"{name}_paths.npz"
-    write_npz(target, {"split": split, "meta": np.array(json.dumps(meta, sort_keys=True)), **data}, compress=True)
-    arrays, _ = load_dataset(target)
+    arrays = {"split": split, **data}
+    write_npz(target, {"meta": np.array(json.dumps(meta, sort_keys=True)), **arrays}, compress=True)
     target.with_suffix(".json").write_text(json.dumps({
         "kind": "dataset", "domain": name, "file": target.name, "sha256": sha256_file(target),
-        "content_sha256": content_sha256(arrays, meta), "command": "python -m models.dataset " + " ".join(argv),
+        "content_sha256": content_sha256(arrays, meta), "train": train, "val": val,
+        "command": "python -m models.dataset " + " ".join(argv),
         "build_seconds": round(time.perf_counter() - t0, 1), "provenance": provenance(cfg)}, indent=2) + "\n")
     return target
 

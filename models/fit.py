@@ -218,7 +218,7 @@ def stage_check(bundle: Bundle) -> dict[str, Any]:
 
 
 def stage_dataset(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> dict[str, Any]:
-    from .dataset import build, load_dataset, make_shard
+    from .dataset import build, make_shard
 
     paths, deadline = plan.paths, None
     if paths == 0:  # time a few paths, then fill the stage's share of the budget, which is also its deadline
@@ -232,9 +232,9 @@ def stage_dataset(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> 
     val = max(min(50, paths // 5), paths // 10, 1)  # a tenth, at least 50 when there are 250 or more
     target = build(str(bundle.out), paths - val, val, bundle.out / "data", workers=workers, shard=100,
                    deadline_s=deadline)
-    _, meta = load_dataset(target)  # fewer paths than planned when the deadline came first
-    return {"paths": meta["train"] + meta["val"], "planned": paths, "train": meta["train"], "val": meta["val"],
-            "stopped_at_deadline": meta["train"] + meta["val"] < paths, "file": str(target.relative_to(bundle.out))}
+    made = json.loads(target.with_suffix(".json").read_text())  # fewer paths than planned when the deadline came first
+    return {"paths": made["train"] + made["val"], "planned": paths, "train": made["train"], "val": made["val"],
+            "stopped_at_deadline": made["train"] + made["val"] < paths, "file": str(target.relative_to(bundle.out))}
 
 
 def stage_diffusion(bundle: Bundle, plan: Plan, budget_s: float, threads: int) -> dict[str, Any]:
@@ -352,8 +352,7 @@ def stage_report(bundle: Bundle) -> dict[str, Any]:
              f"({', '.join(p.name for p in cfg.pursuers)}); {len(world.cameras)} cameras; "
              f"{len(cfg.hideouts_known)} known and {len(cfg.hideouts_unknown)} unknown hideout candidates.", "",
              "Commands run on this bundle (newest last):", "",
-             *[f"- `{c['command']}` ({c['started']})" for c in bundle.record.get("commands", [])
-               or [{"command": bundle.record.get("command", ""), "started": "before commands were kept"}]],
+             *[f"- `{c['command']}` ({c['started']})" for c in earlier_commands(bundle.record)],
              "", f"Stage time: {stage_time(stages) / 60:.0f} minutes on {bundle.record.get('workers', '?')} "
              "workers (every run of each stage; SAC: its longer view's training clock).", "",
              "| stage | seconds (all runs) | runs | |", "|---|---|---|---|"]

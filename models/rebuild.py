@@ -99,11 +99,23 @@ def compare_calibration(shipped: dict[str, Any], rebuilt: dict[str, Any]) -> tup
     return "differs", "differs in " + ", ".join(keys)
 
 
+def why_not_rerun(manifest: dict[str, Any]) -> str | None:
+    """Why this artifact's command is not rerun here, or None when it is."""
+    if manifest["kind"] not in CHEAP:
+        return "hours of training on two cores"
+    source = str(manifest.get("path_source", ""))
+    if manifest["kind"] == "training_support" and source.startswith("dataset file"):
+        return (f"made from its bundle's {source.removeprefix('dataset file ')}, which is not shipped: "
+                "models.fit's dataset stage rebuilds it (minutes to hours)")
+    return None
+
+
 def rebuild_in_place(path: Path, manifest: dict[str, Any]) -> Rebuilt:
     """Rerun a cheap artifact's command into its own folder, replacing it."""
     row = Rebuilt(path.stem, manifest["kind"], manifest["command"], manifest.get("sha256"))
-    if row.kind not in CHEAP:
-        row.detail = "hours of training on two cores: run its command by hand"
+    skipped = why_not_rerun(manifest)
+    if skipped is not None:
+        row.detail = skipped
         return row
     t0 = time.perf_counter()
     rerun(manifest["command"], path.parent)
@@ -120,13 +132,9 @@ def check(path: Path, manifest: dict[str, Any]) -> Rebuilt:
     kind = manifest["kind"]
     weights = path.with_name(manifest["weights"]) if "weights" in manifest else None
     row = Rebuilt(path.stem, kind, manifest["command"], manifest.get("sha256"))
-    if kind not in CHEAP:
-        row.detail = "hours of training on two cores"
-        return row
-    source = str(manifest.get("path_source", ""))
-    if kind == "training_support" and source.startswith("dataset file"):
-        row.detail = (f"made from its bundle's {source.removeprefix('dataset file ')}, which is not shipped: "
-                      "models.fit's dataset stage rebuilds it (minutes to hours)")
+    skipped = why_not_rerun(manifest)
+    if skipped is not None:
+        row.detail = skipped
         return row
     recorded = (manifest.get("provenance") or {}).get("cpu")
     same_cpu = recorded == cpu_signature()

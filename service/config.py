@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
@@ -129,7 +130,7 @@ class Settings(BaseSettings):
             raise ValueError("DRP_STORE_URL must be a postgresql:// URL (unset it for the embedded SQLite store)")
         return v
 
-    @property
+    @cached_property  # read on every request (service.cors, deps.check_same_origin): parsed once
     def allowed_origins(self) -> frozenset[str]:
         return frozenset(o.strip().rstrip("/").lower() for o in self.cors_origins.split(",") if o.strip())
 
