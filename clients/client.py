@@ -220,7 +220,8 @@ class PlannerClient(_Base):
     def plan(self, domain: str, start: Point, hideouts: Sequence[Point], num_samples: int | None = None,
              costmap_id: str | None = None, seed: int | None = None, return_candidates: bool = False,
              planner: str = "auto") -> PlanResponse:
-        """``planner``: auto (the service picks, and says which in the answer's ``planner``), diffusion, fallback."""
+        """``planner``: auto (the service picks, and says which in the answer's ``planner``), diffusion, classical
+        (``fallback``, its old name, still works)."""
         body = _plan_body(domain, start, hideouts, num_samples, costmap_id, seed, return_candidates, planner)
         return self._get(PlanResponse, "POST", "/v1/plan", json=body)
 

@@ -7,8 +7,11 @@ this module by name, passes the URL in ``DRP_BENCH_SERVER`` (and an API key, if 
 
 - ``served_diffusion_rl``: one path to a hideout drawn uniformly (the episode seed draws it and seeds the sampler,
   as in-process ``diffusion_rl``), stepped by the served policy.
-- ``served_diffusion_rl_map``: 30 candidates over the three hideouts, the cheapest on the served default costmap
-  (zones included), stepped by the served policy.
+- ``served_diffusion_rl_map``: 30 candidates over the three hideouts, the cheapest on the served paper costmap
+  (``<domain>-paper``, Algorithm 3; the default costmap where the server has none), stepped by the served policy;
+- ``served_diffusion_rl_hazard``: the same 30 candidates, the cheapest on the served default costmap (the hazard);
+- ``served_auto_rl_hazard``: ``planner: auto`` on the default costmap (the samples and the classical routes ranked
+  together), as in-process ``auto_rl_hazard``.
 
 The episodes are deleted from the server when the run ends (and when an index is reset). Served episodes are
 created with the episode seed, so the served policy draws the same action noise as the
@@ -49,8 +52,15 @@ class ServedPolicy:
             if self.mode == "only":
                 target = hideouts[int(np.random.default_rng(seed).integers(len(hideouts)))]
                 plan = self.client.plan(domain, start, [target], num_samples=1, seed=seed, planner="diffusion")
+            elif self.mode == "map":
+                try:
+                    plan = self.client.plan(domain, start, hideouts, num_samples=30, seed=seed, planner="diffusion",
+                                            costmap_id=f"{domain}-paper")
+                except NotFoundError:  # a server whose default is the paper's costmap serves no -paper copy
+                    plan = self.client.plan(domain, start, hideouts, num_samples=30, seed=seed, planner="diffusion")
             else:
-                plan = self.client.plan(domain, start, hideouts, num_samples=30, seed=seed, planner="diffusion")
+                plan = self.client.plan(domain, start, hideouts, num_samples=30, seed=seed,
+                                        planner="diffusion" if self.mode == "hazard" else "auto")
             self._end(int(i))
             self.episodes[i] = self.client.create_episode(domain, view=engine.view, plan_id=plan.plan_id,
                                                           seed=seed).episode_id
@@ -83,6 +93,10 @@ class ServedPolicy:
 
 
 for _name, _mode, _what in (("diffusion_rl", "only", "one path to a random hideout, stepped by the served policy"),
-                            ("diffusion_rl_map", "map", "30 candidates selected on the served costmap, stepped "
-                             "by the served policy")):
+                            ("diffusion_rl_map", "map", "30 candidates selected on the served paper costmap, "
+                             "stepped by the served policy"),
+                            ("diffusion_rl_hazard", "hazard", "30 candidates selected on the served hazard, stepped "
+                             "by the served policy"),
+                            ("auto_rl_hazard", "auto", "planner auto on the served hazard, stepped by the served "
+                             "policy")):
     register(Method(f"served_{_name}", lambda e, m=_mode: ServedPolicy(e, m), description=f"through the API: {_what}"))

@@ -10,6 +10,11 @@
 - ``diffusion_rl_replan``, ``diffusion_rl_map_replan`` (our option): the same, with a progress watchdog
   (``sim.policies.watchdog``): after ``REPLAN_PATIENCE`` steps without reaching a waypoint, the method's own high
   level plans again from where the evader stands (one path to a random hideout; the cheapest of 30).
+- ``diffusion_rl_hazard``: Diffusion-RL-Map ranking its 30 paths by the hazard costmap's objective (expected
+  detections plus a price per step, ``models.hazard``) instead of Algorithm 3's cost;
+- ``classical_rl_hazard``: the classical planner's cheapest route on the hazard, followed by SAC;
+- ``auto_rl_hazard``: what the service's ``planner: auto`` answers: the 30 diffusion paths and the classical routes
+  pooled and ranked by the hazard objective (``models.planners.choose``), followed by SAC;
 - ``diffusion_rl_map_old_costmap`` (Table II): ``diffusion_rl_map`` on a variant (new cameras), selecting on the
   costmap of the domain whose models the variant reuses, i.e. the costmap built under the original cameras.
 
@@ -36,7 +41,9 @@ from sim.policies.watchdog import ProgressWatchdog
 
 from . import diffusion_waypoints, shipped_planner
 from .costmap import load_costmap
+from .hazard import Hazard, load_hazard
 from .path_scoring import select
+from .planners import ClassicalProposer, DiffusionProposer, Planner, PlanQuery, choose
 from .trained_actor import LoadedActor, load_actor, policy_noise
 
 # Steps without reaching a waypoint before the replanning methods plan again: chosen on the validation seeds
@@ -98,6 +105,30 @@ def map_waypoints(domain: str, per_hideout: int = 10, costmap_domain: str | None
     return provider
 
 
+def hazard_waypoints(domain: str, planners: tuple[str, ...], per_hideout: int = 10,
+                     hazard: Hazard | None = None) -> WaypointProvider:
+    """The high level of the hazard methods: ``planners`` (``diffusion``, ``classical`` or both) propose, and the
+    lowest hazard objective among the valid candidates wins (``models.planners.choose``, the service's rule), on
+    ``hazard`` (default: the domain's shipped one)."""
+    cfg = get_domain(domain)
+    diffusion = shipped_planner(cfg.model_domain)
+    hazard = hazard if hazard is not None else load_hazard(domain)[0]
+    made: dict[str, Planner] = {"diffusion": DiffusionProposer(diffusion),
+                                "classical": ClassicalProposer(diffusion.geometry, diffusion.num_waypoints,
+                                                               hazard.route_surface(diffusion.geometry))}
+
+    def provider(start: np.ndarray, hideouts: np.ndarray, seed: int) -> np.ndarray:
+        query = PlanQuery(start=start, hideouts=hideouts, num_samples=per_hideout * len(hideouts), seed=seed)
+        picked = choose([made[name].propose([query])[0] for name in planners], hazard.objective)
+        return picked.paths[picked.best]
+
+    return provider
+
+
+def _hazard(*planners: str) -> Callable[[BatchedEngine], WaypointProvider]:
+    return lambda engine: hazard_waypoints(engine.config.name, planners)
+
+
 def _map(engine: BatchedEngine) -> WaypointProvider:
     return map_waypoints(engine.config.name)
 
@@ -112,6 +143,12 @@ register(Method("diffusion_rl", SacFollower, waypoints=_diffusion,
                 description="one diffusion path to a random hideout, followed by the SAC low level"))
 register(Method("diffusion_rl_map", SacFollower, waypoints=_map,
                 description="30 diffusion paths, the cheapest on the learned costmap, followed by SAC"))
+register(Method("diffusion_rl_hazard", SacFollower, waypoints=_hazard("diffusion"),
+                description="30 diffusion paths, the least expected detections on the hazard, followed by SAC"))
+register(Method("classical_rl_hazard", SacFollower, waypoints=_hazard("classical"),
+                description="the classical planner's route on the hazard costmap, followed by SAC"))
+register(Method("auto_rl_hazard", SacFollower, waypoints=_hazard("diffusion", "classical"),
+                description="diffusion paths and classical routes ranked together on the hazard (planner: auto)"))
 register(Method("diffusion_rl_map_old_costmap", SacFollower, waypoints=_map_old_costmap,
                 description="diffusion_rl_map on a variant, selecting on the original domain's costmap (Table II)"))
 register(Method("diffusion_rl_det", lambda e: LearnedEvader(e, "low_level", deterministic=True), waypoints=_diffusion,

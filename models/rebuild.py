@@ -1,11 +1,11 @@
 """Rebuild the shipped artifacts by the commands their manifests record, and say which come out the same.
 
     python -m models.rebuild                 # list every shipped artifact and its command
-    python -m models.rebuild --check         # rerun the cheap ones (costmaps, calibrations) and compare
+    python -m models.rebuild --check         # rerun the cheap ones (costmaps, hazards, calibrations) and compare
     python -m models.rebuild --check --only prisoner_escape_costmap --out benchmarks/results/rebuild
     python -m models.rebuild --in-place      # rerun the cheap ones over the shipped files (make train-all)
 
-A costmap is compared byte for byte (the same checkpoints, seeds and code give the same file: the writer is
+A costmap or hazard is compared byte for byte (the same checkpoints, seeds and code give the same file: the writer is
 canonical and the rollouts are seeded); a calibration and the planner's training support by their numbers (their
 files also hold when and how long). The trained networks (diffusion, SAC, DDPG) are listed with their commands but
 not rerun here: each is hours of training on two cores. ``--check`` writes into a temporary folder, never over
@@ -35,7 +35,8 @@ from sim.machine import cpu_signature
 from .checkpoint import CHECKPOINT_DIR, sha256_file
 
 ROOT = CHECKPOINT_DIR.parent.parent
-CHEAP = ("costmap", "costmap_calibration", "training_support")
+CHEAP = ("costmap", "costmap_calibration", "hazard", "hazard_calibration", "training_support")
+GRIDS = ("costmap", "hazard")  # checkpoints compared byte for byte (else by their grid's correlation)
 # Another CPU: a rebuilt costmap must correlate with the shipped grid at least this well, pixel by pixel.
 TOLERANCE = {"costmap_correlation": 0.99}
 # What a calibration or support file records about its run rather than its result.
@@ -146,7 +147,7 @@ def check(path: Path, manifest: dict[str, Any]) -> Rebuilt:
             row.verdict, row.detail = "failed", str(getattr(exc, "stderr", "") or exc).strip().splitlines()[-1]
             return row
         row.seconds = round(time.perf_counter() - t0, 1)
-        if kind == "costmap" and weights is not None:
+        if kind in GRIDS and weights is not None:
             fresh = Path(tmp) / weights.name
             row.rebuilt_sha256 = sha256_file(fresh)
             row.verdict, row.detail = compare_costmap(weights, fresh, same_cpu)

@@ -41,6 +41,9 @@ class Settings(BaseSettings):
     max_costmap_cells: int = 1_000_000
     max_zones: int = 100
     max_polygon_vertices: int = 64
+    max_reports_per_call: int = Field(100, ge=1, description="played episodes one POST .../reports may carry")
+    max_report_steps: int = Field(20_000, ge=1, description="steps one reported episode may hold")
+    max_reports: int = Field(2_000, ge=1, description="reports one costmap keeps (delete some to add more)")
     costmap_cache_mb: int = Field(256, ge=1, description="costmap grids kept in memory per worker, least recently "
                                   "used out first")
     plan_ttl_s: float = Field(7 * 86400, gt=0, description="plans are deleted this long after they were made")

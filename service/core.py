@@ -23,6 +23,7 @@ from .path_scores import PathScores
 from .planning import Planning
 from .rate_limit import RateLimiter
 from .readiness import StoreReadiness
+from .reports import Reports
 from .retention import Retention
 from .served_models import ServedModels
 from .store import open_store
@@ -46,6 +47,7 @@ class Services:
         for dom in self.served.domains.values():
             self.costmaps.install_default(dom)
         self.path_scores = PathScores(self.served, self.costmaps)
+        self.reports = Reports(settings, self.store, self.served, self.costmaps)
         self.planning = Planning(settings, self.store, self.served, self.costmaps, self.telemetry)
         self.episodes = Episodes(settings, self.store, self.served, self.planning, self.telemetry)
         self.retention = Retention(settings, self.store)

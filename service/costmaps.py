@@ -31,16 +31,25 @@ from .grids import decode
 from .idempotency import Once
 from .records import Costmap, CostmapSummary, Receipt, costmap_etag, zone_etag
 from .schemas.costmap import STORED, CostmapInfo, Zone, ZoneIn, ZoneInfo
-from .served_models import ServedDomain, ServedModels
+from .served_models import HAZARD_SOURCE, DefaultGrid, ServedDomain, ServedModels
 from .store import Store
 from .store.base import ReceiptTakenError
 from .validation import check_zone
 
-__all__ = ["Costmap", "Costmaps", "active_zones", "blocked_by", "default_costmap_id", "effective_grid"]
+__all__ = ["Costmap", "Costmaps", "active_zones", "blocked_by", "default_costmap_id", "effective_grid",
+           "paper_costmap_id"]
 
 
 def default_costmap_id(domain: str) -> str:
     return f"{domain}-default"
+
+
+def paper_costmap_id(domain: str) -> str:
+    """Where the paper's costmap (Algorithm 3) is served when the default is the hazard."""
+    return f"{domain}-paper"
+
+
+UPLOADED = "uploaded"  # the source of an uploaded grid (after HAZARD_SOURCE when it is a hazard)
 
 
 def zone_mask(zone: Zone, rows: int, cols: int, resolution: float, grow: float = 0.0) -> np.ndarray:
@@ -195,22 +204,26 @@ class Costmaps:
         return self._copy(cid, await self.versions.submit(cid))
 
     def install_default(self, dom: ServedDomain) -> None:
-        """The domain's default costmap: the shipped learned one if present, else obstacle-only. The store records
-        which default it installed; a restart replaces the grid (a new version, operators' zones kept) only when
-        the shipped default changed since, so an operator's upload survives restarts."""
-        default = dom.default_costmap
-        grid, resolution, source = default.grid, default.resolution, default.source
-        cid = default_costmap_id(dom.config.name)
+        """The domain's default costmap (the shipped hazard, else the paper's learned costmap, else obstacle-only),
+        and beside a hazard default the paper's costmap as ``<domain>-paper``. The store records which grid it
+        installed under each id; a restart replaces the grid (a new version, operators' zones kept) only when the
+        shipped one changed since, so an operator's upload survives restarts."""
+        self._install(default_costmap_id(dom.config.name), dom.config.name, dom.default_costmap)
+        if dom.paper_costmap is not None:
+            self._install(paper_costmap_id(dom.config.name), dom.config.name, dom.paper_costmap)
+
+    def _install(self, cid: str, domain: str, shipped: DefaultGrid) -> None:
+        grid, resolution, source = shipped.grid, shipped.resolution, shipped.source
         key = f"installed_default:{cid}"
         installed = self.store.get_meta(key)
         stored = self.store.get_costmap(cid)
         if installed is None and stored is not None:
             # a store from before this record: what it holds is the installed default unless an operator uploaded
-            installed = source if stored.source == "uploaded" else stored.source
+            installed = source if stored.source.endswith(UPLOADED) else stored.source
         if stored is None:
-            self.store.put_costmap(Costmap(cid, dom.config.name, grid, resolution, source=source), create_only=True)
+            self.store.put_costmap(Costmap(cid, domain, grid, resolution, source=source), create_only=True)
         elif installed != source:
-            self.store.update_costmap(cid, lambda cur: Costmap(cid, dom.config.name, grid, resolution, source=source,
+            self.store.update_costmap(cid, lambda cur: Costmap(cid, domain, grid, resolution, source=source,
                                                                zones=cur.zones if cur else []))
         if installed != source or self.store.get_meta(key) is None:
             self.store.set_meta(key, source)
@@ -247,7 +260,8 @@ class Costmaps:
         rows, cols = (cm.grid.shape if isinstance(cm, Costmap) else (cm.rows, cm.cols))
         return CostmapInfo(id=cm.id, domain=cm.domain, version=cm.version, etag=cm.etag, source=cm.source,
                            rows=rows, cols=cols, resolution=cm.resolution, zones=zones, updated_at=cm.updated_at,
-                           default=cm.id == default_costmap_id(cm.domain))
+                           default=cm.id == default_costmap_id(cm.domain),
+                           measure="hazard" if cm.source.startswith(HAZARD_SOURCE) else "risk")
 
     def list_infos(self) -> list[CostmapInfo]:
         return [self.info(cm) for cm in self.store.list_costmaps()]
@@ -294,7 +308,10 @@ class Costmaps:
 
         def copy(receipt: Callable[[Costmap], Receipt] | None) -> Costmap:
             try:
-                made = self.store.copy_costmap(source, target, f"copy of {source}", receipt)
+                original = self.store.get_costmap(source)
+                hazard = original is not None and original.source.startswith(HAZARD_SOURCE)
+                made = self.store.copy_costmap(source, target, (HAZARD_SOURCE if hazard else "") +
+                                               f"copy of {source}", receipt)
             except KeyError:
                 raise not_found("costmap", source) from None
             if made is None:
@@ -315,7 +332,7 @@ class Costmaps:
             raise not_found("costmap", cid)
 
     def put_grid(self, cid: str, domain: str, grid: np.ndarray, resolution: float,
-                 if_match: str | None) -> tuple[Costmap, bool]:
+                 if_match: str | None, measure: str = "risk") -> tuple[Costmap, bool]:
         """Upload a whole grid: the stored zones are kept (or none for a new costmap). A costmap keeps its domain
         (409 otherwise: its zones, and the plans that default to it, belong to that map). Also says whether the
         costmap is new."""
@@ -327,12 +344,13 @@ class Costmaps:
                 raise HttpError(409, "costmap_domain", f"costmap {cid!r} covers {cur.domain!r}, not {domain!r}: "
                                 "upload a grid of that domain, or use another id", "domain")
             created = cur is None
-            return Costmap(cid, domain, grid, resolution, source="uploaded", zones=cur.zones if cur else [])
+            source = (HAZARD_SOURCE if measure == "hazard" else "") + UPLOADED
+            return Costmap(cid, domain, grid, resolution, source=source, zones=cur.zones if cur else [])
 
         return self.update_costmap(cid, change, if_match), created
 
     async def upload(self, cid: str, domain: str, body: bytes, content_type: str, resolution: float | None,
-                     if_match: str | None) -> tuple[Costmap, bool]:
+                     if_match: str | None, measure: str = "risk") -> tuple[Costmap, bool]:
         """``PUT /v1/costmaps/{id}``: the body decoded and checked, its resolution fitted to the domain's map."""
         cfg = self.served.domain(domain).config
         # A worker thread: decoding a large grid takes up to a second of CPU that must not stall the event loop.
@@ -341,7 +359,8 @@ class Costmaps:
         if math.ceil(cfg.width / res) != grid.shape[1] or math.ceil(cfg.height / res) != grid.shape[0]:
             raise invalid("bad_grid", f"a {grid.shape[0]} x {grid.shape[1]} grid at {res:g} cells per pixel does not "
                           f"cover the {cfg.width} x {cfg.height} map", "grid")
-        return await run_in_threadpool(self.put_grid, cid, domain, grid, res, if_match)  # the stored zones are kept
+        # the stored zones are kept
+        return await run_in_threadpool(self.put_grid, cid, domain, grid, res, if_match, measure)
 
     def zone(self, dom: ServedDomain, z: ZoneIn, index: int | None = None) -> Zone:
         where = "zone" if index is None else f"zones.{index}"

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 
 from models.diffusion.geometry import dense_weights
-from models.path_scoring import path_costs, path_pixels
+from models.path_scoring import path_pixels
 from models.path_validity import OFF, Obstacles, disc_inside_length, polygon_inside_length
+from models.planners import DENSE_POINTS
 
 from .costmaps import Costmaps, blocked_by, default_costmap_id, zone_obstacles
 from .errors import invalid
@@ -36,18 +37,24 @@ class PathScores:
         if far.size:
             raise invalid("off_map", f"waypoints.{far[0]} lies more than {reach:,.0f} cells ({FAR_OFF_MAPS} map "
                           "lengths) off the map: too far to score", f"waypoints.{far[0]}")
-        cost, length = path_costs(path, grid, cm.resolution)
+        measure = dom.measure(cm.source)
+        cost, length = measure.objective(path, grid, cm.resolution)
         row, col, _ = path_pixels(path, grid.shape, cm.resolution)
-        values = np.ascontiguousarray(grid, dtype=np.float64)[row[0], col[0]]
+        # each dense point's share of the objective: its value read by the measure, plus its share of the price
+        values = (measure.scale * np.ascontiguousarray(grid, dtype=np.float64)[row[0], col[0]] + measure.price)
         seg_of_point = dense_weights(path.shape[1])[0]  # each dense point's segment
-        segment_costs = [float(values[seg_of_point == s].sum() * length[0]) for s in range(path.shape[1] - 1)]
+        segment_costs = [float(values[seg_of_point == s].sum() / DENSE_POINTS * length[0])
+                         for s in range(path.shape[1] - 1)]
         w, h = dom.config.width, dom.config.height
         zones = [ZoneCrossing(zone=z.id, impassable=z.impassable, length=inside_length(path[0], z))
                  for z in live if blocked_by(path, w, h, [z])[0]]  # touching counts
         violation = first_violation(dom.planner.geometry.obstacles, zone_obstacles(w, h, [z for z in live
                                                                                        if z.impassable]), path[0])
+        expected = dom.expected(cm.source, live, float(cost[0] - measure.price * length[0])) if (
+            measure.name == "hazard" and violation is None) else None
         return PathScore(valid=violation is None, violation=violation, length=float(length[0]), cost=float(cost[0]),
-                         expected_detections=dom.expected(cm.source, live, float(cost[0])),
+                         measure=measure.describe(), expected_detections=expected[0] if expected else None,
+                         expected_detections_interval=expected[1] if expected else None,
                          segment_costs=segment_costs, zones=zones, costmap_id=cm.id, costmap_version=cm.version)
 
 

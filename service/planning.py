@@ -1,13 +1,14 @@
 """Planning: ``POST /v1/plan`` and the plans it keeps.
 
 A request is checked (``Planning.plan``), then joins the plan micro-batch; ``Planning.plan_batch`` runs a whole
-batch: one diffusion pass per domain (``DiffusionPlanner.sample_many``), the classical planner for every request
-(``models.costmap_planner``), one scoring pass per costmap (``models.path_scoring.path_costs`` and ``rank``), and one
-store transaction for every plan that found a valid path.
+batch: the planners the request asks for (``models.planners``: one diffusion pass per domain, the classical route
+of every request that asks), one ranking per request by its costmap's one objective (``models.planners.choose``,
+the measure its source names: expected detections on a hazard), and one store transaction for every plan that found
+a valid path. The service keeps the batching, the storage and HTTP; what a plan is, is the models' business.
 
-Who answers (docs/planning.md): a request outside the diffusion planner's training distribution
-(``models.training_support``) gets the classical planner's routes; so does one whose best sampled path is much
-worse than the classical route (``models.costmap_planner.shortfall``) or has no valid sample at all.
+Who answers (docs/planning.md): ``auto`` pools the diffusion samples and the classical routes and the cheapest valid
+path wins; outside the diffusion planner's training distribution (``models.training_support``) only the classical
+planner is asked. ``diffusion`` and ``classical`` ask one alone (``fallback``, the old name, is ``classical``).
 """
 
 from __future__ import annotations
@@ -23,11 +24,21 @@ from typing import Any
 import numpy as np
 import torch
 
-from models.costmap_planner import GridRoute, plan_on_grid, shortfall
-from models.diffusion.planner import PlanSamples
-from models.path_scoring import path_costs, rank
+from models.planners import (
+    ALIASES,
+    Choice,
+    ClassicalProposer,
+    DiffusionProposer,
+    Measure,
+    PlannerError,
+    PlanQuery,
+    Proposal,
+    RouteSurface,
+    choose,
+    planner_names,
+)
 
-from .batching import MicroBatcher, groups, split_rows
+from .batching import MicroBatcher, groups
 from .byte_cache import ByteBoundedCache
 from .config import Settings
 from .costmaps import Costmaps, blocked_by, default_costmap_id, zone_mask, zones_cut
@@ -46,25 +57,24 @@ from .validation import check_hex_id
 
 @dataclass(kw_only=True)
 class PlanJob:
-    start: np.ndarray
-    hideouts: np.ndarray
-    num_samples: int
-    seed: int  # the request's, or one drawn for it: the answer says which, so a plan can be replayed
+    query: PlanQuery  # start, hideouts, samples, and the seed (the request's, or one drawn for it: it is answered)
     domain: str
     dom: ServedDomain  # as served when the request came: a reload in between does not change its models
-    grid: np.ndarray  # the costmap with its live zones; jobs that share the same array are scored together
+    grid: np.ndarray  # the costmap with its live zones; jobs that share the same array share its route search
     resolution: float
+    measure: Measure  # how the costmap's grid is read (its source says)
     live: list[Zone]  # the costmap's live zones
     request: dict[str, Any]  # the request as JSON, what the plan's record keeps
     costmap_id: str
     costmap_version: int
     all_candidates: bool
+    planners: tuple[str, ...]  # the registry names asked (``models.planners.planner_names``)
+    asked: str = "auto"  # the request's ``planner``, as sent
     alternatives: int = 0  # 0: none asked for
     per_hideout: bool = False
     separation: float = 0.0  # cells between alternatives (mean waypoint distance)
-    source: str = ""  # the costmap's source: with ``live``, whether its costs are calibrated
-    outside: str | None = None  # why the request lies outside the planner's training distribution (None: inside)
-    mode: str = "auto"  # the request's ``planner``
+    source: str = ""  # the costmap's source: with ``live``, whether its expected detections are calibrated
+    outside: str | None = None  # why the request lies outside the diffusion planner's training distribution
     once: Once | None = None  # its Idempotency-Key: the answer is stored with the plan, in one transaction
     respond: Callable[[PlanResult], PlanResponse] | None = None  # the answer, from the batch's result
 
@@ -73,6 +83,13 @@ class PlanJob:
         """The impassable zones."""
         return [z for z in self.live if z.impassable]
 
+    def blocked(self, paths: np.ndarray) -> np.ndarray:
+        """Which paths touch an impassable zone (exactly: ``blocked_by``)."""
+        return blocked_by(paths, self.dom.config.width, self.dom.config.height, self.hard)
+
+    def objective(self, paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.measure.objective(paths, self.grid, self.resolution)
+
 
 @dataclass
 class Extras:
@@ -80,27 +97,35 @@ class Extras:
     best_per_hideout: list[Candidate | None] | None
 
 
-def candidate(scored: tuple[PlanSamples, np.ndarray, np.ndarray, np.ndarray, PlanJob], k: int) -> Candidate:
-    """Sample ``k`` of a job as the API returns it; ``scored``: the samples, their costs, lengths, validity, job."""
-    smp, cost, length, ok, job = scored
-    expected = job.dom.expected(job.source, job.live, float(cost[k])) if ok[k] else None
-    return Candidate(waypoints=[(float(x), float(y)) for x, y in smp.paths[k]],
-                     hideout_index=int(smp.hideout_index[k]), cost=float(cost[k]) if ok[k] else None,
-                     length=float(length[k]), valid=bool(ok[k]), expected_detections=expected)
+def candidate(choice: Choice, job: PlanJob, k: int) -> Candidate:
+    """Candidate ``k`` of a job's choice as the API returns it."""
+    ok = bool(choice.ok[k])
+    expected = None
+    if ok and job.measure.name == "hazard":  # the objective less its time term is the expected detections
+        expected = job.dom.expected(job.source, job.live,
+                                    float(choice.objective[k] - job.measure.price * choice.length[k]))
+    return Candidate(waypoints=[(float(x), float(y)) for x, y in choice.paths[k]],
+                     hideout_index=int(choice.hideout_index[k]), cost=float(choice.objective[k]) if ok else None,
+                     length=float(choice.length[k]), valid=ok, planner=str(choice.planner[k]),
+                     expected_detections=expected[0] if expected else None,
+                     expected_detections_interval=expected[1] if expected else None)
 
 
-def route_samples(job: PlanJob, route: GridRoute) -> PlanSamples:
-    """The classical planner's routes, one per hideout, as samples (an unreachable hideout: a straight line marked
-    invalid, ranked last)."""
-    paths = route.paths.copy()
-    lost = ~route.reached
-    paths[lost] = np.linspace(job.start, job.hideouts[lost], paths.shape[1], axis=1) if lost.any() else paths[lost]
-    margin = job.dom.planner.geometry.clearance(paths)
-    valid = route.reached & (margin > 0)
-    return PlanSamples(paths, np.arange(len(paths)), valid, 0, margin, valid.copy())
+def why_classical(job: PlanJob, choice: Choice) -> str | None:
+    """Why the classical planner answered (None: the diffusion planner did)."""
+    if choice.answered_by != "classical":
+        return None
+    if "diffusion" not in job.planners:
+        return job.outside or f"asked for (planner: {job.asked})"
+    sampled = (choice.planner == "diffusion") & choice.ok
+    if not sampled.any():
+        return "no sampled path was valid"
+    best = float(choice.objective[sampled].min())
+    return (f"the classical route is cheaper on the costmap's {job.measure.name} ({choice.objective[choice.best]:.4g} "
+            f"against the best sampled path's {best:.4g})")
 
 
-def distinct(paths: np.ndarray, order: np.ndarray, ok: np.ndarray, k: int, separation: float) -> list[int]:
+def distinct(paths: np.ndarray, order: list[int], ok: np.ndarray, k: int, separation: float) -> list[int]:
     """Up to ``k`` valid paths in rank order, each at a mean waypoint distance of at least ``separation`` from every
     one already kept (the waypoints share their parameterisation: start first, hideout last)."""
     kept: list[int] = []
@@ -114,7 +139,7 @@ def distinct(paths: np.ndarray, order: np.ndarray, ok: np.ndarray, k: int, separ
     return kept
 
 
-def best_each(hideout_index: np.ndarray, order: np.ndarray, ok: np.ndarray, n: int) -> list[int | None]:
+def best_each(hideout_index: np.ndarray, order: list[int], ok: np.ndarray, n: int) -> list[int | None]:
     """The best valid path to each of the ``n`` hideouts (None where none is valid)."""
     best: list[int | None] = [None] * n
     for i in order:
@@ -125,7 +150,7 @@ def best_each(hideout_index: np.ndarray, order: np.ndarray, ok: np.ndarray, n: i
 
 @dataclass(kw_only=True)
 class PlanResult:
-    samples: PlanSamples
+    choice: Choice
     candidates: list[Candidate]  # ranked; just the best unless all were asked for
     plan_id: str | None  # None: no valid path, nothing stored
     sample_ms: float
@@ -134,7 +159,7 @@ class PlanResult:
     extras: Extras | None = None
     planner: str = "diffusion"
     reason: str | None = None
-    fallback_ms: float = 0.0
+    classical_ms: float = 0.0
     response: PlanResponse | None = None  # the answer (made in the batch, where it is stored with a key)
     receipt: Receipt | None = None  # a duplicate request's stored answer, where its key won first
 
@@ -165,16 +190,16 @@ class Planning:
         self.served = served
         self.costmaps = costmaps
         s = settings
-        self._routes: dict[int, tuple[np.ndarray, np.ndarray, ByteBoundedCache]] = {}  # see ``route_cache``
+        self._routes: dict[int, tuple[np.ndarray, RouteSurface]] = {}  # see ``route_surface``
         self.batcher: MicroBatcher[PlanJob, PlanResult] = MicroBatcher(
             "plan", self.plan_batch, s.plan_batch_size, s.plan_batch_wait_ms, s.batching, telemetry.batch,
             gather_ms=s.plan_batch_gather_ms, thread_setup=functools.partial(torch.set_num_threads, s.torch_threads))
 
-    def route_cache(self, job: PlanJob) -> tuple[np.ndarray, ByteBoundedCache]:
-        """The classical planner's blocked pixels on a job's grid (obstacles with their clearance, the impassable
-        zones) and its searches from each hideout seen so far, kept per effective grid (a new costmap version or
-        zone set is a new grid array), with the pooled grid: a request to a known hideout then walks down a stored
-        search."""
+    def route_surface(self, job: PlanJob) -> RouteSurface:
+        """What the classical planner searches on a job's grid (the measure's cost per cell; obstacles with their
+        clearance and the impassable zones blocked), with its searches from each hideout seen so far, kept per
+        effective grid (a new costmap version or zone set is a new grid array): a request to a known hideout then
+        walks down a stored search."""
         key = id(job.grid)
         hit = self._routes.get(key)
         if hit is None or hit[0] is not job.grid:
@@ -182,76 +207,62 @@ class Planning:
             for z in job.hard:
                 blocked |= zone_mask(z, *job.grid.shape, job.resolution,
                                      grow=ROUTE_ZONE_MARGIN * job.resolution)
-            hit = (job.grid, blocked, ByteBoundedCache[Any](ROUTE_CACHE_BYTES))
+            hit = (job.grid, job.measure.surface(job.grid, blocked, job.resolution,
+                                                 ByteBoundedCache[Any](ROUTE_CACHE_BYTES)))
             self._routes[key] = hit
             while len(self._routes) > 8:
                 self._routes.pop(next(iter(self._routes)))
-        return hit[1], hit[2]
+        return hit[1]
 
     def plan_batch(self, jobs: list[PlanJob]) -> list[PlanResult]:
-        """The whole plan for a micro-batch: one diffusion pass per domain, the classical route of every job, one
-        scoring pass per costmap, one transaction for every plan that found a valid path. Results in the jobs'
-        order; each is what the job would get alone (seeded noise per request, row-wise scoring)."""
+        """The whole plan for a micro-batch: one diffusion pass per domain, the classical route of every job that
+        asks for it, every job's candidates ranked by its costmap's one objective (``models.planners.choose``), one
+        transaction for every plan that found a valid path. Results in the jobs' order; each is what the job would
+        get alone (seeded noise per request, row-wise scoring)."""
         t0 = time.perf_counter()
-        samples: list[PlanSamples] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
-        for key, idx in groups(id(j.dom) if j.outside is None else None for j in jobs).items():
-            if key is None:
-                continue  # outside the training distribution: the classical planner answers
-            results = jobs[idx[0]].dom.planner.sample_many(
-                [(jobs[k].start, jobs[k].hideouts, jobs[k].num_samples, jobs[k].seed) for k in idx])
-            for k, smp in zip(idx, results, strict=True):
-                samples[k] = smp
+        proposals: list[list[Proposal]] = [[] for _ in jobs]
+        for key, idx in groups(id(j.dom) if "diffusion" in j.planners else None for j in jobs).items():
+            if key is not None:
+                sampled = DiffusionProposer(jobs[idx[0]].dom.planner).propose([jobs[k].query for k in idx])
+                for k, proposal in zip(idx, sampled, strict=True):
+                    proposals[k].append(proposal)
         t1 = time.perf_counter()
         # One after the other: run beside the diffusion pass in a thread, the routes hid their 1-1.5 ms but slowed the
-        # sampler as much on the two shared cores (1 client, 3 rounds back to back: p50 6.45 against 6.26 ms)
-        routes, fallback_ms = self.classical_routes(jobs)
+        # sampler as much on the two shared cores
+        classical_ms = []
         for k, job in enumerate(jobs):
-            if job.outside is not None:
-                samples[k] = routes[k][1]  # type: ignore[index]  # every job outside has a route
+            tr = time.perf_counter()
+            if "classical" in job.planners:
+                geometry = job.dom.planner.geometry
+                proposals[k] += ClassicalProposer(geometry, job.dom.planner.num_waypoints,
+                                                  self.route_surface(job)).propose([job.query])
+            classical_ms.append((time.perf_counter() - tr) * 1e3)
         t2 = time.perf_counter()
-        scores = self.score(jobs, samples)
-        ranked, records = [], []
-        for k, (job, classical) in enumerate(zip(jobs, routes, strict=True)):
-            smp, (cost, length) = samples[k], scores[k]
-            ok = smp.valid & ~blocked_by(smp.paths, job.dom.config.width, job.dom.config.height, job.hard)
-            order = rank(cost, length, ok)  # lowest cost wins (method.md §6), equal costs go to the shorter path
-            reason = job.outside
-            if reason is None and classical is not None:
-                route, fallback = classical
-                usable = fallback.valid & ~blocked_by(fallback.paths, job.dom.config.width, job.dom.config.height,
-                                                      job.hard)
-                best = order[0]
-                reason = ("no sampled path was valid" if usable.any() else None) if not ok[best] else shortfall(
-                    smp.paths[best], int(smp.hideout_index[best]), route, usable, job.grid, job.resolution)
-                if reason is not None:
-                    smp = samples[k] = fallback
-                    (cost, length), = self.score([job], [fallback])
-                    ok = usable
-            if classical is not None and smp is classical[1]:
-                # the classical routes rank by their own objective: by the costmap alone, a long route through
-                # riskless pixels to a far hideout would beat a short one to a near hideout
-                order = rank(classical[0].objective, length, ok)
-            planner = "diffusion" if reason is None else "fallback"
-            scored = (smp, cost, length, ok, job)
-            cands = [candidate(scored, i) for i in (order if job.all_candidates else order[:1])]
+        results, records = [], []
+        for k, job in enumerate(jobs):
+            choice = choose(proposals[k], job.objective, job.blocked)
+            order, ok = choice.order, choice.ok
+            cands = [candidate(choice, job, i) for i in (order if job.all_candidates else order[:1])]
             extra = Extras(
-                [candidate(scored, i) for i in distinct(smp.paths, order, ok, job.alternatives, job.separation)]
-                if job.alternatives else None,
-                [None if i is None else candidate(scored, i)
-                 for i in best_each(smp.hideout_index, order, ok, len(job.hideouts))] if job.per_hideout else None)
+                [candidate(choice, job, i) for i in distinct(choice.paths, order, ok, job.alternatives,
+                                                             job.separation)] if job.alternatives else None,
+                [None if i is None else candidate(choice, job, i)
+                 for i in best_each(choice.hideout_index, order, ok, len(job.query.hideouts))]
+                if job.per_hideout else None)
             plan_id = uuid.uuid4().hex if ok.any() else None
-            ranked.append((cands, plan_id, extra, planner, reason))
+            planner, reason = choice.answered_by, why_classical(job, choice)
             if plan_id is not None:
-                drawn = np.round(smp.paths[order[:DRAWN_PATHS]], 2).tolist()
+                drawn = np.round(choice.paths[order[:DRAWN_PATHS]], 2).tolist()
                 records.append(PlanRecord(plan_id=plan_id, domain=job.domain, request=job.request,
                                           costmap_id=job.costmap_id, costmap_version=job.costmap_version,
-                                          best=cands[0], planner=planner, reason=reason, seed=job.seed,
+                                          best=cands[0], planner=planner, reason=reason, seed=job.query.seed,
                                           candidate_paths=drawn))
+            results.append(PlanResult(choice=choice, candidates=cands, plan_id=plan_id, sample_ms=(t1 - t0) * 1e3,
+                                      score_ms=0.0, batch_size=len(jobs), extras=extra, planner=planner,
+                                      reason=reason, classical_ms=classical_ms[k]))
         score_ms = (time.perf_counter() - t2) * 1e3
-        results = [PlanResult(samples=smp, candidates=cands, plan_id=pid, sample_ms=(t1 - t0) * 1e3,
-                              score_ms=score_ms, batch_size=len(jobs), extras=extra, planner=planner, reason=reason,
-                              fallback_ms=ms)
-                   for smp, (cands, pid, extra, planner, reason), ms in zip(samples, ranked, fallback_ms, strict=True)]
+        for res in results:
+            res.score_ms = score_ms
         stored = [(job, res) for job, res in zip(jobs, results, strict=True) if res.plan_id is not None]
         receipts = []
         for job, res in stored:  # the answers, made before the commit: a key's answer is committed with its plan
@@ -263,35 +274,6 @@ class Planning:
             if not ok and job.once is not None:  # a duplicate of this key committed first: its answer is this one's
                 res.receipt = job.once.winner(self.store)
         return results
-
-    def classical_routes(self, jobs: list[PlanJob]) -> tuple[list[tuple[GridRoute, PlanSamples] | None], list[float]]:
-        """The classical planner's routes of every job (None where asked for the diffusion planner alone), and the
-        milliseconds each took."""
-        routes: list[tuple[GridRoute, PlanSamples] | None] = []
-        fallback_ms = []
-        for job in jobs:
-            tr = time.perf_counter()
-            if job.mode == "diffusion":
-                routes.append(None)  # asked for the diffusion planner alone: no classical route, no check
-            else:
-                blocked, fields = self.route_cache(job)
-                route = plan_on_grid(job.grid, blocked, job.resolution, job.start, job.hideouts,
-                                     job.dom.planner.num_waypoints, cache=fields)
-                routes.append((route, route_samples(job, route)))
-            fallback_ms.append((time.perf_counter() - tr) * 1e3)
-        return routes, fallback_ms
-
-    @staticmethod
-    def score(jobs: list[PlanJob], samples: list[PlanSamples]) -> list[tuple[np.ndarray, np.ndarray]]:
-        """(cost, length) of every job's paths: one ``path_costs`` pass per costmap grid."""
-        scores: list[tuple[np.ndarray, np.ndarray]] = [(np.empty(0), np.empty(0))] * len(jobs)
-        for idx in groups(id(j.grid) for j in jobs).values():
-            cost, length = path_costs(np.concatenate([samples[k].paths for k in idx]), jobs[idx[0]].grid,
-                                      jobs[idx[0]].resolution)
-            sizes = [len(samples[k].paths) for k in idx]
-            for k, c, n in zip(idx, split_rows(cost, sizes), split_rows(length, sizes), strict=True):
-                scores[k] = c, n
-        return scores
 
     async def plan(self, req: PlanRequest, once: Once | None = None) -> PlanResponse | Receipt:
         """The plan's answer; with ``once`` (an Idempotency-Key), the stored answer of a duplicate that won."""
@@ -327,33 +309,40 @@ class Planning:
                 raise invalid("no_route", "the impassable zones " + ", ".join(repr(z.id) for z in hard) +
                               " cut every route from the start to the hideouts", "hideouts")
         seed = req.seed if req.seed is not None else secrets.randbits(SEED_BITS)
-        replanned = self.rest_of(old, req, dom, start, grid, cm.resolution, hard) if old else None
+        measure = dom.measure(cm.source)
+        replanned = self.rest_of(old, req, dom, start, grid, cm.resolution, hard, measure) if old else None
+        outside = self.outside(dom, start, hideouts)
+        try:
+            planners = planner_names(req.planner, inside=outside is None)
+        except PlannerError as exc:
+            raise invalid(exc.code, str(exc), exc.field) from None
 
         def respond(res: PlanResult) -> PlanResponse:
             return PlanResponse(plan_id=res.plan_id, domain=req.domain, planner=res.planner, reason=res.reason,
-                                seed=seed, best=res.candidates[0],
+                                measure=measure.describe(), seed=seed, best=res.candidates[0],
                                 candidates=res.candidates if req.return_candidates else None,
                                 alternatives=res.extras.alternatives if res.extras else None,
                                 best_per_hideout=res.extras.best_per_hideout if res.extras else None,
                                 costmap_id=cm.id, costmap_version=cm.version, replanned_from=replanned,
                                 timings=Timings(sample_ms=res.sample_ms, score_ms=res.score_ms,
                                                 total_ms=(time.perf_counter() - t0) * 1e3,
-                                                batch_size=res.batch_size, fallback_ms=res.fallback_ms))
+                                                batch_size=res.batch_size, classical_ms=res.classical_ms,
+                                                fallback_ms=res.classical_ms))
 
         res = await self.batcher.submit(PlanJob(
-            start=start, hideouts=hideouts, num_samples=n, seed=seed, domain=req.domain, dom=dom, grid=grid,
-            resolution=cm.resolution, live=live,
+            query=PlanQuery(start=start, hideouts=hideouts, num_samples=n, seed=seed), domain=req.domain, dom=dom,
+            grid=grid, resolution=cm.resolution, measure=measure, live=live,
             request={**req.model_dump(mode="json"), "hideouts": hideouts.tolist()}, costmap_id=cm.id,
             costmap_version=cm.version, all_candidates=req.return_candidates, alternatives=req.alternatives or 0,
             per_hideout=req.best_per_hideout, separation=SEPARATION * max(dom.config.width, dom.config.height),
-            source=cm.source, outside=self.outside(dom, start, hideouts, req.planner), mode=req.planner, once=once,
+            source=cm.source, outside=outside, planners=planners, asked=req.planner, once=once,
             respond=respond))
         if res.receipt is not None:
             return res.receipt
         if res.plan_id is None:
             reachable = [k for k in range(len(hideouts)) if k not in cut]
-            tried = (f"the classical planner found no valid route ({res.reason})" if res.samples.rounds == 0 else
-                     f"none of {n} sampled paths is valid (after {res.samples.rounds} sampling rounds"
+            tried = (f"the classical planner found no valid route ({res.reason})" if "diffusion" not in planners else
+                     f"none of {n} sampled paths is valid (after {res.choice.rounds} sampling rounds"
                      + (", impassable zones included)" if hard else ")") + ", nor is a classical route")
             raise invalid("no_valid_path", tried + (f"; hideouts {cut} cannot be reached around the impassable "
                                                     f"zones, hideouts {reachable} can" if cut else ""), None)
@@ -381,7 +370,7 @@ class Planning:
 
     @staticmethod
     def rest_of(old: PlanRecord, req: PlanRequest, dom: ServedDomain, start: np.ndarray, grid: np.ndarray,
-                resolution: float, hard: list[Zone]) -> Replanned:
+                resolution: float, hard: list[Zone], measure: Measure) -> Replanned:
         """The old path from the current position on, scored on the latest costmap: what replanning is weighed
         against."""
         wps = np.asarray(old.best.waypoints, dtype=np.float64)
@@ -389,7 +378,7 @@ class Planning:
         if k is None:  # the waypoint after the nearest one, unless the nearest is the hideout itself
             k = min(int(np.argmin(np.hypot(*(wps - start).T))) + 1, len(wps) - 1)
         rest = np.concatenate([start[None], wps[k:]])[None]
-        cost, length = path_costs(rest, grid, resolution)
+        cost, length = measure.objective(rest, grid, resolution)
         ok = bool(dom.planner.geometry.clearance(rest)[0] > 0 and
                   not blocked_by(rest, dom.config.width, dom.config.height, hard)[0])
         return Replanned(plan_id=old.plan_id, costmap_version=old.costmap_version,
@@ -398,15 +387,11 @@ class Planning:
                          remaining_valid=ok)
 
     @staticmethod
-    def outside(dom: ServedDomain, start: np.ndarray, hideouts: np.ndarray, mode: str) -> str | None:
-        """Why the classical planner answers before any sampling: asked for, or a request outside the training
-        distribution (with ``auto``); None: the diffusion planner samples."""
-        if mode == "fallback":
-            return "asked for (planner: fallback)"
-        if mode == "auto" and dom.support is not None:
-            found = dom.support.outside(start, hideouts)
-            return None if found is None else f"outside the diffusion planner's training distribution: {found}"
-        return None
+    def outside(dom: ServedDomain, start: np.ndarray, hideouts: np.ndarray) -> str | None:
+        """Why a request lies outside the diffusion planner's training distribution (None: inside, or no support
+        recorded); ``auto`` then asks the classical planner alone."""
+        found = dom.support.outside(start, hideouts) if dom.support is not None else None
+        return None if found is None else f"outside the diffusion planner's training distribution: {found}"
 
     def get(self, plan_id: str, field: str = "plan_id") -> PlanRecord:
         check_hex_id(plan_id, field)
@@ -418,7 +403,8 @@ class Planning:
     @staticmethod
     def describe(plan: PlanRecord) -> Plan:
         return Plan(plan_id=plan.plan_id, domain=plan.domain, created_at=plan.created_at or None,
-                    planner=plan.planner, reason=plan.reason, seed=plan.seed, request=plan.request,
+                    planner=ALIASES.get(plan.planner, plan.planner), reason=plan.reason, seed=plan.seed,
+                    request=plan.request,
                     costmap_id=plan.costmap_id, costmap_version=plan.costmap_version, best=plan.best,
                     candidate_paths=plan.candidate_paths)
 

@@ -159,3 +159,26 @@ class Receipt:
     headers: tuple[tuple[str, str], ...] = ()
     # read back from the store: an earlier request's answer, sent again (marked Idempotency-Replayed)
     replayed: bool = field(default=False, compare=False)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReportRecord:
+    """A played episode reported against a hazard costmap, as the counts it adds: per pixel it crossed, the steps
+    spent there and how many were detected (``models.hazard``'s units). Deleting it subtracts exactly these."""
+
+    report_id: str
+    source: str  # "trail", or "episode:<id>" (the stored trail of a served episode)
+    steps: int
+    detections: int
+    pixels: list[tuple[int, int, int]]  # (flat pixel index, steps, detected steps), by pixel
+    created_at: str  # ISO 8601
+
+    def body(self) -> dict[str, Any]:
+        return {"report_id": self.report_id, "source": self.source, "steps": self.steps,
+                "detections": self.detections, "pixels": self.pixels, "created_at": self.created_at}
+
+    @classmethod
+    def from_body(cls, body: dict[str, Any]) -> ReportRecord:
+        return cls(report_id=body["report_id"], source=body["source"], steps=int(body["steps"]),
+                   detections=int(body["detections"]), pixels=[(int(a), int(b), int(c)) for a, b, c in body["pixels"]],
+                   created_at=body["created_at"])

@@ -1,9 +1,11 @@
 """What each served domain loads, and what ``GET /v1/models`` says of it.
 
 Per domain: the diffusion planner, the low-level policy of each view (``served_policy``), and the default
-costmap (the shipped learned one, or the obstacle-only stand-in). A shipped file that does not load does not keep
-the service down: it is reported in ``problems`` (``/readyz`` says degraded) and a labelled stand-in is served.
-The checks every resource module makes of a domain's points also live here, beside the geometry they read.
+costmap: the shipped hazard (``models.hazard``) with its calibration, else the paper's learned costmap, else the
+obstacle-only stand-in; beside a hazard default, the paper's costmap is served too (``<domain>-paper``). A shipped
+file that does not load does not keep the service down: it is reported in ``problems`` (``/readyz`` says
+degraded) and a labelled stand-in is served. The checks every resource module makes of a domain's points also
+live here, beside the geometry they read.
 """
 
 from __future__ import annotations
@@ -22,9 +24,11 @@ import numpy as np
 import models
 from models.checkpoint import CheckpointError, checkpoint_dir
 from models.costmap import RESOLUTION, costmap_path, load_costmap, obstacle_grid
-from models.costmap_calibration import calibration_path
 from models.costmap_planner import blocked_pixels, plan_on_grid
 from models.diffusion.planner import DiffusionPlanner
+from models.hazard import TIME_PRICE, Hazard, hazard_path, load_hazard
+from models.hazard_calibration import calibration_path
+from models.planners import Measure
 from models.training_support import TrainingSupport, load_support
 from sim.domains import BUNDLE_WORLD, DomainConfig, WorldFileError, get_domain, load_world
 from sim.policies.common import ObservationReader
@@ -73,10 +77,15 @@ class DefaultGrid:
     problem: str | None = None  # why a shipped learned costmap is not served (a damaged file)
 
 
-def default_grid(cfg: DomainConfig, world: World) -> DefaultGrid:
-    """The domain's default costmap: the shipped learned costmap (models.costmap) if there is one, else the
-    obstacle-only map (0 everywhere, 1 on the obstacle pixels). A shipped file that does not load is not a quiet
-    downgrade: it is logged and reported (``problem``), and the stand-in is labelled as one."""
+# A costmap's ``source`` says how its grid is read (``models.planners.Measure``): one that starts with this is a
+# hazard (detected steps per step), any other a risk grid (the paper's Algorithm 3, or an upload in [0, 1]).
+HAZARD_SOURCE = "hazard: "
+
+
+def paper_grid(cfg: DomainConfig, world: World) -> DefaultGrid:
+    """The paper's costmap (``models.costmap``, Algorithm 3) if one is shipped, else the obstacle-only map (0
+    everywhere, 1 on the obstacle pixels). A shipped file that does not load is not a quiet downgrade: it is
+    logged and reported (``problem``), and the stand-in is labelled as one."""
     path = costmap_path(cfg.name)
     try:
         grid, resolution, manifest = load_costmap(cfg.name)
@@ -92,25 +101,57 @@ def default_grid(cfg: DomainConfig, world: World) -> DefaultGrid:
                        f"learned from rollouts ({manifest['weights']}, sha256 {manifest['sha256'][:12]})", manifest)
 
 
-# [O] Below this R² on the check seeds a calibration is not served: the harbour's costmap (R² -0.03) says nothing of
-# the detections its paths will see, Prisoner's (0.25) and Narco's (0.14) something.
-MIN_CALIBRATION_R2 = 0.1
+def hazard_grid(cfg: DomainConfig) -> tuple[DefaultGrid | None, Hazard | None]:
+    """The shipped hazard costmap (``models.hazard``) as a default grid, and the hazard itself; (None, None) when
+    none is shipped, and a reported problem when the file is damaged."""
+    path = hazard_path(cfg.name)
+    try:
+        hazard, manifest = load_hazard(cfg.name)
+    except CheckpointError as exc:
+        if not (path.exists() or path.with_suffix(".json").exists()):
+            return None, None
+        problem = f"hazard costmap {path.name} not served: {exc}"
+        logging.getLogger("service").error("%s; the paper's costmap is the default", problem)
+        return DefaultGrid(np.zeros((1, 1)), RESOLUTION, "", None, problem), None
+    return DefaultGrid(hazard.rate, hazard.resolution, f"{HAZARD_SOURCE}detected steps per step, from "
+                       f"{manifest['metrics']['episodes']} rollouts ({manifest['weights']}, sha256 "
+                       f"{manifest['sha256'][:12]})", manifest), hazard
 
 
-def load_calibration(cfg: DomainConfig, default: DefaultGrid) -> tuple[float, float] | None:
-    """The learned costmap's calibration (``models.costmap_calibration``), if one was fitted on this costmap."""
+# [O] Served only where the calibration holds on its held-out paths: R² at least 0.6 and the slope of observed on
+# predicted within [0.8, 1.25] (the goal of the risk issue), on the hazard build it was measured on.
+MIN_CALIBRATION_R2 = 0.6
+CALIBRATION_SLOPE = (0.8, 1.25)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """How far to trust the hazard's expected detections: its held-out R² and slope, and the band of observed /
+    predicted (5 % to 95 %) quoted around every served figure."""
+
+    r2: float
+    slope: float
+    low: float
+    high: float
+    holds: bool
+
+
+def load_calibration(cfg: DomainConfig, hazard: DefaultGrid | None) -> Calibration | None:
+    """The hazard's calibration (``models.hazard_calibration``), if one was measured on this build of it."""
     path = calibration_path(cfg.name)
-    if default.manifest is None or not path.exists():
+    if hazard is None or hazard.manifest is None or not path.exists():
         return None
     try:
         cal = json.loads(path.read_text())
-        if cal.get("costmap_sha256") != default.manifest["sha256"]:
-            return None  # fitted on another build of the costmap
-        if float(cal["check"]["r2"]) < MIN_CALIBRATION_R2:
-            return None  # the cost does not predict detections on the check seeds: no number is better than a guess
-        return float(cal["intercept"]), float(cal["slope"])
+        if cal.get("hazard_sha256") != hazard.manifest["sha256"]:
+            return None  # measured on another build of the hazard
+        fit = cal["hazard"]["all"]
+        r2, slope = float(fit["r2"]), float(fit["slope"])
+        holds = r2 >= MIN_CALIBRATION_R2 and CALIBRATION_SLOPE[0] <= slope <= CALIBRATION_SLOPE[1]
+        band = cal["hazard"]["interval"]
+        return Calibration(r2, slope, float(band["low"]), float(band["high"]), holds)
     except (ValueError, KeyError, TypeError):
-        logging.getLogger("service").error("costmap calibration %s unreadable; not served", path)
+        logging.getLogger("service").error("hazard calibration %s unreadable; not served", path)
         return None
 
 
@@ -121,23 +162,35 @@ class ServedDomain:
     planner: DiffusionPlanner
     reader: ObservationReader  # decodes the observations its episodes send
     default_costmap: DefaultGrid  # what ``costmaps.Costmaps.install_default`` puts in the store at start
+    paper_costmap: DefaultGrid | None = None  # beside a hazard default: the paper's costmap, ``<domain>-paper``
+    hazard_costmap: DefaultGrid | None = None  # the hazard as loaded (a damaged one: its problem, no manifest)
     policies: dict[str, ServedPolicy] = field(default_factory=dict)
     planner_manifest: dict = field(default_factory=dict)  # read when the planner was loaded, as it was then
     # obstacle pixels by (grid shape, resolution), least recently used out: uploads choose the resolution, and a
     # plain dict grew by a grid's pixels with each new one (a probe: +1 MB per upload at a new resolution)
     _obstacles: ByteBoundedCache[np.ndarray] = field(
         default_factory=lambda: ByteBoundedCache[np.ndarray](PIXEL_CACHE_BYTES), repr=False)
-    calibration: tuple[float, float] | None = None  # (intercept, slope) of the learned default costmap's calibration
+    calibration: Calibration | None = None  # of the hazard default's expected detections
+    hazard: Hazard | None = None  # the shipped hazard (its pace reads every hazard grid of the domain)
     support: TrainingSupport | None = None  # the planner's training distribution; None: not recorded, all inside
     _blocked: ByteBoundedCache[np.ndarray] = field(  # the classical planner's blocked pixels, likewise
         default_factory=lambda: ByteBoundedCache[np.ndarray](PIXEL_CACHE_BYTES), repr=False)
 
-    def expected(self, source: str, zones: list, cost: float) -> float | None:
-        """Expected detected steps for a path of ``cost`` on a costmap of ``source`` with live ``zones``: only on the
-        learned default costmap the calibration was fitted on, without zones (their costs were never calibrated)."""
-        if self.calibration is None or zones or source != self.default_costmap.source:
+    def measure(self, source: str) -> Measure:
+        """How a costmap of ``source`` is read: a hazard at the shipped hazard's pace (or the evader's top speed
+        where none is shipped), else a risk grid."""
+        if source.startswith(HAZARD_SOURCE):
+            pace = self.hazard.steps_per_cell if self.hazard is not None else 1.0 / self.config.evader_speed
+            return Measure.hazard(pace, TIME_PRICE)
+        return Measure.risk()
+
+    def expected(self, source: str, zones: list, detections: float) -> tuple[float, tuple[float, float]] | None:
+        """A path's expected detections on a costmap of ``source`` with live ``zones``, and the interval quoted with
+        it: only on the shipped hazard whose calibration holds, without zones (their rates are the user's word)."""
+        cal = self.calibration
+        if cal is None or not cal.holds or zones or source != self.default_costmap.source:
             return None
-        return max(0.0, self.calibration[0] + self.calibration[1] * cost)
+        return detections, (detections * cal.low, detections * cal.high)
 
     def obstacle_pixels(self, shape: tuple[int, int], resolution: float) -> np.ndarray:
         """The obstacle pixels of a costmap grid of this shape and resolution (bool, row 0 at the north edge)."""
@@ -205,13 +258,18 @@ class ServedModels:
             policies[view], problem = load_policy(cfg, view)
             if problem is not None:
                 self.problems.append(problem)
-        default = default_grid(cfg, world)
-        if default.problem is not None:
-            self.problems.append(default.problem)
+        paper = paper_grid(cfg, world)
+        hazard_default, hazard = hazard_grid(cfg)
+        for grid in (paper, hazard_default):
+            if grid is not None and grid.problem is not None:
+                self.problems.append(grid.problem)
+        default, beside = (hazard_default, paper) if hazard is not None and hazard_default is not None else (
+            paper, None)
         owner = cfg.model_domain
         manifest = json.loads((checkpoint_dir(owner) / f"{owner}_diffusion.json").read_text())
-        dom = ServedDomain(cfg, world, planner, ObservationReader.for_domain(cfg), default, policies, manifest,
-                           calibration=load_calibration(cfg, default), support=load_support(cfg.name))
+        dom = ServedDomain(cfg, world, planner, ObservationReader.for_domain(cfg), default, beside, hazard_default,
+                           policies, manifest, calibration=load_calibration(cfg, hazard_default), hazard=hazard,
+                           support=load_support(cfg.name))
         dom.planner.sample(np.array([cfg.width / 2, 5.0]), np.array([[cfg.width / 2, 50.0]]), 2, seed=0)  # warm
         plan_on_grid(np.zeros((3, 3)), np.zeros((3, 3), bool), 1.0, np.array([0.5, 0.5]), np.array([[2.5, 2.5]]),
                      planner.num_waypoints)  # the classical planner's kernels compiled (or read from numba's cache)
@@ -295,13 +353,22 @@ class ServedModels:
                                  summary={"policy": policy.name, "metrics": pm.get("metrics"),
                                           "command": pm.get("command"),
                                           "training_seconds": pm.get("training_seconds")}))
-        cm = dom.default_costmap.manifest
-        if cm is not None:
-            out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version=cm["sha256"][:12],
+        cal = dom.calibration
+        paper = dom.paper_costmap or (dom.default_costmap if dom.hazard is None else None)
+        for kind, grid in (("hazard", dom.hazard_costmap), ("costmap", paper)):
+            if grid is None:
+                continue
+            cm = grid.manifest
+            if cm is None:  # nothing learned (the obstacle-only grid, or a damaged file), and labelled so
+                what = grid.problem or "obstacle-only stand-in (no learned costmap is served)"
+                out.append(ModelInfo(name=f"{name}_{kind}", domain=name, kind=kind, version="stand-in", sha256="",
+                                     parameters=0, trained=False, summary={kind: what}))
+                continue
+            summary = {"metrics": cm.get("metrics"), "command": cm.get("command"), "source": grid.source}
+            if kind == "hazard":
+                summary["calibration"] = None if cal is None else {
+                    "r2": cal.r2, "slope": cal.slope, "interval": [cal.low, cal.high], "served": cal.holds}
+            out.append(ModelInfo(name=f"{name}_{kind}", domain=name, kind=kind, version=cm["sha256"][:12],
                                  sha256=cm["sha256"], parameters=int(cm["parameters"]), trained=True,
-                                 summary={"metrics": cm.get("metrics"), "command": cm.get("command")}))
-        else:  # the obstacle-only grid: nothing learned, and labelled so
-            out.append(ModelInfo(name=f"{name}_costmap", domain=name, kind="costmap", version="stand-in",
-                                 sha256="", parameters=0, trained=False,
-                                 summary={"costmap": "obstacle-only stand-in (no learned costmap is served)"}))
+                                 summary=summary))
         return out

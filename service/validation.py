@@ -56,6 +56,11 @@ async def zone_id_path(zone_id: str = Path(..., description="1 to 64 of A-Z a-z 
     return check_path_id(zone_id, "zone_id", "zone")
 
 
+async def report_id_path(report_id: str = Path(..., description="1 to 64 of A-Z a-z 0-9 . - _, not dots alone",
+                                               )) -> str:
+    return check_path_id(report_id, "report_id", "report")
+
+
 def header_values(headers: Iterable[tuple[bytes, bytes]], name: bytes) -> list[str]:
     """Every value of one header (ASGI names are lower case), decoded as Starlette decodes them."""
     return [v.decode("latin-1") for k, v in headers if k == name]

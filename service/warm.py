@@ -58,7 +58,7 @@ def warm_service(data_dir: Path) -> list[str]:
             client.post(f"/v1/costmaps/{costmap}/zones", json={"shape": "circle", "center": centre, "radius": 5.0,
                                                                "cost": 1.0})
             plan = None
-            for planner, costmap_id in (("diffusion", None), ("fallback", costmap), ("auto", costmap)):
+            for planner, costmap_id in (("diffusion", None), ("classical", costmap), ("auto", costmap)):
                 body = {"domain": name, "start": start, "hideouts": hideouts, "seed": 0, "planner": planner,
                         **({"costmap_id": costmap_id} if costmap_id else {})}
                 answer = client.post("/v1/plan", json=body)

@@ -57,9 +57,9 @@ def test_sync_client_round_trip(server: str) -> None:
         plan = c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, seed=3, return_candidates=True,
                       planner="diffusion")
         assert isinstance(plan, PlanResponse) and len(plan.candidates or []) == 30 and plan.planner == "diffusion"
-        classical = c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, planner="fallback",
+        classical = c.plan("prisoner_escape", start=(2300, 2200), hideouts=HIDEOUTS, planner="classical",
                            return_candidates=True)
-        assert classical.planner == "fallback" and len(classical.candidates or []) == len(HIDEOUTS)
+        assert classical.planner == "classical" and len(classical.candidates or []) == len(HIDEOUTS)
         here = plan.best.waypoints[3]
         again = c.replan("prisoner_escape", plan.plan_id, here, waypoint_index=4, seed=0)
         assert again.replanned_from is not None and again.replanned_from.plan_id == plan.plan_id
@@ -141,7 +141,7 @@ def test_benchmark_through_the_server_matches_in_process(server: str, monkeypatc
     seeds = [1_000_001, 1_000_002]
     with PlannerClient(server, api_key="test-key-0123456789") as c:
         before = {e.episode_id for e in c.all_episodes()}
-    for method in ("diffusion_rl", "diffusion_rl_map"):
+    for method in ("diffusion_rl", "diffusion_rl_map", "diffusion_rl_hazard", "auto_rl_hazard"):
         served = run_episodes("prisoner_escape", "global", f"served_{method}", seeds,
                               plugins=["clients.served_methods"])
         local = run_episodes("prisoner_escape", "global", method, seeds, plugins=["models.learned_methods"])

@@ -240,5 +240,5 @@ def test_a_page_on_an_origin_in_drp_cors_origins_plans_and_reads_the_answer(tmp_
     assert "idempotency-key" in preflight.headers["access-control-allow-headers"]
     assert "access-control-allow-origin" not in stranger.headers
     status, planner, created, location, episode_id = title.split(" ")
-    assert (status, created) == ("200", "201") and planner in ("diffusion", "fallback"), title
+    assert (status, created) == ("200", "201") and planner in ("diffusion", "classical"), title
     assert location == f"/v1/episodes/{episode_id}"

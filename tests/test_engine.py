@@ -270,3 +270,44 @@ def test_the_kernel_is_chosen_by_measured_time_and_chosen_again_as_the_load_chan
     used = run(choice, MAX_PERIOD + trials, parallel_s=1e-4, serial_s=1e-3)  # the load is gone
     assert choice.parallel and choice.period == PERIOD
     assert sum(used[-PERIOD:]) >= PERIOD - (TRIALS + 1)  # parallel again, but for the serial trials
+
+
+def test_a_placed_episode_starts_where_asked_with_its_pursuers_from_its_stream() -> None:
+    """``reset(starts=, hideouts=)``: the evader stands at the given start, the hideouts are the given ones (the
+    last repeated into the spare slots), the pursuers spawn from the seed's stream as they would unplaced, and the
+    same seed and placement replay the same episode while another seed gives other pursuers."""
+    e = BatchedEngine(PRISONER_ESCAPE, 3)
+    e.reset(seeds=[5, 6, 7])
+    drawn_pursuers = e.state.pursuer_pos.copy()
+    start = np.array([1200.0, 600.0])
+    targets = np.array([[300.0, 2000.0], [2100.0, 2200.0]])
+    e.reset(seeds=[5, 6, 7], starts=np.repeat(start[None], 3, 0), hideouts=np.repeat(targets[None], 3, 0))
+    np.testing.assert_array_equal(e.state.evader_pos, np.repeat(start[None], 3, 0))
+    slots = e.state.hideouts.shape[1]
+    want = np.concatenate([targets, np.repeat(targets[-1:], slots - 2, 0)])
+    np.testing.assert_array_equal(e.state.hideouts[1], want)
+    np.testing.assert_array_equal(e.state.pursuer_pos, drawn_pursuers)  # the pursuers' draws are the seed's
+    assert not np.array_equal(e.state.pursuer_pos[0], e.state.pursuer_pos[1])
+    first = [e.obs.copy()]
+    for _ in range(30):
+        e.step_live(np.tile([10.0, 1.0], (3, 1)))
+        first.append(e.obs.copy())
+    e.reset(seeds=[5, 6, 7], starts=np.repeat(start[None], 3, 0), hideouts=np.repeat(targets[None], 3, 0))
+    again = [e.obs.copy()]
+    for _ in range(30):
+        e.step_live(np.tile([10.0, 1.0], (3, 1)))
+        again.append(e.obs.copy())
+    np.testing.assert_array_equal(np.stack(first), np.stack(again))
+
+
+@pytest.mark.parametrize(("starts", "hideouts", "message"), [
+    (np.zeros((1, 2)), None, "give both or neither"),
+    (np.full((1, 2), np.nan), np.ones((1, 1, 2)), "finite"),
+    (np.array([[-1.0, 5.0]]), np.ones((1, 1, 2)), "on the map"),
+    (np.ones((1, 2)), np.ones((1, 9, 2)), "1 to"),
+    (np.ones((2, 2)), np.ones((2, 1, 2)), "2 starts for 1"),
+])
+def test_a_bad_placement_is_refused(starts, hideouts, message) -> None:
+    e = BatchedEngine(PRISONER_ESCAPE, 1)
+    with pytest.raises(ValueError, match=message):
+        e.reset(seeds=[1], starts=starts, hideouts=hideouts)

@@ -47,7 +47,7 @@ def test_the_readme_quick_start_runs_as_written(tmp_path: Path) -> None:
 
         # 1. a plan: its id, who answered, a path of num_waypoints points, and a picture of it
         assert HEX32.match(plan["plan_id"]), plan
-        assert plan["planner"] in {"diffusion", "fallback"}
+        assert plan["planner"] in {"diffusion", "classical"}
         assert plan["planner"] == "diffusion" or plan["reason"], plan
         assert plan["waypoints"] == 10 and plan["hideout"] in {0, 1, 2}
         assert (tmp_path / "plan.png").read_bytes().startswith(PNG)

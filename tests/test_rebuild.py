@@ -20,6 +20,7 @@ from sim.machine import cpu_signature
 
 ROOT = Path(__file__).resolve().parent.parent
 COSTMAPS = ("prisoner_escape", "prisoner_escape_new_cameras", "narco_interdiction", "narco_interdiction_new_sensors")
+HAZARDS = ("prisoner_escape", "prisoner_escape_new_cameras", "narco_interdiction")  # the shipped ones
 
 
 def run(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess[str]:
@@ -44,9 +45,9 @@ def test_the_same_tensors_give_the_same_bytes_in_any_order(tmp_path: Path) -> No
     assert header_size % 8 == 0 and json.loads(first[8:8 + header_size])["__metadata__"] == metadata
 
 
-@pytest.mark.parametrize("domain", COSTMAPS)
-def test_a_shipped_costmap_names_the_checkpoints_and_world_it_was_built_from(domain: str) -> None:
-    manifest = json.loads((CHECKPOINT_DIR / f"{domain}_costmap.json").read_text())
+@pytest.mark.parametrize(("domain", "kind"), [(d, "costmap") for d in COSTMAPS] + [(d, "hazard") for d in HAZARDS])
+def test_a_shipped_costmap_names_the_checkpoints_and_world_it_was_built_from(domain: str, kind: str) -> None:
+    manifest = json.loads((CHECKPOINT_DIR / f"{domain}_{kind}.json").read_text())
     made_from = manifest["provenance"]
     owner = "narco_interdiction" if domain.startswith("narco") else "prisoner_escape"
     expected = {f"{owner}_diffusion.safetensors", f"{owner}_sac_{manifest['view']}.safetensors"}

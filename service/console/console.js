@@ -342,11 +342,17 @@ function showPlan() {
   const cell = (v) => (v === null || v === undefined ? "—" : typeof v === "number" ? v.toFixed(1) : v);
   rows.push(`<p><b>${p.planner}</b>${p.reason ? `: ${p.reason}` : ""}; hideout ${p.best.hideout_index}, seed `
     + `${p.seed}</p>`);
-  rows.push("<table><tr><th></th><th>cost</th><th>length</th></tr>");
-  rows.push(`<tr><td>best</td><td>${cell(p.best.cost)}</td><td>${cell(p.best.length)}</td></tr>`);
+  // the expected detections and their band, where the hazard's calibration holds (null elsewhere: shown as —)
+  const expected = (c) => (c.expected_detections === null || c.expected_detections === undefined ? "—"
+    : `${c.expected_detections.toFixed(1)} (${c.expected_detections_interval[0].toFixed(1)}–`
+      + `${c.expected_detections_interval[1].toFixed(1)})`);
+  rows.push(`<p class="measure">${p.measure || ""}</p>`);
+  rows.push("<table><tr><th></th><th>cost</th><th>length</th><th>expected detections</th></tr>");
+  rows.push(`<tr><td>best (${p.best.planner})</td><td>${cell(p.best.cost)}</td><td>${cell(p.best.length)}</td>`
+    + `<td>${expected(p.best)}</td></tr>`);
   if (state.before) {
     rows.push(`<tr><td>before (dashed)</td><td>${cell(state.before.cost)}</td><td>${cell(state.before.length)}`
-      + "</td></tr>");
+      + `</td><td>${expected(state.before)}</td></tr>`);
   }
   rows.push("</table>");
   if (s) {

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+from typing import Literal
+
 from fastapi import APIRouter, Depends, Header, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
@@ -17,6 +19,7 @@ from .statuses import WRITE, errors
 # store calls to it. A store that stops answering (a PostgreSQL outage) then holds a thread for at most the pool's
 # acquire time-out (DRP_STORE_ACQUIRE_TIMEOUT_S), never the loop that answers /healthz and every other request.
 router = APIRouter(prefix="/v1/costmaps", tags=["costmaps"], route_class=JsonRoute)
+FEW_VISITS = 30  # [O] a hazard pixel with fewer pooled steps than this is drawn as unknown (grey)
 CHANGE = errors(*WRITE, 404, 412, 413, 422, 503)  # a change of a costmap (If-Match applies)
 IF_MATCH = Header(None, description="the ETag of the version this change applies to; 412 if the costmap has "
                   "changed since (leave it out to apply the change to whatever version is current)")
@@ -85,11 +88,16 @@ async def put_costmap(request: Request, response: Response, costmap_id: str = De
                       resolution: float | None = Query(None, ge=1e-3, le=1e6, allow_inf_nan=False,
                                                        description="cells per pixel, 0.001 to 1,000,000 (default: "
                                                        "the smallest whole number that fits the map)"),
+                      measure: Literal["risk", "hazard"] = Query(
+                          "risk", description="how plans read the grid: risk (a cost in [0, 1], the paper's "
+                          "reading: its sum at 100 points along a path times the length) or hazard (detected "
+                          "steps per step: plans rank by expected detections, docs/planning.md)"),
                       if_match: str | None = IF_MATCH, services: Services = Depends(get_services)) -> CostmapInfo:
     """Upload a whole grid (row 0 = the north edge of the map, values in [0, 1]) as PNG, .npy or JSON, creating
     the costmap (201) or replacing its grid (200). Its zones are kept; its domain cannot change (409)."""
     stored, created = await services.costmaps.upload(costmap_id, domain, await request.body(),
-                                                     request.headers.get("content-type", ""), resolution, if_match)
+                                                     request.headers.get("content-type", ""), resolution, if_match,
+                                                     measure)
     if created:
         response.status_code = 201
         response.headers["Location"] = f"/v1/costmaps/{costmap_id}"
@@ -190,10 +198,13 @@ async def copy_costmap(response: Response, body: CostmapCopy | None = None,
                        **errors(404, 422, 503)})
 def costmap_heat(costmap_id: str = Depends(costmap_id_path), services: Services = Depends(get_services)) -> Response:
     """The effective costmap (zones included) as a see-through heat layer to lay over the terrain
-    (``GET /v1/domains/{name}/map.png``): the colour map of ``image.png``, clear where the value is below 0.01."""
+    (``GET /v1/domains/{name}/map.png``): the colour map of ``image.png``, clear where the value is below 0.01; on
+    a hazard, grey where fewer than 30 steps (rollouts' and reports', pooled) stand behind a pixel."""
     cm = services.costmaps.get(costmap_id)
     grid, _ = services.costmaps.effective(cm)
-    return Response(heat_png(grid), media_type="image/png", headers={"ETag": cm.etag})
+    visits = services.reports.visits(cm)
+    unknown = visits < FEW_VISITS if visits is not None else None
+    return Response(heat_png(grid, unknown), media_type="image/png", headers={"ETag": cm.etag})
 
 
 @router.get("/{costmap_id}/image.png", response_class=Response,

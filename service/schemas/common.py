@@ -34,7 +34,8 @@ class Ready(BaseModel):
 class ModelInfo(BaseModel):
     name: str = Field(examples=["prisoner_escape_diffusion"], description="the model's name")
     domain: str = Field(examples=["prisoner_escape"], description="the world it was trained for")
-    kind: str = Field(examples=["diffusion"], description="diffusion, policy or costmap")
+    kind: str = Field(examples=["diffusion"], description="diffusion, policy, hazard (the default "
+                      "costmap, models.hazard) or costmap (the paper's)")
     version: str = Field(description="sha256 prefix of the weights", examples=["45c0569b0bc7"])
     sha256: str = Field(description="of the weights file")
     parameters: int = Field(description="trainable parameters")

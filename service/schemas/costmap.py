@@ -127,6 +127,8 @@ class CostmapInfo(BaseModel):
     zones: list[ZoneInfo] = Field(description="its danger zones, expired ones included (`active` false)")
     updated_at: datetime = Field(description="UTC")
     default: bool = Field(False, description="the domain's default costmap (it cannot be deleted)")
+    measure: str = Field("risk", examples=["hazard"], description="how plans read its grid: hazard (detected "
+                         "steps per step; plans rank by expected detections) or risk (the paper's cost in [0, 1])")
 
 
 class ZoneList(RequestModel):

@@ -38,13 +38,17 @@ class PathScore(BaseModel):
     valid: bool = Field(description="on the map, clear of obstacles and of impassable zones")
     violation: Violation | None = Field(None, description="the first one along the path; null when valid")
     length: float = Field(description="cells")
-    cost: float = Field(description="the plans' cost: the sum of the costmap's values at the path's 100 dense "
-                        "points times its length (zones included)")
+    cost: float = Field(description="the objective plans are ranked by on this costmap (`measure`), zones "
+                        "included: on a hazard, expected detections plus 0.01 per expected step; on a risk grid, "
+                        "the paper's cost (its values' sum at 100 points times the length)")
+    measure: str = Field("", description="the costmap's measure and its objective")
     expected_detections: float | None = Field(None, description="detected steps expected under the low level "
-                                              "(the learned costmap's calibration); null on other costmaps or with "
-                                              "live zones")
-    segment_costs: list[float] = Field(description="each segment's share of `cost` (its dense points' sum times "
-                                       "the path's length); they add up to `cost`")
+                                              "(the shipped hazard, where its calibration holds); null on other "
+                                              "costmaps, with live zones, or for an invalid path")
+    expected_detections_interval: tuple[float, float] | None = Field(
+        None, description="with expected_detections: the 5 %-95 % band of held-out paths around their prediction")
+    segment_costs: list[float] = Field(description="each segment's share of `cost` (its dense points' share of "
+                                       "the objective); they add up to `cost`")
     zones: list[ZoneCrossing] = Field(description="the live zones the path enters, with the length inside each")
     costmap_id: str = Field(description="the costmap it was scored on")
     costmap_version: int = Field(description="that costmap's version")

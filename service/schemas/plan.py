@@ -62,10 +62,11 @@ class PlanRequest(RequestModel):
     waypoint_index: Count | None = Field(None, ge=0, examples=[4], description="with `from_plan_id`: the waypoint "
                                          "of the old path being headed for (default: the one after the old "
                                          "waypoint nearest `start`)")
-    planner: Literal["auto", "diffusion", "fallback"] = Field(
-        "auto", description="auto: the diffusion planner inside its training distribution unless its best sample "
-        "is much worse than the classical route, the classical planner otherwise; diffusion or fallback: that one "
-        "alone (docs/planning.md)")
+    planner: Literal["auto", "diffusion", "classical", "fallback"] = Field(
+        "auto", description="auto: the diffusion planner's samples and the classical planner's routes ranked "
+        "together by the costmap's objective, the cheapest valid one wins (outside the diffusion planner's training "
+        "distribution only the classical planner is asked); diffusion or classical: that one alone. `fallback` is "
+        "the old name of `classical`, still accepted (docs/planning.md)")
 
 
 class Candidate(BaseModel):
@@ -74,15 +75,22 @@ class Candidate(BaseModel):
                                    examples=[[[2300, 2200], [1900, 2000], [323, 1623]]])
     hideout_index: int = Field(description="which of the request's `hideouts` the path ends at (0-based)",
                                examples=[0])
-    cost: float | None = Field(description="costmap cost: the sum of the costmap's values (0 to 1) at the path's "
-                               "100 evenly spaced points, times its length in cells; lower is better; null if "
-                               "invalid",
-                               examples=[412.7])
+    cost: float | None = Field(description="the objective the plan was ranked by (the answer's `measure`): on a "
+                               "hazard costmap, expected detections plus 0.01 per expected step; on a risk costmap, "
+                               "the paper's cost: the sum of its values (0 to 1) at the path's 100 evenly spaced "
+                               "points, times its length in cells. Lower is better; null if invalid",
+                               examples=[14.2])
     length: float = Field(description="path length in cells", examples=[2093.4])
     valid: bool = Field(description="on the map, clear of obstacles and of impassable zones")
+    planner: Literal["diffusion", "classical"] = Field("diffusion", description="which planner drew the path")
     expected_detections: float | None = Field(None, description="detected steps expected when the low level "
-                                              "follows it (the learned costmap's calibration); null on other "
-                                              "costmaps, with live zones, or for invalid paths", examples=[3.2])
+                                              "follows it: the shipped hazard's reading, served where its "
+                                              "calibration on held-out paths holds (R² ≥ 0.6, slope 0.8-1.25); "
+                                              "null on other costmaps, with live zones, or for invalid paths",
+                                              examples=[3.2])
+    expected_detections_interval: tuple[float, float] | None = Field(
+        None, description="with expected_detections: the band 5 % to 95 % of held-out paths' mean detections fell "
+        "in, relative to their prediction (models.hazard_calibration)", examples=[[1.1, 4.6]])
 
 
 class Timings(BaseModel):
@@ -90,8 +98,10 @@ class Timings(BaseModel):
     score_ms: float = Field(description="milliseconds of scoring the paths on the costmap")
     total_ms: float = Field(description="milliseconds from the request's arrival to its answer")
     batch_size: int = Field(description="requests that shared this diffusion pass")
-    fallback_ms: float = Field(0.0, description="milliseconds of the classical planner's search (run for every "
-                               "plan: as the answer or as the check on the sampled paths)")
+    classical_ms: float = Field(0.0, description="milliseconds of the classical planner's search (0 when it was "
+                                "not asked)")
+    fallback_ms: float = Field(0.0, description="the same as classical_ms: its old name, kept for older clients",
+                               deprecated=True)
 
 
 class Replanned(BaseModel):
@@ -109,10 +119,12 @@ class PlanResponse(BaseModel):
                          "back (GET /v1/plans/{plan_id}) or draw it (GET /v1/costmaps/{id}/image.png?plan_id=)",
                          examples=["3f2a9c0d4b5e6f708192a3b4c5d6e7f8"])
     domain: str = Field(examples=["prisoner_escape"], description="the world it was planned on")
-    planner: Literal["diffusion", "fallback"] = Field(description="who answered: the diffusion planner, or the "
-                                                      "classical planner on the same costmap (docs/planning.md)")
-    reason: str | None = Field(None, description="with the fallback: why (the request lies outside the diffusion "
-                               "planner's training distribution, or its best sample was much worse)")
+    planner: Literal["diffusion", "classical"] = Field(description="who drew the best path: the diffusion planner "
+                                                       "or the classical planner (docs/planning.md)")
+    reason: str | None = Field(None, description="when the classical planner answered: why (asked for, outside "
+                               "the diffusion planner's training distribution, no valid sample, or cheaper)")
+    measure: str = Field("", description="what ranked the paths: the costmap's measure and its objective",
+                         examples=["hazard: expected detections + 0.01 per expected step (0.0795 steps per cell)"])
     seed: int = Field(description="the seed the sampling used: the request's, or the one drawn for it; send it "
                       "back as `seed` to get the same paths", examples=[0])
     best: Candidate = Field(description="the cheapest valid path")
@@ -136,8 +148,8 @@ class Plan(BaseModel):
     plan_id: str = Field(examples=["3f2a9c0d4b5e6f708192a3b4c5d6e7f8"], description="32 hex characters")
     domain: str = Field(examples=["prisoner_escape"], description="the world it was planned on")
     created_at: datetime | None = Field(description="when it was made (UTC)")
-    planner: Literal["diffusion", "fallback"] = Field(description="who answered")
-    reason: str | None = Field(None, description="with the fallback: why")
+    planner: Literal["diffusion", "classical"] = Field(description="who drew the best path")
+    reason: str | None = Field(None, description="when the classical planner answered: why")
     seed: int | None = Field(description="the seed the sampling used (null for plans stored before seeds were kept)")
     request: PlanRequest = Field(description="the request as it was answered (its hideouts filled in when "
                                  "replanning)")

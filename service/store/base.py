@@ -13,13 +13,14 @@ import json
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Protocol
 
 import numpy as np
 
 from ..fast_json import dumps
-from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt
+from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt, ReportRecord
 from ..schemas.costmap import STORED, Zone
 
 
@@ -71,6 +72,9 @@ class Store(Protocol):
     def put_costmap(self, cm: Costmap, expected_version: int | None = None,
                     create_only: bool = False) -> Costmap: ...
 
+    def report_costmap(self, cid: str, add: list[ReportRecord], remove: list[str], change: ReportChange,
+                       receipt: Callable[[Costmap], Receipt] | None = None) -> Reported: ...
+    def list_reports(self, cid: str) -> list[ReportRecord]: ...
     def put_plans(self, plans: list[PlanRecord], receipts: list[Receipt | None] | None = None) -> list[bool]: ...
     def get_plan(self, pid: str) -> PlanRecord | None: ...
     def list_plans(self, domain: str | None, limit: int, after: tuple[str, str] | None) -> list[PlanRecord]: ...
@@ -243,6 +247,8 @@ def copy_costmap_row(db: Connection, mark: str, source: str, target: str, label:
                          source)).rowcount
     if copied == 0:
         raise KeyError(source)
+    db.execute(_sql("INSERT INTO costmap_reports (costmap_id, report_id, body, created_at) SELECT ?, report_id, "
+                    "body, created_at FROM costmap_reports WHERE costmap_id = ?", mark), (target, source))
     return _read_costmap(db, mark, target)
 
 
@@ -255,9 +261,56 @@ def delete_costmap_row(db: Connection, mark: str, cid: str, check: Callable[[int
     if check is not None:
         check(int(row[0]))
     db.execute(_sql("DELETE FROM costmaps WHERE id = ?", mark), (cid,))
+    db.execute(_sql("DELETE FROM costmap_reports WHERE costmap_id = ?", mark), (cid,))
     db.execute(_sql("INSERT INTO meta VALUES (?, ?) ON CONFLICT (key) DO UPDATE SET value = excluded.value", mark),
                (f"deleted_costmap_version:{cid}", str(row[0])))
     return True
+
+
+# ---------------------------------------------------------------------------------------------- reports
+ReportChange = Callable[[Costmap, list[ReportRecord]], Costmap]
+
+
+@dataclass(frozen=True)
+class Reported:
+    """What a write of reports did: the costmap as stored, which of the reports sent were new (a report id seen
+    before is not counted twice), and the reports it removed."""
+
+    costmap: Costmap
+    added: list[bool]
+    removed: list[ReportRecord]
+
+
+def list_report_rows(db: Connection, mark: str, cid: str) -> list[ReportRecord]:
+    rows = db.execute(_sql("SELECT body FROM costmap_reports WHERE costmap_id = ? ORDER BY created_at, report_id",
+                           mark), (cid,)).fetchall()
+    return [ReportRecord.from_body(json.loads(r[0])) for r in rows]
+
+
+def report_costmap_row(db: Connection, mark: str, cid: str, add: list[ReportRecord], remove: list[str],
+                       change: ReportChange) -> Reported:
+    """In one transaction: store the new reports (a taken id is left as it is), remove ``remove``, and, when either
+    changed something, write ``change(costmap, every report now held)`` as the costmap's next version. KeyError if
+    the costmap does not exist; ``change`` may raise to refuse the whole write."""
+    current = _read_costmap(db, mark, cid)
+    if current is None:
+        raise KeyError(cid)
+    added = [db.execute(_sql("INSERT INTO costmap_reports (costmap_id, report_id, body, created_at) VALUES "
+                             "(?, ?, ?, ?) ON CONFLICT (costmap_id, report_id) DO NOTHING", mark),
+                        (cid, r.report_id, json.dumps(r.body()), r.created_at)).rowcount == 1 for r in add]
+    removed = []
+    for rid in remove:
+        row = db.execute(_sql("SELECT body FROM costmap_reports WHERE costmap_id = ? AND report_id = ?", mark),
+                         (cid, rid)).fetchone()
+        if row is not None:
+            db.execute(_sql("DELETE FROM costmap_reports WHERE costmap_id = ? AND report_id = ?", mark), (cid, rid))
+            removed.append(ReportRecord.from_body(json.loads(row[0])))
+    if not any(added) and not removed:
+        return Reported(current, added, removed)
+    new = change(current, list_report_rows(db, mark, cid))
+    stored = put_costmap_row(db, mark, new, current.version, False, datetime.now(UTC), zones_text(new.zones),
+                             grid_of(new))
+    return Reported(stored, added, removed)
 
 
 # ---------------------------------------------------------------------------------------------- episodes

@@ -27,20 +27,24 @@ from datetime import UTC, datetime
 from importlib import resources
 
 from ..fast_json import dumps
-from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt
+from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt, ReportRecord
 from .base import (
     COSTMAP_COLUMNS,
     EPISODE_STATE,
     EpisodeBodies,
+    ReportChange,
+    Reported,
     StoreError,
     copy_costmap_row,
     costmap_from_row,
     delete_costmap_row,
     grid_of,
     insert_receipt,
+    list_report_rows,
     listing,
     put_costmap_row,
     receipt_from_row,
+    report_costmap_row,
     step_rows,
     store_receipt,
     summary_from_row,
@@ -230,6 +234,19 @@ class PostgresStore:
             stored = update_costmap_row(conn, "%s", cid, change)
             store_receipt(conn, "%s", receipt, stored)
             return stored
+
+    def report_costmap(self, cid: str, add: list[ReportRecord], remove: list[str], change: ReportChange,
+                       receipt: Callable[[Costmap], Receipt] | None = None) -> Reported:
+        """As the SQLite store's, under the costmap's lock."""
+        with self._pool.connection() as conn, conn.transaction():
+            conn.execute(COSTMAP_LOCK, (cid,))
+            done = report_costmap_row(conn, "%s", cid, add, remove, change)
+            store_receipt(conn, "%s", receipt, done.costmap)
+            return done
+
+    def list_reports(self, cid: str) -> list[ReportRecord]:
+        with self._pool.connection() as conn:
+            return list_report_rows(conn, "%s", cid)
 
     def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
         now = datetime.now(UTC)

@@ -21,20 +21,24 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from ..fast_json import dumps
-from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt
+from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt, ReportRecord
 from .base import (
     COSTMAP_COLUMNS,
     EPISODE_STATE,
     EpisodeBodies,
+    ReportChange,
+    Reported,
     StoreError,
     copy_costmap_row,
     costmap_from_row,
     delete_costmap_row,
     grid_of,
     insert_receipt,
+    list_report_rows,
     listing,
     put_costmap_row,
     receipt_from_row,
+    report_costmap_row,
     step_rows,
     store_receipt,
     summary_from_row,
@@ -68,6 +72,8 @@ CREATE TABLE IF NOT EXISTS receipts (scope TEXT NOT NULL, key TEXT NOT NULL, fin
     status INTEGER NOT NULL, body BLOB NOT NULL, headers TEXT NOT NULL, created_at TEXT NOT NULL,
     PRIMARY KEY (scope, key));
 CREATE INDEX IF NOT EXISTS receipts_created ON receipts (created_at);
+CREATE TABLE IF NOT EXISTS costmap_reports (costmap_id TEXT NOT NULL, report_id TEXT NOT NULL, body TEXT NOT NULL,
+    created_at TEXT NOT NULL, PRIMARY KEY (costmap_id, report_id));
 """
 # Episodes got a created_at column for their listing (older files are migrated at open, from the body's copy). A
 # column rather than an index on the body's JSON: a step rewrites the body, and SQLite then recomputes every index
@@ -273,6 +279,18 @@ class SqliteStore:
             stored = update_costmap_row(db, "?", cid, change)
             store_receipt(db, "?", receipt, stored)
             return stored
+
+    def report_costmap(self, cid: str, add: list[ReportRecord], remove: list[str], change: ReportChange,
+                       receipt: Callable[[Costmap], Receipt] | None = None) -> Reported:
+        """``base.report_costmap_row`` under the writers' lock (with its receipt, in the same transaction)."""
+        with self._write(transaction=True) as db:
+            done = report_costmap_row(db, "?", cid, add, remove, change)
+            store_receipt(db, "?", receipt, done.costmap)
+            return done
+
+    def list_reports(self, cid: str) -> list[ReportRecord]:
+        with self._lock:
+            return list_report_rows(self._db, "?", cid)
 
     def put_costmap(self, cm: Costmap, expected_version: int | None = None, create_only: bool = False) -> Costmap:
         """Insert, or replace when ``expected_version`` matches (None: unconditional). Returns what was stored."""

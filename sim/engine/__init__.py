@@ -190,9 +190,14 @@ class BatchedEngine:
 
     # ------------------------------------------------------------------ lifecycle
     def reset(self, indices: np.ndarray | list[int] | None = None, seeds: np.ndarray | list[int] | None = None,
-              ) -> None:
+              starts: np.ndarray | None = None, hideouts: np.ndarray | None = None) -> None:
         """Start new episodes at ``indices`` (default: all). With ``seeds`` each episode is seeded afresh;
-        without, it continues its own random stream (as Gymnasium's reset(seed=None) does)."""
+        without, it continues its own random stream (as Gymnasium's reset(seed=None) does).
+
+        ``starts`` ((n, 2) cells) with ``hideouts`` ((n, k, 2), 1 <= k <= the domain's hideout count) place the
+        episodes: the evader starts there and the hideouts are those (the last repeated to fill the episode's
+        slots), while the pursuers spawn from the stream as usual. What playing one plan many times needs: the
+        same start and targets, fresh pursuers and luck in each episode."""
         idx = np.arange(self.batch_size) if indices is None else np.asarray(indices, dtype=np.int64).ravel()
         if idx.size and (idx.min() < 0 or idx.max() >= self.batch_size):
             raise IndexError(f"episode index out of range [0, {self.batch_size})")
@@ -203,7 +208,35 @@ class BatchedEngine:
             if seed_list.size != idx.size:
                 raise ValueError(f"got {seed_list.size} seeds for {idx.size} episodes")
             states = np.array([seed_state(int(s)) for s in seed_list], dtype=np.uint64)
-        self._reset[self.kernels.parallel](self.W, self.P, self.H, self.state, idx.astype(np.int64), states)
+        at, targets = self._placement(idx.size, starts, hideouts)
+        self._reset[self.kernels.parallel](self.W, self.P, self.H, self.state, idx.astype(np.int64), states, at,
+                                           targets)
+
+    def _placement(self, n: int, starts: np.ndarray | None, hideouts: np.ndarray | None,
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """The reset kernels' ``starts`` and ``targets``: empty (draw them) or checked and padded to every slot."""
+        slots = self.state.hideouts.shape[1]
+        if starts is None and hideouts is None:
+            return np.zeros((0, 2)), np.zeros((0, slots, 2))
+        if starts is None or hideouts is None:
+            raise ValueError("starts and hideouts place an episode together: give both or neither")
+        at = np.asarray(starts, dtype=np.float64).reshape(-1, 2)
+        to = np.asarray(hideouts, dtype=np.float64)
+        to = to.reshape(at.shape[0], -1, 2) if to.size else to.reshape(at.shape[0], 0, 2)
+        if at.shape[0] != n:
+            raise ValueError(f"got {at.shape[0]} starts for {n} episodes")
+        if not 1 <= to.shape[1] <= slots:
+            raise ValueError(f"an episode holds 1 to {slots} hideouts, got {to.shape[1]}")
+        both = np.concatenate([at, to.reshape(-1, 2)])
+        if not np.isfinite(both).all():
+            raise ValueError("starts and hideouts must be finite")
+        inside = (both[:, 0] >= 0) & (both[:, 0] <= self.config.width) & (both[:, 1] >= 0) & (
+            both[:, 1] <= self.config.height)
+        if not inside.all():
+            raise ValueError(f"starts and hideouts must lie on the map [0, {self.config.width}] x "
+                             f"[0, {self.config.height}]")
+        pad = np.repeat(to[:, -1:], slots - to.shape[1], axis=1)
+        return np.ascontiguousarray(at), np.ascontiguousarray(np.concatenate([to, pad], axis=1))
 
     def set_waypoints(self, indices: np.ndarray | list[int], waypoints: np.ndarray) -> None:
         """Give episodes their waypoint paths ((n, num_waypoints, 2) cells); the current index restarts at 1."""

@@ -517,7 +517,10 @@ def _draw_hideouts(S, b, first, candidates, count, known):
 
 
 @njit(cache=True, _nrt=False)
-def _reset_one(W, P, H, S, b):
+def _reset_one(W, P, H, S, b, starts, targets, i):
+    """One episode afresh from its stream; with ``starts`` (non-empty), its start and hideouts are row ``i`` of
+    ``starts`` and ``targets`` instead of the drawn ones. The draws are made either way, and the placement comes
+    before the pursuers spawn, so a placed episode's pursuers act on its placed hideouts."""
     rng = S.rng
     S.t[b] = 0
     S.done[b] = False
@@ -542,6 +545,12 @@ def _reset_one(W, P, H, S, b):
     # Hideouts: draw without replacement, known first (§7).
     _draw_hideouts(S, b, 0, W.known_hideouts, W.n_known_drawn, 1.0)
     _draw_hideouts(S, b, W.n_known_drawn, W.unknown_hideouts, W.n_unknown_drawn, 0.0)
+    if starts.shape[0] > 0:
+        S.evader_pos[b, 0] = starts[i, 0]
+        S.evader_pos[b, 1] = starts[i, 1]
+        for h in range(S.hideouts.shape[1]):
+            S.hideouts[b, h, 0] = targets[i, h, 0]
+            S.hideouts[b, h, 1] = targets[i, h, 1]
     for u in range(S.pursuer_pos.shape[1]):
         if P.spawn_anywhere[u]:
             S.pursuer_pos[b, u, 0] = float(rng_int(rng, b, 0, int(W.width) - 1))
@@ -695,14 +704,14 @@ def _step_one(W, P, H, R, S, b, speed, heading, reward_kind, distance_coef):
 
 
 @njit(cache=True, _nrt=False)
-def _reset_block(W, P, H, S, idx, seeds, k, blocks):
+def _reset_block(W, P, H, S, idx, seeds, starts, targets, k, blocks):
     n = idx.shape[0]
     for i in range(k * n // blocks, (k + 1) * n // blocks):
         b = idx[i]
         S.rng[b] = seeds[i]
         S.terminated[b] = False
         S.truncated[b] = False
-        _reset_one(W, P, H, S, b)
+        _reset_one(W, P, H, S, b, starts, targets, i)
 
 
 @njit(cache=True, _nrt=False)
@@ -723,17 +732,17 @@ def _step_block(W, P, H, R, S, actions, reward_kind, distance_coef, k, blocks):
 # parfor lowering dropped stores made through the state namedtuple directly in the loop body (the serial and
 # the parallel kernels then disagreed on 29 state arrays; tests/test_engine.py checks they agree bit for bit).
 @njit(cache=True, _nrt=False)
-def reset_serial(W, P, H, S, idx, seeds):
+def reset_serial(W, P, H, S, idx, seeds, starts, targets):
     blocks = min(idx.shape[0], 16)
     for k in range(blocks):
-        _reset_block(W, P, H, S, idx, seeds, k, blocks)
+        _reset_block(W, P, H, S, idx, seeds, starts, targets, k, blocks)
 
 
 @njit(cache=True, parallel=True, _nrt=False)
-def reset_parallel(W, P, H, S, idx, seeds):
+def reset_parallel(W, P, H, S, idx, seeds, starts, targets):
     blocks = min(idx.shape[0], 16)
     for k in prange(blocks):
-        _reset_block(W, P, H, S, idx, seeds, k, blocks)
+        _reset_block(W, P, H, S, idx, seeds, starts, targets, k, blocks)
 
 
 @njit(cache=True, _nrt=False)

@@ -19,6 +19,7 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 from models.costmap import costmap_path
+from models.hazard import hazard_path
 
 from .common import DEFAULT, PLAN, make_client
 
@@ -117,9 +118,12 @@ def test_a_new_default_costmap_replaces_the_stored_one_and_keeps_the_zones(tmp_p
     store.close()
     with make_client(tmp_path) as c:
         info = c.get(f"/v1/costmaps/{DEFAULT}").json()
-        assert costmap_path("prisoner_escape").exists()  # shipped: it replaces the old obstacle-only grid
-        assert info["source"].startswith("learned") and info["version"] == 2
+        assert hazard_path("prisoner_escape").exists()  # shipped: it replaces the old obstacle-only grid
+        assert info["source"].startswith("hazard: ") and info["measure"] == "hazard" and info["version"] == 2
         assert [z["id"] for z in info["zones"]] == ["keep"]
+        paper = c.get("/v1/costmaps/prisoner_escape-paper").json()  # the paper's costmap, served beside it
+        assert costmap_path("prisoner_escape").exists() and paper["source"].startswith("learned")
+        assert paper["measure"] == "risk" and not paper["default"]
     with make_client(tmp_path) as c:  # an unchanged checkpoint is not a new version
         assert c.get(f"/v1/costmaps/{DEFAULT}").json()["version"] == 2
 
@@ -133,6 +137,7 @@ def test_a_scratch_copy_takes_zones_without_touching_the_default_and_deletes(tmp
         copy = made.json()
         assert copy["id"].startswith(f"{DEFAULT}-copy-") and not copy["default"]
         assert [z["id"] for z in copy["zones"]] == ["shared"]  # the zones come along
+        assert copy["measure"] == "hazard"  # and the reading of the grid
         cid = copy["id"]
         assert c.put(f"/v1/costmaps/{cid}/zones", json=[zone]).status_code == 200  # a bare list is a zone list
         assert len(c.get(f"/v1/costmaps/{cid}").json()["zones"]) == 1

@@ -24,7 +24,7 @@ def test_the_paper_worlds_are_described_with_their_models(client: TestClient) ->
     assert "south-west" in pe["frame"]
     versions = {m["name"]: m["version"] for m in pe["models"]}
     assert set(versions) == {"prisoner_escape_diffusion", "prisoner_escape_policy_global",
-                             "prisoner_escape_policy_local", "prisoner_escape_costmap"}
+                             "prisoner_escape_policy_local", "prisoner_escape_hazard", "prisoner_escape_costmap"}
     assert all(len(v) == 12 for v in versions.values())
     narco = listed["narco_interdiction"]
     assert narco["obstacles"]["obstacle_cells"] > 1_000_000  # the land

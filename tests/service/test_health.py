@@ -10,6 +10,7 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 from models.costmap import costmap_path
+from models.hazard import hazard_path
 from models.trained_actor import actor_path
 
 from .common import PLAN
@@ -31,10 +32,12 @@ def test_health_ready_models_metrics(client: TestClient) -> None:
             assert p["trained"] and len(p["sha256"]) == 64 and p["parameters"] > 70_000
             steps = p["summary"]["metrics"]  # a fine-tune counts its own steps and, in all, what it started from
             assert steps.get("total_env_steps", steps["env_steps"]) >= 4_000_000
-        assert costmap_path(domain).exists()  # the shipped learned costmap is the default one
-        costmap = next(m for m in models if m["kind"] == "costmap" and m["domain"] == domain)
-        assert costmap["trained"] and len(costmap["sha256"]) == 64
-        assert client.get(f"/v1/costmaps/{domain}-default").json()["source"].startswith("learned")
+        assert hazard_path(domain).exists() and costmap_path(domain).exists()  # both shipped: the hazard is default
+        for kind in ("hazard", "costmap"):
+            grid = next(m for m in models if m["kind"] == kind and m["domain"] == domain)
+            assert grid["trained"] and len(grid["sha256"]) == 64
+        assert client.get(f"/v1/costmaps/{domain}-default").json()["measure"] == "hazard"
+        assert client.get(f"/v1/costmaps/{domain}-paper").json()["source"].startswith("learned")
     assert client.get("/readyz").json()["status"] == "ok"  # nothing shipped is damaged
     client.post("/v1/plan", json=PLAN)
     text = client.get("/metrics").text

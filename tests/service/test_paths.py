@@ -13,6 +13,7 @@ with warnings.catch_warnings():
     from fastapi.testclient import TestClient
 
 from models.checkpoint import CHECKPOINT_DIR
+from models.hazard import load_hazard
 
 from .common import DEFAULT, PLAN, make_client
 
@@ -64,14 +65,24 @@ def test_bad_requests_name_their_field(client: TestClient, body: dict, field: st
     assert r.status_code == 422 and r.json()["error"]["field"].startswith(field)
 
 
-def test_expected_detections_come_from_the_calibration_and_only_where_it_holds(client: TestClient) -> None:
-    cal = json.loads((CHECKPOINT_DIR / "prisoner_escape_costmap_calibration.json").read_text())
-    assert cal["costmap_sha256"] == json.loads((CHECKPOINT_DIR / "prisoner_escape_costmap.json").read_text())["sha256"]
+def test_expected_detections_come_from_the_hazard_and_only_where_its_calibration_holds(client: TestClient) -> None:
+    """The served figure is the shipped hazard's reading of the path (``models.hazard``), quoted with the band of
+    its calibration, and only where that calibration (measured on this build of the hazard) holds."""
+    cal = json.loads((CHECKPOINT_DIR / "prisoner_escape_hazard_calibration.json").read_text())
+    hazard, manifest = load_hazard("prisoner_escape")
+    assert cal["hazard_sha256"] == manifest["sha256"]
+    fit = cal["hazard"]["all"]
+    assert fit["r2"] >= 0.6 and 0.8 <= fit["slope"] <= 1.25  # Prisoner's holds: its figure is served
     best = client.post("/v1/plan", json={**PLAN, "planner": "diffusion"}).json()["best"]
-    assert best["expected_detections"] == pytest.approx(cal["intercept"] + cal["slope"] * best["cost"])
+    want = float(hazard.expected_detections(np.array([best["waypoints"]]))[0][0])
+    assert best["expected_detections"] == pytest.approx(want)
+    band = cal["hazard"]["interval"]
+    assert best["expected_detections_interval"] == pytest.approx([want * band["low"], want * band["high"]])
     scored = client.post("/v1/paths/score", json={"domain": "prisoner_escape", "waypoints": best["waypoints"]}).json()
-    assert scored["expected_detections"] == pytest.approx(best["expected_detections"])
+    assert scored["expected_detections"] == pytest.approx(want) and scored["cost"] == pytest.approx(best["cost"])
     zone = {"id": "z", "shape": "circle", "center": [100, 100], "radius": 50, "cost": 0.5}  # zones: not calibrated
     assert client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": [zone]}).status_code == 200
     assert client.post("/v1/plan", json={**PLAN, "planner": "diffusion"}).json()["best"]["expected_detections"] is None
     assert client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": []}).status_code == 200
+    paper = client.post("/v1/plan", json={**PLAN, "costmap_id": "prisoner_escape-paper"}).json()
+    assert paper["measure"].startswith("risk") and paper["best"]["expected_detections"] is None

@@ -28,7 +28,7 @@ def test_plan_happy_path_and_determinism(client: TestClient) -> None:
     assert costs == sorted(costs)
     best = body["best"]
     assert best["waypoints"][0] == [2300.0, 2200.0] and best["waypoints"][-1] == PLAN["hideouts"][best["hideout_index"]]
-    assert set(body["timings"]) == {"sample_ms", "score_ms", "total_ms", "batch_size", "fallback_ms"}
+    assert set(body["timings"]) == {"sample_ms", "score_ms", "total_ms", "batch_size", "classical_ms", "fallback_ms"}
     again = client.post("/v1/plan", json={**PLAN, "return_candidates": True, "num_samples": 30,
                                           "planner": "diffusion"}).json()
     assert again["best"] == best and again["plan_id"] != body["plan_id"]

@@ -197,10 +197,25 @@ def test_a_damaged_learned_costmap_is_a_labelled_stand_in_and_readyz_says_degrad
     with _client(tmp_path / "data", domains=(), bundles_dir=bundles) as c:
         costmap = next(m for m in c.get("/v1/models").json() if m["name"] == "prisoner_escape_costmap")
         assert costmap["trained"] is False
-        assert not c.get(f"/v1/costmaps/{DEFAULT}").json()["source"].startswith("learned")
+        assert not c.get("/v1/costmaps/prisoner_escape-paper").json()["source"].startswith("learned")
+        assert c.get(f"/v1/costmaps/{DEFAULT}").json()["measure"] == "hazard"  # the default is not touched
         ready = c.get("/readyz")
         assert ready.status_code == 200 and ready.json()["status"] == "degraded"
         assert any("prisoner_escape_costmap" in p for p in ready.json()["problems"])
+
+
+def test_a_damaged_hazard_leaves_the_papers_costmap_as_the_default_and_readyz_says_degraded(
+        tmp_path: Path, monkeypatch) -> None:
+    bundles = _damaged_copy(tmp_path, "prisoner_escape_hazard", lambda data: data[:-100], monkeypatch)
+    with _client(tmp_path / "data", domains=(), bundles_dir=bundles) as c:
+        hazard = next(m for m in c.get("/v1/models").json() if m["name"] == "prisoner_escape_hazard")
+        assert hazard["trained"] is False and "not served" in hazard["summary"]["hazard"]
+        default = c.get(f"/v1/costmaps/{DEFAULT}").json()
+        assert default["source"].startswith("learned") and default["measure"] == "risk"
+        best = c.post("/v1/plan", json={**PLAN, "planner": "diffusion"}).json()["best"]
+        assert best["expected_detections"] is None  # no hazard, no calibrated figure
+        ready = c.get("/readyz").json()
+        assert ready["status"] == "degraded" and any("prisoner_escape_hazard" in p for p in ready["problems"])
 
 
 def _bulky_plans() -> list[PlanRecord]:

@@ -16,7 +16,7 @@ import psycopg
 import pytest
 
 from deploy.local import LocalPostgres
-from service.records import Costmap, EpisodeRecord, PlanRecord, Receipt
+from service.records import Costmap, EpisodeRecord, PlanRecord, Receipt, ReportRecord
 from service.schemas.costmap import Zone
 from service.schemas.plan import Candidate
 from service.store import SqliteStore, Store, VersionConflictError
@@ -134,6 +134,65 @@ def test_concurrent_read_modify_writes_from_two_stores_lose_nothing(open_store: 
     final = b.get_costmap("c1")
     assert final is not None and final.version == 25
     assert sorted(z.id for z in final.zones) == sorted(f"z{k}" for k in range(24))
+
+
+def _report(rid: str, pixel: int = 1) -> ReportRecord:
+    return ReportRecord(report_id=rid, source="trail", steps=2, detections=1, pixels=[(pixel, 2, 1)],
+                        created_at=datetime.now(UTC).isoformat())
+
+
+def _summed(cur: Costmap, reports: list[ReportRecord]) -> Costmap:
+    """A change that writes the reports' steps into the grid: what it holds is what was counted."""
+    grid = np.zeros_like(cur.grid).ravel()
+    for r in reports:
+        for px, steps, _ in r.pixels:
+            grid[px] += steps
+    return Costmap(cur.id, cur.domain, grid.reshape(cur.grid.shape), cur.resolution, source=cur.source,
+                   zones=cur.zones)
+
+
+def test_reports_from_two_stores_count_once_and_a_delete_takes_exactly_its_own(open_store: StoreFactory) -> None:
+    """Two stores (two workers or replicas) report the same ids at once: each id is counted once, in the same
+    transaction as the grid it changes; a delete removes one report and its count; a copy takes the reports, and a
+    deleted costmap's reports go with it."""
+    a, b = open_store(), open_store()
+    a.put_costmap(_costmap())
+    done: list[list[bool]] = []
+
+    def report(s: Store, k: int) -> None:
+        done.append(s.report_costmap("c1", [_report(f"r{k % 6}", k % 6)], [], _summed).added)
+
+    threads = [threading.Thread(target=report, args=(a if k % 2 else b, k)) for k in range(24)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sum(flags[0] for flags in done) == 6  # 24 calls, 6 ids
+    final = b.get_costmap("c1")
+    assert final is not None and final.version == 7
+    np.testing.assert_array_equal(final.grid.ravel()[:6], [2.0] * 6)
+    assert sorted(r.report_id for r in a.list_reports("c1")) == [f"r{k}" for k in range(6)]
+    gone = a.report_costmap("c1", [], ["r3", "nope"], _summed)
+    assert [r.report_id for r in gone.removed] == ["r3"] and gone.costmap.version == 8
+    assert gone.costmap.grid.ravel()[3] == 0.0 and gone.costmap.grid.ravel()[2] == 2.0
+    unchanged = a.report_costmap("c1", [_report("r1")], ["nope"], _summed)
+    assert unchanged.added == [False] and unchanged.costmap.version == 8  # nothing new: no new version
+    a.copy_costmap("c1", "c2", "copy of c1")
+    assert sorted(r.report_id for r in b.list_reports("c2")) == sorted(r.report_id for r in b.list_reports("c1"))
+    assert a.delete_costmap("c1") and a.list_reports("c1") == []
+    with pytest.raises(KeyError):
+        a.report_costmap("c1", [_report("r9")], [], _summed)
+
+
+def test_a_refused_report_counts_nothing(store: Store) -> None:
+    store.put_costmap(_costmap())
+
+    def refuse(cur: Costmap, reports: list[ReportRecord]) -> Costmap:
+        raise PermissionError("over the cap")
+
+    with pytest.raises(PermissionError):
+        store.report_costmap("c1", [_report("r1")], [], refuse)
+    assert store.list_reports("c1") == [] and store.costmap_version("c1") == 1
 
 
 def test_versions_never_repeat_after_a_delete(store: Store) -> None:
