@@ -9,7 +9,8 @@ Stages, in order (``--stages`` picks some; each reads what the earlier ones wrot
    shard), sized from a timed probe to the stage's share of the budget.
 3. ``diffusion``: the diffusion planner on those paths (early stopping, a time cap).
 4. ``sac``: the SAC low level, global and local view side by side (one process per core), resumable.
-5. ``costmap``: the learned costmap (Algorithm 3) from rollouts of the hierarchy.
+5. ``costmap``: the learned costmap (Algorithm 3) from rollouts of the hierarchy, and the hazard the service ranks
+   by (``models.hazard``) with its calibration (``models.hazard_calibration``), sized from the same episode count.
 6. ``evaluate``: the scripted baselines against the learned methods on held seeds (8,000,001 onward).
 7. ``report``: ``report.md`` with pictures: the world, sample paths, learning curves, the costmap, the table.
 
@@ -59,7 +60,7 @@ EVAL_METHODS = ("a_star", "rrt_star", "vo", "diffusion_only", "diffusion_rl", "d
 
 
 @dataclass
-class Plan:
+class FitPlan:
     """What each stage will do, from the budget (or fixed by flags, e.g. for a test's tiny fit)."""
 
     paths: int = 0  # RRT* paths; 0 = from the budget
@@ -217,7 +218,7 @@ def stage_check(bundle: Bundle) -> dict[str, Any]:
             "hideouts": len(cfg.hideouts_known) + len(cfg.hideouts_unknown), "cameras": len(get_world(cfg).cameras)}
 
 
-def stage_dataset(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> dict[str, Any]:
+def stage_dataset(bundle: Bundle, plan: FitPlan, budget_s: float, workers: int) -> dict[str, Any]:
     from .dataset import build, make_shard
 
     paths, deadline = plan.paths, None
@@ -237,7 +238,7 @@ def stage_dataset(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> 
             "stopped_at_deadline": made["train"] + made["val"] < paths, "file": str(target.relative_to(bundle.out))}
 
 
-def stage_diffusion(bundle: Bundle, plan: Plan, budget_s: float, threads: int) -> dict[str, Any]:
+def stage_diffusion(bundle: Bundle, plan: FitPlan, budget_s: float, threads: int) -> dict[str, Any]:
     from . import train_diffusion, training_support
 
     name = bundle.name
@@ -249,7 +250,7 @@ def stage_diffusion(bundle: Bundle, plan: Plan, budget_s: float, threads: int) -
     return manifest["metrics"]
 
 
-def stage_sac(bundle: Bundle, plan: Plan, budget_s: float, workers: int) -> dict[str, Any]:
+def stage_sac(bundle: Bundle, plan: FitPlan, budget_s: float, workers: int) -> dict[str, Any]:
     """Both views at once, one process per core; the parent shows their summed progress."""
     name = bundle.name
     steps = plan.sac_steps or int(SHARES["sac"] * budget_s * SAC_STEPS_PER_SECOND * min(workers, 2) / 2)
@@ -297,15 +298,25 @@ def _last_steps(log: Path) -> int:
     return int(lines[-1].split(",")[0]) if lines and lines[-1][:1].isdigit() else 0
 
 
-def stage_costmap(bundle: Bundle, plan: Plan, threads: int) -> dict[str, Any]:
-    from . import costmap
+def stage_costmap(bundle: Bundle, plan: FitPlan, threads: int) -> dict[str, Any]:
+    from . import costmap, hazard, hazard_calibration
 
-    costmap.main(["--domain", str(bundle.out), "--episodes", str(plan.costmap_episodes), "--batch",
-                  str(min(250, plan.costmap_episodes)), "--out", str(bundle.out), "--threads", str(threads)])
-    return json.loads((bundle.out / f"{bundle.name}_costmap.json").read_text())["metrics"]
+    n = plan.costmap_episodes
+    common = ["--domain", str(bundle.out), "--out", str(bundle.out), "--threads", str(threads)]
+    costmap.main([*common, "--episodes", str(n), "--batch", str(min(250, n))])
+    # [O] The hazard's rounds are as long as the costmap's rollouts; its replayed paths and its calibration grow
+    # with them up to the shipped worlds' sizes (105 x 50 and 210 x 200 at 1,500 episodes)
+    hazard.main([*common, "--episodes", str(n), "--batch", str(min(250, n)), "--held-out", str(max(n // 5, 6)),
+                 "--validation-paths", str(3 * min(max(n // 40, 2), 35)),
+                 "--validation-rollouts", str(min(max(n // 30, 5), 50))])
+    hazard_calibration.main([*common, "--paths", str(3 * min(max(n // 20, 2), 70)),
+                             "--rollouts", str(min(max(n // 8, 5), 200))])
+    metrics = json.loads((bundle.out / f"{bundle.name}_costmap.json").read_text())["metrics"]
+    calibration = json.loads((bundle.out / f"{bundle.name}_hazard_calibration.json").read_text())["hazard"]["all"]
+    return {**metrics, "hazard_r2": calibration["r2"], "hazard_slope": calibration["slope"]}
 
 
-def stage_evaluate(bundle: Bundle, plan: Plan, workers: int) -> dict[str, Any]:
+def stage_evaluate(bundle: Bundle, plan: FitPlan, workers: int) -> dict[str, Any]:
     from sim.bench import markdown, run_benchmark
     from sim.metrics import summarize
 
@@ -343,7 +354,8 @@ def stage_report(bundle: Bundle) -> dict[str, Any]:
     hideouts = np.array(cfg.hideouts_known + cfg.hideouts_unknown, dtype=np.float64)
     samples = planner.sample(start, hideouts, 4 * len(hideouts), seed=0)
     write_png(pictures / "sample_paths.png", draw_world(world, paths=list(samples.paths[samples.valid])))
-    for f in (f"{name}_sac_global_curve.png", f"{name}_sac_local_curve.png", f"{name}_costmap.png"):
+    for f in (f"{name}_sac_global_curve.png", f"{name}_sac_local_curve.png", f"{name}_costmap.png",
+              f"{name}_hazard.png", f"{name}_hazard_calibration.png"):
         if (out / f).exists():
             shutil.copyfile(out / f, pictures / f)
     stages = bundle.record["stages"]
@@ -367,7 +379,9 @@ def stage_report(bundle: Bundle) -> dict[str, Any]:
               "![sample paths](report/sample_paths.png)", "",
               f"![low level, global view](report/{name}_sac_global_curve.png)", "",
               f"![low level, local view](report/{name}_sac_local_curve.png)", "",
-              f"![learned costmap](report/{name}_costmap.png)", ""]
+              f"![learned costmap](report/{name}_costmap.png)", "",
+              f"![hazard](report/{name}_hazard.png)", "",
+              f"![the hazard's calibration](report/{name}_hazard_calibration.png)", ""]
     if (out / "evaluation.md").exists():
         lines += ["## Evaluation", "", (out / "evaluation.md").read_text()]
     (out / "report.md").write_text("\n".join(lines) + "\n")
@@ -386,7 +400,9 @@ def _brief(stage: str, m: dict[str, Any]) -> str:
         return (f"{m.get('env_steps_per_view')} env steps per view planned"
                 + (f", {reached[0]} / {reached[1]} reached by the stage's deadline" if deadline else ""))
     if stage == "costmap":
-        return f"{m.get('episodes')} rollouts, {m.get('events')} risk events"
+        hazard = (f"; hazard R² {m['hazard_r2']:.2f}, slope {m['hazard_slope']:.2f} on replayed paths"
+                  if "hazard_r2" in m else "")
+        return f"{m.get('episodes')} rollouts, {m.get('events')} risk events{hazard}"
     if stage == "evaluate":
         g = m.get("global", {}).get("diffusion_rl_map", {})
         return f"Diffusion-RL-Map (global): score {g.get('score', float('nan')):.1f}, success " \
@@ -404,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stages", default=",".join(STAGES), help=f"comma-separated, of {','.join(STAGES)}")
     p.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help="processes (cores) to use")
     p.add_argument("--force", action="store_true", help="rerun the chosen stages even when up to date")
-    for f in dataclasses.fields(Plan):
+    for f in dataclasses.fields(FitPlan):
         p.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default,
                        help="fixes what the budget would choose (0 = from the budget)")
     a = p.parse_args(argv)
@@ -414,7 +430,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"unknown stages {unknown}; known: {', '.join(STAGES)}")
     if a.budget_minutes <= 0 or a.workers < 1:
         p.error("--budget-minutes must be > 0 and --workers >= 1")
-    plan = Plan(**{f.name: getattr(a, f.name) for f in dataclasses.fields(Plan)})
+    plan = FitPlan(**{f.name: getattr(a, f.name) for f in dataclasses.fields(FitPlan)})
     budget_s = a.budget_minutes * 60
     try:
         checked_world(a.world)  # every problem named in the user's own file, before anything is written to --out
@@ -445,7 +461,8 @@ def main(argv: list[str] | None = None) -> int:
                 [f"{name}_sac_global.safetensors", f"{name}_sac_local.safetensors"]),
         "costmap": (lambda: stage_costmap(bundle, plan, a.workers),
                     [f"{name}_diffusion.safetensors", f"{name}_sac_global.safetensors"],
-                    [f"{name}_costmap.safetensors"]),
+                    [f"{name}_costmap.safetensors", f"{name}_hazard.safetensors",
+                     f"{name}_hazard_calibration.json"]),
         "evaluate": (lambda: stage_evaluate(bundle, plan, a.workers),
                      [f"{name}_diffusion.safetensors", f"{name}_sac_global.safetensors",
                       f"{name}_sac_local.safetensors", f"{name}_costmap.safetensors"], ["evaluation.md"]),

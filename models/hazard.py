@@ -13,10 +13,10 @@ the rate is the Gamma-Poisson posterior mean with pooling over neighbours,
 where G_s is a Gaussian blur of s pixels (the smoothness prior: nearby pixels share their evidence) and m
 pseudo-steps at the map-wide rate r0 (the pooling: a pixel seen a few times is pulled towards r0). s and m are
 chosen by how well they predict detections from paths the planners draw: after each round by held-out episodes
-(``choose_pooling``), and finally by paths of the three kinds the service answers with, each replayed from its
-start 100 times, against their mean (``choose_on_replays``; the table, with the per-step log-likelihood beside
-it, is in the manifest). ``V`` is kept beside the rate: the visits behind each
-pixel, so a reader can tell "safe" from "not known".
+(``choose_pooling``), and finally, among the best few of those, by paths of the three kinds the service answers
+with, planned on each candidate and replayed from their start 50 times, against their mean (``choose_on_replays``;
+the table, with the per-step log-likelihood beside it, is in the manifest). ``V`` is kept beside the rate: the
+visits behind each pixel, so a reader can tell "safe" from "not known".
 
 A path's expected detections is the rate along it, one pixel per step: the mean rate at its 100 dense points (the
 reading of ``models.path_scoring``) times its length times the steps the follower takes per cell, measured on the
@@ -77,7 +77,8 @@ class HazardConfig:
     # the final choice of (s, m): paths of the three kinds the service answers with (conditions from seed
     # 9,500,001, apart from the calibration's 9,000,001+), each replayed this many times
     validation_paths: int = 105
-    validation_rollouts: int = 100
+    validation_rollouts: int = 50
+    shortlist: int = 4  # poolings replayed (the best by the held-out episodes)
     threads: int = 2
 
 
@@ -297,22 +298,24 @@ def classical_route(domain: str, hazard: Hazard) -> Callable[[np.ndarray, np.nda
     return route
 
 
-def choose_on_replays(cfg: HazardConfig, hazard: Hazard, total: VisitCounts, table: list[dict[str, float]],
-                      ) -> tuple[float, float, list[dict[str, float]]]:
-    """The pooling whose hazard predicts replayed paths' mean detections best. One episode's count is mostly luck
-    (once seen, the pursuers converge), so single episodes, however many, favour whatever pooling flattens the
-    map most; a path's mean over many rollouts is what the hazard is used to predict."""
+def choose_on_replays(cfg: HazardConfig, total: VisitCounts, table: list[dict[str, float]], obstacles: np.ndarray,
+                      steps_per_cell: float) -> tuple[float, float, list[dict[str, float]]]:
+    """Of the poolings the held-out episodes rank best (``cfg.shortlist``), the one whose hazard predicts replayed
+    paths' mean detections best. One episode's count is mostly luck (once seen, the pursuers converge), so single
+    episodes cannot tell close poolings apart; a path's mean over many rollouts can. Each candidate's paths are
+    planned on its own hazard, because a route planned on a hazard runs where its estimate is lowest, by chance as
+    well as by right (a rough pooling's classical routes were detected 30 % more than it predicted): the choice
+    must pay for that. The rollouts share their seeds across candidates, so the comparison is paired."""
     seeds = list(range(VALIDATION_SEEDS, VALIDATION_SEEDS + cfg.validation_paths))
-    starts, hideouts, paths, _ = held_out_paths(cfg.domain, hazard, seeds)
-    observed = play(cfg.domain, cfg.view, starts, hideouts, paths, cfg.validation_rollouts, VALIDATION_REPLICAS,
-                    batch=cfg.batch * 2).mean(axis=1)
-    shape = total.visits.shape
-    for row in table:
-        counts = RawCounts(total.visits, total.detected, row["blur"], row["prior_steps"], np.zeros(shape, bool))
+    for row in sorted(table, key=lambda r: r["mse"])[:cfg.shortlist]:
+        counts = RawCounts(total.visits, total.detected, row["blur"], row["prior_steps"], obstacles > 0)
         rate, visits = counts.rate()
-        predicted, _ = Hazard(rate, visits, hazard.resolution, hazard.steps_per_cell).expected_detections(paths)
-        row["replay_mse"] = float(((predicted - observed) ** 2).mean())
-    best = min(table, key=lambda r: r["replay_mse"])
+        hazard = Hazard(rate, visits, cfg.resolution, steps_per_cell, counts)
+        starts, hideouts, paths, _ = held_out_paths(cfg.domain, hazard, seeds)
+        observed = play(cfg.domain, cfg.view, starts, hideouts, paths, cfg.validation_rollouts, VALIDATION_REPLICAS,
+                        batch=cfg.batch * 2).mean(axis=1)
+        row["replay_mse"] = float(((hazard.expected_detections(paths)[0] - observed) ** 2).mean())
+    best = min((r for r in table if "replay_mse" in r), key=lambda r: r["replay_mse"])
     return best["blur"], best["prior_steps"], table
 
 
@@ -343,12 +346,13 @@ def build(cfg: HazardConfig) -> tuple[Hazard, dict[str, Any]]:
     assert hazard is not None, "HazardConfig.rounds is empty"
     chosen_by = "least mean squared error of the held-out episodes' predicted detections"
     if cfg.validation_paths:
-        blur, prior, table = choose_on_replays(cfg, hazard, total, table)
+        blur, prior, table = choose_on_replays(cfg, total, table, obstacles, total.steps_per_cell)
         counts = RawCounts(total.visits.copy(), total.detected.copy(), blur, prior, obstacles > 0)
         rate, visits = counts.rate()
         hazard = Hazard(rate, visits, cfg.resolution, total.steps_per_cell, counts)
-        chosen_by = (f"least mean squared error against {cfg.validation_paths} replayed paths' mean detections "
-                     f"({cfg.validation_rollouts} rollouts each, conditions from seed {VALIDATION_SEEDS:,})")
+        chosen_by = (f"of the {cfg.shortlist} best on the held-out episodes, the least mean squared error against "
+                     f"{cfg.validation_paths} paths planned on each and replayed {cfg.validation_rollouts} times "
+                     f"(conditions from seed {VALIDATION_SEEDS:,})")
     free = obstacles == 0
     metrics = {"episodes": total.episodes, "steps": total.steps, "steps_per_cell": hazard.steps_per_cell,
                "map_rate": float(total.detected.sum() / max(total.visits.sum(), 1.0)),
