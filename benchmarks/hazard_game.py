@@ -59,10 +59,37 @@ def paired(run_dir: Path) -> dict[str, dict[str, float]]:
     return out
 
 
+def auto_share(world: str, first_seed: int, episodes: int) -> float:
+    """The share of those episodes in which ``auto``'s pick is a diffusion sample (the episode's start and hideouts,
+    its seed: what ``auto_rl_hazard`` plans at reset)."""
+    from models import shipped_planner
+    from models.hazard import load_hazard
+    from models.planners import ClassicalProposer, DiffusionProposer, PlanQuery, choose
+    from sim.domains import get_domain
+    from sim.engine import BatchedEngine
+
+    cfg = get_domain(world)
+    planner = shipped_planner(cfg.model_domain)
+    hazard, _ = load_hazard(world)
+    proposers = [DiffusionProposer(planner), ClassicalProposer(planner.geometry, planner.num_waypoints,
+                                                               hazard.route_surface(planner.geometry))]
+    seeds = np.arange(first_seed, first_seed + episodes)
+    engine = BatchedEngine(cfg, len(seeds))
+    engine.reset(seeds=seeds)
+    s = engine.state
+    won = 0
+    for i, seed in enumerate(seeds):
+        query = PlanQuery(start=s.evader_pos[i].copy(), hideouts=s.hideouts[i].copy(),
+                          num_samples=10 * s.hideouts.shape[1], seed=int(seed))
+        won += choose([p.propose([query])[0] for p in proposers], hazard.objective).answered_by == "diffusion"
+    return won / len(seeds)
+
+
 def table(worlds: list[str]) -> str:
     rows, record = [], {}
-    head = "| world | view | seeds | " + " | ".join(METHODS) + " |"
-    rows += [head, "|" + "---|" * (3 + len(METHODS))]
+    head = "| world | view | seeds | " + " | ".join(METHODS) + " | auto's pick a diffusion path |"
+    rows += [head, "|" + "---|" * (4 + len(METHODS))]
+    shares: dict[tuple[str, str], float] = {}
     for world in worlds:
         for view in VIEWS:
             for seeds in SEED_SETS:
@@ -70,10 +97,14 @@ def table(worlds: list[str]) -> str:
                 if not (d / "episodes.json").exists():
                     continue
                 got = paired(d)
+                n = got[BASE]["episodes"]
+                if (world, seeds) not in shares:  # the pick does not depend on the view
+                    shares[(world, seeds)] = auto_share(world, SEED_SETS[seeds], n)
+                got["auto_diffusion_share"] = shares[(world, seeds)]  # type: ignore[assignment]
                 record[d.name] = got
                 cells = [f"{got[BASE]['score']:.1f} ± {got[BASE]['score_se']:.1f}"] + [
                     f"{got[m]['score']:.1f} ({got[m]['vs_map']:+.1f} ± {got[m]['vs_map_se']:.1f})"
-                    for m in METHODS[1:]]
+                    for m in METHODS[1:]] + [f"{shares[(world, seeds)]:.0%}"]
                 rows.append(f"| {Path(world).name.removesuffix('.toml')} | {view} | {seeds} "
                             f"({SEED_SETS[seeds]:,}+) | " + " | ".join(cells) + " |")
     (OUT / "table.json").write_text(json.dumps(record, indent=1) + "\n")

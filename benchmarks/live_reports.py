@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from models.hazard import Hazard, load_hazard, pixel_index
+from models import diffusion_waypoints
+from models.hazard import REPORT_TRUST, Hazard, hazard_path, load_hazard, pixel_index
 from models.learned_methods import SacFollower, hazard_waypoints
 from sim.domains import get_domain
 from sim.engine import BatchedEngine
@@ -31,16 +32,22 @@ from sim.engine import BatchedEngine
 WORLD = "prisoner_escape_new_cameras"
 REPORT_SEEDS = 5_000_001
 HELD_OUT = 8_000_001
+VALIDATION = 2_000_001  # where --choose picks REPORT_TRUST (the held-out seeds make no choice)
+TRUSTS = (None, 30.0, 10.0, 3.0, 1.0)
+REPORTER = "hazard"
 OUT = Path("benchmarks/results/live_reports")
 
 
-def play(hazard: Hazard, seeds: list[int], record: bool) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
-    """Scores of ``diffusion_rl_hazard`` on ``hazard`` over ``seeds`` and, with ``record``, each episode's trail
-    (positions after each step) and detected flags: what a user would report."""
+def play(hazard: Hazard, seeds: list[int], record: bool, reporter: str = "hazard",
+         ) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+    """Scores over ``seeds`` of ``diffusion_rl_hazard`` on ``hazard`` (``reporter`` "hazard") or of Diffusion-RL
+    (one diffusion path to a random hideout, "diffusion_rl") and, with ``record``, each episode's trail (positions
+    after each step) and detected flags: what a user would report."""
     cfg = get_domain(WORLD)
     engine = BatchedEngine(cfg, len(seeds), view="global", waypoints=True)
     engine.reset(seeds=np.asarray(seeds, dtype=np.int64))
-    provider = hazard_waypoints(WORLD, ("diffusion",), hazard=hazard)
+    provider = (hazard_waypoints(WORLD, ("diffusion",), hazard=hazard) if reporter == "hazard" else
+                diffusion_waypoints(cfg.model_domain))
     s = engine.state
     engine.set_waypoints(np.arange(len(seeds)), np.stack([provider(s.evader_pos[i].copy(), s.hideouts[i].copy(),
                                                                    seed) for i, seed in enumerate(seeds)]))
@@ -71,43 +78,69 @@ def counted(reports: list[tuple[np.ndarray, np.ndarray]], shape: tuple[int, int]
     return visits.reshape(shape), detected.reshape(shape)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--reports", type=int, default=300)
-    p.add_argument("--every", type=int, default=50)
-    p.add_argument("--episodes", type=int, default=100, help="held-out episodes per point of the curve")
-    a = p.parse_args(argv)
-    t0 = time.perf_counter()
-    start, _ = load_hazard(get_domain(WORLD).model_domain)  # learned under the original cameras
-    offline, offline_manifest = load_hazard(WORLD)
-    assert start.counts is not None, "the original hazard was saved without its counts: rebuild it"
-    held = list(range(HELD_OUT, HELD_OUT + a.episodes))
+def curve(start: Hazard, trust: float | None, held: list[int], reports_wanted: int, every: int, reporter: str,
+          ) -> tuple[list[dict[str, float]], np.ndarray, int]:
+    """The score on ``held`` after every block of reports, against the offline rebuild (paired), and the counts."""
+    offline, _ = load_hazard(WORLD)
     target, _ = play(offline, held, record=False)
+    assert start.counts is not None, "the original hazard was saved without its counts: rebuild it"
     reports: list[tuple[np.ndarray, np.ndarray]] = []
-    hazard = start
-    rows = []
+    hazard, rows = start, []
     while True:
         score, _ = play(hazard, held, record=False)
         diff = score - target
         rows.append({"reports": len(reports), "score": float(score.mean()),
                      "score_se": float(score.std(ddof=1) / np.sqrt(len(score))),
                      "vs_offline": float(diff.mean()), "vs_offline_se": float(diff.std(ddof=1) / np.sqrt(len(diff)))})
-        print(rows[-1], flush=True)
-        if len(reports) >= a.reports:
-            break
+        print(reporter, trust, rows[-1], flush=True)
+        if len(reports) >= reports_wanted:
+            return rows, target, len(reports)
         first = REPORT_SEEDS + len(reports)
-        _, block = play(hazard, list(range(first, first + a.every)), record=True)
+        _, block = play(hazard, list(range(first, first + every)), record=True, reporter=reporter)
         reports += block
         visits, detected = counted(reports, start.rate.shape, start.resolution)
-        rate, pooled = start.counts.rate(visits, detected)
+        rate, pooled = start.counts.rate(visits, detected, trust=trust)
         hazard = Hazard(rate, pooled, start.resolution, start.steps_per_cell, start.counts)
-    record = {"world": WORLD, "method": "diffusion_rl_hazard", "held_out_seeds": [held[0], held[-1]],
-              "report_seeds": [REPORT_SEEDS, REPORT_SEEDS + len(reports) - 1],
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--reports", type=int, default=300)
+    p.add_argument("--every", type=int, default=50)
+    p.add_argument("--episodes", type=int, default=100, help="held-out episodes per point of the curve")
+    p.add_argument("--reporter", choices=["hazard", "diffusion_rl"], default=REPORTER,
+                   help="what the reported episodes play: diffusion_rl_hazard on the hazard so far, or Diffusion-RL "
+                   "(one diffusion path to a random hideout)")
+    p.add_argument("--trusts", default=",".join("none" if t is None else f"{t:g}" for t in TRUSTS),
+                   help="with --choose: the trusts to try (none: no cap)")
+    p.add_argument("--choose", action="store_true", help=f"try the shipped counts' trust {TRUSTS} on the "
+                   f"validation seeds ({VALIDATION:,}+) and write choose_<reporter>.md, instead of the held-out curve")
+    a = p.parse_args(argv)
+    t0 = time.perf_counter()
+    start, _ = load_hazard(get_domain(WORLD).model_domain)  # learned under the original cameras
+    OUT.mkdir(parents=True, exist_ok=True)
+    command = "python benchmarks/live_reports.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    if a.choose:
+        val = list(range(VALIDATION, VALIDATION + a.episodes))
+        lines = ["| trust (pooled steps) | score after 0 | after " + str(a.reports) + " | − offline (paired) ± SE |",
+                 "|---|---|---|---|"]
+        for trust in [None if t == "none" else float(t) for t in a.trusts.split(",")]:
+            rows, _, _ = curve(start, trust, val, a.reports, a.every, a.reporter)
+            lines.append(f"| {'all (no cap)' if trust is None else f'{trust:g}'} | {rows[0]['score']:.1f} | "
+                         f"{rows[-1]['score']:.1f} | {rows[-1]['vs_offline']:+.1f} ± {rows[-1]['vs_offline_se']:.1f} |")
+        text = (f"`{command}`, validation seeds {VALIDATION:,}+ ({a.episodes} episodes), reports played by "
+                f"{a.reporter}\n\n" + "\n".join(lines) + "\n")
+        (OUT / f"choose_{a.reporter}.md").write_text(text)
+        print(text)
+        return 0
+    held = list(range(HELD_OUT, HELD_OUT + a.episodes))
+    rows, target, n = curve(start, REPORT_TRUST, held, a.reports, a.every, a.reporter)
+    offline_manifest = json.loads(hazard_path(WORLD).with_suffix(".json").read_text())
+    record = {"world": WORLD, "method": "diffusion_rl_hazard", "trust": REPORT_TRUST, "reporter": a.reporter,
+              "held_out_seeds": [held[0], held[-1]], "report_seeds": [REPORT_SEEDS, REPORT_SEEDS + n - 1],
               "offline": {"score": float(target.mean()), "score_se": float(target.std(ddof=1) / np.sqrt(len(target))),
                           "hazard_sha256": offline_manifest["sha256"]},
-              "curve": rows, "seconds": round(time.perf_counter() - t0, 1),
-              "command": "python benchmarks/live_reports.py " + " ".join(sys.argv[1:] if argv is None else argv)}
-    OUT.mkdir(parents=True, exist_ok=True)
+              "curve": rows, "seconds": round(time.perf_counter() - t0, 1), "command": command}
     (OUT / "curve.json").write_text(json.dumps(record, indent=1) + "\n")
     lines = ["| reports | score ± SE | − offline rebuild (paired) ± SE |", "|---|---|---|"]
     lines += [f"| {r['reports']} | {r['score']:.1f} ± {r['score_se']:.1f} | {r['vs_offline']:+.1f} ± "

@@ -124,7 +124,7 @@ BY_FUNCTION = [
     (r"MicroBatcher|batching", "service: micro-batching"),
     (r"fastlane\.py.*_plan \(|^_plan ", "service: answer JSON"),
     (r"parse_body|validation\.py", "service: request parsing"),
-    (r"Planning\.plan |Planning\.plan$|Planning\.earlier|Planning\.outside|Costmaps|costmaps\.py|check_point|"
+    (r"Planning\.plan |Planning\.plan$|Planning\.earlier|Planning\.outside|Costmaps|costmaps\.py|parse_point|"
      r"served_models|training_support", "service: request checks"),
     (r"connections\.py", "HTTP (uvicorn)"),
     (r"fastlane|telemetry|Telemetry", "service: fast lane and telemetry"),

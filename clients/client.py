@@ -41,6 +41,7 @@ from service.schemas.episode import (
 )
 from service.schemas.path import PathScore, PathScoreRequest
 from service.schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
+from service.schemas.report import ReportIn, ReportList, ReportsAnswer
 
 from .errors import (
     api_error,
@@ -312,6 +313,24 @@ class PlannerClient(_Base):
     def delete_zone(self, costmap_id: str, zone_id: str, if_match: str | None = None) -> CostmapInfo:
         """Remove one zone; ``if_match`` is the zone's own ETag (``ZoneInfo.etag``), not the costmap's."""
         return self._get(CostmapInfo, "DELETE", f"/v1/costmaps/{_segment(costmap_id)}/zones/{_segment(zone_id)}",
+                         headers=_if_match(if_match))
+
+    def report(self, costmap_id: str, reports: Sequence[ReportIn | dict[str, Any]],
+               if_match: str | None = None) -> ReportsAnswer:
+        """Report played episodes to a hazard costmap: each ``{"id", "trail", "detected"}`` or ``{"id",
+        "episode_id", "detected"}``. Counted once by id (a retry's ids come back in ``already``)."""
+        body = {"reports": [r.model_dump(mode="json", exclude_none=True) if isinstance(r, ReportIn) else dict(r)
+                            for r in reports]}
+        return self._get(ReportsAnswer, "POST", f"/v1/costmaps/{_segment(costmap_id)}/reports", json=body,
+                         headers=_if_match(if_match))
+
+    def reports(self, costmap_id: str) -> ReportList:
+        return self._get(ReportList, "GET", f"/v1/costmaps/{_segment(costmap_id)}/reports")
+
+    def delete_report(self, costmap_id: str, report_id: str, if_match: str | None = None) -> CostmapInfo:
+        """Remove a report: exactly its counts are taken away."""
+        return self._get(CostmapInfo, "DELETE",
+                         f"/v1/costmaps/{_segment(costmap_id)}/reports/{_segment(report_id)}",
                          headers=_if_match(if_match))
 
     def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,

@@ -54,6 +54,10 @@ from .costmap_planner import SearchCache, blocked_pixels
 from .diffusion.geometry import PathGeometry
 from .planners import Measure, RouteSurface
 
+# [O] Once reports arrive, the shipped counts weigh at most this many pooled steps a pixel (``RawCounts.rate``):
+# chosen by ``benchmarks/live_reports.py --choose`` on validation seeds (RESULTS, "A risk that predicts risk").
+REPORT_TRUST = 1.0
+
 # [O] A price of 0.01 per expected step on top of the expected detections: the score counts a detected step as 1
 # and time only through the time-out, so the price only breaks near-ties towards the shorter path (a 100-step
 # detour must save a detected step to be worth it).
@@ -202,14 +206,19 @@ def count_visits(prepare: Rollout, seeds: list[int], shape: tuple[int, int], res
     return out
 
 
+def blurred(grid: np.ndarray, blur: float) -> np.ndarray:
+    """A Gaussian blur of ``blur`` pixels (3 sigma each side), zero beyond the map; the grid itself at 0."""
+    if blur <= 0:
+        return grid
+    k = int(math.ceil(3 * blur)) * 2 + 1
+    return cv2.GaussianBlur(grid, (k, k), blur, borderType=cv2.BORDER_CONSTANT)
+
+
 def pooled_rate(counts: VisitCounts, blur: float, prior_steps: float) -> tuple[np.ndarray, np.ndarray]:
     """(rate, pooled visits): the Gamma-Poisson posterior mean of each pixel's rate (module docstring)."""
     d, v = counts.detected, counts.visits
     r0 = d.sum() / max(v.sum(), 1.0)
-    if blur > 0:
-        k = int(math.ceil(3 * blur)) * 2 + 1
-        d = cv2.GaussianBlur(d, (k, k), blur, borderType=cv2.BORDER_CONSTANT)
-        v = cv2.GaussianBlur(v, (k, k), blur, borderType=cv2.BORDER_CONSTANT)
+    d, v = blurred(d, blur), blurred(v, blur)
     return (d + prior_steps * r0) / (v + prior_steps), v
 
 
@@ -225,12 +234,23 @@ class RawCounts:
     obstacles: np.ndarray  # bool
 
     def rate(self, visits: np.ndarray | None = None, detected: np.ndarray | None = None,
-             ) -> tuple[np.ndarray, np.ndarray]:
-        """(rate, pooled visits) from these counts plus ``visits`` and ``detected`` (more steps), obstacles 1. With
-        nothing added, exactly the hazard the counts were saved with."""
-        both = VisitCounts(self.visits if visits is None else self.visits + visits,
-                           self.detected if detected is None else self.detected + detected)
-        rate, pooled = pooled_rate(both, self.blur, self.prior_steps)
+             trust: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(rate, pooled visits) from these counts plus ``visits`` and ``detected`` (more steps, e.g. reports),
+        obstacles 1. With nothing added, exactly the hazard the counts were saved with. ``trust``: where steps are
+        added, these counts weigh at most that many pooled steps (their rate kept, their confidence capped), so
+        that new evidence of a changed world is not outvoted by a large old build; elsewhere they weigh in full."""
+        if visits is None or detected is None:
+            rate, pooled = pooled_rate(VisitCounts(self.visits, self.detected), self.blur, self.prior_steps)
+        elif trust is None:
+            rate, pooled = pooled_rate(VisitCounts(self.visits + visits, self.detected + detected), self.blur,
+                                       self.prior_steps)
+        else:
+            r0 = (self.detected.sum() + detected.sum()) / max(self.visits.sum() + visits.sum(), 1.0)
+            base_v, base_d = blurred(self.visits, self.blur), blurred(self.detected, self.blur)
+            new_v, new_d = blurred(visits, self.blur), blurred(detected, self.blur)
+            weight = np.where(new_v >= 1.0, np.minimum(1.0, trust / np.maximum(base_v, 1e-12)), 1.0)
+            pooled = weight * base_v + new_v
+            rate = (weight * base_d + new_d + self.prior_steps * r0) / (pooled + self.prior_steps)
         return np.where(self.obstacles, 1.0, rate), pooled
 
 

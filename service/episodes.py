@@ -277,7 +277,7 @@ class Episodes:
             n = dom.config.num_waypoints
             if len(waypoints) != n:
                 raise invalid("bad_waypoints", f"waypoints must have {n} points, got {len(waypoints)}", "waypoints")
-            path = [(float(x), float(y)) for x, y in (dom.check_point(p, f"waypoints.{i}")
+            path = [(float(x), float(y)) for x, y in (dom.parse_point(p, f"waypoints.{i}")
                                                       for i, p in enumerate(waypoints))]
         ep = EpisodeRecord(episode_id=uuid.uuid4().hex, domain=domain, view=view, waypoints=path, waypoint_index=1,
                            finished=False, policy=dom.policies[view].name, steps=0,

@@ -15,7 +15,7 @@ from sim.render import Canvas
 
 from .records import Costmap, PlanRecord
 from .schemas.costmap import Zone
-from .served_models import ServedDomain
+from .served_models import HAZARD_SOURCE, ServedDomain
 
 PANEL = 260  # pixels of the legend panel beside the map
 CHOSEN, OTHERS, START, HIDEOUT = (0, 220, 230), (150, 200, 255), (255, 255, 255), (40, 200, 90)
@@ -83,7 +83,8 @@ def _panel(height: int, cm: Costmap, plan: PlanRecord | None, zones: list[Zone])
     # the colour bar: the costmap's values 0 (bottom) to 1 (top), in the overlay's colour map
     top, bottom = y + 20, min(height - 40, y + 260)
     if bottom - top > 40:
-        _text(panel, "costmap value (risk)", (10, top - 8), 0.4)
+        _text(panel, "hazard (detected steps/step)" if cm.source.startswith(HAZARD_SOURCE) else
+              "costmap value (risk)", (10, top - 8), 0.4)
         values = np.linspace(1.0, 0.0, bottom - top)[:, None]
         bar = cv2.applyColorMap((values * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)[..., ::-1]
         panel[top:bottom, 14:40] = np.repeat(bar, 26, axis=1)

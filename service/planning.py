@@ -287,11 +287,11 @@ class Planning:
             raise invalid("too_many_hideouts", f"{len(req.hideouts)} hideouts exceed the limit {s.max_hideouts}",
                           "hideouts")
         old = self.earlier(req)
-        start = dom.check_point(req.start, "start")
+        start = dom.parse_point(req.start, "start")
         wanted = req.hideouts if req.hideouts is not None else old.request["hideouts"] if old else None
         if wanted is None:
             raise invalid("invalid_request", "hideouts: required unless replanning with from_plan_id", "hideouts")
-        hideouts = np.stack([dom.check_point(h, f"hideouts.{i}") for i, h in enumerate(wanted)])
+        hideouts = np.stack([dom.parse_point(h, f"hideouts.{i}") for i, h in enumerate(wanted)])
         cm = await self.costmaps.current(req.costmap_id or (old.costmap_id if old else default_costmap_id(req.domain)))
         if cm.domain != req.domain:
             raise invalid("costmap_domain", f"costmap {cm.id!r} belongs to {cm.domain!r}, not {req.domain!r}",

@@ -3,7 +3,9 @@
 A report is one played episode: the evader's position at every step (sent, or a served episode's stored trail) and
 whether each step was detected. Counted per pixel, it adds its steps and detected steps to the counts the shipped
 hazard was estimated from (``models.hazard.RawCounts``), and the costmap's grid is estimated again from the sum,
-with the hazard's own pooling: a new version, a new ETag. The reports are kept with their counts, so that deleting
+with the hazard's own pooling: a new version, a new ETag. Beside reports, the shipped counts weigh at most
+``models.hazard.REPORT_TRUST`` pooled steps a pixel: reports describe the world as it is now (new cameras), and a
+build of thousands of episodes would outvote hundreds of them. The reports are kept with their counts, so that deleting
 one subtracts exactly what it added, and a report sent again under its id counts once (the store writes the report
 and the grid in one transaction: ``Store.report_costmap``). Zones stay the user's layer on top.
 """
@@ -15,7 +17,7 @@ from datetime import UTC, datetime
 import numpy as np
 from starlette.concurrency import run_in_threadpool
 
-from models.hazard import RawCounts, pixel_index
+from models.hazard import REPORT_TRUST, RawCounts, pixel_index
 
 from .config import Settings
 from .costmaps import Costmaps, IfMatch
@@ -50,8 +52,15 @@ class Reports:
             base = self.base_counts(cm)
         except HttpError:
             return None
-        visits, detected = self.summed(base, self.store.list_reports(cm.id))
-        return base.rate(visits, detected)[1]
+        return self.estimate(base, self.store.list_reports(cm.id))[1]
+
+    @classmethod
+    def estimate(cls, base: RawCounts, reports: list[ReportRecord]) -> tuple[np.ndarray, np.ndarray]:
+        """(rate, pooled visits) from the shipped counts and the reports: with none, exactly what shipped; with
+        some, the shipped counts weigh at most ``REPORT_TRUST`` pooled steps a pixel beside them."""
+        if not reports:
+            return base.rate()
+        return base.rate(*cls.summed(base, reports), trust=REPORT_TRUST)
 
     @staticmethod
     def summed(base: RawCounts, reports: list[ReportRecord]) -> tuple[np.ndarray, np.ndarray]:
@@ -111,7 +120,7 @@ class Reports:
             if len(reports) > cap:
                 raise HttpError(409, "too_many_reports", f"costmap {cid!r} would hold {len(reports)} reports; the "
                                 f"limit is {cap} (DRP_MAX_REPORTS): delete some first", "reports")
-            grid, _ = base.rate(*self.summed(base, reports))
+            grid, _ = self.estimate(base, reports)
             return Costmap(current.id, current.domain, grid, current.resolution, source=current.source,
                            zones=current.zones)
 

@@ -208,7 +208,7 @@ class ServedDomain:
         return _kept(self._blocked, shape, resolution,
                      lambda: blocked_pixels(self.planner.geometry, shape, resolution))
 
-    def check_point(self, p: tuple[float, float], field_name: str) -> np.ndarray:
+    def parse_point(self, p: tuple[float, float], field_name: str) -> np.ndarray:
         """A point a request names (a start, a hideout, a waypoint): finite, on the map, clear of obstacles."""
         cfg = self.config
         x, y = float(p[0]), float(p[1])

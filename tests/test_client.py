@@ -164,6 +164,9 @@ def test_the_client_covers_every_route(server: str) -> None:
                ("POST", "/v1/costmaps/{costmap_id}/zones"): "add_zone",
                ("DELETE", "/v1/costmaps/{costmap_id}/zones/{zone_id}"): "delete_zone",
                ("GET", "/v1/costmaps/{costmap_id}/zones/{zone_id}"): "get_zone",
+               ("POST", "/v1/costmaps/{costmap_id}/reports"): "report",
+               ("GET", "/v1/costmaps/{costmap_id}/reports"): "reports",
+               ("DELETE", "/v1/costmaps/{costmap_id}/reports/{report_id}"): "delete_report",
                ("GET", "/v1/costmaps/{costmap_id}/image.png"): "image", ("POST", "/v1/episodes"): "create_episode",
                ("GET", "/v1/costmaps/{costmap_id}/heat.png"): "heat_image",
                ("GET", "/v1/domains/{name}/map.png"): "map_image",
@@ -192,6 +195,13 @@ def test_the_client_covers_every_route(server: str) -> None:
 
         copy = c.copy_costmap("prisoner_escape-default", "client-scratch")
         assert copy.id == "client-scratch" and not copy.default
+        trail = {"id": "client-run", "trail": [[2300.0, 2200.0], [2290.0, 2190.0]], "detected": [False, True]}
+        first = c.report("client-scratch", [trail], if_match=copy.etag)
+        assert first.added == ["client-run"] and first.costmap.version == copy.version + 1
+        assert c.report("client-scratch", [trail]).already == ["client-run"]  # a retry counts nothing twice
+        assert [r.id for r in c.reports("client-scratch").items] == ["client-run"]
+        copy = c.delete_report("client-scratch", "client-run")
+        assert c.reports("client-scratch").items == []
         with pytest.raises(ConflictError):
             c.copy_costmap("prisoner_escape-default", "client-scratch")
         grid = np.zeros((copy.rows, copy.cols))

@@ -81,7 +81,7 @@ def test_the_service_serves_the_fitted_bundle(bundle: Path, tmp_path: Path) -> N
         info = client.get("/v1/domains/tiny_yard").json()
         assert info["extent"] == {"width": 400, "height": 300} and info["cell_size_m"] == 5.0
         assert info["source"] == str(bundle.resolve()) and len(info["obstacles"]["polygons"]) == 1
-        assert {m["kind"] for m in info["models"] if m["trained"]} == {"diffusion", "policy", "costmap"}
+        assert {m["kind"] for m in info["models"] if m["trained"]} == {"diffusion", "policy", "costmap", "hazard"}
         r = client.post("/v1/plan", json={"domain": "tiny_yard", "start": [30, 30], "hideouts": [[350, 40]],
                                           "seed": 0})
         assert r.status_code == 200, r.text
@@ -107,11 +107,15 @@ def test_a_refitted_bundle_is_served_after_a_reload_without_a_restart(bundle: Pa
         assert r.status_code == 200, r.text
         new = {m["name"]: m["version"] for m in r.json()["models"]}
         manifest = json.loads((bundle / "tiny_yard_costmap.json").read_text())
+        hazard = json.loads((bundle / "tiny_yard_hazard.json").read_text())
         assert new["tiny_yard_costmap"] == manifest["sha256"][:12] != old["tiny_yard_costmap"]
+        assert new["tiny_yard_hazard"] == hazard["sha256"][:12] != old["tiny_yard_hazard"]
         assert new["tiny_yard_diffusion"] == old["tiny_yard_diffusion"]  # what was not refitted is unchanged
         default_after = client.get("/v1/costmaps/tiny_yard-default", headers=key).json()
         assert default_after["version"] == default_before["version"] + 1
-        assert manifest["sha256"][:12] in default_after["source"]
+        assert hazard["sha256"][:12] in default_after["source"]  # the default is the bundle's hazard
+        paper = client.get("/v1/costmaps/tiny_yard-paper", headers=key).json()
+        assert manifest["sha256"][:12] in paper["source"]
         plan = client.post("/v1/plan", headers=key,
                            json={"domain": "tiny_yard", "start": [30, 30], "hideouts": [[350, 40]], "seed": 0})
         assert plan.status_code == 200

@@ -7,7 +7,17 @@ import pytest
 
 from models.costmap_planner import LENGTH_WEIGHT, blocked_pixels
 from models.diffusion.geometry import PathGeometry
-from models.hazard import TIME_PRICE, Hazard, HazardConfig, VisitCounts, build, load_hazard, pooled_rate, save_hazard
+from models.hazard import (
+    TIME_PRICE,
+    Hazard,
+    HazardConfig,
+    RawCounts,
+    VisitCounts,
+    build,
+    load_hazard,
+    pooled_rate,
+    save_hazard,
+)
 from models.path_scoring import path_costs
 from models.planners import (
     ClassicalProposer,
@@ -122,3 +132,20 @@ def test_a_hazard_builds_from_rollouts_of_a_tiny_world_and_round_trips(tmp_path)
     np.testing.assert_array_equal(back.rate, hazard.rate)
     np.testing.assert_array_equal(back.visits, hazard.visits)
     assert back.steps_per_cell == hazard.steps_per_cell and read["sha256"] == manifest["sha256"]
+
+
+def test_reports_of_a_changed_world_are_not_outvoted_by_a_large_old_build() -> None:
+    """``RawCounts.rate(..., trust=T)``: beside added steps, the old counts weigh at most T pooled steps a pixel.
+    A pixel the old build saw 5,000 times unseen, now reported seen in 40 of 40 steps: with the old counts at full
+    weight the rate barely moves; capped at 30 steps, the new evidence dominates. Where nothing was reported the
+    old counts weigh in full, and with nothing added the rate is exactly the old one, whatever the trust."""
+    visits = np.full((5, 5), 5000.0)
+    counts = RawCounts(visits, np.zeros_like(visits), blur=0.0, prior_steps=1.0, obstacles=np.zeros((5, 5), bool))
+    added_v, added_d = np.zeros((5, 5)), np.zeros((5, 5))
+    added_v[2, 2] = added_d[2, 2] = 40.0
+    full, _ = counts.rate(added_v, added_d)
+    capped, pooled = counts.rate(added_v, added_d, trust=30.0)
+    assert full[2, 2] < 0.01 and capped[2, 2] > 0.5
+    assert pooled[2, 2] == pytest.approx(70.0) and pooled[0, 0] == 5000.0
+    assert capped[0, 0] == pytest.approx(full[0, 0])  # unreported: as before (up to the map-wide rate's move)
+    np.testing.assert_array_equal(counts.rate(trust=30.0)[0], counts.rate()[0])

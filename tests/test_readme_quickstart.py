@@ -67,10 +67,13 @@ def test_the_readme_quick_start_runs_as_written(tmp_path: Path) -> None:
         assert httpx.get(f"{server.url}/v1/costmaps/prisoner_escape-default").json()["zones"] == []
 
         # 3. a served step: the SAC low level's action for the documented observation, at most the evader's
-        # speed, headed west toward the replanned path's first waypoint (2047.5, 2200) from the start (2300, 2200)
+        # speed, headed within 60 degrees of the way to the replanned path's first waypoint from the start
         action = step["action"]
         assert 0 < action["speed"] <= 15 and math.isfinite(action["heading"]), step
-        assert action["vector"][0] < 0 and abs(action["vector"][0]) > abs(action["vector"][1]), step
+        first = httpx.get(f"{server.url}/v1/plans/{replan['plan_id']}").json()["best"]["waypoints"][1]
+        toward = math.atan2(first[1] - 2200, first[0] - 2300)
+        off = abs((action["heading"] - toward + math.pi) % (2 * math.pi) - math.pi)
+        assert off < math.radians(60), (step, first)
         assert math.isclose(math.hypot(*action["vector"]) * 15, action["speed"], rel_tol=1e-6)
         assert step["waypoint_index"] == 1 and step["step"] == 1 and step["finished"] is False
         assert lines[5] == "end the episode: 204"

@@ -184,6 +184,8 @@ def test_every_request_example_in_the_document_is_accepted(client: TestClient) -
     episode = client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"]}).json()
     ids = {"costmap_id": "examples-scratch", "episode_id": episode["episode_id"]}
     assert client.post("/v1/costmaps/prisoner_escape-default/copy", json={"id": ids["costmap_id"]}).status_code == 201
+    # reports go to a hazard: a copy of its own (the scratch gets an uploaded grid from PUT's example first)
+    assert client.post("/v1/costmaps/prisoner_escape-default/copy", json={"id": "examples-reports"}).status_code == 201
     refused = []
     sent = 0
     for path, item in doc["paths"].items():
@@ -194,7 +196,8 @@ def test_every_request_example_in_the_document_is_accepted(client: TestClient) -
             media = content["application/json"]
             bodies = ([media["example"]] if "example" in media else []) + example_bodies(doc, media["schema"])
             assert bodies, f"{method.upper()} {path} shows no example body"
-            url = re.sub(r"\{(\w+)\}", lambda m: ids[m[1]], path)
+            named = {**ids, "costmap_id": "examples-reports"} if path.endswith("/reports") else ids
+            url = re.sub(r"\{(\w+)\}", lambda m, named=named: named[m[1]], path)
             params = {p["name"]: p["schema"]["examples"][0] for p in op.get("parameters", [])
                       if p["in"] == "query" and p.get("required")}
             for body in bodies:

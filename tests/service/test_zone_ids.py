@@ -91,7 +91,7 @@ def _routes(client: TestClient) -> list[tuple[str, str, str]]:
     return out
 
 
-GOOD = {"costmap_id": DEFAULT, "zone_id": "z", "plan_id": "0" * 32, "episode_id": "0" * 32}
+GOOD = {"costmap_id": DEFAULT, "zone_id": "z", "report_id": "r", "plan_id": "0" * 32, "episode_id": "0" * 32}
 
 
 def test_every_id_of_every_route_is_refused_by_name(client: TestClient) -> None:
@@ -100,8 +100,8 @@ def test_every_id_of_every_route_is_refused_by_name(client: TestClient) -> None:
     assert len(routes) >= 15
     for method, template, param in routes:
         for bad in BAD_IDS:
-            if param in ("costmap_id", "zone_id") and bad == "A" * 32:
-                continue  # 32 capitals are a valid costmap or zone id (and a bad plan or episode id)
+            if param in ("costmap_id", "zone_id", "report_id") and bad == "A" * 32:
+                continue  # 32 capitals are a valid costmap, zone or report id (and a bad plan or episode id)
             url = template.format(**{**GOOD, param: httpx.URL(path="/" + bad).raw_path.decode()[1:]})
             r = client.request(method, url, json={} if method in ("POST", "PUT") else None)
             assert _field(r) == param, (method, template, bad)
