@@ -73,6 +73,12 @@ def test_the_console_draws_plans_resolves_conflicts_and_plays_episodes(tmp_path:
         drawn = page.get_attribute("#best-path", "points").split()
         assert len(drawn) == 10 and page.locator("#zones circle[data-zone]").count() == 1
         assert page.locator("#candidates polyline").count() == 30 and page.locator("#before polyline").count() == 1
+        # the best-ranked candidates listed with who drew them and their expected detections: none here, the scratch
+        # copy holding a zone (a zone's rate is the user's word, never calibrated)
+        listed = page.locator("#plan-result table.candidates tr")
+        assert listed.count() == 6, page.inner_html("#plan-result")
+        first = listed.nth(1).inner_text().split("\t")
+        assert first[1] in ("diffusion", "classical") and float(first[2]) > 0 and first[3] == "—", first
 
         # someone else edits first, the operator's zone included (a zone's delete is matched against the zone's own
         # ETag, which another zone's arrival leaves alone): the console shows their version and asks before deleting

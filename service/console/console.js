@@ -355,6 +355,15 @@ function showPlan() {
       + `</td><td>${expected(state.before)}</td></tr>`);
   }
   rows.push("</table>");
+  // the best-ranked candidates, whoever drew them, by the one objective: cost and expected detections side by side
+  const ranked = (p.candidates || []).filter((c) => c.valid).slice(0, 5);
+  if (ranked.length > 1) {
+    rows.push('<table class="candidates"><tr><th>rank</th><th>planner</th><th>cost</th><th>expected detections</th>'
+      + "</tr>");
+    ranked.forEach((c, k) => rows.push(`<tr><td>${k + 1}</td><td>${c.planner}</td><td>${cell(c.cost)}</td>`
+      + `<td>${expected(c)}</td></tr>`));
+    rows.push("</table>");
+  }
   if (s) {
     const top = Math.max(...s.segment_costs, 1e-9);
     rows.push("<table><tr><th>segment</th><th>cost</th><th></th></tr>");
