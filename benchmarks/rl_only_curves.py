@@ -37,7 +37,7 @@ def distinct_actions(domain: str, view: str, algo: str, episodes: int = 64) -> i
 
     engine = BatchedEngine(get_domain(domain), episodes, view=view)  # type: ignore[arg-type]
     engine.reset(seeds=np.arange(1_000_001, 1_000_001 + episodes))
-    actions = load_actor(domain, view, f"{algo}_only").act(engine.state.obs.copy())
+    actions = load_actor(domain, view, f"{algo}_only").act_vectors(engine.state.obs.copy())
     return len(np.unique(actions.round(3), axis=0))
 
 

@@ -74,7 +74,7 @@ class LearnedEvader:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         noise = None if self.deterministic else policy_noise(self.seeds, self.engine.state.t)
-        return vector_to_polar(self.actor.act(obs, noise), self.engine.config.evader_speed)
+        return vector_to_polar(self.actor.act_vectors(obs, noise), self.engine.config.evader_speed)
 
 
 def SacFollower(engine: BatchedEngine) -> LearnedEvader:  # noqa: N802  (a policy factory, named like a class)

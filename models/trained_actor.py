@@ -89,7 +89,7 @@ class LoadedActor:
     def with_waypoint(self) -> bool:
         return self.actor.spec.waypoint is not None
 
-    def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+    def act_vectors(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """(B, obs_dim) -> (B, 2) vectors of norm <= 1. Without ``noise`` the action is the mean's tanh
         (deterministic); with it, the seeded stochastic action."""
         # Where the numba pass gives the padded graph's bits on this machine (checked at load), it acts for fewer

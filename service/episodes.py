@@ -237,7 +237,7 @@ class Episodes:
         results: list[StepOutcome] = [None] * len(jobs)  # type: ignore[list-item]  # every slot is filled below
         for (_, view), idx in groups((id(j.dom), j.view) for j in jobs).items():
             dom = jobs[idx[0]].dom
-            acts = dom.policies[view].act(np.concatenate([jobs[k].obs for k in idx]),
+            acts = dom.policies[view].act_vectors(np.concatenate([jobs[k].obs for k in idx]),
                                           self._noise([jobs[k] for k in idx]))
             polar = vector_to_polar(acts, dom.config.evader_speed)
             sizes = [len(jobs[k].obs) for k in idx]

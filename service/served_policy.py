@@ -28,7 +28,7 @@ class ServedPolicy(Protocol):
     trained: bool
     batched: bool  # rows join the step micro-batch (a network pass) or run inline (scripted, microseconds)
 
-    def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+    def act_vectors(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         """(B, obs with waypoint), (B, 2) Gaussian draws (zeros: deterministic) -> (B, 2) vectors, norm <= 1."""
         ...
 
@@ -43,7 +43,7 @@ class FollowerPolicy:
     def __init__(self, cfg: DomainConfig) -> None:
         self.follower = WaypointFollower.for_domain(cfg)
 
-    def act(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
+    def act_vectors(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray:
         # the served API speaks in action vectors (fraction of full speed along the heading), not (speed, heading)
         fraction, heading = self.follower.toward(obs)
         return np.stack([fraction * np.cos(heading), fraction * np.sin(heading)], axis=1)

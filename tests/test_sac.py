@@ -70,13 +70,13 @@ def test_shipped_low_level_loads_and_acts_deterministically(view: str) -> None:
     assert policy.trained and policy.with_waypoint and not policy.actor.training
     env = sim.make_vec("prisoner_escape", num_envs=8, view=view, reward="piece")
     obs, _ = env.reset(seed=11)
-    a1, a2 = policy.act(obs), policy.act(obs.copy())
+    a1, a2 = policy.act_vectors(obs), policy.act_vectors(obs.copy())
     assert np.array_equal(a1, a2) and (np.hypot(*a1.T) <= 1 + 1e-9).all()
     noise = policy_noise(np.arange(8), np.zeros(8))
-    s1, s2 = policy.act(obs, noise), policy.act(obs, noise)
+    s1, s2 = policy.act_vectors(obs, noise), policy.act_vectors(obs, noise)
     assert np.array_equal(s1, s2) and not np.array_equal(s1, a1)
     # one row alone gives the same action as in the batch, to the bit
-    assert np.array_equal(policy.act(obs[3:4], noise[3:4]), s1[3:4])
+    assert np.array_equal(policy.act_vectors(obs[3:4], noise[3:4]), s1[3:4])
 
 
 def _spread_observations(view: str, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -103,12 +103,12 @@ def test_an_action_has_the_same_bits_alone_and_in_a_batch_of_any_size(view: str)
         for n_threads in (1, 2):
             torch.set_num_threads(n_threads)
             for z in (noise, None):
-                alone = np.concatenate([policy.act(obs[i:i + 1], None if z is None else z[i:i + 1])
+                alone = np.concatenate([policy.act_vectors(obs[i:i + 1], None if z is None else z[i:i + 1])
                                         for i in range(n)])
                 for size in [*range(1, 33), *range(33, n + 1, 9), n]:
                     at = (7 * size) % (n + 1 - size)
                     rows = slice(at, at + size)
-                    got = policy.act(obs[rows], None if z is None else z[rows])
+                    got = policy.act_vectors(obs[rows], None if z is None else z[rows])
                     assert np.array_equal(got, alone[rows]), (n_threads, z is None, size)
     finally:
         torch.set_num_threads(threads)

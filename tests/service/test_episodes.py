@@ -44,7 +44,7 @@ def test_served_episode_follows_the_plan(client: TestClient) -> None:
         assert r.status_code == 200
         body = r.json()
         index.append(body["waypoint_index"])
-        want = local.act(twin.engine.obs, policy_noise(np.array([5]), np.array([t])))[0]
+        want = local.act_vectors(twin.engine.obs, policy_noise(np.array([5]), np.array([t])))[0]
         np.testing.assert_array_equal(body["action"]["vector"], want)  # the same bits, served or not
         twin.step(want)
         obs, _, term, trunc, info = env.step(np.array([body["action"]["speed"], body["action"]["heading"]]))
@@ -260,7 +260,7 @@ def test_the_service_stand_in_is_the_simulators_waypoint_follower() -> None:
     obs = engine.obs.copy()
     obs[0, engine.layout.slice("waypoint")] = 0.0  # at the waypoint: the follower stops
     polar = WaypointFollower(engine).act(obs)
-    vectors = FollowerPolicy(PRISONER_ESCAPE).act(obs)
+    vectors = FollowerPolicy(PRISONER_ESCAPE).act_vectors(obs)
     speed = np.hypot(vectors[:, 0], vectors[:, 1]) * PRISONER_ESCAPE.evader_speed
     np.testing.assert_allclose(speed, polar[:, 0], rtol=1e-12, atol=1e-12)
     assert polar[0, 0] == 0.0 and (polar[1:, 0] > 0).all()
