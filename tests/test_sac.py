@@ -210,7 +210,7 @@ def test_smoke_run_trains_saves_and_resumes(tmp_path) -> None:
     rows = (tmp_path / "prisoner_escape_sac_global_log.csv").read_text().splitlines()
     assert rows[0].startswith("env_steps") and (tmp_path / "prisoner_escape_sac_global_curve.png").exists()
     trained = load_actor("prisoner_escape", "global", checkpoint=weights)
-    assert trained.act(np.zeros((2, 27), np.float32)).shape == (2, 2)
+    assert trained.act_vectors(np.zeros((2, 27), np.float32)).shape == (2, 2)
     ddpg = ["--algo", "ddpg", "--reward", "rl", "--waypoints", "none"]
     assert main([*common, *ddpg, "--total-steps", "192"]) == 0
     path = tmp_path / "prisoner_escape_ddpg_rl_global.safetensors"
