@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from models import diffusion_waypoints
-from models.hazard import REPORT_TRUST, Hazard, hazard_path, load_hazard, pixel_index
-from models.learned_methods import SacFollower, hazard_waypoints
+from models.hazard import REPORT_TRUST, Hazard, followed, hazard_path, load_hazard, pixel_index
+from models.learned_methods import hazard_waypoints
 from sim.domains import get_domain
-from sim.engine import BatchedEngine
 
 WORLD = "prisoner_escape_new_cameras"
 REPORT_SEEDS = 5_000_001
@@ -43,16 +42,11 @@ def play(hazard: Hazard, seeds: list[int], record: bool, reporter: str = "hazard
     """Scores over ``seeds`` of ``diffusion_rl_hazard`` on ``hazard`` (``reporter`` "hazard") or of Diffusion-RL
     (one diffusion path to a random hideout, "diffusion_rl") and, with ``record``, each episode's trail (positions
     after each step) and detected flags: what a user would report."""
-    cfg = get_domain(WORLD)
-    engine = BatchedEngine(cfg, len(seeds), view="global", waypoints=True)
-    engine.reset(seeds=np.asarray(seeds, dtype=np.int64))
     provider = (hazard_waypoints(WORLD, ("diffusion",), hazard=hazard) if reporter == "hazard" else
-                diffusion_waypoints(cfg.model_domain))
+                diffusion_waypoints(get_domain(WORLD).model_domain))
+    engine, policy = followed(WORLD, "global", seeds, lambda i, start, hideouts, seed: provider(start, hideouts,
+                                                                                                 seed))
     s = engine.state
-    engine.set_waypoints(np.arange(len(seeds)), np.stack([provider(s.evader_pos[i].copy(), s.hideouts[i].copy(),
-                                                                   seed) for i, seed in enumerate(seeds)]))
-    policy = SacFollower(engine)
-    policy.reset(engine, np.arange(len(seeds)), np.asarray(seeds, dtype=np.int64))
     trails: list[list[np.ndarray]] = [[] for _ in seeds]
     flags: list[list[bool]] = [[] for _ in seeds]
     while not s.done.all():

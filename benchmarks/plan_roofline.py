@@ -118,7 +118,7 @@ BY_FUNCTION = [
     (r"PathGeometry\.(clearance|cells|normalise|valid)", "sampler: validity check"),
     (r"DiffusionPlanner\.|_Job\.|PathGeometry\.", "sampler: bookkeeping"),
     (r"path_costs|path_pixels|Planning\.score", "service: scoring on the costmap"),
-    (r"costmap_planner\.py|route_cache|route_samples|classical_routes", "service: classical route (auto)"),
+    (r"costmap_planner\.py|route_surface|ClassicalProposer", "service: classical route (auto)"),
     (r"put_plans|SqliteStore|PostgresStore|fast_json", "service: commit"),
     (r"blocked_by|candidate|rank|distinct|best_each|Planning\.plan_batch|PlanRecord", "service: ranking and records"),
     (r"MicroBatcher|batching", "service: micro-batching"),

@@ -50,7 +50,7 @@ from sim.world import get_world
 
 from .checkpoint import CheckpointError, checkpoint_dir, load_weights, save_checkpoint
 from .costmap import RESOLUTION, grid_shape, obstacle_grid
-from .costmap_planner import SearchCache, blocked_pixels
+from .costmap_planner import SearchCache, blocked_pixels, polyline_length
 from .diffusion.geometry import PathGeometry
 from .planners import Measure, RouteSurface
 
@@ -135,15 +135,11 @@ class Hazard:
     visits: np.ndarray
     resolution: float
     steps_per_cell: float
-    counts: RawCounts | None = None  # what the rate was estimated from: reports add to it (``with_reports``)
+    counts: RawCounts | None = None  # what the rate was estimated from: reports add to it (``RawCounts.rate``)
 
     @property
     def measure(self) -> Measure:
         return Measure.hazard(self.steps_per_cell, TIME_PRICE)
-
-    def per_cell(self) -> np.ndarray:
-        """Expected detections per cell travelled: the grid the classical planner integrates."""
-        return self.rate * self.steps_per_cell
 
     def route_surface(self, geometry: PathGeometry, cache: SearchCache | None = None) -> RouteSurface:
         """The classical planner's surface on this hazard: it integrates expected detections plus the time price."""
@@ -167,10 +163,6 @@ def pixel_index(points: np.ndarray, shape: tuple[int, int], resolution: float) -
     return row * cols + col
 
 
-def path_length(paths: np.ndarray) -> np.ndarray:
-    return np.hypot(*np.diff(paths, axis=1).transpose(2, 0, 1)).sum(axis=1)
-
-
 Rollout = Callable[[list[int]], tuple[Any, Any]]  # seeds -> (engine, policy), as ``sim.runner.prepare`` gives
 
 
@@ -184,7 +176,7 @@ def count_visits(prepare: Rollout, seeds: list[int], shape: tuple[int, int], res
         engine, policy = prepare(seeds[a:a + batch])
         s = engine.state
         if engine.with_waypoints:
-            out.path_cells += float(path_length(s.waypoints).sum())
+            out.path_cells += float(polyline_length(s.waypoints).sum())
             out.paths.append(s.waypoints.copy())
         visits = np.zeros(n)
         detected = np.zeros(n)
@@ -220,6 +212,14 @@ def pooled_rate(counts: VisitCounts, blur: float, prior_steps: float) -> tuple[n
     r0 = d.sum() / max(v.sum(), 1.0)
     d, v = blurred(d, blur), blurred(v, blur)
     return (d + prior_steps * r0) / (v + prior_steps), v
+
+
+def estimated(total: VisitCounts, blur: float, prior_steps: float, obstacles: np.ndarray,
+              resolution: float) -> Hazard:
+    """The hazard of ``total``'s counts at this pooling, at its rollouts' pace, with the counts kept."""
+    counts = RawCounts(total.visits.copy(), total.detected.copy(), blur, prior_steps, obstacles > 0)
+    rate, visits = counts.rate()
+    return Hazard(rate, visits, resolution, total.steps_per_cell, counts)
 
 
 @dataclass(frozen=True)
@@ -284,42 +284,39 @@ def round_rollout(cfg: HazardConfig, kind: str, hazard: Hazard | None) -> Rollou
     planner's cheapest route on ``hazard``, followed by the SAC low level)."""
     from sim.runner import prepare
 
-    plugins = [f"{__package__}.learned_methods"]
+    from .learned_methods import hazard_waypoints
+
     if kind != "classical":
-        return lambda seeds: prepare(cfg.domain, cfg.view, kind, seeds, plugins=plugins)
+        return lambda seeds: prepare(cfg.domain, cfg.view, kind, seeds, plugins=[f"{__package__}.learned_methods"])
     if hazard is None:
         raise ValueError("the classical round needs a hazard from an earlier round")
-    route = classical_route(cfg.domain, hazard)
-
-    def setup(seeds: list[int]) -> tuple[Any, Any]:
-        engine, policy = prepare(cfg.domain, cfg.view, "diffusion_rl", seeds, plugins=plugins)
-        s = engine.state
-        paths = np.stack([route(s.evader_pos[i], s.hideouts[i]) for i in range(len(seeds))])
-        engine.set_waypoints(np.arange(len(seeds)), paths)
-        policy.reset(engine, np.arange(len(seeds)), np.asarray(seeds, dtype=np.int64))
-        return engine, policy
-
-    return setup
+    route = hazard_waypoints(cfg.domain, ("classical",), hazard=hazard)
+    return lambda seeds: followed(cfg.domain, cfg.view, seeds, lambda i, start, hideouts, seed: route(
+        start, hideouts, seed))
 
 
-def classical_route(domain: str, hazard: Hazard) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """start, hideouts -> the classical planner's route of least objective on ``hazard`` (to any hideout)."""
-    from . import shipped_planner
-    from .planners import ClassicalProposer, PlanQuery, choose
+PathOf = Callable[[int, np.ndarray, np.ndarray, int], np.ndarray]  # (row, start, hideouts, seed) -> waypoints
 
-    planner = shipped_planner(get_domain(domain).model_domain)
-    proposer = ClassicalProposer(planner.geometry, planner.num_waypoints, hazard.route_surface(planner.geometry))
 
-    def route(start: np.ndarray, hideouts: np.ndarray) -> np.ndarray:
-        query = PlanQuery(start=start, hideouts=hideouts, num_samples=0, seed=0)
-        picked = choose(proposer.propose([query]), hazard.objective)
-        return picked.paths[picked.best]
+def followed(domain: str, view: str, seeds: list[int] | np.ndarray, path_of: PathOf,
+             starts: np.ndarray | None = None, hideouts: np.ndarray | None = None) -> tuple[BatchedEngine, Any]:
+    """Episodes of ``seeds`` (placed at ``starts`` and ``hideouts`` when given), each following the path
+    ``path_of`` gives for its row, start and hideouts, with the SAC low level (sampled actions): (engine, policy)."""
+    from .learned_methods import SacFollower
 
-    return route
+    seeds = np.asarray(seeds, dtype=np.int64)
+    engine = BatchedEngine(get_domain(domain), len(seeds), view=view, waypoints=True)  # type: ignore[arg-type]
+    engine.reset(seeds=seeds, starts=starts, hideouts=hideouts)
+    s = engine.state
+    engine.set_waypoints(np.arange(len(seeds)), np.stack([path_of(i, s.evader_pos[i].copy(), s.hideouts[i].copy(),
+                                                                  int(seed)) for i, seed in enumerate(seeds)]))
+    policy = SacFollower(engine)
+    policy.reset(engine, np.arange(len(seeds)), seeds)
+    return engine, policy
 
 
 def choose_on_replays(cfg: HazardConfig, total: VisitCounts, table: list[dict[str, float]], obstacles: np.ndarray,
-                      steps_per_cell: float) -> tuple[float, float, list[dict[str, float]]]:
+                      ) -> tuple[float, float, list[dict[str, float]]]:
     """Of the poolings the held-out episodes rank best (``cfg.shortlist``), the one whose hazard predicts replayed
     paths' mean detections best. One episode's count is mostly luck (once seen, the pursuers converge), so single
     episodes cannot tell close poolings apart; a path's mean over many rollouts can. Each candidate's paths are
@@ -328,9 +325,7 @@ def choose_on_replays(cfg: HazardConfig, total: VisitCounts, table: list[dict[st
     must pay for that. The rollouts share their seeds across candidates, so the comparison is paired."""
     seeds = list(range(VALIDATION_SEEDS, VALIDATION_SEEDS + cfg.validation_paths))
     for row in sorted(table, key=lambda r: r["mse"])[:cfg.shortlist]:
-        counts = RawCounts(total.visits, total.detected, row["blur"], row["prior_steps"], obstacles > 0)
-        rate, visits = counts.rate()
-        hazard = Hazard(rate, visits, cfg.resolution, steps_per_cell, counts)
+        hazard = estimated(total, row["blur"], row["prior_steps"], obstacles, cfg.resolution)
         starts, hideouts, paths, _ = held_out_paths(cfg.domain, hazard, seeds)
         observed = play(cfg.domain, cfg.view, starts, hideouts, paths, cfg.validation_rollouts, VALIDATION_REPLICAS,
                         batch=cfg.batch * 2).mean(axis=1)
@@ -360,16 +355,12 @@ def build(cfg: HazardConfig) -> tuple[Hazard, dict[str, Any]]:
                                 "success": part.success / part.episodes,
                                 "detections": part.detections / part.episodes})
         blur, prior, table = choose_pooling(total, held, cfg.blur, cfg.prior_steps, cfg.resolution)
-        counts = RawCounts(total.visits.copy(), total.detected.copy(), blur, prior, obstacles > 0)
-        rate, visits = counts.rate()
-        hazard = Hazard(rate, visits, cfg.resolution, total.steps_per_cell, counts)
+        hazard = estimated(total, blur, prior, obstacles, cfg.resolution)
     assert hazard is not None, "HazardConfig.rounds is empty"
     chosen_by = "least mean squared error of the held-out episodes' predicted detections"
     if cfg.validation_paths:
-        blur, prior, table = choose_on_replays(cfg, total, table, obstacles, total.steps_per_cell)
-        counts = RawCounts(total.visits.copy(), total.detected.copy(), blur, prior, obstacles > 0)
-        rate, visits = counts.rate()
-        hazard = Hazard(rate, visits, cfg.resolution, total.steps_per_cell, counts)
+        blur, prior, table = choose_on_replays(cfg, total, table, obstacles)
+        hazard = estimated(total, blur, prior, obstacles, cfg.resolution)
         chosen_by = (f"of the {cfg.shortlist} best on the held-out episodes, the least mean squared error against "
                      f"{cfg.validation_paths} paths planned on each and replayed {cfg.validation_rollouts} times "
                      f"(conditions from seed {VALIDATION_SEEDS:,})")
@@ -394,28 +385,20 @@ def held_out_paths(domain: str, hazard: Hazard, seeds: list[int]) -> tuple[np.nd
                                                                            list[str]]:
     """(starts, hideouts, paths, kinds) of the held-out conditions: each seed's start and hideouts as the
     simulator draws them, and a path of the next kind in ``KINDS``."""
-    from . import diffusion_waypoints, shipped_planner
-    from .path_scoring import rank
+    from . import diffusion_waypoints
+    from .learned_methods import hazard_waypoints
 
     cfg = get_domain(domain)
     engine = BatchedEngine(cfg, len(seeds))
     engine.reset(seeds=np.asarray(seeds, dtype=np.int64))
     starts, hideouts = engine.state.evader_pos.copy(), engine.state.hideouts.copy()
-    one = diffusion_waypoints(cfg.model_domain)
-    planner = shipped_planner(cfg.model_domain)
-    route = classical_route(domain, hazard)
-    paths, kinds = [], []
-    for k, seed in enumerate(tqdm(seeds, desc="paths to replay", unit="path")):
-        kind = KINDS[k % len(KINDS)]
-        if kind == "diffusion":
-            paths.append(one(starts[k], hideouts[k], seed))
-        elif kind == "diffusion_map":
-            out = planner.sample(starts[k], hideouts[k], 10 * len(hideouts[k]), seed=seed)
-            cost, length = hazard.objective(out.paths)
-            paths.append(out.paths[rank(cost, length, out.valid)[0]])
-        else:
-            paths.append(route(starts[k], hideouts[k]))
-        kinds.append(kind)
+    providers = {"diffusion": diffusion_waypoints(cfg.model_domain),  # one sample to a random hideout
+                 "diffusion_map": hazard_waypoints(domain, ("diffusion",), hazard=hazard),
+                 "classical": hazard_waypoints(domain, ("classical",), hazard=hazard)}
+    kinds = [KINDS[k % len(KINDS)] for k in range(len(seeds))]
+    paths = [providers[kind](starts[k], hideouts[k], seed)
+             for k, (kind, seed) in enumerate(zip(tqdm(kinds, desc="paths to replay", unit="path"), seeds,
+                                                   strict=True))]
     return starts, hideouts, np.stack(paths), kinds
 
 
@@ -423,20 +406,14 @@ def play(domain: str, view: str, starts: np.ndarray, hideouts: np.ndarray, paths
          first_seed: int, batch: int = 500) -> np.ndarray:
     """(paths, rollouts) detections: every path followed ``rollouts`` times by the SAC low level, from its start
     with fresh pursuers and luck each time (rollout r of path k plays seed first_seed + k * rollouts + r)."""
-    from .learned_methods import SacFollower
-
-    cfg = get_domain(domain)
     n = len(paths)
     which = np.repeat(np.arange(n), rollouts)
     seeds = first_seed + np.arange(n * rollouts, dtype=np.int64)
     out = np.zeros(n * rollouts)
     for a in tqdm(range(0, len(which), batch), desc=f"rollouts of {n} paths x {rollouts}", unit="batch"):
         rows = which[a:a + batch]
-        engine = BatchedEngine(cfg, len(rows), view=view, waypoints=True)  # type: ignore[arg-type]
-        engine.reset(seeds=seeds[a:a + batch], starts=starts[rows], hideouts=hideouts[rows])
-        engine.set_waypoints(np.arange(len(rows)), paths[rows])
-        policy = SacFollower(engine)
-        policy.reset(engine, np.arange(len(rows)), seeds[a:a + batch])
+        engine, policy = followed(domain, view, seeds[a:a + batch], lambda i, *_, rows=rows: paths[rows[i]],
+                                  starts[rows], hideouts[rows])
         while not engine.state.done.all():
             engine.step_live(policy.act(engine.obs))
         out[a:a + len(rows)] = engine.state.detections

@@ -33,6 +33,7 @@ from sim.domains import domain_arg, get_domain
 
 from .checkpoint import checkpoint_dir
 from .costmap import load_costmap
+from .costmap_calibration import r_squared
 from .hazard import KINDS, held_out_paths, load_hazard, play
 from .path_scoring import path_costs
 from .provenance import provenance
@@ -43,10 +44,6 @@ REPLICA_SEEDS = 30_000_001  # rollout r of path k plays seed REPLICA_SEEDS + k *
 
 def calibration_path(domain: str) -> Path:
     return checkpoint_dir(domain) / f"{get_domain(domain).name}_hazard_calibration.json"
-
-
-def r_squared(y: np.ndarray, predicted: np.ndarray) -> float:
-    return float(1.0 - ((y - predicted) ** 2).sum() / max(((y - y.mean()) ** 2).sum(), 1e-12))
 
 
 def agreement(observed: np.ndarray, predicted: np.ndarray) -> dict[str, float]:

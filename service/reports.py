@@ -145,11 +145,10 @@ class Reports:
                                            self.regrid(base, if_match, cid))
         except KeyError:
             raise not_found("costmap", cid) from None
-        held = len(self.store.list_reports(cid))
         return ReportsAnswer(costmap=self.costmaps.info(done.costmap),
                              added=[r.report_id for r, new in zip(records, done.added, strict=True) if new],
                              already=[r.report_id for r, new in zip(records, done.added, strict=True) if not new],
-                             reports=held)
+                             reports=done.held)
 
     def list(self, cid: str) -> ReportList:
         self.costmaps.get(cid)  # 404 for a costmap that does not exist

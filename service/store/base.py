@@ -274,11 +274,12 @@ ReportChange = Callable[[Costmap, list[ReportRecord]], Costmap]
 @dataclass(frozen=True)
 class Reported:
     """What a write of reports did: the costmap as stored, which of the reports sent were new (a report id seen
-    before is not counted twice), and the reports it removed."""
+    before is not counted twice), the reports it removed, and how many the costmap holds now."""
 
     costmap: Costmap
     added: list[bool]
     removed: list[ReportRecord]
+    held: int
 
 
 def list_report_rows(db: Connection, mark: str, cid: str) -> list[ReportRecord]:
@@ -306,11 +307,13 @@ def report_costmap_row(db: Connection, mark: str, cid: str, add: list[ReportReco
             db.execute(_sql("DELETE FROM costmap_reports WHERE costmap_id = ? AND report_id = ?", mark), (cid, rid))
             removed.append(ReportRecord.from_body(json.loads(row[0])))
     if not any(added) and not removed:
-        return Reported(current, added, removed)
-    new = change(current, list_report_rows(db, mark, cid))
+        held = db.execute(_sql("SELECT count(*) FROM costmap_reports WHERE costmap_id = ?", mark), (cid,)).fetchone()
+        return Reported(current, added, removed, int(held[0]))
+    reports = list_report_rows(db, mark, cid)
+    new = change(current, reports)
     stored = put_costmap_row(db, mark, new, current.version, False, datetime.now(UTC), zones_text(new.zones),
                              grid_of(new))
-    return Reported(stored, added, removed)
+    return Reported(stored, added, removed, len(reports))
 
 
 # ---------------------------------------------------------------------------------------------- episodes

@@ -173,10 +173,11 @@ def test_reports_from_two_stores_count_once_and_a_delete_takes_exactly_its_own(o
     np.testing.assert_array_equal(final.grid.ravel()[:6], [2.0] * 6)
     assert sorted(r.report_id for r in a.list_reports("c1")) == [f"r{k}" for k in range(6)]
     gone = a.report_costmap("c1", [], ["r3", "nope"], _summed)
-    assert [r.report_id for r in gone.removed] == ["r3"] and gone.costmap.version == 8
+    assert [r.report_id for r in gone.removed] == ["r3"] and gone.costmap.version == 8 and gone.held == 5
     assert gone.costmap.grid.ravel()[3] == 0.0 and gone.costmap.grid.ravel()[2] == 2.0
     unchanged = a.report_costmap("c1", [_report("r1")], ["nope"], _summed)
     assert unchanged.added == [False] and unchanged.costmap.version == 8  # nothing new: no new version
+    assert unchanged.held == 5
     a.copy_costmap("c1", "c2", "copy of c1")
     assert sorted(r.report_id for r in b.list_reports("c2")) == sorted(r.report_id for r in b.list_reports("c1"))
     assert a.delete_costmap("c1") and a.list_reports("c1") == []
