@@ -213,34 +213,56 @@ def _search(cost, blocked, start_r, start_c, target_r, target_c, moves, via, wei
 
 
 @njit(cache=True, nogil=True)
-def _segment(cost, blocked, x0, y0, x1, y1, weight, resolution, check, bound=np.inf):
-    """Line integral of cost + weight along one segment, sampled every half pixel at the midpoints of its pieces;
-    inf if ``check`` and a sample falls on a blocked pixel (the segment's own end pixels excepted), and inf as soon as
-    the sum is sure to exceed ``bound``: costs are never negative, so the partial sums only grow (the margin of
-    1e-9 covers the rounding of the final scaling, so a segment within the bound always runs to the end)."""
+def _floor_div(y, resolution, inverse):
+    """``y // resolution`` (the floor of the exact quotient), a few times faster: a float division's floor is
+    Python's slow rule (an fmod) in numba, so the product with ``inverse`` (1 / resolution) answers wherever it is
+    clearly away from an integer, its relative error being a few units of 1e-16, and the exact rule the rest."""
+    v = y * inverse
+    q = math.floor(v)
+    tol = abs(v) * 1e-14 + 1e-300
+    if v - q > tol and (q + 1.0) - v > tol:
+        return q
+    return y // resolution
+
+
+@njit(cache=True, nogil=True)
+def _segment_from(cost, blocked, x0, y0, x1, y1, weight, resolution, check, bound, first, so_far):
+    """``_segment`` from its sample ``first`` on, ``so_far`` being the sum of the samples before it: returns (the
+    value, the next sample to add, the sum so far), the next sample -1 where a blocked pixel stopped it. A segment
+    stopped by one bound resumes under a larger one where it stopped, adding the same samples in the same order."""
     rows, cols = cost.shape
     length = math.hypot(x1 - x0, y1 - y0)
     if length == 0.0:
-        return 0.0
+        return 0.0, 0, 0.0
     steps = max(1, int(math.ceil(length / (0.5 * resolution))))
     r0 = min(max(rows - 1 - int(y0 // resolution), 0), rows - 1)
     c0 = min(max(int(x0 // resolution), 0), cols - 1)
     r1 = min(max(rows - 1 - int(y1 // resolution), 0), rows - 1)
     c1 = min(max(int(x1 // resolution), 0), cols - 1)
-    total = 0.0
+    total = so_far
+    inverse = 1.0 / resolution
     limit = bound * steps / length * (1.0 + 1e-9)
-    for k in range(steps):
+    for k in range(first, steps):
         t = (k + 0.5) / steps
         x = x0 + (x1 - x0) * t
         y = y0 + (y1 - y0) * t
-        r = min(max(rows - 1 - int(y // resolution), 0), rows - 1)
-        c = min(max(int(x // resolution), 0), cols - 1)
+        r = min(max(rows - 1 - int(_floor_div(y, resolution, inverse)), 0), rows - 1)
+        c = min(max(int(_floor_div(x, resolution, inverse)), 0), cols - 1)
         if check and blocked[r, c] and not (r == r0 and c == c0) and not (r == r1 and c == c1):
-            return np.inf
+            return np.inf, -1, total
         total += cost[r, c] + weight
         if total > limit:
-            return np.inf
-    return total * length / steps
+            return np.inf, k + 1, total
+    return total * length / steps, steps, total
+
+
+@njit(cache=True, nogil=True)
+def _segment(cost, blocked, x0, y0, x1, y1, weight, resolution, check, bound=np.inf):
+    """Line integral of cost + weight along one segment, sampled every half pixel at the midpoints of its pieces;
+    inf if ``check`` and a sample falls on a blocked pixel (the segment's own end pixels excepted), and inf as soon as
+    the sum is sure to exceed ``bound``: costs are never negative, so the partial sums only grow (the margin of
+    1e-9 covers the rounding of the final scaling, so a segment within the bound always runs to the end)."""
+    return _segment_from(cost, blocked, x0, y0, x1, y1, weight, resolution, check, bound, 0, 0.0)[0]
 
 
 @njit(cache=True, nogil=True)
@@ -278,28 +300,62 @@ def _chain(parent, first, last):
 
 
 @njit(cache=True, nogil=True)
-def _pull(points, cost, blocked, weight, resolution, slack):
-    """String pulling: from each kept point, jump to the farthest later point whose direct segment is clear and
-    costs at most (1 + slack) times the stretch of path it replaces. Returns the kept indices."""
+def _straighten(points, nodes, cost, blocked, weight, resolution, slacks, count, jumps):
+    """String pulling up a ladder of slacks: from each kept point, jump to the farthest later point whose direct
+    segment is clear and costs at most (1 + slack) times the stretch of path it replaces. The first slack that keeps
+    at most ``count`` points wins (else the last). Returns the kept indices.
+
+    Three things make it cheap without changing its answer. A jump can only go as far or farther at a larger slack
+    (the bound grows, clearance is the same), so a later rung scans only beyond the earlier rung's jump from the
+    same point. The start's segments, the longest to test, are summed once for every rung: one a bound stopped
+    resumes where it stopped. And ``jumps`` (slacks x
+    search nodes, 0 where not yet known; empty: none kept) remembers each jump by the node it leaves: past the
+    start, the points are the centres of ``nodes`` along a stored search's parent links to one fixed target, so the
+    path from a node on, and with it the jump, is the same for every request that passes through it."""
     n = points.shape[0]
     along = np.zeros(n)  # objective from point 0 along the pixel path
     for i in range(1, n):
         along[i] = along[i - 1] + _segment(cost, blocked, points[i - 1, 0], points[i - 1, 1], points[i, 0],
                                            points[i, 1], weight, resolution, False)
-    kept = [0]
-    i = 0
-    while i < n - 1:
-        best = i + 1
-        for j in range(n - 1, i + 1, -1):
-            allowed = (along[j] - along[i]) * (1.0 + slack) + 1e-12
-            direct = _segment(cost, blocked, points[i, 0], points[i, 1], points[j, 0], points[j, 1], weight,
-                              resolution, True, allowed)
-            if direct <= allowed:
-                best = j
-                break
-        kept.append(best)
-        i = best
-    return np.array(kept, np.int64)
+    start_next = np.zeros(n, np.int64)  # the start's direct segments: the next sample of each (-1: blocked)
+    start_sum = np.zeros(n)  # and the sum of its samples so far
+    reach = np.zeros(n, np.int64)  # the last rung's jump from each point (0: not taken)
+    keep = jumps.shape[1] > 0
+    kept = np.zeros(n, np.int64)
+    size = 1
+    for rung in range(slacks.shape[0]):
+        slack = slacks[rung]
+        size = 1
+        i = 0
+        while i < n - 1:
+            if keep and i > 0 and jumps[rung, nodes[i]] > 0:
+                best = i + jumps[rung, nodes[i]]
+            else:
+                best = max(i + 1, reach[i])
+                for j in range(n - 1, best, -1):
+                    allowed = (along[j] - along[i]) * (1.0 + slack) + 1e-12
+                    if i == 0:  # resumed where an earlier rung's bound stopped it
+                        if start_next[j] < 0:
+                            direct = np.inf
+                        else:
+                            direct, start_next[j], start_sum[j] = _segment_from(
+                                cost, blocked, points[0, 0], points[0, 1], points[j, 0], points[j, 1], weight,
+                                resolution, True, allowed, start_next[j], start_sum[j])
+                    else:
+                        direct = _segment(cost, blocked, points[i, 0], points[i, 1], points[j, 0], points[j, 1],
+                                          weight, resolution, True, allowed)
+                    if direct <= allowed:
+                        best = j
+                        break
+                if keep and i > 0:
+                    jumps[rung, nodes[i]] = best - i
+            reach[i] = best
+            kept[size] = best
+            size += 1
+            i = best
+        if size <= count:
+            break
+    return kept[:size].copy()
 
 
 def spread(polyline: np.ndarray, count: int) -> np.ndarray:
@@ -341,6 +397,7 @@ SEARCH_PIXELS = 20_000
 # A route with more corners than the planner has waypoints is straightened again, trading up to this much more
 # objective per shortcut, before corners are dropped outright (which can cross an obstacle; the caller checks).
 _LOOSER = (0.05, 0.1, 0.25, 0.5, 1.0, np.inf)
+_NO_JUMPS = np.zeros((1 + len(_LOOSER), 0), np.int32)  # a search not kept: no jumps to remember
 
 
 def search_factor(shape: tuple[int, int]) -> int:
@@ -385,8 +442,9 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
         slack: how far from the optimum the straightening may go (a share of the objective).
         factor: the search's block of pixels a side (default ``search_factor``; 1: the costmap's own pixels);
             the straightening and the objective always use the full grid.
-        cache: what the caller keeps per (grid, blocked) pair: the pooled grid, and the whole-grid searches from
-            each target, so that a request to a hideout seen before costs a walk down its search, not a search.
+        cache: what the caller keeps per (grid, blocked) pair: the pooled grid, the whole-grid searches from
+            each target, and the straightening's jumps along them, so that a request to a hideout seen before costs
+            a walk down its search and a few tested segments, not a search and a whole straightening.
 
     Returns:
         A ``GridRoute``: the paths (NaN rows for a target that cannot be reached), which were reached, and their
@@ -413,7 +471,7 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
     sr, sc = block_of(start)
     s = sr * cols + sc
     tp = np.array([block_of(t) for t in targets], dtype=np.int64).reshape(-1, 2)
-    chains: list[tuple[np.ndarray, float] | None] = []
+    chains: list[tuple[np.ndarray, float, np.ndarray] | None] = []
     if cache is None:
         dist, parent = _search(coarse, coarse_blocked, sr, sc, tp[:, 0].copy(), tp[:, 1].copy(), _MOVES, _VIA,
                                float(weight), float(step), False)
@@ -422,10 +480,10 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
             if not np.isfinite(dist[node]):
                 chains.append(None)
                 continue
-            chains.append((_chain(parent, node, s)[::-1], float(dist[node])))
+            chains.append((_chain(parent, node, s)[::-1], float(dist[node]), _NO_JUMPS))
     else:
         none = np.zeros(0, np.int64)
-        for tr, tc in tp:
+        for (tr, tc), target in zip(tp, targets, strict=True):
             key = f"search/{factor}/{int(tr)},{int(tc)}/{float(weight)!r}"
             field = cache.get(key)
             if field is None:
@@ -436,7 +494,14 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
             if not np.isfinite(dist[s]):
                 chains.append(None)
                 continue
-            chains.append((_chain(parent, s, int(tr) * cols + int(tc)), float(dist[s])))
+            # The jumps of the straightening, by the node they leave: they hold for this search, this exact target
+            # and the ladder of slacks (``_pull``)
+            jkey = f"jumps/{key}/{target.tolist()!r}/{float(slack)!r}"
+            jumps = cache.get(jkey)
+            if jumps is None:
+                jumps = np.zeros((1 + len(_LOOSER), rows * cols), np.int32)
+                cache.put(jkey, jumps, jumps.nbytes)
+            chains.append((_chain(parent, s, int(tr) * cols + int(tc)), float(dist[s]), jumps))
     k = len(targets)
     paths = np.full((k, num_waypoints, 2), np.nan)
     reached = np.zeros(k, dtype=bool)
@@ -447,12 +512,12 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
         rr, cc = np.divmod(found[0], cols)
         pts = np.stack([(cc + 0.5) * step, top - (rr + 0.5) * step], axis=1)
         pts[0], pts[-1] = start, targets[t]
+        nodes, jumps = found[0], found[2]
         if len(pts) == 1:
-            pts = np.stack([start, targets[t]])
-        for give in (slack, *_LOOSER):  # fewer corners than waypoints, each segment still clear
-            kept = _pull(pts, grid, blocked, float(weight), float(resolution), float(give))
-            if len(kept) <= num_waypoints:
-                break
+            pts, nodes = np.stack([start, targets[t]]), np.repeat(nodes, 2)
+        # fewer corners than waypoints, each segment still clear
+        kept = _straighten(pts, nodes, grid, blocked, float(weight), float(resolution),
+                           np.array((slack, *_LOOSER), dtype=np.float64), num_waypoints, jumps)
         paths[t] = spread(pts[kept], num_waypoints)
         reached[t] = True
         grid_obj[t] = found[1]

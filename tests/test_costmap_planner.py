@@ -8,9 +8,17 @@ import numpy as np
 import pytest
 
 from models.costmap_planner import (
+    _LOOSER,
+    _MOVES,
+    _VIA,
     COST_RATIO,
     LENGTH_WEIGHT,
+    _chain,
+    _floor_div,
+    _search,
     _segment,
+    _segment_from,
+    _straighten,
     blocked_pixels,
     line_integral,
     plan_on_grid,
@@ -156,7 +164,8 @@ def test_a_stored_search_from_the_hideout_gives_the_forward_searchs_route() -> N
         stored = plan_on_grid(grid, blocked, RES, start, goal, 10, cache=fields)
         assert stored.grid_objective[0] == pytest.approx(forward.grid_objective[0], rel=1e-9)
         assert stored.objective[0] == pytest.approx(forward.objective[0], rel=0.02)
-    assert len(fields) == 2  # the pooled grid and one search from the hideout, which served all three starts
+    # the pooled grid, one search from the hideout and the straightening's jumps along it, which served all three
+    assert len(fields) == 3
 
 
 def test_a_segment_stops_early_only_past_its_bound() -> None:
@@ -177,3 +186,88 @@ def test_a_segment_stops_early_only_past_its_bound() -> None:
             assert got == full
         early += got == np.inf
     assert early > 500  # the early stop did happen
+
+
+def _pulled_as_before(points: np.ndarray, cost: np.ndarray, blocked: np.ndarray, weight: float, count: int
+                      ) -> list[int]:
+    """The straightening as it was written first, one rung at a time and nothing kept: the oracle ``_straighten``
+    must match, kept jumps and resumed segments and all."""
+    along = np.concatenate([[0.0], np.cumsum([_segment(cost, blocked, *points[i - 1], *points[i], weight, RES, False)
+                                              for i in range(1, len(points))])])
+    for slack in (0.02, *_LOOSER):
+        kept, i = [0], 0
+        while i < len(points) - 1:
+            best = i + 1
+            for j in range(len(points) - 1, i + 1, -1):
+                allowed = (along[j] - along[i]) * (1.0 + slack) + 1e-12
+                if _segment(cost, blocked, *points[i], *points[j], weight, RES, True, allowed) <= allowed:
+                    best = j
+                    break
+            kept.append(best)
+            i = best
+        if len(kept) <= count:
+            break
+    return kept
+
+
+def test_the_straightening_keeps_its_answer_with_jumps_kept_across_requests() -> None:
+    """The served route reuses the jumps of earlier requests down the same stored search, and sums the start's
+    segments once for every rung of slacks: on rough grids, from many random starts to one hideout, each answer is
+    the one the plain straightening gives."""
+    rng = np.random.default_rng(11)
+    rungs = np.array((0.02, *_LOOSER))
+    differing = 0
+    for trial in range(4):
+        cost = rng.gamma(0.5, 0.02, (50, 70)) * (1 + 20 * (rng.random((50, 70)) < 0.05))
+        blocked = rng.random((50, 70)) < 0.04
+        target = (int(rng.integers(0, 50)), int(rng.integers(0, 70)))
+        none = np.zeros(0, np.int64)
+        dist, parent = _search(cost, blocked, *target, none, none, _MOVES, _VIA, 0.01, RES, True)
+        jumps = np.zeros((len(rungs), cost.size), np.int32)
+        for _ in range(60):
+            sr, sc = int(rng.integers(0, 50)), int(rng.integers(0, 70))
+            if not np.isfinite(dist[sr * 70 + sc]):
+                continue
+            nodes = _chain(parent, sr * 70 + sc, target[0] * 70 + target[1])
+            rr, cc = np.divmod(nodes, 70)
+            points = np.stack([(cc + 0.5) * RES, (50 - rr - 0.5) * RES], axis=1)
+            points[0] += rng.uniform(-RES / 2, RES / 2, 2)  # a start anywhere in its pixel
+            if len(points) < 3:
+                continue
+            count = int(rng.integers(3, 12))
+            got = _straighten(points, nodes, cost, blocked, 0.01, RES, rungs, count, jumps)
+            want = _pulled_as_before(points, cost, blocked, 0.01, count)
+            assert got.tolist() == want, (trial, sr, sc)
+            differing += len(want) < len(points)
+        assert (jumps > 0).sum() > 50  # jumps were kept, and read by the later starts
+    assert differing > 100  # the straightening did straighten
+
+
+def test_the_fast_floor_division_is_the_exact_one() -> None:
+    """``_floor_div`` answers ``y // resolution`` from a product; at and beside every multiple of the resolution,
+    where the product's rounding could mislead it, it must still give the exact floor."""
+    rng = np.random.default_rng(2)
+    for resolution in (10.0, 7.5, 0.1, 12.3, 1 / 3):
+        base = rng.integers(-5, 100_000, 3000) * resolution
+        ys = np.concatenate([base, np.nextafter(base, -np.inf), np.nextafter(base, np.inf),
+                             rng.uniform(-50.0, 1e6, 3000)])
+        got = np.array([_floor_div(float(y), resolution, 1.0 / resolution) for y in ys])
+        assert np.array_equal(got, ys // resolution), resolution
+
+
+def test_a_segment_resumed_under_a_larger_bound_sums_what_a_fresh_one_does() -> None:
+    rng = np.random.default_rng(8)
+    cost = rng.random((60, 80))
+    blocked = rng.random((60, 80)) < 0.002
+    resumed = 0
+    for _ in range(500):
+        ends = (*rng.uniform(0, 800, 1), *rng.uniform(0, 600, 1), *rng.uniform(0, 800, 1), *rng.uniform(0, 600, 1))
+        full = _segment(cost, blocked, *ends, 0.5, RES, True)
+        first, so_far = 0, 0.0
+        for bound in [*sorted(rng.uniform(0, 2, 3) * (full if np.isfinite(full) else 400.0)), np.inf]:
+            value, first, so_far = _segment_from(cost, blocked, *ends, 0.5, RES, True, bound, first, so_far)
+            if first < 0 or value <= bound:
+                break
+            resumed += 1
+        assert value == full
+    assert resumed > 300
