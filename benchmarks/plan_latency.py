@@ -4,8 +4,10 @@
 
 Per domain (Prisoner; Narco), ``--plans`` requests back to back after 10 to warm up, each another seed: the
 default request of the docs (3 hideouts, the service's default samples, ``planner: auto``) with and without an
-impassable zone on the way. Prints p50 and p90 in ms with the CPU and the commit; run it at two commits back to
-back to compare them (the file has no imports of the project's that a commit before it lacks).
+impassable zone on the way; then ``--plans`` requests with the start and hideouts of episode seeds 9,000,001 onward
+(the simulator's draws: the classical route is new for each), where the answer's ``timings.classical_ms`` is
+reported too. Prints p50 and p90 in ms with the CPU and the commit; run it at two commits back to back to compare
+them (the file has no imports of the project's that a commit before it lacks).
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ with warnings.catch_warnings():
 
 from service.app import create_app
 from service.config import Settings
+from sim.domains import get_domain
+from sim.engine import BatchedEngine
 from sim.machine import cpu_model
 
 REQUESTS = {
@@ -60,6 +64,25 @@ def main() -> None:
                 rows.append({"domain": domain, "zone": zoned, "p50_ms": round(float(np.percentile(times, 50)), 2),
                              "p90_ms": round(float(np.percentile(times, 90)), 2)})
                 print(rows[-1], flush=True)
+            engine = BatchedEngine(get_domain(domain), args.plans + 10)
+            engine.reset(seeds=np.arange(9_000_001, 9_000_011 + args.plans))
+            times, classical = [], []
+            for i in range(args.plans + 10):
+                body = {"domain": domain, "start": engine.state.evader_pos[i].tolist(),
+                        "hideouts": engine.state.hideouts[i].tolist(), "seed": i}
+                t0 = time.perf_counter()
+                r = client.post("/v1/plan", json=body)
+                if i >= 10:
+                    times.append((time.perf_counter() - t0) * 1e3)
+                    if r.status_code == 200:
+                        classical.append(r.json()["timings"]["classical_ms"])
+                assert r.status_code in (200, 422), r.text
+            rows.append({"domain": domain, "zone": "random requests",
+                         "p50_ms": round(float(np.percentile(times, 50)), 2),
+                         "p90_ms": round(float(np.percentile(times, 90)), 2),
+                         "classical_p50_ms": round(float(np.percentile(classical, 50)), 3),
+                         "classical_p90_ms": round(float(np.percentile(classical, 90)), 3)})
+            print(rows[-1], flush=True)
     result = {"cpu": cpu_model(), "commit": commit, "plans": args.plans, "rows": rows}
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -499,7 +499,8 @@ def plan_on_grid(grid: np.ndarray, blocked: np.ndarray, resolution: float, start
             jkey = f"jumps/{key}/{target.tolist()!r}/{float(slack)!r}"
             jumps = cache.get(jkey)
             if jumps is None:
-                jumps = np.zeros((1 + len(_LOOSER), rows * cols), np.int32)
+                # a jump is shorter than the chain, which has fewer points than the search has nodes
+                jumps = np.zeros((1 + len(_LOOSER), rows * cols), np.uint16 if rows * cols < 2**16 else np.int32)
                 cache.put(jkey, jumps, jumps.nbytes)
             chains.append((_chain(parent, s, int(tr) * cols + int(tc)), float(dist[s]), jumps))
     k = len(targets)

@@ -164,9 +164,11 @@ class PlanResult:
     receipt: Receipt | None = None  # a duplicate request's stored answer, where its key won first
 
 
-# [O] The classical planner keeps up to 8 MiB per effective grid (the pooled grid and ~30 searches from hideouts at
-# ~270 kB each), for the last 8 grids: a domain's hideout candidates all fit, requests to new points age out.
-ROUTE_CACHE_BYTES = 8 * 2**20
+# [O] The classical planner keeps up to 16 MiB per effective grid (the pooled grid and ~35 searches from hideouts at
+# ~450 kB each with their straightening's jumps), for the last 8 grids: a domain's hideout candidates all fit
+# (Prisoner draws from 20, Narco from 6), requests to new points age out. At 8 MiB Prisoner's 20 did not, and 60
+# requests ran 79 searches instead of 20 (classical_ms p50 12.5 ms against 2.3).
+ROUTE_CACHE_BYTES = 16 * 2**20
 
 # [O] The classical planner's routes run between pixel centres: they keep off every pixel an impassable zone widened
 # by 1.5 pixels reaches, so that a straight run between two free centres (at most a pixel's diagonal from both) clears

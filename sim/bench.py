@@ -34,7 +34,7 @@ from ._cache import single_threaded_numba
 from .domains import DomainConfig, domain_arg, get_domain
 from .metrics import METRICS, SCORE_FORMULA, header, summarize
 from .policies import policy_names
-from .runner import record_trails, run_episodes
+from .runner import Placement, record_trails, run_episodes
 
 NORMALISED = ("score", "detections", "success")
 LABELS = {"score": "score", "detections": "detection", "success": "goal-reaching"}
@@ -46,20 +46,21 @@ def _worker_init() -> None:
 
 def run_benchmark(domain: str | DomainConfig, view: str, methods: Sequence[str], seeds: Sequence[int], workers: int = 1,
                   batch: int = 25, plugins: Sequence[str] = (), progress: bool = True,
-                  ) -> dict[str, list[dict[str, Any]]]:
-    """Every method on every seed; per method the episodes in seed order."""
+                  placement: Placement | None = None) -> dict[str, list[dict[str, Any]]]:
+    """Every method on every seed; per method the episodes in seed order. With ``placement`` every episode plays
+    that one plan (``sim.runner.prepare``)."""
     tasks = [(m, list(seeds[k:k + batch])) for m in methods for k in range(0, len(seeds), batch)]
     results: dict[str, list[dict[str, Any]]] = {m: [] for m in methods}
     name = domain if isinstance(domain, str) else domain.name
     bar = tqdm(total=len(seeds) * len(methods), desc=f"{name}/{view}", unit="episode", disable=not progress)
     if workers <= 1:
         for m, chunk in tasks:
-            results[m] += run_episodes(domain, view, m, chunk, plugins)
+            results[m] += run_episodes(domain, view, m, chunk, plugins, placement)
             bar.update(len(chunk))
     else:
         ctx = get_context("spawn")  # numba's thread pool and OMPL do not survive fork
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
-            futures = {pool.submit(run_episodes, domain, view, m, chunk, tuple(plugins)): (m, len(chunk))
+            futures = {pool.submit(run_episodes, domain, view, m, chunk, tuple(plugins), placement): (m, len(chunk))
                        for m, chunk in tasks}
             for fut in as_completed(futures):
                 m, n = futures[fut]
@@ -155,6 +156,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--plugin", action="append", default=[], help="module that registers more methods")
     parser.add_argument("--trails", type=int, default=0, metavar="N", help="also write trails.json under --out: "
                         "the first N episodes of each method step by step, for the console's replay")
+    parser.add_argument("--plan", type=Path, default=None, help="play this one plan in every episode: a stored "
+                        "plan's JSON as GET /v1/plans/{id} answers it (its start, hideouts and best path); the "
+                        "methods that follow waypoints follow its path")
     parser.add_argument("--server", default=None, help="play the served methods through this API (loads the "
                         "client's plugin 'clients.served_methods' by name)")
     args = parser.parse_args(argv)
@@ -177,11 +181,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         cfg = get_domain(args.domain)
         domain = cfg.with_options(terrain=replace(cfg.terrain, map_seed=args.map_seed))
     t0 = time.perf_counter()
-    results = run_benchmark(domain, args.view, methods, seeds, args.workers, args.batch, args.plugin)
+    placement = Placement.read(args.plan) if args.plan is not None else None
+    results = run_benchmark(domain, args.view, methods, seeds, args.workers, args.batch, args.plugin,
+                            placement=placement)
     elapsed = time.perf_counter() - t0
     title = f"{args.domain}, {args.view} view, {args.episodes} episodes from seed {args.first_seed}"
     if args.map_seed is not None:
         title += f", map_seed {args.map_seed}"
+    if args.plan is not None:
+        title += f", every episode on the plan {args.plan.name}"
     table = markdown(results, title)
     print(table)
     print(f"({elapsed:.1f} s with {args.workers} worker(s))")
@@ -201,7 +209,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         (args.out / "episodes.csv").write_text("\n".join(rows) + "\n")
         boxplot(results, args.out / "boxplot.png", title)
         if args.trails:  # played again alone, same seeds, so the same episodes
-            trails = {m: record_trails(domain, args.view, m, seeds[:args.trails], args.plugin) for m in methods}
+            trails = {m: record_trails(domain, args.view, m, seeds[:args.trails], args.plugin, placement)
+                      for m in methods}
             (args.out / "trails.json").write_text(json.dumps({**meta, "episodes": trails}))
         print(f"written to {args.out}/")
     return 0
