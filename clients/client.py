@@ -39,6 +39,7 @@ from service.schemas.episode import (
     StepManyResponse,
     StepResponse,
 )
+from service.schemas.evaluation import FIRST_SEED, Evaluation, EvaluationTrail
 from service.schemas.path import PathScore, PathScoreRequest
 from service.schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
 from service.schemas.report import ReportIn, ReportList, ReportsAnswer
@@ -332,6 +333,34 @@ class PlannerClient(_Base):
         return self._get(CostmapInfo, "DELETE",
                          f"/v1/costmaps/{_segment(costmap_id)}/reports/{_segment(report_id)}",
                          headers=_if_match(if_match))
+
+    def evaluate(self, plan_id: str, episodes: int = 100, first_seed: int = FIRST_SEED, view: str = "global",
+                 horizon: int | None = None, deterministic: bool = False, wait: bool = True,
+                 poll_s: float = 20.0) -> Evaluation:
+        """Play a stored plan in ``episodes`` simulated episodes on the server; with ``wait`` (the default) until
+        done, polling at most ``poll_s`` per request. Asked again with the same settings, the service answers from
+        the evaluation it already played."""
+        body: dict[str, Any] = {"episodes": episodes, "first_seed": first_seed, "view": view,
+                                "deterministic": deterministic, "wait_s": poll_s if wait else 0.0}
+        if horizon is not None:
+            body["horizon"] = horizon
+        made = self._get(Evaluation, "POST", f"/v1/plans/{_segment(plan_id)}/evaluations", json=body)
+        while wait and made.status == "running":  # long polls: the server answers as soon as it is done
+            made = self.evaluation(made.evaluation_id, wait_s=max(poll_s, 1.0))
+        return made
+
+    def evaluation(self, evaluation_id: str, wait_s: float = 0.0) -> Evaluation:
+        """An evaluation as it stands (its progress in ``episodes_done``), after waiting up to ``wait_s`` for it
+        to finish."""
+        return self._get(Evaluation, "GET", f"/v1/evaluations/{_segment(evaluation_id)}", params={"wait_s": wait_s})
+
+    def evaluation_trail(self, evaluation_id: str, index: int) -> EvaluationTrail:
+        """Episode ``index`` of an evaluation, replayed: everyone's positions at every step and each detection."""
+        return self._get(EvaluationTrail, "GET", f"/v1/evaluations/{_segment(evaluation_id)}/episodes/{int(index)}")
+
+    def delete_evaluation(self, evaluation_id: str) -> None:
+        """Cancel a running evaluation, or forget a finished one."""
+        self._request("DELETE", f"/v1/evaluations/{_segment(evaluation_id)}")
 
     def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,
                        waypoints: Sequence[Point] | None = None, seed: int | None = None,

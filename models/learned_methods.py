@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import lru_cache
+from typing import Protocol
 
 import numpy as np
 
@@ -56,16 +57,25 @@ def shipped_actor(domain: str, view: str, role: str) -> LoadedActor:
     return load_actor(domain, view, role)
 
 
-class LearnedEvader:
-    """A shipped actor as a simulator policy: (B, obs) -> (B, (speed, heading))."""
+class Acts(Protocol):
+    """What acts for a ``LearnedEvader``: a shipped actor, or what the service serves in its place (its scripted
+    stand-in ignores the noise)."""
 
-    def __init__(self, engine: BatchedEngine, role: str = "low_level", deterministic: bool = False) -> None:
+    def act_vectors(self, obs: np.ndarray, noise: np.ndarray | None = None) -> np.ndarray: ...
+
+
+class LearnedEvader:
+    """A shipped actor as a simulator policy: (B, obs) -> (B, (speed, heading)). ``actor``: another one to act
+    with (the service's evaluations give the one it serves), else the shipped one of the engine's domain."""
+
+    def __init__(self, engine: BatchedEngine, role: str = "low_level", deterministic: bool = False,
+                 actor: Acts | None = None) -> None:
         self.engine = engine
-        self.actor = shipped_actor(engine.config.model_domain, engine.view, role)
-        if self.actor.with_waypoint != engine.with_waypoints:
-            raise ValueError(f"the {role} actor was trained {'with' if self.actor.with_waypoint else 'without'} "
+        self.actor = actor if actor is not None else shipped_actor(engine.config.model_domain, engine.view, role)
+        if getattr(self.actor, "with_waypoint", engine.with_waypoints) != engine.with_waypoints:
+            raise ValueError(f"the {role} actor was trained {'without' if engine.with_waypoints else 'with'} "
                              "waypoints; build the engine to match")
-        self.deterministic = deterministic or self.actor.kind == "ddpg"
+        self.deterministic = deterministic or getattr(self.actor, "kind", None) == "ddpg"
         self.seeds = np.zeros(engine.batch_size, dtype=np.int64)
 
     def reset(self, engine: BatchedEngine, indices: np.ndarray, seeds: np.ndarray | None = None) -> None:

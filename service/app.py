@@ -28,7 +28,18 @@ from .errors import (
     store_unavailable,
     validation_handler,
 )
-from .routers import console, costmaps, domains, episodes, health, paths, plans, reports, served_models
+from .routers import (
+    console,
+    costmaps,
+    domains,
+    episodes,
+    evaluations,
+    health,
+    paths,
+    plans,
+    reports,
+    served_models,
+)
 from .telemetry import log_to_stderr, quiet_client_errors
 from .validation import check_content_encoding, header_values
 from .workers import started_together
@@ -190,7 +201,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(StarletteHTTPException, starlette_error_handler)
     for error in app.state.services.store.errors:  # what the configured backend raises
         app.add_exception_handler(error, _store_error_handler)
-    for module in (health, domains, served_models, plans, paths, costmaps, reports, episodes):
+    for module in (health, domains, served_models, plans, evaluations, paths, costmaps, reports, episodes):
         app.include_router(module.router)
     app.include_router(console.router)
     app.mount("/console/static", console.static, name="console")

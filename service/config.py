@@ -44,6 +44,11 @@ class Settings(BaseSettings):
     max_reports_per_call: int = Field(100, ge=1, description="played episodes one POST .../reports may carry")
     max_report_steps: int = Field(20_000, ge=1, description="steps one reported episode may hold")
     max_reports: int = Field(2_000, ge=1, description="reports one costmap keeps (delete some to add more)")
+    max_evaluation_episodes: int = Field(1000, ge=1, description="episodes one evaluation of a plan may play")
+    evaluation_batch: int = Field(100, ge=1, description="episodes an evaluation plays at once on the engine; its "
+                                  "progress is stored after each batch")
+    evaluation_stale_s: float = Field(60.0, gt=0, description="a running evaluation not updated for this long is "
+                                      "taken over by the next worker asked for it (its own stopped)")
     costmap_cache_mb: int = Field(256, ge=1, description="costmap grids kept in memory per worker, least recently "
                                   "used out first")
     plan_ttl_s: float = Field(7 * 86400, gt=0, description="plans are deleted this long after they were made")

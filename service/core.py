@@ -19,6 +19,7 @@ from starlette.concurrency import run_in_threadpool
 from .config import Settings
 from .costmaps import Costmaps
 from .episodes import Episodes
+from .evaluations import Evaluations
 from .path_scores import PathScores
 from .planning import Planning
 from .rate_limit import RateLimiter
@@ -50,6 +51,7 @@ class Services:
         self.reports = Reports(settings, self.store, self.served, self.costmaps)
         self.planning = Planning(settings, self.store, self.served, self.costmaps, self.telemetry)
         self.episodes = Episodes(settings, self.store, self.served, self.planning, self.telemetry)
+        self.evaluations = Evaluations(settings, self.store, self.served, self.planning)
         self.retention = Retention(settings, self.store)
         self.readiness = StoreReadiness(self.store, settings.store_page_check_s)
         self._read_slots = asyncio.Semaphore(READ_SLOTS)
@@ -102,5 +104,6 @@ class Services:
         await self.episodes.batcher.stop()
         await self.episodes.reads.stop()
         await self.costmaps.versions.stop()
+        await run_in_threadpool(self.evaluations.close)
         self.store.close()
         gc.unfreeze()  # an app dropped inside a longer-lived process (tests) must stay collectable

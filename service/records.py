@@ -182,3 +182,34 @@ class ReportRecord:
         return cls(report_id=body["report_id"], source=body["source"], steps=int(body["steps"]),
                    detections=int(body["detections"]), pixels=[(int(a), int(b), int(c)) for a, b, c in body["pixels"]],
                    created_at=body["created_at"])
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvaluationRecord:
+    """Rollouts of a stored plan: what to play (``spec``: the plan's start, hideouts and path, the seeds, view,
+    horizon and low level), who plays it (``owner``, a worker's token; ``updated_at`` its last sign of life), and
+    every episode played so far (``results``). Self-contained: it replays without the plan, which retention may
+    delete first."""
+
+    evaluation_id: str
+    plan_id: str
+    domain: str
+    status: str  # "running", "done" or "failed"
+    owner: str
+    spec: dict[str, Any]
+    results: list[dict[str, Any]] = field(default_factory=list)
+    elapsed_s: float = 0.0
+    error: str | None = None
+    created_at: str = ""  # ISO 8601 (the store's columns, not the body)
+    updated_at: str = ""
+
+    def body(self) -> dict[str, Any]:
+        return {"domain": self.domain, "spec": self.spec, "results": self.results, "elapsed_s": self.elapsed_s,
+                "error": self.error}
+
+    @classmethod
+    def from_row(cls, eid: str, plan_id: str, status: str, owner: str, body: dict[str, Any], created_at: str,
+                 updated_at: str) -> EvaluationRecord:
+        return cls(evaluation_id=eid, plan_id=plan_id, domain=body["domain"], status=status, owner=owner,
+                   spec=body["spec"], results=body.get("results", []), elapsed_s=float(body.get("elapsed_s", 0.0)),
+                   error=body.get("error"), created_at=created_at, updated_at=updated_at)

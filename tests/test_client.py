@@ -174,7 +174,11 @@ def test_the_client_covers_every_route(server: str) -> None:
                ("GET", "/v1/episodes"): "episodes", ("GET", "/v1/episodes/{episode_id}"): "get_episode",
                ("DELETE", "/v1/episodes/{episode_id}"): "end_episode",
                ("POST", "/v1/episodes/{episode_id}/step"): "step", ("POST", "/v1/episodes/step"): "step_many",
-               ("PUT", "/v1/episodes/{episode_id}/plan"): "switch_plan", ("POST", "/v1/policy/act"): "act"}
+               ("PUT", "/v1/episodes/{episode_id}/plan"): "switch_plan", ("POST", "/v1/policy/act"): "act",
+               ("POST", "/v1/plans/{plan_id}/evaluations"): "evaluate",
+               ("GET", "/v1/evaluations/{evaluation_id}"): "evaluation",
+               ("DELETE", "/v1/evaluations/{evaluation_id}"): "delete_evaluation",
+               ("GET", "/v1/evaluations/{evaluation_id}/episodes/{index}"): "evaluation_trail"}
     routes = {(m.upper(), p) for p, ops in httpx.get(f"{server}/openapi.json").json()["paths"].items() for m in ops}
     assert routes == set(covered)  # a new route needs its client method (or None, for /metrics' scrapers)
     assert all(hasattr(PlannerClient, name) for name in covered.values() if name)
@@ -230,6 +234,19 @@ def test_the_client_covers_every_route(server: str) -> None:
         c.end_episode(ep.episode_id)
         with pytest.raises(NotFoundError):
             c.get_episode(ep.episode_id)
+
+        ev = c.evaluate(made[0].plan_id, episodes=6, poll_s=0.0)  # answered 202, then polled to the end
+        assert ev.status == "done" and ev.summary is not None and len(ev.results or []) == 6
+        assert c.evaluate(made[0].plan_id, episodes=6) == ev  # answered from the store
+        replay = c.evaluation_trail(ev.evaluation_id, 2)
+        assert (replay.seed, replay.detections) == (ev.results[2].seed, ev.results[2].detections)
+        assert c.evaluation(ev.evaluation_id).episodes_done == 6
+        c.delete_evaluation(ev.evaluation_id)
+        with pytest.raises(NotFoundError):
+            c.evaluation(ev.evaluation_id)
+        with pytest.raises(ValidationError) as bad:
+            c.evaluate(made[0].plan_id, episodes=10**6)
+        assert bad.value.field == "episodes"
 
 
 def _walk_obs(k: int) -> np.ndarray:

@@ -20,7 +20,16 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..fast_json import dumps
-from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt, ReportRecord
+from ..records import (
+    Costmap,
+    CostmapSummary,
+    EpisodeRecord,
+    EvaluationRecord,
+    PlanRecord,
+    Purged,
+    Receipt,
+    ReportRecord,
+)
 from ..schemas.costmap import STORED, Zone
 
 
@@ -89,6 +98,14 @@ class Store(Protocol):
                          receipts: list[list[Receipt]] | None = None) -> list[bool]: ...
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]: ...
     def delete_episode(self, eid: str) -> bool: ...
+
+    # Evaluations (service.evaluations): ``claim_evaluation`` stores a new one, or takes over one that failed or
+    # whose owner stopped updating it before ``stale_before``, and returns what is stored (the caller plays it if
+    # the owner is its own); ``update_evaluation`` writes only while the owner still holds it running.
+    def get_evaluation(self, eid: str) -> EvaluationRecord | None: ...
+    def claim_evaluation(self, rec: EvaluationRecord, stale_before: str) -> EvaluationRecord: ...
+    def update_evaluation(self, rec: EvaluationRecord) -> bool: ...
+    def delete_evaluation(self, eid: str) -> bool: ...
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int, receipts_before: datetime | None = None) -> Purged: ...
@@ -314,6 +331,41 @@ def report_costmap_row(db: Connection, mark: str, cid: str, add: list[ReportReco
     stored = put_costmap_row(db, mark, new, current.version, False, datetime.now(UTC), zones_text(new.zones),
                              grid_of(new))
     return Reported(stored, added, removed, len(reports))
+
+
+# ---------------------------------------------------------------------------------------------- evaluations
+EVALUATION_COLUMNS = "id, plan_id, status, owner, body, created_at, updated_at"
+
+
+def get_evaluation_row(db: Connection, mark: str, eid: str) -> EvaluationRecord | None:
+    row = db.execute(_sql(f"SELECT {EVALUATION_COLUMNS} FROM evaluations WHERE id = ?", mark), (eid,)).fetchone()
+    if row is None:
+        return None
+    return EvaluationRecord.from_row(row[0], row[1], row[2], row[3], json.loads(row[4]), row[5], row[6])
+
+
+def claim_evaluation_row(db: Connection, mark: str, rec: EvaluationRecord, stale_before: str) -> EvaluationRecord:
+    """Insert ``rec``, or put it in the place of a failed evaluation of its id or of a running one last updated
+    before ``stale_before`` (its owner stopped: killed, or its machine gone); one statement, so of two workers
+    claiming at once exactly one wins. Returns the stored evaluation, whoever owns it."""
+    db.execute(_sql(f"INSERT INTO evaluations ({EVALUATION_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?) "
+                    "ON CONFLICT (id) DO UPDATE SET status = excluded.status, owner = excluded.owner, "
+                    "body = excluded.body, created_at = excluded.created_at, updated_at = excluded.updated_at "
+                    "WHERE evaluations.status = 'failed' OR (evaluations.status = 'running' AND "
+                    "evaluations.updated_at < ?)", mark),
+               (rec.evaluation_id, rec.plan_id, rec.status, rec.owner, json.dumps(rec.body()), rec.created_at,
+                rec.updated_at, stale_before))
+    stored = get_evaluation_row(db, mark, rec.evaluation_id)
+    assert stored is not None, "inserted or kept in the statement above"
+    return stored
+
+
+def update_evaluation_row(db: Connection, mark: str, rec: EvaluationRecord) -> bool:
+    """Write ``rec``'s status and body if its owner still holds it running (False: deleted, or taken over)."""
+    return db.execute(_sql("UPDATE evaluations SET status = ?, body = ?, updated_at = ? WHERE id = ? AND owner = ? "
+                           "AND status = 'running'", mark),
+                      (rec.status, json.dumps(rec.body()), rec.updated_at, rec.evaluation_id,
+                       rec.owner)).rowcount == 1
 
 
 # ---------------------------------------------------------------------------------------------- episodes

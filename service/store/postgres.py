@@ -27,7 +27,16 @@ from datetime import UTC, datetime
 from importlib import resources
 
 from ..fast_json import dumps
-from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt, ReportRecord
+from ..records import (
+    Costmap,
+    CostmapSummary,
+    EpisodeRecord,
+    EvaluationRecord,
+    PlanRecord,
+    Purged,
+    Receipt,
+    ReportRecord,
+)
 from .base import (
     COSTMAP_COLUMNS,
     EPISODE_STATE,
@@ -35,9 +44,11 @@ from .base import (
     ReportChange,
     Reported,
     StoreError,
+    claim_evaluation_row,
     copy_costmap_row,
     costmap_from_row,
     delete_costmap_row,
+    get_evaluation_row,
     grid_of,
     insert_receipt,
     list_report_rows,
@@ -50,6 +61,7 @@ from .base import (
     summary_from_row,
     trail_positions,
     update_costmap_row,
+    update_evaluation_row,
     zones_text,
 )
 
@@ -357,6 +369,22 @@ class PostgresStore:
     def delete_episode(self, eid: str) -> bool:
         return self._count("DELETE FROM episodes WHERE id = %s", (eid,)) > 0
 
+    # ------------------------------------------------------------------ evaluations
+    def get_evaluation(self, eid: str) -> EvaluationRecord | None:
+        with self._pool.connection() as conn:
+            return get_evaluation_row(conn, "%s", eid)
+
+    def claim_evaluation(self, rec: EvaluationRecord, stale_before: str) -> EvaluationRecord:
+        with self._pool.connection() as conn, conn.transaction():
+            return claim_evaluation_row(conn, "%s", rec, stale_before)
+
+    def update_evaluation(self, rec: EvaluationRecord) -> bool:
+        with self._pool.connection() as conn:
+            return update_evaluation_row(conn, "%s", rec)
+
+    def delete_evaluation(self, eid: str) -> bool:
+        return self._count("DELETE FROM evaluations WHERE id = %s", (eid,)) > 0
+
     # ------------------------------------------------------------------ retention
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int, receipts_before: datetime | None = None) -> Purged:
@@ -370,6 +398,7 @@ class PostgresStore:
                                      "updated_at DESC OFFSET %s)", (max_episodes,)).rowcount
             if receipts_before is not None:
                 conn.execute("DELETE FROM receipts WHERE created_at < %s", (receipts_before.isoformat(),))
+            conn.execute("DELETE FROM evaluations WHERE updated_at < %s", (plans_before.isoformat(),))
         return Purged(plans, episodes)
 
     def counts(self) -> dict[str, int]:

@@ -21,7 +21,16 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from ..fast_json import dumps
-from ..records import Costmap, CostmapSummary, EpisodeRecord, PlanRecord, Purged, Receipt, ReportRecord
+from ..records import (
+    Costmap,
+    CostmapSummary,
+    EpisodeRecord,
+    EvaluationRecord,
+    PlanRecord,
+    Purged,
+    Receipt,
+    ReportRecord,
+)
 from .base import (
     COSTMAP_COLUMNS,
     EPISODE_STATE,
@@ -29,9 +38,11 @@ from .base import (
     ReportChange,
     Reported,
     StoreError,
+    claim_evaluation_row,
     copy_costmap_row,
     costmap_from_row,
     delete_costmap_row,
+    get_evaluation_row,
     grid_of,
     insert_receipt,
     list_report_rows,
@@ -44,6 +55,7 @@ from .base import (
     summary_from_row,
     trail_positions,
     update_costmap_row,
+    update_evaluation_row,
     zones_text,
 )
 
@@ -74,6 +86,9 @@ CREATE TABLE IF NOT EXISTS receipts (scope TEXT NOT NULL, key TEXT NOT NULL, fin
 CREATE INDEX IF NOT EXISTS receipts_created ON receipts (created_at);
 CREATE TABLE IF NOT EXISTS costmap_reports (costmap_id TEXT NOT NULL, report_id TEXT NOT NULL, body TEXT NOT NULL,
     created_at TEXT NOT NULL, PRIMARY KEY (costmap_id, report_id));
+CREATE TABLE IF NOT EXISTS evaluations (id TEXT PRIMARY KEY, plan_id TEXT NOT NULL, status TEXT NOT NULL,
+    owner TEXT NOT NULL, body TEXT NOT NULL, created_at TEXT NOT NULL, updated_at TEXT NOT NULL);
+CREATE INDEX IF NOT EXISTS evaluations_updated ON evaluations (updated_at);
 """
 # Episodes got a created_at column for their listing (older files are migrated at open, from the body's copy). A
 # column rather than an index on the body's JSON: a step rewrites the body, and SQLite then recomputes every index
@@ -398,6 +413,23 @@ class SqliteStore:
                                     (eid,)).fetchall()
         return trail_positions("".join(r[0] for r in rows), after)
 
+    # ------------------------------------------------------------------ evaluations
+    def get_evaluation(self, eid: str) -> EvaluationRecord | None:
+        with self._lock:
+            return get_evaluation_row(self._db, "?", eid)
+
+    def claim_evaluation(self, rec: EvaluationRecord, stale_before: str) -> EvaluationRecord:
+        with self._write(transaction=True) as db:
+            return claim_evaluation_row(db, "?", rec, stale_before)
+
+    def update_evaluation(self, rec: EvaluationRecord) -> bool:
+        with self._write() as db:
+            return update_evaluation_row(db, "?", rec)
+
+    def delete_evaluation(self, eid: str) -> bool:
+        with self._write() as db:
+            return db.execute("DELETE FROM evaluations WHERE id = ?", (eid,)).rowcount > 0
+
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int, receipts_before: datetime | None = None) -> Purged:
         """Retention: plans created and episodes last stepped before the cut-offs go, then the oldest beyond the
@@ -412,6 +444,7 @@ class SqliteStore:
                                    "DESC LIMIT -1 OFFSET ?)", (max_episodes,)).rowcount
             if receipts_before is not None:
                 db.execute("DELETE FROM receipts WHERE created_at < ?", (receipts_before.isoformat(),))
+            db.execute("DELETE FROM evaluations WHERE updated_at < ?", (plans_before.isoformat(),))
         return Purged(plans, episodes)
 
     def counts(self) -> dict[str, int]:

@@ -14,7 +14,7 @@ with warnings.catch_warnings():
 
 READS = ("/v1/paths/score",)  # a POST that writes nothing: no key needed
 REQUESTS = ("PlanRequest", "PathScoreRequest", "ZoneIn", "ZoneList", "EpisodeCreate", "EpisodePlanSwitch",
-            "StepRequest", "ActRequest", "CostmapCopy")
+            "StepRequest", "ActRequest", "CostmapCopy", "EvaluationRequest")
 
 
 def _properties(schemas: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:
@@ -182,7 +182,7 @@ def test_every_request_example_in_the_document_is_accepted(client: TestClient) -
     doc = client.get("/openapi.json").json()
     plan = client.post("/v1/plan", json=doc["components"]["schemas"]["PlanRequest"]["examples"][0]).json()
     episode = client.post("/v1/episodes", json={"domain": "prisoner_escape", "plan_id": plan["plan_id"]}).json()
-    ids = {"costmap_id": "examples-scratch", "episode_id": episode["episode_id"]}
+    ids = {"costmap_id": "examples-scratch", "episode_id": episode["episode_id"], "plan_id": plan["plan_id"]}
     assert client.post("/v1/costmaps/prisoner_escape-default/copy", json={"id": ids["costmap_id"]}).status_code == 201
     # reports go to a hazard: a copy of its own (the scratch gets an uploaded grid from PUT's example first)
     assert client.post("/v1/costmaps/prisoner_escape-default/copy", json={"id": "examples-reports"}).status_code == 201

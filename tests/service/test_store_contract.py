@@ -16,7 +16,7 @@ import psycopg
 import pytest
 
 from deploy.local import LocalPostgres
-from service.records import Costmap, EpisodeRecord, PlanRecord, Receipt, ReportRecord
+from service.records import Costmap, EpisodeRecord, EvaluationRecord, PlanRecord, Receipt, ReportRecord
 from service.schemas.costmap import Zone
 from service.schemas.plan import Candidate
 from service.store import SqliteStore, Store, VersionConflictError
@@ -417,3 +417,43 @@ def test_purge_drops_receipts_past_their_age(store: Store) -> None:
     later = datetime.now(UTC) + timedelta(seconds=5)
     store.purge(later - timedelta(days=30), later - timedelta(days=30), 10**6, 10**6, receipts_before=later)
     assert store.get_receipt("POST /v1/plan", "old") is None and store.get_plan(f"{9:032x}") is not None
+
+
+def _evaluation(owner: str, when: str, status: str = "running") -> EvaluationRecord:
+    return EvaluationRecord(evaluation_id="e" * 32, plan_id="p" * 32, domain="prisoner_escape", status=status,
+                            owner=owner, spec={"episodes": 2}, created_at=when, updated_at=when)
+
+
+def test_an_evaluation_is_claimed_by_one_worker_and_taken_over_only_once_stale(open_store: StoreFactory) -> None:
+    """Two workers claim the same evaluation: the first wins, the second gets the first's row back. The second
+    takes it over only once the first's row has gone stale (or failed), after which the first's writes fail."""
+    a, b = open_store(), open_store()
+    t0 = "2030-01-01T00:00:00.000000+00:00"
+    won = a.claim_evaluation(_evaluation("A", t0), stale_before="2029-01-01T00:00:00.000000+00:00")
+    assert won.owner == "A" and won.spec == {"episodes": 2}
+    assert b.claim_evaluation(_evaluation("B", t0), stale_before="2029-06-01T00:00:00.000000+00:00").owner == "A"
+    progressed = replace(won, results=[{"index": 0}], updated_at="2030-01-01T00:00:01.000000+00:00")
+    assert a.update_evaluation(progressed)
+    assert b.update_evaluation(replace(progressed, owner="B")) is False  # not B's to write
+    # A's last sign of life was 00:00:01: stale by 00:00:02
+    taken = b.claim_evaluation(_evaluation("B", "2030-01-01T00:01:00.000000+00:00"),
+                               stale_before="2030-01-01T00:00:02.000000+00:00")
+    assert taken.owner == "B" and taken.results == []
+    assert a.update_evaluation(progressed) is False  # A lost it
+    done = replace(taken, status="done", results=[{"index": 0}, {"index": 1}])
+    assert b.update_evaluation(done)
+    assert b.update_evaluation(done) is False  # a done evaluation is written no more
+    # done is never taken over, however old
+    assert a.claim_evaluation(_evaluation("A", t0), stale_before="2099-01-01T00:00:00.000000+00:00").owner == "B"
+    stored = a.get_evaluation("e" * 32)
+    assert stored is not None and stored.status == "done" and len(stored.results) == 2
+    assert a.delete_evaluation("e" * 32) and b.get_evaluation("e" * 32) is None
+    assert not a.delete_evaluation("e" * 32)
+
+
+def test_a_failed_evaluation_is_claimed_again_at_once(store: Store) -> None:
+    t0 = "2030-01-01T00:00:00.000000+00:00"
+    store.claim_evaluation(_evaluation("A", t0), stale_before=t0)
+    assert store.update_evaluation(replace(_evaluation("A", t0), status="failed", error="boom"))
+    again = store.claim_evaluation(_evaluation("B", t0), stale_before="2000-01-01T00:00:00.000000+00:00")
+    assert again.owner == "B" and again.status == "running" and again.error is None
