@@ -298,6 +298,7 @@ class Evaluations:
         return EvaluationTrail(evaluation_id=eid, index=index, seed=seed,
                                evader=[tuple(p) for p in played["evader"]],
                                pursuers=[[tuple(q) for q in step] for step in played["pursuers"]],
+                               radii=played["radii"],
                                detections_at=played["detections_at"],
                                waypoints=[tuple(p) for p in played["waypoints"]],
                                success=bool(played["success"]), detections=int(played["detections"]),

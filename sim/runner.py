@@ -116,12 +116,13 @@ def _close(policy: Policy) -> None:
 
 def record(engine: BatchedEngine, policy: Acting) -> list[dict[str, Any]]:
     """Play ``engine``'s episodes to the end keeping where everyone was at every step: per episode the evader's
-    positions (cells), the pursuers' positions per step, every detected step (its step and which pursuers saw the
-    evader), the waypoints it followed (if any) and its metrics."""
+    positions (cells), the pursuers' positions and detection radii per step (0: not looking), every detected step
+    (its step and which pursuers saw the evader), the waypoints it followed (if any) and its metrics."""
     s = engine.state
     n = engine.batch_size
     evader = [[s.evader_pos[i].tolist()] for i in range(n)]
     pursuers = [[s.pursuer_pos[i].tolist()] for i in range(n)]
+    radii: list[list[list[float]]] = [[[0.0] * s.pursuer_pos.shape[1]] for _ in range(n)]
     events: list[list[dict[str, Any]]] = [[] for _ in range(n)]
     while not s.done.all():
         live = ~s.done
@@ -130,9 +131,10 @@ def record(engine: BatchedEngine, policy: Acting) -> list[dict[str, Any]]:
         for i in np.flatnonzero(live):
             evader[i].append(s.evader_pos[i].tolist())
             pursuers[i].append(s.pursuer_pos[i].tolist())
+            radii[i].append(s.pursuer_radius[i].tolist())
             if s.detections[i] > before[i]:
                 events[i].append({"step": int(s.t[i]), "pursuers": np.flatnonzero(s.detected_pursuer[i]).tolist()})
-    return [{"evader": evader[i], "pursuers": pursuers[i], "detections_at": events[i],
+    return [{"evader": evader[i], "pursuers": pursuers[i], "radii": radii[i], "detections_at": events[i],
              "waypoints": s.waypoints[i].tolist() if engine.with_waypoints else None, **engine.metrics(i)}
             for i in range(n)]
 

@@ -122,6 +122,9 @@ class EvaluationTrail(BaseModel):
     seed: int = Field(description="its seed")
     evader: list[StrictPoint] = Field(description="the evader's position (cells) at every step, the start first")
     pursuers: list[list[StrictPoint]] = Field(description="every pursuer's position at every step")
+    radii: list[list[float]] = Field(description="every pursuer's detection radius (cells) at every step, as "
+                                     "the simulator drew it from the evader's speed and the terrain (0: not "
+                                     "looking)")
     detections_at: list[DetectionEvent] = Field(description="every detected step, with who saw the evader")
     waypoints: list[StrictPoint] = Field(description="the path followed (cells)")
     success: bool = Field(description="reached a hideout")

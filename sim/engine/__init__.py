@@ -49,7 +49,7 @@ State = namedtuple("State", [
     "closest_sum", "closest", "score", "reward", "land_hit", "evader_pos", "last_action", "hideouts",
     "hideout_known", "pursuer_pos", "pursuer_vel", "q_kind", "q_a", "q_fast", "q_slow", "q_head", "q_len",
     "start_camera", "start_camera_cv", "hist", "hist_n", "pobs", "pobs_t", "pobs_has", "wp_index", "waypoints",
-    "detected_camera", "detected_pursuer", "detected_hs", "evader_sees", "obs", "visited",
+    "detected_camera", "detected_pursuer", "pursuer_radius", "detected_hs", "evader_sees", "obs", "visited",
 ])
 
 
@@ -136,7 +136,8 @@ def new_state(cfg: DomainConfig, batch: int, obs_size: int) -> State:
         q_len=z((b, p), np.int64), start_camera=z((b, 2)), start_camera_cv=z(b), hist=z((b, 2, 3)),
         hist_n=z(b, np.int64), pobs=z((b, 2)), pobs_t=z(b, np.int64), pobs_has=z(b, np.bool_),
         wp_index=np.ones(b, np.int64), waypoints=z((b, cfg.num_waypoints, 2)), detected_camera=z(b, np.bool_),
-        detected_pursuer=z((b, p), np.bool_), detected_hs=z(b, np.bool_), evader_sees=z((b, p), np.bool_),
+        detected_pursuer=z((b, p), np.bool_), pursuer_radius=z((b, p)), detected_hs=z(b, np.bool_),
+        evader_sees=z((b, p), np.bool_),
         obs=z((b, obs_size), np.float32),
         # whether the evader has been within the rendezvous radius of a rendezvous point this episode (only read
         # when the domain has rendezvous points)

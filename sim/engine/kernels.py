@@ -410,10 +410,13 @@ def detect(W, P, S, b, speed):
         d = math.hypot(bx - ex, by - ey)
         closest = min(closest, d)
         det = False
+        radius = 0.0
         if P.detects_recharging[u] or operating(P, u, S.t[b]):
             cv = cell_value(W.visibility, bx, by) if W.cv_at_detector else cv_e
-            det = sighted(W, S, b, d, detection_radius(W, P.beta[u], cv, speed))
+            radius = detection_radius(W, P.beta[u], cv, speed)
+            det = sighted(W, S, b, d, radius)
         S.detected_pursuer[b, u] = det
+        S.pursuer_radius[b, u] = radius  # what a replay draws: this step's detection radius (0: not looking)
         hs = hs or det
         S.evader_sees[b, u] = d <= W.det_gain * (P.evader_beta[u] * cv_e * P.evader_speed[u] + W.local_eta)
     S.detected_hs[b] = hs

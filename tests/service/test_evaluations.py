@@ -26,7 +26,8 @@ def _plan(client: Any, **changes: Any) -> dict[str, Any]:
 
 
 def _evaluate(client: Any, plan: dict[str, Any], **body: Any) -> Any:
-    return client.post(f"/v1/plans/{plan['plan_id']}/evaluations", json=body)
+    # long enough for a first evaluation on a fresh machine, which compiles the engine's kernels
+    return client.post(f"/v1/plans/{plan['plan_id']}/evaluations", json={"wait_s": 60, **body})
 
 
 def test_an_evaluation_is_sim_bench_playing_the_plan_on_the_same_seeds(client: Any) -> None:
@@ -66,6 +67,10 @@ def test_an_episode_replayed_alone_is_the_episode_evaluated(client: Any) -> None
         assert trail.evader[0] == tuple(plan["request"]["start"])
         assert len(trail.detections_at) == trail.detections
         assert all(e.pursuers for e in trail.detections_at)  # a counted detection names who saw the evader
+        for e in trail.detections_at:  # and each of them was within its detection radius of the evader then
+            for u in e.pursuers:
+                gap = np.hypot(*(np.array(trail.pursuers[e.step][u]) - np.array(trail.evader[e.step])))
+                assert 0 < gap <= trail.radii[e.step][u]
         if trail.detections_at:
             assert trail.detections_at[0].step == played["first_detection_step"]
     assert client.get(f"/v1/evaluations/{ev['evaluation_id']}/episodes/12").json()["error"]["field"] == "index"
@@ -113,7 +118,8 @@ def test_a_long_evaluation_answers_202_shows_its_progress_and_can_be_cancelled(t
         assert r.status_code == 202 and r.json()["status"] == "running"
         where = r.headers["Location"]
         seen = []
-        for _ in range(200):
+        deadline = time.monotonic() + 60  # a fresh machine compiles the engine's kernels first
+        while time.monotonic() < deadline:
             now = client.get(where).json()
             seen.append(now["episodes_done"])
             if now["episodes_done"] >= 10:
@@ -126,7 +132,7 @@ def test_a_long_evaluation_answers_202_shows_its_progress_and_can_be_cancelled(t
         assert client.get(where).status_code == 404
         # asked again, it is played anew and can be waited for
         r = _evaluate(client, plan, episodes=20, wait_s=0)
-        done = client.get(r.headers["Location"], params={"wait_s": 30}).json()
+        done = client.get(r.headers["Location"], params={"wait_s": 60}).json()
         assert done["status"] == "done" and done["episodes_done"] == 20
 
 
@@ -137,7 +143,7 @@ def test_any_replica_answers_and_a_dead_workers_evaluation_is_taken_over(tmp_pat
         plan = _plan(a)
         r = _evaluate(a, plan, episodes=60, wait_s=0)
         assert r.status_code == 202
-        done = b.get(r.headers["Location"], params={"wait_s": 30}).json()
+        done = b.get(r.headers["Location"], params={"wait_s": 60}).json()
         assert done["status"] == "done" and done["episodes_done"] == 60
         # a row left running by a worker that died two minutes ago
         services = b.app.state.services
