@@ -1,6 +1,7 @@
 """The console's screenshot for the README: a served instance, Debian's Chromium driven by Playwright, and the
 operator's steps (a scratch copy of the default costmap, an impassable zone drawn with the mouse, a plan from a
-clicked start to the world's hideouts, the same plan again after the zone moved).
+clicked start to the world's hideouts, the same plan again after the zone moved, the plan tried in 100 episodes on
+the server and one of them replayed to its first detection).
 
     python benchmarks/console_screenshot.py [--out docs/console.png] [--chromium /usr/bin/chromium]
 
@@ -53,7 +54,7 @@ def wait_ready(page: Any, costmap_version: int | None = None) -> dict[str, Any]:
 
 def drive(page: Any, base_url: str, api_key: str | None = None) -> dict[str, Any]:
     """The steps above; returns the console's state after each: ``copied``, ``zoned``, ``planned``, ``moved``,
-    ``replanned``. ``api_key``: typed into the console first, as an operator would."""
+    ``replanned``, ``evaluated``. ``api_key``: typed into the console first, as an operator would."""
     page.goto(f"{base_url}/console?domain=prisoner_escape")
     wait_ready(page)
     if api_key:
@@ -101,7 +102,23 @@ def drive(page: Any, base_url: str, api_key: str | None = None) -> dict[str, Any
                            "&& window.consoleState.before")
     page.wait_for_function("() => window.consoleState.score")
     replanned = wait_ready(page)
-    return {"copied": copied, "zoned": zoned, "planned": planned, "moved": moved, "replanned": replanned}
+
+    # try the plan on the server: 100 episodes, their detections against the plan's expectation, then one of them
+    # (the first that was seen) replayed to its first detection, with the pursuers and their detection radii
+    page.fill("#eval-episodes", "100")
+    page.click("#evaluate")
+    page.wait_for_function("() => window.consoleState.evaluation", timeout=120_000)
+    results = page.evaluate("() => window.consoleState.evaluation.results")
+    seen = next((e for e in results if e["first_detection_step"] is not None), results[0])
+    page.select_option("#eval-episode-list", str(seen["index"]))
+    page.wait_for_function(f"() => window.consoleState.replay && window.consoleState.replay.trail.index === "
+                           f"{seen['index']}")
+    page.fill("#replay-step", str(seen["first_detection_step"] or 0))
+    page.dispatch_event("#replay-step", "input")
+    page.locator("#evaluate-form").scroll_into_view_if_needed()
+    evaluated = wait_ready(page)
+    return {"copied": copied, "zoned": zoned, "planned": planned, "moved": moved, "replanned": replanned,
+            "evaluated": evaluated}
 
 
 @contextlib.contextmanager

@@ -142,12 +142,17 @@ class Evaluations:
                           "horizon")
         policy = dom.policies[req.view]
         best = plan.best
+        # the hideouts an episode holds: the path's own first where the plan named more than the world draws
+        placement = Placement(start=np.asarray(plan.request["start"], dtype=np.float64),
+                              hideouts=np.asarray(plan.request["hideouts"], dtype=np.float64).reshape(-1, 2),
+                              waypoints=np.asarray(best.waypoints, dtype=np.float64)).fitted(
+            dom.config.n_known_drawn + dom.config.n_unknown_drawn)
         return {"plan_id": plan.plan_id, "costmap_id": plan.costmap_id, "costmap_version": plan.costmap_version,
                 "view": req.view, "first_seed": req.first_seed, "episodes": req.episodes, "horizon": horizon,
                 "deterministic": req.deterministic, "policy": policy.name,
                 "policy_sha256": getattr(policy, "manifest", {}).get("sha256"),
                 "start": [float(v) for v in plan.request["start"]],
-                "hideouts": [[float(x), float(y)] for x, y in plan.request["hideouts"]],
+                "hideouts": placement.hideouts.tolist(),
                 "waypoints": [[float(x), float(y)] for x, y in best.waypoints],
                 "expected_detections": best.expected_detections,
                 "expected_detections_interval": best.expected_detections_interval}

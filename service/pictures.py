@@ -109,16 +109,20 @@ def terrain_png(dom: ServedDomain, long_side: int) -> bytes:
     return _png(Canvas(dom.world, long_side).image[..., ::-1])
 
 
-def heat_png(grid: np.ndarray, unknown: np.ndarray | None = None) -> bytes:
+def heat_png(grid: np.ndarray, unknown: np.ndarray | None = None, obstacles: np.ndarray | None = None) -> bytes:
     """A costmap grid (row 0 north) as an RGBA layer: the overlay's colour map, opaque in proportion to the
     value, clear below 0.01, one pixel per grid pixel (the browser scales it over the terrain). ``unknown``: pixels
-    drawn grey instead (a hazard's pixels with few visits behind them: its value there is mostly the prior)."""
+    drawn grey instead (a hazard's pixels with few visits behind them: its value there is mostly the prior).
+    ``obstacles``: pixels left clear, so that the terrain under them shows what they are (land, a mountain):
+    a grid holds 1 there, which the colour map would draw as the greatest risk."""
     g = np.clip(grid, 0.0, 1.0).astype(np.float32)
     heat = cv2.applyColorMap((g * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)  # BGR
     alpha = np.where(g > 0.01, 90 + 140 * g, 0).astype(np.uint8)
     if unknown is not None:
         heat[unknown] = UNKNOWN
-        alpha[unknown & (g < 1.0)] = 110  # obstacles (1) keep their own opacity
+        alpha[unknown] = 110
+    if obstacles is not None:
+        alpha[obstacles] = 0
     return _png(np.dstack([heat, alpha]))
 
 

@@ -39,12 +39,23 @@ class Placement:
     def read(cls, path: str | Path) -> Placement:
         return cls.from_plan(json.loads(Path(path).read_text()))
 
+    def fitted(self, slots: int) -> Placement:
+        """At most ``slots`` hideouts (an episode holds the domain's drawn count; a plan may name up to 12): the one
+        the path ends at first, then the others in their order."""
+        if len(self.hideouts) <= slots:
+            return self
+        own = int(np.argmin(np.hypot(*(self.hideouts - self.waypoints[-1]).T)))
+        order = [own] + [k for k in range(len(self.hideouts)) if k != own]
+        return Placement(self.start, self.hideouts[order[:slots]], self.waypoints)
+
 
 def placed_engine(domain: str | DomainConfig, view: str, seeds: Sequence[int] | np.ndarray,
                   placement: Placement) -> BatchedEngine:
-    """An engine with one episode per seed, each placed and given the placement's waypoints."""
+    """An engine with one episode per seed, each placed and given the placement's waypoints (``fitted`` to the
+    episode's hideout slots)."""
     n = len(seeds)
     engine = BatchedEngine(get_domain(domain), n, view=view, waypoints=True)  # type: ignore[arg-type]
+    placement = placement.fitted(engine.state.hideouts.shape[1])
     engine.reset(seeds=np.asarray(seeds, dtype=np.int64), starts=np.repeat(placement.start[None], n, axis=0),
                  hideouts=np.repeat(placement.hideouts[None], n, axis=0))
     engine.set_waypoints(np.arange(n), np.repeat(placement.waypoints[None], n, axis=0))

@@ -7,13 +7,17 @@ from __future__ import annotations
 
 import http.server
 import importlib.util
+import io
 import json
 import math
+import re
 import threading
 from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
+from PIL import Image
 
 import sim
 from sim.runner import record_trails
@@ -79,6 +83,26 @@ def test_the_console_draws_plans_resolves_conflicts_and_plays_episodes(tmp_path:
         assert listed.count() == 6, page.inner_html("#plan-result")
         first = listed.nth(1).inner_text().split("\t")
         assert first[1] in ("diffusion", "classical") and float(first[2]) > 0 and first[3] == "—", first
+
+        # the plan tried on the server from the console: what it shows is the stored evaluation, and the episode it
+        # replays stands at its first detection with the pursuers, their detection radii and the detection marked
+        shown = done["evaluated"]["evaluation"]
+        stored = httpx.get(f"{server.url}/v1/evaluations/{shown['evaluation_id']}").json()
+        assert shown == stored and stored["status"] == "done" and stored["episodes"] == 100
+        assert stored["plan_id"] == again["plan"]["plan_id"]
+        replay = done["evaluated"]["replay"]
+        seen = stored["results"][replay["trail"]["index"]]
+        assert replay["trail"]["seed"] == seen["seed"] and replay["trail"]["detections"] == seen["detections"]
+        if seen["first_detection_step"] is not None:
+            assert replay["step"] == seen["first_detection_step"]
+            assert page.locator("#episode path.detection").count() == 1
+        radii = replay["trail"]["radii"][replay["step"]]
+        assert page.locator("#episode circle.radius").count() == sum(r > 0 for r in radii)
+        assert page.locator("#episode circle.pursuer").count() == len(radii)
+        mean = stored["summary"]["detections"]["mean"]
+        assert f"{mean:.1f}" in page.inner_text("#eval-result")
+        assert page.locator("#eval-histogram rect.bin").count() >= 1
+        assert page.locator("#eval-episode-list option").count() == 100
 
         # someone else edits first, the operator's zone included (a zone's delete is matched against the zone's own
         # ETag, which another zone's arrival leaves alone): the console shows their version and asks before deleting
@@ -147,6 +171,141 @@ def test_the_console_draws_plans_resolves_conflicts_and_plays_episodes(tmp_path:
     # the only errors the browser logged: the one 412 the conflict was (Chromium logs every 4xx it fetched)
     assert [p for p in problems if "status of 412" not in p] == [], problems
     assert sum("status of 412" in p for p in problems) == 1
+
+
+def _pixels(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3).astype(np.int64)
+
+
+def test_the_console_is_an_operators_tool(tmp_path: Path, browser) -> None:
+    """The rest of what an operator needs, at 900 px wide: the world to open on, the mountain drawn, a scale and
+    a readout in metres, layers that hide what they name (checked on screenshots), seeds shown exactly, the
+    classical answer explained, one episode played from the console, undo and the keys, and nothing of a world
+    left behind when switching to another. The browser logs no error on the way."""
+    with running(tmp_path / "data") as server:
+        page = browser.new_page(viewport={"width": 900, "height": 820})
+        problems: list[str] = []
+        page.on("console", lambda m: problems.append(m.text) if m.type == "error" else None)
+        page.on("pageerror", lambda e: problems.append(f"uncaught: {e}"))
+        page.goto(f"{server.url}/console")
+        state = steps.wait_ready(page)
+        assert state["domain"] == "prisoner_escape"  # a paper world, not the first name (harbour)
+
+        # 900 px: the header wraps instead of overflowing, and nothing lies over the map
+        assert page.evaluate("() => { const h = document.querySelector('header'); "
+                             "return h.scrollWidth <= h.clientWidth; }")
+        board, panel = page.locator("#map").bounding_box(), page.locator("aside").bounding_box()
+        assert board["x"] + board["width"] <= panel["x"] + 1 and board["width"] > 450
+        assert page.locator("#map-area #colour-bar").count() == 0  # the colour bar is in the legend
+        assert page.locator("#obstacles circle.mountain").count() == 1  # Prisoner's mountain, drawn as one
+
+        # the scale bar and the cursor's readout, in metres and in cells
+        page.mouse.move(*steps.screen_point(page, 1000, 500))
+        readout = page.inner_text("#coords")
+        assert "cells" in readout and "km east" in readout and "km north" in readout
+        x, y = (float(v) for v in re.match(r"x (\d+), y (\d+) cells", readout).groups())
+        assert abs(x - 1000) < 25 and abs(y - 500) < 25
+        assert abs(float(re.search(r"· ([\d.]+) km east", readout)[1]) - x * 21 / 1000) < 0.01  # 21 m cells
+        scale = page.evaluate("() => window.consoleState.scale")
+        cells_per_px = page.evaluate("() => { const s = document.getElementById('map'); const v = s.viewBox.baseVal;"
+                                     " return Math.max(v.width / s.clientWidth, v.height / s.clientHeight); }")
+        assert 40 <= scale["px"] <= 160 and abs(scale["metres"] / scale["px"] - cells_per_px * 21) < 21 * 0.05 * (
+            cells_per_px) + 1
+
+        # layers: the risk layer off changes the picture; terrain and risk off leave the map's plain background
+        shot = _pixels(page.locator("#map").screenshot())
+        page.uncheck("#layers input[data-layer=risk]")
+        no_risk = _pixels(page.locator("#map").screenshot())
+        assert (np.abs(shot - no_risk).sum(axis=1) > 30).mean() > 0.05
+        page.uncheck("#layers input[data-layer=terrain]")
+        bare = _pixels(page.locator("#map").screenshot())
+        background = np.array([0xCF, 0xD8, 0xDC])
+        assert (np.abs(bare - background).sum(axis=1) < 12).mean() > 0.6
+        assert page.locator("#heat").evaluate("e => getComputedStyle(e).display") == "none"
+        page.check("#layers input[data-layer=risk]")
+        page.check("#layers input[data-layer=terrain]")
+
+        # the classical planner's answer, explained; the seed exactly as the server sent it
+        steps.choose_tool(page, "start")
+        page.mouse.click(*steps.screen_point(page, *steps.START))
+        steps.choose_tool(page, "hideout")
+        for h in ([323, 1623], [376, 1190], [909, 510]):
+            page.mouse.click(*steps.screen_point(page, *h))
+        page.select_option("#planner", "classical")
+        page.fill("#samples", "30")
+        page.click("#plan")
+        page.wait_for_function("() => window.consoleState.plan && window.consoleState.score")
+        plan_id = page.evaluate("() => window.consoleState.plan.plan_id")
+        raw = httpx.get(f"{server.url}/v1/plans/{plan_id}").text
+        assert page.inner_text("#plan-seed") == re.search(r'"seed":(\d+)', raw)[1]
+        said = page.inner_text("#plan-result .answered")
+        assert "3 classical routes (one per hideout)" in said and "30 samples asked for give 3" in said
+
+        # one episode played from the console: a random seed, replayed on the map with play and pause
+        page.click("#play-one")
+        page.wait_for_function("() => window.consoleState.replay && window.consoleState.playing", timeout=60_000)
+        page.wait_for_function("() => window.consoleState.replay.step > 5")
+        page.click("#play")
+        assert page.evaluate("() => window.consoleState.playing") is False
+        held = page.evaluate("() => window.consoleState.replay.step")
+        page.wait_for_timeout(200)
+        assert page.evaluate("() => window.consoleState.replay.step") == held  # paused
+        one = page.evaluate("() => window.consoleState.evaluation")
+        assert one["episodes"] == 1 and 1 <= one["first_seed"] <= 2**53 - 1
+
+        # undo, Escape and Delete, on a scratch copy
+        page.click("#copy")
+        page.wait_for_function("() => window.consoleState.costmap && !window.consoleState.costmap.default")
+        steps.choose_tool(page, "circle")
+        cx, cy = steps.screen_point(page, 1200, 1200)
+        ex, ey = steps.screen_point(page, 1200, 1400)
+        page.mouse.move(cx, cy)
+        page.mouse.down()
+        page.mouse.move(ex, ey)
+        page.mouse.up()
+        page.wait_for_function("() => window.consoleState.zones.length === 1")
+        cid = page.evaluate("() => window.consoleState.costmap.id")
+        zid = page.evaluate("() => window.consoleState.zones[0].id")
+        steps.choose_tool(page, "polygon")  # a polygon begun, then dropped with Escape: nothing is added
+        for p in ((600, 600), (900, 600), (800, 900)):
+            page.mouse.click(*steps.screen_point(page, *p))
+        assert page.locator("#draft polyline").count() == 1
+        page.keyboard.press("Escape")
+        assert page.locator("#draft *").count() == 0
+        steps.choose_tool(page, "pan")
+        page.click(f"#zones circle[data-zone='{zid}']")
+        page.keyboard.press("Delete")
+        page.wait_for_function("() => window.consoleState.zones.length === 0")
+        assert httpx.get(f"{server.url}/v1/costmaps/{cid}").json()["zones"] == []
+        page.click("#undo")  # the delete undone: the zone is back, as a new version
+        page.wait_for_function("() => window.consoleState.zones.length === 1")
+        back = httpx.get(f"{server.url}/v1/costmaps/{cid}").json()
+        assert [z["id"] for z in back["zones"]] == [zid] and back["version"] == 4
+        page.keyboard.press("Control+z")  # and the drawing undone too
+        page.wait_for_function("() => window.consoleState.zones.length === 0")
+        assert page.is_disabled("#undo")
+
+        # another world: nothing of Prisoner's is left, and the console opens on it next time
+        page.select_option("#domain", "narco_interdiction")
+        page.wait_for_function("() => window.consoleState.ready && window.consoleState.domain === "
+                               "'narco_interdiction'")
+        after = page.evaluate("() => window.consoleState")
+        assert after["plan"] is None and after["evaluation"] is None and after["replay"] is None
+        assert after["episode"] is None and after["undo"] == [] and after["selected"] is None
+        assert after["start"] is None and after["hideouts"] == [] and after["zones"] == []
+        assert after["costmap"]["id"] == "narco_interdiction-default"
+        for group in ("#candidates", "#best", "#before", "#markers", "#episode", "#draft", "#zones"):
+            assert page.locator(f"{group} > *").count() == 0, group
+        for listing in ("#eval-episode-list", "#trail-list", "#episode-list"):
+            assert page.locator(f"{listing} option").count() == 0, listing
+        assert page.inner_text("#eval-result") == "" and page.inner_text("#replay-label") == ""
+        assert "narco_interdiction" in page.get_attribute("#terrain", "href")
+        assert "narco_interdiction-default" in page.get_attribute("#heat", "href")
+        assert page.locator("#obstacles circle.mountain").count() == 0
+        page.goto(f"{server.url}/console")
+        assert steps.wait_ready(page)["domain"] == "narco_interdiction"
+        page.close()
+    assert problems == [], problems
 
 
 ATTACK = """<!doctype html><title>elsewhere</title><script>

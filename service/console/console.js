@@ -5,12 +5,19 @@
 const $ = (id) => document.getElementById(id);
 const NS = "http://www.w3.org/2000/svg";
 const KEY = "drp-api-key";
+const LAST_WORLD = "drp-console-world"; // the world used last: the console opens on it
+// each layer toggle and the map groups it shows or hides
+const LAYERS = {
+  terrain: ["terrain"], risk: ["heat"], obstacles: ["obstacles"], zones: ["zones"], cameras: ["cameras"],
+  hideouts: ["world-hideouts"], candidates: ["candidates", "before"], trails: ["episode"],
+};
 // the service's heat colour map (OpenCV's inferno), 0 at the bottom of the bar
 const INFERNO = ["#000004", "#1f0c48", "#550f6d", "#88226a", "#ba3655", "#e35933", "#f98e09", "#f6d746", "#fcffa4"];
 
 const state = {
   ready: false, domain: null, world: null, costmap: null, etag: null, zones: [], selected: null,
   start: null, hideouts: [], plan: null, before: null, score: null, episode: null, trails: null,
+  evaluation: null, replay: null, undo: [], layers: Object.fromEntries(Object.keys(LAYERS).map((k) => [k, true])),
   conflicts: 0, lastError: null,
 };
 window.consoleState = state;
@@ -33,8 +40,15 @@ async function api(method, path, body, headers = {}) {
   if (key) h["X-API-Key"] = key;
   const r = await fetch(path, { method, headers: h, body: body === undefined ? undefined : JSON.stringify(body) });
   const type = r.headers.get("content-type") || "";
-  const data = type.includes("json") ? await r.json() : null;
-  return { status: r.status, ok: r.ok, data, etag: r.headers.get("etag") };
+  let data = null;
+  if (type.includes("json")) {
+    const text = await r.text();
+    data = JSON.parse(text);
+    // a seed read as a JavaScript number is rounded past 2^53: keep the digits as sent, to show them
+    const seed = text.match(/^\{(?:[^{}]|\{[^{}]*\})*?"seed":(\d+)/);
+    if (seed && data && typeof data === "object") data.seed_text = seed[1];
+  }
+  return { status: r.status, ok: r.ok, data, etag: r.headers.get("etag"), location: r.headers.get("location") };
 }
 
 function explain(r) {
@@ -70,6 +84,28 @@ function mark() {
 function setView(v) {
   view = v;
   svg.setAttribute("viewBox", `${v.x} ${v.y} ${v.w} ${v.h}`);
+  drawScale();
+}
+
+// A bar of a round length in metres, about 100 px long, under the map's current zoom
+function drawScale() {
+  if (!state.world || !svg.clientWidth) return;
+  const cellsPerPx = Math.max(view.w / svg.clientWidth, view.h / svg.clientHeight); // the viewBox is fitted
+  const metresPerPx = cellsPerPx * state.world.cell_size_m;
+  const want = metresPerPx * 100;
+  const power = 10 ** Math.floor(Math.log10(want));
+  const metres = [1, 2, 5, 10].map((k) => k * power).filter((m) => m <= want * 1.5).pop() || power;
+  $("scale-bar").style.width = `${Math.round(metres / metresPerPx)}px`;
+  const cells = metres / state.world.cell_size_m;
+  $("scale-label").textContent = `${metres >= 1000 ? `${metres / 1000} km` : `${metres} m`} `
+    + `(${cells >= 10 ? cells.toFixed(0) : cells.toFixed(1)} cells)`;
+  state.scale = { metres, px: Math.round(metres / metresPerPx) };
+}
+
+function readout(p) {
+  const m = state.world ? state.world.cell_size_m : 1;
+  const km = (v) => (v * m >= 1000 ? `${((v * m) / 1000).toFixed(2)} km` : `${(v * m).toFixed(0)} m`);
+  return `x ${p[0].toFixed(0)}, y ${p[1].toFixed(0)} cells · ${km(p[0])} east, ${km(p[1])} north`;
 }
 
 function worldPoint(ev) {
@@ -88,15 +124,19 @@ async function loadDomains() {
   select.innerHTML = "";
   for (const d of r.data) select.add(new Option(`${d.name} (${d.extent.width} x ${d.extent.height})`, d.name));
   state.worlds = Object.fromEntries(r.data.map((d) => [d.name, d]));
-  const wanted = new URLSearchParams(location.search).get("domain");
-  if (wanted && state.worlds[wanted]) select.value = wanted;
+  // the URL's world, else the one used last here, else a paper world, else the first
+  const wanted = [new URLSearchParams(location.search).get("domain"), localStorage.getItem(LAST_WORLD),
+    "prisoner_escape"].find((n) => n && state.worlds[n]);
+  if (wanted) select.value = wanted;
   await selectDomain(select.value);
 }
 
 async function selectDomain(name) {
   const world = state.worlds[name];
+  forgetWorld();
   state.domain = name;
   state.world = world;
+  localStorage.setItem(LAST_WORLD, name);
   width = world.extent.width;
   height = world.extent.height;
   setView({ x: 0, y: 0, w: width, h: height });
@@ -107,10 +147,44 @@ async function selectDomain(name) {
     img.setAttribute("width", width);
     img.setAttribute("height", height);
   }
-  $("terrain").setAttribute("href", `/v1/domains/${name}/map.png?size=1600`);
+  // hidden until the new world's terrain has loaded: never the old one stretched under the new overlays
+  const terrain = $("terrain");
+  terrain.style.visibility = "hidden";
+  terrain.onload = () => { terrain.style.visibility = ""; };
+  terrain.setAttribute("href", `/v1/domains/${name}/map.png?size=1600`);
   drawWorld();
-  clearPlan();
   await loadCostmaps(`${name}-default`);
+}
+
+// Everything that belonged to the world being left: its plan, zones, episodes, replays, evaluation and undo
+function forgetWorld() {
+  stopWatching();
+  stopPlaying();
+  clearPlan();
+  state.ready = false;
+  state.costmap = null;
+  state.etag = null;
+  state.zones = [];
+  state.selected = null;
+  state.undo = [];
+  state.episode = null;
+  state.trails = null;
+  state.replay = null;
+  polygon = [];
+  drag = null;
+  for (const id of ["zones", "draft", "episode", "obstacles", "cameras", "world-hideouts"]) clear(id);
+  $("heat").removeAttribute("href");
+  for (const id of ["episode-list", "trail-list", "eval-episode-list"]) $(id).innerHTML = "";
+  $("trails-file").value = "";
+  $("watch").disabled = true;
+  $("zone-id").textContent = "new";
+  $("zone-save").disabled = true;
+  $("zone-delete").disabled = true;
+  $("replay-step").disabled = true;
+  $("replay-step").value = 0;
+  $("replay-label").textContent = "";
+  $("play").disabled = true;
+  $("undo").disabled = true;
 }
 
 function drawWorld() {
@@ -120,15 +194,28 @@ function drawWorld() {
     el("circle", { cx: sx(d.center[0]), cy: sy(d.center[1]), r: d.radius, class: "obstacle" }, g);
   }
   for (const poly of w.obstacles.polygons) el("polygon", { points: points(poly), class: "obstacle" }, g);
+  // a mountain: movers slide around it (Prisoner's); a raster of land (Narco's) is the terrain's to draw
+  for (const d of w.obstacles.deflecting_circles || []) {
+    el("circle", { cx: sx(d.center[0]), cy: sy(d.center[1]), r: d.radius, class: "obstacle mountain" }, g);
+  }
   const s = mark();
+  const cams = clear("cameras");
   for (const c of w.cameras) {
     el("rect", { x: sx(c.position[0]) - s / 2, y: sy(c.position[1]) - s / 2, width: s, height: s,
-      class: c.known ? "camera known" : "camera" }, g);
+      class: c.known ? "camera known" : "camera" }, cams);
   }
+  const hide = clear("world-hideouts");
   for (const [kind, list] of [["known", w.hideouts.known], ["unknown", w.hideouts.unknown]]) {
     for (const h of list) {
-      el("circle", { cx: sx(h[0]), cy: sy(h[1]), r: w.hideouts.reach_radius, class: `world-hideout ${kind}` }, g);
+      el("circle", { cx: sx(h[0]), cy: sy(h[1]), r: w.hideouts.reach_radius, class: `world-hideout ${kind}` },
+        hide);
     }
+  }
+}
+
+function showLayers() {
+  for (const [name, ids] of Object.entries(LAYERS)) {
+    for (const id of ids) $(id).style.display = state.layers[name] ? "" : "none";
   }
 }
 
@@ -146,6 +233,10 @@ async function loadCostmaps(choose) {
 }
 
 async function loadCostmap(id) {
+  if (state.costmap && state.costmap.id !== id) {
+    state.undo = [];
+    $("undo").disabled = true;
+  }
   const r = await api("GET", `/v1/costmaps/${encodeURIComponent(id)}`);
   if (!r.ok) return status(`could not read costmap ${id}: ${explain(r)}`, true);
   showCostmap(r.data);
@@ -211,13 +302,16 @@ function selectZone(id) {
 // A change of the zones, sent with If-Match. `build` makes the request from the zones it applies to; on a 412
 // (someone else changed the costmap first) the console shows the new state and asks before applying the change
 // to it.
-async function writeZones(describe, build) {
+async function writeZones(describe, build, undoing = false) {
   let request = build(state.zones);
   for (let attempt = 0; attempt < 2; attempt++) {
+    const previous = state.zones.map(zoneIn); // what undo puts back
     // a zone's delete is matched against the zone's own ETag, every other change against the costmap's
     const r = await api(request.method, request.path, request.body, { "If-Match": request.ifMatch || state.etag });
     if (r.ok) {
+      if (!undoing) state.undo.push({ zones: previous, describe, costmap: state.costmap.id });
       showCostmap(r.data);
+      $("undo").disabled = !state.undo.length;
       return r.data;
     }
     if (r.status !== 412 || attempt > 0) return status(`${describe} failed: ${explain(r)}`, true);
@@ -230,6 +324,21 @@ async function writeZones(describe, build) {
     request = build(state.zones);
   }
   return null;
+}
+
+// Put the zones back as they were before the last edit made here (as a new version: If-Match applies)
+async function undo() {
+  const last = state.undo.pop();
+  if (!last || !state.costmap || last.costmap !== state.costmap.id) {
+    state.undo = [];
+    $("undo").disabled = true;
+    return;
+  }
+  const done = await writeZones(`undo: ${last.describe}`,
+    () => ({ method: "PUT", path: zonesPath(), body: { zones: last.zones } }), true);
+  if (!done) state.undo.push(last);
+  else status(`undone: ${last.describe} (version ${state.costmap.version})`);
+  $("undo").disabled = !state.undo.length;
 }
 
 function ask(text) {
@@ -304,6 +413,11 @@ function clearPlan() {
   for (const id of ["candidates", "best", "before", "markers"]) clear(id);
   $("plan-result").innerHTML = "";
   $("plan").disabled = true;
+  clearEvaluation();
+}
+
+function samePath(a, b) {
+  return a && b && a.length === b.length && a.every((p, k) => p[0] === b[k][0] && p[1] === b[k][1]);
 }
 
 function drawPlan() {
@@ -327,6 +441,9 @@ async function plan() {
   if (!r.ok) return status(`plan failed: ${explain(r)}`, true);
   state.before = state.plan ? state.plan.best : null;
   state.plan = r.data;
+  clearEvaluation();
+  $("evaluate").disabled = false;
+  $("play-one").disabled = false;
   drawPlan();
   const s = await api("POST", "/v1/paths/score", { domain: state.domain, costmap_id: state.costmap.id,
     waypoints: r.data.best.waypoints });
@@ -335,13 +452,30 @@ async function plan() {
   status(`plan ${r.data.plan_id.slice(0, 8)}: ${r.data.planner}, ${(r.data.candidates || []).length} candidates`);
 }
 
+// Who drew the candidates, in words: the classical planner answers one route per hideout, not samples
+function answered(p, asked) {
+  const cands = p.candidates || [];
+  const routes = cands.filter((c) => c.planner === "classical").length;
+  const sampled = cands.length - routes;
+  const parts = [];
+  if (sampled) parts.push(`${sampled} sampled by the diffusion planner`);
+  if (routes) parts.push(`${routes} classical route${routes > 1 ? "s" : ""} (one per hideout)`);
+  let why = `${cands.length} candidates: ${parts.join(", ")}`;
+  if (p.planner === "classical" && !sampled) {
+    why += `. The classical planner answered: it draws one cheapest route per hideout, so ${asked} samples `
+      + `asked for give ${cands.length}`;
+  }
+  return why;
+}
+
 function showPlan() {
   const p = state.plan;
   const s = state.score;
   const rows = [];
   const cell = (v) => (v === null || v === undefined ? "—" : typeof v === "number" ? v.toFixed(1) : v);
   rows.push(`<p><b>${p.planner}</b>${p.reason ? `: ${p.reason}` : ""}; hideout ${p.best.hideout_index}, seed `
-    + `${p.seed}</p>`);
+    + `<span id="plan-seed">${p.seed_text || p.seed}</span></p>`);
+  rows.push(`<p class="answered">${answered(p, Number($("samples").value))}</p>`);
   // the expected detections and their band, where the hazard's calibration holds (null elsewhere: shown as —)
   const expected = (c) => (c.expected_detections === null || c.expected_detections === undefined ? "—"
     : `${c.expected_detections.toFixed(1)} (${c.expected_detections_interval[0].toFixed(1)}–`
@@ -351,8 +485,9 @@ function showPlan() {
   rows.push(`<tr><td>best (${p.best.planner})</td><td>${cell(p.best.cost)}</td><td>${cell(p.best.length)}</td>`
     + `<td>${expected(p.best)}</td></tr>`);
   if (state.before) {
-    rows.push(`<tr><td>before (dashed)</td><td>${cell(state.before.cost)}</td><td>${cell(state.before.length)}`
-      + `</td><td>${expected(state.before)}</td></tr>`);
+    const same = samePath(state.before.waypoints, p.best.waypoints) ? " — the same path as the new best" : "";
+    rows.push(`<tr><td>before (dashed)${same}</td><td>${cell(state.before.cost)}</td>`
+      + `<td>${cell(state.before.length)}</td><td>${expected(state.before)}</td></tr>`);
   }
   rows.push("</table>");
   // the best-ranked candidates, whoever drew them, by the one objective: cost and expected detections side by side
@@ -382,31 +517,46 @@ function showPlan() {
 // ------------------------------------------------------------------ episodes
 let watching = null;
 
+function episodeLabel(e) {
+  return `${e.episode_id.slice(0, 8)} ${e.view}, ${e.steps} steps${e.finished ? ", finished" : ""}`;
+}
+
 async function listEpisodes() {
   const r = await api("GET", `/v1/episodes?domain=${encodeURIComponent(state.domain)}&limit=50`);
   if (!r.ok) return status(`could not list the episodes: ${explain(r)}`, true);
   const list = $("episode-list");
+  const chosen = list.value;
   list.innerHTML = "";
-  for (const e of r.data.items) {
-    list.add(new Option(`${e.episode_id.slice(0, 8)} ${e.view}, ${e.steps} steps${e.finished ? ", finished" : ""}`,
-      e.episode_id));
-  }
+  for (const e of r.data.items) list.add(new Option(episodeLabel(e), e.episode_id));
+  if (chosen) list.value = chosen;
   $("watch").disabled = !r.data.items.length;
 }
 
-function drawTrail(waypoints, positions, pursuers = []) {
+function drawTrail(waypoints, positions, pursuers = [], radii = [], detections = []) {
   const g = clear("episode");
   if (waypoints) el("polyline", { points: points(waypoints), class: "episode-path" }, g);
   if (positions.length) {
     el("polyline", { points: points(positions), class: "trail", id: "trail" }, g);
-    const [x, y] = positions[positions.length - 1];
-    el("circle", { cx: sx(x), cy: sy(y), r: mark() * 1.3, class: "evader" }, g);
   }
-  for (const [x, y] of pursuers) el("circle", { cx: sx(x), cy: sy(y), r: mark() * 1.2, class: "pursuer" }, g);
+  const s = mark();
+  pursuers.forEach(([x, y], u) => {
+    if (radii[u] > 0) el("circle", { cx: sx(x), cy: sy(y), r: radii[u], class: "radius" }, g);
+    el("circle", { cx: sx(x), cy: sy(y), r: s * 1.2, class: "pursuer" }, g);
+  });
+  if (positions.length) {
+    const [x, y] = positions[positions.length - 1];
+    el("circle", { cx: sx(x), cy: sy(y), r: s * 1.3, class: "evader" }, g);
+  }
+  const c = s * 1.8; // the detections last, over the evader that stands on the latest one
+  for (const [x, y] of detections) {
+    el("path", { d: `M${sx(x) - c} ${sy(y) - c} L${sx(x) + c} ${sy(y) + c} M${sx(x) + c} ${sy(y) - c} `
+      + `L${sx(x) - c} ${sy(y) + c}`, class: "detection" }, g);
+  }
 }
 
 async function watch(id) {
   stopWatching();
+  stopPlaying();
   const seen = [];
   const poll = async () => {
     const r = await api("GET", `/v1/episodes/${id}/trail?after=${seen.length - 1}`);
@@ -417,11 +567,15 @@ async function watch(id) {
     seen.push(...r.data.positions);
     state.episode = { id, steps: r.data.episode.steps, positions: seen, finished: r.data.episode.finished };
     drawTrail(r.data.episode.waypoints, seen);
+    // the list says what the episode is now, not what it was when listed
+    const option = [...$("episode-list").options].find((o) => o.value === id);
+    if (option) option.textContent = episodeLabel(r.data.episode);
     status(`episode ${id.slice(0, 8)}: ${r.data.episode.steps} steps${r.data.episode.finished ? ", finished" : ""}`);
+    if (r.data.episode.finished) stopWatching();
   };
   await poll();
-  watching = setInterval(poll, 500);
-  $("stop-watch").disabled = false;
+  if (state.episode && !state.episode.finished) watching = setInterval(poll, 500);
+  $("stop-watch").disabled = !watching;
 }
 
 function stopWatching() {
@@ -441,24 +595,161 @@ function loadTrails(text) {
   for (const [method, eps] of Object.entries(data.episodes)) {
     eps.forEach((e, k) => list.add(new Option(`${method}, seed ${e.seed}`, `${method}/${k}`)));
   }
-  showReplay();
+  replayTrail();
 }
 
-function replayed() {
+function replayTrail() {
   const [method, k] = $("trail-list").value.split("/");
-  return state.trails.episodes[method][Number(k)];
+  const e = state.trails.episodes[method][Number(k)];
+  startReplay({ source: "trails", seed: e.seed, ...e }, e.evader.length - 1);
 }
 
-function showReplay(step = null) {
-  const e = replayed();
+// ------------------------------------------------------------------ the player: one replay, step by step
+let playing = null;
+
+function startReplay(trail, step = 0) {
+  stopWatching();
+  stopPlaying();
+  state.replay = { trail, step: 0 };
   const slider = $("replay-step");
-  slider.max = e.evader.length - 1;
+  slider.max = trail.evader.length - 1;
   slider.disabled = false;
-  const t = step === null ? e.evader.length - 1 : step;
-  slider.value = t;
-  drawTrail(e.waypoints || null, e.evader.slice(0, t + 1), e.pursuers[t] || []);
-  $("replay-label").textContent = `step ${t} of ${e.evader.length - 1}`;
-  state.episode = { replay: true, seed: e.seed, step: t };
+  $("play").disabled = false;
+  showStep(step);
+}
+
+function showStep(step) {
+  const r = state.replay;
+  const e = r.trail;
+  const t = Math.max(0, Math.min(step, e.evader.length - 1));
+  r.step = t;
+  $("replay-step").value = t;
+  const events = (e.detections_at || []).filter((d) => d.step <= t);
+  drawTrail(e.waypoints || null, e.evader.slice(0, t + 1), e.pursuers[t] || [], (e.radii || [])[t] || [],
+    events.map((d) => e.evader[d.step]));
+  const seen = events.length ? `, ${events.length} detection${events.length > 1 ? "s" : ""} so far` : "";
+  $("replay-label").textContent = `step ${t} of ${e.evader.length - 1}${seen}`;
+  state.episode = { replay: true, seed: e.seed, step: t, detections: events.length };
+}
+
+function togglePlay() {
+  if (playing) return stopPlaying();
+  const r = state.replay;
+  if (!r) return;
+  if (r.step >= r.trail.evader.length - 1) showStep(0);
+  playing = setInterval(() => {
+    if (!state.replay || state.replay.step >= state.replay.trail.evader.length - 1) return stopPlaying();
+    showStep(state.replay.step + 1);
+  }, 40);
+  $("play").textContent = "pause";
+  state.playing = true;
+}
+
+function stopPlaying() {
+  if (playing) clearInterval(playing);
+  playing = null;
+  $("play").textContent = "play";
+  state.playing = false;
+}
+
+// ------------------------------------------------------------------ evaluations: the plan tried on the server
+function clearEvaluation() {
+  state.evaluation = null;
+  $("eval-result").innerHTML = "";
+  $("eval-episode-list").innerHTML = "";
+  $("evaluate").disabled = !state.plan;
+  $("play-one").disabled = !state.plan;
+}
+
+async function evaluate(episodes, firstSeed) {
+  if (!state.plan) return null;
+  const planId = state.plan.plan_id;
+  const body = { episodes, first_seed: firstSeed, wait_s: 1 };
+  status(`evaluating ${episodes} episodes...`);
+  let r = await api("POST", `/v1/plans/${planId}/evaluations`, body);
+  while (r.ok && r.data.status === "running") {
+    $("eval-result").textContent = `played ${r.data.episodes_done} of ${r.data.episodes}...`;
+    r = await api("GET", `/v1/evaluations/${r.data.evaluation_id}?wait_s=1`);
+  }
+  if (!state.plan || state.plan.plan_id !== planId) return null; // the plan changed meanwhile
+  if (!r.ok) return status(`evaluation failed: ${explain(r)}`, true);
+  if (r.data.status === "failed") return status(`evaluation failed: ${r.data.error}`, true);
+  state.evaluation = r.data;
+  showEvaluation();
+  status(`evaluation ${r.data.evaluation_id.slice(0, 8)}: ${r.data.episodes} episodes`);
+  return r.data;
+}
+
+function showEvaluation() {
+  const ev = state.evaluation;
+  const s = ev.summary;
+  const pct = (v) => `${(100 * v).toFixed(0)} %`;
+  const rows = [`<p>reached a hideout in <b>${pct(s.success_rate)}</b> (${pct(s.success_interval.low)}–`
+    + `${pct(s.success_interval.high)}) of ${s.episodes} episodes; detected steps <b>`
+    + `${s.detections.mean.toFixed(1)}</b> (${s.detections.interval.low.toFixed(1)}–`
+    + `${s.detections.interval.high.toFixed(1)}), ${s.never_detected} never seen</p>`];
+  if (s.expected_detections !== null && s.expected_detections !== undefined) {
+    rows.push(`<p>the plan expected ${s.expected_detections.toFixed(1)} (band `
+      + `${s.expected_detections_interval[0].toFixed(1)}–${s.expected_detections_interval[1].toFixed(1)})</p>`);
+  } else {
+    rows.push("<p>the plan made no prediction here (no calibrated hazard)</p>");
+  }
+  if (s.time_to_hideout.mean !== null) {
+    rows.push(`<p>time to the hideout: ${s.time_to_hideout.p50.toFixed(0)} steps (median)</p>`);
+  }
+  rows.push(histogram(s));
+  $("eval-result").innerHTML = rows.join("");
+  const list = $("eval-episode-list");
+  list.innerHTML = "";
+  for (const e of ev.results) {
+    list.add(new Option(`#${e.index} seed ${e.seed}: ${e.detections} detected, ${e.success ? "reached" : "not reached"}`,
+      String(e.index)));
+  }
+}
+
+// The episodes' detections as bars, with the plan's expectation and the evaluation's mean marked on the same axis
+function histogram(s) {
+  const W = 300, H = 90, pad = 18;
+  const top = Math.ceil(Math.max(1, ...s.detections.histogram.map((h) => h.detections),
+    s.expected_detections || 0, s.detections.mean));
+  const bins = Math.min(20, top + 1);
+  const per = (top + 1) / bins;
+  const counts = new Array(bins).fill(0);
+  for (const h of s.detections.histogram) counts[Math.min(bins - 1, Math.floor(h.detections / per))] += h.episodes;
+  const most = Math.max(...counts);
+  const x = (v) => pad + ((W - 2 * pad) * v) / (top + 1);
+  const bars = counts.map((c, k) => `<rect class="bin" x="${x(k * per)}" width="${Math.max(1, x(per) - pad - 1)}" `
+    + `y="${H - pad - ((H - 2 * pad) * c) / most}" height="${((H - 2 * pad) * c) / most}"><title>`
+    + `${Math.ceil(k * per)}–${Math.ceil((k + 1) * per) - 1}: ${c} episodes</title></rect>`).join("");
+  const line = (v, cls, label) => `<line class="${cls}" x1="${x(v)}" x2="${x(v)}" y1="${pad / 2}" y2="${H - pad}"/>`
+    + `<text class="axis" x="${x(v)}" y="${pad / 2}">${label}</text>`;
+  const expected = s.expected_detections !== null && s.expected_detections !== undefined
+    ? line(s.expected_detections, "expected-line", "expected") : "";
+  return `<svg id="eval-histogram" viewBox="0 0 ${W} ${H}" width="100%">${bars}`
+    + `${line(s.detections.mean, "mean-line", "mean")}${expected}`
+    + `<text class="axis" x="${pad}" y="${H - 4}">0</text><text class="axis" x="${W - pad}" y="${H - 4}">`
+    + `${top} detected steps</text></svg>`;
+}
+
+async function replayEvaluated(index) {
+  const ev = state.evaluation;
+  if (!ev) return;
+  const r = await api("GET", `/v1/evaluations/${ev.evaluation_id}/episodes/${index}`);
+  if (!r.ok) return status(`could not replay episode ${index}: ${explain(r)}`, true);
+  if (!state.evaluation || state.evaluation.evaluation_id !== ev.evaluation_id) return;
+  startReplay({ source: "evaluation", ...r.data }, 0);
+  status(`episode ${index} of evaluation ${ev.evaluation_id.slice(0, 8)}: seed ${r.data.seed}, `
+    + `${r.data.detections} detected steps`);
+}
+
+async function playOne() {
+  const seed = Number(crypto.getRandomValues(new BigUint64Array(1))[0] % BigInt(2 ** 53 - 2)) + 1;
+  const ev = await evaluate(1, seed);
+  if (ev) {
+    $("eval-episode-list").value = "0";
+    await replayEvaluated(0);
+    togglePlay();
+  }
 }
 
 // ------------------------------------------------------------------ the mouse
@@ -499,7 +790,7 @@ svg.addEventListener("pointerdown", (ev) => {
 
 svg.addEventListener("pointermove", (ev) => {
   const p = worldPoint(ev);
-  $("coords").textContent = `x ${p[0].toFixed(0)}, y ${p[1].toFixed(0)} (cells)`;
+  $("coords").textContent = readout(p);
   if (!drag) return;
   if (drag.kind === "pan") {
     const scale = view.w / svg.clientWidth;
@@ -560,7 +851,7 @@ svg.addEventListener("dblclick", async () => {
 
 // ------------------------------------------------------------------ the panel
 function bindPanel() {
-  $("bar").style.background = `linear-gradient(to top, ${INFERNO.join(", ")})`;
+  $("bar").style.background = `linear-gradient(to right, ${INFERNO.join(", ")})`;
   const key = $("api-key");
   key.value = sessionStorage.getItem(KEY) || "";
   key.addEventListener("change", () => {
@@ -586,8 +877,27 @@ function bindPanel() {
   $("zone-save").addEventListener("click", () => replaceZone(state.selected, formZone(), `edit ${state.selected}`));
   $("zone-delete").addEventListener("click", () => deleteZone(state.selected));
   document.addEventListener("keydown", (ev) => {
-    if (ev.key === "Delete" && state.selected && document.activeElement === svg) deleteZone(state.selected);
+    const typing = ["INPUT", "TEXTAREA", "SELECT"].includes(document.activeElement.tagName)
+      && document.activeElement.type !== "radio" && document.activeElement.type !== "checkbox";
+    if (ev.key === "Escape") { // a drawing in progress is dropped
+      polygon = [];
+      if (drag && drag.kind === "circle") drag = null;
+      clear("draft");
+    } else if (ev.key === "Delete" && state.selected && !typing) {
+      deleteZone(state.selected);
+    } else if ((ev.ctrlKey || ev.metaKey) && ev.key === "z" && !typing) {
+      ev.preventDefault();
+      undo();
+    }
   });
+  $("undo").addEventListener("click", undo);
+  for (const box of document.querySelectorAll("#layers input[data-layer]")) {
+    box.addEventListener("change", () => {
+      state.layers[box.dataset.layer] = box.checked;
+      showLayers();
+    });
+  }
+  window.addEventListener("resize", drawScale);
   $("known-hideouts").addEventListener("click", () => {
     state.hideouts = state.world.hideouts.known.map((h) => [...h]);
     drawMarkers();
@@ -601,8 +911,21 @@ function bindPanel() {
     const file = ev.target.files[0];
     if (file) loadTrails(await file.text());
   });
-  $("trail-list").addEventListener("change", () => showReplay());
-  $("replay-step").addEventListener("input", (ev) => showReplay(Number(ev.target.value)));
+  $("trail-list").addEventListener("change", replayTrail);
+  $("replay-step").addEventListener("input", (ev) => {
+    stopPlaying();
+    showStep(Number(ev.target.value));
+  });
+  $("play").addEventListener("click", togglePlay);
+  $("evaluate").addEventListener("click", () => {
+    const seed = $("eval-seed").value.trim();
+    if (!/^\d+$/.test(seed) || Number(seed) > 2 ** 53 - 1) {
+      return status("the first seed must be a whole number from 0 to 2^53 - 1", true);
+    }
+    return evaluate(Number($("eval-episodes").value), Number(seed));
+  });
+  $("play-one").addEventListener("click", playOne);
+  $("eval-episode-list").addEventListener("change", (ev) => replayEvaluated(Number(ev.target.value)));
 }
 
 bindPanel();

@@ -199,12 +199,14 @@ async def copy_costmap(response: Response, body: CostmapCopy | None = None,
 def costmap_heat(costmap_id: str = Depends(costmap_id_path), services: Services = Depends(get_services)) -> Response:
     """The effective costmap (zones included) as a see-through heat layer to lay over the terrain
     (``GET /v1/domains/{name}/map.png``): the colour map of ``image.png``, clear where the value is below 0.01; on
-    a hazard, grey where fewer than 30 steps (rollouts' and reports', pooled) stand behind a pixel."""
+    a hazard, grey where fewer than 30 steps (rollouts' and reports', pooled) stand behind a pixel; clear on
+    obstacles and land, which the terrain shows."""
     cm = services.costmaps.get(costmap_id)
     grid, _ = services.costmaps.effective(cm)
     visits = services.reports.visits(cm)
     unknown = visits < FEW_VISITS if visits is not None else None
-    return Response(heat_png(grid, unknown), media_type="image/png", headers={"ETag": cm.etag})
+    obstacles = services.served.domain(cm.domain).obstacle_pixels(grid.shape, cm.resolution)
+    return Response(heat_png(grid, unknown, obstacles), media_type="image/png", headers={"ETag": cm.etag})
 
 
 @router.get("/{costmap_id}/image.png", response_class=Response,

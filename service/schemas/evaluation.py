@@ -101,7 +101,9 @@ class Evaluation(BaseModel):
     costmap_id: str = Field(description="the costmap the plan was ranked on")
     costmap_version: int = Field(description="its version then")
     start: StrictPoint = Field(description="the plan's start (cells): every episode starts there")
-    hideouts: list[StrictPoint] = Field(description="the plan's hideouts (cells): every episode's")
+    hideouts: list[StrictPoint] = Field(description="every episode's hideouts (cells): the plan's, or where it "
+                                        "named more than the world's episodes hold (3 in Prisoner), the path's "
+                                        "own first and then the others in order")
     waypoints: list[StrictPoint] = Field(description="the path followed (cells): the plan's best")
     created_at: str = Field(description="when it was asked for (ISO 8601)")
     updated_at: str = Field(description="its last progress (ISO 8601)")

@@ -300,3 +300,19 @@ def test_if_none_match_gets_a_304_while_the_etag_is_current(client: TestClient) 
     zone_etag = client.get(zone.headers["location"]).headers["etag"]
     assert client.get(zone.headers["location"], headers={"If-None-Match": zone_etag}).status_code == 304
     assert client.put(f"/v1/costmaps/{DEFAULT}/zones", json={"zones": []}).status_code == 200
+
+
+def test_the_heat_layer_leaves_obstacles_and_land_to_the_terrain(client) -> None:
+    """A grid holds 1 on land and obstacles, which the colour map would draw as the greatest risk: the heat layer
+    leaves those pixels clear (Narco's land, Prisoner's mountain), and draws the sea's and the fields' values."""
+    for domain in ("narco_interdiction", "prisoner_escape"):
+        dom = client.app.state.services.served.domain(domain)
+        info = client.get(f"/v1/costmaps/{domain}-default").json()
+        png = client.get(f"/v1/costmaps/{domain}-default/heat.png")
+        assert png.status_code == 200
+        rgba = cv2.imdecode(np.frombuffer(png.content, np.uint8), cv2.IMREAD_UNCHANGED)
+        assert rgba.shape == (info["rows"], info["cols"], 4)
+        blocked = dom.obstacle_pixels(rgba.shape[:2], info["resolution"])
+        assert blocked.sum() > 100, domain  # there is land (a mountain) to leave clear
+        assert (rgba[blocked, 3] == 0).all()
+        assert (rgba[~blocked, 3] > 0).mean() > 0.3  # and the rest is drawn
