@@ -222,6 +222,11 @@ def _floor_div(y, resolution, inverse):
     tol = abs(v) * 1e-14 + 1e-300
     if v - q > tol and (q + 1.0) - v > tol:
         return q
+    # At an integer (a pixel's edge, where block centres and axis-aligned segments sit): with a whole-number
+    # resolution, n * resolution is exact, so comparing y with it is the exact rule too
+    n = math.floor(v + 0.5)
+    if resolution == math.floor(resolution) and abs(n) < 2.0**40:
+        return n if y >= n * resolution else n - 1.0
     return y // resolution
 
 
