@@ -33,7 +33,8 @@ def run_blocks(blocks: list[str], base_url: str, cwd: Path) -> subprocess.Comple
 
 def test_the_readme_quick_start_runs_as_written(tmp_path: Path) -> None:
     blocks = quickstart_blocks((ROOT / "README.md").read_text())
-    assert len(blocks) == 3, "the quick start has three uses: plan, a danger zone and a replan, a served episode"
+    assert len(blocks) == 4, ("the quick start has four uses: plan, a danger zone and a replan, a served episode, "
+                              "the plan tried on the server")
     assert all(README_URL in b for b in blocks), "each block talks to the server of `make serve`"
 
     with running(tmp_path / "data", make_serve=True) as server:
@@ -41,7 +42,7 @@ def test_the_readme_quick_start_runs_as_written(tmp_path: Path) -> None:
         done = run_blocks(blocks, server.url, tmp_path)
         assert done.returncode == 0, done.stderr
         lines = done.stdout.splitlines()
-        assert len(lines) == 6, done.stdout
+        assert len(lines) == 7, done.stdout
         plan, zone, replan = (json.loads(line) for line in lines[:3])
         step = json.loads(lines[4])
 
@@ -77,6 +78,15 @@ def test_the_readme_quick_start_runs_as_written(tmp_path: Path) -> None:
         assert math.isclose(math.hypot(*action["vector"]) * 15, action["speed"], rel_tol=1e-6)
         assert step["waypoint_index"] == 1 and step["step"] == 1 and step["finished"] is False
         assert lines[5] == "end the episode: 204"
+
+        # 4. the first plan tried in 100 episodes on the server: a rate, a mean inside its interval, and the
+        # plan's own expectation beside it (the default costmap's hazard is calibrated)
+        tried = json.loads(lines[6])
+        assert tried["status"] == "done" and tried["episodes_done"] == 100, tried
+        assert 0 <= tried["success_rate"] <= 1
+        spread = tried["detections"]
+        assert spread["interval"]["low"] <= spread["mean"] <= spread["interval"]["high"]
+        assert tried["expected"] == plan["expected_detections"]
 
     # what the server said it loaded: every domain's models with their versions, the store, the settings
     for domain in ("prisoner_escape", "narco_interdiction"):
