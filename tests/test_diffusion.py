@@ -308,6 +308,30 @@ def test_sampling_kernels_are_the_torch_operations_bit_for_bit(geometry: PathGeo
     assert not torch.equal(projected, kernel)  # some waypoints were inside the disc or off the map
 
 
+def test_a_fused_sampling_step_is_the_scheduler_step_between_the_constraints(geometry: PathGeometry) -> None:
+    """``constrained_step`` runs the prediction's inpainting, the scheduler's step (its noise included) and the
+    result's inpainting and projection in one kernel: the same float32 bits as the torch step between the two
+    kernels, on every step of the shipped schedule, around the mountain and off the map."""
+    scheduler = models.load_planner("prisoner_escape").scheduler
+    rng = np.random.default_rng(9)
+    noisy = 0
+    for i in range(len(scheduler.timesteps)):
+        cells = rng.uniform(-300, 2700, size=(300, 10, 2))
+        cells[:150] = M + rng.normal(0, 200, size=(150, 10, 2))
+        x = torch.from_numpy(geometry.normalise(cells).astype(np.float32))
+        x0 = x + torch.from_numpy(rng.normal(0, 0.2, size=x.shape).astype(np.float32))
+        start = torch.from_numpy(rng.uniform(-1, 1, size=(300, 2)).astype(np.float32))
+        target = x0[:, 6] + torch.from_numpy(rng.normal(0, 0.06, size=(300, 2)).astype(np.float32))
+        noise = torch.randn(x.shape, generator=torch.Generator().manual_seed(i)) if scheduler.needs_noise(i) else None
+        noisy += noise is not None
+        want = geometry.project(geometry.inpaint(scheduler.step(geometry.inpaint(x0.clone(), start, target), i,
+                                                                x.clone(), noise=noise), start, target))
+        got = geometry.constrained_step(x0.clone(), x.clone(), noise, scheduler, i, start, target)
+        assert torch.equal(got, want), i
+        assert not torch.equal(got, x)
+    assert 0 < noisy < len(scheduler.timesteps)  # steps with noise and the last, without
+
+
 def test_bf16_products_stay_close_to_fp32_and_valid(monkeypatch: pytest.MonkeyPatch) -> None:
     """bf16 rounds only the blocks' products: the paths move by cells, not hundreds, and stay valid; the fp32
     planner's graph is untouched (its model keeps fp32 weights)."""

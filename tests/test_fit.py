@@ -101,7 +101,8 @@ def test_a_refitted_bundle_is_served_after_a_reload_without_a_restart(bundle: Pa
         assert client.post("/v1/domains/tiny_yard/reload").status_code == 401
         # a refit of the costmap from more rollouts: another grid, another file
         refit = [*TINY_FIT, "--stages", "costmap", "--force"]
-        refit[refit.index("--costmap-episodes") + 1] = "24"
+        refit[refit.index("--costmap-episodes") + 1] = "40"  # twice the rollouts: a grid of a tiny world that 4 more
+        # episodes left unchanged was seen (its models are trained for a time, so their rollouts vary by machine)
         assert fit.main([str(bundle / "world.toml"), "--out", str(bundle), *refit]) == 0
         r = client.post("/v1/domains/tiny_yard/reload", headers=key)
         assert r.status_code == 200, r.text

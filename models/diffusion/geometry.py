@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -212,6 +213,26 @@ def _project(x, upper, centres, scale, radius, land_distance, use_land, half_siz
         _project_land(x, land_distance, half_size, land_target, upper64)
 
 
+@njit(cache=True, nogil=True)
+def _constrained_step(x0, x, noise, c0, ct, spread, start, target, snap, upper, centres, scale, radius,
+                      land_distance, use_land, half_size, land_target, upper64):
+    """One reverse step between its constraints, in place on ``x`` (float32): the prediction ``x0`` inpainted, the
+    scheduler's mean ``c0 * x0 + ct * x`` plus ``spread * noise`` (``noise`` empty: none), inpainted again and
+    projected. The float32 operations torch runs for ``DiffusionScheduler.step`` (each scalar rounded to float32,
+    each product and sum rounded on its own) between ``_inpaint`` and ``_project``, in one call instead of a
+    dispatch per operation (tested bit for bit)."""
+    _inpaint(x0, start, target, snap)
+    a, c, s = np.float32(c0), np.float32(ct), np.float32(spread)
+    noisy = noise.shape[0] > 0
+    for b in range(x.shape[0]):
+        for k in range(x.shape[1]):
+            for d in range(2):
+                mean = np.float32(np.float32(a * x0[b, k, d]) + np.float32(c * x[b, k, d]))
+                x[b, k, d] = np.float32(mean + np.float32(s * noise[b, k, d])) if noisy else mean
+    _inpaint(x, start, target, snap)
+    _project(x, upper, centres, scale, radius, land_distance, use_land, half_size, land_target, upper64)
+
+
 def domain_obstacles(cfg: DomainConfig, world: World, obstacle_clearance: float, land_clearance: float) -> Obstacles:
     """What validity keeps clear of, exactly (``models.path_validity``): the circle obstacles (keep-out
     ``obstacle_clearance`` from the centre), the world file's discs and polygons and the land raster (keep-out
@@ -294,6 +315,21 @@ class PathGeometry:
         obstacle discs and off land. (Cheaper than the reference's 10 Adam steps of guidance per step, and exact for
         waypoints.)"""
         _project(x.numpy(), *self._projection_arguments)
+        return x
+
+    def constrained_step(self, x0: torch.Tensor, x: torch.Tensor, noise: torch.Tensor | None, scheduler: Any,
+                         index: int, start: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """``scheduler.step(index)`` between the inpainting of its prediction ``x0`` and the inpainting and
+        projection of its result: what a sampling step does. On float32 paths, in place on ``x``, bit for bit in
+        one numba call (``DiffusionScheduler.coefficients``); otherwise the calls one by one."""
+        plain = all(t.dtype == torch.float32 and not t.requires_grad for t in (x0, x, start, target))
+        if not plain or not x.is_contiguous() or not x0.is_contiguous():
+            x.copy_(scheduler.step(self.inpaint(x0, start, target), index, x, noise=noise))
+            return self.project(self.inpaint(x, start, target))
+        c0, ct, spread = scheduler.coefficients(index)
+        none = np.zeros((0, 1, 2), np.float32)
+        _constrained_step(x0.numpy(), x.numpy(), none if noise is None else noise.numpy(), c0, ct, spread,
+                          start.numpy(), target.numpy(), np.float32(self.snap_radius), *self._projection_arguments)
         return x
 
     @functools.cached_property

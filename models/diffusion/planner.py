@@ -99,10 +99,10 @@ class DiffusionPlanner:
         cin, scale1, shift = self.graph.conditioning(cond.repeat(len(steps), 1), steps.repeat_interleave(k))
         for i in range(len(steps)):
             rows = slice(i * k, (i + 1) * k)
-            x0 = g.inpaint(self.graph.from_conditioning(x, cin[rows], scale1[:, rows], shift[:, rows], groups),
-                           start, target)
-            x = self.scheduler.step(x0, i, x, noise=noise() if self.scheduler.needs_noise(i) else None)
-            g.project(g.inpaint(x, start, target))
+            x0 = self.graph.from_conditioning(x, cin[rows], scale1[:, rows], shift[:, rows], groups)
+            # the scheduler's step between the constraints, in one call (in place on x: the network is done with it)
+            g.constrained_step(x0, x, noise() if self.scheduler.needs_noise(i) else None, self.scheduler, i, start,
+                               target)
         return g.repair(x)
 
     def sample(self, start: np.ndarray, hideouts: np.ndarray, num_samples: int, seed: int | None = None,

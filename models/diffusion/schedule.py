@@ -100,6 +100,10 @@ class DiffusionScheduler:
     def needs_noise(self, index: int) -> bool:
         return self._sigma[index] != 0.0
 
+    def coefficients(self, index: int) -> tuple[float, float, float]:
+        """``step``'s arithmetic as numbers: x_next = c0 * x0_pred + ct * x + spread * noise (a fused step's)."""
+        return self._c0[index], self._ct[index], self.noise_scale * self._sigma[index]
+
     def step(self, x0_pred: torch.Tensor, index: int, x: torch.Tensor,
              generator: torch.Generator | None = None, noise: torch.Tensor | None = None) -> torch.Tensor:
         """x at kept timestep ``timesteps[index]`` -> x at the next kept timestep (or the clean sample). The
