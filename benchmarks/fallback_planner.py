@@ -8,11 +8,12 @@ Per domain, two request sets, sent one at a time to the service in process (``pl
 - uniform: a start and one to three hideouts drawn uniformly over free space (clear of obstacles and land by the
   planner's clearance), seeded per request.
 
-For every answer: the planner that answered and why; the objective of the returned path (the line integral of cost
-+ ``LENGTH_WEIGHT`` along its segments, ``models.costmap_planner.line_integral``) over the grid optimum, which is the
-classical planner run on the costmap's own pixels (no pooling) to the same hideouts, measured the same way; and the
-service's latency (``timings.total_ms``) and the classical search's share (``timings.fallback_ms``). Writes
-``benchmarks/results/fallback_planner/{summary.json,table.md}``.
+For every answer: the planner that answered and why; the objective the service ranks by (on the default costmap, the
+shipped hazard's: expected detections plus the time price, ``Hazard.objective``) of the returned path over the grid
+optimum, which is the classical planner run on the hazard's own pixels (no pooling) to the same hideouts, measured
+the same way; and the service's latency (``timings.total_ms``) and the classical route's share
+(``timings.classical_ms``). Writes ``benchmarks/results/who_answers/{summary.json,table.md}``
+(``fallback_planner/`` holds the runs on the paper costmap, before the hazard).
 """
 
 from __future__ import annotations
@@ -32,12 +33,12 @@ from tqdm import tqdm
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from models.costmap import RESOLUTION, load_costmap  # noqa: E402
-from models.costmap_planner import COST_RATIO, LENGTH_RATIO, LENGTH_WEIGHT, line_integral, plan_on_grid  # noqa: E402
+from models.costmap_planner import plan_on_grid  # noqa: E402
 from models.dataset import episode_conditions  # noqa: E402
+from models.planners import ALIASES  # noqa: E402
 from sim.domains import get_domain  # noqa: E402
 
-OUT = ROOT / "benchmarks" / "results" / "fallback_planner"
+OUT = ROOT / "benchmarks" / "results" / "who_answers"  # fallback_planner/: the runs on the paper costmap, before
 
 
 def uniform_requests(domain: str, n: int, clear: object, seed0: int = 7_000_000) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -58,8 +59,8 @@ def uniform_requests(domain: str, n: int, clear: object, seed0: int = 7_000_000)
 def kind(reason: str | None) -> str:
     if reason is None:
         return "diffusion"
-    for key, label in (("training distribution", "outside training"), ("objective", "objective bound"),
-                       ("as long", "length bound"), ("no longer", "cheaper route"), ("no sampled", "no valid sample")):
+    for key, label in (("training distribution", "outside training"), ("cheaper", "cheaper route"),
+                       ("no sampled", "no valid sample"), ("no valid", "no valid sample")):
         if key in reason:
             return label
     return "other"
@@ -72,12 +73,13 @@ def run(domain: str, n: int) -> dict:
     from service.app import create_app
     from service.config import Settings
 
-    grid, res, _ = load_costmap(domain)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp, TestClient(create_app(Settings(data_dir=Path(tmp)))) as client:
         dom = client.app.state.services.served.domain(domain)  # type: ignore[attr-defined]
         geometry = dom.planner.geometry
-        blocked = dom.route_blocked(grid.shape, res)
+        hazard = dom.hazard
+        assert hazard is not None, f"{domain} serves no hazard"
+        surface = hazard.route_surface(geometry)  # no cache: each optimum searched afresh
 
         def clear(p: np.ndarray) -> bool:
             return bool(geometry.clearance(np.repeat(p[None, None], 2, axis=1))[0] > 0)
@@ -90,16 +92,19 @@ def run(domain: str, n: int) -> dict:
             for i, (s, h) in enumerate(tqdm(requests, desc=f"{domain} {name}", unit="plan")):
                 body = {"domain": domain, "start": s.tolist(), "hideouts": h.tolist(), "seed": i}
                 r = client.post("/v1/plan", json=body)
-                optimum = plan_on_grid(grid, blocked, res, s, h, dom.planner.num_waypoints, factor=1)  # no cache
-                best_opt = float(optimum.objective[optimum.reached].min()) if optimum.reached.any() else np.nan
+                optimum = plan_on_grid(surface.per_cell, surface.blocked, surface.resolution, s, h,
+                                       dom.planner.num_waypoints, surface.price, factor=1)
+                best_opt = (float(hazard.objective(optimum.paths[optimum.reached])[0].min())
+                            if optimum.reached.any() else np.nan)
                 if r.status_code != 200:
                     recs.append({"status": r.status_code, "code": r.json()["error"]["code"]})
                     continue
                 plan = r.json()
                 wp = np.array(plan["best"]["waypoints"])[None]
-                recs.append({"status": 200, "planner": plan["planner"], "why": kind(plan["reason"]),
-                             "ratio": float(line_integral(wp, grid, res)[0]) / best_opt,
-                             "total_ms": plan["timings"]["total_ms"], "fallback_ms": plan["timings"]["fallback_ms"]})
+                recs.append({"status": 200, "planner": ALIASES.get(plan["planner"], plan["planner"]),
+                             "why": kind(plan["reason"]), "ratio": float(hazard.objective(wp)[0][0]) / best_opt,
+                             "total_ms": plan["timings"]["total_ms"],
+                             "classical_ms": plan["timings"]["classical_ms"]})
             rows[name] = recs
     return rows
 
@@ -108,13 +113,13 @@ def summarise(recs: list[dict]) -> dict:
     ok = [r for r in recs if r["status"] == 200]
     out: dict = {"requests": len(recs), "answered": len(ok),
                  "errors": sorted({r["code"] for r in recs if r["status"] != 200})}
-    for planner in ("diffusion", "fallback"):
+    for planner in ("diffusion", "classical"):
         mine = [r for r in ok if r["planner"] == planner]
         out[planner] = {"share": len(mine) / max(len(recs), 1)}
         if mine:
             ms = np.array([r["total_ms"] for r in mine])
             out[planner].update({"p50_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-                                 "search_p50_ms": float(np.median([r["fallback_ms"] for r in mine]))})
+                                 "classical_p50_ms": float(np.median([r["classical_ms"] for r in mine]))})
     why: dict[str, int] = {}
     for r in ok:
         why[r["why"]] = why.get(r["why"], 0) + 1
@@ -139,17 +144,16 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.time()
     summary = {"command": "python benchmarks/fallback_planner.py" + (f" --requests {a.requests}" if a.requests != 1000
                                                                       else ""),
-               "length_weight": LENGTH_WEIGHT, "cost_ratio": COST_RATIO, "length_ratio": LENGTH_RATIO,
-               "resolution": RESOLUTION, "domains": {}}
-    lines = ["| domain | requests | diffusion answers | fallback answers (why) | no valid path | ratio median |"
-             " ratio p95 | ratio max | diffusion p50 ms | fallback p50 ms | fallback p95 ms |",
+               "objective": "the shipped hazard's (expected detections + the time price)", "domains": {}}
+    lines = ["| domain | requests | diffusion answers | classical answers (why) | no valid path | ratio median |"
+             " ratio p95 | ratio max | diffusion p50 ms | classical p50 ms | classical p95 ms |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for domain in a.domains.split(","):
         for name, recs in run(domain, a.requests).items():
             s = summarise(recs)
             summary["domains"].setdefault(domain, {})[name] = s
             why = ", ".join(f"{k} {v}" for k, v in sorted(s["why"].items()) if k != "diffusion")
-            d, f = s["diffusion"], s["fallback"]
+            d, f = s["diffusion"], s["classical"]
             lost = s["requests"] - s["answered"]
             lines.append(f"| {domain} | {name} ({s['requests']}) | {d['share']:.2f} | {f['share']:.2f} ({why}) | "
                          f"{lost} | "
