@@ -47,6 +47,8 @@ class Settings(BaseSettings):
     max_evaluation_episodes: int = Field(1000, ge=1, description="episodes one evaluation of a plan may play")
     evaluation_batch: int = Field(100, ge=1, description="episodes an evaluation plays at once on the engine; its "
                                   "progress is stored after each batch")
+    max_queued_evaluations: int = Field(8, ge=1, description="evaluations a worker plays or holds in its queue; "
+                                        "past it a new one is refused with 429 and Retry-After")
     evaluation_stale_s: float = Field(60.0, gt=0, description="a running evaluation not updated for this long is "
                                       "taken over by the next worker asked for it (its own stopped)")
     costmap_cache_mb: int = Field(256, ge=1, description="costmap grids kept in memory per worker, least recently "

@@ -168,6 +168,7 @@ class Evaluations:
         stored = self.store.get_evaluation(eid)
         if stored is not None and (stored.status == "done" or not self._stale(stored, now)):
             return stored
+        self._room()
         rec = EvaluationRecord(evaluation_id=eid, plan_id=plan_id, domain=plan.domain, status="running",
                                owner=self.owner, spec=spec, created_at=stamp(now), updated_at=stamp(now))
         stored = self.store.claim_evaluation(rec, stamp(now - timedelta(seconds=self.settings.evaluation_stale_s)))
@@ -177,6 +178,15 @@ class Evaluations:
                 if eid not in self._playing:
                     self._playing[eid] = self._pool.submit(self._play, stored)
         return stored
+
+    def _room(self) -> None:
+        """Refuse a new evaluation while this worker holds ``max_queued_evaluations`` (played one at a time, a flood
+        of distinct ones would queue without end)."""
+        with self._lock:
+            held = len(self._playing)
+        if held >= self.settings.max_queued_evaluations:
+            raise HttpError(429, "too_many_evaluations", f"this worker is playing or holding {held} evaluations "
+                            "(DRP_MAX_QUEUED_EVALUATIONS); ask again when one is done", None, {"Retry-After": "1"})
 
     def _stale(self, rec: EvaluationRecord, now: datetime) -> bool:
         if rec.status != "running":

@@ -18,7 +18,7 @@ EVALUATION_ID = Path(pattern=HEX_ID_PATTERN, description="32 hex characters")
 
 
 @router.post("/plans/{plan_id}/evaluations", response_model=Evaluation, dependencies=[Depends(require_write)],
-             responses={**errors(*WRITE, 404, 413, 422, 503), 202: {"model": Evaluation, "description": "still "
+             responses={**errors(*WRITE, 404, 413, 422, 429, 503), 202: {"model": Evaluation, "description": "still "
                         "running after wait_s: poll the Location"}}, status_code=200)
 async def evaluate_plan(body: EvaluationRequest, response: Response,
                         plan_id: str = Path(pattern=HEX_ID_PATTERN, description="32 hex characters"),

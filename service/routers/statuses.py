@@ -16,6 +16,7 @@ MEANING = {
     412: "If-Match does not match the current ETag",
     413: "the body is larger than DRP_MAX_BODY_BYTES (8 MiB by default)",
     422: "the request is invalid; `error.field` names the field",
+    429: "too many at once (see the error's code); Retry-After says when to ask again",
     503: "the store cannot be used (see GET /readyz)",
 }
 WRITE = (400, 401, 403)  # what the API key can answer on every write

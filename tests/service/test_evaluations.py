@@ -159,3 +159,18 @@ def test_any_replica_answers_and_a_dead_workers_evaluation_is_taken_over(tmp_pat
         taken = _evaluate(b, plan, episodes=8)
         assert taken.status_code == 200 and taken.json()["status"] == "done"
         assert services.store.get_evaluation(eid).owner == services.evaluations.owner
+
+
+def test_a_flood_of_distinct_evaluations_is_refused_past_the_queue(tmp_path: Path) -> None:
+    """One worker plays one evaluation at a time: past DRP_MAX_QUEUED_EVALUATIONS held, a new one gets a 429 with
+    Retry-After, while one already held is still answered."""
+    with make_client(tmp_path, max_queued_evaluations=2, evaluation_batch=5) as client:
+        plan = _plan(client)
+        held = [_evaluate(client, plan, episodes=500, first_seed=k, wait_s=0) for k in (1, 2)]
+        assert [r.status_code for r in held] == [202, 202]
+        refused = _evaluate(client, plan, episodes=500, first_seed=3, wait_s=0)
+        assert refused.status_code == 429 and refused.headers["Retry-After"] == "1"
+        assert refused.json()["error"]["code"] == "too_many_evaluations"
+        assert _evaluate(client, plan, episodes=500, first_seed=1, wait_s=0).status_code == 202  # held: answered
+        for r in held:
+            assert client.delete(r.headers["Location"]).status_code == 204
