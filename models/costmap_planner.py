@@ -16,7 +16,6 @@ point (x, y) in cells lies in pixel (rows - 1 - y // resolution, x // resolution
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -363,21 +362,51 @@ def _straighten(points, nodes, cost, blocked, weight, resolution, slacks, count,
     return kept[:size].copy()
 
 
-def spread(polyline: np.ndarray, count: int) -> np.ndarray:
-    """``count`` waypoints on a polyline that keep its corners: each edge gets a share of the ``count - 1`` segments
-    in proportion to its length (largest remainder, at least one each), split evenly. A polyline with more corners
-    than ``count`` is cut down to its ``count`` most turning ones first (the caller checks the result)."""
-    pts = np.asarray(polyline, dtype=np.float64)
-    while len(pts) > count:  # drop the corner whose removal shortens the path least
-        a, b, c = pts[:-2], pts[1:-1], pts[2:]
-        gain = np.hypot(*(b - a).T) + np.hypot(*(c - b).T) - np.hypot(*(c - a).T)
-        pts = np.delete(pts, 1 + int(np.argmin(gain)), axis=0)
-    edges = np.hypot(*np.diff(pts, axis=0).T)
+@njit(cache=True, nogil=True)
+def _sum_as_numpy(a):
+    """``a.sum()`` of a 1-D float64 array of at most 128 entries in numpy's order (its pairwise sum: eight running
+    sums from 8 entries on), so that the spread below gives numpy's bits."""
+    n = a.shape[0]
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    r = a[:8].copy()
+    i = 8
+    while i < n - n % 8:
+        for j in range(8):
+            r[j] += a[i + j]
+        i += 8
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    while i < n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True)
+def _spread(polyline, count):
+    pts = polyline.copy()
+    while pts.shape[0] > count:  # drop the corner whose removal shortens the path least
+        m = pts.shape[0] - 2
+        gain = np.empty(m)
+        for i in range(m):
+            gain[i] = (np.hypot(pts[i + 1, 0] - pts[i, 0], pts[i + 1, 1] - pts[i, 1])
+                       + np.hypot(pts[i + 2, 0] - pts[i + 1, 0], pts[i + 2, 1] - pts[i + 1, 1])
+                       - np.hypot(pts[i + 2, 0] - pts[i, 0], pts[i + 2, 1] - pts[i, 1]))
+        drop = 1 + int(np.argmin(gain))
+        pts = np.concatenate((pts[:drop], pts[drop + 1:]))
+    e = pts.shape[0] - 1
+    edges = np.empty(e)
+    for i in range(e):
+        edges[i] = np.hypot(pts[i + 1, 0] - pts[i, 0], pts[i + 1, 1] - pts[i, 1])
     segments = count - 1
-    share = np.ones(len(edges), dtype=np.int64)
-    extra = segments - len(edges)
+    share = np.ones(e, np.int64)
+    extra = segments - e
     if extra > 0:
-        want = edges / max(edges.sum(), 1e-9) * segments - 1.0
+        total = max(_sum_as_numpy(edges), 1e-9)
+        want = edges / total * segments - 1.0
         base = np.floor(np.maximum(want, 0.0)).astype(np.int64)
         while base.sum() > extra:
             base[int(np.argmax(base))] -= 1
@@ -385,13 +414,27 @@ def spread(polyline: np.ndarray, count: int) -> np.ndarray:
         rest = extra - int(base.sum())
         if rest:  # the largest remainders first; round again while some are left (a path of zero length, when the
             # start is a hideout, has no remainders to go by: all its waypoints fall on one point)
-            order = np.argsort(-(want - base), kind="stable")
-            np.add.at(share, order[np.arange(rest) % len(order)], 1)
-    out = [pts[0]]
-    for (p, q), k in zip(itertools.pairwise(pts), share, strict=True):
+            order = np.argsort(-(want - base), kind="mergesort")
+            for k in range(rest):
+                share[order[k % e]] += 1
+    out = np.empty((int(share.sum()) + 1, 2))
+    out[0] = pts[0]
+    w = 1
+    for i in range(e):
+        k = share[i]
         for s in range(1, k + 1):
-            out.append(p + (q - p) * s / k)
-    return np.array(out)
+            out[w, 0] = pts[i, 0] + (pts[i + 1, 0] - pts[i, 0]) * s / k
+            out[w, 1] = pts[i, 1] + (pts[i + 1, 1] - pts[i, 1]) * s / k
+            w += 1
+    return out
+
+
+def spread(polyline: np.ndarray, count: int) -> np.ndarray:
+    """``count`` waypoints on a polyline that keep its corners: each edge gets a share of the ``count - 1`` segments
+    in proportion to its length (largest remainder, at least one each), split evenly. A polyline with more corners
+    than ``count`` is cut down to its ``count`` most turning ones first (the caller checks the result). One numba
+    call (a route's three spreads were a tenth of its time as numpy calls)."""
+    return _spread(np.ascontiguousarray(polyline, dtype=np.float64).reshape(-1, 2), int(count))
 
 
 # [O] The search runs on pixels pooled so that it sees about 20,000 of them (Prisoner's 243 x 243 in 2 x 2 blocks,

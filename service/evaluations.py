@@ -84,7 +84,7 @@ def wilson(successes: int, n: int) -> Interval:
     return Interval(low=max(0.0, centre - half), high=min(1.0, centre + half))
 
 
-def spread(values: list[int]) -> StepSpread:
+def step_spread(values: list[int]) -> StepSpread:
     if not values:
         return StepSpread(episodes=0, mean=None, p50=None, p90=None)
     v = np.asarray(values, dtype=np.float64)
@@ -108,7 +108,8 @@ def summarize(results: list[dict[str, Any]], spec: dict[str, Any]) -> Evaluation
     seen = [r["first_detection_step"] for r in results if r["first_detection_step"] is not None]
     return EvaluationSummary(
         episodes=n, success_rate=wins / n, success_interval=wilson(wins, n), detections=detections,
-        time_to_hideout=spread([r["steps"] for r in results if r["success"]]), first_detection=spread(seen),
+        time_to_hideout=step_spread([r["steps"] for r in results if r["success"]]),
+        first_detection=step_spread(seen),
         never_detected=n - len(seen), expected_detections=spec.get("expected_detections"),
         expected_detections_interval=spec.get("expected_detections_interval"))
 

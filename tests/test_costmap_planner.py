@@ -271,3 +271,45 @@ def test_a_segment_resumed_under_a_larger_bound_sums_what_a_fresh_one_does() -> 
             resumed += 1
         assert value == full
     assert resumed > 300
+
+
+def _spread_as_before(polyline: np.ndarray, count: int) -> np.ndarray:
+    """``spread`` as it was written first, in numpy: the oracle the numba one is held to, bit for bit."""
+    pts = np.asarray(polyline, dtype=np.float64)
+    while len(pts) > count:
+        a, b, c = pts[:-2], pts[1:-1], pts[2:]
+        gain = np.hypot(*(b - a).T) + np.hypot(*(c - b).T) - np.hypot(*(c - a).T)
+        pts = np.delete(pts, 1 + int(np.argmin(gain)), axis=0)
+    edges = np.hypot(*np.diff(pts, axis=0).T)
+    share = np.ones(len(edges), dtype=np.int64)
+    extra = count - 1 - len(edges)
+    if extra > 0:
+        want = edges / max(edges.sum(), 1e-9) * (count - 1) - 1.0
+        base = np.floor(np.maximum(want, 0.0)).astype(np.int64)
+        while base.sum() > extra:
+            base[int(np.argmax(base))] -= 1
+        share += base
+        rest = extra - int(base.sum())
+        if rest:
+            order = np.argsort(-(want - base), kind="stable")
+            np.add.at(share, order[np.arange(rest) % len(order)], 1)
+    out = [pts[0]]
+    for (p, q), k in zip(itertools.pairwise(pts), share, strict=True):
+        out += [p + (q - p) * s / k for s in range(1, k + 1)]
+    return np.array(out)
+
+
+def test_the_spread_in_one_kernel_gives_numpys_bits() -> None:
+    """Polylines of 2 to 15 points (corners dropped, long and zero-length edges, numpy's pairwise sums from 8
+    edges on) spread to 3 to 20 waypoints: the numba spread equals the numpy one exactly."""
+    rng = np.random.default_rng(21)
+    for _ in range(3000):
+        pts = rng.uniform(0, 3000, (int(rng.integers(2, 16)), 2)).round(int(rng.integers(0, 4)))
+        if rng.random() < 0.1:
+            pts[1:3] = pts[1]
+        if rng.random() < 0.03:
+            pts[:] = pts[0]
+        count = int(rng.choice([3, 5, 10, 12, 20]))
+        want = _spread_as_before(pts, count)
+        got = spread(pts, count)
+        assert got.shape == want.shape == (count, 2) and np.array_equal(got, want)
