@@ -222,7 +222,7 @@ class Evaluations:
                 first = step_to_end(engine, policy, stop)
                 if not engine.state.done.all():
                     return  # stopped: the row is gone or another's
-                results += [self._result(engine, a + i, int(seed), int(first[i])) for i, seed in enumerate(chunk)]
+                results += [self._result(engine, i, a + i, int(seed), int(first[i])) for i, seed in enumerate(chunk)]
                 rec = replace(rec, results=results, elapsed_s=time.perf_counter() - t0,
                               updated_at=stamp(datetime.now(UTC)))
                 if len(results) == len(seeds):
@@ -261,9 +261,9 @@ class Evaluations:
         return policy
 
     @staticmethod
-    def _result(engine: Any, index: int, seed: int, first: int) -> dict[str, Any]:
+    def _result(engine: Any, i: int, index: int, seed: int, first: int) -> dict[str, Any]:
+        """Row ``i`` of the engine, the evaluation's episode ``index``."""
         s = engine.state
-        i = index % engine.batch_size
         reached = int(s.reached[i])
         return {"index": index, "seed": seed, "success": bool(s.success[i]), "detections": int(s.detections[i]),
                 "steps": int(s.t[i]), "first_detection_step": first if first >= 0 else None,
