@@ -144,17 +144,14 @@ class Evaluations:
         policy = dom.policies[req.view]
         best = plan.best
         # the hideouts an episode holds: the path's own first where the plan named more than the world draws
-        placement = Placement(start=np.asarray(plan.request["start"], dtype=np.float64),
-                              hideouts=np.asarray(plan.request["hideouts"], dtype=np.float64).reshape(-1, 2),
-                              waypoints=np.asarray(best.waypoints, dtype=np.float64)).fitted(
+        placement = Placement.of(plan.request["start"], plan.request["hideouts"], best.waypoints).fitted(
             dom.config.n_known_drawn + dom.config.n_unknown_drawn)
         return {"plan_id": plan.plan_id, "costmap_id": plan.costmap_id, "costmap_version": plan.costmap_version,
                 "view": req.view, "first_seed": req.first_seed, "episodes": req.episodes, "horizon": horizon,
                 "deterministic": req.deterministic, "policy": policy.name,
                 "policy_sha256": getattr(policy, "manifest", {}).get("sha256"),
-                "start": [float(v) for v in plan.request["start"]],
-                "hideouts": placement.hideouts.tolist(),
-                "waypoints": [[float(x), float(y)] for x, y in best.waypoints],
+                "start": placement.start.tolist(), "hideouts": placement.hideouts.tolist(),
+                "waypoints": placement.waypoints.tolist(),
                 "expected_detections": best.expected_detections,
                 "expected_detections_interval": best.expected_detections_interval}
 
@@ -244,9 +241,7 @@ class Evaluations:
         dom = self.served.domain(rec.domain)
         cfg = dom.config if spec["horizon"] == dom.config.horizon else dom.config.with_options(
             horizon=spec["horizon"])
-        placement = Placement(start=np.asarray(spec["start"], dtype=np.float64),
-                              hideouts=np.asarray(spec["hideouts"], dtype=np.float64).reshape(-1, 2),
-                              waypoints=np.asarray(spec["waypoints"], dtype=np.float64))
+        placement = Placement.of(spec["start"], spec["hideouts"], spec["waypoints"])
         engine = placed_engine(cfg, spec["view"], seeds, placement)
         policy = LearnedEvader(engine, deterministic=spec["deterministic"], actor=self._actor(dom, rec))
         policy.reset(engine, np.arange(len(seeds)), seeds)

@@ -28,12 +28,17 @@ class Placement:
     waypoints: np.ndarray
 
     @classmethod
+    def of(cls, start: Any, hideouts: Any, waypoints: Any) -> Placement:
+        """From points in any sequence form (lists of pairs, tuples, arrays), as float64 arrays."""
+        return cls(start=np.asarray(start, dtype=np.float64),
+                   hideouts=np.asarray(hideouts, dtype=np.float64).reshape(-1, 2),
+                   waypoints=np.asarray(waypoints, dtype=np.float64))
+
+    @classmethod
     def from_plan(cls, plan: dict[str, Any]) -> Placement:
         """From a stored plan as the API answers it (``GET /v1/plans/{id}``): its request's start and hideouts and
         its best path."""
-        return cls(start=np.asarray(plan["request"]["start"], dtype=np.float64),
-                   hideouts=np.asarray(plan["request"]["hideouts"], dtype=np.float64).reshape(-1, 2),
-                   waypoints=np.asarray(plan["best"]["waypoints"], dtype=np.float64))
+        return cls.of(plan["request"]["start"], plan["request"]["hideouts"], plan["best"]["waypoints"])
 
     @classmethod
     def read(cls, path: str | Path) -> Placement:

@@ -57,15 +57,13 @@ def test_an_episode_replayed_alone_is_the_episode_evaluated(tmp_path: Path) -> N
     """Batches of 5 and 13 episodes, the last batch short: each episode is its own row of its batch, and replayed
     alone from its seed it is the same episode."""
     with make_client(tmp_path, evaluation_batch=5) as client:
-        _check_replays(client)
-
-
-def _check_replays(client: Any) -> None:
-    plan = _plan(client, seed=4)
-    ev = _evaluate(client, plan, episodes=13, first_seed=77).json()
+        plan = _plan(client, seed=4)
+        ev = _evaluate(client, plan, episodes=13, first_seed=77).json()
+        replays = {k: client.get(f"/v1/evaluations/{ev['evaluation_id']}/episodes/{k}") for k in (0, 5, 11, 12)}
+        beyond = client.get(f"/v1/evaluations/{ev['evaluation_id']}/episodes/13")
     assert [e["seed"] for e in ev["results"]] == list(range(77, 90))
-    for k in (0, 5, 11, 12):
-        r = client.get(f"/v1/evaluations/{ev['evaluation_id']}/episodes/{k}")
+    assert beyond.json()["error"]["field"] == "index"
+    for k, r in replays.items():
         assert r.status_code == 200, r.text
         trail = EvaluationTrail.model_validate(r.json())
         played = ev["results"][k]
@@ -81,7 +79,6 @@ def _check_replays(client: Any) -> None:
                 assert 0 < gap <= trail.radii[e.step][u]
         if trail.detections_at:
             assert trail.detections_at[0].step == played["first_detection_step"]
-    assert client.get(f"/v1/evaluations/{ev['evaluation_id']}/episodes/13").json()["error"]["field"] == "index"
 
 
 def test_asked_again_an_evaluation_is_answered_from_the_store(client: Any) -> None:
