@@ -11,7 +11,7 @@ from __future__ import annotations
 import hashlib
 import platform
 import subprocess
-from dataclasses import replace
+from dataclasses import fields, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -38,6 +38,10 @@ def checkpoints_read() -> dict[str, str]:
     return dict(sorted(_read.items()))
 
 
+UNWRITTEN = ("units", "step_s")
+ADDED_LATER = ("visibility_regions",)
+
+
 def domain_fingerprint(domain: str | DomainConfig) -> dict[str, str] | None:
     """The world an artifact was built on: its config (every rule, sensor and pursuer) and its terrain bytes; None
     for a name no world is registered under."""
@@ -48,7 +52,12 @@ def domain_fingerprint(domain: str | DomainConfig) -> dict[str, str] | None:
     # Where a bundle or a raster sits on disk is not part of the world; the rasters' own sha256 are.
     located = replace(cfg, bundle_dir="", terrain=replace(cfg.terrain, raster=""),
                       obstacles=replace(cfg.obstacles, mask=""))
-    config = repr(located)
+    # The dataclass's own repr, less what only says how its file was written (its units and step, already turned
+    # into cells and steps) and less the fields added since artifacts were first shipped while they are unused, so
+    # those artifacts still name their world
+    shown = [f for f in fields(located) if f.name not in UNWRITTEN
+             and not (f.name in ADDED_LATER and getattr(located, f.name) == f.default)]
+    config = f"{type(located).__name__}(" + ", ".join(f"{f.name}={getattr(located, f.name)!r}" for f in shown) + ")"
     return {"name": cfg.name, "config_sha256": hashlib.sha256(config.encode()).hexdigest(),
             "terrain_sha256": get_world(cfg).checksum()}
 

@@ -312,7 +312,8 @@ class ServedModels:
         blocked = int(world.land.sum()) if world.land is not None else int(world.blocked.sum())
         return DomainInfo(
             name=cfg.name, description=cfg.description, source=cfg.bundle_dir or "built-in",
-            extent=Extent(width=cfg.width, height=cfg.height), cell_size_m=cfg.cell_size_m, horizon=cfg.horizon,
+            extent=Extent(width=cfg.width, height=cfg.height), cell_size_m=cfg.cell_size_m, step_s=cfg.step_s,
+            horizon=cfg.horizon,
             evader_speed=cfg.evader_speed, num_waypoints=cfg.num_waypoints,
             obstacles=Obstacles(circles=[Disc(center=(x, y), radius=r) for x, y, r in o.circles],
                                 polygons=[list(poly) for poly in o.polygons], mask=bool(o.mask),
@@ -322,7 +323,8 @@ class ServedModels:
             hideouts=Hideouts(known=list(cfg.hideouts_known), unknown=list(cfg.hideouts_unknown),
                               known_drawn=cfg.n_known_drawn, unknown_drawn=cfg.n_unknown_drawn,
                               reach_radius=cfg.reach_radius),
-            spawn=SpawnRegion(box=cfg.spawn_box, polygon=list(cfg.spawn_polygon) or None),
+            spawn=SpawnRegion(rect=(cfg.spawn_box[0], cfg.spawn_box[2], cfg.spawn_box[1], cfg.spawn_box[3]),
+                              box=cfg.spawn_box, polygon=list(cfg.spawn_polygon) or None),
             pursuers=[PursuerInfo(name=p.name, speed=p.max_speed, beta=p.beta, crosses_obstacles=not p.avoids_land)
                       for p in cfg.pursuers],
             observation=ObservationInfo(blocks=[ObservationBlock(name=b, size=n) for b, n in dom.reader.layout.blocks],

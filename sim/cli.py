@@ -1,20 +1,26 @@
-"""``python -m sim run``: play episodes with a built-in evader, print the metrics, write renders."""
+"""``python -m sim run``: play episodes with a built-in evader, print the metrics, write renders.
+``python -m sim check WORLD``: read a world file, say what it was understood to mean, and draw it."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
 from .domains import domain_arg
+from .domains.config import DomainConfig
+from .domains.world_file import WorldFileError, WorldFileWarning
 from .metrics import format_table, summarize
 from .policies import policy_names
-from .render import draw_state, write_png, write_video
+from .render import draw_state, draw_world, write_png, write_video
 from .runner import prepare, run_episodes
+from .world import World
+from .world.checks import checked_world
 
 
 def play(domain: str, policy_name: str, seeds: list[int], view: str = "global",
@@ -40,6 +46,56 @@ def render_episode(domain: str, policy_name: str, seed: int, out: Path, view: st
     return engine.metrics(0)
 
 
+def describe_world(cfg: DomainConfig, world: World) -> str:
+    """What a world file was understood to mean, in the engine's units and in the user's."""
+    cell, step = cfg.cell_size_m, cfg.step_s
+
+    def kmh(cells_per_step: float) -> str:
+        return f"{cells_per_step:.4g} cells/step ({cells_per_step * cell / step * 3.6:.4g} km/h)"
+
+    x0, x1, y0, y1 = cfg.spawn_box
+    lines = [
+        f"{cfg.name}: {cfg.width} x {cfg.height} cells of {cell:g} m ({cfg.width * cell / 1000:.3g} x "
+        f"{cfg.height * cell / 1000:.3g} km), {step:g} s per step, horizon {cfg.horizon} steps "
+        f"({cfg.horizon * step / 3600:.3g} h)",
+        f"evader: {kmh(cfg.evader_speed)}; starts in "
+        + (f"a polygon of {len(cfg.spawn_polygon)} corners" if cfg.spawn_polygon else f"rect [{x0}, {y0}, {x1}, {y1}]")
+        + f"; a hideout is reached within {cfg.reach_radius:.4g} cells ({cfg.reach_radius * cell:.4g} m)",
+        f"hideouts: {len(cfg.hideouts_known)} known ({cfg.n_known_drawn} drawn), {len(cfg.hideouts_unknown)} "
+        f"unknown ({cfg.n_unknown_drawn} drawn)",
+        f"cameras: {len(world.cameras)} (beta {cfg.camera_beta:g}), "
+        + ("and one at the evader's start" if cfg.start_camera else "none at the evader's start"),
+        f"obstacles: {int(world.blocked.sum())} blocked cells ({world.blocked.mean():.1%})",
+        f"visibility: {cfg.terrain.kind}, {len(cfg.visibility_regions)} regions over it; c_v from "
+        f"{float(world.visibility.min()):.2f} to {float(world.visibility.max()):.2f}, mean "
+        f"{float(world.visibility.mean()):.2f}",
+        "pursuers:",
+    ]
+    for p in cfg.pursuers:
+        battery = f", {p.battery} steps on / {p.recharge} off" if p.battery else ""
+        lines.append(f"  {p.name}: {kmh(p.max_speed)}, beta {p.beta:g}, evader_beta {p.evader_beta:g}, "
+                     f"{'crosses' if not p.avoids_land else 'keeps off'} obstacles{battery}")
+    return "\n".join(lines)
+
+
+def check(path: str, picture: Path | None) -> int:
+    """``python -m sim check``: 0 when the world is playable, 1 (with every problem by key and line) when not."""
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always", WorldFileWarning)
+        try:
+            cfg, world = checked_world(path)
+        except WorldFileError as exc:
+            print(exc, file=sys.stderr)
+            return 1
+    for w in said:
+        print(f"warning: {w.message}", file=sys.stderr)
+    print(describe_world(cfg, world))
+    if picture is not None:
+        write_png(picture, draw_world(world))
+        print(f"picture: {picture}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     # plugins first: the methods they register are valid --policy choices
     pre = argparse.ArgumentParser(add_help=False)
@@ -58,7 +114,12 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--render", type=Path, default=None, help="folder for a PNG and a WebM video per episode")
     run.add_argument("--plugin", action="append", default=[], help="module that registers more methods "
                      "(models.learned_methods: the learned ones)")
+    checking = sub.add_parser("check", help="read a world file, say what it means, draw it")
+    checking.add_argument("world", help="a world file")
+    checking.add_argument("--picture", type=Path, default=None, help="a PNG of the world to write")
     args = parser.parse_args(argv)
+    if args.command == "check":
+        return check(args.world, args.picture)
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
     seeds = list(range(args.first_seed, args.first_seed + args.episodes))

@@ -161,9 +161,9 @@ def test_a_hideout_inside_an_obstacle_is_found_before_training(tmp_path: Path) -
 
 
 def test_a_blocked_spawn_region_is_found(tmp_path: Path) -> None:
-    cfg = load_world_file(write_world(tmp_path, spawn="box = [152, 168, 10, 60]"))
+    cfg = load_world_file(write_world(tmp_path, spawn="rect = [152, 10, 168, 60]"))
     (key, msg), = world_problems(cfg)
-    assert key == "spawn.box" and "no free cell" in msg
+    assert key == "spawn.rect" and "no free cell" in msg
 
 
 def test_a_hideout_no_route_reaches_is_found(tmp_path: Path) -> None:

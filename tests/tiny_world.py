@@ -46,7 +46,7 @@ spawn = "free"
 
 
 def write_world(folder: Path, visibility: str = 'kind = "uniform"\nvalue = 0.6', known: str = "[[350, 40]]",
-                spawn: str = "box = [10, 60, 10, 60]", extra: str = "") -> Path:
+                spawn: str = "rect = [10, 10, 60, 60]", extra: str = "") -> Path:
     path = folder / "world.toml"
     path.write_text(TINY.format(visibility=visibility, known=known, spawn=spawn) + extra)
     return path

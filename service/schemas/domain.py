@@ -44,7 +44,10 @@ class Hideouts(BaseModel):
 
 
 class SpawnRegion(BaseModel):
-    box: tuple[int, int, int, int] = Field(description="[x0, x1, y0, y1], inclusive cells (a polygon's bounds)")
+    rect: tuple[int, int, int, int] = Field(description="[x0, y0, x1, y1], inclusive cells (a polygon's bounds): "
+                                        "the world file's order")
+    box: tuple[int, int, int, int] = Field(description="the same cells as [x0, x1, y0, y1], the first format's order "
+                                       "(kept for clients written against it)")
     polygon: list[Point] | None = Field(None, description="the region's polygon (cells), when it is one")
 
 
@@ -77,6 +80,7 @@ class DomainInfo(BaseModel):
     source: str = Field(description="'built-in' (worlds/ with models/checkpoints) or the bundle's folder")
     extent: Extent = Field(description="the map's size in cells")
     cell_size_m: float = Field(description="metres per cell")
+    step_s: float = Field(60.0, description="seconds of game time per step")
     frame: str = Field(FRAME, description="the coordinate conventions of every point in the API")
     horizon: int = Field(description="steps before an episode times out")
     evader_speed: float = Field(description="cells per step at full speed")

@@ -125,6 +125,17 @@ class ObstacleLayer:
 
 
 @dataclass(frozen=True)
+class VisibilityRegion:
+    """A region of its own visibility ``value``, painted over the base layer: one of an inclusive cell rectangle
+    ``(x0, y0, x1, y1)``, a polygon, or a disc ``(x, y, radius)`` (cell centres inside, as obstacles are drawn)."""
+
+    value: float
+    rect: tuple[int, int, int, int] | None = None
+    polygon: tuple[Point, ...] = ()
+    disc: tuple[float, float, float] | None = None
+
+
+@dataclass(frozen=True)
 class RewardConfig:
     """Reward constants for the 'rl' and 'piece' schemes (prisoner_escape.md §14)."""
 
@@ -228,6 +239,19 @@ class DomainConfig:
     # obstacles, pursuers and observation layout; only the cameras/sensors differ), or None for the domain's own.
     # Learned costmaps stay per variant (``<name>_costmap``): they are what a new sensor layout changes.
     models_from: str | None = None
+    step_s: float = 60.0  # seconds of game time per step (the paper's one minute); converts km/h and minutes
+    visibility_regions: tuple[VisibilityRegion, ...] = ()  # painted in order over the visibility layer
+    units: Literal["cells", "m"] = "cells"  # the unit its world file was written in: messages to its author use it
+
+    def where(self, x: float, y: float) -> str:
+        """A position as its author wrote it: "(240, 350)" in cells, "(2400 m, 3500 m)" in metres."""
+        if self.units == "m":
+            return f"({x * self.cell_size_m:g} m, {y * self.cell_size_m:g} m)"
+        return f"({x:g}, {y:g})"
+
+    def length(self, cells: float) -> str:
+        """A length in cells, with metres beside it."""
+        return f"{cells:g} cells ({cells * self.cell_size_m:g} m)"
 
     def with_options(self, **changes: object) -> DomainConfig:
         """A copy with some top-level fields changed (e.g. ``hideout_latch=False``)."""

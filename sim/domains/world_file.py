@@ -18,6 +18,7 @@ import math
 import os
 import re
 import tomllib
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -26,6 +27,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError,
 
 from shapes import self_crossing
 
+from . import world_units
 from .config import (
     Camera,
     CircleObstacle,
@@ -36,10 +38,13 @@ from .config import (
     RewardConfig,
     SeededCameras,
     TerrainConfig,
+    VisibilityRegion,
 )
+from .pursuer_presets import apply_presets, default_evader_beta
 
 NAME_PATTERN = r"^[a-z][a-z0-9_]{1,62}$"
 MAX_EXTENT = 20_000  # cells per side: 20,000² float32 visibility is 1.6 GB, the most a 24 GB machine should hold
+REACH_RADIUS_M = 1281.0  # Prisoner's 61 cells of 21 m: the default carries the paper's distance, not its cell count
 MAX_BYTES = 4 << 20  # a world file is text; anything bigger is a mistake or an attack
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -68,6 +73,45 @@ class Extent(_Strict):
     height: int = Field(ge=16, le=MAX_EXTENT, description="cells along y (north)")
 
 
+def _refuse_crossing(polygon: list[tuple[float, float]], where: str) -> None:
+    crossing = self_crossing(polygon)
+    if crossing is not None:
+        raise ValueError(where + crossing.describe())
+
+
+Rect = tuple[int, int, int, int]
+
+
+def _check_rect(rect: Rect) -> Rect:
+    if rect[0] > rect[2] or rect[1] > rect[3]:
+        raise ValueError(f"rect is [x0, y0, x1, y1] (the south-west corner, then the north-east one) with "
+                         f"x0 <= x1 and y0 <= y1; got {list(rect)}")
+    return rect
+
+
+class Region(_Strict):
+    """A part of the map with its own visibility: a rectangle, a polygon or a disc, painted over the base layer."""
+
+    value: Unit = Field(description="c_v inside the region")
+    rect: Rect | None = Field(None, description="[x0, y0, x1, y1], inclusive cells")
+    polygon: Annotated[list[Point], Field(min_length=3)] | None = None
+    center: Point | None = None
+    radius: Positive | None = None
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> Region:
+        shapes = [self.rect is not None, self.polygon is not None, self.center is not None or self.radius is not None]
+        if sum(shapes) != 1:
+            raise ValueError("give exactly one shape: 'rect', 'polygon', or 'center' with 'radius'")
+        if (self.center is None) != (self.radius is None):
+            raise ValueError("a disc needs both 'center' and 'radius'")
+        if self.rect is not None:
+            _check_rect(self.rect)
+        if self.polygon is not None:
+            _refuse_crossing(self.polygon, "")
+        return self
+
+
 class Visibility(_Strict):
     """The visibility layer c_v in [0, 1]: how easily something on a cell is seen."""
 
@@ -76,18 +120,14 @@ class Visibility(_Strict):
     value: Unit = Field(1.0, description="uniform: the value everywhere; fallback: the centre square's")
     seed: int = Field(0, ge=0, description="value_noise, sea: the synthesis seed")
     recipe: dict[str, Any] = Field(default_factory=dict, description="value_noise, sea: recipe constants")
+    regions: list[Region] = Field(default_factory=list, max_length=10_000,
+                                  description="rectangles, polygons and discs painted in order over the base layer")
 
     @model_validator(mode="after")
     def _file_for_raster(self) -> Visibility:
         if (self.kind == "raster") != (self.file is not None):
             raise ValueError("'file' is required with kind = 'raster' and only then")
         return self
-
-
-def _refuse_crossing(polygon: list[tuple[float, float]], where: str) -> None:
-    crossing = self_crossing(polygon)
-    if crossing is not None:
-        raise ValueError(where + crossing.describe())
 
 
 class Disc(_Strict):
@@ -118,7 +158,9 @@ class Cameras(_Strict):
     unknown: list[Point] = Field(default_factory=list)
     seeded: SeededCameras | None = Field(None, description="a seeded layout added to the fixed ones, all unknown")
     beta: Positive = Field(0.5, description="the cameras' detection coefficient")
-    at_start: bool = Field(True, description="a camera at the evader's start position")
+    # Off unless asked for: Prisoner's reference places one there (its world file says so), the Narco reference does
+    # not, and a camera that always sees the evader's first step is a rule of one game, not of a map.
+    at_start: bool = Field(False, description="a camera at the evader's start position")
 
 
 class Hideouts(_Strict):
@@ -126,7 +168,8 @@ class Hideouts(_Strict):
     unknown: list[Point] = Field(default_factory=list)
     known_drawn: int = Field(1, ge=0, description="known candidates drawn per episode")
     unknown_drawn: int = Field(2, ge=0, description="unknown candidates drawn per episode")
-    reach_radius: Positive = Field(61.0, description="cells from a hideout that count as reaching it")
+    reach_radius: Positive | None = Field(None, description="cells from a hideout that count as reaching it "
+                                          f"(default {REACH_RADIUS_M:g} m, Prisoner's 61 cells of 21 m)")
 
     @model_validator(mode="after")
     def _enough(self) -> Hideouts:
@@ -140,9 +183,9 @@ class Hideouts(_Strict):
 
 
 class Spawn(_Strict):
-    """Where the evader starts: a box [x0, x1, y0, y1] (inclusive cells) or a polygon; free cells only."""
+    """Where the evader starts: a rectangle [x0, y0, x1, y1] (inclusive cells) or a polygon; free cells only."""
 
-    box: tuple[int, int, int, int] | None = None
+    rect: Rect | None = Field(None, description="[x0, y0, x1, y1]: the south-west corner cell, then the north-east")
     polygon: Annotated[list[Point], Field(min_length=3)] | None = None
 
     @field_validator("polygon")
@@ -154,10 +197,10 @@ class Spawn(_Strict):
 
     @model_validator(mode="after")
     def _one(self) -> Spawn:
-        if (self.box is None) == (self.polygon is None):
-            raise ValueError("give exactly one of 'box' or 'polygon'")
-        if self.box is not None and (self.box[0] > self.box[1] or self.box[2] > self.box[3]):
-            raise ValueError("box is [x0, x1, y0, y1] with x0 <= x1 and y0 <= y1")
+        if (self.rect is None) == (self.polygon is None):
+            raise ValueError("give exactly one of 'rect' or 'polygon'")
+        if self.rect is not None:
+            _check_rect(self.rect)
         return self
 
 
@@ -167,13 +210,15 @@ class Evader(_Strict):
 
 
 class Pursuers(_Strict):
-    """One type of pursuer; ``count`` units of it (named name_1, name_2, ... when more than one)."""
+    """One type of pursuer; ``count`` units of it (named name_1, name_2, ... when more than one). A ``kind``
+    (``sim.domains.pursuer_presets``) fills every key left out; without one, name, speed and beta are required."""
 
     name: str = Field(pattern=r"^[a-z][a-z0-9_]{0,31}$")
     count: int = Field(1, ge=1, le=16)
     speed: Positive
     beta: Positive = Field(description="detection coefficient: how far this unit sees")
-    evader_beta: Positive = Field(description="how far the evader sees this unit (local view)")
+    evader_beta: Positive | None = Field(None, description="how far the evader sees this unit (local view); "
+                                         "default 0.7 for an aircraft (crosses_obstacles), 3.5 otherwise")
     evader_speed: Positive | None = Field(None, description="speed in the evader's sighting formula (default: speed)")
     crosses_obstacles: bool = Field(False, description="true for aircraft: obstacles do not stop it")
     destinations: Literal["free", "anywhere"] = "free"
@@ -215,6 +260,8 @@ class WorldFile(_Strict):
     description: str = Field("", max_length=2000)
     extends: str | None = Field(None, description="another world (a shipped name or a file) this one changes")
     cell_size_m: Positive = 21.0
+    units: Literal["cells", "m"] = Field("cells", description="the unit of plain positions and lengths")
+    step_s: Positive = Field(world_units.DEFAULT_STEP_S, description="seconds of game time per step")
     extent: Extent
     horizon: int = Field(ge=10, le=100_000, description="steps before an episode times out")
     visibility: Visibility
@@ -351,19 +398,61 @@ def _asset(folder: Path, ref: str, key: str, problems: list[tuple[str, str]]) ->
     return str(path.resolve()), hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def parse_world(data: dict[str, Any], path: Path, text: str = "") -> DomainConfig:
-    """A validated world (already merged with what it extends) as the engine's config."""
+class WorldFileWarning(UserWarning):
+    """A world file that loads but says something in a way that is on its way out (``spawn.box``)."""
+
+
+Found = list[tuple[tuple[str | int, ...], str]]
+
+
+def _spawn_box_as_rect(data: dict[str, Any]) -> tuple[Found, Found]:
+    """The first format's ``spawn.box`` was [x0, x1, y0, y1]; it is read that way still, as the ``rect`` it means,
+    with a warning that names the rect to write (a silent reordering would move the spawn of every older file).
+    The problems and the warnings."""
+    spawn = data.get("spawn")
+    if not isinstance(spawn, dict) or "box" not in spawn:
+        return [], []
+    box = spawn.pop("box")
+    if "rect" in spawn:
+        return [(("spawn", "box"), "give 'rect' only ('box' is its old spelling, in the order [x0, x1, y0, y1])")], []
+    if isinstance(box, list) and len(box) == 4:
+        spawn["rect"] = [box[0], box[2], box[1], box[3]]
+        return [], [(("spawn", "box"), f"'box' is the old order [x0, x1, y0, y1] and is read as x {box[0]} to "
+                 f"{box[1]}, y {box[2]} to {box[3]}; write rect = [{box[0]}, {box[2]}, {box[1]}, {box[3]}] (the order "
+                 "[x0, y0, x1, y1])")]
+    spawn["rect"] = box  # the model names the shape error
+    return [], []
+
+
+def parse_world(data: dict[str, Any], path: Path, text: str = "",
+                warned: list[tuple[str, int | None, str]] | None = None) -> DomainConfig:
+    """A validated world (already merged with what it extends) as the engine's config; its warnings (key, line,
+    message) are appended to ``warned``."""
     lines = _key_lines(text)
+
+    def located(found: list[tuple[tuple[str | int, ...], str]]) -> list[tuple[str, int | None, str]]:
+        return [(_dotted(loc), _line_of(lines, loc), msg) for loc, msg in found]
+
     problems = [(loc, "must be a finite number, not nan or inf") for loc in _non_finite(data)]
     if problems:
-        raise WorldFileError(path, [(_dotted(loc), _line_of(lines, loc), msg) for loc, msg in problems])
+        raise WorldFileError(path, located(problems))
+    data = json.loads(json.dumps(data))  # the passes below rewrite it: never the caller's table
+    problems = apply_presets(data)
+    box_problems, notes = _spawn_box_as_rect(data)
+    problems += box_problems
+    frame, frame_problems = world_units.frame_of(data)
+    problems += frame_problems + world_units.to_cells(data, frame)
     try:
         # strict, through JSON: "350" is no number and "yes" no bool (as the API refuses them), while arrays still
         # read as tuples and integers as floats
         w = WorldFile.model_validate_json(json.dumps(data), strict=True)
     except ValidationError as exc:
-        raise WorldFileError(path, [(_dotted(tuple(e["loc"])), _line_of(lines, tuple(e["loc"])), e["msg"])
-                                    for e in exc.errors()]) from None
+        seen = {loc for loc, _ in problems}  # a value the units pass refused is reported once, by it
+        problems += [(tuple(e["loc"]), e["msg"]) for e in exc.errors() if tuple(e["loc"]) not in seen]
+    if problems:
+        raise WorldFileError(path, located(problems))
+    if warned is not None:
+        warned += located(notes)
     later: list[tuple[str, str]] = []
     cfg = _compile(w, path.parent, later)
     given = data.get("reward", {})
@@ -376,11 +465,18 @@ def parse_world(data: dict[str, Any], path: Path, text: str = "") -> DomainConfi
     return cfg
 
 
+def _extent(w: WorldFile) -> str:
+    size = f"{w.extent.width} x {w.extent.height} cells"
+    if w.units == "m":
+        size += f" ({w.extent.width * w.cell_size_m:g} x {w.extent.height * w.cell_size_m:g} m)"
+    return size
+
+
 def _inside(points: list[Point], key: str, w: WorldFile, problems: list[tuple[str, str]]) -> None:
     for i, (x, y) in enumerate(points):
         if not (0 <= x < w.extent.width and 0 <= y < w.extent.height):
-            problems.append((f"{key}[{i}]", f"({x:g}, {y:g}) lies outside the extent "
-                                            f"{w.extent.width} x {w.extent.height}"))
+            where = f"({x * w.cell_size_m:g} m, {y * w.cell_size_m:g} m)" if w.units == "m" else f"({x:g}, {y:g})"
+            problems.append((f"{key}[{i}]", f"{where} lies outside the extent {_extent(w)}"))
 
 
 def _compile(w: WorldFile, folder: Path, problems: list[tuple[str, str]]) -> DomainConfig:
@@ -411,11 +507,11 @@ def _compile(w: WorldFile, folder: Path, problems: list[tuple[str, str]]) -> Dom
     layer = ObstacleLayer(circles=tuple((c.center[0], c.center[1], c.radius) for c in obs.circles),
                           polygons=tuple(tuple(p) for p in obs.polygons), mask=mask, mask_sha256=mask_sha)
 
-    if w.spawn.box is not None:
-        x0, x1, y0, y1 = w.spawn.box
+    if w.spawn.rect is not None:
+        x0, y0, x1, y1 = w.spawn.rect
         if x0 < 0 or y0 < 0 or x1 >= width or y1 >= height:
-            problems.append(("spawn.box", f"{list(w.spawn.box)} does not fit the extent {width} x {height}"))
-        spawn_box, polygon = w.spawn.box, ()
+            problems.append(("spawn.rect", f"{list(w.spawn.rect)} (cells) does not fit the extent {_extent(w)}"))
+        spawn_box, polygon = (x0, x1, y0, y1), ()  # the engine's order
     else:
         polygon = tuple(w.spawn.polygon or ())
         xs, ys = [p[0] for p in polygon], [p[1] for p in polygon]
@@ -427,7 +523,8 @@ def _compile(w: WorldFile, folder: Path, problems: list[tuple[str, str]]) -> Dom
         for k in range(p.count):
             pursuers.append(PursuerType(
                 name=p.name if p.count == 1 else f"{p.name}_{k + 1}", max_speed=p.speed, beta=p.beta,
-                evader_beta=p.evader_beta, evader_speed=p.evader_speed or p.speed,
+                evader_beta=p.evader_beta or default_evader_beta(p.crosses_obstacles),
+                evader_speed=p.evader_speed or p.speed,
                 avoids_land=not p.crosses_obstacles, destinations=p.destinations, spawn=p.spawn,
                 battery=p.battery, recharge=p.recharge, detects_while_recharging=p.detects_while_recharging,
                 can_capture=p.can_capture))
@@ -441,7 +538,7 @@ def _compile(w: WorldFile, folder: Path, problems: list[tuple[str, str]]) -> Dom
         + tuple(Camera(x, y, known=False) for x, y in w.cameras.unknown),
         pursuers=tuple(pursuers), evader_speed=w.evader.speed, spawn_box=spawn_box,
         n_known_drawn=w.hideouts.known_drawn, n_unknown_drawn=w.hideouts.unknown_drawn,
-        reach_radius=w.hideouts.reach_radius, hideout_latch=w.rules.hideout_latch,
+        reach_radius=w.hideouts.reach_radius or REACH_RADIUS_M / w.cell_size_m, hideout_latch=w.rules.hideout_latch,
         pursuer_latency=w.rules.pursuer_latency, circle_deflection=w.rules.circle_deflection,
         camera_beta=w.cameras.beta, start_camera=w.cameras.at_start, seeded_cameras=w.cameras.seeded,
         circles=tuple(obs.deflecting_circles), evader_avoids_land=w.evader.avoids_obstacles,
@@ -452,8 +549,25 @@ def _compile(w: WorldFile, folder: Path, problems: list[tuple[str, str]]) -> Dom
         local_eta=w.detection.local_eta, obs_scale=scale, land_rays=rays, land_ray_cap=w.observation.ray_cap,
         num_waypoints=w.observation.waypoints, heuristic=w.heuristic, reward=w.reward, version=w.version,
         spawn_polygon=polygon, obstacles=layer, cell_size_m=w.cell_size_m, description=w.description,
-        models_from=w.models_from,
+        models_from=w.models_from, step_s=w.step_s, units=w.units, visibility_regions=_regions(w, problems),
     )
+
+
+def _regions(w: WorldFile, problems: list[tuple[str, str]]) -> tuple[VisibilityRegion, ...]:
+    out = []
+    for i, r in enumerate(w.visibility.regions):
+        if r.rect is not None:
+            x0, y0, x1, y1 = r.rect
+            if x1 < 0 or y1 < 0 or x0 >= w.extent.width or y0 >= w.extent.height:
+                problems.append((f"visibility.regions[{i}].rect", f"{list(r.rect)} (cells) lies outside the "
+                                                                  f"extent {_extent(w)}"))
+            out.append(VisibilityRegion(r.value, rect=r.rect))
+        elif r.polygon is not None:
+            out.append(VisibilityRegion(r.value, polygon=tuple(r.polygon)))
+        else:
+            assert r.center is not None and r.radius is not None
+            out.append(VisibilityRegion(r.value, disc=(r.center[0], r.center[1], r.radius)))
+    return tuple(out)
 
 
 def read_world_data(path: str | Path, _seen: tuple[Path, ...] = ()) -> tuple[dict[str, Any], str]:
@@ -472,8 +586,13 @@ def read_world_data(path: str | Path, _seen: tuple[Path, ...] = ()) -> tuple[dic
 
 
 def load_world_file(path: str | Path, bundle_dir: str = "") -> DomainConfig:
-    """Read, merge, validate and compile one world file (``WorldFileError`` lists every problem)."""
+    """Read, merge, validate and compile one world file (``WorldFileError`` lists every problem; what it says in an
+    old way is a ``WorldFileWarning``)."""
     path = Path(path)
     data, text = read_world_data(path)
-    cfg = parse_world(data, path, text)
+    notes: list[tuple[str, int | None, str]] = []
+    cfg = parse_world(data, path, text, notes)
+    for key, line, msg in notes:
+        warnings.warn(WorldFileWarning(f"{path}:{line}: {key}: {msg}" if line else f"{path}: {key}: {msg}"),
+                      stacklevel=2)
     return cfg.with_options(bundle_dir=bundle_dir) if bundle_dir else cfg

@@ -188,7 +188,8 @@ def build_world(cfg: DomainConfig, use_cache: bool = True) -> World:
     cameras = cfg.cameras
     if cfg.seeded_cameras is not None:
         cameras = cameras + seeded_cameras(cfg, cfg.seeded_cameras, blocked, land_distance)
-    return World(cfg, layers["visibility"], blocked, land, land_distance, cameras, spawn_cells(cfg, land))
+    visibility = terrain.paint_regions(layers["visibility"], cfg.visibility_regions)
+    return World(cfg, visibility, blocked, land, land_distance, cameras, spawn_cells(cfg, land))
 
 
 _WORLDS: dict[DomainConfig, World] = {}

@@ -46,11 +46,11 @@ def world_problems(cfg: DomainConfig, world: World | None = None) -> list[tuple[
     if land is not None and cfg.evader_avoids_land:
         for key, i, (x, y) in candidates:
             if land[int(x), int(y)]:
-                problems.append((f"{key}[{i}]", f"({x:g}, {y:g}) is inside an obstacle"))
+                problems.append((f"{key}[{i}]", f"{cfg.where(x, y)} is inside an obstacle"))
     x0, x1, y0, y1 = cfg.spawn_box
     cut = cfg.spawn_polygon or (land is not None and land[x0:x1 + 1, y0:y1 + 1].any())
     if cut and len(world.spawn_cells) == 0:
-        what = "polygon" if cfg.spawn_polygon else "box"
+        what = "polygon" if cfg.spawn_polygon else "rect"
         problems.append((f"spawn.{what}", "holds no free cell (empty, or entirely inside obstacles)"))
         return problems
     if problems or land is None or world.land_distance is None or not cfg.evader_avoids_land:
@@ -72,7 +72,7 @@ def _unreachable(cfg: DomainConfig, world: World, candidates: list) -> list[tupl
         at_start = labels[x0:x1 + 1, y0:y1 + 1]
     reachable = set(np.unique(at_start).tolist()) - {0}
     if not reachable:
-        return [("spawn", f"every start cell is within {PLANNER_CLEARANCE:g} cells of an obstacle; no route can "
+        return [("spawn", f"every start cell is within {cfg.length(PLANNER_CLEARANCE)} of an obstacle; no route can "
                           "leave it at the planner's clearance")]
     out = []
     r = int(np.ceil(cfg.reach_radius))
@@ -83,6 +83,6 @@ def _unreachable(cfg: DomainConfig, world: World, candidates: list) -> list[tupl
         disc = (gx - x) ** 2 + (gy - y) ** 2 <= cfg.reach_radius ** 2
         near = set(np.unique(labels[xa:xb, ya:yb][disc]).tolist())
         if not near & reachable:
-            out.append((f"{key}[{i}]", f"({x:g}, {y:g}) cannot be reached from the spawn region (no route keeps "
-                                       f"{PLANNER_CLEARANCE:g} cells from the obstacles)"))
+            out.append((f"{key}[{i}]", f"{cfg.where(x, y)} cannot be reached from the spawn region (no route "
+                                       f"keeps {cfg.length(PLANNER_CLEARANCE)} from the obstacles)"))
     return out

@@ -11,7 +11,7 @@ import math
 import cv2
 import numpy as np
 
-from ..domains.config import ObstacleLayer, TerrainConfig
+from ..domains.config import ObstacleLayer, TerrainConfig, VisibilityRegion
 
 Array = np.ndarray
 
@@ -253,14 +253,20 @@ def visibility_raster(width: int, height: int, cfg: TerrainConfig) -> Array:
     return read_raster(cfg.raster, width, height, "visibility.file", "unit").astype(np.float32)
 
 
+def shapes_mask(width: int, height: int, discs: tuple[tuple[float, float, float], ...] = (),
+                polygons: tuple[tuple[tuple[float, float], ...], ...] = ()) -> Array:
+    """[x, y] uint8 mask of the cells whose centres lie inside any of the discs ``(x, y, r)`` or polygons."""
+    mask_hw = np.zeros((height, width), dtype=np.uint8)  # cv2 works in (row = y, col = x)
+    for x, y, r in discs:
+        cv2.circle(mask_hw, (int(round(x)), int(round(y))), int(round(r)), 1, thickness=-1)
+    for poly in polygons:
+        cv2.fillPoly(mask_hw, [np.rint(np.asarray(poly)).astype(np.int32).reshape(-1, 1, 2)], 1)
+    return np.ascontiguousarray(mask_hw.T)
+
+
 def obstacle_mask(width: int, height: int, layer: ObstacleLayer) -> Array:
     """The impassable cells of an obstacle layer, [x, y] uint8 (discs and polygons filled, cell centres inside)."""
-    mask_hw = np.zeros((height, width), dtype=np.uint8)  # cv2 works in (row = y, col = x)
-    for x, y, r in layer.circles:
-        cv2.circle(mask_hw, (int(round(x)), int(round(y))), int(round(r)), 1, thickness=-1)
-    for poly in layer.polygons:
-        cv2.fillPoly(mask_hw, [np.rint(np.asarray(poly)).astype(np.int32).reshape(-1, 1, 2)], 1)
-    mask = np.ascontiguousarray(mask_hw.T)
+    mask = shapes_mask(width, height, layer.circles, layer.polygons)
     if layer.mask:
         mask |= read_raster(layer.mask, width, height, "obstacles.mask", "mask")
     return mask
@@ -268,6 +274,21 @@ def obstacle_mask(width: int, height: int, layer: ObstacleLayer) -> Array:
 
 def polygon_cells(width: int, height: int, polygon: tuple[tuple[float, float], ...]) -> Array:
     """[x, y] uint8 mask of the cells inside a polygon."""
-    mask_hw = np.zeros((height, width), dtype=np.uint8)
-    cv2.fillPoly(mask_hw, [np.rint(np.asarray(polygon)).astype(np.int32).reshape(-1, 1, 2)], 1)
-    return np.ascontiguousarray(mask_hw.T)
+    return shapes_mask(width, height, polygons=(polygon,))
+
+
+def paint_regions(visibility: Array, regions: tuple[VisibilityRegion, ...]) -> Array:
+    """The visibility layer with each region's value painted over it, in order (a copy; the cached layer stays)."""
+    if not regions:
+        return visibility
+    out = visibility.copy()
+    width, height = out.shape
+    for region in regions:
+        if region.rect is not None:
+            x0, y0, x1, y1 = region.rect
+            out[max(x0, 0):x1 + 1, max(y0, 0):y1 + 1] = region.value
+            continue
+        inside = shapes_mask(width, height, (region.disc,) if region.disc else (), (region.polygon,) if region.polygon
+                             else ())
+        out[inside != 0] = region.value
+    return out

@@ -19,7 +19,7 @@ def test_the_paper_worlds_are_described_with_their_models(client: TestClient) ->
     assert pe["extent"] == {"width": 2428, "height": 2428} and pe["source"] == "built-in"
     assert pe["obstacles"]["deflecting_circles"] == [{"center": [1600.0, 1800.0], "radius": 140.0}]
     assert len(pe["cameras"]) == 49 and not any(c["known"] for c in pe["cameras"])
-    assert pe["spawn"] == {"box": [2078, 2427, 2078, 2427], "polygon": None}
+    assert pe["spawn"] == {"rect": [2078, 2078, 2427, 2427], "box": [2078, 2427, 2078, 2427], "polygon": None}
     assert [p["name"] for p in pe["pursuers"]] == ["helicopter", "search_party"]
     assert "south-west" in pe["frame"]
     versions = {m["name"]: m["version"] for m in pe["models"]}
