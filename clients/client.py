@@ -14,12 +14,15 @@ retried with backoff, a bounded number of times.
 from __future__ import annotations
 
 import asyncio
+import base64
 import http.client
 import io
 import random
 import time
+import tomllib
 import uuid
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 from typing import Any, TypeVar
 from urllib.parse import quote
 
@@ -43,6 +46,7 @@ from service.schemas.evaluation import FIRST_SEED, Evaluation, EvaluationTrail
 from service.schemas.path import PathScore, PathScoreRequest
 from service.schemas.plan import Plan, PlanPage, PlanRequest, PlanResponse
 from service.schemas.report import ReportIn, ReportList, ReportsAnswer
+from service.schemas.world_upload import Fit, World
 
 from .errors import (
     api_error,
@@ -87,6 +91,16 @@ def _replan_body(domain: str, plan_id: str, position: Point, waypoint_index: int
 def _switch_body(plan_id: str, waypoint_index: int | None) -> dict[str, Any]:
     return EpisodePlanSwitch(plan_id=plan_id, waypoint_index=waypoint_index).model_dump(mode="json",
                                                                                         exclude_none=True)
+
+
+def world_upload_body(world_file: Path) -> dict[str, Any]:
+    """The JSON of ``POST /v1/worlds``: the world file's text and the rasters it names, base64, by file name."""
+    text = world_file.read_text(encoding="utf-8")
+    data = tomllib.loads(text)
+    named = [data.get("visibility", {}).get("file"), data.get("obstacles", {}).get("mask")]
+    files = {Path(n).name: base64.b64encode((world_file.parent / n).read_bytes()).decode()
+             for n in named if isinstance(n, str) and (world_file.parent / n).is_file()}
+    return {"world": text, "files": files}
 
 
 class _Base:
@@ -361,6 +375,40 @@ class PlannerClient(_Base):
     def delete_evaluation(self, evaluation_id: str) -> None:
         """Cancel a running evaluation, or forget a finished one."""
         self._request("DELETE", f"/v1/evaluations/{_segment(evaluation_id)}")
+
+    def upload_world(self, world_file: str | Path) -> World:
+        """Upload a world file and the rasters it names (read beside it); the service checks them as
+        ``python -m models.fit`` does (a ``ApiError`` 422 names each problem's key and line in ``problems``) and
+        stores them: the same files again are the same version."""
+        return self._get(World, "POST", "/v1/worlds", json=world_upload_body(Path(world_file)))
+
+    def world(self, name: str, version: str | None = None) -> World:
+        return self._get(World, "GET", f"/v1/worlds/{_segment(name)}",
+                         params={"version": version} if version else None)
+
+    def fit(self, world: str, budget_minutes: float = 45.0, stages: Sequence[str] | None = None,
+            plan: dict[str, Any] | None = None, version: str | None = None, wait: bool = False,
+            poll_s: float = 10.0) -> Fit:
+        """Start fitting the hierarchy to an uploaded world (or find the same fit, running or done); with ``wait``
+        poll until it ends. Once done, every replica serves it under the world's name."""
+        body: dict[str, Any] = {"world": world, "budget_minutes": budget_minutes, "plan": plan or {}}
+        if stages is not None:
+            body["stages"] = list(stages)
+        if version is not None:
+            body["version"] = version
+        made = self._get(Fit, "POST", "/v1/fits", json=body)
+        while wait and made.status == "running":
+            time.sleep(poll_s)
+            made = self.fit_status(made.fit_id)
+        return made
+
+    def fit_status(self, fit_id: str) -> Fit:
+        """A fit as it stands: its stage, the running step's progress and unit, the ETA, the log's tail."""
+        return self._get(Fit, "GET", f"/v1/fits/{_segment(fit_id)}")
+
+    def cancel_fit(self, fit_id: str) -> None:
+        """Cancel a running fit, or forget a finished one (its bundle stays served)."""
+        self._request("DELETE", f"/v1/fits/{_segment(fit_id)}")
 
     def create_episode(self, domain: str, view: str = "global", plan_id: str | None = None,
                        waypoints: Sequence[Point] | None = None, seed: int | None = None,

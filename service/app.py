@@ -39,6 +39,7 @@ from .routers import (
     plans,
     reports,
     served_models,
+    world_uploads,
 )
 from .telemetry import log_to_stderr, quiet_client_errors
 from .validation import check_content_encoding, header_values
@@ -201,7 +202,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(StarletteHTTPException, starlette_error_handler)
     for error in app.state.services.store.errors:  # what the configured backend raises
         app.add_exception_handler(error, _store_error_handler)
-    for module in (health, domains, served_models, plans, evaluations, paths, costmaps, reports, episodes):
+    for module in (health, domains, served_models, plans, evaluations, paths, costmaps, reports, episodes,
+                   world_uploads):
         app.include_router(module.router)
     app.include_router(console.router)
     app.mount("/console/static", console.static, name="console")

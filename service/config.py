@@ -51,6 +51,17 @@ class Settings(BaseSettings):
                                         "past it a new one is refused with 429 and Retry-After")
     evaluation_stale_s: float = Field(60.0, gt=0, description="a running evaluation not updated for this long is "
                                       "taken over by the next worker asked for it (its own stopped)")
+    max_running_fits: int = Field(1, ge=0, description="fits of uploaded worlds a worker runs at once (each takes "
+                                  "fit_workers cores); past it a new one is refused with 429. 0: this worker runs "
+                                  "none (its sweep takes none over either): run fits on another replica")
+    fit_workers: int = Field(2, ge=1, le=256, description="processes (cores) a fit uses: models.fit --workers")
+    fit_update_s: float = Field(2.0, gt=0, le=60, description="how often a running fit's progress is written to "
+                                "its row")
+    fit_stale_s: float = Field(20.0, gt=0, description="a running fit not updated for this long is taken over by "
+                               "the next worker's sweep (its own stopped) and resumed")
+    fit_sweep_s: float = Field(10.0, ge=0, description="how often a worker looks for fits to take over (0: never)")
+    bundle_sync_s: float = Field(5.0, ge=0, description="how often a worker looks in the store for a newly "
+                                 "published bundle to serve (0: at start only)")
     costmap_cache_mb: int = Field(256, ge=1, description="costmap grids kept in memory per worker, least recently "
                                   "used out first")
     plan_ttl_s: float = Field(7 * 86400, gt=0, description="plans are deleted this long after they were made")

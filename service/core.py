@@ -16,10 +16,12 @@ from typing import Any, TypeVar
 import torch
 from starlette.concurrency import run_in_threadpool
 
+from .bundle_sync import BundleSync
 from .config import Settings
 from .costmaps import Costmaps
 from .episodes import Episodes
 from .evaluations import Evaluations
+from .fit_jobs import FitJobs
 from .path_scores import PathScores
 from .planning import Planning
 from .rate_limit import RateLimiter
@@ -29,6 +31,7 @@ from .retention import Retention
 from .served_models import ServedModels
 from .store import open_store
 from .telemetry import Telemetry
+from .world_uploads import WorldUploads
 
 T = TypeVar("T")
 # [O] Reads of stored pages at once per worker, each in a worker thread: on the event loop, 32 clients listing pages
@@ -53,6 +56,10 @@ class Services:
         self.episodes = Episodes(settings, self.store, self.served, self.planning, self.telemetry)
         self.evaluations = Evaluations(settings, self.store, self.served, self.planning)
         self.retention = Retention(settings, self.store)
+        self.world_uploads = WorldUploads(settings, self.store, self.served)
+        self.bundles = BundleSync(settings, self.store, self.served, self.costmaps)
+        self.bundles.sync()  # the bundles fitted through the API, served from the first request on
+        self.fit_jobs = FitJobs(settings, self.store, self.world_uploads, self.bundles)
         self.readiness = StoreReadiness(self.store, settings.store_page_check_s)
         self._read_slots = asyncio.Semaphore(READ_SLOTS)
         self.rate_limit = RateLimiter(settings.rate_limit, settings.rate_burst, settings.trust_forwarded_for)
@@ -92,6 +99,9 @@ class Services:
         await self.episodes.reads.start()
         await self.costmaps.versions.start()
         self.retention.start()
+        self.bundles.start()
+        if self.settings.max_running_fits > 0:
+            self.fit_jobs.start_sweeping()
         # The loaded models leave ~300,000 long-lived objects; a full collection walks them all (about 100 ms, a
         # stall every few seconds under load). Frozen, they are skipped: the collector sees only what requests make.
         gc.collect()
@@ -105,5 +115,7 @@ class Services:
         await self.episodes.reads.stop()
         await self.costmaps.versions.stop()
         await run_in_threadpool(self.evaluations.close)
+        await run_in_threadpool(self.fit_jobs.close)
+        await run_in_threadpool(self.bundles.stop)
         self.store.close()
         gc.unfreeze()  # an app dropped inside a longer-lived process (tests) must stay collectable

@@ -18,6 +18,7 @@ class HttpError(Exception):
                  headers: dict[str, str] | None = None) -> None:
         super().__init__(message)
         self.status, self.code, self.message, self.field, self.headers = status, code, message, field, headers
+        self.problems: list[dict] | None = None  # every problem, where a request has several (a world file's)
 
 
 def invalid(code: str, message: str, field: str | None = None) -> HttpError:
@@ -55,7 +56,10 @@ def body_too_large(limit: int) -> HttpError:
 
 
 def error_response(exc: HttpError) -> JSONResponse:
-    return JSONResponse(error_body(exc.code, exc.message, exc.field), status_code=exc.status, headers=exc.headers)
+    body: dict = error_body(exc.code, exc.message, exc.field)
+    if exc.problems is not None:
+        body["error"]["problems"] = exc.problems
+    return JSONResponse(body, status_code=exc.status, headers=exc.headers)
 
 
 async def http_error_handler(_: Request, exc: Exception) -> JSONResponse:

@@ -7,7 +7,7 @@ runs batched on the engine, ``evaluation_batch`` episodes at a time, on one work
 Its id is a digest of what decides its episodes (the plan, its costmap version, the seeds, the view, the horizon,
 the low level and its weights), so a request sent again, by a retrying client or by another user, finds the same
 evaluation: running, it is waited on; done, it is answered from the store. No receipt is needed for that. The store
-row is the job: the worker that claims it (``Store.claim_evaluation``) writes its progress after every batch and
+row is the job: the worker that claims it (``Store.claim_job``) writes its progress after every batch and
 keeps it only while it is running and its own. Any replica answers a GET from the row; a DELETE removes it, which
 the worker sees at its next check and stops; a row whose worker died stops being updated, and the next request for
 it after ``evaluation_stale_s`` takes it over.
@@ -41,6 +41,7 @@ from sim.runner import Placement, placed_engine, record, step_to_end
 
 from .config import Settings
 from .errors import HttpError, invalid, not_found
+from .job_rows import JobRows
 from .planning import Planning
 from .records import EvaluationRecord, PlanRecord
 from .schemas.evaluation import (
@@ -118,6 +119,7 @@ class Evaluations:
     def __init__(self, settings: Settings, store: Store, served: ServedModels, planning: Planning) -> None:
         self.settings = settings
         self.store = store
+        self.rows = JobRows(store, "evaluations", EvaluationRecord)
         self.served = served
         self.planning = planning
         self.owner = uuid.uuid4().hex  # this worker's claim on the evaluations it plays
@@ -163,13 +165,13 @@ class Evaluations:
         spec = self.spec(plan, req)
         eid = evaluation_id(spec)
         now = datetime.now(UTC)
-        stored = self.store.get_evaluation(eid)
+        stored = self.rows.get(eid)
         if stored is not None and (stored.status == "done" or not self._stale(stored, now)):
             return stored
         self._room()
         rec = EvaluationRecord(evaluation_id=eid, plan_id=plan_id, domain=plan.domain, status="running",
                                owner=self.owner, spec=spec, created_at=stamp(now), updated_at=stamp(now))
-        stored = self.store.claim_evaluation(rec, stamp(now - timedelta(seconds=self.settings.evaluation_stale_s)))
+        stored = self.rows.claim(rec, stamp(now - timedelta(seconds=self.settings.evaluation_stale_s)))
         if stored.owner == self.owner and stored.status == "running":
             with self._lock:
                 self._dropped.discard(eid)
@@ -205,7 +207,7 @@ class Evaluations:
             if time.monotonic() - checked[0] < CHECK_S:
                 return False
             checked[0] = time.monotonic()
-            now = self.store.get_evaluation(eid)
+            now = self.rows.get(eid)
             return now is None or now.owner != self.owner or now.status != "running"
 
         try:
@@ -224,11 +226,11 @@ class Evaluations:
                               updated_at=stamp(datetime.now(UTC)))
                 if len(results) == len(seeds):
                     rec = replace(rec, status="done")
-                if not self.store.update_evaluation(rec):
+                if not self.rows.update(rec):
                     return
         except Exception as exc:  # any failure of a job is reported in its row, not lost
             log.exception("evaluation %s failed", eid)
-            self.store.update_evaluation(replace(rec, status="failed", error=f"{type(exc).__name__}: {exc}"[:500],
+            self.rows.update(replace(rec, status="failed", error=f"{type(exc).__name__}: {exc}"[:500],
                                                  updated_at=stamp(datetime.now(UTC))))
         finally:
             with self._lock:
@@ -267,7 +269,7 @@ class Evaluations:
     # ------------------------------------------------------------------ reads
     def get(self, eid: str) -> EvaluationRecord:
         check_hex_id(eid, "evaluation_id")
-        rec = self.store.get_evaluation(eid)
+        rec = self.rows.get(eid)
         if rec is None:
             raise not_found("evaluation", eid)
         return rec
@@ -282,7 +284,7 @@ class Evaluations:
                 await asyncio.wait([asyncio.wrap_future(mine)], timeout=max(0.0, deadline - time.monotonic()))
             else:  # another worker plays it: its row tells
                 await asyncio.sleep(min(0.1, max(0.0, deadline - time.monotonic())))
-            found = await run_in_threadpool(self.store.get_evaluation, rec.evaluation_id)
+            found = await run_in_threadpool(self.rows.get, rec.evaluation_id)
             if found is None:
                 raise not_found("evaluation", rec.evaluation_id)
             rec = found
@@ -294,7 +296,7 @@ class Evaluations:
         with self._lock:
             if eid in self._playing:
                 self._dropped.add(eid)
-        if not self.store.delete_evaluation(eid):
+        if not self.rows.delete(eid):
             raise not_found("evaluation", eid)
 
     def trail(self, eid: str, index: int) -> EvaluationTrail:
@@ -337,7 +339,7 @@ class Evaluations:
             self._dropped.update(playing)
         self._pool.shutdown(wait=True, cancel_futures=True)
         for eid in playing:
-            rec = self.store.get_evaluation(eid)
+            rec = self.rows.get(eid)
             if rec is not None and rec.owner == self.owner:
-                self.store.update_evaluation(replace(rec, status="failed", error="the worker playing it stopped",
+                self.rows.update(replace(rec, status="failed", error="the worker playing it stopped",
                                                      updated_at=stamp(datetime.now(UTC))))

@@ -184,6 +184,20 @@ class ReportRecord:
                    created_at=body["created_at"])
 
 
+@dataclass(frozen=True)
+class JobRow:
+    """A job as the store keeps it (evaluations, fits): who runs it (``owner``, a worker's token; ``updated_at`` its
+    last sign of life), its status, what it is about (``subject``: a plan, a world) and its JSON ``body``."""
+
+    job_id: str
+    subject: str
+    status: str  # "running", then "done", "failed" or "cancelled"
+    owner: str
+    body: dict[str, Any]
+    created_at: str
+    updated_at: str
+
+
 @dataclass(frozen=True, kw_only=True)
 class EvaluationRecord:
     """Rollouts of a stored plan: what to play (``spec``: the plan's start, hideouts and path, the seeds, view,
@@ -207,9 +221,55 @@ class EvaluationRecord:
         return {"domain": self.domain, "spec": self.spec, "results": self.results, "elapsed_s": self.elapsed_s,
                 "error": self.error}
 
+    def row(self) -> JobRow:
+        return JobRow(self.evaluation_id, self.plan_id, self.status, self.owner, self.body(), self.created_at,
+                      self.updated_at)
+
     @classmethod
-    def from_row(cls, eid: str, plan_id: str, status: str, owner: str, body: dict[str, Any], created_at: str,
-                 updated_at: str) -> EvaluationRecord:
-        return cls(evaluation_id=eid, plan_id=plan_id, domain=body["domain"], status=status, owner=owner,
+    def from_job(cls, r: JobRow) -> EvaluationRecord:
+        body = r.body
+        return cls(evaluation_id=r.job_id, plan_id=r.subject, domain=body["domain"], status=r.status, owner=r.owner,
                    spec=body["spec"], results=body.get("results", []), elapsed_s=float(body.get("elapsed_s", 0.0)),
-                   error=body.get("error"), created_at=created_at, updated_at=updated_at)
+                   error=body.get("error"), created_at=r.created_at, updated_at=r.updated_at)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FitRecord:
+    """A fit of an uploaded world (``service.fit_jobs``): what to run (``spec``: the world's name and version, the
+    budget, the stages, the fixed sizes), who runs it, and where it stands (``progress``: the stage, its progress in
+    its own units, the ETA, the log's tail; ``bundle_version`` once published)."""
+
+    fit_id: str
+    world: str
+    status: str  # "running", "done", "failed" or "cancelled"
+    owner: str
+    spec: dict[str, Any]
+    progress: dict[str, Any] = field(default_factory=dict)
+    bundle_version: str | None = None
+    error: str | None = None
+    created_at: str = ""
+    updated_at: str = ""
+
+    def row(self) -> JobRow:
+        return JobRow(self.fit_id, self.world, self.status, self.owner,
+                      {"spec": self.spec, "progress": self.progress, "bundle_version": self.bundle_version,
+                       "error": self.error}, self.created_at, self.updated_at)
+
+    @classmethod
+    def from_job(cls, r: JobRow) -> FitRecord:
+        return cls(fit_id=r.job_id, world=r.subject, status=r.status, owner=r.owner, spec=r.body["spec"],
+                   progress=r.body.get("progress", {}), bundle_version=r.body.get("bundle_version"),
+                   error=r.body.get("error"), created_at=r.created_at, updated_at=r.updated_at)
+
+
+@dataclass(frozen=True)
+class ArchiveRecord:
+    """A stored folder (``service.archives``): an uploaded world with its rasters (kind ``world``) or a fitted bundle
+    (kind ``bundle``), one immutable row per (kind, name, version); ``version`` is the archive's sha256."""
+
+    kind: str
+    name: str
+    version: str
+    archive: bytes
+    info: dict[str, Any]
+    created_at: str

@@ -279,9 +279,28 @@ class ServedModels:
         """Load a domain's world and models again (a refitted bundle) and serve them from now on. Work already
         holding the old ``ServedDomain`` (batched plans and steps capture it when submitted) finishes on it."""
         old = self.domain(name)
+        return self._serve(name, lambda: load_world(old.config.bundle_dir) if old.config.bundle_dir else old.config)
+
+    def serve_bundle(self, folder: Path) -> ServedDomain:
+        """Serve the bundle in ``folder``: a world not served yet is added, a served one's models replaced (as
+        ``reload``, from another folder: a fitted bundle published through the store, ``service.bundle_sync``)."""
+        with self._reload_lock:
+            name = load_world(folder).name
+        if name not in self.domains:
+            with self._reload_lock:
+                try:
+                    dom = self._load(load_world(folder))
+                except (WorldFileError, CheckpointError, OSError) as exc:
+                    raise HttpError(422, "bundle_invalid", f"{name!r} is not served: {exc}", None) from None
+                self.domains[name] = dom
+            return dom
+        return self._serve(name, lambda: load_world(folder))
+
+    def _serve(self, name: str, read: Callable[[], DomainConfig]) -> ServedDomain:
+        old = self.domain(name)
         with self._reload_lock:  # two reloads of one bundle at once would load it twice
             try:
-                cfg = load_world(old.config.bundle_dir) if old.config.bundle_dir else old.config
+                cfg = read()
                 if (cfg.width, cfg.height) != (old.config.width, old.config.height):
                     raise HttpError(409, "extent_changed", f"the refitted {name!r} has a new extent ({cfg.width} x "
                                     f"{cfg.height}, was {old.config.width} x {old.config.height}); its stored "

@@ -13,14 +13,12 @@ import numpy as np
 from tqdm import tqdm
 
 from .domains import domain_arg
-from .domains.config import DomainConfig
 from .domains.world_file import WorldFileError, WorldFileWarning
 from .metrics import format_table, summarize
 from .policies import policy_names
 from .render import draw_state, draw_world, write_png, write_video
 from .runner import prepare, run_episodes
-from .world import World
-from .world.checks import checked_world
+from .world.checks import checked_world, describe_world
 
 
 def play(domain: str, policy_name: str, seeds: list[int], view: str = "global",
@@ -44,38 +42,6 @@ def render_episode(domain: str, policy_name: str, seed: int, out: Path, view: st
     write_png(stem.with_suffix(".png"), frames[-1])
     write_video(stem.with_suffix(".webm"), frames, fps=fps)
     return engine.metrics(0)
-
-
-def describe_world(cfg: DomainConfig, world: World) -> str:
-    """What a world file was understood to mean, in the engine's units and in the user's."""
-    cell, step = cfg.cell_size_m, cfg.step_s
-
-    def kmh(cells_per_step: float) -> str:
-        return f"{cells_per_step:.4g} cells/step ({cells_per_step * cell / step * 3.6:.4g} km/h)"
-
-    x0, x1, y0, y1 = cfg.spawn_box
-    lines = [
-        f"{cfg.name}: {cfg.width} x {cfg.height} cells of {cell:g} m ({cfg.width * cell / 1000:.3g} x "
-        f"{cfg.height * cell / 1000:.3g} km), {step:g} s per step, horizon {cfg.horizon} steps "
-        f"({cfg.horizon * step / 3600:.3g} h)",
-        f"evader: {kmh(cfg.evader_speed)}; starts in "
-        + (f"a polygon of {len(cfg.spawn_polygon)} corners" if cfg.spawn_polygon else f"rect [{x0}, {y0}, {x1}, {y1}]")
-        + f"; a hideout is reached within {cfg.reach_radius:.4g} cells ({cfg.reach_radius * cell:.4g} m)",
-        f"hideouts: {len(cfg.hideouts_known)} known ({cfg.n_known_drawn} drawn), {len(cfg.hideouts_unknown)} "
-        f"unknown ({cfg.n_unknown_drawn} drawn)",
-        f"cameras: {len(world.cameras)} (beta {cfg.camera_beta:g}), "
-        + ("and one at the evader's start" if cfg.start_camera else "none at the evader's start"),
-        f"obstacles: {int(world.blocked.sum())} blocked cells ({world.blocked.mean():.1%})",
-        f"visibility: {cfg.terrain.kind}, {len(cfg.visibility_regions)} regions over it; c_v from "
-        f"{float(world.visibility.min()):.2f} to {float(world.visibility.max()):.2f}, mean "
-        f"{float(world.visibility.mean()):.2f}",
-        "pursuers:",
-    ]
-    for p in cfg.pursuers:
-        battery = f", {p.battery} steps on / {p.recharge} off" if p.battery else ""
-        lines.append(f"  {p.name}: {kmh(p.max_speed)}, beta {p.beta:g}, evader_beta {p.evader_beta:g}, "
-                     f"{'crosses' if not p.avoids_land else 'keeps off'} obstacles{battery}")
-    return "\n".join(lines)
 
 
 def check(path: str, picture: Path | None) -> int:

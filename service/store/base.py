@@ -21,10 +21,11 @@ import numpy as np
 
 from ..fast_json import dumps
 from ..records import (
+    ArchiveRecord,
     Costmap,
     CostmapSummary,
     EpisodeRecord,
-    EvaluationRecord,
+    JobRow,
     PlanRecord,
     Purged,
     Receipt,
@@ -99,13 +100,20 @@ class Store(Protocol):
     def episode_positions(self, eid: str, after: int = -1) -> list[tuple[float, float]]: ...
     def delete_episode(self, eid: str) -> bool: ...
 
-    # Evaluations (service.evaluations): ``claim_evaluation`` stores a new one, or takes over one that failed or
-    # whose owner stopped updating it before ``stale_before``, and returns what is stored (the caller plays it if
-    # the owner is its own); ``update_evaluation`` writes only while the owner still holds it running.
-    def get_evaluation(self, eid: str) -> EvaluationRecord | None: ...
-    def claim_evaluation(self, rec: EvaluationRecord, stale_before: str) -> EvaluationRecord: ...
-    def update_evaluation(self, rec: EvaluationRecord) -> bool: ...
-    def delete_evaluation(self, eid: str) -> bool: ...
+    # Jobs (service.evaluations in table "evaluations", service.fit_jobs in "fits"): ``claim_job`` stores a new
+    # one, or takes over one that failed, was cancelled, or whose owner stopped updating it before
+    # ``stale_before``, and returns what is stored (the caller runs it if the owner is its own); ``update_job``
+    # writes only while the owner still holds it running.
+    def get_job(self, table: str, job_id: str) -> JobRow | None: ...
+    def list_jobs(self, table: str, subject: str | None, limit: int) -> list[JobRow]: ...
+    def claim_job(self, table: str, job: JobRow, stale_before: str) -> JobRow: ...
+    def update_job(self, table: str, job: JobRow) -> bool: ...
+    def delete_job(self, table: str, job_id: str) -> bool: ...
+
+    # Archives (service.archives): stored folders, immutable per (kind, name, version)
+    def put_archive(self, rec: ArchiveRecord) -> bool: ...
+    def get_archive(self, kind: str, name: str, version: str | None = None) -> ArchiveRecord | None: ...
+    def latest_archives(self, kind: str) -> dict[str, tuple[str, dict[str, Any], str]]: ...
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int, receipts_before: datetime | None = None) -> Purged: ...
@@ -333,39 +341,88 @@ def report_costmap_row(db: Connection, mark: str, cid: str, add: list[ReportReco
     return Reported(stored, added, removed, len(reports))
 
 
-# ---------------------------------------------------------------------------------------------- evaluations
-EVALUATION_COLUMNS = "id, plan_id, status, owner, body, created_at, updated_at"
+# ---------------------------------------------------------------------------------------------- jobs
+# Evaluations and fits are jobs with one row layout, each in its own table (they are purged by different rules).
+JOB_TABLES = {"evaluations": "plan_id", "fits": "world"}  # table: its subject's column
+JOB_COLUMNS = "id, {subject}, status, owner, body, created_at, updated_at"
 
 
-def get_evaluation_row(db: Connection, mark: str, eid: str) -> EvaluationRecord | None:
-    row = db.execute(_sql(f"SELECT {EVALUATION_COLUMNS} FROM evaluations WHERE id = ?", mark), (eid,)).fetchone()
-    if row is None:
-        return None
-    return EvaluationRecord.from_row(row[0], row[1], row[2], row[3], json.loads(row[4]), row[5], row[6])
+def _job_columns(table: str) -> str:
+    return JOB_COLUMNS.format(subject=JOB_TABLES[table])  # fixed names, never input
 
 
-def claim_evaluation_row(db: Connection, mark: str, rec: EvaluationRecord, stale_before: str) -> EvaluationRecord:
-    """Insert ``rec``, or put it in the place of a failed evaluation of its id or of a running one last updated
-    before ``stale_before`` (its owner stopped: killed, or its machine gone); one statement, so of two workers
-    claiming at once exactly one wins. Returns the stored evaluation, whoever owns it."""
-    db.execute(_sql(f"INSERT INTO evaluations ({EVALUATION_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?, ?) "
+def job_from_row(row: tuple) -> JobRow:
+    return JobRow(row[0], row[1], row[2], row[3], json.loads(row[4]), row[5], row[6])
+
+
+def get_job_row(db: Connection, mark: str, table: str, job_id: str) -> JobRow | None:
+    row = db.execute(_sql(f"SELECT {_job_columns(table)} FROM {table} WHERE id = ?", mark), (job_id,)).fetchone()
+    return None if row is None else job_from_row(row)
+
+
+def list_job_rows(db: Connection, mark: str, table: str, subject: str | None, limit: int) -> list[JobRow]:
+    where = f"WHERE {JOB_TABLES[table]} = ? " if subject is not None else ""
+    args: tuple = (subject, limit) if subject is not None else (limit,)
+    return [job_from_row(r) for r in db.execute(_sql(f"SELECT {_job_columns(table)} FROM {table} {where}"
+                                                     "ORDER BY created_at DESC, id LIMIT ?", mark), args).fetchall()]
+
+
+def claim_job_row(db: Connection, mark: str, table: str, job: JobRow, stale_before: str) -> JobRow:
+    """Insert ``job``, or put it in the place of a failed or cancelled job of its id or of a running one last
+    updated before ``stale_before`` (its owner stopped: killed, or its machine gone); one statement, so of two
+    workers claiming at once exactly one wins. Returns the stored job, whoever owns it."""
+    db.execute(_sql(f"INSERT INTO {table} ({_job_columns(table)}) VALUES (?, ?, ?, ?, ?, ?, ?) "
                     "ON CONFLICT (id) DO UPDATE SET status = excluded.status, owner = excluded.owner, "
                     "body = excluded.body, created_at = excluded.created_at, updated_at = excluded.updated_at "
-                    "WHERE evaluations.status = 'failed' OR (evaluations.status = 'running' AND "
-                    "evaluations.updated_at < ?)", mark),
-               (rec.evaluation_id, rec.plan_id, rec.status, rec.owner, json.dumps(rec.body()), rec.created_at,
-                rec.updated_at, stale_before))
-    stored = get_evaluation_row(db, mark, rec.evaluation_id)
+                    f"WHERE {table}.status IN ('failed', 'cancelled') OR ({table}.status = 'running' AND "
+                    f"{table}.updated_at < ?)", mark),
+               (job.job_id, job.subject, job.status, job.owner, json.dumps(job.body), job.created_at,
+                job.updated_at, stale_before))
+    stored = get_job_row(db, mark, table, job.job_id)
     assert stored is not None, "inserted or kept in the statement above"
     return stored
 
 
-def update_evaluation_row(db: Connection, mark: str, rec: EvaluationRecord) -> bool:
-    """Write ``rec``'s status and body if its owner still holds it running (False: deleted, or taken over)."""
-    return db.execute(_sql("UPDATE evaluations SET status = ?, body = ?, updated_at = ? WHERE id = ? AND owner = ? "
+def update_job_row(db: Connection, mark: str, table: str, job: JobRow) -> bool:
+    """Write ``job``'s status and body if its owner still holds it running (False: deleted, or taken over)."""
+    return db.execute(_sql(f"UPDATE {table} SET status = ?, body = ?, updated_at = ? WHERE id = ? AND owner = ? "
                            "AND status = 'running'", mark),
-                      (rec.status, json.dumps(rec.body()), rec.updated_at, rec.evaluation_id,
-                       rec.owner)).rowcount == 1
+                      (job.status, json.dumps(job.body), job.updated_at, job.job_id, job.owner)).rowcount == 1
+
+
+# ---------------------------------------------------------------------------------------------- archives
+ARCHIVE_COLUMNS = "kind, name, version, archive, info, created_at"
+
+
+def archive_from_row(row: tuple) -> ArchiveRecord:
+    return ArchiveRecord(row[0], row[1], row[2], bytes(row[3]), json.loads(row[4]), row[5])
+
+
+def put_archive_row(db: Connection, mark: str, rec: ArchiveRecord) -> bool:
+    """Store one version of a folder; the same (kind, name, version) again is a no-op (a version is its sha256,
+    so it is the same bytes). True when it was new."""
+    return db.execute(_sql(f"INSERT INTO archives ({ARCHIVE_COLUMNS}) VALUES (?, ?, ?, ?, ?, ?) "
+                           "ON CONFLICT (kind, name, version) DO NOTHING", mark),
+                      (rec.kind, rec.name, rec.version, rec.archive, json.dumps(rec.info), rec.created_at)
+                      ).rowcount == 1
+
+
+def get_archive_row(db: Connection, mark: str, kind: str, name: str, version: str | None) -> ArchiveRecord | None:
+    """One version, or with ``version`` None the newest."""
+    if version is not None:
+        row = db.execute(_sql(f"SELECT {ARCHIVE_COLUMNS} FROM archives WHERE kind = ? AND name = ? AND version = ?",
+                              mark), (kind, name, version)).fetchone()
+    else:
+        row = db.execute(_sql(f"SELECT {ARCHIVE_COLUMNS} FROM archives WHERE kind = ? AND name = ? "
+                              "ORDER BY created_at DESC, version LIMIT 1", mark), (kind, name)).fetchone()
+    return None if row is None else archive_from_row(row)
+
+
+def latest_archive_rows(db: Connection, mark: str, kind: str) -> dict[str, tuple[str, dict[str, Any], str]]:
+    """The newest version of every name of a kind: name -> (version, info, created_at), without the bytes."""
+    rows = db.execute(_sql("SELECT name, version, info, created_at FROM archives WHERE kind = ? "
+                           "ORDER BY name, created_at, version", mark), (kind,)).fetchall()
+    return {name: (version, json.loads(info), created) for name, version, info, created in rows}
 
 
 # ---------------------------------------------------------------------------------------------- episodes

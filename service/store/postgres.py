@@ -25,13 +25,15 @@ import threading
 from collections.abc import Callable
 from datetime import UTC, datetime
 from importlib import resources
+from typing import Any
 
 from ..fast_json import dumps
 from ..records import (
+    ArchiveRecord,
     Costmap,
     CostmapSummary,
     EpisodeRecord,
-    EvaluationRecord,
+    JobRow,
     PlanRecord,
     Purged,
     Receipt,
@@ -40,19 +42,24 @@ from ..records import (
 from .base import (
     COSTMAP_COLUMNS,
     EPISODE_STATE,
+    JOB_TABLES,
     EpisodeBodies,
     ReportChange,
     Reported,
     StoreError,
-    claim_evaluation_row,
+    claim_job_row,
     copy_costmap_row,
     costmap_from_row,
     delete_costmap_row,
-    get_evaluation_row,
+    get_archive_row,
+    get_job_row,
     grid_of,
     insert_receipt,
+    latest_archive_rows,
+    list_job_rows,
     list_report_rows,
     listing,
+    put_archive_row,
     put_costmap_row,
     receipt_from_row,
     report_costmap_row,
@@ -61,7 +68,7 @@ from .base import (
     summary_from_row,
     trail_positions,
     update_costmap_row,
-    update_evaluation_row,
+    update_job_row,
     zones_text,
 )
 
@@ -369,21 +376,39 @@ class PostgresStore:
     def delete_episode(self, eid: str) -> bool:
         return self._count("DELETE FROM episodes WHERE id = %s", (eid,)) > 0
 
-    # ------------------------------------------------------------------ evaluations
-    def get_evaluation(self, eid: str) -> EvaluationRecord | None:
+    # ------------------------------------------------------------------ jobs
+    def get_job(self, table: str, job_id: str) -> JobRow | None:
         with self._pool.connection() as conn:
-            return get_evaluation_row(conn, "%s", eid)
+            return get_job_row(conn, "%s", table, job_id)
 
-    def claim_evaluation(self, rec: EvaluationRecord, stale_before: str) -> EvaluationRecord:
+    def list_jobs(self, table: str, subject: str | None, limit: int) -> list[JobRow]:
+        with self._pool.connection() as conn:
+            return list_job_rows(conn, "%s", table, subject, limit)
+
+    def claim_job(self, table: str, job: JobRow, stale_before: str) -> JobRow:
         with self._pool.connection() as conn, conn.transaction():
-            return claim_evaluation_row(conn, "%s", rec, stale_before)
+            return claim_job_row(conn, "%s", table, job, stale_before)
 
-    def update_evaluation(self, rec: EvaluationRecord) -> bool:
+    def update_job(self, table: str, job: JobRow) -> bool:
         with self._pool.connection() as conn:
-            return update_evaluation_row(conn, "%s", rec)
+            return update_job_row(conn, "%s", table, job)
 
-    def delete_evaluation(self, eid: str) -> bool:
-        return self._count("DELETE FROM evaluations WHERE id = %s", (eid,)) > 0
+    def delete_job(self, table: str, job_id: str) -> bool:
+        assert table in JOB_TABLES
+        return self._count(f"DELETE FROM {table} WHERE id = %s", (job_id,)) > 0  # a fixed name
+
+    # ------------------------------------------------------------------ archives
+    def put_archive(self, rec: ArchiveRecord) -> bool:
+        with self._pool.connection() as conn:
+            return put_archive_row(conn, "%s", rec)
+
+    def get_archive(self, kind: str, name: str, version: str | None = None) -> ArchiveRecord | None:
+        with self._pool.connection() as conn:
+            return get_archive_row(conn, "%s", kind, name, version)
+
+    def latest_archives(self, kind: str) -> dict[str, tuple[str, dict[str, Any], str]]:
+        with self._pool.connection() as conn:
+            return latest_archive_rows(conn, "%s", kind)
 
     # ------------------------------------------------------------------ retention
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,

@@ -19,13 +19,15 @@ import threading
 from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 from ..fast_json import dumps
 from ..records import (
+    ArchiveRecord,
     Costmap,
     CostmapSummary,
     EpisodeRecord,
-    EvaluationRecord,
+    JobRow,
     PlanRecord,
     Purged,
     Receipt,
@@ -34,19 +36,24 @@ from ..records import (
 from .base import (
     COSTMAP_COLUMNS,
     EPISODE_STATE,
+    JOB_TABLES,
     EpisodeBodies,
     ReportChange,
     Reported,
     StoreError,
-    claim_evaluation_row,
+    claim_job_row,
     copy_costmap_row,
     costmap_from_row,
     delete_costmap_row,
-    get_evaluation_row,
+    get_archive_row,
+    get_job_row,
     grid_of,
     insert_receipt,
+    latest_archive_rows,
+    list_job_rows,
     list_report_rows,
     listing,
+    put_archive_row,
     put_costmap_row,
     receipt_from_row,
     report_costmap_row,
@@ -55,7 +62,7 @@ from .base import (
     summary_from_row,
     trail_positions,
     update_costmap_row,
-    update_evaluation_row,
+    update_job_row,
     zones_text,
 )
 
@@ -89,6 +96,11 @@ CREATE TABLE IF NOT EXISTS costmap_reports (costmap_id TEXT NOT NULL, report_id 
 CREATE TABLE IF NOT EXISTS evaluations (id TEXT PRIMARY KEY, plan_id TEXT NOT NULL, status TEXT NOT NULL,
     owner TEXT NOT NULL, body TEXT NOT NULL, created_at TEXT NOT NULL, updated_at TEXT NOT NULL);
 CREATE INDEX IF NOT EXISTS evaluations_updated ON evaluations (updated_at);
+CREATE TABLE IF NOT EXISTS fits (id TEXT PRIMARY KEY, world TEXT NOT NULL, status TEXT NOT NULL,
+    owner TEXT NOT NULL, body TEXT NOT NULL, created_at TEXT NOT NULL, updated_at TEXT NOT NULL);
+CREATE INDEX IF NOT EXISTS fits_listed ON fits (created_at, id);
+CREATE TABLE IF NOT EXISTS archives (kind TEXT NOT NULL, name TEXT NOT NULL, version TEXT NOT NULL,
+    archive BLOB NOT NULL, info TEXT NOT NULL, created_at TEXT NOT NULL, PRIMARY KEY (kind, name, version));
 """
 # Episodes got a created_at column for their listing (older files are migrated at open, from the body's copy). A
 # column rather than an index on the body's JSON: a step rewrites the body, and SQLite then recomputes every index
@@ -413,22 +425,40 @@ class SqliteStore:
                                     (eid,)).fetchall()
         return trail_positions("".join(r[0] for r in rows), after)
 
-    # ------------------------------------------------------------------ evaluations
-    def get_evaluation(self, eid: str) -> EvaluationRecord | None:
+    # ------------------------------------------------------------------ jobs
+    def get_job(self, table: str, job_id: str) -> JobRow | None:
         with self._lock:
-            return get_evaluation_row(self._db, "?", eid)
+            return get_job_row(self._db, "?", table, job_id)
 
-    def claim_evaluation(self, rec: EvaluationRecord, stale_before: str) -> EvaluationRecord:
+    def list_jobs(self, table: str, subject: str | None, limit: int) -> list[JobRow]:
+        with self._lock:
+            return list_job_rows(self._db, "?", table, subject, limit)
+
+    def claim_job(self, table: str, job: JobRow, stale_before: str) -> JobRow:
         with self._write(transaction=True) as db:
-            return claim_evaluation_row(db, "?", rec, stale_before)
+            return claim_job_row(db, "?", table, job, stale_before)
 
-    def update_evaluation(self, rec: EvaluationRecord) -> bool:
+    def update_job(self, table: str, job: JobRow) -> bool:
         with self._write() as db:
-            return update_evaluation_row(db, "?", rec)
+            return update_job_row(db, "?", table, job)
 
-    def delete_evaluation(self, eid: str) -> bool:
+    def delete_job(self, table: str, job_id: str) -> bool:
+        assert table in JOB_TABLES
         with self._write() as db:
-            return db.execute("DELETE FROM evaluations WHERE id = ?", (eid,)).rowcount > 0
+            return db.execute(f"DELETE FROM {table} WHERE id = ?", (job_id,)).rowcount > 0  # a fixed name
+
+    # ------------------------------------------------------------------ archives
+    def put_archive(self, rec: ArchiveRecord) -> bool:
+        with self._write() as db:
+            return put_archive_row(db, "?", rec)
+
+    def get_archive(self, kind: str, name: str, version: str | None = None) -> ArchiveRecord | None:
+        with self._lock:
+            return get_archive_row(self._db, "?", kind, name, version)
+
+    def latest_archives(self, kind: str) -> dict[str, tuple[str, dict[str, Any], str]]:
+        with self._lock:
+            return latest_archive_rows(self._db, "?", kind)
 
     def purge(self, plans_before: datetime, episodes_before: datetime, max_plans: int,
               max_episodes: int, receipts_before: datetime | None = None) -> Purged:

@@ -157,13 +157,13 @@ def test_any_replica_answers_and_a_dead_workers_evaluation_is_taken_over(tmp_pat
         spec = services.evaluations.spec(services.planning.get(plan["plan_id"]), EvaluationRequest(episodes=8))
         eid = evaluation_id(spec)
         old = stamp(datetime.now(UTC) - timedelta(minutes=2))
-        services.store.claim_evaluation(EvaluationRecord(
+        services.evaluations.rows.claim(EvaluationRecord(
             evaluation_id=eid, plan_id=plan["plan_id"], domain="prisoner_escape", status="running", owner="dead",
             spec=spec, created_at=old, updated_at=old), stale_before=old)
         assert b.get(f"/v1/evaluations/{eid}").json()["status"] == "running"
         taken = _evaluate(b, plan, episodes=8)
         assert taken.status_code == 200 and taken.json()["status"] == "done"
-        assert services.store.get_evaluation(eid).owner == services.evaluations.owner
+        assert services.evaluations.rows.get(eid).owner == services.evaluations.owner
 
 
 def test_a_flood_of_distinct_evaluations_is_refused_past_the_queue(tmp_path: Path) -> None:

@@ -16,7 +16,17 @@ import psycopg
 import pytest
 
 from deploy.local import LocalPostgres
-from service.records import Costmap, EpisodeRecord, EvaluationRecord, PlanRecord, Receipt, ReportRecord
+from service.job_rows import JobRows
+from service.records import (
+    ArchiveRecord,
+    Costmap,
+    EpisodeRecord,
+    EvaluationRecord,
+    FitRecord,
+    PlanRecord,
+    Receipt,
+    ReportRecord,
+)
 from service.schemas.costmap import Zone
 from service.schemas.plan import Candidate
 from service.store import SqliteStore, Store, VersionConflictError
@@ -419,6 +429,10 @@ def test_purge_drops_receipts_past_their_age(store: Store) -> None:
     assert store.get_receipt("POST /v1/plan", "old") is None and store.get_plan(f"{9:032x}") is not None
 
 
+def rows(store: Store) -> JobRows[EvaluationRecord]:
+    return JobRows(store, "evaluations", EvaluationRecord)
+
+
 def _evaluation(owner: str, when: str, status: str = "running") -> EvaluationRecord:
     return EvaluationRecord(evaluation_id="e" * 32, plan_id="p" * 32, domain="prisoner_escape", status=status,
                             owner=owner, spec={"episodes": 2}, created_at=when, updated_at=when)
@@ -429,31 +443,64 @@ def test_an_evaluation_is_claimed_by_one_worker_and_taken_over_only_once_stale(o
     takes it over only once the first's row has gone stale (or failed), after which the first's writes fail."""
     a, b = open_store(), open_store()
     t0 = "2030-01-01T00:00:00.000000+00:00"
-    won = a.claim_evaluation(_evaluation("A", t0), stale_before="2029-01-01T00:00:00.000000+00:00")
+    won = rows(a).claim(_evaluation("A", t0), stale_before="2029-01-01T00:00:00.000000+00:00")
     assert won.owner == "A" and won.spec == {"episodes": 2}
-    assert b.claim_evaluation(_evaluation("B", t0), stale_before="2029-06-01T00:00:00.000000+00:00").owner == "A"
+    assert rows(b).claim(_evaluation("B", t0), stale_before="2029-06-01T00:00:00.000000+00:00").owner == "A"
     progressed = replace(won, results=[{"index": 0}], updated_at="2030-01-01T00:00:01.000000+00:00")
-    assert a.update_evaluation(progressed)
-    assert b.update_evaluation(replace(progressed, owner="B")) is False  # not B's to write
+    assert rows(a).update(progressed)
+    assert rows(b).update(replace(progressed, owner="B")) is False  # not B's to write
     # A's last sign of life was 00:00:01: stale by 00:00:02
-    taken = b.claim_evaluation(_evaluation("B", "2030-01-01T00:01:00.000000+00:00"),
+    taken = rows(b).claim(_evaluation("B", "2030-01-01T00:01:00.000000+00:00"),
                                stale_before="2030-01-01T00:00:02.000000+00:00")
     assert taken.owner == "B" and taken.results == []
-    assert a.update_evaluation(progressed) is False  # A lost it
+    assert rows(a).update(progressed) is False  # A lost it
     done = replace(taken, status="done", results=[{"index": 0}, {"index": 1}])
-    assert b.update_evaluation(done)
-    assert b.update_evaluation(done) is False  # a done evaluation is written no more
+    assert rows(b).update(done)
+    assert rows(b).update(done) is False  # a done evaluation is written no more
     # done is never taken over, however old
-    assert a.claim_evaluation(_evaluation("A", t0), stale_before="2099-01-01T00:00:00.000000+00:00").owner == "B"
-    stored = a.get_evaluation("e" * 32)
+    assert rows(a).claim(_evaluation("A", t0), stale_before="2099-01-01T00:00:00.000000+00:00").owner == "B"
+    stored = rows(a).get("e" * 32)
     assert stored is not None and stored.status == "done" and len(stored.results) == 2
-    assert a.delete_evaluation("e" * 32) and b.get_evaluation("e" * 32) is None
-    assert not a.delete_evaluation("e" * 32)
+    assert rows(a).delete("e" * 32) and rows(b).get("e" * 32) is None
+    assert not rows(a).delete("e" * 32)
 
 
 def test_a_failed_evaluation_is_claimed_again_at_once(store: Store) -> None:
     t0 = "2030-01-01T00:00:00.000000+00:00"
-    store.claim_evaluation(_evaluation("A", t0), stale_before=t0)
-    assert store.update_evaluation(replace(_evaluation("A", t0), status="failed", error="boom"))
-    again = store.claim_evaluation(_evaluation("B", t0), stale_before="2000-01-01T00:00:00.000000+00:00")
+    rows(store).claim(_evaluation("A", t0), stale_before=t0)
+    assert rows(store).update(replace(_evaluation("A", t0), status="failed", error="boom"))
+    again = rows(store).claim(_evaluation("B", t0), stale_before="2000-01-01T00:00:00.000000+00:00")
     assert again.owner == "B" and again.status == "running" and again.error is None
+
+
+def _fit(owner: str, when: str, world: str = "valley") -> FitRecord:
+    return FitRecord(fit_id="f" * 32, world=world, status="running", owner=owner, spec={"budget_minutes": 5},
+                     created_at=when, updated_at=when)
+
+
+def test_a_fit_is_a_job_of_its_own_table_and_a_cancelled_one_is_claimed_again(open_store: StoreFactory) -> None:
+    a, b = open_store(), open_store()
+    fits, evaluations = JobRows(a, "fits", FitRecord), rows(a)
+    t0 = "2030-01-01T00:00:00.000000+00:00"
+    assert fits.claim(_fit("A", t0), stale_before=t0).owner == "A"
+    assert evaluations.get("f" * 32) is None  # tables apart
+    assert JobRows(b, "fits", FitRecord).claim(_fit("B", t0), stale_before=t0).owner == "A"
+    moved = replace(_fit("A", t0), progress={"stage": "sac", "done": 10, "total": 100},
+                    updated_at="2030-01-01T00:00:05.000000+00:00")
+    assert fits.update(moved)
+    assert fits.update(replace(moved, status="cancelled"))
+    assert fits.update(moved) is False  # cancelled: written no more
+    again = JobRows(b, "fits", FitRecord).claim(_fit("B", t0), stale_before="2000-01-01T00:00:00.000000+00:00")
+    assert again.owner == "B" and again.progress == {}
+    assert [f.fit_id for f in fits.list("valley")] == ["f" * 32] and fits.list("harbour") == []
+
+
+def test_an_archive_is_stored_once_per_version_and_the_newest_is_the_current(store: Store) -> None:
+    first = ArchiveRecord("bundle", "valley", "a" * 64, b"\x00tar one", {"fit_id": "x"}, "2030-01-01T00:00:00+00:00")
+    second = ArchiveRecord("bundle", "valley", "b" * 64, b"tar two", {"fit_id": "y"}, "2030-01-02T00:00:00+00:00")
+    assert store.put_archive(first) and not store.put_archive(first)
+    assert store.put_archive(second)
+    assert store.get_archive("bundle", "valley") == second
+    assert store.get_archive("bundle", "valley", "a" * 64) == first
+    assert store.get_archive("world", "valley") is None
+    assert store.latest_archives("bundle") == {"valley": ("b" * 64, {"fit_id": "y"}, "2030-01-02T00:00:00+00:00")}

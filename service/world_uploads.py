@@ -1,0 +1,146 @@
+"""Uploaded worlds: ``POST /v1/worlds`` checks a world file and its rasters exactly as ``python -m models.fit``
+does (``sim.world.checks.checked_world``) and keeps them in the store, one immutable version per content.
+
+The upload is written to a private temporary folder, checked there, and stored as an archive (``archives.pack``)
+whose sha256 is the world's version: the same files uploaded twice are one version, a changed file a new one.
+A world may only extend a shipped world by name (a path would read the server's disk), and may not borrow
+another world's models (``models_from``): a fit trains its own.
+"""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import re
+import tempfile
+import tomllib
+import warnings
+from datetime import UTC, datetime
+from pathlib import Path
+
+from sim.domains import BUNDLE_WORLD
+from sim.domains.world_file import NAME_PATTERN, WorldFileError, WorldFileWarning, key_line, shipped_worlds_dir
+from sim.world.checks import checked_world, describe_world
+
+from .archives import pack, unpack, version_of
+from .config import Settings
+from .errors import HttpError, invalid, not_found
+from .records import ArchiveRecord
+from .schemas.world_upload import World, WorldProblem, WorldUpload
+from .served_models import ServedModels
+from .store import Store
+
+KIND = "world"
+
+
+def world_invalid(problems: list[tuple[str, int | None, str]]) -> HttpError:
+    """422 naming every problem by key and line of the user's file (field ``world``, the TOML text)."""
+    text = "; ".join(f"world.toml:{line}: {key}: {msg}" if line else f"world.toml: {key}: {msg}"
+                     for key, line, msg in problems)
+    exc = HttpError(422, "world_invalid", f"the world file has {len(problems)} problem(s): {text}", "world")
+    exc.problems = [WorldProblem(key=k, line=ln, message=m).model_dump() for k, ln, m in problems]
+    return exc
+
+
+class WorldUploads:
+    def __init__(self, settings: Settings, store: Store, served: ServedModels) -> None:
+        self.settings, self.store, self.served = settings, store, served
+
+    def upload(self, body: WorldUpload) -> tuple[World, bool]:
+        """The stored world of this upload, and whether it is a new version. Runs the checks (about a second for a
+        large map): call it off the event loop."""
+        files: dict[str, bytes] = {}
+        for name, text in body.files.items():
+            try:
+                files[name] = base64.b64decode(text, validate=True)
+            except (binascii.Error, ValueError):
+                raise invalid("bad_base64", f"files[{name!r}] is not base64", f"files.{name}") from None
+        try:
+            data = tomllib.loads(body.world)
+        except tomllib.TOMLDecodeError as exc:
+            line = re.search(r"line (\d+)", str(exc))
+            raise world_invalid([("(syntax)", int(line.group(1)) if line else None, str(exc))]) from None
+        with tempfile.TemporaryDirectory(prefix="drp-world-") as tmp:
+            folder = Path(tmp)
+            (folder / BUNDLE_WORLD).write_text(body.world, encoding="utf-8")
+            for name, raw in files.items():
+                (folder / name).write_bytes(raw)
+            refused = self._refused_keys(data, folder / BUNDLE_WORLD)
+            if refused:
+                raise world_invalid(refused)
+            with warnings.catch_warnings(record=True) as said:
+                warnings.simplefilter("always", WorldFileWarning)
+                try:
+                    cfg, world = checked_world(folder / BUNDLE_WORLD)
+                except WorldFileError as exc:
+                    raise world_invalid(exc.problems) from None
+            self._name_free(cfg.name)
+            archive = pack(folder, [BUNDLE_WORLD, *files])
+        notes = [_warning(str(w.message)) for w in said if issubclass(w.category, WorldFileWarning)]
+        info = {"description": cfg.description, "extent": [cfg.width, cfg.height], "cell_size_m": cfg.cell_size_m,
+                "summary": describe_world(cfg, world).splitlines(), "warnings": notes,
+                "files": [BUNDLE_WORLD, *sorted(files)]}
+        rec = ArchiveRecord(KIND, cfg.name, version_of(archive), archive, info,
+                            datetime.now(UTC).isoformat(timespec="microseconds"))
+        new = self.store.put_archive(rec)
+        stored = self.store.get_archive(KIND, rec.name, rec.version)
+        assert stored is not None
+        return describe(stored), new
+
+    @staticmethod
+    def _refused_keys(data: dict, path: Path) -> list[tuple[str, int | None, str]]:
+        out: list[tuple[str, int | None, str]] = []
+        ref = data.get("extends")
+        if ref is not None and not (isinstance(ref, str) and re.fullmatch(NAME_PATTERN, ref)
+                                    and (shipped_worlds_dir() / f"{ref}.toml").is_file()):
+            out.append(("extends", key_line(path, "extends"), "an uploaded world may extend a shipped world by its "
+                        "name only (" + ", ".join(sorted(p.stem for p in shipped_worlds_dir().glob("*.toml"))) + ")"))
+        if "models_from" in data:
+            out.append(("models_from", key_line(path, "models_from"), "an uploaded world is fitted with its own "
+                        "models; leave models_from out"))
+        return out
+
+    def _name_free(self, name: str) -> None:
+        """A built-in world or a shipped bundle keeps its name: an upload may not replace what it serves."""
+        dom = self.served.domains.get(name)
+        uploads = self.settings.data_dir.resolve() / "bundles"
+        if dom is not None and not Path(dom.config.bundle_dir or "/").resolve().is_relative_to(uploads):
+            raise HttpError(409, "name_taken", f"{name!r} is a world this service ships; give the upload another "
+                            "name", "world")
+
+    def get(self, name: str, version: str | None = None) -> World:
+        rec = self.store.get_archive(KIND, name, version)
+        if rec is None:
+            raise not_found("world", name if version is None else f"{name}@{version}")
+        return describe(rec)
+
+    def list(self) -> list[World]:
+        out = []
+        for name in sorted(self.store.latest_archives(KIND)):
+            rec = self.store.get_archive(KIND, name)
+            if rec is not None:
+                out.append(describe(rec))
+        return out
+
+    def materialize(self, name: str, version: str, folder: Path) -> Path:
+        """The stored world's files written into ``folder``; its world file's path."""
+        rec = self.store.get_archive(KIND, name, version)
+        if rec is None:
+            raise not_found("world", f"{name}@{version}")
+        unpack(rec.archive, folder, self.settings.max_body_bytes * 2)
+        return folder / BUNDLE_WORLD
+
+
+def _warning(text: str) -> dict:
+    # "<path>:<line>: <key>: <message>" as load_world_file words it
+    match = re.match(r"^.*?:(\d+): ([^:]+): (.*)$", text, re.S)
+    if match:
+        return WorldProblem(key=match.group(2), line=int(match.group(1)), message=match.group(3)).model_dump()
+    return WorldProblem(key="(file)", line=None, message=text).model_dump()
+
+
+def describe(rec: ArchiveRecord) -> World:
+    i = rec.info
+    return World(name=rec.name, version=rec.version, created_at=rec.created_at, description=i["description"],
+                 extent=tuple(i["extent"]), cell_size_m=i["cell_size_m"], summary=i["summary"],
+                 warnings=[WorldProblem(**w) for w in i["warnings"]], files=i["files"])
