@@ -13,8 +13,9 @@ Kept going by construction rather than by care:
 - a row whose worker stopped updating it (killed, its machine gone) is taken over after ``fit_stale_s`` by the
   sweep of any worker, which runs ``models.fit`` again on the same folder where it has it: ``models.fit`` skips
   the finished stages and resumes the interrupted one (its RRT* shards, its SAC checkpoints);
-- a finished bundle is published as one archive in the store (``bundle_sync``), then the row says done, so a row
-  that says done always names a bundle every replica can serve.
+- a finished bundle is published as one archive in the store (``bundle_sync``) and served by the worker that fitted
+  it before the row says done: a row that says done names a bundle that worker serves, and every other replica
+  serves within ``bundle_sync_s``.
 DELETE removes the row; the worker sees it at its next update and kills the process group.
 """
 
@@ -208,13 +209,13 @@ class FitJobs:
             rec = self._supervise(rec, proc, home)
             (home / "fit.pgid").unlink(missing_ok=True)
             if rec.status == "running":
-                rec = self._publish(rec, home / "bundle") if proc.returncode == 0 else replace(
-                    rec, status="failed", error=f"models.fit exited with {proc.returncode}: "
-                    + " | ".join(rec.progress.get("log_tail", [])[-3:])[:900])
-                rec = replace(rec, updated_at=stamp(datetime.now(UTC)))
-                self.rows.update(rec)
-                if rec.status == "done":
-                    self.bundles.sync()
+                if proc.returncode == 0:
+                    rec = self._publish(rec, home / "bundle")
+                    self.bundles.sync()  # served here before the row says done; elsewhere within bundle_sync_s
+                else:
+                    rec = replace(rec, status="failed", error=f"models.fit exited with {proc.returncode}: "
+                                  + " | ".join(rec.progress.get("log_tail", [])[-3:])[:900])
+                self.rows.update(replace(rec, updated_at=stamp(datetime.now(UTC))))
         except Exception as exc:  # any failure of a job is reported in its row, not lost
             log.exception("fit %s failed", fid)
             self.rows.update(replace(rec, status="failed", error=f"{type(exc).__name__}: {exc}"[:900],

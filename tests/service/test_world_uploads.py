@@ -205,3 +205,55 @@ def _processes_of(home: str) -> list[int]:
         except OSError:
             continue
     return out
+
+
+@pytest.mark.slow
+def test_a_fit_survives_a_kill_9_of_the_service_and_resumes_where_it_stopped(tmp_path: Path,
+                                                                             world_text: str) -> None:
+    """kill -9 of the service in the middle of the RRT* stage: the fit dies with it (no process writes on); the
+    next service takes the fit over once its row is stale, resumes the stage from the shards already written, and
+    finishes. The interrupted stage's dataset is byte for byte an uninterrupted fit's."""
+    from models import fit as models_fit
+
+    from ..servers import running
+
+    plan = {**TINY_PLAN, "paths": 1200}
+    data = tmp_path / "data"
+    env = {"DRP_DOMAINS": "[]", "DRP_BUNDLES_DIR": str(tmp_path / "no_bundles"), "DRP_FIT_UPDATE_S": "0.5",
+           "DRP_FIT_STALE_S": "3", "DRP_FIT_SWEEP_S": "1"}
+    with running(data, **env) as server:
+        client = PlannerClient(server.url)
+        path = tmp_path / "upload" / "world.toml"
+        path.parent.mkdir()
+        path.write_text(world_text)
+        client.upload_world(path)
+        fit = client.fit("tiny_yard", budget_minutes=5, stages=SERVED_STAGES, plan=plan)
+        shards = data / "fits" / fit.fit_id / "bundle" / "data" / "tiny_yard_shards"
+        deadline = time.monotonic() + 120
+        while len(list(shards.glob("*.npz"))) < 3 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        written = len(list(shards.glob("*.npz")))
+        assert 3 <= written < 12, "killed in the middle of the dataset stage"
+        server.kill9()
+    home = str(data / "fits" / fit.fit_id)
+    deadline = time.monotonic() + 10
+    while _processes_of(home) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _processes_of(home), "the fit died with its service"
+    with running(data, **env) as server:
+        client = PlannerClient(server.url)
+        deadline = time.monotonic() + 300
+        fit = client.fit_status(fit.fit_id)
+        while fit.status == "running" and time.monotonic() < deadline:
+            time.sleep(1)
+            fit = client.fit_status(fit.fit_id)
+        assert fit.status == "done", (fit.error, fit.progress.log_tail)
+        log = (data / "fits" / fit.fit_id / "fit.log").read_text()
+        assert log.count("stage dataset ...") == 2 and log.count("stage dataset: done") == 1
+        assert log.count("stage check: done") == 2  # the world checked again, then the stage resumed
+        assert fit.bundle_version is not None and fit.bundle_version in client.domain("tiny_yard").source
+    reference = tmp_path / "reference"
+    assert models_fit.main([str(path), "--out", str(reference), "--stages", "check,dataset", "--paths",
+                            str(plan["paths"]), "--workers", "2"]) == 0
+    resumed = data / "fits" / fit.fit_id / "bundle" / "data" / "tiny_yard_paths.npz"
+    assert resumed.read_bytes() == (reference / "data" / "tiny_yard_paths.npz").read_bytes()
