@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[service,dev,rl]'
+	$(PY) -m pip install --quiet -e '.[service,dev,rl,cluster]'
 	# compile every kernel a request or a vector batch runs into numba's cache, once (service/warm.py)
 	$(PY) -m service.warm
 	touch $(STAMP)

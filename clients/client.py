@@ -382,6 +382,15 @@ class PlannerClient(_Base):
         stores them: the same files again are the same version."""
         return self._get(World, "POST", "/v1/worlds", json=world_upload_body(Path(world_file)))
 
+    def worlds(self) -> list[World]:
+        """Every uploaded world, in its newest version."""
+        return [World.model_validate(w) for w in self._request("GET", "/v1/worlds").json()]
+
+    def fits(self, world: str | None = None) -> list[Fit]:
+        """The newest fits (of one world)."""
+        return [Fit.model_validate(f) for f in self._request("GET", "/v1/fits",
+                                                             params={"world": world} if world else None).json()]
+
     def world(self, name: str, version: str | None = None) -> World:
         return self._get(World, "GET", f"/v1/worlds/{_segment(name)}",
                          params={"version": version} if version else None)

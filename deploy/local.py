@@ -110,6 +110,49 @@ class LocalPostgres:
 
 
 # ------------------------------------------------------------------------------------------------ the API
+class LocalRayCluster:
+    """A Ray cluster on this machine (``ray start --head`` on 127.0.0.1) of ``cpus`` CPUs, for the fit's Ray engine
+    (``DRP_FIT_ENGINE=ray``) in tests and benchmarks. Ray asks for an authentication token: one is made, and
+    ``RAY_AUTH_TOKEN_PATH`` set in this process for its drivers. ``stop`` ends this cluster's own processes (found
+    by its temporary folder), not ``ray stop``'s every cluster on the machine."""
+
+    def __init__(self, cpus: int = 2) -> None:
+        import secrets
+
+        self.home = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))  # short: Ray's socket paths fit 107 bytes
+        token = self.home / "token"
+        token.write_text(secrets.token_hex(32))
+        os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
+        self.address = f"127.0.0.1:{free_port()}"
+        ray = Path(sys.executable).with_name("ray")
+        subprocess.run([str(ray), "start", "--head", "--node-ip-address=127.0.0.1",
+                        f"--port={self.address.rsplit(':', 1)[1]}", f"--num-cpus={cpus}", f"--temp-dir={self.home}",
+                        "--include-dashboard=false", "--disable-usage-stats"],
+                       check=True, capture_output=True, timeout=120)
+
+    def processes(self, marker: str | None = None) -> list[int]:
+        """This cluster's processes (or any process whose command line holds ``marker``)."""
+        key = (marker or str(self.home)).encode()
+        out = []
+        for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+            with contextlib.suppress(OSError):
+                if key in cmdline.read_bytes():
+                    out.append(int(cmdline.parent.name))
+        return out
+
+    def stop(self) -> None:
+        with contextlib.suppress(ImportError):
+            import ray
+
+            ray.shutdown()
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            for pid in self.processes():
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, sig)
+            time.sleep(1.0)
+        shutil.rmtree(self.home, ignore_errors=True)
+
+
 class ServiceProcess:
     """``python -m service`` in its own process group (kill -9 reaches every worker, as a crash would)."""
 

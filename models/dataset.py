@@ -24,16 +24,13 @@ import sys
 import time
 import zipfile
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 from tqdm import tqdm
 
-from sim import single_threaded_numba
 from sim.domains import DomainConfig, domain_arg, get_domain
 from sim.engine import BatchedEngine
 from sim.policies.rrt_star import RRTStarSettings, plan_rrt_star
@@ -41,6 +38,7 @@ from sim.world import get_world
 
 from .checkpoint import sha256_file
 from .provenance import provenance
+from .task_engines import TaskEngine, portable_world, task_engine, world_here
 
 DATASET_VERSION = "1"
 
@@ -95,8 +93,10 @@ def episode_conditions(cfg: DomainConfig, seeds: np.ndarray) -> tuple[np.ndarray
     return engine.state.evader_pos.copy(), engine.state.hideouts.copy(), targets
 
 
-def make_shard(domain: str, seeds: list[int], path: str) -> int:
-    """Plan and down-sample one path per seed; write them to ``path`` (npz). Returns the number of paths."""
+def plan_shard(domain: str, seeds: list[int], world_files: dict[str, bytes] | None = None) -> dict[str, np.ndarray]:
+    """Plan and down-sample one path per seed: the shard's arrays. A task (``models.task_engines``): it writes
+    nothing, so a retried one costs only its time. ``world_files``: the world's own files, for a worker elsewhere."""
+    domain = world_here(domain, world_files)
     cfg = get_domain(domain)
     world = get_world(cfg)
     settings = planner_settings(cfg)
@@ -112,8 +112,13 @@ def make_shard(domain: str, seeds: list[int], path: str) -> int:
             raise RuntimeError(f"RRT* found no path for seed {seed} within {settings.max_iterations} iterations")
         waypoints[i] = downsample(raw, cfg.num_waypoints).astype(np.int32)
         nodes[i] = len(raw)
-    write_npz(Path(path), {"seeds": seed_arr, "start": starts.astype(np.int32), "hideouts": hideouts.astype(np.int32),
-                           "target": targets, "waypoints": waypoints, "rrt_nodes": nodes}, compress=False)
+    return {"seeds": seed_arr, "start": starts.astype(np.int32), "hideouts": hideouts.astype(np.int32),
+            "target": targets, "waypoints": waypoints, "rrt_nodes": nodes}
+
+
+def make_shard(domain: str, seeds: list[int], path: str) -> int:
+    """Plan one shard and write it to ``path`` (npz). Returns the number of paths."""
+    write_npz(Path(path), plan_shard(domain, seeds), compress=False)
     return len(seeds)
 
 
@@ -131,15 +136,11 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray], compress: bool) -> None
     os.replace(tmp, path)
 
 
-def _worker_init() -> None:
-    # Processes, not threads, share the cores. Only in the pool's workers: set in a process whose numba threads
-    # already run (a test, a workers=1 build), it makes numba's next compile raise.
-    single_threaded_numba()
-
-
 def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard: int = 250,
-          first_seed: int = 0, argv: Sequence[str] = (), deadline_s: float | None = None) -> Path:
-    """Plan ``train + val`` paths into ``OUT/<domain>_paths.npz``. ``deadline_s``: no shard but the first is started
+          first_seed: int = 0, argv: Sequence[str] = (), deadline_s: float | None = None,
+          engine: TaskEngine | None = None) -> Path:
+    """Plan ``train + val`` paths into ``OUT/<domain>_paths.npz``, the shards on ``engine`` (default: the one
+    ``DRP_FIT_ENGINE`` names, local processes unless it says ray). ``deadline_s``: no shard but the first is started
     after this many seconds; the dataset is then the shards finished from the first seed on, split in the same
     proportion (a smaller dataset of the same seeds, as if it had been asked for)."""
     cfg = get_domain(domain)  # a name, a world file or a bundle folder; the files carry its name
@@ -156,19 +157,14 @@ def build(domain: str, train: int, val: int, out: Path, workers: int = 1, shard:
     bar = tqdm(total=total, initial=total - sum(len(s) for s, _ in jobs), desc=f"RRT* {name}", unit="path")
     t0 = time.perf_counter()
     late = (lambda: time.perf_counter() - t0 > deadline_s) if deadline_s is not None else (lambda: False)
-    if workers <= 1:
-        for k, (seeds, file) in enumerate(jobs):
-            if k and late():  # the first shard always runs: a dataset of none would be no dataset
-                break
-            bar.update(make_shard(domain, seeds, str(file)))
-    else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_worker_init) as pool:
-            futures = [pool.submit(make_shard, domain, seeds, str(file)) for seeds, file in jobs]
-            for fut in as_completed(futures):
-                bar.update(fut.result())
-                if late():  # the shards not started yet are dropped; those running finish
-                    for other in futures:
-                        other.cancel()
+    tasks = engine or task_engine(workers)
+    shipped = portable_world(domain) if tasks.name != "local" else None
+
+    def written(k: int, arrays: dict[str, np.ndarray]) -> None:
+        write_npz(jobs[k][1], arrays, compress=False)  # here, once, atomically: a retried task wrote nothing
+        bar.update(len(jobs[k][0]))
+
+    tasks.run(plan_shard, [(domain, seeds, shipped) for seeds, _ in jobs], written, late)
     bar.close()
     ranges = [(first_seed + k, first_seed + min(k + shard, total) - 1) for k in range(0, total, shard)]
     files = [shard_dir / f"{a:07d}_{b:07d}.npz" for a, b in ranges]

@@ -220,7 +220,10 @@ def stage_check(bundle: Bundle) -> dict[str, Any]:
 
 def stage_dataset(bundle: Bundle, plan: FitPlan, budget_s: float, workers: int) -> dict[str, Any]:
     from .dataset import build, make_shard
+    from .task_engines import task_engine
 
+    engine = task_engine(workers)  # local processes, or a Ray cluster's CPUs (DRP_FIT_ENGINE=ray)
+    workers = engine.workers
     paths, deadline = plan.paths, None
     if paths == 0:  # time a few paths, then fill the stage's share of the budget, which is also its deadline
         probe = bundle.out / "data" / "probe.npz"
@@ -232,10 +235,11 @@ def stage_dataset(bundle: Bundle, plan: FitPlan, budget_s: float, workers: int) 
         deadline = max(SHARES["dataset"] * budget_s - probed, 1.0)  # the probe's time counts against the share
     val = max(min(50, paths // 5), paths // 10, 1)  # a tenth, at least 50 when there are 250 or more
     target = build(str(bundle.out), paths - val, val, bundle.out / "data", workers=workers, shard=100,
-                   deadline_s=deadline)
+                   deadline_s=deadline, engine=engine)
     made = json.loads(target.with_suffix(".json").read_text())  # fewer paths than planned when the deadline came first
     return {"paths": made["train"] + made["val"], "planned": paths, "train": made["train"], "val": made["val"],
-            "stopped_at_deadline": made["train"] + made["val"] < paths, "file": str(target.relative_to(bundle.out))}
+            "stopped_at_deadline": made["train"] + made["val"] < paths, "file": str(target.relative_to(bundle.out)),
+            "engine": engine.name, "engine_workers": workers}
 
 
 def stage_diffusion(bundle: Bundle, plan: FitPlan, budget_s: float, threads: int) -> dict[str, Any]:

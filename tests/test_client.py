@@ -178,7 +178,10 @@ def test_the_client_covers_every_route(server: str) -> None:
                ("POST", "/v1/plans/{plan_id}/evaluations"): "evaluate",
                ("GET", "/v1/evaluations/{evaluation_id}"): "evaluation",
                ("DELETE", "/v1/evaluations/{evaluation_id}"): "delete_evaluation",
-               ("GET", "/v1/evaluations/{evaluation_id}/episodes/{index}"): "evaluation_trail"}
+               ("GET", "/v1/evaluations/{evaluation_id}/episodes/{index}"): "evaluation_trail",
+               ("POST", "/v1/worlds"): "upload_world", ("GET", "/v1/worlds"): "worlds",
+               ("GET", "/v1/worlds/{name}"): "world", ("POST", "/v1/fits"): "fit", ("GET", "/v1/fits"): "fits",
+               ("GET", "/v1/fits/{fit_id}"): "fit_status", ("DELETE", "/v1/fits/{fit_id}"): "cancel_fit"}
     routes = {(m.upper(), p) for p, ops in httpx.get(f"{server}/openapi.json").json()["paths"].items() for m in ops}
     assert routes == set(covered)  # a new route needs its client method (or None, for /metrics' scrapers)
     assert all(hasattr(PlannerClient, name) for name in covered.values() if name)

@@ -407,3 +407,46 @@ def test_a_page_on_an_origin_in_drp_cors_origins_plans_and_reads_the_answer(tmp_
     status, planner, created, location, episode_id = title.split(" ")
     assert (status, created) == ("200", "201") and planner in ("diffusion", "classical"), title
     assert location == f"/v1/episodes/{episode_id}"
+
+
+@pytest.mark.slow
+def test_the_console_uploads_a_world_shows_its_problems_fits_it_and_opens_it(tmp_path: Path, browser) -> None:
+    """A world of one's own from the console: a bad file's problems by line, then the good one checked, fitted (tiny
+    stage sizes), watched to the end, and opened on the map."""
+    from .tiny_world import write_world
+
+    text = write_world(tmp_path).read_text()
+    bad = text.replace("[[350, 40]]", "[[160, 100]]")
+    tiny = json.dumps({"paths": 60, "diffusion_minutes": 0.05, "sac_steps": 256, "num_envs": 32,
+                       "costmap_episodes": 20, "eval_episodes": 2})
+    with running(tmp_path / "data", DRP_API_KEY="test-key-0123456789", DRP_FIT_UPDATE_S="0.5") as server:
+        page = browser.new_page(viewport={"width": 1400, "height": 860})
+        problems: list[str] = []
+        page.on("pageerror", lambda e: problems.append(f"uncaught: {e}"))
+        page.goto(f"{server.url}/console")
+        page.wait_for_function("() => window.consoleState.world !== null")
+        page.fill("#api-key", "test-key-0123456789")
+        page.dispatch_event("#api-key", "change")
+        page.set_input_files("#fit-files", [{"name": "yard.toml", "mimeType": "text/plain", "buffer": bad.encode()}])
+        page.click("#upload-world")
+        page.wait_for_function("() => document.querySelector('#world-result li') !== null")
+        line = bad.splitlines().index("known = [[160, 100]]") + 1
+        said = page.inner_text("#world-result li")
+        assert said == f"line {line}: hideouts.known[0]: (160, 100) is inside an obstacle"
+        assert page.is_disabled("#start-fit")
+        page.set_input_files("#fit-files", [{"name": "yard.toml", "mimeType": "text/plain", "buffer": text.encode()}])
+        page.click("#upload-world")
+        page.wait_for_function("() => window.consoleState.upload && window.consoleState.upload.name === 'tiny_yard'")
+        assert "tiny_yard stored" in page.inner_text("#world-result")
+        page.fill("#fit-plan", tiny)
+        page.fill("#fit-budget", "5")
+        page.click("#start-fit")
+        page.wait_for_function("() => window.consoleState.fit && window.consoleState.fit.progress.stage === 'sac'",
+                               timeout=120_000)
+        assert "stage sac" in page.inner_text("#fit-result")
+        assert 0 < page.evaluate("() => document.getElementById('fit-bar').value") < 1
+        page.wait_for_function("() => window.consoleState.domain === 'tiny_yard'", timeout=180_000)
+        assert page.evaluate("() => window.consoleState.fit.status") == "done"
+        assert page.evaluate("() => document.getElementById('fit-bar').value") == 1
+        assert page.input_value("#domain") == "tiny_yard"
+        assert problems == []

@@ -755,6 +755,114 @@ async function playOne() {
 // ------------------------------------------------------------------ the mouse
 let drag = null;
 
+// ------------------------------------------------------------------ fitting a world of one's own
+async function fileBase64(file) {
+  const bytes = new Uint8Array(await file.arrayBuffer());
+  let text = "";
+  for (let i = 0; i < bytes.length; i += 0x8000) text += String.fromCharCode(...bytes.subarray(i, i + 0x8000));
+  return btoa(text);
+}
+
+async function uploadWorld() {
+  const files = [...$("fit-files").files];
+  const toml = files.find((f) => f.name.endsWith(".toml"));
+  const out = $("world-result");
+  out.innerHTML = "";
+  if (!toml) return status("choose the world file (.toml) and the rasters it names", true);
+  const body = { world: await toml.text(), files: {} };
+  for (const f of files) if (f !== toml) body.files[f.name] = await fileBase64(f);
+  status(`checking ${toml.name} ...`);
+  const r = await api("POST", "/v1/worlds", body);
+  if (!r.ok) {
+    state.upload = null;
+    $("start-fit").disabled = true;
+    const problems = (r.data && r.data.error && r.data.error.problems) || [];
+    el("p", {}, out).textContent = problems.length ? `${toml.name} has ${problems.length} problem(s):` : explain(r);
+    const list = el("ul", {}, out);
+    for (const p of problems) el("li", {}, list).textContent = `${p.line ? `line ${p.line}: ` : ""}${p.key}: ${p.message}`;
+    return status(`the world was refused: ${explain(r)}`, true);
+  }
+  state.upload = r.data;
+  el("p", {}, out).textContent = `${r.data.name} ${r.status === 201 ? "stored" : "already stored"} (version `
+    + `${r.data.version.slice(0, 12)}): ${r.data.summary[0]}`;
+  const list = el("ul", {}, out);
+  for (const line of r.data.summary.slice(1)) el("li", {}, list).textContent = line;
+  for (const w of r.data.warnings) el("li", { class: "warning" }, list).textContent = `line ${w.line}: ${w.key}: ${w.message}`;
+  $("start-fit").disabled = false;
+  return status(`${r.data.name} checked and stored: fit it when ready`);
+}
+
+async function startFit() {
+  if (!state.upload) return;
+  let plan = {};
+  const text = $("fit-plan").value.trim();
+  if (text) {
+    try { plan = JSON.parse(text); } catch (err) { return status(`stage sizes: not JSON (${err.message})`, true); }
+  }
+  const r = await api("POST", "/v1/fits", { world: state.upload.name, version: state.upload.version,
+    budget_minutes: Number($("fit-budget").value), plan });
+  if (!r.ok) return status(`the fit was not started: ${explain(r)}`, true);
+  state.fit = r.data;
+  $("cancel-fit").disabled = r.data.status !== "running";
+  showFit();
+  if (r.data.status === "running") watchFit(r.data.fit_id);
+  else if (r.data.status === "done") await fitted(r.data);
+}
+
+function showFit() {
+  const f = state.fit;
+  const p = f.progress;
+  const stages = f.stages.length;
+  const within = p.total ? p.done / p.total : 0;
+  $("fit-bar").value = f.status === "done" ? 1 : (p.stages_done.length + (p.stage ? within : 0)) / stages;
+  const eta = p.eta_s === null ? "" : `, about ${Math.ceil(p.eta_s / 60)} min left`;
+  const step = p.total ? ` (${p.step}: ${p.done} / ${p.total} ${p.unit || ""})` : "";
+  $("fit-result").textContent = f.status === "running"
+    ? `${f.world}: stage ${p.stage || "starting"}${step}, ${p.stages_done.length} of ${stages} done${eta}`
+    : f.status === "done" ? `${f.world}: fitted, bundle ${f.bundle_version.slice(0, 12)} served`
+      : `${f.world}: ${f.status}${f.error ? `: ${f.error}` : ""}`;
+  $("fit-log").textContent = p.log_tail.join("\n");
+}
+
+function watchFit(id) {
+  clearInterval(state.fitTimer);
+  state.fitTimer = setInterval(async () => {
+    const r = await api("GET", `/v1/fits/${id}`);
+    if (!r.ok) {
+      clearInterval(state.fitTimer);
+      $("cancel-fit").disabled = true;
+      return status(r.status === 404 ? "the fit was cancelled" : `the fit could not be read: ${explain(r)}`, r.status !== 404);
+    }
+    state.fit = r.data;
+    showFit();
+    if (r.data.status !== "running") {
+      clearInterval(state.fitTimer);
+      $("cancel-fit").disabled = true;
+      if (r.data.status === "done") await fitted(r.data);
+      else status(`the fit ${r.data.status}: ${r.data.error || ""}`, true);
+    }
+    return null;
+  }, 2000);
+}
+
+async function fitted(fit) {
+  status(`${fit.world} is fitted and served: opening it`);
+  const url = new URL(location.href);
+  url.searchParams.set("domain", fit.world);
+  history.replaceState(null, "", url);
+  await loadDomains();
+}
+
+async function cancelFit() {
+  if (!state.fit) return;
+  const r = await api("DELETE", `/v1/fits/${state.fit.fit_id}`);
+  clearInterval(state.fitTimer);
+  $("cancel-fit").disabled = true;
+  if (!r.ok && r.status !== 404) return status(`could not cancel: ${explain(r)}`, true);
+  $("fit-result").textContent = `${state.fit.world}: cancelled`;
+  return status("the fit was cancelled");
+}
+
 function tool() {
   return document.querySelector("input[name=tool]:checked").value;
 }
@@ -925,6 +1033,10 @@ function bindPanel() {
     return evaluate(Number($("eval-episodes").value), Number(seed));
   });
   $("play-one").addEventListener("click", playOne);
+  $("fit-files").addEventListener("change", () => { $("upload-world").disabled = !$("fit-files").files.length; });
+  $("upload-world").addEventListener("click", () => uploadWorld().catch((err) => status(`upload: ${err}`, true)));
+  $("start-fit").addEventListener("click", () => startFit().catch((err) => status(`fit: ${err}`, true)));
+  $("cancel-fit").addEventListener("click", cancelFit);
   $("eval-episode-list").addEventListener("change", (ev) => replayEvaluated(Number(ev.target.value)));
 }
 

@@ -14,7 +14,7 @@ with warnings.catch_warnings():
 
 READS = ("/v1/paths/score",)  # a POST that writes nothing: no key needed
 REQUESTS = ("PlanRequest", "PathScoreRequest", "ZoneIn", "ZoneList", "EpisodeCreate", "EpisodePlanSwitch",
-            "StepRequest", "ActRequest", "CostmapCopy", "EvaluationRequest")
+            "StepRequest", "ActRequest", "CostmapCopy", "EvaluationRequest", "WorldUpload", "FitRequest", "FitPlan")
 
 
 def _properties(schemas: dict[str, Any]) -> list[tuple[str, str, dict[str, Any]]]:

@@ -92,7 +92,7 @@ def _routes(client: TestClient) -> list[tuple[str, str, str]]:
 
 
 GOOD = {"costmap_id": DEFAULT, "zone_id": "z", "report_id": "r", "plan_id": "0" * 32, "episode_id": "0" * 32,
-        "evaluation_id": "0" * 32, "index": "0"}
+        "evaluation_id": "0" * 32, "index": "0", "fit_id": "0" * 32}
 
 
 def test_every_id_of_every_route_is_refused_by_name(client: TestClient) -> None:
