@@ -136,6 +136,7 @@ def test_a_preset_scales_with_the_cell_and_the_step_and_any_key_overrides_it(tmp
 def test_an_unknown_kind_is_refused_naming_the_kinds(tmp_path: Path) -> None:
     problems = problems_of(with_pursuer(tmp_path, "submarine"))
     line, msg = problems["pursuers[0].kind"]
+    assert set(problems) == {"pursuers[0].kind"}  # not also the name, speed and beta a preset would have filled
     assert "boat, drone, helicopter, plane, search_party" in msg
     assert with_pursuer(tmp_path, "submarine").read_text().splitlines()[line - 1] == 'kind = "submarine"'
 
@@ -247,3 +248,17 @@ def test_sim_check_names_each_problem_in_metres_when_the_file_is_in_metres(
     line = text.splitlines().index("known = [[2400, 3500], [4400, 3600]]") + 1
     assert f"valley.toml:{line}: hideouts.known[0]: (2400 m, 3500 m) cannot be reached" in said
     assert "20 cells (200 m)" in said
+
+
+def test_a_hideout_that_hugs_an_obstacle_is_told_apart_from_one_behind_a_narrow_gap(tmp_path: Path) -> None:
+    from sim.world.checks import world_problems
+
+    hugging = load_world_file(write_world(tmp_path, known="[[175, 100]]"))  # 5 cells east of the wall
+    (key, msg), = world_problems(hugging)
+    assert key == "hideouts.known[0]" and "every cell within its reach radius (15 cells (75 m))" in msg
+    assert "move it away from the obstacle or widen hideouts.reach_radius" in msg
+    path = write_world(tmp_path)
+    path.write_text(path.read_text().replace("[170, 200], [150, 200]", "[170, 285], [150, 285]"))  # a 15-cell gap
+    problems = dict(world_problems(load_world_file(path)))
+    assert "passes a gap narrower than twice the planner's clearance of 20 cells (100 m)" in \
+        problems["hideouts.known[0]"]

@@ -448,7 +448,10 @@ def parse_world(data: dict[str, Any], path: Path, text: str = "",
         w = WorldFile.model_validate_json(json.dumps(data), strict=True)
     except ValidationError as exc:
         seen = {loc for loc, _ in problems}  # a value the units pass refused is reported once, by it
-        problems += [(tuple(e["loc"]), e["msg"]) for e in exc.errors() if tuple(e["loc"]) not in seen]
+        # a table whose preset kind is unknown lacks what the preset would have filled: that is one problem, said
+        unfilled = {loc[:2] for loc, _ in problems if len(loc) == 3 and loc[0] == "pursuers" and loc[2] == "kind"}
+        problems += [(tuple(e["loc"]), e["msg"]) for e in exc.errors()
+                     if tuple(e["loc"]) not in seen and tuple(e["loc"])[:2] not in unfilled]
     if problems:
         raise WorldFileError(path, located(problems))
     if warned is not None:

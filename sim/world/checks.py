@@ -82,9 +82,15 @@ def _unreachable(cfg: DomainConfig, world: World, candidates: list) -> list[tupl
         gx, gy = np.meshgrid(np.arange(xa, xb), np.arange(ya, yb), indexing="ij")
         disc = (gx - x) ** 2 + (gy - y) ** 2 <= cfg.reach_radius ** 2
         near = set(np.unique(labels[xa:xb, ya:yb][disc]).tolist())
-        if not near & reachable:
-            out.append((f"{key}[{i}]", f"{cfg.where(x, y)} cannot be reached from the spawn region (no route "
-                                       f"keeps {cfg.length(PLANNER_CLEARANCE)} from the obstacles)"))
+        if near <= {0}:  # the hideout itself hugs an obstacle, whatever the gaps on the way
+            out.append((f"{key}[{i}]", f"{cfg.where(x, y)}: every cell within its reach radius "
+                                       f"({cfg.length(cfg.reach_radius)}) is within "
+                                       f"{cfg.length(PLANNER_CLEARANCE)} of an obstacle, the planner's clearance; "
+                                       "move it away from the obstacle or widen hideouts.reach_radius"))
+        elif not near & reachable:
+            out.append((f"{key}[{i}]", f"{cfg.where(x, y)} cannot be reached from the spawn region: every route "
+                                       f"passes a gap narrower than twice the planner's clearance of "
+                                       f"{cfg.length(PLANNER_CLEARANCE)} (or none leads there)"))
     return out
 
 
@@ -105,7 +111,8 @@ def describe_world(cfg: DomainConfig, world: World) -> str:
         + f"; a hideout is reached within {cfg.reach_radius:.4g} cells ({cfg.reach_radius * cell:.4g} m)",
         f"hideouts: {len(cfg.hideouts_known)} known ({cfg.n_known_drawn} drawn), {len(cfg.hideouts_unknown)} "
         f"unknown ({cfg.n_unknown_drawn} drawn)",
-        f"cameras: {len(world.cameras)} (beta {cfg.camera_beta:g}), "
+        f"cameras: {len(world.cameras)}, {sum(c.known for c in world.cameras)} of them known to the evader "
+        f"(beta {cfg.camera_beta:g}), "
         + ("and one at the evader's start" if cfg.start_camera else "none at the evader's start"),
         f"obstacles: {int(world.blocked.sum())} blocked cells ({world.blocked.mean():.1%})",
         f"visibility: {cfg.terrain.kind}, {len(cfg.visibility_regions)} regions over it; c_v from "
