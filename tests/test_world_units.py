@@ -255,10 +255,28 @@ def test_a_hideout_that_hugs_an_obstacle_is_told_apart_from_one_behind_a_narrow_
 
     hugging = load_world_file(write_world(tmp_path, known="[[175, 100]]"))  # 5 cells east of the wall
     (key, msg), = world_problems(hugging)
-    assert key == "hideouts.known[0]" and "every cell within its reach radius (15 cells (75 m))" in msg
-    assert "move it away from the obstacle or widen hideouts.reach_radius" in msg
+    assert key == "hideouts.known[0]" and msg.startswith("(175, 100) is 5 cells (25 m) from an obstacle")
+    assert "the planners' paths keep 20 cells (100 m) from every obstacle, their ends included" in msg
     path = write_world(tmp_path)
     path.write_text(path.read_text().replace("[170, 200], [150, 200]", "[170, 285], [150, 285]"))  # a 15-cell gap
     problems = dict(world_problems(load_world_file(path)))
-    assert "passes a gap narrower than twice the planner's clearance of 20 cells (100 m)" in \
+    assert "passes a gap narrower than twice the planners' clearance of 20 cells (100 m)" in \
         problems["hideouts.known[0]"]
+
+
+def test_the_evader_starts_only_where_the_planners_can_start_and_the_dataset_plans_from_every_start(
+        tmp_path: Path) -> None:
+    """A spawn rect that runs up to the wall (x 150): its cells within the planners' 20-cell clearance are no
+    start, so RRT* plans from every episode's start (it refused one 15 cells from a pond in the first valley)."""
+    from models import dataset
+
+    path = write_world(tmp_path, spawn="rect = [100, 10, 145, 60]")
+    cfg = load_world_file(path)
+    world = build_world(cfg)
+    assert world.land_distance is not None and len(world.spawn_cells) > 0
+    assert world.land_distance[world.spawn_cells[:, 0], world.spawn_cells[:, 1]].min() > 20
+    assert world.spawn_cells[:, 0].max() == 129  # x 130-145 are within 20 cells of the wall
+    built = dataset.build(str(path), 16, 4, tmp_path / "data", workers=1, shard=10)
+    with np.load(built) as data:
+        starts = data["start"]
+    assert world.land_distance[starts[:, 0], starts[:, 1]].min() > 20

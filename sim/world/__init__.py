@@ -16,6 +16,9 @@ from ..domains.config import Camera, DomainConfig, SeededCameras
 from . import terrain
 
 TERRAIN_VERSION = "1"
+# Every planner keeps this many cells from obstacles (RRT*'s land clearance, the diffusion paths' validity): the
+# evader's start and the hideouts must keep it too (``spawn_cells``, ``checks``).
+PLANNER_CLEARANCE = 20.0
 
 
 def cache_dir() -> Path:
@@ -158,19 +161,24 @@ def seeded_cameras(cfg: DomainConfig, spec: SeededCameras, blocked: np.ndarray,
     return tuple(Camera(x, y, known=False) for x, y in chosen)
 
 
-def spawn_cells(cfg: DomainConfig, land: np.ndarray | None) -> np.ndarray:
-    """The free cells of a polygon spawn region, or of a box that obstacles cut into; (0, 2) when the whole box is
-    free (then the engine draws x and y from the box itself)."""
+def spawn_cells(cfg: DomainConfig, land: np.ndarray | None, land_distance: np.ndarray | None = None) -> np.ndarray:
+    """The cells the evader may start on: the free cells of a polygon spawn region, or of a box that obstacles cut
+    into, that keep the planners' clearance (``PLANNER_CLEARANCE``) from every obstacle: every path the planners
+    draw keeps it, its first point included, so a start closer would have none. (0, 2) when the whole box is
+    clear (then the engine draws x and y from the box itself)."""
     x0, x1, y0, y1 = cfg.spawn_box
+    near = land_distance is not None and bool((land_distance[x0:x1 + 1, y0:y1 + 1] <= PLANNER_CLEARANCE).any())
     if cfg.spawn_polygon:
         region = terrain.polygon_cells(cfg.width, cfg.height, cfg.spawn_polygon)
-    elif land is not None and land[x0:x1 + 1, y0:y1 + 1].any():
+    elif near or (land is not None and land[x0:x1 + 1, y0:y1 + 1].any()):
         region = np.zeros((cfg.width, cfg.height), dtype=np.uint8)
         region[x0:x1 + 1, y0:y1 + 1] = 1
     else:
         return np.zeros((0, 2), dtype=np.int64)
     if land is not None:
         region &= 1 - land
+    if land_distance is not None:
+        region &= (land_distance > PLANNER_CLEARANCE).astype(np.uint8)
     return np.argwhere(region != 0).astype(np.int64)
 
 
@@ -189,7 +197,7 @@ def build_world(cfg: DomainConfig, use_cache: bool = True) -> World:
     if cfg.seeded_cameras is not None:
         cameras = cameras + seeded_cameras(cfg, cfg.seeded_cameras, blocked, land_distance)
     visibility = terrain.paint_regions(layers["visibility"], cfg.visibility_regions)
-    return World(cfg, visibility, blocked, land, land_distance, cameras, spawn_cells(cfg, land))
+    return World(cfg, visibility, blocked, land, land_distance, cameras, spawn_cells(cfg, land, land_distance))
 
 
 _WORLDS: dict[DomainConfig, World] = {}

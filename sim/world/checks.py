@@ -14,11 +14,8 @@ import numpy as np
 
 from ..domains.config import DomainConfig
 from ..domains.world_file import WorldFileError, key_line, load_world_file
-from . import World, build_world
+from . import PLANNER_CLEARANCE, World, build_world
 from .terrain import RasterError
-
-# RRT* (models.dataset, the scripted baselines) keeps this far from obstacles; a route must exist at that clearance.
-PLANNER_CLEARANCE = 20.0
 
 
 def checked_world(path: str | Path) -> tuple[DomainConfig, World]:
@@ -48,10 +45,12 @@ def world_problems(cfg: DomainConfig, world: World | None = None) -> list[tuple[
             if land[int(x), int(y)]:
                 problems.append((f"{key}[{i}]", f"{cfg.where(x, y)} is inside an obstacle"))
     x0, x1, y0, y1 = cfg.spawn_box
-    cut = cfg.spawn_polygon or (land is not None and land[x0:x1 + 1, y0:y1 + 1].any())
+    near = world.land_distance is not None and (world.land_distance[x0:x1 + 1, y0:y1 + 1] <= PLANNER_CLEARANCE).any()
+    cut = cfg.spawn_polygon or near
     if cut and len(world.spawn_cells) == 0:
         what = "polygon" if cfg.spawn_polygon else "rect"
-        problems.append((f"spawn.{what}", "holds no free cell (empty, or entirely inside obstacles)"))
+        problems.append((f"spawn.{what}", f"holds no free cell {cfg.length(PLANNER_CLEARANCE)} clear of the "
+                                          "obstacles (the planners' clearance: the evader starts only there)"))
         return problems
     if problems or land is None or world.land_distance is None or not cfg.evader_avoids_land:
         return problems
@@ -60,7 +59,8 @@ def world_problems(cfg: DomainConfig, world: World | None = None) -> list[tuple[
 
 
 def _unreachable(cfg: DomainConfig, world: World, candidates: list) -> list[tuple[str, str]]:
-    """Hideouts that no route from the spawn region reaches, keeping the planner's clearance from obstacles."""
+    """Hideouts that no path of the planners can end on: closer to an obstacle than their clearance (every point
+    of a path keeps it, its last included), or in no region of clear cells that the spawn region's reach."""
     assert world.land_distance is not None
     open_cells = (world.land_distance > PLANNER_CLEARANCE).astype(np.uint8)
     _, labels = cv2.connectedComponents(np.ascontiguousarray(open_cells.T), connectivity=8)  # (row = y, col = x)
@@ -71,25 +71,17 @@ def _unreachable(cfg: DomainConfig, world: World, candidates: list) -> list[tupl
         x0, x1, y0, y1 = cfg.spawn_box
         at_start = labels[x0:x1 + 1, y0:y1 + 1]
     reachable = set(np.unique(at_start).tolist()) - {0}
-    if not reachable:
-        return [("spawn", f"every start cell is within {cfg.length(PLANNER_CLEARANCE)} of an obstacle; no route can "
-                          "leave it at the planner's clearance")]
     out = []
-    r = int(np.ceil(cfg.reach_radius))
     for key, i, (x, y) in candidates:
-        xa, xb = max(0, int(x) - r), min(cfg.width, int(x) + r + 1)
-        ya, yb = max(0, int(y) - r), min(cfg.height, int(y) + r + 1)
-        gx, gy = np.meshgrid(np.arange(xa, xb), np.arange(ya, yb), indexing="ij")
-        disc = (gx - x) ** 2 + (gy - y) ** 2 <= cfg.reach_radius ** 2
-        near = set(np.unique(labels[xa:xb, ya:yb][disc]).tolist())
-        if near <= {0}:  # the hideout itself hugs an obstacle, whatever the gaps on the way
-            out.append((f"{key}[{i}]", f"{cfg.where(x, y)}: every cell within its reach radius "
-                                       f"({cfg.length(cfg.reach_radius)}) is within "
-                                       f"{cfg.length(PLANNER_CLEARANCE)} of an obstacle, the planner's clearance; "
-                                       "move it away from the obstacle or widen hideouts.reach_radius"))
-        elif not near & reachable:
+        cell = labels[min(int(x), cfg.width - 1), min(int(y), cfg.height - 1)]
+        if cell == 0:
+            gap = float(world.land_distance[min(int(x), cfg.width - 1), min(int(y), cfg.height - 1)])
+            out.append((f"{key}[{i}]", f"{cfg.where(x, y)} is {cfg.length(gap)} from an obstacle; the planners' "
+                                       f"paths keep {cfg.length(PLANNER_CLEARANCE)} from every obstacle, their ends "
+                                       "included: move it farther away"))
+        elif cell not in reachable:
             out.append((f"{key}[{i}]", f"{cfg.where(x, y)} cannot be reached from the spawn region: every route "
-                                       f"passes a gap narrower than twice the planner's clearance of "
+                                       f"passes a gap narrower than twice the planners' clearance of "
                                        f"{cfg.length(PLANNER_CLEARANCE)} (or none leads there)"))
     return out
 
@@ -108,6 +100,8 @@ def describe_world(cfg: DomainConfig, world: World) -> str:
         f"({cfg.horizon * step / 3600:.3g} h)",
         f"evader: {kmh(cfg.evader_speed)}; starts in "
         + (f"a polygon of {len(cfg.spawn_polygon)} corners" if cfg.spawn_polygon else f"rect [{x0}, {y0}, {x1}, {y1}]")
+        + (f" ({len(world.spawn_cells)} of its cells {cfg.length(PLANNER_CLEARANCE)} clear of obstacles)"
+           if len(world.spawn_cells) else "")
         + f"; a hideout is reached within {cfg.reach_radius:.4g} cells ({cfg.reach_radius * cell:.4g} m)",
         f"hideouts: {len(cfg.hideouts_known)} known ({cfg.n_known_drawn} drawn), {len(cfg.hideouts_unknown)} "
         f"unknown ({cfg.n_unknown_drawn} drawn)",
