@@ -1,7 +1,7 @@
 """The fit's RRT* dataset stage on Ray: 1 and 2 workers of a local cluster, beside the local engine, and what N
 machines would take from the per-shard cost.
 
-    python benchmarks/ray_dataset.py [--world worlds/valley.toml] [--paths 400] [--shard 20] [--repeats 2]
+    python benchmarks/ray_dataset.py [--world worlds/valley.toml] [--paths 2000] [--shard 20] [--repeats 2]
 
 Each run builds the same dataset (``models.dataset.build`` of ``--paths`` paths in shards of ``--shard``) into a
 fresh folder on a fresh cluster of 1 or 2 CPUs (``deploy.local.LocalRayCluster``); the time is the build's, from
@@ -43,11 +43,10 @@ def timed_build(world: str, paths: int, shard: int, engine: object) -> tuple[flo
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--world", default="worlds/valley.toml")
-    p.add_argument("--paths", type=int, default=400)
+    p.add_argument("--paths", type=int, default=2000)
     p.add_argument("--shard", type=int, default=20)
     p.add_argument("--repeats", type=int, default=2)
     a = p.parse_args()
-    import ray
 
     rows: list[dict] = []
     reference: bytes | None = None
@@ -64,8 +63,7 @@ def main() -> None:
                 seconds, data = timed_build(a.world, a.paths, a.shard, engine)
             finally:
                 if cluster is not None:
-                    ray.shutdown()
-                    cluster.stop()
+                    cluster.stop()  # ray.shutdown() first, then the cluster's processes
             reference = reference or data
             assert data == reference, f"{label}: not the same dataset bytes"
             times.append(seconds)

@@ -98,6 +98,8 @@ def world_upload_body(world_file: Path) -> dict[str, Any]:
     text = world_file.read_text(encoding="utf-8")
     data = tomllib.loads(text)
     named = [data.get("visibility", {}).get("file"), data.get("obstacles", {}).get("mask")]
+    named += [data.get(t, {}).get("geojson") for t in ("obstacles", "hideouts", "cameras", "visibility", "spawn")
+              if isinstance(data.get(t), dict)]  # sim.domains.world_file.asset_names, without the simulator
     files = {Path(n).name: base64.b64encode((world_file.parent / n).read_bytes()).decode()
              for n in named if isinstance(n, str) and (world_file.parent / n).is_file()}
     return {"world": text, "files": files}

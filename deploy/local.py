@@ -116,13 +116,17 @@ class LocalRayCluster:
     ``RAY_AUTH_TOKEN_PATH`` set in this process for its drivers. ``stop`` ends this cluster's own processes (found
     by its temporary folder), not ``ray stop``'s every cluster on the machine."""
 
+    _token: Path | None = None  # one per process: Ray's driver reads its token once
+
     def __init__(self, cpus: int = 2) -> None:
         import secrets
 
         self.home = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp"))  # short: Ray's socket paths fit 107 bytes
-        token = self.home / "token"
-        token.write_text(secrets.token_hex(32))
-        os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
+        if LocalRayCluster._token is None:
+            token = Path(tempfile.mkdtemp(prefix="raytoken")) / "token"
+            token.write_text(secrets.token_hex(32))
+            LocalRayCluster._token = token
+        os.environ["RAY_AUTH_TOKEN_PATH"] = str(LocalRayCluster._token)
         self.address = f"127.0.0.1:{free_port()}"
         ray = Path(sys.executable).with_name("ray")
         subprocess.run([str(ray), "start", "--head", "--node-ip-address=127.0.0.1",

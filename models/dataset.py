@@ -24,7 +24,7 @@ import sys
 import time
 import zipfile
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +93,9 @@ def episode_conditions(cfg: DomainConfig, seeds: np.ndarray) -> tuple[np.ndarray
     return engine.state.evader_pos.copy(), engine.state.hideouts.copy(), targets
 
 
+RETRY_ITERATIONS = 5
+
+
 def plan_shard(domain: str, seeds: list[int], world_files: dict[str, bytes] | None = None) -> dict[str, np.ndarray]:
     """Plan and down-sample one path per seed: the shard's arrays. A task (``models.task_engines``): it writes
     nothing, so a retried one costs only its time. ``world_files``: the world's own files, for a worker elsewhere."""
@@ -108,8 +111,14 @@ def plan_shard(domain: str, seeds: list[int], world_files: dict[str, bytes] | No
         goal = hideouts[i, targets[i]]
         raw = plan_rrt_star(starts[i], goal, settings, seed=int(seed) % (2**32 - 1),
                             land_distance=world.land_distance)
+        if raw is None:  # a narrow lane found late: the same seed again with RETRY_ITERATIONS times the iterations
+            longer = replace(settings, max_iterations=settings.max_iterations * RETRY_ITERATIONS)
+            raw = plan_rrt_star(starts[i], goal, longer, seed=int(seed) % (2**32 - 1),
+                                land_distance=world.land_distance)
         if raw is None:
-            raise RuntimeError(f"RRT* found no path for seed {seed} within {settings.max_iterations} iterations")
+            raise RuntimeError(f"RRT* found no path for seed {seed} within {settings.max_iterations} and then "
+                               f"{settings.max_iterations * RETRY_ITERATIONS} iterations: a lane between obstacles "
+                               "may be barely wider than the planners' clearance (docs/worlds.md)")
         waypoints[i] = downsample(raw, cfg.num_waypoints).astype(np.int32)
         nodes[i] = len(raw)
     return {"seeds": seed_arr, "start": starts.astype(np.int32), "hideouts": hideouts.astype(np.int32),

@@ -41,7 +41,7 @@ import numpy as np
 from tqdm import tqdm
 
 from sim.domains import BUNDLE_WORLD, DomainConfig, WorldFileError, load_world
-from sim.domains.world_file import read_world_data
+from sim.domains.world_file import asset_names, read_world_data
 from sim.world import get_world
 from sim.world.checks import checked_world, world_problems
 
@@ -169,7 +169,7 @@ def copy_world(world_file: Path, out: Path) -> str:
     """The world file (as ``world.toml``) and the rasters it names, into the bundle; the world's sha256."""
     data, _ = read_world_data(world_file)
     out.mkdir(parents=True, exist_ok=True)
-    assets = [v for v in (data.get("visibility", {}).get("file"), data.get("obstacles", {}).get("mask")) if v]
+    assets = asset_names(data)
     for rel in assets:
         src = (world_file.parent / rel).resolve()
         if src.is_file():  # a bad path is reported by the world check, naming its key

@@ -127,14 +127,13 @@ def portable_world(domain: str) -> dict[str, bytes] | None:
     """A bundle folder's world file and the rasters it names, to ship with tasks that run elsewhere; None for a
     shipped world's name (readable everywhere the package is installed)."""
     from sim.domains import BUNDLE_WORLD
-    from sim.domains.world_file import read_world_data
+    from sim.domains.world_file import asset_names, read_world_data
 
     folder = Path(domain)
     if not (folder / BUNDLE_WORLD).is_file():
         return None
     data, _ = read_world_data(folder / BUNDLE_WORLD)
-    names = [BUNDLE_WORLD] + [v for v in (data.get("visibility", {}).get("file"), data.get("obstacles", {}).get("mask"))
-                              if isinstance(v, str)]
+    names = [BUNDLE_WORLD, *asset_names(data)]
     return {n: (folder / n).read_bytes() for n in names if (folder / n).is_file()}
 
 

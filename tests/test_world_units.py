@@ -240,7 +240,7 @@ def test_sim_check_names_each_problem_in_metres_when_the_file_is_in_metres(
     from sim.cli import main
     text = Path("worlds/valley.toml").read_text()
     # close the ford and the bridge: no hut on the north bank is reachable any more
-    text = text.replace("[[0, 2050], [2775, 2140], [2775, 2270], [0, 2180]],",
+    text = text.replace("[[0, 2050], [2650, 2135], [2650, 2265], [0, 2180]],",
                         "[[0, 2050], [5999, 2140], [5999, 2470], [0, 2380]],")
     (tmp_path / "valley.toml").write_text(text)
     assert main(["check", str(tmp_path / "valley.toml")]) == 1

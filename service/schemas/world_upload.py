@@ -8,7 +8,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .types import Count, Real, RequestModel
 
-FILE_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,62}\.(png|npy)$"
+FILE_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,62}\.(png|npy|geojson|json)$"
 MAX_FILES = 8
 Stage = Literal["check", "dataset", "diffusion", "sac", "costmap", "evaluate", "report"]  # models.fit's, in order
 FitStatus = Literal["running", "done", "failed", "cancelled"]
@@ -62,8 +62,9 @@ class WorldUpload(RequestModel):
     world: str = Field(min_length=1, max_length=4 << 20, description="the world file's TOML text "
                        "(docs/worlds.md); rasters it names by file name go in files", examples=[EXAMPLE_WORLD])
     files: dict[Annotated[str, Field(pattern=FILE_NAME_PATTERN)], Annotated[str, Field(max_length=64 << 20)]] = \
-        Field(default_factory=dict, max_length=MAX_FILES, description="file name -> base64 of its bytes (PNG or "
-              ".npy), for the world file's visibility.file and obstacles.mask",
+        Field(default_factory=dict, max_length=MAX_FILES, description="file name -> base64 of its bytes: the PNG "
+              "or .npy rasters (visibility.file, obstacles.mask) and GeoJSON files (a table's geojson) the world "
+              "file names",
               examples=[{"visibility.png": "iVBORw0KGgoAAAANSUhEUgAA..."}])
 
 

@@ -41,6 +41,7 @@ from .config import (
     VisibilityRegion,
 )
 from .pursuer_presets import apply_presets, default_evader_beta
+from .world_geojson import read_geojson
 
 NAME_PATTERN = r"^[a-z][a-z0-9_]{1,62}$"
 MAX_EXTENT = 20_000  # cells per side: 20,000² float32 visibility is 1.6 GB, the most a 24 GB machine should hold
@@ -437,7 +438,7 @@ def parse_world(data: dict[str, Any], path: Path, text: str = "",
     if problems:
         raise WorldFileError(path, located(problems))
     data = json.loads(json.dumps(data))  # the passes below rewrite it: never the caller's table
-    problems = apply_presets(data)
+    problems = apply_presets(data) + read_geojson(data, path.parent)
     box_problems, notes = _spawn_box_as_rect(data)
     problems += box_problems
     frame, frame_problems = world_units.frame_of(data)
@@ -571,6 +572,16 @@ def _regions(w: WorldFile, problems: list[tuple[str, str]]) -> tuple[VisibilityR
             assert r.center is not None and r.radius is not None
             out.append(VisibilityRegion(r.value, disc=(r.center[0], r.center[1], r.radius)))
     return tuple(out)
+
+
+GEOJSON_TABLES = ("obstacles", "hideouts", "cameras", "visibility", "spawn")
+
+
+def asset_names(data: dict[str, Any]) -> list[str]:
+    """The files a world table names beside it (its rasters and GeoJSON files): what travels with it."""
+    named = [data.get("visibility", {}).get("file"), data.get("obstacles", {}).get("mask")]
+    named += [data.get(t, {}).get("geojson") for t in GEOJSON_TABLES if isinstance(data.get(t), dict)]
+    return [n for n in named if isinstance(n, str)]
 
 
 def read_world_data(path: str | Path, _seen: tuple[Path, ...] = ()) -> tuple[dict[str, Any], str]:
