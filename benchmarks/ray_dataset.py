@@ -69,11 +69,16 @@ def main() -> None:
             times.append(seconds)
         rows.append({"engine": label, "seconds": times, "best": min(times)})
         print(f"{label}: {', '.join(f'{t:.1f}' for t in times)} s", flush=True)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    if subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                      text=True).stdout.strip():
+        commit += " with uncommitted changes"
     by = {r["engine"]: r["best"] for r in rows}
     shards = math.ceil(a.paths / a.shard)
     shard_s = by["ray, 1 worker"] / shards  # one worker runs every shard in turn
     lines = [f"# The RRT* dataset stage on Ray ({a.paths} paths of {a.world}, shards of {a.shard})", "",
-             f"CPU: {cpu_model()}; best of {a.repeats} runs each; every run's dataset byte for byte the same.", "",
+             f"CPU: {cpu_model()}; commit {commit}; best of {a.repeats} runs each; every run's dataset byte for "
+             "byte the same.", "",
              "| engine | seconds (each run) | best | speed-up over 1 |", "|---|---|---|---|"]
     for r in rows:
         base = by["ray, 1 worker"] if r["engine"].startswith("ray") else by["local, 1 process"]
@@ -86,7 +91,6 @@ def main() -> None:
         lines.append(f"| {n} | {2 * n} | {math.ceil(shards / (2 * n)) * shard_s:.1f} |")
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "table.md").write_text("\n".join(lines) + "\n")
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     (OUT / "summary.json").write_text(json.dumps({"world": a.world, "paths": a.paths, "shard": a.shard,
                                                   "cpu": cpu_model(), "commit": commit, "rows": rows,
                                                   "shard_seconds": shard_s}, indent=1) + "\n")
