@@ -79,9 +79,16 @@ def _seconds(clock: str) -> float | None:
     return sum(v * 60 ** k for k, v in enumerate(reversed(parts)))
 
 
-def read_progress(log_text: str, spec: dict[str, Any]) -> dict[str, Any]:
-    """Where a fit stands, from its log: the stages done, the running one, its last progress bar, an ETA (the bar's
-    time left plus the budget's shares of the stages not started) and the last lines."""
+# the stages sized by the budget run to a deadline of their share (models.fit): the plan's key that fixes each instead
+DEADLINED = {"dataset": "paths", "diffusion": "diffusion_minutes", "sac": "sac_steps"}
+
+
+def read_progress(log_text: str, spec: dict[str, Any], record: dict[str, Any] | None = None,
+                  now: datetime | None = None) -> dict[str, Any]:
+    """Where a fit stands: the stages done and the running one from the bundle's ``fit.json`` (``record``; from the
+    log's stage lines without it), the running stage's last progress bar from the log, an ETA, and the log's last
+    lines. The ETA is the running stage's time left (its bar's; for a stage sized by the budget, at most what is
+    left of its share, which is its deadline) plus the budget's shares of the stages not started."""
     lines = [seg.strip() for line in log_text.splitlines() for seg in line.split("\r") if seg.strip()]
     done: list[str] = []
     current: str | None = None
@@ -97,14 +104,27 @@ def read_progress(log_text: str, spec: dict[str, Any]) -> dict[str, Any]:
                 current, bar = name, None
             continue
         match = BAR.search(line)
-        if match and current is not None:
+        if match:  # the running stage's: a stage line (its start, its end) clears it
             bar = match.groupdict()
-    wanted = [s for s in spec["stages"]]
+    wanted = list(spec["stages"])
+    started_at = None
+    if record is not None:  # the fit's own record: what a log tail of 16 kB may have scrolled past
+        stages = record.get("stages", {})
+        done = [s for s in wanted if "finished" in stages.get(s, {}) and s != current]
+        running = [s for s in wanted if s in stages and "finished" not in stages[s]]
+        if running and current in (None, running[0]):
+            current = running[0]
+            started_at = stages[current].get("started")
+    budget_s = spec["budget_minutes"] * 60
     later = [s for s in wanted if s not in done and s != current]
     eta = None
     if current is not None or later:
         left = _seconds(bar["left"]) if bar else None
-        eta = (left or 0.0) + sum(SHARES.get(s, 0.0) for s in later) * spec["budget_minutes"] * 60
+        if current in DEADLINED and not spec["plan"].get(DEADLINED[current]) and started_at:
+            elapsed = ((now or datetime.now(UTC)) - datetime.fromisoformat(started_at.replace("Z", "+00:00")))
+            share_left = max(0.0, SHARES[current] * budget_s - elapsed.total_seconds())
+            left = share_left if left is None else min(left, share_left)
+        eta = (left or 0.0) + sum(SHARES.get(s, 0.0) for s in later) * budget_s
     unit = None
     if bar:  # "7.20path/s" or "4.34s/episode", then tqdm's postfix after a comma
         rate = bar["rate"].split(",")[0].strip()
@@ -229,7 +249,7 @@ class FitJobs:
         longer this worker's, or this worker stopping, ends the process group."""
         while True:
             ended = proc.poll() is not None
-            progress = read_progress(_tail(home / "fit.log"), rec.spec)
+            progress = read_progress(_tail(home / "fit.log"), rec.spec, _record(home / "bundle" / "fit.json"))
             rec = replace(rec, progress=progress, updated_at=stamp(datetime.now(UTC)))
             if ended:
                 return rec
@@ -331,6 +351,13 @@ class FitJobs:
             thread.join(timeout=30)
         if self._sweeper is not None:
             self._sweeper.join(timeout=5)
+
+
+def _record(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):  # not written yet, or being replaced (models.fit writes it atomically)
+        return None
 
 
 def _tail(path: Path, size: int = 16_384) -> str:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import base64
 import itertools
 import time
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -109,7 +110,7 @@ def test_a_shipped_worlds_name_is_not_taken_by_an_upload(tmp_path: Path) -> None
 
 
 def test_progress_is_read_from_the_fits_own_bars() -> None:
-    spec = {"stages": SERVED_STAGES, "budget_minutes": 10.0}
+    spec = {"stages": SERVED_STAGES, "budget_minutes": 10.0, "plan": {"paths": 60}}
     log = ("stage check ...\nstage check: done in 0 s\nstage dataset ...\n"
            "RRT* yard:  10%|#         | 6/60 [00:01<00:09,  6.00path/s]\r"
            "RRT* yard:  45%|####5     | 27/60 [00:03<00:04,  7.20path/s]\n")
@@ -125,6 +126,20 @@ def test_progress_is_read_from_the_fits_own_bars() -> None:
     p = read_progress(log, spec)
     assert p["stage"] is None and p["done"] is None  # between stages: no bar of a finished one
     assert p["log_tail"][-1] == "stage diffusion: done in 9 s"
+
+
+def test_the_stages_come_from_the_fits_record_and_a_stages_deadline_caps_its_eta() -> None:
+    """A 16 kB log tail of a long fit holds only SAC's bar: the stages done are the record's, and SAC, sized by the
+    budget, ends at its share's deadline whatever its bar says."""
+    spec = {"stages": SERVED_STAGES, "budget_minutes": 10.0, "plan": {"paths": 0, "sac_steps": 0}}
+    record = {"stages": {"check": {"finished": "x"}, "dataset": {"finished": "x"}, "diffusion": {"finished": "x"},
+                         "sac": {"started": "2030-01-01T00:00:00Z"}}}
+    log = "SAC yard (global + local):   3%|3 | 100000/2900000 [00:30<14:00, 3333.33step/s]\n"
+    p = read_progress(log, spec, record, now=datetime(2030, 1, 1, 0, 5, tzinfo=UTC))
+    assert (p["stage"], p["stages_done"]) == ("sac", ["check", "dataset", "diffusion"])
+    assert (p["done"], p["total"], p["unit"]) == (100000, 2900000, "step")
+    # the bar says 14 minutes; SAC's share of 10 minutes is 6.2, 5 of them gone: 1.2 left, then the costmap's 6 %
+    assert p["eta_s"] == pytest.approx(0.62 * 600 - 300 + 0.06 * 600)
 
 
 def test_a_world_uploaded_and_fitted_in_a_job_is_served_by_every_replica(tmp_path: Path, world_text: str) -> None:
