@@ -280,3 +280,27 @@ def test_the_evader_starts_only_where_the_planners_can_start_and_the_dataset_pla
     with np.load(built) as data:
         starts = data["start"]
     assert world.land_distance[starts[:, 0], starts[:, 1]].min() > 20
+
+
+def test_a_raster_bomb_is_refused_from_its_header_before_it_is_decoded(tmp_path: Path) -> None:
+    """A 40,000 x 40,000 PNG of a few kilobytes would decode to 1.6 GB (6.4 GB as floats): refused by its size."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
+
+    side = 40_000
+    rows = zlib.compress((b"\x00" * (side + 1)) * 64, 9)  # the first rows only: the header alone must decide
+    png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", side, side, 8, 0, 0, 0, 0)) + \
+        chunk(b"IDAT", rows) + chunk(b"IEND", b"")
+    (tmp_path / "vis.png").write_bytes(png)
+    assert len(png) < 100_000
+    path = write_world(tmp_path, visibility='kind = "raster"\nfile = "vis.png"')
+    from sim.world.checks import checked_world
+
+    with pytest.raises(WorldFileError) as err:
+        checked_world(path)
+    (key, line, msg), = err.value.problems
+    assert key == "visibility.file" and "40000 x 40000 pixels" in msg
+    assert path.read_text().splitlines()[line - 1] == 'file = "vis.png"'

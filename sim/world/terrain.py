@@ -212,10 +212,32 @@ class RasterError(ValueError):
         self.message = message
 
 
+MAX_RASTER_PIXELS = 64 << 20  # 8192 x 8192: a layer is resampled to the extent anyway; past it, a mistake or a bomb
+
+
+def _raster_size(path: str) -> tuple[int, int] | None:
+    """(columns, rows) from a PNG's header or a .npy's, without decoding it; None when it cannot be read."""
+    try:
+        if path.endswith(".npy"):
+            arr = np.load(path, mmap_mode="r", allow_pickle=False)
+            return (int(arr.shape[1]), int(arr.shape[0])) if arr.ndim == 2 else (0, 0)
+        with open(path, "rb") as f:
+            head = f.read(24)
+        if head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
+            return None
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    except (OSError, ValueError):
+        return None
+
+
 def read_raster(path: str, width: int, height: int, field: str, kind: str) -> Array:
     """A PNG or ``.npy`` image as a [x, y] layer of the extent (row 0 of the image is the north edge, column 0 the
     west edge: maps are drawn north up). ``kind`` ``unit``: values in [0, 1] (PNG levels scale to it), resampled
     bilinearly; ``mask``: non-zero = set, resampled by nearest cell. The aspect ratio must be the extent's (2 %)."""
+    size = _raster_size(path)
+    if size is not None and size[0] * size[1] > MAX_RASTER_PIXELS:
+        raise RasterError(field, f"is {size[0]} x {size[1]} pixels; at most {MAX_RASTER_PIXELS:,} pixels are read "
+                                 "(it is resampled to the extent anyway)")
     if path.endswith(".npy"):
         try:
             img = np.load(path, allow_pickle=False)
