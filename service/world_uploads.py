@@ -13,13 +13,19 @@ import base64
 import binascii
 import re
 import tempfile
-import tomllib
 import warnings
 from datetime import UTC, datetime
 from pathlib import Path
 
 from sim.domains import BUNDLE_WORLD
-from sim.domains.world_file import NAME_PATTERN, WorldFileError, WorldFileWarning, key_line, shipped_worlds_dir
+from sim.domains.world_file import (
+    NAME_PATTERN,
+    WorldFileError,
+    WorldFileWarning,
+    key_line,
+    parse_toml,
+    shipped_worlds_dir,
+)
 from sim.world.checks import checked_world, describe_world
 
 from .archives import pack, unpack, version_of
@@ -56,10 +62,9 @@ class WorldUploads:
             except (binascii.Error, ValueError):
                 raise invalid("bad_base64", f"files[{name!r}] is not base64", f"files.{name}") from None
         try:
-            data = tomllib.loads(body.world)
-        except tomllib.TOMLDecodeError as exc:
-            line = re.search(r"line (\d+)", str(exc))
-            raise world_invalid([("(syntax)", int(line.group(1)) if line else None, str(exc))]) from None
+            data = parse_toml(body.world)
+        except WorldFileError as exc:
+            raise world_invalid(exc.problems) from None
         with tempfile.TemporaryDirectory(prefix="drp-world-") as tmp:
             folder = Path(tmp)
             (folder / BUNDLE_WORLD).write_text(body.world, encoding="utf-8")

@@ -304,3 +304,12 @@ def test_a_raster_bomb_is_refused_from_its_header_before_it_is_decoded(tmp_path:
     (key, line, msg), = err.value.problems
     assert key == "visibility.file" and "40000 x 40000 pixels" in msg
     assert path.read_text().splitlines()[line - 1] == 'file = "vis.png"'
+
+
+def test_a_world_nested_fifty_thousand_deep_is_refused_not_a_crash(tmp_path: Path) -> None:
+    path = tmp_path / "world.toml"
+    path.write_text("a = " + "[" * 50_000 + "]" * 50_000 + "\n")
+    problems = problems_of(path)
+    assert "nest 50000 deep; at most 16" in problems["(syntax)"][1]
+    for name in ("prisoner_escape", "narco_interdiction", "harbour", "valley"):  # every shipped file still reads
+        assert get_domain(name).name == name

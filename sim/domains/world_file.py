@@ -351,11 +351,39 @@ def _read_toml(path: Path) -> tuple[dict[str, Any], str]:
     if path.stat().st_size > MAX_BYTES:
         raise WorldFileError(path, [("(file)", None, f"larger than {MAX_BYTES >> 20} MB")])
     text = path.read_text(encoding="utf-8", errors="replace")
+    return parse_toml(text, path), text
+
+
+MAX_DEPTH = 16  # a world's deepest value is a polygon's point in a list of polygons in a table: 5 levels
+
+
+def parse_toml(text: str, path: str | Path = "world.toml") -> dict[str, Any]:
+    """A world file's text as a table: a syntax error names its line; nesting past MAX_DEPTH is refused (the
+    parser, and every pass after it, recurse: a file of 50,000 brackets would otherwise exhaust the stack)."""
+    depth = deepest = 0
+    for line in text.splitlines():  # brackets outside strings and comments, counted without recursion
+        quote = None
+        for ch in line:
+            if quote is not None:
+                quote = None if ch == quote else quote
+            elif ch in "\"'":
+                quote = ch
+            elif ch == "#":
+                break
+            elif ch in "[{":
+                depth += 1
+                deepest = max(deepest, depth)
+            elif ch in "]}":
+                depth -= 1
+    if deepest > MAX_DEPTH:
+        raise WorldFileError(path, [("(syntax)", None, f"arrays and tables nest {deepest} deep; at most {MAX_DEPTH}")])
     try:
-        return tomllib.loads(text), text
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         match = re.search(r"line (\d+)", str(exc))
         raise WorldFileError(path, [("(syntax)", int(match.group(1)) if match else None, str(exc))]) from None
+    except RecursionError:
+        raise WorldFileError(path, [("(syntax)", None, "nested too deep")]) from None
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
