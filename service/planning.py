@@ -289,8 +289,10 @@ class Planning:
             raise invalid("too_many_hideouts", f"{len(req.hideouts)} hideouts exceed the limit {s.max_hideouts}",
                           "hideouts")
         old = self.earlier(req)
-        start = dom.parse_point(req.start, "start")
-        wanted = req.hideouts if req.hideouts is not None else old.request["hideouts"] if old else None
+        per = 1.0 / dom.config.cell_size_m if req.units == "m" else 1.0  # the engine and the store work in cells
+        start = dom.parse_point((req.start[0] * per, req.start[1] * per), "start")
+        wanted = [(x * per, y * per) for x, y in req.hideouts] if req.hideouts is not None else \
+            old.request["hideouts"] if old else None
         if wanted is None:
             raise invalid("invalid_request", "hideouts: required unless replanning with from_plan_id", "hideouts")
         hideouts = np.stack([dom.parse_point(h, f"hideouts.{i}") for i, h in enumerate(wanted)])
@@ -320,7 +322,7 @@ class Planning:
             raise invalid(exc.code, str(exc), exc.field) from None
 
         def respond(res: PlanResult) -> PlanResponse:
-            return PlanResponse(plan_id=res.plan_id, domain=req.domain, planner=res.planner, reason=res.reason,
+            made = PlanResponse(plan_id=res.plan_id, domain=req.domain, planner=res.planner, reason=res.reason,
                                 measure=measure.describe(), seed=seed, best=res.candidates[0],
                                 candidates=res.candidates if req.return_candidates else None,
                                 alternatives=res.extras.alternatives if res.extras else None,
@@ -330,11 +332,13 @@ class Planning:
                                                 total_ms=(time.perf_counter() - t0) * 1e3,
                                                 batch_size=res.batch_size, classical_ms=res.classical_ms,
                                                 fallback_ms=res.classical_ms))
+            return made.in_metres(dom.config.cell_size_m) if req.units == "m" else made
 
         res = await self.batcher.submit(PlanJob(
             query=PlanQuery(start=start, hideouts=hideouts, num_samples=n, seed=seed), domain=req.domain, dom=dom,
             grid=grid, resolution=cm.resolution, measure=measure, live=live,
-            request={**req.model_dump(mode="json"), "hideouts": hideouts.tolist()}, costmap_id=cm.id,
+            request={**req.model_dump(mode="json"), "hideouts": hideouts.tolist(),
+                     **({"start": start.tolist(), "units": "cells"} if req.units == "m" else {})}, costmap_id=cm.id,
             costmap_version=cm.version, all_candidates=req.return_candidates, alternatives=req.alternatives or 0,
             per_hideout=req.best_per_hideout, separation=SEPARATION * max(dom.config.width, dom.config.height),
             source=cm.source, outside=outside, planners=planners, asked=req.planner, once=once,

@@ -47,6 +47,9 @@ class PlanRequest(RequestModel):
     seed: Seed | None = Field(None, examples=[0], description="seeds the sampling, so the same request gives the "
                               "same paths. Without it the sampling is random; the answer's `seed` says which seed "
                               "was used, to replay it")
+    units: Literal["cells", "m"] = Field("cells", description="the unit of `start` and `hideouts`, and of every "
+                                         "point and length of the answer: cells (the default) or metres (cells x "
+                                         "the domain's cell_size_m, from the map's south-west corner)")
     return_candidates: Flag = Field(False, description="also return every sampled path, ranked")
     alternatives: Count | None = Field(None, ge=1, le=10, examples=[3], description="up to this many routes that "
                                        "really differ, best first: each keeps a mean distance of at least 5 % of "
@@ -139,6 +142,26 @@ class PlanResponse(BaseModel):
     replanned_from: Replanned | None = Field(None, description="when replanning: the old path's rest, scored on "
                                              "the latest costmap")
     timings: Timings
+    units: Literal["cells", "m"] = Field("cells", description="the unit of every point and length above (the "
+                                         "request's `units`)")
+
+    def in_metres(self, cell_size_m: float) -> PlanResponse:
+        """This answer with every point and length in metres (a copy; the stored plan stays in cells)."""
+        def moved(c: Candidate | None) -> Candidate | None:
+            if c is None:
+                return None
+            return c.model_copy(update={"waypoints": [(x * cell_size_m, y * cell_size_m) for x, y in c.waypoints],
+                                        "length": c.length * cell_size_m})
+
+        rest = self.replanned_from
+        if rest is not None:
+            rest = rest.model_copy(update={"remaining": [(x * cell_size_m, y * cell_size_m) for x, y in rest.remaining],
+                                           "remaining_length": rest.remaining_length * cell_size_m})
+        return self.model_copy(update={
+            "best": moved(self.best), "units": "m", "replanned_from": rest,
+            "candidates": None if self.candidates is None else [moved(c) for c in self.candidates],
+            "alternatives": None if self.alternatives is None else [moved(c) for c in self.alternatives],
+            "best_per_hideout": None if self.best_per_hideout is None else [moved(c) for c in self.best_per_hideout]})
 
 
 class Plan(BaseModel):

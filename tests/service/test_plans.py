@@ -131,3 +131,22 @@ def test_drawn_seeds_are_exact_in_every_json_client(client: TestClient) -> None:
     assert all(0 <= s <= 2**53 - 1 for s in seeds) and len(set(seeds)) == 12
     r = client.post("/v1/plan", json={**PLAN, "seed": 2**53})
     assert r.status_code == 422 and r.json()["error"]["field"] == "seed"
+
+
+@pytest.mark.parametrize("planner", ["diffusion", "classical"])
+def test_a_plan_asked_in_metres_is_the_plan_in_cells_in_metres(client: TestClient, planner: str) -> None:
+    cell = client.get("/v1/domains/prisoner_escape").json()["cell_size_m"]
+    body = {**PLAN, "return_candidates": True, "num_samples": 8, "planner": planner}
+    cells = client.post("/v1/plan", json=body).json()
+    metres = client.post("/v1/plan", json={**body, "units": "m", "start": [v * cell for v in PLAN["start"]],
+                                           "hideouts": [[v * cell for v in h] for h in PLAN["hideouts"]]}).json()
+    assert (cells["units"], metres["units"]) == ("cells", "m")
+    assert len(metres["candidates"]) == len(cells["candidates"])
+    for m, c in zip(metres["candidates"], cells["candidates"], strict=True):
+        assert np.allclose(m["waypoints"], np.asarray(c["waypoints"]) * cell)
+        assert m["length"] == pytest.approx(c["length"] * cell)
+        assert (m["cost"], m["valid"], m["hideout_index"]) == (c["cost"], c["valid"], c["hideout_index"])
+    stored = client.get(f"/v1/plans/{metres['plan_id']}").json()
+    assert stored["request"]["units"] == "cells" and stored["request"]["start"] == PLAN["start"]  # kept in cells
+    r = client.post("/v1/plan", json={**body, "units": "m", "start": [1e9, 0]})
+    assert r.status_code == 422 and r.json()["error"]["field"] == "start"
