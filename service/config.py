@@ -51,6 +51,8 @@ class Settings(BaseSettings):
                                         "past it a new one is refused with 429 and Retry-After")
     evaluation_stale_s: float = Field(60.0, gt=0, description="a running evaluation not updated for this long is "
                                       "taken over by the next worker asked for it (its own stopped)")
+    max_world_cells: int = Field(36_000_000, ge=256, description="cells an uploaded world may have (6,000 x 6,000 "
+                                 "by default): its check builds every layer of it in this worker's memory")
     max_running_fits: int = Field(1, ge=0, description="fits of uploaded worlds a worker runs at once (each takes "
                                   "fit_workers cores); past it a new one is refused with 429. 0: this worker runs "
                                   "none (its sweep takes none over either): run fits on another replica")

@@ -58,6 +58,8 @@ log = logging.getLogger("service")
 ROOT = Path(__file__).resolve().parents[1]
 LOG_TAIL_LINES = 20
 LEAVE_OUT = ("data", "logs")  # a bundle's RRT* dataset and training logs are not served: not published
+# what a bundle must hold to be served (service.served_models): the planner, both views' low levels, the costmap
+SERVED = ("diffusion.safetensors", "sac_global.safetensors", "sac_local.safetensors", "costmap.safetensors")
 # the fit's progress bars (tqdm) as they end up in its log: "RRT* valley:  45%|####5 | 27/60 [00:03<00:04, 7.2path/s]"
 BAR = re.compile(r"(?P<step>[^|\r\n]*?):\s*\d+%\|[^|]*\|\s*(?P<done>\d+)/(?P<total>\d+)\s*"
                  r"\[(?P<elapsed>[\d:]+)<(?P<left>[\d:?]+),\s*(?P<rate>[^\]]*)\]")
@@ -227,7 +229,8 @@ class FitJobs:
                                         env={**os.environ, "PYTHONUNBUFFERED": "1"})
             (home / "fit.pgid").write_text(str(proc.pid))
             rec = self._supervise(rec, proc, home)
-            (home / "fit.pgid").unlink(missing_ok=True)
+            if home.is_dir():
+                (home / "fit.pgid").unlink(missing_ok=True)
             if rec.status == "running":
                 if proc.returncode == 0:
                     rec = self._publish(rec, home / "bundle")
@@ -256,11 +259,19 @@ class FitJobs:
             if self._stop.is_set() or not self.rows.update(rec):
                 _kill_group(proc.pid)
                 proc.wait()
+                if not self._stop.is_set() and self.rows.get(rec.fit_id) is None:
+                    shutil.rmtree(home, ignore_errors=True)  # cancelled: its folder goes with its row
                 return replace(rec, status="cancelled")
             if self._stop.wait(self.settings.fit_update_s):
                 continue
 
     def _publish(self, rec: FitRecord, bundle: Path) -> FitRecord:
+        """The finished bundle into the store, when it holds what serving needs; a fit of some stages only is done
+        without publishing (its row says what is missing), so a published version is always one that serves."""
+        missing = [f"{rec.world}_{part}" for part in SERVED if not (bundle / f"{rec.world}_{part}").is_file()]
+        if missing:
+            return replace(rec, status="done", error=f"not published: the bundle has no {', '.join(missing)} yet "
+                           "(run the stages that make them; the bundle's files are kept for that fit)")
         archive = pack(bundle, files_under(bundle, LEAVE_OUT))
         version = version_of(archive)
         self.store.put_archive(ArchiveRecord(BUNDLE, rec.world, version, archive,

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import base64
 import binascii
+import logging
 import re
 import tempfile
+import threading
 import warnings
 from datetime import UTC, datetime
 from pathlib import Path
@@ -22,6 +24,7 @@ from sim.domains.world_file import (
     NAME_PATTERN,
     WorldFileError,
     WorldFileWarning,
+    asset_names,
     key_line,
     parse_toml,
     shipped_worlds_dir,
@@ -36,7 +39,9 @@ from .schemas.world_upload import World, WorldProblem, WorldUpload
 from .served_models import ServedModels
 from .store import Store
 
+log = logging.getLogger("service")
 KIND = "world"
+MAX_CHECKS = 2
 
 
 def world_invalid(problems: list[tuple[str, int | None, str]]) -> HttpError:
@@ -51,10 +56,21 @@ def world_invalid(problems: list[tuple[str, int | None, str]]) -> HttpError:
 class WorldUploads:
     def __init__(self, settings: Settings, store: Store, served: ServedModels) -> None:
         self.settings, self.store, self.served = settings, store, served
+        # a check builds the world's layers (about 7 bytes a cell, plus the rasters): a few at once per worker
+        self._checking = threading.BoundedSemaphore(MAX_CHECKS)
 
     def upload(self, body: WorldUpload) -> tuple[World, bool]:
         """The stored world of this upload, and whether it is a new version. Runs the checks (about a second for a
-        large map): call it off the event loop."""
+        large map): call it off the event loop. At most MAX_CHECKS run at once per worker; past them, 429."""
+        if not self._checking.acquire(blocking=False):
+            raise HttpError(429, "too_many_uploads", f"this worker is checking {MAX_CHECKS} worlds; ask again in a "
+                            "moment", None, {"Retry-After": "2"})
+        try:
+            return self._upload(body)
+        finally:
+            self._checking.release()
+
+    def _upload(self, body: WorldUpload) -> tuple[World, bool]:
         files: dict[str, bytes] = {}
         for name, text in body.files.items():
             try:
@@ -70,15 +86,24 @@ class WorldUploads:
             (folder / BUNDLE_WORLD).write_text(body.world, encoding="utf-8")
             for name, raw in files.items():
                 (folder / name).write_bytes(raw)
-            refused = self._refused_keys(data, folder / BUNDLE_WORLD)
+            refused = self._refused_keys(data, folder / BUNDLE_WORLD) + self._too_large(data, folder / BUNDLE_WORLD)
             if refused:
                 raise world_invalid(refused)
+            named = set(asset_names(data))
+            for name in files:
+                if name not in named:
+                    raise invalid("file_not_named", f"files[{name!r}] is not named by the world file (it names "
+                                  f"{sorted(named) or 'none'})", f"files.{name}")
             with warnings.catch_warnings(record=True) as said:
                 warnings.simplefilter("always", WorldFileWarning)
                 try:
-                    cfg, world = checked_world(folder / BUNDLE_WORLD)
+                    cfg, world = checked_world(folder / BUNDLE_WORLD, use_cache=False)
                 except WorldFileError as exc:
-                    raise world_invalid(exc.problems) from None
+                    raise world_invalid([(k, ln, m.replace(f"{folder}/", "")) for k, ln, m in exc.problems]) from None
+                except Exception as exc:  # never a 500: what the checks did not foresee, said as the world's fault
+                    log.exception("uploaded world could not be built")
+                    raise world_invalid([("(world)", None, f"could not be built: {type(exc).__name__}: "
+                                                           f"{str(exc).replace(str(folder), '')[:300]}")]) from None
             self._name_free(cfg.name)
             archive = pack(folder, [BUNDLE_WORLD, *files])
         notes = [_warning(str(w.message)) for w in said if issubclass(w.category, WorldFileWarning)]
@@ -91,6 +116,22 @@ class WorldUploads:
         stored = self.store.get_archive(KIND, rec.name, rec.version)
         assert stored is not None
         return describe(stored), new
+
+    def _too_large(self, data: dict, path: Path) -> list[tuple[str, int | None, str]]:
+        """An extent past DRP_MAX_WORLD_CELLS: its layers would not fit beside the served models."""
+        extent = data.get("extent")
+        if not isinstance(extent, dict):
+            return []
+        try:
+            per = 1.0 / float(data.get("cell_size_m", 21.0)) if data.get("units") == "m" else 1.0
+            cells = float(extent.get("width", 0)) * per * float(extent.get("height", 0)) * per
+        except (TypeError, ValueError):
+            return []  # the model names a bad value
+        limit = self.settings.max_world_cells
+        if cells > limit:
+            return [("extent", key_line(path, "extent"), f"{cells:,.0f} cells; an uploaded world has at most "
+                     f"{limit:,} (DRP_MAX_WORLD_CELLS): a larger cell_size_m makes fewer")]
+        return []
 
     @staticmethod
     def _refused_keys(data: dict, path: Path) -> list[tuple[str, int | None, str]]:
@@ -106,11 +147,15 @@ class WorldUploads:
         return out
 
     def _name_free(self, name: str) -> None:
-        """A built-in world or a shipped bundle keeps its name: an upload may not replace what it serves."""
+        """A shipped world (built in, in worlds/, or a bundle under DRP_BUNDLES_DIR) keeps its name, whether this
+        replica serves it or not: a fit published under it would replace its models on every replica."""
         dom = self.served.domains.get(name)
         uploads = self.settings.data_dir.resolve() / "bundles"
-        if dom is not None and not Path(dom.config.bundle_dir or "/").resolve().is_relative_to(uploads):
-            raise HttpError(409, "name_taken", f"{name!r} is a world this service ships; give the upload another "
+        served_shipped = dom is not None and not Path(dom.config.bundle_dir or "/").resolve().is_relative_to(uploads)
+        bundles = self.settings.bundles_dir
+        if (served_shipped or name in self.settings.domains or (shipped_worlds_dir() / f"{name}.toml").is_file()
+                or (bundles is not None and (bundles / name).is_dir())):
+            raise HttpError(409, "name_taken", f"{name!r} is a world this project ships; give the upload another "
                             "name", "world")
 
     def get(self, name: str, version: str | None = None) -> World:

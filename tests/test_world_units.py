@@ -313,3 +313,26 @@ def test_a_world_nested_fifty_thousand_deep_is_refused_not_a_crash(tmp_path: Pat
     assert "nest 50000 deep; at most 16" in problems["(syntax)"][1]
     for name in ("prisoner_escape", "narco_interdiction", "harbour", "valley"):  # every shipped file still reads
         assert get_domain(name).name == name
+
+
+@pytest.mark.parametrize(("name", "content", "says"), [
+    # a .npy header that claims 100,000 x 100,000 float64 (75 GB) with no data behind it
+    ("vis.npy", None, "100000 x 100000 pixels"),
+    # a TIFF named .png: OpenCV would decode it whatever its size
+    ("vis.png", b"II*\x00" + b"\x00" * 64, "is not a PNG file"),
+])
+def test_a_raster_that_lies_about_itself_is_refused_before_it_is_read(tmp_path: Path, name: str,
+                                                                     content: bytes | None, says: str) -> None:
+    if content is None:
+        with (tmp_path / name).open("wb") as f:
+            np.lib.format.write_array_header_1_0(f, {"descr": "<f8", "fortran_order": False,
+                                                     "shape": (100_000, 100_000)})
+    else:
+        (tmp_path / name).write_bytes(content)
+    path = write_world(tmp_path, visibility=f'kind = "raster"\nfile = "{name}"')
+    from sim.world.checks import checked_world
+
+    with pytest.raises(WorldFileError) as err:
+        checked_world(path)
+    (key, _, msg), = err.value.problems
+    assert key == "visibility.file" and says in msg

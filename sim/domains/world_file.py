@@ -48,6 +48,11 @@ MAX_EXTENT = 20_000  # cells per side: 20,000² float32 visibility is 1.6 GB, th
 REACH_RADIUS_M = 1281.0  # Prisoner's 61 cells of 21 m: the default carries the paper's distance, not its cell count
 MAX_BYTES = 4 << 20  # a world file is text; anything bigger is a mistake or an attack
 
+# Bounds that keep a hostile file cheap: self_crossing is quadratic in a polygon's vertices, rasterising is linear
+# in a shape's extent, and every region or polygon is drawn once (simplify a GIS's shapes to about a cell per vertex)
+MAX_POLYGON_VERTICES = 500
+MAX_SHAPES = 1000
+MAX_SEEDED_CAMERAS = 1000
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Unit = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
@@ -95,7 +100,7 @@ class Region(_Strict):
 
     value: Unit = Field(description="c_v inside the region")
     rect: Rect | None = Field(None, description="[x0, y0, x1, y1], inclusive cells")
-    polygon: Annotated[list[Point], Field(min_length=3)] | None = None
+    polygon: Annotated[list[Point], Field(min_length=3, max_length=MAX_POLYGON_VERTICES)] | None = None
     center: Point | None = None
     radius: Positive | None = None
 
@@ -121,7 +126,7 @@ class Visibility(_Strict):
     value: Unit = Field(1.0, description="uniform: the value everywhere; fallback: the centre square's")
     seed: int = Field(0, ge=0, description="value_noise, sea: the synthesis seed")
     recipe: dict[str, Any] = Field(default_factory=dict, description="value_noise, sea: recipe constants")
-    regions: list[Region] = Field(default_factory=list, max_length=10_000,
+    regions: list[Region] = Field(default_factory=list, max_length=MAX_SHAPES,
                                   description="rectangles, polygons and discs painted in order over the base layer")
 
     @model_validator(mode="after")
@@ -139,8 +144,9 @@ class Disc(_Strict):
 class Obstacles(_Strict):
     """Impassable cells: discs, polygons and a raster mask (non-zero = obstacle), all drawn into one mask."""
 
-    circles: list[Disc] = Field(default_factory=list)
-    polygons: list[Annotated[list[Point], Field(min_length=3)]] = Field(default_factory=list)
+    circles: list[Disc] = Field(default_factory=list, max_length=MAX_SHAPES)
+    polygons: list[Annotated[list[Point], Field(min_length=3, max_length=MAX_POLYGON_VERTICES)]] = Field(
+        default_factory=list, max_length=MAX_SHAPES)
     mask: str | None = None
     # The reference's mountain: movers slide around its radii, its plus-shaped mask is blocked, its centre is in the
     # observation. For Prisoner Escape; new worlds want ``circles``.
@@ -149,19 +155,32 @@ class Obstacles(_Strict):
     @field_validator("polygons")
     @classmethod
     def _simple(cls, polygons: list[list[tuple[float, float]]]) -> list[list[tuple[float, float]]]:
+        if sum(len(p) for p in polygons) > 20 * MAX_POLYGON_VERTICES:
+            raise ValueError(f"more than {20 * MAX_POLYGON_VERTICES} vertices in all: simplify the shapes")
         for k, polygon in enumerate(polygons):
             _refuse_crossing(polygon, f"polygon {k}: ")
         return polygons
 
 
 class Cameras(_Strict):
-    known: list[Point] = Field(default_factory=list, description="cameras whose positions the evader observes")
-    unknown: list[Point] = Field(default_factory=list)
+    known: list[Point] = Field(default_factory=list, max_length=MAX_SHAPES,
+                               description="cameras whose positions the evader observes")
+    unknown: list[Point] = Field(default_factory=list, max_length=MAX_SHAPES)
     seeded: SeededCameras | None = Field(None, description="a seeded layout added to the fixed ones, all unknown")
     beta: Positive = Field(0.5, description="the cameras' detection coefficient")
     # Off unless asked for: Prisoner's reference places one there (its world file says so), the Narco reference does
     # not, and a camera that always sees the evader's first step is a rule of one game, not of a map.
     at_start: bool = Field(False, description="a camera at the evader's start position")
+
+    @model_validator(mode="after")
+    def _seeded_in_range(self) -> Cameras:
+        seeded = self.seeded
+        if seeded is not None:
+            if not 1 <= seeded.count <= MAX_SEEDED_CAMERAS or not 0 <= seeded.near_coast <= seeded.count:
+                raise ValueError(f"seeded: count from 1 to {MAX_SEEDED_CAMERAS}, near_coast from 0 to count")
+            if seeded.seed < 0 or min(seeded.min_spacing, seeded.clearance, seeded.coast_distance) < 0:
+                raise ValueError("seeded: seed, min_spacing, clearance and coast_distance must not be negative")
+        return self
 
 
 class Hideouts(_Strict):
@@ -187,7 +206,7 @@ class Spawn(_Strict):
     """Where the evader starts: a rectangle [x0, y0, x1, y1] (inclusive cells) or a polygon; free cells only."""
 
     rect: Rect | None = Field(None, description="[x0, y0, x1, y1]: the south-west corner cell, then the north-east")
-    polygon: Annotated[list[Point], Field(min_length=3)] | None = None
+    polygon: Annotated[list[Point], Field(min_length=3, max_length=MAX_POLYGON_VERTICES)] | None = None
 
     @field_validator("polygon")
     @classmethod
@@ -249,7 +268,8 @@ class Rules(_Strict):
 
 
 class Observation(_Strict):
-    scale: Point | None = Field(None, description="divisor of positions in the observation (default: the extent)")
+    scale: tuple[Positive, Positive] | None = Field(None, description="divisor of positions in the observation "
+                                                    "(default: the extent)")
     obstacle_rays: int | None = Field(None, ge=0, le=64, description="rays sensing obstacles (default: 8 with "
                                       "obstacles, 0 without)")
     ray_cap: Positive = 1000.0
@@ -260,9 +280,10 @@ class WorldFile(_Strict):
     name: str = Field(pattern=NAME_PATTERN)
     description: str = Field("", max_length=2000)
     extends: str | None = Field(None, description="another world (a shipped name or a file) this one changes")
-    cell_size_m: Positive = 21.0
+    cell_size_m: Annotated[float, Field(ge=0.01, le=100_000, allow_inf_nan=False)] = 21.0
     units: Literal["cells", "m"] = Field("cells", description="the unit of plain positions and lengths")
-    step_s: Positive = Field(world_units.DEFAULT_STEP_S, description="seconds of game time per step")
+    step_s: Annotated[float, Field(ge=0.001, le=86_400, allow_inf_nan=False)] = Field(
+        world_units.DEFAULT_STEP_S, description="seconds of game time per step")
     extent: Extent
     horizon: int = Field(ge=10, le=100_000, description="steps before an episode times out")
     visibility: Visibility
@@ -357,16 +378,34 @@ def _read_toml(path: Path) -> tuple[dict[str, Any], str]:
 MAX_DEPTH = 16  # a world's deepest value is a polygon's point in a list of polygons in a table: 5 levels
 
 
-def parse_toml(text: str, path: str | Path = "world.toml") -> dict[str, Any]:
-    """A world file's text as a table: a syntax error names its line; nesting past MAX_DEPTH is refused (the
-    parser, and every pass after it, recurse: a file of 50,000 brackets would otherwise exhaust the stack)."""
-    depth = deepest = 0
-    for line in text.splitlines():  # brackets outside strings and comments, counted without recursion
-        quote = None
-        for ch in line:
+def _shape_of(text: str) -> tuple[int, int, int]:
+    """(deepest nesting of brackets, most parts of one dotted key, its line) of a TOML text, read without
+    recursion: outside strings (basic with escapes, literal, and both multi-line kinds) and comments."""
+    depth = deepest = parts = worst_line = 0
+    quote = None  # the closing delimiter of the string we are in
+    dots = 0
+    for n, line in enumerate(text.splitlines(), start=1):
+        i, key_part = 0, True
+        dots = 0
+        header = quote is None and depth == 0 and line.lstrip().startswith("[")  # a table's, not an array's line
+        keyed = quote is None and depth == 0  # a line that starts with a key (not an array's continuation)
+        while i < len(line):
+            ch = line[i]
             if quote is not None:
-                quote = None if ch == quote else quote
-            elif ch in "\"'":
+                if ch == "\\" and quote in ('"', '"""'):
+                    i += 2
+                    continue
+                if line.startswith(quote, i):
+                    i += len(quote)
+                    quote = None
+                    continue
+                i += 1
+                continue
+            if line.startswith('"""', i) or line.startswith("'''", i):
+                quote = line[i:i + 3]
+                i += 3
+                continue
+            if ch in "\"'":
                 quote = ch
             elif ch == "#":
                 break
@@ -374,9 +413,29 @@ def parse_toml(text: str, path: str | Path = "world.toml") -> dict[str, Any]:
                 depth += 1
                 deepest = max(deepest, depth)
             elif ch in "]}":
-                depth -= 1
+                depth = max(0, depth - 1)
+            elif ch == "=":
+                key_part = False
+            elif ch == "." and key_part and ((header and depth <= 2) or (keyed and depth == 0)):  # keys, not numbers
+                dots += 1
+                if dots + 1 > parts:
+                    parts, worst_line = dots + 1, n
+            i += 1
+        if quote in ('"', "'"):
+            quote = None  # a one-line string never spans lines (TOML refuses it: tomllib says where)
+    return deepest, parts, worst_line
+
+
+def parse_toml(text: str, path: str | Path = "world.toml") -> dict[str, Any]:
+    """A world file's text as a table: a syntax error names its line. Refused before parsing, where the parser
+    (and every pass after it) would recurse or grow without bound: nesting past MAX_DEPTH, and dotted keys of more
+    than MAX_DEPTH parts (tomllib's memory grows with the square of a key's parts: 20,000 take 1.5 GB)."""
+    text = text.removeprefix("\ufeff")  # a byte-order mark some editors write
+    deepest, parts, line = _shape_of(text)
     if deepest > MAX_DEPTH:
         raise WorldFileError(path, [("(syntax)", None, f"arrays and tables nest {deepest} deep; at most {MAX_DEPTH}")])
+    if parts > MAX_DEPTH:
+        raise WorldFileError(path, [("(syntax)", line, f"a dotted key of {parts} parts; at most {MAX_DEPTH}")])
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -511,12 +570,48 @@ def _inside(points: list[Point], key: str, w: WorldFile, problems: list[tuple[st
             problems.append((f"{key}[{i}]", f"{where} lies outside the extent {_extent(w)}"))
 
 
+def _near_the_map(w: WorldFile, problems: list[tuple[str, str]]) -> None:
+    """Shapes may reach past the map's edges (a coast drawn beyond it), but not far past: every point within one
+    extent of the map and every radius within twice its long side (rasterising a shape costs its size, and a point
+    at 3e9 overflowed the rasteriser's integers into a 30-second scan)."""
+    width, height = w.extent.width, w.extent.height
+    reach = 2 * max(width, height)
+
+    def near(key: str, points: list[Point]) -> None:
+        for x, y in points:
+            if not (-width <= x <= 2 * width and -height <= y <= 2 * height):
+                problems.append((key, f"({x:g}, {y:g}) lies more than one extent ({_extent(w)}) off the map"))
+                return
+
+    for i, poly in enumerate(w.obstacles.polygons):
+        near(f"obstacles.polygons[{i}]", poly)
+    for i, disc in enumerate(w.obstacles.circles):
+        near(f"obstacles.circles[{i}].center", [disc.center])
+        if disc.radius > reach:
+            problems.append((f"obstacles.circles[{i}].radius", f"{disc.radius:g} is more than twice the map's long "
+                                                              "side"))
+    for i, circle in enumerate(w.obstacles.deflecting_circles):
+        near(f"obstacles.deflecting_circles[{i}]", [circle.center])
+    if w.spawn.polygon is not None:
+        near("spawn.polygon", w.spawn.polygon)
+    for i, r in enumerate(w.visibility.regions):
+        near(f"visibility.regions[{i}]", list(r.polygon or []) + ([r.center] if r.center else []))
+        if r.radius is not None and r.radius > reach:
+            problems.append((f"visibility.regions[{i}].radius", f"{r.radius:g} is more than twice the map's long "
+                                                                "side"))
+    coast = w.visibility.recipe.get("coast")
+    if isinstance(coast, list):
+        near("visibility.recipe.coast", [tuple(p) for p in coast if isinstance(p, list | tuple) and len(p) == 2
+                                         and all(isinstance(v, int | float) for v in p)])
+
+
 def _compile(w: WorldFile, folder: Path, problems: list[tuple[str, str]]) -> DomainConfig:
     width, height = w.extent.width, w.extent.height
     _inside(w.hideouts.known, "hideouts.known", w, problems)
     _inside(w.hideouts.unknown, "hideouts.unknown", w, problems)
     _inside(w.cameras.known + w.cameras.unknown, "cameras", w, problems)
     _inside(w.rules.rendezvous, "rules.rendezvous", w, problems)
+    _near_the_map(w, problems)
 
     vis = w.visibility
     terrain_fields: dict[str, Any] = {"kind": vis.kind, "map_seed": vis.seed, "value": vis.value, **vis.recipe}

@@ -35,7 +35,7 @@ from typing import Any
 A = 6378137.0  # WGS 84
 E2 = 6.69437999014e-3
 MAX_BYTES = 16 << 20
-MAX_VERTICES = 200_000
+MAX_VERTICES = 10_000  # as the world file's own polygons (world_file.MAX_POLYGON_VERTICES x 20)
 
 Found = list[tuple[tuple[str | int, ...], str]]
 
@@ -121,6 +121,9 @@ class Reader:
             return []
         try:
             doc = json.loads(path.read_text(encoding="utf-8"))
+        except RecursionError:
+            self.problems.append((key, f"{name} nests too deep"))
+            return []
         except (ValueError, UnicodeDecodeError) as exc:
             self.problems.append((key, f"{name} is not JSON: {exc}"))
             return []
@@ -153,15 +156,20 @@ def read_geojson(data: dict[str, Any], folder: Path) -> Found:
             if not isinstance(f, dict) or not isinstance(f.get("geometry"), dict):
                 reader.problems.append(((table, "geojson"), f"feature {i} has no geometry"))
                 continue
-            out.append((i, f["geometry"], f.get("properties") or {}))
+            props = f.get("properties") or {}
+            if not isinstance(props, dict):
+                reader.problems.append(((table, "geojson"), f"feature {i}: properties must be an object"))
+                continue
+            out.append((i, f["geometry"], props))
         return out
 
     def guarded(table: str, i: int, fn: Any) -> None:
         nonlocal vertices
         try:
             vertices += fn()
-        except ValueError as exc:
-            reader.problems.append(((table, "geojson"), f"feature {i}: {exc}"))
+        except (ValueError, TypeError, AttributeError, IndexError, KeyError) as exc:  # any shape a file may have
+            said = exc if isinstance(exc, ValueError) else "not a valid GeoJSON geometry or properties"
+            reader.problems.append(((table, "geojson"), f"feature {i}: {said}"))
         if vertices > MAX_VERTICES:
             raise OverflowError
 

@@ -157,7 +157,8 @@ def seeded_cameras(cfg: DomainConfig, spec: SeededCameras, blocked: np.ndarray,
             continue
         chosen.append((float(x), float(y)))
     if len(chosen) < spec.count:
-        raise ValueError(f"could not place {spec.count} seeded cameras with the given spacing")
+        raise terrain.RasterError("cameras.seeded", f"could not place {spec.count} seeded cameras with the given "
+                                  f"spacing (placed {len(chosen)})")
     return tuple(Camera(x, y, known=False) for x, y in chosen)
 
 

@@ -18,15 +18,20 @@ from . import PLANNER_CLEARANCE, World, build_world
 from .terrain import RasterError
 
 
-def checked_world(path: str | Path) -> tuple[DomainConfig, World]:
+def checked_world(path: str | Path, use_cache: bool = True) -> tuple[DomainConfig, World]:
     """A world file read, built and checked, or a ``WorldFileError`` that names every problem's key and its line in
     this file: its values, its rasters (unreadable, of the wrong shape or range), and what ``world_problems`` finds.
-    Nothing is written anywhere, so a caller can check before it creates a thing."""
+    ``use_cache=False``: nothing is written anywhere (a generated terrain is not kept in the cache either), so a
+    caller can check before it creates a thing."""
     cfg = load_world_file(Path(path))
     try:
-        world = build_world(cfg)
+        world = build_world(cfg, use_cache)
     except RasterError as exc:
         raise WorldFileError(path, [(exc.field, key_line(path, exc.field), exc.message)]) from None
+    except (ValueError, ArithmeticError, MemoryError, cv2.error) as exc:  # a recipe no layer can be built from
+        key = "visibility.recipe" if cfg.terrain.kind in ("value_noise", "sea") else "visibility"
+        raise WorldFileError(path, [(key, key_line(path, key), f"the layers cannot be built: "
+                                     f"{type(exc).__name__}: {str(exc)[:200]}")]) from None
     problems = world_problems(cfg, world)
     if problems:
         raise WorldFileError(path, [(k, key_line(path, k), m) for k, m in problems])

@@ -218,15 +218,17 @@ MAX_RASTER_PIXELS = 64 << 20  # 8192 x 8192: a layer is resampled to the extent 
 def _raster_size(path: str) -> tuple[int, int] | None:
     """(columns, rows) from a PNG's header or a .npy's, without decoding it; None when it cannot be read."""
     try:
-        if path.endswith(".npy"):
-            arr = np.load(path, mmap_mode="r", allow_pickle=False)
-            return (int(arr.shape[1]), int(arr.shape[0])) if arr.ndim == 2 else (0, 0)
         with open(path, "rb") as f:
+            if path.endswith(".npy"):  # the header alone: the data may be missing (a header that claims 75 GB)
+                major, _ = np.lib.format.read_magic(f)
+                read = np.lib.format.read_array_header_1_0 if major == 1 else np.lib.format.read_array_header_2_0
+                shape = read(f)[0]
+                return (int(shape[1]), int(shape[0])) if len(shape) == 2 else (0, 0)
             head = f.read(24)
         if head[:8] != b"\x89PNG\r\n\x1a\n" or head[12:16] != b"IHDR":
             return None
         return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
-    except (OSError, ValueError):
+    except (OSError, ValueError, TypeError):
         return None
 
 
@@ -235,13 +237,15 @@ def read_raster(path: str, width: int, height: int, field: str, kind: str) -> Ar
     west edge: maps are drawn north up). ``kind`` ``unit``: values in [0, 1] (PNG levels scale to it), resampled
     bilinearly; ``mask``: non-zero = set, resampled by nearest cell. The aspect ratio must be the extent's (2 %)."""
     size = _raster_size(path)
+    if size is None and not path.endswith(".npy"):  # OpenCV decodes whatever it is given, a 100 MP TIFF included
+        raise RasterError(field, "is not a PNG file (its first bytes are no PNG signature and header)")
     if size is not None and size[0] * size[1] > MAX_RASTER_PIXELS:
         raise RasterError(field, f"is {size[0]} x {size[1]} pixels; at most {MAX_RASTER_PIXELS:,} pixels are read "
                                  "(it is resampled to the extent anyway)")
     if path.endswith(".npy"):
         try:
             img = np.load(path, allow_pickle=False)
-        except (OSError, ValueError) as exc:
+        except (OSError, ValueError, MemoryError) as exc:
             raise RasterError(field, f"cannot read {path} as .npy: {exc}") from None
         if img.ndim != 2 or img.dtype.kind not in "biuf":
             raise RasterError(field, f"needs a 2-D numeric array, not {img.dtype} of shape {img.shape}")
@@ -300,7 +304,8 @@ def polygon_cells(width: int, height: int, polygon: tuple[tuple[float, float], .
 
 
 def paint_regions(visibility: Array, regions: tuple[VisibilityRegion, ...]) -> Array:
-    """The visibility layer with each region's value painted over it, in order (a copy; the cached layer stays)."""
+    """The visibility layer with each region's value painted over it, in order (a copy; the cached layer stays).
+    Each shape is rasterised in its own bounding window, so a small region costs its size, not the map's."""
     if not regions:
         return visibility
     out = visibility.copy()
@@ -310,7 +315,17 @@ def paint_regions(visibility: Array, regions: tuple[VisibilityRegion, ...]) -> A
             x0, y0, x1, y1 = region.rect
             out[max(x0, 0):x1 + 1, max(y0, 0):y1 + 1] = region.value
             continue
-        inside = shapes_mask(width, height, (region.disc,) if region.disc else (), (region.polygon,) if region.polygon
-                             else ())
-        out[inside != 0] = region.value
+        if region.disc is not None:
+            x, y, r = region.disc
+            xs, ys = [x - r, x + r], [y - r, y + r]
+        else:
+            xs, ys = [p[0] for p in region.polygon], [p[1] for p in region.polygon]
+        a, b = max(int(math.floor(min(xs))) - 1, 0), min(int(math.ceil(max(xs))) + 2, width)
+        c, d = max(int(math.floor(min(ys))) - 1, 0), min(int(math.ceil(max(ys))) + 2, height)
+        if a >= b or c >= d:
+            continue  # wholly off the map
+        discs = ((region.disc[0] - a, region.disc[1] - c, region.disc[2]),) if region.disc else ()
+        polygons = (tuple((px - a, py - c) for px, py in region.polygon),) if region.polygon else ()
+        inside = shapes_mask(b - a, d - c, discs, polygons)
+        out[a:b, c:d][inside != 0] = region.value
     return out

@@ -207,6 +207,10 @@ def test_a_cancelled_fit_leaves_no_process_behind(tmp_path: Path, world_text: st
             time.sleep(0.2)
         assert not _processes_of(home)
         assert client.get(f"/v1/fits/{fid}").status_code == 404
+        deadline = time.monotonic() + 10
+        while Path(home).exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not Path(home).exists()  # its folder went with it
         with pytest.raises(ApiError):
             PlannerClient(transport=client._transport, base_url="http://testserver").fit_status(fid)  # type: ignore[attr-defined]
 
@@ -272,3 +276,40 @@ def test_a_fit_survives_a_kill_9_of_the_service_and_resumes_where_it_stopped(tmp
                             str(plan["paths"]), "--workers", "2"]) == 0
     resumed = data / "fits" / fit.fit_id / "bundle" / "data" / "tiny_yard_paths.npz"
     assert resumed.read_bytes() == (reference / "data" / "tiny_yard_paths.npz").read_bytes()
+
+
+def test_a_fit_of_some_stages_is_done_but_not_published(tmp_path: Path, world_text: str) -> None:
+    with make_client(tmp_path, domains=(), bundles_dir=None, fit_update_s=0.3) as client:
+        client.post("/v1/worlds", json={"world": world_text})
+        fid = client.post("/v1/fits", json={"world": "tiny_yard", "stages": ["check"]}).json()["fit_id"]
+        deadline = time.monotonic() + 60
+        while (fit := client.get(f"/v1/fits/{fid}").json())["status"] == "running" and time.monotonic() < deadline:
+            time.sleep(0.3)
+        assert fit["status"] == "done" and fit["bundle_version"] is None
+        assert "not published" in fit["error"] and "tiny_yard_diffusion.safetensors" in fit["error"]
+        assert client.app.state.services.store.latest_archives("bundle") == {}  # nothing a replica would fail on
+        assert client.get("/v1/domains/tiny_yard").status_code == 404
+
+
+@pytest.mark.parametrize(("change", "says"), [
+    (lambda t: t.replace("[[150, 0], [170, 0], [170, 200], [150, 200]]", "[[150, 0], [170, 0], [160, 3e9]]"),
+     "lies more than one extent"),
+    (lambda t: t.replace("radius = 30", "radius = 1e300"), "more than twice the map's long side"),
+    (lambda t: t.replace("[cameras]", "[cameras]\nseeded = { seed = 1, count = 100000 }"), "count from 1 to 1000"),
+    (lambda t: t.replace("[cameras]", "[cameras]\nseeded = { seed = 1, count = 5, min_spacing = 100000.0 }"),
+     "could not place 5 seeded cameras"),
+    (lambda t: "a" + ".a" * 100_000 + " = 1\n" + t, "a dotted key of 100001 parts"),
+    (lambda t: t.replace("extent = { width = 400, height = 300 }", "extent = { width = 20000, height = 20000 }"),
+     "at most 36,000,000"),
+])
+def test_a_hostile_world_is_a_422_not_a_crash_or_a_stall(tmp_path: Path, world_text: str, change, says: str) -> None:
+    with make_client(tmp_path, domains=(), bundles_dir=None) as client:
+        r = client.post("/v1/worlds", json={"world": change(world_text)})
+        assert r.status_code == 422, r.text[:300]
+        assert any(says in p["message"] for p in r.json()["error"]["problems"]), r.text[:500]
+
+
+def test_a_file_the_world_does_not_name_is_refused(tmp_path: Path, world_text: str) -> None:
+    with make_client(tmp_path, domains=(), bundles_dir=None) as client:
+        r = client.post("/v1/worlds", json={"world": world_text, "files": {"junk.json": "e30="}})
+        assert r.status_code == 422 and r.json()["error"]["field"] == "files.junk.json"
