@@ -319,7 +319,7 @@ def test_a_world_nested_fifty_thousand_deep_is_refused_not_a_crash(tmp_path: Pat
     # a .npy header that claims 100,000 x 100,000 float64 (75 GB) with no data behind it
     ("vis.npy", None, "100000 x 100000 pixels"),
     # a TIFF named .png: OpenCV would decode it whatever its size
-    ("vis.png", b"II*\x00" + b"\x00" * 64, "is not a PNG file"),
+    ("vis.png", b"II*\x00" + b"\x00" * 64, "cannot read vis.png as a PNG image"),
 ])
 def test_a_raster_that_lies_about_itself_is_refused_before_it_is_read(tmp_path: Path, name: str,
                                                                      content: bytes | None, says: str) -> None:

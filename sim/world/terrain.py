@@ -7,6 +7,7 @@ library resampling), so the same seed gives the same bytes on every machine. Arr
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -238,7 +239,8 @@ def read_raster(path: str, width: int, height: int, field: str, kind: str) -> Ar
     bilinearly; ``mask``: non-zero = set, resampled by nearest cell. The aspect ratio must be the extent's (2 %)."""
     size = _raster_size(path)
     if size is None and not path.endswith(".npy"):  # OpenCV decodes whatever it is given, a 100 MP TIFF included
-        raise RasterError(field, "is not a PNG file (its first bytes are no PNG signature and header)")
+        raise RasterError(field, f"cannot read {Path(path).name} as a PNG image: its first bytes are no PNG signature "
+                                 "and header")
     if size is not None and size[0] * size[1] > MAX_RASTER_PIXELS:
         raise RasterError(field, f"is {size[0]} x {size[1]} pixels; at most {MAX_RASTER_PIXELS:,} pixels are read "
                                  "(it is resampled to the extent anyway)")
