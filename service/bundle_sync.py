@@ -13,6 +13,7 @@ import logging
 import os
 import shutil
 import threading
+import uuid
 from pathlib import Path
 
 from .archives import ArchiveError, unpack
@@ -48,9 +49,12 @@ class BundleSync:
                     folder = self._unpacked(name, version)
                     dom = self.served.serve_bundle(folder)
                     self.costmaps.install_default(dom)
-                except (ArchiveError, HttpError, OSError) as exc:
+                except (ArchiveError, HttpError) as exc:  # this version will never serve: not tried again
                     self.refused.add((name, version))
                     log.error("published bundle %s %s not served: %s", name, version[:12], exc)
+                    continue
+                except OSError as exc:  # a full disk, a folder another worker was writing: next time
+                    log.error("published bundle %s %s not served yet: %s", name, version[:12], exc)
                     continue
                 self.serving[name] = version
                 changed.append(name)
@@ -64,7 +68,7 @@ class BundleSync:
         rec = self.store.get_archive(KIND, name, version)
         if rec is None:
             raise ArchiveError(f"bundle {name} {version} is no longer stored")
-        part = folder.with_name(f"{version}.{os.getpid()}.part")
+        part = folder.with_name(f"{version}.{uuid.uuid4().hex}.part")  # workers of one process unpack apart too
         shutil.rmtree(part, ignore_errors=True)
         unpack(rec.archive, part, MAX_BUNDLE_BYTES)
         try:

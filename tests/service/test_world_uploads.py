@@ -313,3 +313,42 @@ def test_a_file_the_world_does_not_name_is_refused(tmp_path: Path, world_text: s
     with make_client(tmp_path, domains=(), bundles_dir=None) as client:
         r = client.post("/v1/worlds", json={"world": world_text, "files": {"junk.json": "e30="}})
         assert r.status_code == 422 and r.json()["error"]["field"] == "files.junk.json"
+
+
+def test_workers_unpacking_one_bundle_at_once_each_see_it_whole(tmp_path: Path) -> None:
+    """Two workers of one process (two apps in a test, or the threads of one) unpack the same published version at
+    once: each gets the whole folder (the first build unpacked both into one part folder, the one's rename tore the
+    other's files away, and that version was refused for good)."""
+    import threading as th
+
+    from service.archives import pack, version_of
+    from service.bundle_sync import BundleSync
+    from service.config import Settings
+    from service.records import ArchiveRecord
+    from service.store import SqliteStore
+
+    src = tmp_path / "src"
+    src.mkdir()
+    names = [f"part_{i}.bin" for i in range(40)]
+    for i, name in enumerate(names):
+        (src / name).write_bytes(bytes([i]) * 200_000)
+    archive = pack(src, names)
+    store = SqliteStore(tmp_path / "store.sqlite3")
+    store.put_archive(ArchiveRecord("bundle", "yard", version_of(archive), archive, {}, "2030-01-01T00:00:00+00:00"))
+    syncs = [BundleSync(Settings(data_dir=tmp_path / "data"), store, None, None) for _ in range(4)]  # type: ignore[arg-type]
+    seen: list[list[str]] = []
+    start = th.Barrier(len(syncs))
+
+    def unpack(sync: BundleSync) -> None:
+        start.wait()
+        folder = sync._unpacked("yard", version_of(archive))
+        seen.append(sorted(p.name for p in folder.iterdir()))
+
+    threads = [th.Thread(target=unpack, args=(s,)) for s in syncs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert seen == [sorted(names)] * len(syncs)
+    assert [p.name for p in (tmp_path / "data" / "bundles" / "yard").iterdir()] == [version_of(archive)]
+    store.close()
