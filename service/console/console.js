@@ -67,6 +67,14 @@ function el(name, attrs, parent) {
   return node;
 }
 
+// the same for the panel's HTML (el makes SVG elements, which a list would not render)
+function html(name, attrs, parent) {
+  const node = document.createElement(name);
+  for (const [k, v] of Object.entries(attrs)) node.setAttribute(k, v);
+  if (parent) parent.appendChild(node);
+  return node;
+}
+
 function clear(id) {
   const g = $(id);
   while (g.firstChild) g.removeChild(g.firstChild);
@@ -777,17 +785,17 @@ async function uploadWorld() {
     state.upload = null;
     $("start-fit").disabled = true;
     const problems = (r.data && r.data.error && r.data.error.problems) || [];
-    el("p", {}, out).textContent = problems.length ? `${toml.name} has ${problems.length} problem(s):` : explain(r);
-    const list = el("ul", {}, out);
-    for (const p of problems) el("li", {}, list).textContent = `${p.line ? `line ${p.line}: ` : ""}${p.key}: ${p.message}`;
+    html("p", {}, out).textContent = problems.length ? `${toml.name} has ${problems.length} problem(s):` : explain(r);
+    const list = html("ul", {}, out);
+    for (const p of problems) html("li", {}, list).textContent = `${p.line ? `line ${p.line}: ` : ""}${p.key}: ${p.message}`;
     return status(`the world was refused: ${explain(r)}`, true);
   }
   state.upload = r.data;
-  el("p", {}, out).textContent = `${r.data.name} ${r.status === 201 ? "stored" : "already stored"} (version `
+  html("p", {}, out).textContent = `${r.data.name} ${r.status === 201 ? "stored" : "already stored"} (version `
     + `${r.data.version.slice(0, 12)}): ${r.data.summary[0]}`;
-  const list = el("ul", {}, out);
-  for (const line of r.data.summary.slice(1)) el("li", {}, list).textContent = line;
-  for (const w of r.data.warnings) el("li", { class: "warning" }, list).textContent = `line ${w.line}: ${w.key}: ${w.message}`;
+  const list = html("ul", {}, out);
+  for (const line of r.data.summary.slice(1)) html("li", {}, list).textContent = line;
+  for (const w of r.data.warnings) html("li", { class: "warning" }, list).textContent = `line ${w.line}: ${w.key}: ${w.message}`;
   $("start-fit").disabled = false;
   return status(`${r.data.name} checked and stored: fit it when ready`);
 }
