@@ -336,3 +336,14 @@ def test_a_raster_that_lies_about_itself_is_refused_before_it_is_read(tmp_path: 
         checked_world(path)
     (key, _, msg), = err.value.problems
     assert key == "visibility.file" and says in msg
+
+
+@pytest.mark.parametrize(("change", "key"), [
+    (lambda t: t.replace("speed = 6.0", "speed = 1e308"), "evader.speed"),
+    (lambda t: t.replace("reach_radius = 15", "reach_radius = 1e308"), "hideouts.reach_radius"),
+    (lambda t: t + "\n[detection]\ngain = 1e308\n", "detection.gain"),
+])
+def test_an_absurd_but_finite_value_is_refused_by_key(tmp_path: Path, change, key: str) -> None:
+    path = write_world(tmp_path)
+    path.write_text(change(path.read_text()))
+    assert key in problems_of(path)

@@ -599,6 +599,18 @@ def _near_the_map(w: WorldFile, problems: list[tuple[str, str]]) -> None:
         if r.radius is not None and r.radius > reach:
             problems.append((f"visibility.regions[{i}].radius", f"{r.radius:g} is more than twice the map's long "
                                                                 "side"))
+    fast = 10 * max(width, height)  # no mover crosses the map ten times in one step: past it, a typo or an attack
+    for key, speed in [("evader.speed", w.evader.speed)] + [(f"pursuers[{i}].speed", p.speed)
+                                                            for i, p in enumerate(w.pursuers)]:
+        if speed > fast:
+            problems.append((key, f"{speed:g} cells per step crosses the map more than ten times a step"))
+    if w.hideouts.reach_radius is not None and w.hideouts.reach_radius > reach:
+        problems.append(("hideouts.reach_radius", f"{w.hideouts.reach_radius:g} is more than twice the map's long "
+                                                  "side"))
+    for key, value in (("detection.gain", w.detection.gain), ("detection.offset", abs(w.detection.offset)),
+                       ("cameras.beta", w.cameras.beta)):
+        if value > 1e6:
+            problems.append((key, f"{value:g} is past any detection radius a map can hold"))
     coast = w.visibility.recipe.get("coast")
     if isinstance(coast, list):
         near("visibility.recipe.coast", [tuple(p) for p in coast if isinstance(p, list | tuple) and len(p) == 2
