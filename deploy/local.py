@@ -110,6 +110,16 @@ class LocalPostgres:
 
 
 # ------------------------------------------------------------------------------------------------ the API
+def processes_with(marker: str) -> list[int]:
+    """The ids of the processes whose command line holds ``marker`` (Linux's /proc)."""
+    out = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        with contextlib.suppress(OSError):
+            if marker.encode() in cmdline.read_bytes():
+                out.append(int(cmdline.parent.name))
+    return out
+
+
 class LocalRayCluster:
     """A Ray cluster on this machine (``ray start --head`` on 127.0.0.1) of ``cpus`` CPUs, for the fit's Ray engine
     (``DRP_FIT_ENGINE=ray``) in tests and benchmarks. Ray asks for an authentication token: one is made, and
@@ -134,15 +144,9 @@ class LocalRayCluster:
                         "--include-dashboard=false", "--disable-usage-stats"],
                        check=True, capture_output=True, timeout=120)
 
-    def processes(self, marker: str | None = None) -> list[int]:
-        """This cluster's processes (or any process whose command line holds ``marker``)."""
-        key = (marker or str(self.home)).encode()
-        out = []
-        for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-            with contextlib.suppress(OSError):
-                if key in cmdline.read_bytes():
-                    out.append(int(cmdline.parent.name))
-        return out
+    def processes(self) -> list[int]:
+        """This cluster's processes."""
+        return processes_with(str(self.home))
 
     def stop(self) -> None:
         with contextlib.suppress(ImportError):

@@ -41,7 +41,7 @@ from sim.runner import Placement, placed_engine, record, step_to_end
 
 from .config import Settings
 from .errors import HttpError, invalid, not_found
-from .job_rows import JobRows
+from .job_rows import JobRows, stamp
 from .planning import Planning
 from .records import EvaluationRecord, PlanRecord
 from .schemas.evaluation import (
@@ -66,11 +66,6 @@ KEYED = ("plan_id", "costmap_version", "view", "first_seed", "episodes", "horizo
          "policy_sha256")
 CHECK_S = 1.0  # how often a playing worker asks the store whether its evaluation is still its own
 Z95 = 1.959964  # the normal's 97.5 % point
-
-
-def stamp(moment: datetime) -> str:
-    """ISO 8601 with microseconds always written, so that the store's text comparisons order moments."""
-    return moment.astimezone(UTC).isoformat(timespec="microseconds")
 
 
 def evaluation_id(spec: dict[str, Any]) -> str:

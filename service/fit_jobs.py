@@ -47,7 +47,7 @@ from .bundle_sync import KIND as BUNDLE
 from .bundle_sync import BundleSync
 from .config import Settings
 from .errors import HttpError, not_found
-from .job_rows import JobRows
+from .job_rows import JobRows, stamp
 from .records import ArchiveRecord, FitRecord
 from .schemas.world_upload import Fit, FitProgress, FitRequest
 from .store import Store
@@ -64,10 +64,6 @@ SERVED = ("diffusion.safetensors", "sac_global.safetensors", "sac_local.safetens
 BAR = re.compile(r"(?P<step>[^|\r\n]*?):\s*\d+%\|[^|]*\|\s*(?P<done>\d+)/(?P<total>\d+)\s*"
                  r"\[(?P<elapsed>[\d:]+)<(?P<left>[\d:?]+),\s*(?P<rate>[^\]]*)\]")
 STAGE_LINE = re.compile(r"^stage (\w+)(?: \.\.\.|: (done|up to date))")
-
-
-def stamp(moment: datetime) -> str:
-    return moment.isoformat(timespec="microseconds")
 
 
 def fit_id(spec: dict[str, Any]) -> str:

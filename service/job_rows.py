@@ -3,10 +3,16 @@ layout (``records.JobRow``) and the store's claim/update semantics, each in its 
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
 from typing import Generic, Protocol, TypeVar
 
 from .records import JobRow
 from .store import Store
+
+
+def stamp(moment: datetime) -> str:
+    """ISO 8601 with microseconds always written, so that the store's text comparisons order moments."""
+    return moment.astimezone(UTC).isoformat(timespec="microseconds")
 
 
 class JobRecord(Protocol):

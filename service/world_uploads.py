@@ -34,6 +34,7 @@ from sim.world.checks import checked_world, describe_world
 from .archives import pack, unpack, version_of
 from .config import Settings
 from .errors import HttpError, invalid, not_found
+from .job_rows import stamp
 from .records import ArchiveRecord
 from .schemas.world_upload import World, WorldProblem, WorldUpload
 from .served_models import ServedModels
@@ -111,7 +112,7 @@ class WorldUploads:
                 "summary": describe_world(cfg, world).splitlines(), "warnings": notes,
                 "files": [BUNDLE_WORLD, *sorted(files)]}
         rec = ArchiveRecord(KIND, cfg.name, version_of(archive), archive, info,
-                            datetime.now(UTC).isoformat(timespec="microseconds"))
+                            stamp(datetime.now(UTC)))
         new = self.store.put_archive(rec)
         stored = self.store.get_archive(KIND, rec.name, rec.version)
         assert stored is not None

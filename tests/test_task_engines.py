@@ -3,7 +3,6 @@ dataset bytes on either, and a Ray worker killed mid-task costs only its task (r
 
 from __future__ import annotations
 
-import contextlib
 import os
 import signal
 import threading
@@ -13,20 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from deploy.local import LocalRayCluster
+from deploy.local import LocalRayCluster, processes_with
 from models import dataset
 from models.task_engines import LocalEngine, RayEngine, portable_world, task_engine, world_here
 
 from .tiny_world import write_world
-
-
-def _processes(marker: str) -> list[int]:
-    out = []
-    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-        with contextlib.suppress(OSError):
-            if marker.encode() in cmdline.read_bytes():
-                out.append(int(cmdline.parent.name))
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +64,7 @@ def test_ray_builds_the_same_dataset_bytes_as_local_processes_and_a_killed_worke
     def kill_one() -> None:
         deadline = time.monotonic() + 60
         while not killed and time.monotonic() < deadline:
-            busy = _processes("ray::_ray_task")
+            busy = processes_with("ray::_ray_task")
             if busy:
                 os.kill(busy[0], signal.SIGKILL)
                 killed.append(busy[0])

@@ -187,27 +187,16 @@ def to_cells(data: dict[str, Any], frame: Frame) -> list[tuple[tuple[str | int, 
                 except ValueError as exc:
                     problems.append((loc, str(exc)))
 
-    def coordinate(value: Any) -> Any:
-        return frame.length(value) if isinstance(value, str) or frame.units == "m" else value
+    def unless_cells(convert_one: Any) -> Any:
+        """A value converted when it says its unit or the file is in metres; a plain number of cells is kept."""
+        return lambda value: convert_one(value) if isinstance(value, str) or frame.units == "m" else value
 
-    def cell_index(value: Any) -> Any:
-        # an inclusive cell index (a rectangle's corner): the cell holding the point
-        if isinstance(value, str) or frame.units == "m":
-            return int(math.floor(frame.length(value) + 1e-9))
-        return value
+    length = unless_cells(frame.length)
+    cell_index = unless_cells(lambda v: int(math.floor(frame.length(v) + 1e-9)))  # the cell holding a corner
+    extent = unless_cells(lambda v: int(round(frame.length(v))))
+    speed = unless_cells(frame.speed)
 
-    def extent(value: Any) -> Any:
-        if isinstance(value, str) or frame.units == "m":
-            return int(round(frame.length(value)))
-        return value
-
-    def length(value: Any) -> Any:
-        return frame.length(value) if isinstance(value, str) or frame.units == "m" else value
-
-    def speed(value: Any) -> Any:
-        return frame.speed(value) if isinstance(value, str) or frame.units == "m" else value
-
-    convert(_COORDS, coordinate)
+    convert(_COORDS, length)
     convert(_CELL_INDEX, cell_index)
     convert(_EXTENT, extent)
     convert(_LENGTHS, length)

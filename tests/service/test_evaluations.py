@@ -10,7 +10,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.evaluations import evaluation_id, stamp
+from service.evaluations import evaluation_id
+from service.job_rows import stamp
 from service.records import EvaluationRecord
 from service.schemas.evaluation import Evaluation, EvaluationTrail
 from sim.bench import run_benchmark

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from clients import ApiError, PlannerClient
+from deploy.local import processes_with
 from service.fit_jobs import read_progress
 from sim.domains import DOMAINS
 from sim.world import get_world
@@ -200,12 +201,12 @@ def test_a_cancelled_fit_leaves_no_process_behind(tmp_path: Path, world_text: st
         deadline = time.monotonic() + 60
         while client.get(f"/v1/fits/{fid}").json()["progress"]["stage"] != "dataset" and time.monotonic() < deadline:
             time.sleep(0.3)
-        assert _processes_of(home), "the fit runs in processes of its own"
+        assert processes_with(home), "the fit runs in processes of its own"
         assert client.delete(f"/v1/fits/{fid}").status_code == 204
         deadline = time.monotonic() + 20
-        while _processes_of(home) and time.monotonic() < deadline:
+        while processes_with(home) and time.monotonic() < deadline:
             time.sleep(0.2)
-        assert not _processes_of(home)
+        assert not processes_with(home)
         assert client.get(f"/v1/fits/{fid}").status_code == 404
         deadline = time.monotonic() + 10
         while Path(home).exists() and time.monotonic() < deadline:
@@ -213,17 +214,6 @@ def test_a_cancelled_fit_leaves_no_process_behind(tmp_path: Path, world_text: st
         assert not Path(home).exists()  # its folder went with it
         with pytest.raises(ApiError):
             PlannerClient(transport=client._transport, base_url="http://testserver").fit_status(fid)  # type: ignore[attr-defined]
-
-
-def _processes_of(home: str) -> list[int]:
-    out = []
-    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-        try:
-            if home.encode() in cmdline.read_bytes():
-                out.append(int(cmdline.parent.name))
-        except OSError:
-            continue
-    return out
 
 
 @pytest.mark.slow
@@ -256,9 +246,9 @@ def test_a_fit_survives_a_kill_9_of_the_service_and_resumes_where_it_stopped(tmp
         server.kill9()
     home = str(data / "fits" / fit.fit_id)
     deadline = time.monotonic() + 10
-    while _processes_of(home) and time.monotonic() < deadline:
+    while processes_with(home) and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert not _processes_of(home), "the fit died with its service"
+    assert not processes_with(home), "the fit died with its service"
     with running(data, **env) as server:
         client = PlannerClient(server.url)
         deadline = time.monotonic() + 300
