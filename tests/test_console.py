@@ -12,6 +12,7 @@ import json
 import math
 import re
 import threading
+from decimal import ROUND_HALF_UP, Decimal
 from pathlib import Path
 
 import httpx
@@ -100,7 +101,10 @@ def test_the_console_draws_plans_resolves_conflicts_and_plays_episodes(tmp_path:
         assert page.locator("#episode circle.radius").count() == sum(r > 0 for r in radii)
         assert page.locator("#episode circle.pursuer").count() == len(radii)
         mean = stored["summary"]["detections"]["mean"]
-        assert f"{mean:.1f}" in page.inner_text("#eval-result")
+        # as the console writes it (JavaScript's toFixed: an exact tie goes up, 11.25 -> 11.3, where Python's format
+        # gives 11.2): the binary value itself rounded half up
+        shown = Decimal(mean).quantize(Decimal("0.1"), rounding=ROUND_HALF_UP)
+        assert f"{shown}" in page.inner_text("#eval-result")
         assert page.locator("#eval-histogram rect.bin").count() >= 1
         assert page.locator("#eval-episode-list option").count() == 100
 
